@@ -1,0 +1,14 @@
+"""Errors the CLI maps to exit statuses: bad input is 2, a failed run is 1."""
+
+from __future__ import annotations
+
+
+class UserInputError(Exception):
+    """Bad input from the user (file, argument, database path). The CLI exits with 2.
+
+    The message must say what is wrong and where (file, line, field path).
+    """
+
+
+class RunFailed(Exception):
+    """A run that could not complete (failure budget spent, rig gone). The CLI exits with 1."""
