@@ -1,0 +1,1 @@
+"""Alembic migrations of the results database (run through orchestrator.store.schema)."""

@@ -1,0 +1,183 @@
+"""SQLAlchemy 2 ORM models of the results database (see docs/schema.md).
+
+What people query (campaign, trial index, status, setting, scores, times, proposal details,
+fault counts) lives in typed columns; raw streams live in ``blobs`` as ``.npy`` bytes. The
+alembic migrations in ``orchestrator/migrations`` create these tables; a test checks that the
+models and the migrations agree.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from sqlalchemy import (
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+# Trial states (Ax/Optuna): failed may be retried, abandoned is never proposed again.
+TRIAL_STATUSES: tuple[str, ...] = (
+    "proposed",
+    "running",
+    "completed",
+    "failed",
+    "abandoned",
+    "interrupted",
+)
+FINAL_STATUSES: tuple[str, ...] = ("completed", "failed", "abandoned", "interrupted")
+CAMPAIGN_STATUSES: tuple[str, ...] = (
+    "created",
+    "running",
+    "completed",
+    "stopped",
+    "failed",
+    "interrupted",
+)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Campaign(Base):
+    __tablename__ = "campaigns"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True, nullable=False)
+    yaml_text: Mapped[str] = mapped_column(Text, nullable=False)  # the exact file as given
+    config_hash: Mapped[str] = mapped_column(String(64), nullable=False)
+    software_version: Mapped[str] = mapped_column(String(64), nullable=False)
+    status: Mapped[str] = mapped_column(String(20), nullable=False, default="created")
+    status_reason: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    updated_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+
+    trials: Mapped[list[Trial]] = relationship(back_populates="campaign")
+
+
+class CampaignConfigVersion(Base):
+    """Every campaign file a campaign ran under (the first, then each --extend)."""
+
+    __tablename__ = "campaign_configs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    yaml_text: Mapped[str] = mapped_column(Text, nullable=False)
+    config_hash: Mapped[str] = mapped_column(String(64), nullable=False)
+    software_version: Mapped[str] = mapped_column(String(64), nullable=False)
+    reason: Mapped[str] = mapped_column(String(200), nullable=False)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+
+
+class Trial(Base):
+    __tablename__ = "trials"
+    __table_args__ = (UniqueConstraint("campaign_id", "index", "attempt", name="uq_trial_attempt"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    index: Mapped[int] = mapped_column(Integer, nullable=False)
+    attempt: Mapped[int] = mapped_column(Integer, nullable=False, default=1)
+    status: Mapped[str] = mapped_column(String(20), nullable=False, index=True)
+    reason: Mapped[str | None] = mapped_column(Text)
+
+    # The setting.
+    frequency_hz: Mapped[float] = mapped_column(Float, nullable=False)
+    amplitude_deg: Mapped[float] = mapped_column(Float, nullable=False)
+    ratio: Mapped[float | None] = mapped_column(Float)  # f / f0
+    offset_deg: Mapped[float] = mapped_column(Float, nullable=False, default=0.0)
+
+    # Scores from the estimated shape (and the load cell).
+    objective: Mapped[float | None] = mapped_column(Float)
+    twi: Mapped[float | None] = mapped_column(Float)
+    tip_deflection_rad: Mapped[float | None] = mapped_column(Float)
+    thrust_mean_n: Mapped[float | None] = mapped_column(Float)
+    thrust_std_n: Mapped[float | None] = mapped_column(Float)
+    scores_json: Mapped[str | None] = mapped_column(Text)
+    # The twin's true metrics (null on hardware).
+    truth_twi: Mapped[float | None] = mapped_column(Float)
+    truth_tip_deflection_rad: Mapped[float | None] = mapped_column(Float)
+    truth_thrust_mean_n: Mapped[float | None] = mapped_column(Float)
+
+    # Times: host UTC instants, device seconds for the trial's physical duration.
+    started_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    finished_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    duration_seconds: Mapped[float | None] = mapped_column(Float)
+    wall_seconds: Mapped[float | None] = mapped_column(Float)
+
+    # How the optimiser chose the setting.
+    proposal_phase: Mapped[str | None] = mapped_column(String(40))
+    acquisition_value: Mapped[float | None] = mapped_column(Float)
+    posterior_mean: Mapped[float | None] = mapped_column(Float)
+    posterior_std: Mapped[float | None] = mapped_column(Float)
+    overexploit_retries: Mapped[int | None] = mapped_column(Integer)
+    fit_seconds: Mapped[float | None] = mapped_column(Float)
+    generation_seconds: Mapped[float | None] = mapped_column(Float)
+    proposal_json: Mapped[str | None] = mapped_column(Text)
+
+    # Provenance and rig health.
+    estimator_hash: Mapped[str | None] = mapped_column(String(64))
+    recording_json: Mapped[str | None] = mapped_column(Text)  # rate, waveform, length, source
+    frames_expected: Mapped[int | None] = mapped_column(Integer)
+    frames_received: Mapped[int | None] = mapped_column(Integer)
+    frames_dropped: Mapped[int | None] = mapped_column(Integer)
+    crc_errors: Mapped[int | None] = mapped_column(Integer)
+    resyncs: Mapped[int | None] = mapped_column(Integer)
+    stalls: Mapped[int | None] = mapped_column(Integer)
+    reconnects: Mapped[int | None] = mapped_column(Integer)
+    servo_tracking_error_rad: Mapped[float | None] = mapped_column(Float)
+    quality_valid: Mapped[bool | None] = mapped_column(Boolean)
+    quality_reasons: Mapped[str | None] = mapped_column(Text)  # JSON list
+
+    campaign: Mapped[Campaign] = relationship(back_populates="trials")
+    blobs: Mapped[list[Blob]] = relationship(back_populates="trial", cascade="all, delete-orphan")
+
+
+class Blob(Base):
+    """One numpy array of a trial as ``.npy`` bytes (np.save(allow_pickle=False))."""
+
+    __tablename__ = "blobs"
+    __table_args__ = (UniqueConstraint("trial_id", "name", name="uq_blob_name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    trial_id: Mapped[int] = mapped_column(
+        ForeignKey("trials.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    name: Mapped[str] = mapped_column(String(200), nullable=False)  # e.g. "recording.t_s"
+    dtype: Mapped[str] = mapped_column(String(40), nullable=False)
+    shape: Mapped[str] = mapped_column(String(200), nullable=False)  # JSON list
+    data: Mapped[bytes] = mapped_column(LargeBinary, nullable=False)
+
+    trial: Mapped[Trial] = relationship(back_populates="blobs")
+
+
+class Rescore(Base):
+    """Scores recomputed with another estimator, kept beside the trial's original scores."""
+
+    __tablename__ = "rescores"
+    __table_args__ = (UniqueConstraint("trial_id", "estimator_hash", name="uq_rescore"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    trial_id: Mapped[int] = mapped_column(
+        ForeignKey("trials.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    estimator_hash: Mapped[str] = mapped_column(String(64), nullable=False)
+    estimator_name: Mapped[str] = mapped_column(Text, nullable=False)
+    objective: Mapped[float | None] = mapped_column(Float)
+    twi: Mapped[float | None] = mapped_column(Float)
+    tip_deflection_rad: Mapped[float | None] = mapped_column(Float)
+    thrust_mean_n: Mapped[float | None] = mapped_column(Float)
+    thrust_std_n: Mapped[float | None] = mapped_column(Float)
+    scores_json: Mapped[str | None] = mapped_column(Text)
+    created_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)

@@ -1,0 +1,67 @@
+"""Schema versioning: alembic revisions, upgrade to head, and refusing a newer database.
+
+The database records its alembic revision in ``alembic_version``. Reading that one row is
+cheap, so ``tentacle results ...`` checks it against ``KNOWN_REVISIONS`` without importing
+alembic; alembic is imported only when a database actually needs creating or upgrading.
+A revision the code does not know was written by newer software: it is refused, since this
+code cannot know what the newer columns mean.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sqlalchemy import Connection, inspect, text
+
+MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
+# Every revision this code knows, oldest first; the last is the head. A test checks this
+# list against the alembic scripts so the two cannot drift apart.
+KNOWN_REVISIONS: tuple[str, ...] = ("0001_initial",)
+HEAD_REVISION = KNOWN_REVISIONS[-1]
+
+
+class SchemaTooNew(Exception):
+    """The database was written by a newer version of the software."""
+
+
+def current_revision(conn: Connection) -> str | None:
+    """The database's alembic revision, or None for a database without our tables."""
+    if not inspect(conn).has_table("alembic_version"):
+        return None
+    rows = conn.execute(text("SELECT version_num FROM alembic_version")).scalars().all()
+    if len(rows) > 1:
+        raise SchemaTooNew(f"database has several schema heads {rows}; this code knows one")
+    return rows[0] if rows else None
+
+
+def check_revision(revision: str | None) -> None:
+    """Raise SchemaTooNew for a revision this code does not know."""
+    if revision is not None and revision not in KNOWN_REVISIONS:
+        raise SchemaTooNew(
+            f"the database's schema revision {revision!r} is newer than this software "
+            f"(which knows up to {HEAD_REVISION!r}); upgrade tentacle to read it"
+        )
+
+
+def _alembic_config(conn: Connection) -> object:
+    from alembic.config import Config
+
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS_DIR))
+    cfg.attributes["connection"] = conn
+    return cfg
+
+
+def upgrade_to_head(conn: Connection) -> None:
+    """Create or upgrade the schema on ``conn`` (alembic upgrade head), in its transaction."""
+    from alembic import command
+
+    command.upgrade(_alembic_config(conn), "head")  # type: ignore[arg-type]
+
+
+def script_revisions() -> list[str]:
+    """The revisions of the alembic scripts, oldest first (used by the consistency test)."""
+    from alembic.script import ScriptDirectory
+
+    script = ScriptDirectory(str(MIGRATIONS_DIR))
+    return [rev.revision for rev in reversed(list(script.walk_revisions()))]

@@ -1,0 +1,894 @@
+"""The Store: the results database's one public face (campaigns, trials, blobs, rescores).
+
+One writer (the running campaign) and any number of readers (``tentacle results ...``,
+notebooks). SQLite runs in WAL mode with a busy timeout so a reader never blocks the writer;
+writes take the write lock up front (``BEGIN IMMEDIATE``) so two writers queue rather than
+deadlock. A trial's row, its scores and its raw blobs are written in one transaction:
+either all of it is there, or none.
+
+The records handed out are frozen dataclasses, not ORM objects, so nothing a caller holds
+reaches back into a session.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from sqlalchemy import Engine, create_engine, event, func, select
+from sqlalchemy.engine import URL, make_url
+from sqlalchemy.exc import ArgumentError, DatabaseError, OperationalError
+from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.pool import StaticPool
+
+from orchestrator.store import schema
+from orchestrator.store.blobs import decode_npy, dumps, encode_npy, jsonable, split_arrays
+from orchestrator.store.models import (
+    CAMPAIGN_STATUSES,
+    FINAL_STATUSES,
+    TRIAL_STATUSES,
+    Blob,
+    Campaign,
+    CampaignConfigVersion,
+    Rescore,
+    Trial,
+)
+
+BUSY_TIMEOUT_MS = 30_000  # a writer waits this long for another writer before giving up
+
+
+class StoreError(Exception):
+    """The database cannot be opened or used (bad path, not a database, schema too new)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class CampaignRecord:
+    id: int
+    name: str
+    yaml_text: str
+    config_hash: str
+    software_version: str
+    status: str
+    status_reason: str | None
+    created_at: dt.datetime
+    updated_at: dt.datetime
+
+
+@dataclasses.dataclass(frozen=True)
+class TrialRecord:
+    """One trial row. Angles in degrees only where the name says so; everything else SI."""
+
+    id: int
+    campaign_id: int
+    index: int
+    attempt: int
+    status: str
+    reason: str | None
+    frequency_hz: float
+    amplitude_deg: float
+    ratio: float | None
+    offset_deg: float
+    objective: float | None
+    twi: float | None
+    tip_deflection_rad: float | None
+    thrust_mean_n: float | None
+    thrust_std_n: float | None
+    scores: dict[str, Any] | None
+    truth_twi: float | None
+    truth_tip_deflection_rad: float | None
+    truth_thrust_mean_n: float | None
+    started_at: dt.datetime | None
+    finished_at: dt.datetime | None
+    duration_seconds: float | None
+    wall_seconds: float | None
+    proposal_phase: str | None
+    acquisition_value: float | None
+    posterior_mean: float | None
+    posterior_std: float | None
+    overexploit_retries: int | None
+    fit_seconds: float | None
+    generation_seconds: float | None
+    proposal: dict[str, Any] | None
+    estimator_hash: str | None
+    recording_meta: dict[str, Any] | None
+    frames_expected: int | None
+    frames_received: int | None
+    frames_dropped: int | None
+    crc_errors: int | None
+    resyncs: int | None
+    stalls: int | None
+    reconnects: int | None
+    servo_tracking_error_rad: float | None
+    quality_valid: bool | None
+    quality_reasons: list[str] | None
+
+    @property
+    def proposal_seconds(self) -> float | None:
+        """Time the optimiser spent on this proposal: model fit plus acquisition search."""
+        if self.fit_seconds is None and self.generation_seconds is None:
+            return None
+        return (self.fit_seconds or 0.0) + (self.generation_seconds or 0.0)
+
+    @property
+    def has_truth(self) -> bool:
+        return self.truth_twi is not None or self.truth_tip_deflection_rad is not None
+
+
+@dataclasses.dataclass(frozen=True)
+class RescoreRecord:
+    id: int
+    trial_id: int
+    estimator_hash: str
+    estimator_name: str
+    objective: float | None
+    twi: float | None
+    tip_deflection_rad: float | None
+    thrust_mean_n: float | None
+    thrust_std_n: float | None
+    scores: dict[str, Any] | None
+    created_at: dt.datetime
+
+
+def utcnow() -> dt.datetime:
+    """Naive UTC (SQLite has no time zones; every stored instant is UTC)."""
+    return dt.datetime.now(dt.UTC).replace(tzinfo=None)
+
+
+def _loads(text: str | None) -> Any:
+    return None if text is None else json.loads(text)
+
+
+def _campaign_record(row: Campaign) -> CampaignRecord:
+    return CampaignRecord(
+        id=row.id,
+        name=row.name,
+        yaml_text=row.yaml_text,
+        config_hash=row.config_hash,
+        software_version=row.software_version,
+        status=row.status,
+        status_reason=row.status_reason,
+        created_at=row.created_at,
+        updated_at=row.updated_at,
+    )
+
+
+# Columns copied as they are; the JSON ones are decoded below.
+_TRIAL_JSON = {"scores", "proposal", "recording_meta", "quality_reasons"}
+_TRIAL_COPY = [f.name for f in dataclasses.fields(TrialRecord) if f.name not in _TRIAL_JSON]
+
+
+def _trial_record(row: Trial) -> TrialRecord:
+    values = {name: getattr(row, name) for name in _TRIAL_COPY}
+    return TrialRecord(
+        **values,
+        scores=_loads(row.scores_json),
+        proposal=_loads(row.proposal_json),
+        recording_meta=_loads(row.recording_json),
+        quality_reasons=_loads(row.quality_reasons),
+    )
+
+
+def _rescore_record(row: Rescore) -> RescoreRecord:
+    return RescoreRecord(
+        id=row.id,
+        trial_id=row.trial_id,
+        estimator_hash=row.estimator_hash,
+        estimator_name=row.estimator_name,
+        objective=row.objective,
+        twi=row.twi,
+        tip_deflection_rad=row.tip_deflection_rad,
+        thrust_mean_n=row.thrust_mean_n,
+        thrust_std_n=row.thrust_std_n,
+        scores=_loads(row.scores_json),
+        created_at=row.created_at,
+    )
+
+
+def _float(value: Any) -> float | None:
+    """A finite float or None (a NaN never reaches a column: it would poison queries)."""
+    if value is None:
+        return None
+    out = float(value)
+    return out if math.isfinite(out) else None
+
+
+def _attr(obj: Any, *names: str) -> Any:
+    """The first of ``names`` that ``obj`` has (attribute or mapping key), else None."""
+    if obj is None:
+        return None
+    for name in names:
+        if isinstance(obj, Mapping):
+            if name in obj:
+                return obj[name]
+        elif hasattr(obj, name):
+            return getattr(obj, name)
+    return None
+
+
+def _as_dict(obj: Any) -> dict[str, Any]:
+    if obj is None:
+        return {}
+    if isinstance(obj, Mapping):
+        return dict(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    for method in ("as_dict", "to_dict", "model_dump"):
+        if hasattr(obj, method):
+            return dict(getattr(obj, method)())
+    return {k: v for k, v in vars(obj).items() if not k.startswith("_")}
+
+
+# Score field names as estimators.types.Scores spells them, with tolerated alternatives.
+_SCORE_FIELDS: dict[str, tuple[str, ...]] = {
+    "twi": ("twi",),
+    "tip_deflection_rad": ("tip_deflection_rad", "tip_deflection"),
+    "thrust_mean_n": ("thrust_mean_n", "thrust_mean"),
+    "thrust_std_n": ("thrust_std_n", "thrust_std"),
+}
+
+
+def _score_columns(scores: Any) -> dict[str, float | None]:
+    return {col: _float(_attr(scores, *names)) for col, names in _SCORE_FIELDS.items()}
+
+
+def _scalars_json(obj: Any) -> str | None:
+    """The non-array fields of a scores-like object as JSON (arrays go to blobs)."""
+    if obj is None:
+        return None
+    data = {k: v for k, v in _as_dict(obj).items() if not isinstance(v, np.ndarray)}
+    return dumps(data)
+
+
+def _is_sqlite(url: URL) -> bool:
+    return url.get_backend_name() == "sqlite"
+
+
+def _sqlite_path(url: URL) -> Path | None:
+    db = url.database
+    if not db or db == ":memory:" or db.startswith("file:"):
+        return None
+    return Path(db)
+
+
+class Store:
+    """The results database. Open with ``Store.open(url)``; close with ``close()``."""
+
+    def __init__(self, url: URL, write_engine: Engine, read_engine: Engine) -> None:
+        self.url = url
+        self._write = sessionmaker(write_engine, expire_on_commit=False)
+        self._read = sessionmaker(read_engine, expire_on_commit=False)
+        self._engines = (write_engine, read_engine)
+
+    # ------------------------------------------------------------------ opening
+
+    @classmethod
+    def open(cls, url: str, *, create: bool = True) -> Store:
+        """Open (and with ``create`` create or upgrade) the database at an SQLAlchemy URL.
+
+        Raises StoreError when the URL is malformed, the file is missing (without
+        ``create``) or unreadable, or the schema is newer than this code's.
+        """
+        try:
+            parsed = make_url(url)
+        except ArgumentError:
+            raise StoreError(
+                f"--db {url!r}: not an SQLAlchemy URL (expected e.g. 'sqlite:///results.db')"
+            ) from None
+        path = _sqlite_path(parsed) if _is_sqlite(parsed) else None
+        if path is not None:
+            if path.is_dir():
+                raise StoreError(f"database {url!r}: {path} is a folder, not a database file")
+            if not path.exists():
+                if not create:
+                    raise StoreError(
+                        f"no database at {path} (run a campaign first, or name one with --db)"
+                    )
+                if not path.parent.is_dir():
+                    raise StoreError(f"database {url!r}: the folder {path.parent} does not exist")
+        write_engine = cls._engine(parsed, immediate=True)
+        read_engine = write_engine if parsed.database in (None, "", ":memory:") else None
+        read_engine = read_engine or cls._engine(parsed, immediate=False)
+        store = cls(parsed, write_engine, read_engine)
+        try:
+            store._prepare_schema(create=create)
+        except BaseException:
+            store.close()
+            raise
+        return store
+
+    @staticmethod
+    def _engine(url: URL, *, immediate: bool) -> Engine:
+        if not _is_sqlite(url):
+            return create_engine(url)
+        memory = url.database in (None, "", ":memory:")
+        engine = create_engine(
+            url,
+            connect_args={"timeout": BUSY_TIMEOUT_MS / 1000, "check_same_thread": False},
+            poolclass=StaticPool if memory else None,
+        )
+
+        @event.listens_for(engine, "connect")
+        def _on_connect(dbapi_conn: Any, _record: Any) -> None:
+            # Let SQLAlchemy, not the driver, decide when a transaction begins (the pysqlite
+            # recipe in SQLAlchemy's docs), so BEGIN IMMEDIATE below is really ours.
+            dbapi_conn.isolation_level = None
+            cur = dbapi_conn.cursor()
+            if not memory:
+                cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+            cur.execute("PRAGMA foreign_keys=ON")
+            # FULL: a committed trial survives a power cut (a trial every ~30 s: cheap).
+            cur.execute("PRAGMA synchronous=FULL")
+            cur.close()
+
+        @event.listens_for(engine, "begin")
+        def _on_begin(conn: Any) -> None:
+            conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+
+        return engine
+
+    def _prepare_schema(self, *, create: bool) -> None:
+        try:
+            with self._engines[1].connect() as conn:
+                revision = schema.current_revision(conn)
+                empty = self._is_empty(conn)
+            schema.check_revision(revision)
+            if revision == schema.HEAD_REVISION:
+                return
+            if revision is None and not empty:
+                raise StoreError(
+                    f"{self._shown()} holds other tables; it is not a tentacle results database"
+                )
+            if revision is None and not create:
+                raise StoreError(f"{self._shown()} holds no tentacle results yet")
+            with self._engines[0].begin() as conn:
+                # Re-read under the write lock: another process may have upgraded meanwhile.
+                schema.check_revision(schema.current_revision(conn))
+                schema.upgrade_to_head(conn)
+        except schema.SchemaTooNew as exc:
+            raise StoreError(f"{self._shown()}: {exc}") from None
+        except DatabaseError as exc:
+            raise StoreError(f"cannot open {self._shown()}: {exc.orig}") from None
+
+    @staticmethod
+    def _is_empty(conn: Any) -> bool:
+        from sqlalchemy import inspect
+
+        return not inspect(conn).get_table_names()
+
+    def _shown(self) -> str:
+        return self.url.render_as_string(hide_password=True)
+
+    def close(self) -> None:
+        for engine in dict.fromkeys(self._engines):
+            engine.dispose()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @contextmanager
+    def _writing(self) -> Iterator[Session]:
+        try:
+            with self._write() as session, session.begin():
+                yield session
+        except OperationalError as exc:
+            raise StoreError(f"write to {self._shown()} failed: {exc.orig}") from exc
+
+    @contextmanager
+    def _reading(self) -> Iterator[Session]:
+        with self._read() as session, session.begin():
+            yield session
+
+    @property
+    def journal_mode(self) -> str:
+        """SQLite's journal mode on a fresh connection ('wal' for a file database)."""
+        with self._engines[1].connect() as conn:
+            return str(conn.exec_driver_sql("PRAGMA journal_mode").scalar())
+
+    # ------------------------------------------------------------------ campaigns
+
+    def create_campaign(
+        self, name: str, yaml_text: str, config_hash: str, software_version: str
+    ) -> CampaignRecord:
+        """A new campaign (status 'created'); ValueError if the name is taken."""
+        now = utcnow()
+        with self._writing() as s:
+            if s.scalar(select(Campaign.id).where(Campaign.name == name)) is not None:
+                raise ValueError(f"name: a campaign called {name!r} already exists")
+            row = Campaign(
+                name=name,
+                yaml_text=yaml_text,
+                config_hash=config_hash,
+                software_version=software_version,
+                status="created",
+                created_at=now,
+                updated_at=now,
+            )
+            s.add(row)
+            s.flush()
+            s.add(
+                CampaignConfigVersion(
+                    campaign_id=row.id,
+                    yaml_text=yaml_text,
+                    config_hash=config_hash,
+                    software_version=software_version,
+                    reason="created",
+                    created_at=now,
+                )
+            )
+            s.flush()
+            return _campaign_record(row)
+
+    def get_campaign(self, name: str) -> CampaignRecord | None:
+        with self._reading() as s:
+            row = s.scalar(select(Campaign).where(Campaign.name == name))
+            return None if row is None else _campaign_record(row)
+
+    def get_campaign_by_id(self, campaign_id: int) -> CampaignRecord | None:
+        with self._reading() as s:
+            row = s.get(Campaign, campaign_id)
+            return None if row is None else _campaign_record(row)
+
+    def list_campaigns(self) -> list[CampaignRecord]:
+        with self._reading() as s:
+            rows = s.scalars(select(Campaign).order_by(Campaign.created_at, Campaign.id))
+            return [_campaign_record(r) for r in rows]
+
+    def campaign_summaries(self) -> list[dict[str, Any]]:
+        """Per campaign: its record plus trial counts by status (one query)."""
+        with self._reading() as s:
+            counts: dict[int, dict[str, int]] = {}
+            stmt = select(Trial.campaign_id, Trial.status, func.count()).group_by(
+                Trial.campaign_id, Trial.status
+            )
+            for cid, status, n in s.execute(stmt):
+                counts.setdefault(cid, {})[status] = n
+            rows = s.scalars(select(Campaign).order_by(Campaign.created_at, Campaign.id))
+            return [{"campaign": _campaign_record(r), "counts": counts.get(r.id, {})} for r in rows]
+
+    def set_campaign_status(self, campaign_id: int, status: str, reason: str | None = None) -> None:
+        if status not in CAMPAIGN_STATUSES:
+            raise ValueError(f"status: expected one of {CAMPAIGN_STATUSES}, got {status!r}")
+        with self._writing() as s:
+            row = self._campaign_row(s, campaign_id)
+            row.status = status
+            row.status_reason = reason
+            row.updated_at = utcnow()
+
+    def update_campaign_config(
+        self,
+        campaign_id: int,
+        yaml_text: str,
+        config_hash: str,
+        software_version: str,
+        reason: str = "extended",
+    ) -> None:
+        """Replace the campaign's YAML (after an allowed --extend), keeping the old in history."""
+        with self._writing() as s:
+            row = self._campaign_row(s, campaign_id)
+            now = utcnow()
+            row.yaml_text = yaml_text
+            row.config_hash = config_hash
+            row.updated_at = now
+            s.add(
+                CampaignConfigVersion(
+                    campaign_id=campaign_id,
+                    yaml_text=yaml_text,
+                    config_hash=config_hash,
+                    software_version=software_version,
+                    reason=reason,
+                    created_at=now,
+                )
+            )
+
+    def config_history(self, campaign_id: int) -> list[dict[str, Any]]:
+        with self._reading() as s:
+            rows = s.scalars(
+                select(CampaignConfigVersion)
+                .where(CampaignConfigVersion.campaign_id == campaign_id)
+                .order_by(CampaignConfigVersion.id)
+            )
+            return [
+                {
+                    "yaml_text": r.yaml_text,
+                    "config_hash": r.config_hash,
+                    "software_version": r.software_version,
+                    "reason": r.reason,
+                    "created_at": r.created_at,
+                }
+                for r in rows
+            ]
+
+    @staticmethod
+    def _campaign_row(s: Session, campaign_id: int) -> Campaign:
+        row = s.get(Campaign, campaign_id)
+        if row is None:
+            raise ValueError(f"campaign_id: no campaign with id {campaign_id}")
+        return row
+
+    # ------------------------------------------------------------------ trials
+
+    def begin_trial(
+        self,
+        campaign_id: int,
+        index: int,
+        setting_hz: float,
+        amplitude_deg: float,
+        ratio: float | None,
+        proposal: Any = None,
+        *,
+        offset_deg: float = 0.0,
+        attempt: int | None = None,
+        status: str = "running",
+    ) -> int:
+        """Insert a trial (status 'running' by default) and return its id.
+
+        ``attempt`` defaults to one more than the attempts already stored for this index,
+        so re-running an interrupted or failed trial keeps its index. ``proposal`` is the
+        optimiser's details (a mapping or a dataclass): its phase, acquisition value,
+        posterior mean/std, over-exploitation retries, fit and generation seconds go to
+        columns, the whole of it to ``proposal_json``.
+        """
+        if status not in ("proposed", "running"):
+            raise ValueError(f"status: a new trial is 'proposed' or 'running', got {status!r}")
+        for name, value in (("setting_hz", setting_hz), ("amplitude_deg", amplitude_deg)):
+            if not math.isfinite(float(value)):
+                raise ValueError(f"{name}: must be finite, got {value!r}")
+        details = _as_dict(proposal)
+        with self._writing() as s:
+            self._campaign_row(s, campaign_id)
+            if attempt is None:
+                last = s.scalar(
+                    select(func.max(Trial.attempt)).where(
+                        Trial.campaign_id == campaign_id, Trial.index == index
+                    )
+                )
+                attempt = (last or 0) + 1
+            retries = _attr(details, "overexploit_retries")
+            row = Trial(
+                campaign_id=campaign_id,
+                index=int(index),
+                attempt=int(attempt),
+                status=status,
+                frequency_hz=float(setting_hz),
+                amplitude_deg=float(amplitude_deg),
+                ratio=_float(ratio),
+                offset_deg=float(offset_deg),
+                started_at=utcnow() if status == "running" else None,
+                proposal_phase=_attr(details, "phase", "proposal_phase"),
+                acquisition_value=_float(_attr(details, "acquisition_value")),
+                posterior_mean=_float(_attr(details, "posterior_mean")),
+                posterior_std=_float(_attr(details, "posterior_std")),
+                overexploit_retries=None if retries is None else int(retries),
+                fit_seconds=_float(_attr(details, "fit_seconds")),
+                generation_seconds=_float(_attr(details, "generation_seconds")),
+                proposal_json=dumps(details) if details else None,
+            )
+            s.add(row)
+            s.flush()
+            return row.id
+
+    def start_trial(self, trial_id: int) -> None:
+        """Move a 'proposed' trial to 'running' and stamp its start."""
+        with self._writing() as s:
+            row = self._trial_row(s, trial_id)
+            row.status = "running"
+            row.started_at = utcnow()
+
+    def finish_trial(
+        self,
+        trial_id: int,
+        status: str,
+        *,
+        reason: str | None = None,
+        recording: Any = None,
+        shape: Any = None,
+        scores: Any = None,
+        truth: Any = None,
+        objective: float | None = None,
+        quality: Any = None,
+        estimator_hash: str | None = None,
+        duration_seconds: float | None = None,
+        wall_seconds: float | None = None,
+    ) -> None:
+        """Close a trial: status, scores, truth, fault counts and all blobs in ONE transaction.
+
+        ``recording`` (drivers.recording.Recording) is stored as ``recording.<field>`` blobs
+        plus its metadata; its ``quality`` and ``truth`` are used when those arguments are
+        None. ``shape`` (estimators.types.ShapeSeries) becomes ``shape.<field>`` blobs.
+        ``truth`` may be a GroundTruth or a mapping with twi, tip_deflection_rad,
+        thrust_mean_n. If anything fails, nothing of it is written.
+        """
+        if status not in FINAL_STATUSES:
+            raise ValueError(f"status: expected one of {FINAL_STATUSES}, got {status!r}")
+        # Build everything before touching the session, then write it in one go.
+        blobs: dict[str, NDArray[Any]] = {}
+        values: dict[str, Any] = {}
+        if recording is not None:
+            arrays, meta = split_arrays(recording, "recording")
+            blobs.update(arrays)
+            quality = quality if quality is not None else meta.pop("quality", None)
+            truth = truth if truth is not None else meta.pop("truth", None)
+            meta.pop("quality", None)
+            meta.pop("truth", None)
+            values["recording_json"] = dumps(meta)
+            if duration_seconds is None and arrays.get("recording.t_s") is not None:
+                t = arrays["recording.t_s"]
+                duration_seconds = float(t[-1] - t[0]) if t.size > 1 else 0.0
+        if shape is not None:
+            arrays, meta = split_arrays(shape, "shape")
+            blobs.update(arrays)
+            blobs["shape.meta"] = np.frombuffer(dumps(meta).encode(), dtype=np.uint8)
+        if truth is not None:
+            arrays, _meta = split_arrays(truth, "truth")
+            blobs.update(arrays)
+            values["truth_twi"] = _float(_attr(truth, "twi"))
+            values["truth_tip_deflection_rad"] = _float(
+                _attr(truth, "tip_deflection_rad", "tip_deflection")
+            )
+            values["truth_thrust_mean_n"] = _float(_attr(truth, "thrust_mean_n", "thrust_mean"))
+        if scores is not None:
+            values.update(_score_columns(scores))
+            values["scores_json"] = _scalars_json(scores)
+            score_arrays = {
+                f"scores.{k}": v for k, v in _as_dict(scores).items() if isinstance(v, np.ndarray)
+            }
+            blobs.update(score_arrays)
+        if quality is not None:
+            for name in (
+                "frames_expected",
+                "frames_received",
+                "frames_dropped",
+                "crc_errors",
+                "resyncs",
+                "stalls",
+                "reconnects",
+            ):
+                v = _attr(quality, name)
+                values[name] = None if v is None else int(v)
+            values["servo_tracking_error_rad"] = _float(_attr(quality, "servo_tracking_error_rad"))
+            valid = _attr(quality, "valid")
+            values["quality_valid"] = None if valid is None else bool(valid)
+            reasons = _attr(quality, "reasons")
+            values["quality_reasons"] = None if reasons is None else dumps(list(reasons))
+        encoded = {name: (arr, encode_npy(arr)) for name, arr in blobs.items()}
+        with self._writing() as s:
+            row = self._trial_row(s, trial_id)
+            if row.status in FINAL_STATUSES:
+                raise ValueError(
+                    f"trial_id: trial {trial_id} is already closed ({row.status}); "
+                    "begin a new attempt instead"
+                )
+            row.status = status
+            row.reason = reason
+            row.objective = _float(objective)
+            row.estimator_hash = estimator_hash
+            row.duration_seconds = _float(duration_seconds)
+            row.finished_at = utcnow()
+            if wall_seconds is None and row.started_at is not None:
+                wall_seconds = (row.finished_at - row.started_at).total_seconds()
+            row.wall_seconds = _float(wall_seconds)
+            for name, value in values.items():
+                setattr(row, name, value)
+            for name, (arr, data) in encoded.items():
+                s.add(
+                    Blob(
+                        trial_id=trial_id,
+                        name=name,
+                        dtype=arr.dtype.str,
+                        shape=json.dumps(list(arr.shape)),
+                        data=data,
+                    )
+                )
+
+    def mark_trial(self, trial_id: int, status: str, reason: str) -> None:
+        """Set a trial's status and reason (e.g. 'interrupted'), without results."""
+        if status not in TRIAL_STATUSES:
+            raise ValueError(f"status: expected one of {TRIAL_STATUSES}, got {status!r}")
+        with self._writing() as s:
+            row = self._trial_row(s, trial_id)
+            row.status = status
+            row.reason = reason
+            if status in FINAL_STATUSES and row.finished_at is None:
+                row.finished_at = utcnow()
+
+    def settle_running(
+        self, campaign_id: int, reason: str = "interrupted: found running at start-up"
+    ) -> list[int]:
+        """Mark every 'running' or 'proposed' trial of a campaign interrupted; their ids."""
+        with self._writing() as s:
+            rows = s.scalars(
+                select(Trial)
+                .where(Trial.campaign_id == campaign_id, Trial.status.in_(("running", "proposed")))
+                .order_by(Trial.index, Trial.attempt)
+            ).all()
+            now = utcnow()
+            for row in rows:
+                row.status = "interrupted"
+                row.reason = reason
+                row.finished_at = now
+            return [row.id for row in rows]
+
+    def trials(self, campaign_id: int) -> list[TrialRecord]:
+        """All trials of a campaign, ordered by index then attempt."""
+        with self._reading() as s:
+            rows = s.scalars(
+                select(Trial)
+                .where(Trial.campaign_id == campaign_id)
+                .order_by(Trial.index, Trial.attempt)
+            )
+            return [_trial_record(r) for r in rows]
+
+    def trial(self, trial_id: int) -> TrialRecord | None:
+        with self._reading() as s:
+            row = s.get(Trial, trial_id)
+            return None if row is None else _trial_record(row)
+
+    def trial_by_index(
+        self, campaign_id: int, index: int, attempt: int | None = None
+    ) -> TrialRecord | None:
+        """The trial at ``index`` (its last attempt unless ``attempt`` is given)."""
+        with self._reading() as s:
+            stmt = select(Trial).where(Trial.campaign_id == campaign_id, Trial.index == index)
+            if attempt is not None:
+                stmt = stmt.where(Trial.attempt == attempt)
+            row = s.scalars(stmt.order_by(Trial.attempt.desc())).first()
+            return None if row is None else _trial_record(row)
+
+    @staticmethod
+    def _trial_row(s: Session, trial_id: int) -> Trial:
+        row = s.get(Trial, trial_id)
+        if row is None:
+            raise ValueError(f"trial_id: no trial with id {trial_id}")
+        return row
+
+    # ------------------------------------------------------------------ blobs
+
+    def blob_names(self, trial_id: int) -> list[str]:
+        with self._reading() as s:
+            return list(
+                s.scalars(select(Blob.name).where(Blob.trial_id == trial_id).order_by(Blob.name))
+            )
+
+    def blobs(self, trial_id: int, prefix: str = "") -> dict[str, NDArray[Any]]:
+        """The trial's arrays whose names start with ``prefix``, decoded (never unpickled)."""
+        with self._reading() as s:
+            stmt = select(Blob).where(Blob.trial_id == trial_id)
+            if prefix:
+                stmt = stmt.where(Blob.name.startswith(prefix, autoescape=True))
+            return {b.name: decode_npy(b.data) for b in s.scalars(stmt.order_by(Blob.name))}
+
+    def load_recording(self, trial_id: int) -> Any:
+        """Rebuild the trial's drivers.recording.Recording from its blobs (None if absent)."""
+        from drivers.recording import Recording, RecordingQuality
+        from drivers.waveform import Waveform
+
+        record = self.trial(trial_id)
+        arrays = self.blobs(trial_id, "recording.")
+        if record is None or not arrays:
+            return None
+        meta = dict(record.recording_meta or {})
+        wave = meta.pop("waveform", None) or {}
+        fields = {k.removeprefix("recording."): v for k, v in arrays.items()}
+        known = {f.name for f in dataclasses.fields(Recording)}
+        extra = {k: v for k, v in meta.items() if k in known}
+        if "channels" in extra:
+            extra["channels"] = tuple(extra["channels"])
+        quality = RecordingQuality(
+            **{
+                name: getattr(record, name)
+                for name in (
+                    "frames_expected",
+                    "frames_received",
+                    "frames_dropped",
+                    "crc_errors",
+                    "resyncs",
+                    "stalls",
+                    "reconnects",
+                )
+                if getattr(record, name) is not None
+            },
+            servo_tracking_error_rad=record.servo_tracking_error_rad or 0.0,
+            valid=True if record.quality_valid is None else record.quality_valid,
+            reasons=tuple(record.quality_reasons or ()),
+        )
+        return Recording(
+            **{k: v for k, v in fields.items() if k in known},
+            waveform=Waveform(**wave),
+            quality=quality,
+            **extra,
+        )
+
+    # ------------------------------------------------------------------ rescores
+
+    def add_rescore(
+        self,
+        trial_id: int,
+        estimator_hash: str,
+        estimator_name: str,
+        *,
+        scores: Any,
+        objective: float | None = None,
+        shape: Any = None,
+    ) -> int:
+        """Store scores from another estimator beside the trial's originals (never over them).
+
+        Re-scoring with the same estimator replaces that estimator's earlier rescore only.
+        """
+        blobs: dict[str, NDArray[Any]] = {}
+        prefix = f"rescore.{estimator_hash[:16]}"
+        if shape is not None:
+            arrays, _meta = split_arrays(shape, f"{prefix}.shape")
+            blobs.update(arrays)
+        encoded = {name: (arr, encode_npy(arr)) for name, arr in blobs.items()}
+        cols = _score_columns(scores)
+        with self._writing() as s:
+            self._trial_row(s, trial_id)
+            old = s.scalar(
+                select(Rescore).where(
+                    Rescore.trial_id == trial_id, Rescore.estimator_hash == estimator_hash
+                )
+            )
+            if old is not None:
+                s.delete(old)
+                for b in s.scalars(
+                    select(Blob).where(
+                        Blob.trial_id == trial_id, Blob.name.startswith(prefix + ".")
+                    )
+                ):
+                    s.delete(b)
+                s.flush()
+            row = Rescore(
+                trial_id=trial_id,
+                estimator_hash=estimator_hash,
+                estimator_name=estimator_name,
+                objective=_float(objective),
+                scores_json=_scalars_json(scores),
+                created_at=utcnow(),
+                **cols,
+            )
+            s.add(row)
+            for name, (arr, data) in encoded.items():
+                s.add(
+                    Blob(
+                        trial_id=trial_id,
+                        name=name,
+                        dtype=arr.dtype.str,
+                        shape=json.dumps(list(arr.shape)),
+                        data=data,
+                    )
+                )
+            s.flush()
+            return row.id
+
+    def rescores(
+        self, campaign_id: int, trial_ids: Sequence[int] | None = None
+    ) -> list[RescoreRecord]:
+        with self._reading() as s:
+            stmt = select(Rescore).join(Trial).where(Trial.campaign_id == campaign_id)
+            if trial_ids is not None:
+                stmt = stmt.where(Rescore.trial_id.in_(list(trial_ids)))
+            rows = s.scalars(stmt.order_by(Rescore.trial_id, Rescore.id))
+            return [_rescore_record(r) for r in rows]
+
+
+__all__ = [
+    "CampaignRecord",
+    "RescoreRecord",
+    "Store",
+    "StoreError",
+    "TrialRecord",
+    "jsonable",
+    "utcnow",
+]
