@@ -1,0 +1,414 @@
+"""The proposer: the next (f, A) as a pure function of (seed, history[, warm start]).
+
+Each call builds everything from its arguments: the model is refitted from the history,
+optionally starting from hyperparameters the caller kept from the previous proposal. Nothing
+is remembered between calls, so a resumed campaign proposes exactly what the uninterrupted
+one would have. Randomness (Sobol scrambling, raw candidates, the fitting's restarts) comes
+from seeds derived from ``(seed, len(history))``; torch runs single-threaded, in float64,
+with exact Cholesky solves, inside a forked RNG, so neither the caller's thread count nor its
+global RNG state can change a proposal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from orchestrator.optimiser import acquisition as acq
+from orchestrator.optimiser import model as gp
+from orchestrator.optimiser.design import (
+    design_candidates,
+    enumerate_feasible,
+    same_setting,
+    sobol_points,
+)
+from orchestrator.optimiser.space import Choice, SearchSpace, Setting, from_box
+
+Status = Literal["completed", "failed", "abandoned", "interrupted"]
+STATUSES = ("completed", "failed", "abandoned", "interrupted")
+Phase = Literal["initial", "model", "grid", "random"]
+# bayesopt's expected-improvement-plus retries at most five times.
+MAX_OVEREXPLOIT_RETRIES = 5
+
+
+class SearchExhausted(Exception):
+    """Every setting of a finite plan (a grid) has been tried: there is nothing to propose."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One trial as the optimiser sees it (Hz, degrees, the objective value, its status)."""
+
+    frequency_hz: float
+    amplitude_deg: float
+    value: float | None = None
+    status: Status = "completed"
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"Observation.status must be one of {STATUSES}, got {self.status!r}")
+        for name in ("frequency_hz", "amplitude_deg"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"Observation.{name} must be a finite number, got {v!r}")
+        if self.status == "completed" and (self.value is None or not math.isfinite(self.value)):
+            raise ValueError(
+                f"Observation.value must be a finite number for a completed trial, "
+                f"got {self.value!r} (record the trial as failed instead)"
+            )
+        if self.duration_s is not None and not (
+            math.isfinite(self.duration_s) and self.duration_s > 0
+        ):
+            raise ValueError(f"Observation.duration_s must be > 0 s, got {self.duration_s!r}")
+
+    @property
+    def setting(self) -> Setting:
+        return Setting(self.frequency_hz, self.amplitude_deg)
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """The next setting and how it was chosen (everything JSON-able for the store)."""
+
+    setting: Setting
+    phase: Phase
+    acquisition: str
+    acquisition_value: float | None = None
+    posterior_mean: float | None = None
+    posterior_std: float | None = None
+    overexploit_retries: int = 0
+    fit_seconds: float = 0.0
+    generation_seconds: float = 0.0
+    hyperparameters: dict[str, Any] = field(default_factory=dict)
+    n_observations: int = 0
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["setting"] = {
+            "frequency_hz": self.setting.frequency_hz,
+            "amplitude_deg": self.setting.amplitude_deg,
+        }
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Proposal:
+        d = dict(d)
+        s = d.pop("setting")
+        return cls(setting=Setting(s["frequency_hz"], s["amplitude_deg"]), **d)
+
+    def decision(self) -> dict[str, Any]:
+        """The part that must be identical on resume (everything but the timings)."""
+        d = self.to_dict()
+        d.pop("fit_seconds")
+        d.pop("generation_seconds")
+        return d
+
+
+def derive_seed(seed: int, n: int, stream: int) -> int:
+    """An independent 32-bit seed for one purpose (stream) at one history length."""
+    return int(np.random.SeedSequence([seed, n, stream]).generate_state(1)[0])
+
+
+@contextlib.contextmanager
+def _deterministic(seed: int) -> Iterator[None]:
+    import gpytorch
+    from botorch import settings as bs
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with (
+            torch.random.fork_rng(),
+            gpytorch.settings.max_cholesky_size(10**6),
+            gpytorch.settings.fast_pred_var(False),
+            bs.validate_input_scaling(False),
+        ):
+            torch.manual_seed(seed)
+            yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+class Proposer:
+    """Proposes the next setting for a campaign.
+
+    ``acquisition``: ``ei_plus`` (default, bayesopt's expected-improvement-plus),
+    ``ei_per_second_plus``, ``log_ei``, ``ucb``, ``random`` or ``grid`` (``grid`` is a list of
+    settings tried in order; without one, a 7 x 3 sweep of the space).
+    """
+
+    def __init__(
+        self,
+        space: SearchSpace,
+        acquisition: str = "ei_plus",
+        exploration_ratio: float = 0.8,
+        initial_design: int = 4,
+        seed: int = 0,
+        maximize: bool = True,
+        grid: Sequence[Setting] | None = None,
+        ucb_beta: float = 2.0,
+        raw_samples: int = 512,
+        num_restarts: int = 4,
+        fit_subset: int = gp.FIT_SUBSET,
+    ) -> None:
+        if acquisition not in acq.ACQUISITIONS:
+            raise ValueError(f"acquisition must be one of {acq.ACQUISITIONS}, got {acquisition!r}")
+        if not (math.isfinite(exploration_ratio) and exploration_ratio >= 0):
+            raise ValueError(f"exploration_ratio must be >= 0, got {exploration_ratio!r}")
+        if initial_design < 0:
+            raise ValueError(f"initial_design must be >= 0, got {initial_design!r}")
+        if not (math.isfinite(ucb_beta) and ucb_beta >= 0):
+            raise ValueError(f"ucb_beta must be >= 0, got {ucb_beta!r}")
+        if raw_samples < 1 or num_restarts < 0 or fit_subset < 8:
+            raise ValueError("raw_samples >= 1, num_restarts >= 0 and fit_subset >= 8 required")
+        self.space = space
+        self.acquisition = acquisition
+        self.exploration_ratio = float(exploration_ratio)
+        self.initial_design = int(initial_design)
+        self.seed = int(seed)
+        self.maximize = bool(maximize)
+        self.ucb_beta = float(ucb_beta)
+        self.raw_samples = int(raw_samples)
+        self.num_restarts = int(num_restarts)
+        self.fit_subset = int(fit_subset)
+        self.grid: tuple[Setting, ...] | None = None
+        if acquisition == "grid":
+            from orchestrator.optimiser.design import grid_design
+
+            plan = tuple(grid) if grid is not None else tuple(grid_design(space))
+            for i, s in enumerate(plan):
+                if not space.is_feasible(s):
+                    raise ValueError(
+                        f"grid[{i}] = {s.frequency_hz} Hz, {s.amplitude_deg} deg is outside the "
+                        f"search space or its limits (max speed {space.max_speed_deg_s} deg/s)"
+                    )
+            if not plan:
+                raise ValueError("grid: no feasible setting to sweep")
+            self.grid = plan
+        elif grid is not None:
+            raise ValueError("grid is only used with acquisition='grid'")
+
+    # ------------------------------------------------------------------ public
+    def propose(
+        self, history: Sequence[Observation], warm_start: dict[str, Any] | None = None
+    ) -> Proposal:
+        """The next setting; raises :class:`SearchExhausted` when a grid is used up."""
+        t0 = time.perf_counter()
+        for i, obs in enumerate(history):
+            if not isinstance(obs, Observation):
+                raise ValueError(f"history[{i}] must be an Observation, got {type(obs).__name__}")
+        n = len(history)
+        abandoned = [o.setting for o in history if o.status == "abandoned"]
+        done = [o.setting for o in history if o.status in ("completed", "abandoned")]
+        completed = [o for o in history if o.status == "completed"]
+        base = {"acquisition": self.acquisition, "n_observations": n, "seed": self.seed}
+
+        if self.acquisition == "grid":
+            assert self.grid is not None
+            for s in self.grid:
+                if not any(same_setting(self.space, s, d) for d in done) and (
+                    self.space.is_feasible(s, abandoned)
+                ):
+                    return Proposal(
+                        setting=s, phase="grid", generation_seconds=time.perf_counter() - t0, **base
+                    )
+            raise SearchExhausted(f"grid exhausted: all {len(self.grid)} settings were tried")
+
+        if self.acquisition == "random":
+            x = self._random(derive_seed(self.seed, n, 1), abandoned)
+            return Proposal(
+                setting=x, phase="random", generation_seconds=time.perf_counter() - t0, **base
+            )
+
+        if len(completed) < max(self.initial_design, 2):
+            for s in design_candidates(self.space, self.seed, abandoned):
+                if not any(same_setting(self.space, s, d) for d in done):
+                    return Proposal(
+                        setting=s,
+                        phase="initial",
+                        generation_seconds=time.perf_counter() - t0,
+                        hyperparameters=dict(warm_start or {}),
+                        **base,
+                    )
+            raise SearchExhausted("every feasible setting of the space was tried")
+
+        with _deterministic(derive_seed(self.seed, n, 2)):
+            return self._model_proposal(completed, abandoned, warm_start, n, t0, base)
+
+    # ------------------------------------------------------------------ internals
+    def _random(self, seed: int, abandoned: Sequence[Setting]) -> Setting:
+        if self.space.is_discrete:
+            cells = enumerate_feasible(self.space, abandoned)
+            if len(cells) == 0:
+                raise SearchExhausted("no feasible setting is left")
+            idx = int(np.random.default_rng(seed).integers(len(cells)))
+            return Setting(*map(float, cells[idx]))
+        rng = np.random.default_rng(seed)
+        for _ in range(1000):
+            x = from_box(self.space, rng.random((64, 2)))
+            ok = self.space.feasible(x, abandoned)
+            if np.any(ok):
+                return self._finalise(x[np.argmax(ok)])
+        raise SearchExhausted("no feasible setting found outside the abandoned ones")
+
+    def _finalise(self, x: NDArray[np.float64]) -> Setting:
+        """Snap to bounds and set values, and make ``4 A f <= v`` hold exactly in floats."""
+        (f_lo, a_lo), (f_hi, a_hi) = self.space.bounds
+        f = float(np.clip(x[0], f_lo, f_hi))
+        a = float(np.clip(x[1], a_lo, a_hi))
+        for dim, val, i in ((self.space.frequency_hz, f, 0), (self.space.amplitude_deg, a, 1)):
+            if isinstance(dim, Choice):
+                vals = np.asarray(dim.values)
+                snapped = float(vals[np.argmin(np.abs(vals - val))])
+                f, a = (snapped, a) if i == 0 else (f, snapped)
+        v = self.space.max_speed_deg_s
+        if v is not None:
+            # Shrink the continuous axis until the product is within the limit in floats.
+            if isinstance(self.space.frequency_hz, Choice):
+                while 4.0 * a * f > v and a > a_lo:
+                    a = float(np.nextafter(a, -np.inf))
+            else:
+                while 4.0 * a * f > v and f > f_lo:
+                    f = float(np.nextafter(f, -np.inf))
+        return Setting(f, a)
+
+    def _xy(self, obs: Sequence[Observation]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        x = np.array([[o.frequency_hz, o.amplitude_deg] for o in obs], dtype=np.float64)
+        y = np.array([o.value for o in obs], dtype=np.float64)
+        return self.space.to_unit(x), (y if self.maximize else -y)
+
+    def _model_proposal(
+        self,
+        completed: Sequence[Observation],
+        abandoned: Sequence[Setting],
+        warm_start: dict[str, Any] | None,
+        n: int,
+        t0: float,
+        base: dict[str, Any],
+    ) -> Proposal:
+        x_unit, y = self._xy(completed)
+        warm = warm_start or {}
+        model, fit_s = gp.fit(x_unit, y, warm.get("objective"), self.fit_subset)
+        hp: dict[str, Any] = {"objective": gp.hyperparameters(model)}
+        duration_model = None
+        if self.acquisition == "ei_per_second_plus":
+            timed = [o for o in completed if o.duration_s is not None]
+            if len(timed) >= 2:
+                xt = self.space.to_unit([[o.frequency_hz, o.amplitude_deg] for o in timed])
+                yt = np.log([o.duration_s for o in timed])
+                duration_model, fit_t = gp.fit(xt, yt, warm.get("duration"), self.fit_subset)
+                fit_s += fit_t
+                hp["duration"] = gp.hyperparameters(duration_model)
+
+        raw_seed = derive_seed(self.seed, n, 3)
+        acqf = acq.make(self.acquisition, model, duration_model, self.ucb_beta)
+        x, value = self._maximise(acqf, abandoned, raw_seed)
+        retries = 0
+        if self.acquisition in ("ei_plus", "ei_per_second_plus"):
+            # Expected-improvement-plus (bayesopt): a point whose posterior std is below
+            # exploration_ratio * noise std is over-exploiting; shorten the length scales by
+            # the iteration count, then by further factors of 10, and maximise again.
+            sigma_noise = gp.noise_std(model)
+            current = model
+            while (
+                retries < MAX_OVEREXPLOIT_RETRIES
+                and self._posterior(current, x)[1] < self.exploration_ratio * sigma_noise
+            ):
+                factor = len(completed) * 10.0**retries
+                retries += 1
+                current = gp.with_lengthscale_divided(model, x_unit, y, factor)
+                acqf = acq.make(self.acquisition, current, duration_model, self.ucb_beta)
+                x, value = self._maximise(acqf, abandoned, raw_seed)
+            hp["overexploit_factor"] = len(completed) * 10.0 ** (retries - 1) if retries else 1.0
+        mean, std = self._posterior(model, x)
+        setting = self._finalise(x)
+        return Proposal(
+            setting=setting,
+            phase="model",
+            acquisition_value=acq.reported_value(self.acquisition, value),
+            posterior_mean=mean if self.maximize else -mean,
+            posterior_std=std,
+            overexploit_retries=retries,
+            fit_seconds=fit_s,
+            generation_seconds=time.perf_counter() - t0 - fit_s,
+            hyperparameters=hp,
+            **base,
+        )
+
+    def _posterior(self, model: Any, x: NDArray[np.float64]) -> tuple[float, float]:
+        xu = torch.as_tensor(self.space.to_unit(x), dtype=gp.DTYPE).reshape(1, 2)
+        with torch.no_grad():
+            post = model.posterior(xu)
+        return float(post.mean.reshape(())), float(post.variance.clamp_min(0).sqrt().reshape(()))
+
+    def _evaluate(self, acqf: Any, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        xu = torch.as_tensor(self.space.to_unit(x), dtype=gp.DTYPE).unsqueeze(-2)
+        out = []
+        with torch.no_grad():
+            for chunk in torch.split(xu, 2048):
+                out.append(acqf(chunk))
+        return torch.cat(out).numpy()
+
+    def _maximise(
+        self, acqf: Any, abandoned: Sequence[Setting], seed: int
+    ) -> tuple[NDArray[np.float64], float]:
+        """Best feasible point: seeded raw candidates, then L-BFGS-B from the best few."""
+        from botorch.generation.gen import gen_candidates_scipy
+
+        space = self.space
+        if space.is_discrete:
+            cells = enumerate_feasible(space, abandoned)
+            if len(cells) == 0:
+                raise SearchExhausted("no feasible setting is left")
+            vals = self._evaluate(acqf, cells)
+            i = int(np.argmax(vals))
+            return cells[i], float(vals[i])
+        raw = from_box(space, sobol_points(seed, self.raw_samples))
+        ok = space.feasible(raw, abandoned)
+        # A set-valued axis is indexed by its z coordinate, so each value gets ~raw/k points.
+        if not np.any(ok):
+            raise SearchExhausted("no feasible candidate outside the abandoned settings")
+        raw = raw[ok]
+        vals = self._evaluate(acqf, raw)
+        order = np.argsort(-vals, kind="stable")
+        best_x, best_v = raw[order[0]], float(vals[order[0]])
+        starts = raw[order[: self.num_restarts]]
+        if len(starts) == 0:
+            return best_x, best_v
+        x0 = torch.as_tensor(starts, dtype=gp.DTYPE).unsqueeze(-2)  # (b, 1, 2)
+        box = acq.BoxMap(
+            space,
+            x0[..., 0] if isinstance(space.frequency_hz, Choice) else None,
+            x0[..., 1] if isinstance(space.amplitude_deg, Choice) else None,
+        )
+        try:
+            # L-BFGS-B stopping on a flat or log-scale ridge is harmless (we keep the best
+            # point seen); BoTorch forces such warnings to "always", so record and drop them.
+            with warnings.catch_warnings(record=True):
+                z, _ = gen_candidates_scipy(
+                    box.to_z(x0), acq.OnBox(acqf, box), 0.0, 1.0, options={"maxiter": 60}
+                )
+        except RuntimeError:
+            return best_x, best_v  # a failed local search keeps the raw candidate
+        with torch.no_grad():
+            refined = box.to_setting(z).reshape(-1, 2).numpy()
+        for row in refined:
+            s = self._finalise(row)
+            x = np.array([s.frequency_hz, s.amplitude_deg], dtype=np.float64)
+            if not space.feasible(x, abandoned):
+                continue
+            v = float(self._evaluate(acqf, x[None, :])[0])
+            if v > best_v:
+                best_x, best_v = x, v
+        return best_x, best_v
