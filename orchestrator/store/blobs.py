@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+NPY_MAGIC = b"\x93NUMPY"
+
 
 def encode_npy(array: Any) -> bytes:
     """The ``.npy`` bytes of an array; ValueError for object arrays (they would need pickle)."""
@@ -32,6 +34,8 @@ def encode_npy(array: Any) -> bytes:
 
 def decode_npy(data: bytes) -> NDArray[Any]:
     """The array in ``.npy`` bytes; ValueError when they hold a pickle or are not ``.npy``."""
+    if not bytes(data[:6]) == NPY_MAGIC:
+        raise ValueError("blob is not a .npy array (bad magic bytes); refused")
     try:
         return np.load(io.BytesIO(data), allow_pickle=False)
     except ValueError as exc:

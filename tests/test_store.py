@@ -1,0 +1,383 @@
+"""The results database: schema versions, WAL concurrency, atomic trials, pickle-free blobs.
+
+Independent truths: the database file is inspected with Python's own ``sqlite3`` module
+(not through the Store), failures are real ones raised by SQLite itself (a trigger), and
+blob round trips are compared byte for byte with the arrays that went in.
+"""
+
+from __future__ import annotations
+
+import io
+import pickle  # only to build a hostile blob: the store must refuse it
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.recording import GroundTruth, Recording, RecordingQuality
+from drivers.waveform import Waveform
+from orchestrator.store import (
+    HEAD_REVISION,
+    KNOWN_REVISIONS,
+    Store,
+    StoreError,
+    decode_npy,
+    encode_npy,
+)
+from orchestrator.store.schema import script_revisions
+
+
+def make_recording(n: int = 200, *, truth: bool = True, seed: int = 0) -> Recording:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / 500.0
+    wave = Waveform(frequency_hz=2.0, amplitude_rad=0.35, warmup_cycles=1, measured_cycles=2)
+    gt = (
+        GroundTruth(
+            t_s=np.arange(12) / 60.0,
+            q=rng.normal(size=(12, 2)),
+            poly_c=rng.normal(size=(12, 3)),
+            base_angle_rad=rng.normal(size=12),
+            twi=0.61,
+            tip_deflection_rad=0.27,
+            thrust_mean_n=0.031,
+        )
+        if truth
+        else None
+    )
+    return Recording(
+        t_s=t,
+        commanded_angle_rad=wave.angle(t),
+        measured_angle_rad=wave.angle(t) + rng.normal(scale=1e-3, size=n),
+        pressure_kpa=101.3 + rng.normal(size=(n, 3)),
+        thrust_n=rng.normal(scale=0.01, size=n),
+        pressure_counts=rng.integers(0, 4096, size=(n, 3)).astype(np.int32),
+        load_counts=rng.integers(-(2**23), 2**23, size=n).astype(np.int32),
+        sample_rate_hz=500.0,
+        waveform=wave,
+        quality=RecordingQuality(
+            frames_expected=n + 3, frames_received=n, frames_dropped=3, crc_errors=2, resyncs=1
+        ),
+        truth=gt,
+        source="sim://dragonskin?seed=1",
+    )
+
+
+class Shape:
+    """A shape series as the estimator returns it (duck-typed: arrays plus metadata)."""
+
+    def __init__(self, n: int = 50) -> None:
+        self.t_s = np.linspace(0.0, 1.0, n)
+        self.q = np.stack([np.sin(self.t_s), np.cos(self.t_s)], axis=1)
+        self.model = "affine"
+
+
+@pytest.fixture
+def db(tmp_path: Path) -> Path:
+    return tmp_path / "results.db"
+
+
+@pytest.fixture
+def store(db: Path) -> Store:
+    s = Store.open(f"sqlite:///{db}")
+    yield s
+    s.close()
+
+
+def raw(db: Path) -> sqlite3.Connection:
+    return sqlite3.connect(db, timeout=0.1)
+
+
+def test_new_database_is_at_head_in_wal_mode(store: Store, db: Path) -> None:
+    with raw(db) as con:
+        assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert con.execute("SELECT version_num FROM alembic_version").fetchall() == [
+            (HEAD_REVISION,)
+        ]
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    assert {"campaigns", "trials", "blobs", "rescores", "campaign_configs"} <= tables
+    assert store.journal_mode == "wal"
+
+
+def test_known_revisions_match_the_alembic_scripts() -> None:
+    assert list(KNOWN_REVISIONS) == script_revisions()
+
+
+def test_models_and_migrations_agree(store: Store) -> None:
+    from alembic.autogenerate import compare_metadata
+    from alembic.migration import MigrationContext
+
+    from orchestrator.store.models import Base
+
+    with store._engines[1].connect() as conn:
+        ctx = MigrationContext.configure(conn, opts={"compare_type": True})
+        assert compare_metadata(ctx, Base.metadata) == []
+
+
+def test_newer_schema_is_refused(db: Path) -> None:
+    Store.open(f"sqlite:///{db}").close()
+    with raw(db) as con:
+        con.execute("UPDATE alembic_version SET version_num = '0099_from_the_future'")
+    with pytest.raises(StoreError, match="newer than this software"):
+        Store.open(f"sqlite:///{db}")
+    with raw(db) as con:  # refused, not "upgraded" or altered
+        assert con.execute("SELECT version_num FROM alembic_version").fetchone() == (
+            "0099_from_the_future",
+        )
+
+
+def test_bad_paths_and_foreign_files_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(StoreError, match="no database at"):
+        Store.open(f"sqlite:///{tmp_path / 'missing.db'}", create=False)
+    assert not (tmp_path / "missing.db").exists()
+    with pytest.raises(StoreError, match="does not exist"):
+        Store.open(f"sqlite:///{tmp_path / 'no' / 'such' / 'x.db'}")
+    junk = tmp_path / "junk.db"
+    junk.write_bytes(b"this is not a database at all" * 100)
+    with pytest.raises(StoreError, match="cannot open"):
+        Store.open(f"sqlite:///{junk}")
+    other = tmp_path / "other.db"
+    with sqlite3.connect(other) as con:
+        con.execute("CREATE TABLE stuff (x)")
+    with pytest.raises(StoreError, match="not a tentacle results database"):
+        Store.open(f"sqlite:///{other}")
+    with pytest.raises(StoreError, match="not an SQLAlchemy URL"):
+        Store.open("results.db")
+
+
+@pytest.mark.parametrize(
+    "array",
+    [
+        np.array([0.1, -0.0, np.nan, np.inf, 1e-308, 5e-324]),
+        np.arange(12, dtype=np.int32).reshape(3, 4),
+        np.arange(12, dtype=">i8").reshape(4, 3),  # big-endian survives as big-endian
+        np.asfortranarray(np.arange(6, dtype=np.float32).reshape(2, 3)),
+        np.array([1 + 2j, -3.5j], dtype=np.complex128),
+        np.array([True, False, True]),
+        np.array(3.25),
+        np.zeros((0, 3)),
+        np.frombuffer(b'{"a": 1}', dtype=np.uint8),
+    ],
+)
+def test_blobs_round_trip_bit_exact(array: np.ndarray) -> None:
+    back = decode_npy(encode_npy(array))
+    assert back.dtype == array.dtype
+    assert back.shape == array.shape
+    assert back.tobytes(order="A") == array.tobytes(order="A")
+
+
+def test_object_arrays_and_pickles_are_refused() -> None:
+    with pytest.raises(ValueError, match="no pickle"):
+        encode_npy(np.array([{"a": 1}, None], dtype=object))
+    buf = io.BytesIO()
+    np.save(buf, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+    with pytest.raises(ValueError, match="refused"):
+        decode_npy(buf.getvalue())
+    with pytest.raises(ValueError, match=r"not a \.npy"):
+        decode_npy(pickle.dumps([1, 2, 3]))
+
+
+def test_stored_pickle_is_refused_on_read(store: Store, db: Path) -> None:
+    c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
+    buf = io.BytesIO()
+    np.save(buf, np.array([object()], dtype=object), allow_pickle=True)
+    with raw(db) as con:
+        con.execute(
+            "INSERT INTO blobs (trial_id, name, dtype, shape, data) VALUES (?, ?, ?, ?, ?)",
+            (tid, "recording.evil", "|O", "[1]", buf.getvalue()),
+        )
+    with pytest.raises(ValueError, match="refused"):
+        store.blobs(tid)
+
+
+def test_trial_round_trip(store: Store, db: Path) -> None:
+    c = store.create_campaign("c", "name: c\n", "h" * 64, "0.1.0")
+    proposal = {
+        "phase": "model",
+        "acquisition_value": 0.12,
+        "posterior_mean": 0.5,
+        "posterior_std": 0.05,
+        "overexploit_retries": 2,
+        "fit_seconds": 0.2,
+        "generation_seconds": 0.1,
+        "hyperparameters": {"lengthscale": [0.3, 0.4]},
+    }
+    tid = store.begin_trial(c.id, 0, 1.28, 20.0, 0.4, proposal)
+    rec = make_recording()
+    shape = Shape()
+    store.finish_trial(
+        tid,
+        "completed",
+        recording=rec,
+        shape=shape,
+        scores={"twi": 0.58, "tip_deflection_rad": 0.25, "thrust_mean_n": 0.03},
+        objective=0.58,
+        estimator_hash="e" * 64,
+    )
+    (t,) = store.trials(c.id)
+    assert (t.index, t.attempt, t.status) == (0, 1, "completed")
+    assert (t.frequency_hz, t.amplitude_deg, t.ratio) == (1.28, 20.0, 0.4)
+    assert (t.twi, t.tip_deflection_rad, t.thrust_mean_n, t.objective) == (0.58, 0.25, 0.03, 0.58)
+    # The twin's truth came with the recording.
+    assert (t.truth_twi, t.truth_tip_deflection_rad, t.truth_thrust_mean_n) == (0.61, 0.27, 0.031)
+    assert (t.frames_dropped, t.crc_errors, t.resyncs, t.quality_valid) == (3, 2, 1, True)
+    assert t.proposal_phase == "model" and t.overexploit_retries == 2
+    assert t.proposal_seconds == pytest.approx(0.3)
+    assert t.proposal["hyperparameters"] == {"lengthscale": [0.3, 0.4]}
+    # Device duration from the device clock: (n - 1) samples at 500 Hz.
+    assert t.duration_seconds == pytest.approx(199 / 500)
+    assert t.wall_seconds is not None and t.wall_seconds >= 0
+    back = store.load_recording(tid)
+    for name in ("t_s", "measured_angle_rad", "pressure_kpa", "pressure_counts", "load_counts"):
+        a, b = getattr(rec, name), getattr(back, name)
+        assert a.dtype == b.dtype and a.tobytes() == b.tobytes()
+    assert back.waveform == rec.waveform
+    assert back.sample_rate_hz == 500.0 and back.source == rec.source
+    blobs = store.blobs(tid, "shape.")
+    assert blobs["shape.q"].tobytes() == shape.q.tobytes()
+    assert np.array_equal(store.blobs(tid, "truth.")["truth.q"], rec.truth.q)
+    with raw(db) as con:  # typed columns, queryable without the Store
+        assert con.execute("SELECT twi, status FROM trials").fetchall() == [(0.58, "completed")]
+
+
+def test_hardware_trial_has_no_truth(store: Store) -> None:
+    c = store.create_campaign("hw", "name: hw\n", "h", "0.1.0")
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, None)
+    store.finish_trial(tid, "completed", recording=make_recording(truth=False), scores={"twi": 1})
+    (t,) = store.trials(c.id)
+    assert not t.has_truth and t.truth_twi is None
+    assert store.blobs(tid, "truth.") == {}
+
+
+def test_finish_trial_is_atomic(store: Store, db: Path) -> None:
+    c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
+    # SQLite itself fails the write half-way: recording blobs are inserted before shape.q.
+    with raw(db) as con:
+        con.execute(
+            "CREATE TRIGGER fail_shape BEFORE INSERT ON blobs WHEN NEW.name = 'shape.q' "
+            "BEGIN SELECT RAISE(ABORT, 'disk says no'); END"
+        )
+    with pytest.raises(Exception, match="disk says no"):
+        store.finish_trial(
+            tid, "completed", recording=make_recording(), shape=Shape(), scores={"twi": 0.5}
+        )
+    with raw(db) as con:
+        assert con.execute("SELECT status, twi, finished_at FROM trials").fetchall() == [
+            ("running", None, None)
+        ]
+        assert con.execute("SELECT count(*) FROM blobs").fetchone() == (0,)
+        con.execute("DROP TRIGGER fail_shape")
+    # An array that cannot be stored without pickle fails before anything is written.
+    bad = Shape()
+    bad.q = np.array([None, 1], dtype=object)
+    with pytest.raises(ValueError, match="no pickle"):
+        store.finish_trial(tid, "completed", recording=make_recording(), shape=bad)
+    with raw(db) as con:
+        assert con.execute("SELECT status FROM trials").fetchall() == [("running",)]
+        assert con.execute("SELECT count(*) FROM blobs").fetchone() == (0,)
+    store.finish_trial(tid, "completed", recording=make_recording(), shape=Shape())
+    assert store.trials(c.id)[0].status == "completed"
+    with pytest.raises(ValueError, match="already closed"):
+        store.finish_trial(tid, "failed")
+
+
+def test_settle_running_and_attempts(store: Store) -> None:
+    c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
+    done = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
+    store.finish_trial(done, "completed", scores={"twi": 0.3})
+    left = store.begin_trial(c.id, 1, 2.0, 10.0, None, {})
+    assert store.settle_running(c.id) == [left]
+    assert store.settle_running(c.id) == []
+    again = store.begin_trial(c.id, 1, 2.0, 10.0, None, {})
+    rows = store.trials(c.id)
+    assert [(t.index, t.attempt, t.status) for t in rows] == [
+        (0, 1, "completed"),
+        (1, 1, "interrupted"),
+        (1, 2, "running"),
+    ]
+    assert rows[1].reason == "interrupted: found running at start-up"
+    assert store.trial_by_index(c.id, 1).id == again
+    store.mark_trial(again, "abandoned", "servo could not follow")
+    assert store.trial(again).status == "abandoned"
+    with pytest.raises(ValueError, match="status"):
+        store.mark_trial(again, "exploded", "no")
+    with pytest.raises(ValueError, match="already exists"):
+        store.create_campaign("c", "name: c\n", "h", "0.1.0")
+
+
+def test_non_finite_scores_are_stored_as_null_not_nan(store: Store) -> None:
+    c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
+    store.finish_trial(tid, "failed", reason="scoring failed", scores={"twi": float("nan")})
+    assert store.trials(c.id)[0].twi is None
+    with pytest.raises(ValueError, match="setting_hz"):
+        store.begin_trial(c.id, 1, float("nan"), 10.0, None, {})
+
+
+def test_a_reader_never_blocks_the_writer(store: Store, db: Path) -> None:
+    c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
+    reader = raw(db)
+    reader.isolation_level = None
+    reader.execute("BEGIN")
+    assert reader.execute("SELECT count(*) FROM trials").fetchone() == (0,)  # holds a snapshot
+    t0 = time.monotonic()
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
+    store.finish_trial(tid, "completed", recording=make_recording(), scores={"twi": 0.4})
+    assert time.monotonic() - t0 < 5.0  # far below the 30 s busy timeout: nothing waited
+    # The reader still sees its own consistent snapshot, then the new row once it ends.
+    assert reader.execute("SELECT count(*) FROM trials").fetchone() == (0,)
+    reader.execute("COMMIT")
+    assert reader.execute("SELECT count(*) FROM trials").fetchone() == (1,)
+    reader.close()
+
+
+def test_a_writer_mid_transaction_does_not_block_readers(store: Store, db: Path) -> None:
+    c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
+    writer = raw(db)
+    writer.isolation_level = None
+    writer.execute("BEGIN IMMEDIATE")
+    writer.execute(
+        'INSERT INTO trials (campaign_id, "index", attempt, status, frequency_hz, '
+        "amplitude_deg, offset_deg) VALUES (?, 5, 1, 'running', 1.0, 10.0, 0.0)",
+        (c.id,),
+    )
+    result: list[int] = []
+    th = threading.Thread(target=lambda: result.append(len(store.trials(c.id))))
+    th.start()
+    th.join(timeout=5.0)
+    assert not th.is_alive(), "a reader waited on the writer"
+    assert result == [0]  # the uncommitted row is invisible
+    writer.execute("COMMIT")
+    writer.close()
+    assert len(store.trials(c.id)) == 1
+
+
+def test_rescore_is_kept_beside_the_original(store: Store) -> None:
+    c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
+    store.finish_trial(tid, "completed", scores={"twi": 0.5}, objective=0.5, estimator_hash="a")
+    store.add_rescore(tid, "b" * 64, "other.safetensors", scores={"twi": 0.7}, shape=Shape())
+    store.add_rescore(tid, "b" * 64, "other.safetensors", scores={"twi": 0.8}, shape=Shape())
+    (orig,) = store.trials(c.id)
+    assert (orig.twi, orig.estimator_hash) == (0.5, "a")
+    (rs,) = store.rescores(c.id)
+    assert (rs.twi, rs.estimator_hash) == (0.8, "b" * 64)
+    assert list(store.blobs(tid, "rescore.")) == [
+        f"rescore.{'b' * 16}.shape.q",
+        f"rescore.{'b' * 16}.shape.t_s",
+    ]
+
+
+def test_extend_keeps_config_history(store: Store) -> None:
+    c = store.create_campaign("c", "name: c\nbudget: {max_trials: 1}\n", "h1", "0.1.0")
+    store.update_campaign_config(c.id, "name: c\nbudget: {max_trials: 9}\n", "h2", "0.1.0")
+    assert store.get_campaign("c").config_hash == "h2"
+    assert [h["config_hash"] for h in store.config_history(c.id)] == ["h1", "h2"]
+    assert [h["reason"] for h in store.config_history(c.id)] == ["created", "extended"]
+    store.set_campaign_status(c.id, "completed", "budget reached")
+    assert store.get_campaign("c").status == "completed"
+    assert store.get_campaign("nope") is None
