@@ -1,0 +1,185 @@
+"""``tentacle run FILE``, ``tentacle resume NAME`` and ``tentacle check FILE [--rig]``.
+
+Exit statuses: 0 the campaign reached its budget (or a grid ran out); 1 it failed (failure
+budget spent, rig gone for good); 2 bad input (file, arguments, database, a resume the file
+does not allow); 130 stopped by Ctrl-C (either stage) and 143 by SIGTERM, 128 + the signal's
+number as shells report it: the campaign is resumable either way.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+FileArg = Annotated[Path, typer.Argument(help="campaign YAML file", show_default=False)]
+DbOpt = Annotated[
+    str | None,
+    typer.Option("--db", help="SQLAlchemy URL of the results database (default: the file's)"),
+]
+
+
+def _finish(outcome: Any) -> None:
+    from rich.console import Console
+
+    err = Console(stderr=True, highlight=False)
+    counts = ", ".join(f"{n} {s}" for s, n in sorted(outcome.counts.items())) or "no trials"
+    err.print(f"{outcome.campaign}: {outcome.stop_reason} ({counts})")
+    if outcome.log_path is not None:
+        err.print(f"log: {outcome.log_path}")
+    if outcome.exit_code:
+        err.print(
+            f"resume with: tentacle resume {outcome.campaign}"
+            + (f" --db {outcome.database}" if outcome.database else "")
+        )
+        raise typer.Exit(outcome.exit_code)
+
+
+def _guarded(fn: Any, *args: Any, **kwargs: Any) -> Any:
+    from orchestrator.interrupts import TrialAborted
+
+    try:
+        return fn(*args, **kwargs)
+    except TrialAborted:
+        # A second Ctrl-C after the trial was closed (while shutting down): still a user stop.
+        raise typer.Exit(130) from None
+
+
+def run(
+    file: FileArg,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="continue the campaign of this name")
+    ] = False,
+    extend: Annotated[
+        bool,
+        typer.Option("--extend", help="with --resume: accept a larger budget in the file"),
+    ] = False,
+    db: DbOpt = None,
+) -> None:
+    """Run a campaign: propose, run the trial, estimate, score, store, until the budget."""
+    from orchestrator.errors import UserInputError
+    from orchestrator.runner import run_file
+
+    if extend and not resume:
+        raise UserInputError("--extend only applies with --resume (to continue a campaign)")
+    _finish(_guarded(run_file, file, resume=resume, extend=extend, db_url=db))
+
+
+def resume(
+    name: Annotated[str, typer.Argument(help="campaign name", show_default=False)],
+    db: Annotated[
+        str, typer.Option("--db", help="SQLAlchemy URL of the results database")
+    ] = "sqlite:///results.db",
+    extend: Annotated[
+        bool, typer.Option("--extend", help="accepted for symmetry; see docs/campaigns.md")
+    ] = False,
+) -> None:
+    """Continue an interrupted campaign from the database (after a crash, kill or Ctrl-C)."""
+    from orchestrator.runner import resume_named
+
+    _finish(_guarded(resume_named, name, db_url=db, extend=extend))
+
+
+def check(
+    file: FileArg,
+    rig: Annotated[
+        bool, typer.Option("--rig", help="also talk to the rig: identify, tare, a short stream")
+    ] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="one JSON document on stdout")] = False,
+) -> None:
+    """Validate a campaign file (and with --rig, the rig) without running a trial."""
+    from orchestrator.config import config_hash, load_campaign
+    from orchestrator.plan import plan_trial
+
+    config = load_campaign(file)
+    p = config.protocol
+    f_lo, f_hi = config.frequency_bounds_hz
+    a_lo, a_hi = config.amplitude_bounds_deg
+    example = plan_trial(
+        0,
+        f_lo,
+        math.radians(a_lo),
+        offset_rad=math.radians(p.offset_deg),
+        warmup_cycles=p.warmup_cycles,
+        measured_cycles=p.measured_cycles,
+        tare=p.tare,
+        settle_s=p.settle_s,
+        rest_s=p.rest_s,
+    )
+    report: dict[str, Any] = {
+        "file": str(file),
+        "valid": True,
+        "name": config.name,
+        "config_hash": config_hash(config),
+        "database": config.database,
+        "port": config.rig.port,
+        "simulated": config.rig.simulated,
+        "objective": f"{config.objective.direction} {config.objective.metric}",
+        "acquisition": config.optimiser.acquisition,
+        "frequency_hz": [f_lo, f_hi],
+        "amplitude_deg": [a_lo, a_hi],
+        "estimator": str(config.estimator_checkpoint_path()),
+        "max_trials": config.budget.max_trials,
+        "trial_plan_at_lowest_setting": example.describe(),
+        "trial_seconds_at_lowest_setting": example.physical_seconds,
+    }
+    if rig:
+        report["rig"] = _check_rig(config)
+    if as_json:
+        print(json.dumps(report))
+        return
+    from rich.console import Console
+
+    out = Console(stderr=True, highlight=False)
+    out.print(f"[green]ok[/]: {file} is a valid campaign {config.name!r}")
+    for key, value in report.items():
+        if key in ("file", "valid", "trial_plan_at_lowest_setting", "rig"):
+            continue
+        out.print(f"  {key}: {value}")
+    out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
+    if rig:
+        for key, value in report["rig"].items():
+            out.print(f"  rig.{key}: {value}")
+
+
+def _check_rig(config: Any) -> dict[str, Any]:
+    """Identify, tare and stream one second at rest (amplitude 0: the servo stays parked)."""
+    from drivers.errors import RigError
+    from drivers.waveform import Waveform
+    from orchestrator.errors import RunFailed
+    from orchestrator.runner import open_rig
+
+    try:
+        rig = open_rig(config)
+        try:
+            if hasattr(rig, "open"):
+                rig.open()
+            ident = rig.identify()
+            rig.tare()
+            rec = rig.run(
+                Waveform(1.0, 0.0, 0.0, warmup_cycles=0, measured_cycles=1), trial_index=0
+            )
+            rig.park()
+        finally:
+            rig.close()
+    except RigError as exc:
+        raise RunFailed(f"rig {config.rig.port}: {type(exc).__name__}: {exc}") from None
+    q = rec.quality
+    return {
+        "identity": str(ident),
+        "samples": int(rec.t_s.shape[0]),
+        "frames_dropped": q.frames_dropped,
+        "crc_errors": q.crc_errors,
+        "valid": q.valid,
+        "pressure_kpa_mean": [float(x) for x in rec.pressure_kpa.mean(axis=0)],
+        "thrust_n_std": float(rec.thrust_n.std()),
+    }
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run)
+    app.command("resume")(resume)
+    app.command("check")(check)

@@ -1,0 +1,61 @@
+"""The two-stage interrupt guard, driven by real signals sent to this process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from orchestrator.interrupts import InterruptGuard, TrialAborted
+
+
+def _deliver(sig: signal.Signals) -> None:
+    os.kill(os.getpid(), sig)
+    # The handler runs in the main thread at the next bytecode boundary; give it one.
+    time.sleep(0.01)
+
+
+def test_first_sigint_only_requests_a_stop() -> None:
+    with InterruptGuard() as guard:
+        assert guard.installed
+        _deliver(signal.SIGINT)
+        assert guard.stop_requested
+        assert not guard.abort_requested
+        assert guard.exit_code == 130  # 128 + SIGINT(2): the shell's convention
+        assert guard.signal_name == "SIGINT"
+
+
+def test_second_sigint_aborts_at_once() -> None:
+    with InterruptGuard() as guard:
+        _deliver(signal.SIGINT)
+        with pytest.raises(TrialAborted):
+            _deliver(signal.SIGINT)
+        assert guard.abort_requested
+
+
+def test_sigterm_acts_as_the_first_stage_only() -> None:
+    with InterruptGuard() as guard:
+        _deliver(signal.SIGTERM)
+        _deliver(signal.SIGTERM)  # a repeated TERM never aborts mid-trial
+        assert guard.stop_requested and not guard.abort_requested
+        assert guard.exit_code == 128 + signal.SIGTERM
+
+
+def test_abort_is_deferred_until_a_critical_block_ends() -> None:
+    steps: list[str] = []
+    with InterruptGuard() as guard:
+        _deliver(signal.SIGINT)
+        with pytest.raises(TrialAborted, match="deferred"):
+            with guard.critical():
+                _deliver(signal.SIGINT)
+                steps.append("commit finished")  # reached: the block was not cut
+        assert steps == ["commit finished"]
+
+
+def test_handlers_are_restored_on_exit() -> None:
+    before = signal.getsignal(signal.SIGINT)
+    with InterruptGuard():
+        assert signal.getsignal(signal.SIGINT) is not before
+    assert signal.getsignal(signal.SIGINT) is before
