@@ -23,7 +23,9 @@ from drivers.waveform import Waveform
 
 @dataclass(frozen=True)
 class Tare:
-    """Zero the load cell with the tentacle at rest."""
+    """Zero the load cell with the tentacle at rest (the simulator seeds its noise by trial)."""
+
+    trial_index: int
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,7 @@ def plan_trial(
     )
     acquire: list[Step] = []
     if tare:
-        acquire.append(Tare())
+        acquire.append(Tare(trial_index))
     if settle_s > 0:
         acquire.append(Settle(settle_s))
     acquire += [RunWaveform(waveform, trial_index), Park()]
@@ -145,7 +147,7 @@ def plan_trial(
 class RigLike(Protocol):
     """What a plan needs from a rig (``drivers.rig.SerialRig`` provides it)."""
 
-    def tare(self) -> object: ...
+    def tare(self, trial_index: int = 0) -> object: ...
 
     def run(self, waveform: Waveform, *, trial_index: int) -> Recording: ...
 
@@ -179,7 +181,7 @@ def execute(
     for step in steps:
         t0 = time.perf_counter()
         if isinstance(step, Tare):
-            rig.tare()
+            rig.tare(trial_index=step.trial_index)
         elif isinstance(step, Settle):
             wait(step.seconds)
         elif isinstance(step, RunWaveform):

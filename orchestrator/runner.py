@@ -248,10 +248,12 @@ def build_proposer(config: CampaignConfig) -> Any:
 
 
 def open_rig(config: CampaignConfig) -> Any:
-    """The rig driver from the campaign's rig section (a real or a ``sim://`` port)."""
-    from drivers.rig import SerialRig
+    """The rig driver from the campaign's rig section (a real or a ``sim://`` port).
 
+    The constructor opens the port and does the handshake (identify, version, rate).
+    """
     from drivers.limits import SafetyLimits
+    from drivers.rig import RigSettings, SerialRig
 
     lim = config.rig.limits
     limits = SafetyLimits.from_degrees(
@@ -262,17 +264,20 @@ def open_rig(config: CampaignConfig) -> Any:
         max_offset_deg=lim.max_offset_deg,
     )
     t = config.rig.timeouts
+    settings = RigSettings(
+        sample_rate_hz=round(config.rig.sample_rate_hz),
+        baudrate=config.rig.baud,
+        stall_timeout_s=t.read_s,
+        stall_abort_s=max(4 * t.read_s, 2.0),
+        reconnect_max_backoff_s=max(t.reconnect_backoff_s, 0.05),
+        reconnect_budget_s=max(t.reconnect_attempts * t.reconnect_backoff_s, 0.1),
+    )
     return SerialRig(
         config.rig.port,
-        baud=config.rig.baud,
-        sample_rate_hz=config.rig.sample_rate_hz,
         calibration=config.rig.calibration.to_rig_calibration(),
         limits=limits,
+        settings=settings,
         length_m=config.length_m,
-        read_timeout_s=t.read_s,
-        connect_timeout_s=t.connect_s,
-        reconnect_attempts=t.reconnect_attempts,
-        reconnect_backoff_s=t.reconnect_backoff_s,
     )
 
 
@@ -706,11 +711,10 @@ class CampaignRunner:
         if self.rig is None:
             self.progress.rig_status = f"connecting to {self.config.rig.port}"
             rig = open_rig(self.config)
-            if hasattr(rig, "open"):
-                rig.open()
-            ident = rig.identify() if hasattr(rig, "identify") else None
+            ident = rig.identity
             self.rig = rig
-            self.progress.rig_status = f"{self.config.rig.port}: {ident or 'connected'}"
+            firmware = getattr(ident, "firmware", "") or "connected"
+            self.progress.rig_status = f"{self.config.rig.port}: {firmware}"
             self._event(f"rig connected: {self.progress.rig_status}")
 
     def _drop_rig(self) -> None:

@@ -155,10 +155,8 @@ def _check_rig(config: Any) -> dict[str, Any]:
     try:
         rig = open_rig(config)
         try:
-            if hasattr(rig, "open"):
-                rig.open()
             ident = rig.identify()
-            rig.tare()
+            rig.tare(trial_index=0)
             rec = rig.run(
                 Waveform(1.0, 0.0, 0.0, warmup_cycles=0, measured_cycles=1), trial_index=0
             )

@@ -1,0 +1,175 @@
+"""The runner's bookkeeping, the trial plan and the resume rules, without a rig.
+
+Truths here are hand-derived: a trial's tank time from the wave's closed form
+(cycles / f plus the waits), and the slot/attempt scenarios worked out on paper below.
+The store is the real SQLite store in a temporary folder.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from drivers.waveform import Waveform
+from orchestrator.config import parse_campaign
+from orchestrator.errors import RunFailed, UserInputError
+from orchestrator.plan import Park, Rest, RunWaveform, Settle, Tare, plan_trial
+from orchestrator.runner import log_path_for, open_campaign, slot_state
+from orchestrator.store import Store
+
+CAMPAIGN = """\
+name: unit
+tentacle: {material: dragonskin}
+rig: {port: "sim://dragonskin?seed=1"}
+search_space:
+  frequency: {min: 0.1, max: 1.5, unit: ratio}
+  amplitude_deg: {values: [10, 20, 30]}
+budget: {max_trials: 10}
+failure_budget: {max_consecutive: 3, max_total: 5, retries: 1}
+"""
+
+
+def _config(text: str = CAMPAIGN):  # noqa: ANN202 - a CampaignConfig
+    return parse_campaign(text, "unit.yaml")
+
+
+# ---------------------------------------------------------------------------- the plan
+
+
+def test_plan_steps_and_tank_time_follow_the_protocol() -> None:
+    plan = plan_trial(
+        7, 2.0, math.radians(20), warmup_cycles=2, measured_cycles=10, settle_s=3, rest_s=5
+    )
+    assert plan.acquire == (
+        Tare(7),
+        Settle(3),
+        RunWaveform(Waveform(2.0, math.radians(20), 0.0, 2, 10), 7),
+        Park(),
+    )
+    assert plan.recover == (Rest(5),)
+    # 12 cycles at 2 Hz = 6 s of wave, plus 3 s settling and 5 s rest.
+    assert plan.physical_seconds == pytest.approx(14.0)
+    text = "\n".join(plan.describe())
+    assert "2 Hz" in text and "20 deg" in text and "2+10 cycles" in text
+
+
+def test_plan_without_waits_or_tare_is_just_run_and_park() -> None:
+    plan = plan_trial(0, 1.0, 0.1, warmup_cycles=0, measured_cycles=1, tare=False)
+    assert [type(s).__name__ for s in plan.steps] == ["RunWaveform", "Park"]
+    assert plan.physical_seconds == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs,word",
+    [({"settle_s": -1.0}, "settle_s"), ({"rest_s": math.nan}, "rest_s"), ({"index": -1}, "index")],
+)
+def test_plan_rejects_bad_values(kwargs: dict, word: str) -> None:
+    index = kwargs.pop("index", 0)
+    with pytest.raises(ValueError, match=word):
+        plan_trial(index, 1.0, 0.1, warmup_cycles=1, measured_cycles=1, **kwargs)
+
+
+# ---------------------------------------------------------------------------- slot state
+
+
+def _trial(store: Store, cid: int, index: int, status: str, value: float | None = None) -> None:
+    tid = store.begin_trial(cid, index, 1.0 + index, 20.0, None, {"phase": "initial"})
+    if status == "interrupted":
+        store.mark_trial(tid, "interrupted", "test")
+    else:
+        scores = None if value is None else {"twi": value}
+        store.finish_trial(tid, status, reason=status, scores=scores, objective=value)
+
+
+@pytest.fixture
+def store(tmp_path: Path):  # noqa: ANN201 - a Store
+    s = Store.open(f"sqlite:///{tmp_path / 'r.db'}")
+    yield s
+    s.close()
+
+
+def test_slot_state_scenario(store: Store) -> None:
+    config = _config()
+    cid = store.create_campaign("unit", CAMPAIGN, "h", "0").id
+    # index 0: completed (0.4).  index 1: failed twice -> past retries=1, given up.
+    # index 2: abandoned.  index 3: failed once, then completed (0.7).
+    # index 4: failed once -> to be retried.
+    _trial(store, cid, 0, "completed", 0.4)
+    _trial(store, cid, 1, "failed")
+    _trial(store, cid, 1, "failed")
+    _trial(store, cid, 2, "abandoned")
+    _trial(store, cid, 3, "failed")
+    _trial(store, cid, 3, "completed", 0.7)
+    _trial(store, cid, 4, "failed")
+    state = slot_state(config, store.trials(cid))
+    assert state.finished_slots == 4  # 0, 1 (given up), 2, 3
+    assert state.next_index == 5
+    assert state.retry is not None and state.retry.index == 4
+    assert [(o.frequency_hz, o.status) for o in state.observations] == [
+        (1.0, "completed"),
+        (2.0, "abandoned"),  # the given-up setting is avoided like an abandoned one
+        (3.0, "abandoned"),
+        (4.0, "completed"),
+    ]
+    assert [o.value for o in state.observations if o.status == "completed"] == [0.4, 0.7]
+    assert state.total_failures == 4
+    assert state.consecutive_failures == 1  # only index 4's failure since the last completion
+    assert state.best is not None and state.best.index == 3
+
+
+def test_interrupted_slot_is_rerun_before_a_new_one(store: Store) -> None:
+    config = _config()
+    cid = store.create_campaign("unit", CAMPAIGN, "h", "0").id
+    _trial(store, cid, 0, "completed", 0.5)
+    _trial(store, cid, 1, "interrupted")
+    state = slot_state(config, store.trials(cid))
+    assert state.retry is not None and state.retry.index == 1
+    assert state.finished_slots == 1 and state.total_failures == 0
+
+
+def test_minimising_picks_the_smallest_as_best(store: Store) -> None:
+    config = _config(CAMPAIGN + "objective: {metric: twi, direction: minimize}\n")
+    cid = store.create_campaign("unit", CAMPAIGN, "h", "0").id
+    for i, v in enumerate([0.5, 0.2, 0.9]):
+        _trial(store, cid, i, "completed", v)
+    assert slot_state(config, store.trials(cid)).best.index == 1
+
+
+def test_running_rows_must_be_settled_first(store: Store) -> None:
+    config = _config()
+    cid = store.create_campaign("unit", CAMPAIGN, "h", "0").id
+    store.begin_trial(cid, 0, 1.0, 20.0, None)
+    with pytest.raises(RunFailed, match="still 'running'"):
+        slot_state(config, store.trials(cid))
+    assert len(store.settle_running(cid)) == 1
+    assert slot_state(config, store.trials(cid)).retry is not None
+
+
+# ---------------------------------------------------------------------------- resume rules
+
+
+def test_resume_rules(store: Store) -> None:
+    config = _config()
+    with pytest.raises(UserInputError, match="no campaign named 'unit'"):
+        open_campaign(store, config, CAMPAIGN, resume=True, extend=False, where="f.yaml")
+    record = open_campaign(store, config, CAMPAIGN, resume=False, extend=False, where="f.yaml")
+    with pytest.raises(UserInputError, match="already exists.*--resume"):
+        open_campaign(store, config, CAMPAIGN, resume=False, extend=False, where="f.yaml")
+    assert open_campaign(store, config, CAMPAIGN, resume=True, extend=False, where="f").id == (
+        record.id
+    )
+    bigger = CAMPAIGN.replace("max_trials: 10", "max_trials: 20")
+    with pytest.raises(UserInputError, match="budget.max_trials.*--extend"):
+        open_campaign(store, _config(bigger), bigger, resume=True, extend=False, where="f")
+    open_campaign(store, _config(bigger), bigger, resume=True, extend=True, where="f")
+    assert store.get_campaign("unit").yaml_text == bigger
+    moved = bigger.replace("max: 1.5", "max: 1.2")
+    with pytest.raises(UserInputError, match="search_space.frequency.max"):
+        open_campaign(store, _config(moved), moved, resume=True, extend=True, where="f")
+
+
+def test_log_file_lies_beside_the_database(tmp_path: Path) -> None:
+    assert log_path_for(f"sqlite:///{tmp_path}/x/results.db", "c") == tmp_path / "x/results.log"
+    assert log_path_for("sqlite://", "c") == Path("tentacle-c.log")
