@@ -8,12 +8,13 @@ The store is the real SQLite store in a temporary folder.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from drivers.waveform import Waveform
-from orchestrator.config import parse_campaign
+from orchestrator.config import CampaignConfig, parse_campaign
 from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.plan import Park, Rest, RunWaveform, Settle, Tare, plan_trial
 from orchestrator.runner import log_path_for, open_campaign, slot_state
@@ -31,7 +32,7 @@ failure_budget: {max_consecutive: 3, max_total: 5, retries: 1}
 """
 
 
-def _config(text: str = CAMPAIGN):  # noqa: ANN202 - a CampaignConfig
+def _config(text: str = CAMPAIGN) -> CampaignConfig:
     return parse_campaign(text, "unit.yaml")
 
 
@@ -84,7 +85,7 @@ def _trial(store: Store, cid: int, index: int, status: str, value: float | None 
 
 
 @pytest.fixture
-def store(tmp_path: Path):  # noqa: ANN201 - a Store
+def store(tmp_path: Path) -> Iterator[Store]:
     s = Store.open(f"sqlite:///{tmp_path / 'r.db'}")
     yield s
     s.close()
@@ -155,18 +156,18 @@ def test_resume_rules(store: Store) -> None:
     with pytest.raises(UserInputError, match="no campaign named 'unit'"):
         open_campaign(store, config, CAMPAIGN, resume=True, extend=False, where="f.yaml")
     record = open_campaign(store, config, CAMPAIGN, resume=False, extend=False, where="f.yaml")
-    with pytest.raises(UserInputError, match="already exists.*--resume"):
+    with pytest.raises(UserInputError, match=r"already exists.*--resume"):
         open_campaign(store, config, CAMPAIGN, resume=False, extend=False, where="f.yaml")
     assert open_campaign(store, config, CAMPAIGN, resume=True, extend=False, where="f").id == (
         record.id
     )
     bigger = CAMPAIGN.replace("max_trials: 10", "max_trials: 20")
-    with pytest.raises(UserInputError, match="budget.max_trials.*--extend"):
+    with pytest.raises(UserInputError, match=r"budget\.max_trials.*--extend"):
         open_campaign(store, _config(bigger), bigger, resume=True, extend=False, where="f")
     open_campaign(store, _config(bigger), bigger, resume=True, extend=True, where="f")
     assert store.get_campaign("unit").yaml_text == bigger
     moved = bigger.replace("max: 1.5", "max: 1.2")
-    with pytest.raises(UserInputError, match="search_space.frequency.max"):
+    with pytest.raises(UserInputError, match=r"search_space\.frequency\.max"):
         open_campaign(store, _config(moved), moved, resume=True, extend=True, where="f")
 
 
