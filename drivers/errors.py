@@ -1,0 +1,61 @@
+"""Typed errors of the rig drivers, one per kind of trouble, so callers can tell them apart.
+
+The three kinds of device trouble stay separate (DynamixelSDK's RX_TIMEOUT vs RX_CORRUPT,
+pyserial's disconnect): nothing arrived (:class:`StallError`), something wrong arrived
+(:class:`ProtocolError`), the port went away (:class:`PortLostError`). A request the rig
+must not play is refused before anything is sent (:class:`SafetyLimitError`).
+"""
+
+from __future__ import annotations
+
+
+class RigError(Exception):
+    """Base of every error the rig drivers raise."""
+
+
+class ProtocolError(RigError):
+    """The device sent something the protocol does not allow (malformed or unexpected reply)."""
+
+
+class VersionMismatchError(ProtocolError):
+    """The device speaks another protocol version than this driver."""
+
+    def __init__(self, device_version: int, host_version: int) -> None:
+        super().__init__(
+            f"device speaks protocol version {device_version}, this driver speaks "
+            f"{host_version}: update the firmware or the driver"
+        )
+        self.device_version = device_version
+        self.host_version = host_version
+
+
+class StallError(RigError):
+    """Nothing arrived from the device within the timeout (the device or its link hung)."""
+
+
+class PortLostError(RigError):
+    """The serial port vanished and did not come back within the reconnect budget."""
+
+
+class DeviceError(RigError):
+    """The device reported an error (an ERROR frame, or a NAK refusing a command)."""
+
+    def __init__(self, code: int, name: str, text: str) -> None:
+        super().__init__(f"device error {code} ({name}): {text}")
+        self.code = code
+        self.name = name
+        self.text = text
+
+
+class SafetyLimitError(RigError):
+    """A waveform outside the rig's safety limits; raised before anything is sent."""
+
+    def __init__(self, limit: str, value: float, allowed: float, unit: str) -> None:
+        super().__init__(
+            f"waveform refused by safety limit {limit}: {value:.6g} {unit} is beyond "
+            f"the allowed {allowed:.6g} {unit}"
+        )
+        self.limit = limit
+        self.value = value
+        self.allowed = allowed
+        self.unit = unit

@@ -1,0 +1,110 @@
+"""Safety limits of the rig: what the driver refuses to send, whatever the caller asks.
+
+A triangular wave of amplitude ``A`` and frequency ``f`` sweeps at ``4*A*f`` rad/s; the
+servo, the clamp and the silicone each bound amplitude, frequency, speed and the total
+excursion ``|offset| + A``. The check runs on the values exactly as they go on the wire
+(float32), so rounding can never push a request past a limit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from drivers.errors import SafetyLimitError
+from drivers.waveform import Waveform
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits in SI units (rad, Hz, rad/s). Defaults suit the paper's tank rig.
+
+    The paper ran up to 30 deg at 5 Hz and 20 deg at 7 Hz (4*A*f up to 600 deg/s); its
+    servo could not follow 30 deg above 5 Hz. The defaults leave a little room above that.
+    """
+
+    max_amplitude_rad: float = math.radians(35.0)
+    max_frequency_hz: float = 8.0
+    max_speed_rad_s: float = math.radians(720.0)
+    min_offset_rad: float = math.radians(-20.0)
+    max_offset_rad: float = math.radians(20.0)
+    max_excursion_rad: float = math.radians(45.0)  # |offset| + A: the clamp's end stops
+    max_duration_s: float = 3600.0  # one wave; a longer one is a configuration slip
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise ValueError(f"SafetyLimits.{f.name} must be a finite number, got {value!r}")
+            if f.name not in ("min_offset_rad", "max_offset_rad") and value <= 0:
+                raise ValueError(f"SafetyLimits.{f.name} must be > 0, got {value!r}")
+        if self.min_offset_rad > self.max_offset_rad:
+            raise ValueError(
+                "SafetyLimits.min_offset_rad must be <= max_offset_rad, got "
+                f"{self.min_offset_rad!r} > {self.max_offset_rad!r}"
+            )
+
+    @classmethod
+    def from_degrees(
+        cls,
+        max_amplitude_deg: float = 35.0,
+        max_frequency_hz: float = 8.0,
+        max_speed_deg_s: float = 720.0,
+        min_offset_deg: float = -20.0,
+        max_offset_deg: float = 20.0,
+        max_excursion_deg: float = 45.0,
+        max_duration_s: float = 3600.0,
+    ) -> SafetyLimits:
+        """Build from the degrees a campaign file uses (the user's edge)."""
+        return cls(
+            max_amplitude_rad=math.radians(max_amplitude_deg),
+            max_frequency_hz=max_frequency_hz,
+            max_speed_rad_s=math.radians(max_speed_deg_s),
+            min_offset_rad=math.radians(min_offset_deg),
+            max_offset_rad=math.radians(max_offset_deg),
+            max_excursion_rad=math.radians(max_excursion_deg),
+            max_duration_s=max_duration_s,
+        )
+
+    def check(self, waveform: Waveform) -> None:
+        """Raise :class:`SafetyLimitError` naming the first limit the waveform breaks.
+
+        Checked on the float32 values the wire carries and on the float64 request, so
+        neither the caller's value nor its rounded image can exceed a limit.
+        """
+        for f_hz, a_rad, off_rad in (
+            (waveform.frequency_hz, waveform.amplitude_rad, waveform.offset_rad),
+            tuple(
+                float(np.float32(v))
+                for v in (waveform.frequency_hz, waveform.amplitude_rad, waveform.offset_rad)
+            ),
+        ):
+            self._check_values(f_hz, a_rad, off_rad, waveform.cycles)
+
+    def _check_values(self, f_hz: float, a_rad: float, off_rad: float, cycles: int) -> None:
+        deg = math.degrees
+        if a_rad > self.max_amplitude_rad:
+            raise SafetyLimitError("max_amplitude", deg(a_rad), deg(self.max_amplitude_rad), "deg")
+        if f_hz > self.max_frequency_hz:
+            raise SafetyLimitError("max_frequency", f_hz, self.max_frequency_hz, "Hz")
+        speed = 4.0 * a_rad * f_hz
+        if speed > self.max_speed_rad_s:
+            raise SafetyLimitError(
+                "max_speed (4*A*f)", deg(speed), deg(self.max_speed_rad_s), "deg/s"
+            )
+        if off_rad > self.max_offset_rad:
+            raise SafetyLimitError("max_offset", deg(off_rad), deg(self.max_offset_rad), "deg")
+        if off_rad < self.min_offset_rad:
+            raise SafetyLimitError("min_offset", deg(off_rad), deg(self.min_offset_rad), "deg")
+        if abs(off_rad) + a_rad > self.max_excursion_rad:
+            raise SafetyLimitError(
+                "max_excursion (|offset|+A)",
+                deg(abs(off_rad) + a_rad),
+                deg(self.max_excursion_rad),
+                "deg",
+            )
+        duration = cycles / f_hz
+        if duration > self.max_duration_s:
+            raise SafetyLimitError("max_duration", duration, self.max_duration_s, "s")

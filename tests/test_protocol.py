@@ -1,0 +1,214 @@
+"""The wire protocol at the byte level: CRC, frame layout, the streaming parser.
+
+The independent truths: the CRC-16/CCITT-FALSE catalogue check value and a bit-by-bit
+reference implementation written from the polynomial; frame bytes written out by hand
+from docs/protocol.md's byte table.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers import protocol as p
+
+
+def crc_reference(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE bit by bit: poly 0x1021, init 0xFFFF, MSB first, no final XOR."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
+            crc &= 0xFFFF
+    return crc
+
+
+def frame_by_hand(msg_type: int, seq: int, payload: bytes) -> bytes:
+    body = bytes([len(payload), msg_type, seq & 0xFF, seq >> 8]) + payload
+    crc = crc_reference(body)
+    return b"\xa5\x5a" + body + bytes([crc & 0xFF, crc >> 8])
+
+
+def test_crc_check_value() -> None:
+    # The catalogue's check value of CRC-16/CCITT-FALSE (a.k.a. CRC-16/IBM-3740).
+    assert p.crc16(b"123456789") == 0x29B1
+
+
+@given(st.binary(max_size=300))
+def test_crc_matches_bitwise_reference(data: bytes) -> None:
+    assert p.crc16(data) == crc_reference(data)
+
+
+def test_worked_example_heartbeat_frame() -> None:
+    # docs/protocol.md, worked example 1: HEARTBEAT, seq 0x1234, empty payload.
+    frame = p.encode_frame(p.Msg.HEARTBEAT, 0x1234)
+    assert frame[:6] == bytes.fromhex("a55a00083412")
+    assert frame == frame_by_hand(0x08, 0x1234, b"")
+    assert frame.hex() == "a55a0008341243d6"
+
+
+def test_worked_example_data_frame() -> None:
+    # docs/protocol.md, worked example 2: a DATA frame, fields packed by hand.
+    payload = (
+        (1_000_000).to_bytes(4, "little")
+        + (2048).to_bytes(2, "little")
+        + (2050).to_bytes(2, "little")
+        + b"".join(v.to_bytes(2, "little") for v in (3345, 3346, 3347))
+        + (-12345).to_bytes(4, "little", signed=True)
+    )
+    assert payload == p.DATA_STRUCT.pack(1_000_000, 2048, 2050, 3345, 3346, 3347, -12345)
+    frame = p.encode_frame(p.Msg.DATA, 7, payload)
+    assert frame == frame_by_hand(0x82, 7, payload)
+    assert len(frame) == 26
+    assert frame.hex() == "a55a1282070040420f0000080208110d120d130dc7cfffffa775"
+
+
+def test_parser_reads_a_clean_stream_in_order() -> None:
+    frames = [p.encode_frame(p.Msg.DATA, i, bytes(18)) for i in range(5)]
+    parser = p.FrameParser()
+    out = parser.feed(b"".join(frames))
+    assert [f.seq for f in out] == [0, 1, 2, 3, 4]
+    assert all(f.type == p.Msg.DATA and f.payload == bytes(18) for f in out)
+    assert (parser.crc_errors, parser.resyncs) == (0, 0)
+
+
+def test_truncated_frame_completes_on_the_next_read() -> None:
+    frame = frame_by_hand(0x80, 3, b"\x01\x02\x00hello")
+    parser = p.FrameParser()
+    assert parser.feed(frame[:5]) == []
+    assert parser.feed(frame[5:11]) == []
+    (got,) = parser.feed(frame[11:])
+    assert got == p.Frame(0x80, 3, b"\x01\x02\x00hello")
+
+
+def test_truncated_frame_followed_by_a_good_one() -> None:
+    # A frame cut off mid-payload (the device reset): its length byte reaches into the next
+    # frame, the CRC fails, and the parser must still find the next frame.
+    cut = frame_by_hand(0x82, 1, bytes(range(18)))[:12]
+    good = frame_by_hand(0x82, 2, bytes(18))
+    parser = p.FrameParser()
+    out = parser.feed(cut + good + frame_by_hand(0x82, 3, bytes(18)))
+    assert [f.seq for f in out] == [2, 3]
+    assert parser.crc_errors == 1
+
+
+def test_bad_crc_frame_is_dropped_and_counted() -> None:
+    bad = bytearray(frame_by_hand(0x82, 1, bytes(18)))
+    bad[10] ^= 0x40  # one payload bit
+    stream = frame_by_hand(0x82, 0, bytes(18)) + bytes(bad) + frame_by_hand(0x82, 2, bytes(18))
+    parser = p.FrameParser()
+    assert [f.seq for f in parser.feed(stream)] == [0, 2]
+    assert parser.crc_errors == 1
+
+
+def test_garbage_between_frames_is_skipped() -> None:
+    garbage = bytes([0x00, 0x13, 0x5A, 0xFF, 0x42, 0x5A, 0x5A, 0x01])  # no 0xA5 0x5A pair
+    stream = frame_by_hand(0x84, 0, b"\x10\x02hi") + garbage + frame_by_hand(0x84, 1, b"\x11\x00")
+    parser = p.FrameParser()
+    out = parser.feed(stream)
+    assert [f.payload for f in out] == [b"\x10\x02hi", b"\x11\x00"]
+    assert parser.resyncs == 1
+    assert parser.bytes_skipped == len(garbage)
+
+
+def test_false_sync_with_huge_length_does_not_swallow_good_frames() -> None:
+    fake = b"\xa5\x5a\xff\x82"  # a sync pair and a 255-byte length in the noise
+    good = b"".join(frame_by_hand(0x82, i, bytes(18)) for i in range(12))
+    parser = p.FrameParser()
+    out = parser.feed(fake + good)
+    assert [f.seq for f in out] == list(range(12))
+    assert parser.crc_errors == 1
+
+
+def test_byte_at_a_time_equals_all_at_once() -> None:
+    stream = b"junk" + b"".join(frame_by_hand(0x82, i, bytes([i]) * 18) for i in range(4))
+    one = p.FrameParser().feed(stream)
+    parser = p.FrameParser()
+    many = [f for b in stream for f in parser.feed(bytes([b]))]
+    assert one == many
+    assert len(one) == 4
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.binary(max_size=64), max_size=12))
+def test_byte_soup_never_crashes_and_yields_only_checked_frames(chunks: list[bytes]) -> None:
+    soup = b"".join(chunks)
+    parser = p.FrameParser()
+    out = [f for c in chunks for f in parser.feed(c)]
+    for f in out:
+        encoded = frame_by_hand(f.type, f.seq, f.payload)
+        assert encoded in soup  # it was really there, checksum and all
+
+
+_frames = st.lists(
+    st.tuples(st.integers(0, 255), st.integers(0, 0xFFFF), st.binary(max_size=p.MAX_PAYLOAD)),
+    max_size=8,
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(_frames, st.data())
+def test_encode_decode_round_trip_with_any_chunking(frames: list, data: st.DataObject) -> None:
+    stream = b"".join(p.encode_frame(t, s, pl) for t, s, pl in frames)
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=6)))
+    parser = p.FrameParser()
+    out = []
+    for a, b in zip([0, *cuts], [*cuts, len(stream)], strict=True):
+        out += parser.feed(stream[a:b])
+    assert [(f.type, f.seq, f.payload) for f in out] == frames
+    assert parser.crc_errors == 0
+
+
+@settings(max_examples=100, deadline=None)
+@given(_frames, st.lists(st.binary(max_size=20).map(lambda b: b.replace(b"\xa5", b"")), min_size=9))
+def test_round_trip_survives_interleaved_garbage(frames: list, noise: list[bytes]) -> None:
+    stream = b"".join(
+        n + p.encode_frame(t, s, pl) for n, (t, s, pl) in zip(noise, frames, strict=False)
+    )
+    out = p.FrameParser().feed(stream + noise[-1])
+    assert [(f.type, f.seq, f.payload) for f in out] == frames
+
+
+def test_payload_round_trips() -> None:
+    ident = p.Identity(1, 12, 2000, ("p1", "p2", "p3"), "fw x")
+    assert p.unpack_identity(p.pack_identity(ident)) == ident
+    status = p.DeviceStatus(p.DeviceState.WAVE, 16, 123456, 2100, 99, 2, 1000, 1000)
+    assert p.unpack_status(p.pack_status(status)) == status
+    done = p.WaveDone(7, 5000, 4_000_000_000, int(p.WaveEnd.WATCHDOG))
+    assert p.unpack_wave_done(p.pack_wave_done(done)) == done
+    start = p.WaveStart(2.0, 0.25, -0.125, 2, 10, 42)  # float32-exact values
+    assert p.unpack_wave_start(p.pack_wave_start(start)) == start
+    assert p.unpack_error(p.pack_error(19, "overrun")) == (19, "overrun")
+
+
+def test_start_wave_layout_by_hand() -> None:
+    raw = p.pack_wave_start(p.WaveStart(2.0, 0.25, -0.125, 2, 10, 42))
+    assert raw == struct.pack("<f", 2.0) + struct.pack("<f", 0.25) + struct.pack(
+        "<f", -0.125
+    ) + bytes([2, 0, 10, 0, 42, 0, 0, 0])
+
+
+@pytest.mark.parametrize(
+    "fn,data",
+    [
+        (p.unpack_identity, b"\x01\x0c"),
+        (p.unpack_identity, b"\x01\x0c\xd0\x07\x01\x05ab"),  # channel name cut short
+        (p.unpack_status, b"\x00" * 5),
+        (p.unpack_wave_start, b"\x00" * 19),
+        (p.unpack_wave_done, b"\x00" * 3),
+        (p.unpack_ack, b"\x01"),
+        (p.unpack_error, b""),
+    ],
+)
+def test_malformed_payloads_raise_value_error(fn, data: bytes) -> None:
+    with pytest.raises(ValueError):
+        fn(data)
+
+
+def test_encode_refuses_oversized_payload() -> None:
+    with pytest.raises(ValueError, match="payload"):
+        p.encode_frame(p.Msg.ERROR, 0, bytes(256))
