@@ -1,0 +1,141 @@
+"""Labels plus the sensor recording to a training dataset, through the clock sync.
+
+``label_recording`` runs the whole labelling: extract outlines, measure the base angle in
+the video, synchronise it with the recording's servo angle (or use a sync event), fit both
+shape models in the root frame reached by the *servo's* angle (accurate and independent of
+the outline; the video's mean bias, the camera's mounting error, is added back), and
+return an ``estimators.dataset.ShapeDataset``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from estimators.dataset import MATERIALS, ShapeDataset
+from estimators.video.calibration import CameraCalibration
+from estimators.video.pipeline import (
+    Extraction,
+    LabelOptions,
+    Labels,
+    extract,
+    fit,
+)
+from estimators.video.sensors import SensorRecording
+from estimators.video.sync import SyncResult, offset_from_angles, offset_from_event
+
+BaseAngleSource = Literal["recording", "video"]
+
+
+@dataclass(frozen=True)
+class LabelRun:
+    dataset: ShapeDataset
+    labels: Labels
+    sync: SyncResult
+    extraction: Extraction
+
+
+def servo_angle_on_frames(
+    labels_t_cam_s: NDArray[np.float64], recording: SensorRecording, sync: SyncResult
+) -> NDArray[np.float64]:
+    """The servo's measured angle at each frame (NaN for frames outside the recording)."""
+    t = sync.to_device(labels_t_cam_s)
+    angle = np.interp(t, recording.t_s, recording.measured_angle_rad)
+    angle[(t < recording.t_s[0]) | (t > recording.t_s[-1])] = np.nan
+    return angle
+
+
+def build_dataset(
+    labels: Labels,
+    recording: SensorRecording,
+    sync: SyncResult,
+    camera_fps: float,
+    material: str = "other",
+    provenance: dict[str, Any] | None = None,
+) -> ShapeDataset:
+    """The dataset: pressures on the sensor clock, labels of the frames the recording covers."""
+    if material not in MATERIALS:
+        raise ValueError(f"material must be one of {', '.join(MATERIALS)}, got {material!r}")
+    t = sync.to_device(labels.t_cam_s)
+    inside = (t >= recording.t_s[0]) & (t <= recording.t_s[-1])
+    if not np.any(inside):
+        raise ValueError(
+            f"no frame falls within the recording after synchronisation (offset "
+            f"{sync.offset_s:.4f} s, frames {t[0]:.3f}..{t[-1]:.3f} s on the device clock, "
+            f"recording {recording.t_s[0]:.3f}..{recording.t_s[-1]:.3f} s)"
+        )
+    valid = labels.valid[inside]
+    prov = {
+        "generator": "tentacle label",
+        "sync": {
+            "method": sync.method,
+            "offset_s": sync.offset_s,
+            "correlation": sync.correlation,
+            "angle_bias_rad": sync.angle_bias_rad,
+        },
+        "first_frame": int(labels.frame_index[inside][0]),
+        "summary": labels.summary(),
+        **(provenance or {}),
+    }
+    return ShapeDataset(
+        sensor_t_s=recording.t_s,
+        pressure_kpa=recording.pressure_kpa,
+        base_angle_rad=recording.measured_angle_rad,
+        label_t_s=t[inside],
+        label_q=labels.q[inside],
+        label_poly_c=labels.poly_c[inside],
+        label_valid=valid,
+        length_m=labels.length_m,
+        material=material,
+        sample_rate_hz=recording.sample_rate_hz,
+        camera_fps=float(camera_fps),
+        channels=recording.channels,
+        provenance=prov,
+    )
+
+
+def label_recording(
+    frames: Iterable[NDArray[np.uint8]],
+    calibration: CameraCalibration,
+    recording: SensorRecording,
+    fps: float,
+    options: LabelOptions | None = None,
+    sync_event: tuple[int, float] | None = None,
+    max_offset_s: float | None = None,
+    base_angle_source: BaseAngleSource = "recording",
+    material: str = "other",
+    provenance: dict[str, Any] | None = None,
+) -> LabelRun:
+    """Frames + recording -> dataset. ``sync_event`` = (frame index, device time in s)."""
+    if base_angle_source not in ("recording", "video"):
+        raise ValueError(
+            f"base_angle_source must be 'recording' or 'video', got {base_angle_source!r}"
+        )
+    opt = options or LabelOptions()
+    ext = extract(frames, calibration, opt)
+    video = fit(ext, calibration.length_m, fps, opt)  # base angle from the video alone
+    if sync_event is not None:
+        sync = offset_from_event(sync_event[0], fps, sync_event[1])
+    else:
+        sync = offset_from_angles(
+            video.t_cam_s,
+            np.where(video.valid, video.video_base_angle_rad, np.nan),
+            recording.t_s,
+            recording.measured_angle_rad,
+            max_offset_s=max_offset_s,
+        )
+    labels = video
+    if base_angle_source == "recording":
+        servo = servo_angle_on_frames(video.t_cam_s, recording, sync)
+        both = video.valid & np.isfinite(servo)
+        diff = video.video_base_angle_rad[both] - servo[both]
+        bias = float(np.median(diff)) if both.any() else 0.0
+        # Frames outside the recording get no servo angle (flagged no_base_angle by fit);
+        # build_dataset drops them.
+        labels = fit(ext, calibration.length_m, fps, opt, base_angle_rad=servo + bias)
+    dataset = build_dataset(labels, recording, sync, fps, material, provenance)
+    return LabelRun(dataset=dataset, labels=labels, sync=sync, extraction=ext)
