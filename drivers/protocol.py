@@ -62,7 +62,7 @@ class ErrorCode(IntEnum):
     SERVO_FAULT = 17
     SENSOR_FAULT = 18
     OVERRUN = 19  # the device's transmit buffer overflowed: samples were lost
-    RESET = 20  # sent once after boot
+    INTERNAL = 21  # the firmware could not carry the command out (text says why)
 
 
 class DeviceState(IntEnum):

@@ -1,0 +1,636 @@
+"""The host's serial rig driver: configure, start, watch and record a trial over pyserial.
+
+:class:`SerialRig` speaks docs/protocol.md to the rig's microcontroller (or to the
+simulated firmware behind ``sim://``). A reader thread reads the port and feeds the
+streaming parser (pyserial's ``serial.threaded`` style); the calling thread sends commands
+and waits on the replies with timeouts. Real-time work, the wave and the sampling clock,
+stays on the device; the Recording is built from the device's own timestamps.
+
+Faults are kept apart and each reported, never turned into quiet numbers:
+
+- a stall (no frame within ``stall_timeout_s``) is counted and makes the trial invalid;
+  silence past ``stall_abort_s`` raises :class:`StallError`;
+- corrupt data (bad CRC or framing) is skipped by the parser, which resynchronises and
+  counts it; the samples it cost are counted as dropped;
+- dropped frames: a trial missing more than ``max_dropped_fraction`` of its samples is
+  invalid, with the reason;
+- a vanished port is reopened with exponential backoff; a trial it interrupted is returned
+  invalid; past ``reconnect_budget_s`` :class:`PortLostError` is raised.
+
+The servo is parked on every exit path of :meth:`SerialRig.run` and on :meth:`close`
+(also from ``with``): exceptions, KeyboardInterrupt, normal ends. Where the port itself is
+gone the device's watchdog parks it (docs/protocol.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, fields
+from types import TracebackType
+from typing import Any, Protocol
+
+import numpy as np
+import serial
+from serial.serialutil import SerialException
+
+from drivers import protocol as p
+from drivers.calibration import RigCalibration
+from drivers.errors import (
+    DeviceError,
+    PortLostError,
+    ProtocolError,
+    RigError,
+    StallError,
+    VersionMismatchError,
+)
+from drivers.limits import SafetyLimits
+from drivers.recording import PRESSURE_CHANNELS, Recording, RecordingQuality
+from drivers.waveform import Waveform
+
+log = logging.getLogger(__name__)
+
+# pyserial looks up ``sim://`` as drivers.sim.protocol_sim (module imported on first use).
+if "drivers.sim" not in serial.protocol_handler_packages:
+    serial.protocol_handler_packages.append("drivers.sim")
+
+DATA_DTYPE = np.dtype(
+    [
+        ("t_us", "<u4"),
+        ("cmd", "<u2"),
+        ("meas", "<u2"),
+        ("p", "<u2", (3,)),
+        ("load", "<i4"),
+    ]
+)
+assert DATA_DTYPE.itemsize == p.DATA_STRUCT.size
+READ_TIMEOUT_S = 0.05  # the reader thread's read timeout: how fast it notices a stop
+
+
+class SerialLike(Protocol):
+    """What the driver needs of a port: pyserial's Serial, or a scripted test port."""
+
+    timeout: float | None
+    is_open: bool
+
+    def read(self, size: int = 1) -> bytes: ...
+    def write(self, data: bytes) -> int | None: ...
+    def open(self) -> None: ...
+    def close(self) -> None: ...
+
+    @property
+    def in_waiting(self) -> int: ...
+
+
+@dataclass(frozen=True)
+class RigSettings:
+    """Timing and fault thresholds of the driver (wall-clock seconds unless named)."""
+
+    sample_rate_hz: int = 1000
+    baudrate: int = 921_600
+    command_timeout_s: float = 0.3
+    command_retries: int = 3
+    heartbeat_interval_s: float = 0.2  # well inside the device's 1 s watchdog
+    stall_timeout_s: float = 0.25
+    stall_abort_s: float = 2.0
+    reconnect_backoff_s: float = 0.05  # first wait; doubles up to reconnect_max_backoff_s
+    reconnect_max_backoff_s: float = 1.0
+    reconnect_budget_s: float = 5.0
+    max_dropped_fraction: float = 0.02
+    tare_samples: int = p.TARE_SAMPLES_DEFAULT
+    park_after_run: bool = True
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool):
+                continue
+            zero_ok = f.name == "max_dropped_fraction" and v == 0
+            if not zero_ok and not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"RigSettings.{f.name} must be a finite number > 0, got {v!r}")
+        if not 1 <= self.sample_rate_hz <= 0xFFFF:
+            raise ValueError(
+                f"RigSettings.sample_rate_hz must be in 1..65535, got {self.sample_rate_hz}"
+            )
+        if self.max_dropped_fraction >= 1:
+            raise ValueError(
+                f"RigSettings.max_dropped_fraction must be < 1, got {self.max_dropped_fraction}"
+            )
+        if self.stall_abort_s < self.stall_timeout_s:
+            raise ValueError("RigSettings.stall_abort_s must be >= stall_timeout_s")
+
+
+@dataclass(frozen=True)
+class TareResult:
+    load_offset_counts: float
+    pressure_kpa: tuple[float, ...]
+
+
+class _Capture:
+    """The samples of the wave being played, filled by the reader thread."""
+
+    def __init__(self, tag: int) -> None:
+        self.tag = tag
+        self.data = bytearray()
+        self.received = 0
+        self.done: p.WaveDone | None = None
+        self.last_data_wall = time.monotonic()
+
+
+class SerialRig:
+    """The rig over a serial port. ``port`` is a URL/device path or an open pyserial-like port.
+
+    The constructor opens the port, starts the reader thread and does the handshake
+    (IDENTIFY, version and calibration check, SET_RATE). Use it as a context manager.
+    """
+
+    def __init__(
+        self,
+        port: str | SerialLike,
+        calibration: RigCalibration | None = None,
+        limits: SafetyLimits | None = None,
+        settings: RigSettings | None = None,
+        *,
+        length_m: float = 0.22,
+        channels: tuple[str, ...] = PRESSURE_CHANNELS,
+    ) -> None:
+        self.calibration = calibration or RigCalibration()
+        self.limits = limits or SafetyLimits()
+        self.settings = settings or RigSettings()
+        self.length_m = length_m
+        self.channels = channels
+        self._load_cal = self.calibration.load
+        self._tared = self.calibration.load.offset_counts != 0.0
+        if isinstance(port, str):
+            self.source = port
+            try:
+                self._port: Any = serial.serial_for_url(
+                    port, baudrate=self.settings.baudrate, timeout=READ_TIMEOUT_S
+                )
+            except SerialException as exc:
+                raise PortLostError(f"cannot open rig port {port!r}: {exc}") from exc
+        else:
+            self.source = str(getattr(port, "port", None) or type(port).__name__)
+            self._port = port
+            self._port.timeout = READ_TIMEOUT_S
+        self._parser = p.FrameParser()
+        self._cv = threading.Condition()
+        self._replies: dict[int, p.Frame] = {}
+        self._device_errors: list[tuple[int, str]] = []
+        self._capture: _Capture | None = None
+        self._seq = 0
+        self._last_device_seq: int | None = None
+        self.frames_lost = 0  # device sequence gaps over the session (any frame type)
+        self.protocol_errors = 0  # CRC-valid frames of unknown type or bad size
+        self.reconnects = 0
+        self.reader_cpu_s = 0.0
+        self._lost = threading.Event()
+        self._stop = threading.Event()
+        self._reader: threading.Thread | None = None
+        self._in_reconnect = False
+        self._closed = False
+        self.identity: p.Identity | None = None
+        self._start_reader()
+        try:
+            self._handshake()
+        except BaseException:
+            self._shutdown_port()
+            raise
+
+    # ---- context manager --------------------------------------------------------------
+
+    def __enter__(self) -> SerialRig:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ---- public API -------------------------------------------------------------------
+
+    def identify(self) -> p.Identity:
+        """Ask the device who it is; refuse a protocol version or a layout we cannot read."""
+        data = self._command(p.Msg.IDENTIFY)
+        try:
+            ident = p.unpack_identity(data)
+        except ValueError as exc:
+            raise ProtocolError(f"malformed IDENTIFY reply: {exc}") from exc
+        if ident.protocol_version != p.PROTOCOL_VERSION:
+            raise VersionMismatchError(ident.protocol_version, p.PROTOCOL_VERSION)
+        if len(ident.channels) != len(self.channels):
+            raise ProtocolError(
+                f"device streams {len(ident.channels)} pressure channels {ident.channels}, "
+                f"this rig is configured for {len(self.channels)} {self.channels}"
+            )
+        if ident.adc_bits != self.calibration.pressure.adc_bits:
+            raise ProtocolError(
+                f"device ADC has {ident.adc_bits} bits but the pressure calibration assumes "
+                f"{self.calibration.pressure.adc_bits}: counts would convert to wrong kPa"
+            )
+        if self.settings.sample_rate_hz > ident.max_rate_hz:
+            raise ProtocolError(
+                f"sample_rate_hz {self.settings.sample_rate_hz} exceeds the device's maximum "
+                f"{ident.max_rate_hz} Hz"
+            )
+        self.identity = ident
+        return ident
+
+    def status(self) -> p.DeviceStatus:
+        data = self._command(p.Msg.STATUS)
+        try:
+            return p.unpack_status(data)
+        except ValueError as exc:
+            raise ProtocolError(f"malformed STATUS reply: {exc}") from exc
+
+    def tare(self, trial_index: int = 0) -> TareResult:
+        """Zero the load cell at rest: the mean of ``tare_samples`` becomes its offset."""
+        n = self.settings.tare_samples
+        wait = self.settings.command_timeout_s + n / self.settings.sample_rate_hz
+        data = self._command(p.Msg.TARE, p.TARE_STRUCT.pack(trial_index & 0xFFFFFFFF, n), wait)
+        if len(data) != p.TARE_ACK_STRUCT.size:
+            raise ProtocolError(
+                f"TARE reply of {len(data)} bytes, expected {p.TARE_ACK_STRUCT.size}"
+            )
+        load, *pressure = p.TARE_ACK_STRUCT.unpack(data)
+        if not all(math.isfinite(v) for v in (load, *pressure)):
+            raise ProtocolError(f"TARE reply holds non-finite values {load, pressure}")
+        self._load_cal = self.calibration.load.tared(load)
+        self._tared = True
+        kpa = tuple(float(v) for v in self.calibration.pressure.to_kpa(pressure))
+        return TareResult(float(load), kpa)
+
+    def park(self) -> None:
+        """Stop any wave and move the servo to neutral (0 rad)."""
+        self._command(p.Msg.PARK)
+
+    def check_waveform(self, waveform: Waveform) -> None:
+        """Raise SafetyLimitError naming the limit the waveform breaks (nothing is sent)."""
+        self.limits.check(waveform)
+
+    def run(self, waveform: Waveform, trial_index: int = 0) -> Recording:
+        """Play ``waveform`` and record it. The servo is parked however this returns."""
+        self.check_waveform(waveform)  # before anything goes on the wire
+        if self._closed:
+            raise RigError("run() on a closed rig")
+        try:
+            recording = self._run(waveform, trial_index)
+        except BaseException:
+            self._park_quietly()
+            raise
+        if self.settings.park_after_run:
+            self.park()
+        return recording
+
+    def close(self) -> None:
+        """Park the servo, stop the reader thread and close the port (idempotent)."""
+        if self._closed:
+            return
+        try:
+            self._park_quietly()
+        finally:
+            self._closed = True
+            self._shutdown_port()
+
+    # ---- the trial --------------------------------------------------------------------
+
+    def _run(self, waveform: Waveform, trial_index: int) -> Recording:
+        s = self.settings
+        tag = trial_index & 0xFFFFFFFF
+        start = p.WaveStart(
+            waveform.frequency_hz,
+            waveform.amplitude_rad,
+            waveform.offset_rad,
+            waveform.warmup_cycles,
+            waveform.measured_cycles,
+            tag,
+        )
+        crc0, resync0, reconnect0 = self._parser.crc_errors, self._parser.resyncs, self.reconnects
+        capture = _Capture(tag)
+        with self._cv:
+            self._capture = capture
+            self._device_errors.clear()
+        reasons: list[str] = []
+        stalls = 0
+        try:
+            ack = self._command(p.Msg.START_WAVE, p.pack_wave_start(start))
+            if len(ack) != p.START_ACK_STRUCT.size:
+                raise ProtocolError(f"START_WAVE reply of {len(ack)} bytes")
+            t0_us, n_expected = p.START_ACK_STRUCT.unpack(ack)
+            capture.last_data_wall = time.monotonic()
+            next_beat = time.monotonic() + s.heartbeat_interval_s
+            in_stall = False
+            while True:
+                with self._cv:
+                    self._cv.wait(min(s.heartbeat_interval_s, s.stall_timeout_s) / 2)
+                    done = capture.done
+                    errors = list(self._device_errors)
+                if done is not None:
+                    break
+                if self._lost.is_set():
+                    self._reconnect()
+                    reasons.append("the port vanished mid-trial and came back: wave aborted")
+                    break
+                fatal = [e for e in errors if e[0] not in (p.ErrorCode.OVERRUN,)]
+                if fatal and capture.done is None:
+                    code, text = fatal[0]
+                    raise DeviceError(code, p.error_name(code), text)
+                now = time.monotonic()
+                if now >= next_beat:
+                    self._send(p.Msg.HEARTBEAT)
+                    next_beat = now + s.heartbeat_interval_s
+                silence = now - capture.last_data_wall
+                if silence > s.stall_timeout_s and not in_stall:
+                    stalls += 1
+                    in_stall = True
+                elif silence <= s.stall_timeout_s:
+                    in_stall = False
+                if silence > s.stall_abort_s:
+                    if capture.done is None and self.status().state != p.DeviceState.WAVE:
+                        reasons.append("WAVE_DONE never arrived; the device had ended the wave")
+                        break
+                    raise StallError(
+                        f"no data from the rig for {silence:.2f} s during a wave "
+                        f"(stall_abort_s={s.stall_abort_s}); {capture.received} of "
+                        f"{n_expected} samples received"
+                    )
+        finally:
+            with self._cv:
+                self._capture = None
+        errors = list(self._device_errors)
+        if capture.done is not None and capture.done.reason != p.WaveEnd.COMPLETED:
+            reasons.append(f"wave ended early: {p.WaveEnd(capture.done.reason).name}")
+        for code, text in errors:
+            reasons.append(f"device reported {p.error_name(code)}: {text}")
+        if stalls:
+            reasons.append(f"{stalls} stall(s): no frame for more than {s.stall_timeout_s} s")
+        return self._build(
+            waveform,
+            capture,
+            t0_us,
+            n_expected,
+            reasons,
+            stalls=stalls,
+            crc_errors=self._parser.crc_errors - crc0,
+            resyncs=self._parser.resyncs - resync0,
+            reconnects=self.reconnects - reconnect0,
+        )
+
+    def _build(
+        self,
+        waveform: Waveform,
+        capture: _Capture,
+        t0_us: int,
+        n_expected: int,
+        reasons: list[str],
+        **counts: int,
+    ) -> Recording:
+        cal, rate = self.calibration, float(self.settings.sample_rate_hz)
+        arr = np.frombuffer(bytes(capture.data), dtype=DATA_DTYPE)
+        stamps = arr["t_us"].astype(np.int64)
+        # uint32 microsecond stamps: each step is the forward distance mod 2**32.
+        steps = np.diff(np.concatenate(([t0_us], stamps))) & 0xFFFFFFFF
+        rel_us = np.cumsum(steps)
+        index = rel_us * rate / 1e6
+        if arr.size and not np.all(np.diff(rel_us) > 0):
+            reasons.append("device timestamps do not increase: samples out of order")
+        if arr.size and np.max(np.abs(index - np.rint(index))) > 0.05:
+            reasons.append("device timestamps off the sample grid")
+        received = int(arr.size)
+        dropped = max(n_expected - received, 0)
+        fraction = dropped / n_expected if n_expected else 0.0
+        if n_expected == 0:
+            reasons.append("the device played no samples")
+        if fraction > self.settings.max_dropped_fraction:
+            reasons.append(
+                f"{dropped} of {n_expected} samples lost ({fraction:.2%} > "
+                f"max_dropped_fraction {self.settings.max_dropped_fraction:.2%})"
+            )
+        pressure_counts = arr["p"].astype(np.int32).reshape(-1, 3)
+        if received and pressure_counts.max() > cal.pressure.full_scale_counts:
+            reasons.append("pressure counts beyond the ADC's full scale")
+        if not self._tared:
+            reasons.append("load cell never tared: thrust has no zero")
+        t_s = rel_us / 1e6
+        commanded = cal.servo.to_rad(arr["cmd"])
+        measured = cal.servo.to_rad(arr["meas"])
+        steady = t_s >= waveform.warmup_cycles / waveform.frequency_hz
+        tracking = float(np.max(np.abs(commanded - measured)[steady])) if steady.any() else 0.0
+        truth = None
+        truth_of = getattr(self._port, "tentacle_truth", None)
+        if callable(truth_of):
+            truth = truth_of(capture.tag)
+        quality = RecordingQuality(
+            frames_expected=int(n_expected),
+            frames_received=received,
+            frames_dropped=dropped,
+            servo_tracking_error_rad=tracking,
+            valid=not reasons,
+            reasons=tuple(reasons),
+            **counts,
+        )
+        return Recording(
+            t_s=t_s.astype(np.float64),
+            commanded_angle_rad=commanded,
+            measured_angle_rad=measured,
+            pressure_kpa=cal.pressure.to_kpa(pressure_counts),
+            thrust_n=self._load_cal.to_newton(arr["load"]),
+            pressure_counts=pressure_counts,
+            load_counts=arr["load"].astype(np.int32),
+            sample_rate_hz=rate,
+            waveform=waveform,
+            length_m=self.length_m,
+            channels=self.channels,
+            quality=quality,
+            truth=truth,
+            source=self.source,
+        )
+
+    # ---- commands ---------------------------------------------------------------------
+
+    def _handshake(self) -> None:
+        self.identify()
+        self._command(p.Msg.SET_RATE, p.RATE_STRUCT.pack(self.settings.sample_rate_hz))
+
+    def _send(self, msg: p.Msg, payload: bytes = b"", seq: int | None = None) -> int:
+        if seq is None:
+            seq = self._seq
+            self._seq = (self._seq + 1) & 0xFFFF
+        try:
+            self._port.write(p.encode_frame(msg, seq, payload))
+        except (SerialException, OSError) as exc:
+            log.warning("write to the rig failed: %s", exc)
+            self._lost.set()
+        return seq
+
+    def _command(self, msg: p.Msg, payload: bytes = b"", timeout: float | None = None) -> bytes:
+        """Send a command and return its ACK data; retried with the same seq (deduplicated)."""
+        s = self.settings
+        wait = s.command_timeout_s if timeout is None else timeout
+        seq = self._seq
+        self._seq = (self._seq + 1) & 0xFFFF
+        for _ in range(s.command_retries):
+            if self._lost.is_set():
+                self._reconnect()
+            self._send(msg, payload, seq)
+            deadline = time.monotonic() + wait
+            with self._cv:
+                while seq not in self._replies and not self._lost.is_set():
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._cv.wait(left)
+                reply = self._replies.pop(seq, None)
+            if reply is None:
+                continue
+            cmd_type, _, data = p.unpack_ack(reply.payload)
+            if cmd_type != msg:
+                raise ProtocolError(f"reply to {msg.name} (seq {seq}) names command {cmd_type}")
+            if reply.type == p.Msg.NAK:
+                code, text = p.unpack_error(data)
+                raise DeviceError(code, p.error_name(code), f"{msg.name} refused: {text}")
+            return data
+        raise StallError(
+            f"the rig did not answer {msg.name} in {s.command_retries} tries of {wait:.2f} s"
+        )
+
+    def _park_quietly(self) -> None:
+        """Park on an exit path: never raises, so it cannot mask the error being handled."""
+        if self._closed or self._lost.is_set():
+            log.warning("cannot send PARK: the port is gone; the device watchdog parks the servo")
+            return
+        try:
+            self.park()
+        except (RigError, SerialException, OSError) as exc:
+            log.warning("PARK on exit failed (%s); the device watchdog parks the servo", exc)
+
+    # ---- reader thread ----------------------------------------------------------------
+
+    def _start_reader(self) -> None:
+        self._stop.clear()
+        self._lost.clear()
+        self._reader = threading.Thread(target=self._read_loop, name="rig-reader", daemon=True)
+        self._reader.start()
+
+    def _stop_reader(self) -> None:
+        self._stop.set()
+        cancel = getattr(self._port, "cancel_read", None)
+        if callable(cancel):
+            with contextlib.suppress(SerialException, OSError):
+                cancel()
+        if self._reader is not None and self._reader is not threading.current_thread():
+            self._reader.join(timeout=2.0)
+        self._reader = None
+
+    def _shutdown_port(self) -> None:
+        self._stop_reader()
+        with contextlib.suppress(SerialException, OSError):
+            self._port.close()
+
+    def _read_loop(self) -> None:
+        cpu0 = time.thread_time()
+        port = self._port
+        try:
+            while not self._stop.is_set():
+                try:
+                    waiting = port.in_waiting
+                    data = port.read(waiting if waiting else 1)
+                except (SerialException, OSError, TypeError, AttributeError) as exc:
+                    # TypeError/AttributeError: pyserial's posix port closed under the read.
+                    if not self._stop.is_set():
+                        log.warning("rig port lost: %s", exc)
+                        self._lost.set()
+                        with self._cv:
+                            self._cv.notify_all()
+                    return
+                if data:
+                    self._dispatch(self._parser.feed(data))
+        finally:
+            self.reader_cpu_s += time.thread_time() - cpu0
+
+    def _dispatch(self, frames: list[p.Frame]) -> None:
+        if not frames:
+            return
+        now = time.monotonic()
+        with self._cv:
+            cap = self._capture
+            for f in frames:
+                if self._last_device_seq is not None:
+                    self.frames_lost += (f.seq - self._last_device_seq - 1) & 0xFFFF
+                self._last_device_seq = f.seq
+                t = f.type
+                if t == p.Msg.DATA:
+                    if len(f.payload) != DATA_DTYPE.itemsize:
+                        self.protocol_errors += 1
+                    elif cap is not None and cap.done is None:
+                        cap.data += f.payload
+                        cap.received += 1
+                        cap.last_data_wall = now
+                elif t in (p.Msg.ACK, p.Msg.NAK):
+                    try:
+                        _, cmd_seq, _ = p.unpack_ack(f.payload)
+                    except ValueError:
+                        self.protocol_errors += 1
+                        continue
+                    self._replies[cmd_seq] = f
+                elif t == p.Msg.WAVE_DONE:
+                    try:
+                        done = p.unpack_wave_done(f.payload)
+                    except ValueError:
+                        self.protocol_errors += 1
+                        continue
+                    if cap is not None and done.tag == cap.tag:
+                        cap.done = done
+                elif t == p.Msg.ERROR:
+                    try:
+                        self._device_errors.append(p.unpack_error(f.payload))
+                    except ValueError:
+                        self.protocol_errors += 1
+                else:
+                    self.protocol_errors += 1
+            self._cv.notify_all()
+
+    # ---- reconnect --------------------------------------------------------------------
+
+    def _reconnect(self) -> None:
+        """Reopen the vanished port with exponential backoff, or raise PortLostError."""
+        if self._in_reconnect:
+            return
+        self._in_reconnect = True
+        try:
+            s = self.settings
+            self._stop_reader()
+            deadline = time.monotonic() + s.reconnect_budget_s
+            delay = s.reconnect_backoff_s
+            last: Exception | None = None
+            while True:
+                with contextlib.suppress(SerialException, OSError):
+                    self._port.close()
+                try:
+                    self._port.open()
+                    break
+                except (SerialException, OSError) as exc:
+                    last = exc
+                if time.monotonic() + delay > deadline:
+                    raise PortLostError(
+                        f"rig port {self.source!r} vanished and did not come back within "
+                        f"reconnect_budget_s={s.reconnect_budget_s} s (last error: {last})"
+                    )
+                time.sleep(delay)
+                delay = min(delay * 2, s.reconnect_max_backoff_s)
+            self.reconnects += 1
+            self._parser.reset()
+            self._last_device_seq = None
+            with self._cv:
+                self._replies.clear()
+            self._start_reader()
+        finally:
+            self._in_reconnect = False
+        # The device may have rebooted: check who answers, and restore the rate.
+        self._handshake()
