@@ -108,18 +108,18 @@ def fit(
     return model, time.perf_counter() - t0
 
 
-def with_lengthscale_divided(
+def with_signal_variance_scaled(
     model: SingleTaskGP, x_unit: NDArray[np.float64], y: NDArray[np.float64], factor: float
 ) -> SingleTaskGP:
-    """A copy of ``model`` (fitted on ``x_unit``, ``y``), length scales divided by ``factor``.
+    """A copy of ``model`` (fitted on ``x_unit``, ``y``), its signal variance times ``factor``.
 
-    Shorter length scales decorrelate the observations, so the posterior variance between
-    them rises towards the prior's: the over-exploitation remedy of expected-improvement-plus.
+    The noise stays as fitted, so the posterior variance stays small where observations pile
+    up and rises between them: the over-exploitation remedy of expected-improvement-plus
+    (see docs/optimiser.md for why this reading of bayesopt's "multiply theta").
     """
     new = build_gp(x_unit, y)
     load_hyperparameters(new, hyperparameters(model))
-    base = new.covar_module.base_kernel
-    base.lengthscale = base.lengthscale.detach() / factor
+    new.covar_module.outputscale = new.covar_module.outputscale.detach() * factor
     new.eval()
     return new
 

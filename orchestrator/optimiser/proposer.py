@@ -90,7 +90,7 @@ class Proposal:
     fit_seconds: float = 0.0
     generation_seconds: float = 0.0
     hyperparameters: dict[str, Any] = field(default_factory=dict)
-    n_observations: int = 0
+    n_observations: int = 0  # completed trials the proposal was based on
     seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:
@@ -208,10 +208,12 @@ class Proposer:
         for i, obs in enumerate(history):
             if not isinstance(obs, Observation):
                 raise ValueError(f"history[{i}] must be an Observation, got {type(obs).__name__}")
-        n = len(history)
         abandoned = [o.setting for o in history if o.status == "abandoned"]
         done = [o.setting for o in history if o.status in ("completed", "abandoned")]
         completed = [o for o in history if o.status == "completed"]
+        # Seeds follow the completed trials only: a failed or interrupted trial leaves the
+        # proposal unchanged (the setting is retried), as if it had never been attempted.
+        n = len(completed)
         base = {"acquisition": self.acquisition, "n_observations": n, "seed": self.seed}
 
         if self.acquisition == "grid":
@@ -317,8 +319,9 @@ class Proposer:
         retries = 0
         if self.acquisition in ("ei_plus", "ei_per_second_plus"):
             # Expected-improvement-plus (bayesopt): a point whose posterior std is below
-            # exploration_ratio * noise std is over-exploiting; shorten the length scales by
-            # the iteration count, then by further factors of 10, and maximise again.
+            # exploration_ratio * noise std is over-exploiting; scale the kernel's signal
+            # variance by the iteration count, then by further factors of 10, and maximise
+            # again, at most five times.
             sigma_noise = gp.noise_std(model)
             current = model
             while (
@@ -327,7 +330,7 @@ class Proposer:
             ):
                 factor = len(completed) * 10.0**retries
                 retries += 1
-                current = gp.with_lengthscale_divided(model, x_unit, y, factor)
+                current = gp.with_signal_variance_scaled(model, x_unit, y, factor)
                 acqf = acq.make(self.acquisition, current, duration_model, self.ucb_beta)
                 x, value = self._maximise(acqf, abandoned, raw_seed)
             hp["overexploit_factor"] = len(completed) * 10.0 ** (retries - 1) if retries else 1.0
