@@ -30,7 +30,7 @@ class SafetyLimits:
     max_speed_rad_s: float = math.radians(720.0)
     min_offset_rad: float = math.radians(-20.0)
     max_offset_rad: float = math.radians(20.0)
-    max_excursion_rad: float = math.radians(45.0)  # |offset| + A: the clamp's end stops
+    max_excursion_rad: float = math.radians(50.0)  # |offset| + A: the clamp's end stops
     max_duration_s: float = 3600.0  # one wave; a longer one is a configuration slip
 
     def __post_init__(self) -> None:
@@ -54,7 +54,7 @@ class SafetyLimits:
         max_speed_deg_s: float = 720.0,
         min_offset_deg: float = -20.0,
         max_offset_deg: float = 20.0,
-        max_excursion_deg: float = 45.0,
+        max_excursion_deg: float = 50.0,
         max_duration_s: float = 3600.0,
     ) -> SafetyLimits:
         """Build from the degrees a campaign file uses (the user's edge)."""
