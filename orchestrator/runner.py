@@ -728,12 +728,22 @@ class CampaignRunner:
                 log.warning("closing the lost rig failed: %s", exc)
 
     def _park_now(self) -> None:
+        """Park the servo and log where the device says it is (the evidence it parked)."""
         if self.rig is None:
             return
         try:
             self.rig.park()
+            status = self.rig.status()
+            centre = self.rig.calibration.servo.center_counts
+            log.info(
+                "%s: servo parked: device reports %d counts (neutral %d), state %s",
+                self.config.name,
+                status.servo_counts,
+                centre,
+                status.state.name,
+            )
         except Exception as exc:
-            log.error("parking the servo failed: %s", exc)
+            log.error("%s: parking the servo failed: %s", self.config.name, exc)
 
     def _shutdown_rig(self) -> None:
         """Park and close on every exit path (the device's watchdog parks it as well)."""

@@ -1,0 +1,329 @@
+"""End to end on the simulated rig: the real serial driver, simulated firmware, frozen
+estimator, optimiser, metrics and store, driven the way a user drives them.
+
+Independent truths: the database is read with Python's own ``sqlite3`` (not the Store), the
+process is killed and interrupted with real signals, exit statuses are the shell's, and the
+resumed campaign is compared bit for bit with one that never stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+# Short trials: device time is virtual on the simulator, so a trial costs milliseconds of
+# physics plus the host's own work; realtime=1 (signal tests) paces it to the wall clock.
+CAMPAIGN = """\
+name: e2e
+tentacle: {{material: dragonskin}}
+rig:
+  port: "sim://dragonskin?seed=3{query}"
+  sample_rate_hz: 500
+search_space:
+  frequency: {{min: 0.3, max: 1.2, unit: ratio}}
+  amplitude_deg: {{values: [10, 20, 30]}}
+objective: {{metric: twi, direction: maximize}}
+optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 3, seed: 5}}
+protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: {cycles}, rest_s: 0}}
+budget: {{max_trials: {trials}}}
+failure_budget: {{max_consecutive: {consecutive}, max_total: 12, retries: 2}}
+database: "sqlite:///{db}"
+"""
+COMPARED = (
+    "idx",
+    "frequency_hz",
+    "amplitude_deg",
+    "objective",
+    "twi",
+    "tip_deflection_rad",
+    "thrust_mean_n",
+    "thrust_std_n",
+    "truth_twi",
+    "proposal_phase",
+    "acquisition_value",
+    "posterior_mean",
+    "posterior_std",
+)
+
+
+def write_campaign(
+    folder: Path,
+    *,
+    query: str = "",
+    trials: int = 6,
+    cycles: int = 3,
+    consecutive: int = 4,
+    db: str = "r.db",
+) -> Path:
+    path = folder / "campaign.yaml"
+    text = CAMPAIGN.format(
+        query=query, trials=trials, cycles=cycles, consecutive=consecutive, db=folder / db
+    )
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def tentacle(*args: str, cwd: Path, **kw: object) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200")
+    return subprocess.Popen(  # noqa: S603 - our own program
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=cwd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+def finished(proc: subprocess.Popen[str], timeout: float = 240) -> tuple[int, str, str]:
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def rows(db: Path, where: str = "1=1") -> list[dict[str, object]]:
+    """Trials as sqlite3 sees them (read-only), in index/attempt order."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
+    con.row_factory = sqlite3.Row
+    try:
+        cur = con.execute(
+            f'SELECT *, "index" AS idx FROM trials WHERE {where} ORDER BY "index", attempt'  # noqa: S608
+        )
+        return [dict(r) for r in cur.fetchall()]
+    finally:
+        con.close()
+
+
+def campaign_status(db: Path) -> tuple[str, str]:
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        return con.execute("SELECT status, status_reason FROM campaigns").fetchone()
+    finally:
+        con.close()
+
+
+def wait_for(predicate, proc: subprocess.Popen[str], timeout: float = 180) -> None:  # noqa: ANN001
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if proc.poll() is not None:
+            _, err = proc.communicate()
+            raise AssertionError(f"process ended early ({proc.returncode}): {err[-3000:]}")
+        try:
+            if predicate():
+                return
+        except sqlite3.OperationalError:
+            pass  # the database is not created yet
+        time.sleep(0.05)
+    proc.kill()
+    raise AssertionError("timed out waiting for the campaign")
+
+
+def final_attempts(db: Path) -> list[dict[str, object]]:
+    last: dict[object, dict[str, object]] = {}
+    for r in rows(db):
+        last[r["idx"]] = r
+    return [last[k] for k in sorted(last)]  # type: ignore[type-var]
+
+
+def decision(r: dict[str, object]) -> dict[str, object]:
+    """The proposal details that must repeat exactly (everything but its timings)."""
+    d = json.loads(str(r["proposal_json"]))
+    d.pop("fit_seconds", None)
+    d.pop("generation_seconds", None)
+    return d
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One uninterrupted campaign, run in this process: the truth resume is held to."""
+    from orchestrator.display import CampaignDisplay
+    from orchestrator.runner import run_file
+
+    folder = tmp_path_factory.mktemp("reference")
+    path = write_campaign(folder)
+    with open(os.devnull, "w") as sink:
+        outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
+    assert outcome.exit_code == 0, outcome.stop_reason
+    return folder / "r.db"
+
+
+# ---------------------------------------------------------------------------- budget
+
+
+@pytest.mark.slow
+def test_campaign_runs_to_its_budget(reference: Path) -> None:
+    trials = rows(reference)
+    assert [r["idx"] for r in trials] == list(range(6))
+    assert {r["status"] for r in trials} == {"completed"}
+    assert campaign_status(reference)[0] == "completed"
+    assert "budget reached: 6 trials" in campaign_status(reference)[1]
+    # bayesopt's recipe: the initial design first, then the model.
+    assert [r["proposal_phase"] for r in trials] == ["initial"] * 3 + ["model"] * 3
+    for r in trials:
+        assert 0.0 <= r["twi"] <= 1.0 and 0.0 <= r["truth_twi"] <= 1.0
+        assert r["objective"] == r["twi"]
+        assert r["estimator_hash"] and r["quality_valid"] == 1
+        # Every proposal is inside the space and the servo's speed limit (4 A f <= 720 deg/s).
+        assert 0.3 * 3.2 - 1e-9 <= r["frequency_hz"] <= 1.2 * 3.2 + 1e-9
+        assert r["amplitude_deg"] in (10.0, 20.0, 30.0)
+        assert 4 * r["amplitude_deg"] * r["frequency_hz"] <= 720.0
+    log = (reference.parent / "r.log").read_text()
+    assert log.count("e2e: trial ") >= 12  # a start and an end line per trial
+
+
+# ---------------------------------------------------------------------------- kill -9
+
+
+@pytest.mark.slow
+def test_kill9_mid_campaign_then_resume_is_identical(reference: Path, tmp_path: Path) -> None:
+    path = write_campaign(tmp_path)
+    db = tmp_path / "r.db"
+    proc = tentacle("run", str(path), cwd=tmp_path)
+    wait_for(lambda: len(rows(db, "status = 'completed'")) >= 2, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    assert len(rows(db)) < 6  # it really was killed before the end
+
+    rc, _, err = finished(tentacle("run", str(path), "--resume", cwd=tmp_path))
+    assert rc == 0, err[-3000:]
+    got, want = final_attempts(db), final_attempts(reference)
+    assert [[r[k] for k in COMPARED] for r in got] == [[r[k] for k in COMPARED] for r in want]
+    assert [decision(r) for r in got] == [decision(r) for r in want]
+    assert {r["status"] for r in got} == {"completed"}
+    # A trial cut by the kill is kept, settled as interrupted, and its slot re-run.
+    for r in rows(db, "status = 'interrupted'"):
+        assert "running at start-up" in str(r["reason"])
+
+
+# ---------------------------------------------------------------------------- faults
+
+
+@pytest.mark.slow
+def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Path) -> None:
+    from orchestrator.display import CampaignDisplay
+    from orchestrator.runner import run_file
+
+    # 3% of data frames dropped (the driver's limit is 2%: most trials fail), corrupted bytes,
+    # and a stall 20 s into the stream.
+    query = "&drop=0.03&garbage=0.0002&stall_after=20&stall_for=3"
+    path = write_campaign(tmp_path, query=query, trials=4, consecutive=8)
+    with open(os.devnull, "w") as sink:
+        outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
+    assert outcome.exit_code == 0, outcome.stop_reason
+    db = tmp_path / "r.db"
+    attempts = rows(db)
+    failed = [r for r in attempts if r["status"] == "failed"]
+    assert failed, "the injected faults should have failed some attempts"
+    for r in failed:
+        assert r["reason"] and ("invalid recording" in r["reason"] or "rig:" in r["reason"])
+        # Retried at the same slot with the same setting (or given up after the retries).
+        later = [a for a in attempts if a["idx"] == r["idx"] and a["attempt"] > r["attempt"]]
+        for a in later:
+            assert (a["frequency_hz"], a["amplitude_deg"]) == (r["frequency_hz"], r["amplitude_deg"])
+    assert sum(r["crc_errors"] or 0 for r in attempts) > 0
+    # Never reaching the model: each new proposal saw exactly the slots finished before it
+    # (completed, or given up after its retries), not one failed attempt.
+    finished_before = 0
+    for index in sorted({r["idx"] for r in attempts}):
+        first = min((a for a in attempts if a["idx"] == index), key=lambda a: a["attempt"])
+        assert json.loads(first["proposal_json"])["n_observations"] == finished_before
+        slot = [a for a in attempts if a["idx"] == index]
+        if slot[-1]["status"] == "completed" or len(slot) > 2:
+            finished_before += 1
+    for r in attempts:
+        if r["status"] == "completed":
+            assert r["quality_valid"] == 1 and r["objective"] is not None
+
+
+# ---------------------------------------------------------------------------- Ctrl-C
+
+
+def _start_realtime(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
+    # realtime=1: device time runs at wall speed, so a trial lasts long enough to be hit.
+    path = write_campaign(tmp_path, query="&realtime=1", trials=5, cycles=4)
+    return tentacle("run", str(path), cwd=tmp_path), tmp_path / "r.db"
+
+
+@pytest.mark.slow
+def test_first_ctrl_c_finishes_the_trial_then_stops(tmp_path: Path) -> None:
+    proc, db = _start_realtime(tmp_path)
+    wait_for(lambda: len(rows(db, "status = 'running'")) == 1, proc)
+    running = rows(db, "status = 'running'")[0]
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    rc, _, err = finished(proc)
+    assert rc == 130, err[-3000:]  # 128 + SIGINT: stopped by the user, resumable
+    assert "Traceback" not in err
+    trial = rows(db, f"id = {running['id']}")[0]
+    assert trial["status"] == "completed"  # the trial in progress was finished and stored
+    assert rows(db, "status = 'running'") == []
+    assert len(rows(db)) == running["idx"] + 1  # and no further trial was started
+    assert campaign_status(db)[0] == "stopped"
+
+
+@pytest.mark.slow
+def test_second_ctrl_c_parks_at_once_and_marks_the_trial_interrupted(tmp_path: Path) -> None:
+    proc, db = _start_realtime(tmp_path)
+    wait_for(lambda: len(rows(db, "status = 'running'")) == 1, proc)
+    running = rows(db, "status = 'running'")[0]
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    rc, _, err = finished(proc, timeout=60)
+    assert rc == 130, err[-3000:]
+    assert "Traceback" not in err
+    trial = rows(db, f"id = {running['id']}")[0]
+    assert trial["status"] == "interrupted"
+    assert "second Ctrl-C" in trial["reason"]
+    assert campaign_status(db)[0] == "interrupted"
+    log = (tmp_path / "r.log").read_text()
+    # The device itself reports the servo at neutral after the abort.
+    assert "servo parked: device reports 2048 counts (neutral 2048)" in log
+
+
+# ---------------------------------------------------------------------------- bad files
+
+
+BAD_FILES = {
+    "unknown-key": ("name: x\nbudgett: {max_trials: 3}\n", "did you mean 'budget'"),
+    "bad-yaml": ("name: x\nrig: {port: 'sim://dragonskin'\n", "not valid YAML"),
+    "wrong-type": (
+        CAMPAIGN.format(query="", trials="many", cycles=3, consecutive=3, db="x.db"),
+        "budget.max_trials",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_malformed_campaign_files_exit_2_and_touch_nothing(tmp_path: Path, case: str) -> None:
+    text, expected = BAD_FILES[case]
+    path = tmp_path / "bad.yaml"
+    path.write_text(text.replace(str(tmp_path), "."), encoding="utf-8")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    rc, out, err = finished(tentacle("run", str(path), cwd=tmp_path), timeout=60)
+    assert rc == 2
+    assert expected in err and "bad.yaml:" in err  # file and line
+    assert "Traceback" not in err and out == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # no database, no log
+
+
+def test_check_validates_without_touching_the_database(tmp_path: Path) -> None:
+    path = write_campaign(tmp_path)
+    rc, out, err = finished(tentacle("check", str(path), "--json", cwd=tmp_path), timeout=60)
+    assert rc == 0, err
+    report = json.loads(out)
+    assert report["valid"] and report["name"] == "e2e"
+    # 4 cycles at the lowest frequency, 0.3 * 3.2 Hz, and no waits.
+    assert report["trial_seconds_at_lowest_setting"] == pytest.approx(4 / 0.96)
+    assert not (tmp_path / "r.db").exists()
