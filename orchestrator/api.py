@@ -1,0 +1,213 @@
+"""The Python face of the results database, for notebooks: pandas DataFrames and arrays.
+
+    from orchestrator import api
+    df = api.trials_dataframe("dry-run")                 # ./results.db
+    df = api.trials_dataframe("dry-run", db="sqlite:///elsewhere.db")
+    arrays = api.trial_arrays("dry-run", 3)              # {"recording.t_s": ndarray, ...}
+
+Every function opens the database read-only (it never creates one), and closes it again.
+Values are SI, as stored: tip deflection in rad, thrust in N, times in s; the setting's
+amplitude in degrees as the campaign file gave it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from orchestrator.errors import UserInputError
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from numpy.typing import NDArray
+
+    from orchestrator.store import CampaignRecord, Store
+
+DEFAULT_DB = "sqlite:///results.db"
+EXPORT_FORMATS: tuple[str, ...] = ("csv", "json", "parquet")
+
+
+def _url(db: str) -> str:
+    return db if "://" in db else f"sqlite:///{db}"
+
+
+@contextmanager
+def open_results(db: str = DEFAULT_DB) -> Iterator[Store]:
+    """An existing results database (UserInputError when missing or unusable)."""
+    from orchestrator.store import Store, StoreError
+
+    try:
+        store = Store.open(_url(db), create=False)
+    except StoreError as exc:
+        raise UserInputError(f"--db {db}: {exc}") from None
+    try:
+        yield store
+    finally:
+        store.close()
+
+
+def _campaign(store: Store, name: str) -> CampaignRecord:
+    record = store.get_campaign(name)
+    if record is None:
+        known = ", ".join(c.name for c in store.list_campaigns()) or "none"
+        raise UserInputError(f"no campaign named {name!r} (campaigns here: {known})")
+    return record
+
+
+def campaigns_dataframe(db: str = DEFAULT_DB) -> pd.DataFrame:
+    """One row per campaign: name, status, hash, version, times and trial counts."""
+    import pandas as pd
+
+    from orchestrator.store.views import campaign_json
+
+    with open_results(db) as store:
+        rows = []
+        for s in store.campaign_summaries():
+            row = campaign_json(s["campaign"], s["counts"])
+            by = row.pop("trials_by_status")
+            row.update({f"n_{k}": v for k, v in by.items()})
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def trials_dataframe(name: str, db: str = DEFAULT_DB) -> pd.DataFrame:
+    """One row per trial attempt, ordered by index: setting, scores, truth, times, faults."""
+    import pandas as pd
+
+    from orchestrator.store.views import flat_trial_row
+
+    with open_results(db) as store:
+        record = _campaign(store, name)
+        rows = [flat_trial_row(t) for t in store.trials(record.id)]
+    df = pd.DataFrame(rows)
+    for col in ("started_at", "finished_at"):
+        if col in df:
+            df[col] = pd.to_datetime(df[col], utc=True)
+    return df
+
+
+def rescores_dataframe(name: str, db: str = DEFAULT_DB) -> pd.DataFrame:
+    """The re-scores of a campaign's trials, one row per (trial, estimator)."""
+    import pandas as pd
+
+    from orchestrator.store.views import rescore_json
+
+    with open_results(db) as store:
+        record = _campaign(store, name)
+        index_of = {t.id: (t.index, t.attempt) for t in store.trials(record.id)}
+        rows = []
+        for r in store.rescores(record.id):
+            row = {"index": index_of[r.trial_id][0], "attempt": index_of[r.trial_id][1]}
+            row.update(rescore_json(r))
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def trial_arrays(
+    name: str, index: int, db: str = DEFAULT_DB, attempt: int | None = None
+) -> dict[str, NDArray[Any]]:
+    """Every stored array of one trial (recording, shape, truth, rescores), by blob name."""
+    with open_results(db) as store:
+        record = _campaign(store, name)
+        t = store.trial_by_index(record.id, index, attempt)
+        if t is None:
+            raise UserInputError(f"campaign {name!r} has no trial {index}")
+        return store.blobs(t.id)
+
+
+def load_recording(name: str, index: int, db: str = DEFAULT_DB, attempt: int | None = None) -> Any:
+    """The trial's drivers.recording.Recording, rebuilt from its raw blobs (or None)."""
+    with open_results(db) as store:
+        record = _campaign(store, name)
+        t = store.trial_by_index(record.id, index, attempt)
+        if t is None:
+            raise UserInputError(f"campaign {name!r} has no trial {index}")
+        return store.load_recording(t.id)
+
+
+def export_trials(name: str, out: str | Path, fmt: str, db: str = DEFAULT_DB) -> int:
+    """Write the trials table as csv, json (a list of records) or parquet; the row count."""
+    if fmt not in EXPORT_FORMATS:
+        raise ValueError(f"fmt: expected one of {EXPORT_FORMATS}, got {fmt!r}")
+    path = Path(out)
+    if fmt == "json":
+        # The json module writes the shortest repr that reads back to the same double;
+        # pandas' writer rounds to 10 digits by default.
+        from orchestrator.store.blobs import jsonable
+        from orchestrator.store.views import flat_trial_row
+
+        with open_results(db) as store:
+            rows = [flat_trial_row(t) for t in store.trials(_campaign(store, name).id)]
+        path.write_text(json.dumps(jsonable(rows), indent=2, allow_nan=False) + "\n")
+        return len(rows)
+    df = trials_dataframe(name, db)
+    if fmt == "csv":
+        df.to_csv(path, index=False)
+    else:
+        df.to_parquet(path, index=False)
+    return len(df)
+
+
+def rescore_campaign(store: Store, record: CampaignRecord, estimator: str) -> dict[str, Any]:
+    """Re-estimate every stored recording of a campaign with another estimator and re-score.
+
+    The new scores go to the ``rescores`` table beside the originals, never over them. The
+    scoring is the loop's own (``orchestrator.runner.score``), so a rescore differs from the
+    original only by the estimator.
+    """
+    from estimators.estimator import FrozenEstimator
+    from orchestrator.config import config_from_stored
+    from orchestrator.runner import objective_of, score
+    from orchestrator.store.views import rescore_json
+
+    try:
+        est = FrozenEstimator.load(estimator)
+    except (ValueError, OSError) as exc:
+        raise UserInputError(f"--estimator {estimator}: {exc}") from None
+    config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
+    done: list[dict[str, Any]] = []
+    skipped: list[int] = []
+    for t in store.trials(record.id):
+        if t.status != "completed":
+            continue
+        recording = store.load_recording(t.id)
+        if recording is None:
+            skipped.append(t.index)
+            continue
+        shape = est.estimate(recording)
+        scores = score(config, recording, shape)
+        objective = objective_of(config, scores)
+        rid = store.add_rescore(
+            t.id,
+            est.content_hash,
+            str(estimator),
+            scores=scores,
+            objective=None if objective is None or not math.isfinite(objective) else objective,
+            shape=shape,
+        )
+        (new,) = [r for r in store.rescores(record.id, [t.id]) if r.id == rid]
+        done.append(
+            {
+                "index": t.index,
+                "attempt": t.attempt,
+                "original": {
+                    "estimator_hash": t.estimator_hash,
+                    "objective": t.objective,
+                    "twi": t.twi,
+                    "tip_deflection": t.tip_deflection_rad,
+                    "thrust_mean": t.thrust_mean_n,
+                },
+                "rescored": rescore_json(new),
+            }
+        )
+    return {
+        "campaign": record.name,
+        "estimator": str(estimator),
+        "estimator_hash": est.content_hash,
+        "trials": done,
+        "skipped": skipped,
+    }

@@ -1,0 +1,383 @@
+"""`tentacle results ...`: list, show, trial, best, export, plot, rescore.
+
+Listing commands print a rich table, or with ``--json`` exactly one JSON document on stdout.
+Start-up stays light (no torch, pandas or matplotlib at import): ``results list`` only needs
+SQLAlchemy. The database is ``results.db`` in the current folder unless ``--db`` names
+another (an SQLAlchemy URL, or a plain file path taken as SQLite).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from orchestrator.errors import UserInputError
+
+app = typer.Typer(
+    name="results",
+    help="Query, export, plot and re-score the trials in the results database.",
+    no_args_is_help=True,
+)
+
+DEFAULT_DB = "sqlite:///results.db"
+DbOption = Annotated[
+    str,
+    typer.Option(
+        "--db",
+        help="Results database: an SQLAlchemy URL or a file path (default: ./results.db).",
+    ),
+]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON document on stdout.")]
+NameArg = Annotated[str, typer.Argument(help="Campaign name.")]
+
+
+def db_url(db: str) -> str:
+    """A plain path means an SQLite file; anything with ``://`` is an SQLAlchemy URL."""
+    return db if "://" in db else f"sqlite:///{db}"
+
+
+def open_store(db: str) -> Any:
+    """Open an existing results database for reading; bad paths are the user's error."""
+    from orchestrator.store import Store, StoreError
+
+    try:
+        return Store.open(db_url(db), create=False)
+    except StoreError as exc:
+        raise UserInputError(f"--db {db}: {exc}") from None
+
+
+def find_campaign(store: Any, name: str, db: str) -> Any:
+    record = store.get_campaign(name)
+    if record is None:
+        import difflib
+
+        known = [c.name for c in store.list_campaigns()]
+        hint = difflib.get_close_matches(name, known, n=1)
+        more = f"; did you mean {hint[0]!r}?" if hint else ""
+        listing = f" (it holds: {', '.join(known)})" if known else " (it holds no campaigns)"
+        raise UserInputError(f"no campaign named {name!r} in {db}{more}{listing}")
+    return record
+
+
+def emit_json(document: Any) -> None:
+    from orchestrator.store.blobs import jsonable
+
+    sys.stdout.write(json.dumps(jsonable(document), indent=2, allow_nan=False) + "\n")
+
+
+def _console() -> Any:
+    from rich.console import Console
+
+    console = Console()
+    if not console.is_terminal:  # piped: do not squeeze the table into 80 columns
+        console = Console(width=200)
+    return console
+
+
+def _fmt(value: Any, digits: int = 4) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def _deg(rad: float | None) -> str:
+    import math
+
+    return "-" if rad is None else f"{math.degrees(rad):.2f}"
+
+
+def _direction(record: Any) -> tuple[str, str]:
+    """(metric, direction) of a stored campaign; its YAML was valid when it was stored."""
+    from orchestrator.config import config_from_stored
+
+    try:
+        cfg = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
+    except UserInputError:
+        return "objective", "maximize"
+    return cfg.objective.metric, cfg.objective.direction
+
+
+# ------------------------------------------------------------------------------ list
+
+
+@app.command("list")
+def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
+    """List the campaigns in the database with their trial counts."""
+    from orchestrator.store.views import campaign_json
+
+    store = open_store(db)
+    try:
+        rows = [campaign_json(s["campaign"], s["counts"]) for s in store.campaign_summaries()]
+    finally:
+        store.close()
+    if as_json:
+        emit_json({"database": db, "campaigns": rows})
+        return
+    from rich.table import Table
+
+    table = Table(title=f"Campaigns in {db}")
+    for col in ("name", "status", "trials", "completed", "failed", "created (UTC)", "updated"):
+        table.add_column(col)
+    for r in rows:
+        by = r["trials_by_status"]
+        table.add_row(
+            r["name"],
+            r["status"],
+            str(r["trials"]),
+            str(by.get("completed", 0)),
+            str(by.get("failed", 0)),
+            (r["created_at"] or "")[:19],
+            (r["updated_at"] or "")[:19],
+        )
+    _console().print(table)
+
+
+# ------------------------------------------------------------------------------ show
+
+
+@app.command("show")
+def show(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
+    """Every trial of a campaign: setting, scores, truth (on the twin), times."""
+    from orchestrator.store.views import UNITS, campaign_json, trial_json
+
+    store = open_store(db)
+    try:
+        record = find_campaign(store, name, db)
+        trials = store.trials(record.id)
+    finally:
+        store.close()
+    counts: dict[str, int] = {}
+    for t in trials:
+        counts[t.status] = counts.get(t.status, 0) + 1
+    if as_json:
+        metric, direction = _direction(record)
+        doc = campaign_json(record, counts)
+        doc["objective"] = {"metric": metric, "direction": direction}
+        emit_json({"campaign": doc, "units": UNITS, "trials": [trial_json(t) for t in trials]})
+        return
+    from rich.table import Table
+
+    with_truth = any(t.has_truth for t in trials)
+    table = Table(title=f"{record.name}: {len(trials)} trials ({record.status})")
+    cols = ["#", "try", "status", "f (Hz)", "f/f0", "A (deg)", "TWI", "tip (deg)", "thrust (N)"]
+    if with_truth:
+        cols += ["true TWI", "true tip (deg)"]
+    cols += ["phase", "prop. (s)", "trial (s)"]
+    for col in cols:
+        table.add_column(col, justify="right" if col not in ("status", "phase") else "left")
+    for t in trials:
+        row = [
+            str(t.index),
+            str(t.attempt),
+            t.status,
+            _fmt(t.frequency_hz),
+            _fmt(t.ratio, 3),
+            _fmt(t.amplitude_deg, 3),
+            _fmt(t.twi, 3),
+            _deg(t.tip_deflection_rad),
+            _fmt(t.thrust_mean_n, 3),
+        ]
+        if with_truth:
+            row += [_fmt(t.truth_twi, 3), _deg(t.truth_tip_deflection_rad)]
+        row += [t.proposal_phase or "-", _fmt(t.proposal_seconds, 2), _fmt(t.duration_seconds, 3)]
+        table.add_row(*row)
+    _console().print(table)
+
+
+# ------------------------------------------------------------------------------ trial
+
+
+@app.command("trial")
+def trial(
+    name: NameArg,
+    index: Annotated[int, typer.Argument(help="Trial index (0-based, as `results show`).")],
+    attempt: Annotated[
+        int | None, typer.Option(help="Which attempt (default: the last one).")
+    ] = None,
+    db: DbOption = DEFAULT_DB,
+    as_json: JsonOption = False,
+) -> None:
+    """One trial in full: proposal details, fault counts, stored arrays, rescores."""
+    from orchestrator.store.views import UNITS, rescore_json, trial_detail_json
+
+    store = open_store(db)
+    try:
+        record = find_campaign(store, name, db)
+        t = store.trial_by_index(record.id, index, attempt)
+        if t is None:
+            which = f" attempt {attempt}" if attempt is not None else ""
+            raise UserInputError(f"campaign {name!r} has no trial {index}{which}")
+        arrays = store.blobs(t.id)
+        rescores = store.rescores(record.id, [t.id])
+    finally:
+        store.close()
+    doc = trial_detail_json(t)
+    doc["arrays"] = {n: {"dtype": str(a.dtype), "shape": list(a.shape)} for n, a in arrays.items()}
+    doc["rescores"] = [rescore_json(r) for r in rescores]
+    if as_json:
+        emit_json({"campaign": name, "units": UNITS, "trial": doc})
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{name}: trial {t.index} (attempt {t.attempt})", show_header=False)
+    table.add_column("field")
+    table.add_column("value")
+    skip = {"arrays", "rescores", "proposal", "scores", "recording", "faults", "truth"}
+    for key, value in doc.items():
+        if key not in skip:
+            table.add_row(key, _fmt(value, 6))
+    for key, value in (doc["truth"] or {}).items():
+        table.add_row(f"truth.{key}", _fmt(value, 6))
+    for key, value in doc["faults"].items():
+        table.add_row(f"faults.{key}", _fmt(value))
+    for key, spec in doc["arrays"].items():
+        table.add_row(f"array {key}", f"{spec['dtype']} {tuple(spec['shape'])}")
+    for r in doc["rescores"]:
+        table.add_row(
+            f"rescore {r['estimator_hash'][:12]}", f"twi={_fmt(r['twi'])} ({r['estimator']})"
+        )
+    _console().print(table)
+
+
+# ------------------------------------------------------------------------------ best
+
+
+@app.command("best")
+def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
+    """The completed trial with the best objective (the campaign's metric and direction)."""
+    from orchestrator.store.views import UNITS, best_trial, trial_json
+
+    store = open_store(db)
+    try:
+        record = find_campaign(store, name, db)
+        trials = store.trials(record.id)
+    finally:
+        store.close()
+    metric, direction = _direction(record)
+    top = best_trial(trials, direction)
+    completed = sum(t.status == "completed" for t in trials)
+    if as_json:
+        emit_json(
+            {
+                "campaign": name,
+                "objective": {"metric": metric, "direction": direction},
+                "completed_trials": completed,
+                "units": UNITS,
+                "best": None if top is None else trial_json(top),
+            }
+        )
+        return
+    console = _console()
+    if top is None:
+        console.print(f"{name}: no completed trial yet")
+        return
+    console.print(
+        f"{name}: best {metric} ({direction}) = {_fmt(top.objective, 5)} at trial {top.index}: "
+        f"f = {_fmt(top.frequency_hz)} Hz (f/f0 = {_fmt(top.ratio, 3)}), "
+        f"A = {_fmt(top.amplitude_deg, 3)} deg; TWI {_fmt(top.twi, 3)}, "
+        f"tip {_deg(top.tip_deflection_rad)} deg, thrust {_fmt(top.thrust_mean_n, 3)} N "
+        f"(of {completed} completed trials)",
+        highlight=False,
+    )
+
+
+# ------------------------------------------------------------------------------ export
+
+
+@app.command("export")
+def export(
+    name: NameArg,
+    out: Annotated[Path, typer.Option("--out", help="File to write.")],
+    fmt: Annotated[
+        str, typer.Option("--format", help="csv, json or parquet.", case_sensitive=False)
+    ] = "csv",
+    db: DbOption = DEFAULT_DB,
+) -> None:
+    """Write a campaign's trials as CSV, JSON (records) or Parquet, one row per trial."""
+    from orchestrator import api
+
+    fmt = fmt.lower()
+    if fmt not in api.EXPORT_FORMATS:
+        raise UserInputError(
+            f"--format: expected one of {', '.join(api.EXPORT_FORMATS)}, got {fmt!r}"
+        )
+    if not out.parent.is_dir():
+        raise UserInputError(f"--out {out}: the folder {out.parent} does not exist")
+    n = api.export_trials(name, out, fmt, db=db)
+    print(f"wrote {n} trials of {name!r} to {out} ({fmt})", file=sys.stderr)
+
+
+# ------------------------------------------------------------------------------ plot
+
+
+@app.command("plot")
+def plot(
+    name: NameArg,
+    out: Annotated[Path, typer.Option("--out", help="Folder for the figures (created).")],
+    trial_index: Annotated[
+        int | None,
+        typer.Option("--trial", help="Trial for the pressure/shape figure (default: the best)."),
+    ] = None,
+    db: DbOption = DEFAULT_DB,
+) -> None:
+    """Fig. 5 of the paper, the GP posterior with the trials, and one trial's traces/shapes."""
+    from orchestrator import reports
+
+    if out.exists() and not out.is_dir():
+        raise UserInputError(f"--out {out}: exists and is not a folder")
+    store = open_store(db)
+    try:
+        record = find_campaign(store, name, db)
+        written = reports.write_all(store, record, out, trial_index=trial_index)
+    finally:
+        store.close()
+    for path in written:
+        print(f"wrote {path}", file=sys.stderr)
+
+
+# ------------------------------------------------------------------------------ rescore
+
+
+@app.command("rescore")
+def rescore(
+    name: NameArg,
+    estimator: Annotated[
+        str, typer.Option("--estimator", help="Checkpoint file, or a shipped estimator name.")
+    ],
+    db: DbOption = DEFAULT_DB,
+    as_json: JsonOption = False,
+) -> None:
+    """Re-estimate every stored recording with another estimator; originals are kept."""
+    from orchestrator import api
+
+    store = open_store(db)
+    try:
+        record = find_campaign(store, name, db)
+        summary = api.rescore_campaign(store, record, estimator)
+    finally:
+        store.close()
+    if as_json:
+        emit_json(summary)
+        return
+    from rich.table import Table
+
+    table = Table(title=f"{name} re-scored with {summary['estimator']}")
+    for col in ("#", "TWI (orig)", "TWI (new)", "tip deg (orig)", "tip deg (new)"):
+        table.add_column(col, justify="right")
+    for r in summary["trials"]:
+        table.add_row(
+            str(r["index"]),
+            _fmt(r["original"]["twi"], 3),
+            _fmt(r["rescored"]["twi"], 3),
+            _deg(r["original"]["tip_deflection"]),
+            _deg(r["rescored"]["tip_deflection"]),
+        )
+    _console().print(table)
+    if summary["skipped"]:
+        print(f"skipped {len(summary['skipped'])} trials without a recording", file=sys.stderr)

@@ -1,0 +1,151 @@
+"""Plain-JSON views of stored records: one definition for `results ... --json` and exports.
+
+Values stay SI (tip deflection in rad, thrust in N, times in s); ``UNITS`` says so in every
+document. The JSON names are the short ones users query (``tip_deflection``,
+``thrust_mean``); the database columns carry the unit in their name.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from typing import Any
+
+from orchestrator.store.store import CampaignRecord, RescoreRecord, TrialRecord
+
+UNITS: dict[str, str] = {
+    "frequency_hz": "Hz",
+    "amplitude_deg": "deg",
+    "ratio": "f/f0",
+    "offset_deg": "deg",
+    "tip_deflection": "rad",
+    "thrust_mean": "N",
+    "thrust_std": "N",
+    "duration_seconds": "s (device clock)",
+    "wall_seconds": "s (host clock)",
+    "proposal_seconds": "s (host clock)",
+    "timestamps": "UTC, ISO 8601",
+}
+
+FAULT_FIELDS: tuple[str, ...] = (
+    "frames_expected",
+    "frames_received",
+    "frames_dropped",
+    "crc_errors",
+    "resyncs",
+    "stalls",
+    "reconnects",
+)
+
+
+def iso(value: dt.datetime | None) -> str | None:
+    return None if value is None else value.replace(tzinfo=dt.UTC).isoformat()
+
+
+def campaign_json(c: CampaignRecord, counts: dict[str, int] | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "name": c.name,
+        "status": c.status,
+        "status_reason": c.status_reason,
+        "config_hash": c.config_hash,
+        "software_version": c.software_version,
+        "created_at": iso(c.created_at),
+        "updated_at": iso(c.updated_at),
+    }
+    if counts is not None:
+        out["trials"] = sum(counts.values())
+        out["trials_by_status"] = dict(sorted(counts.items()))
+    return out
+
+
+def truth_json(t: TrialRecord) -> dict[str, float | None] | None:
+    """The twin's true metrics, or None on hardware."""
+    if not t.has_truth and t.truth_thrust_mean_n is None:
+        return None
+    return {
+        "twi": t.truth_twi,
+        "tip_deflection": t.truth_tip_deflection_rad,
+        "thrust_mean": t.truth_thrust_mean_n,
+    }
+
+
+def trial_json(t: TrialRecord) -> dict[str, Any]:
+    """The per-trial document of ``results show --json`` (flat scalars plus truth/faults)."""
+    return {
+        "index": t.index,
+        "attempt": t.attempt,
+        "status": t.status,
+        "reason": t.reason,
+        "frequency_hz": t.frequency_hz,
+        "amplitude_deg": t.amplitude_deg,
+        "ratio": t.ratio,
+        "offset_deg": t.offset_deg,
+        "objective": t.objective,
+        "twi": t.twi,
+        "tip_deflection": t.tip_deflection_rad,
+        "thrust_mean": t.thrust_mean_n,
+        "thrust_std": t.thrust_std_n,
+        "truth": truth_json(t),
+        "proposal_phase": t.proposal_phase,
+        "acquisition_value": t.acquisition_value,
+        "posterior_mean": t.posterior_mean,
+        "posterior_std": t.posterior_std,
+        "overexploit_retries": t.overexploit_retries,
+        "proposal_seconds": t.proposal_seconds,
+        "duration_seconds": t.duration_seconds,
+        "wall_seconds": t.wall_seconds,
+        "started_at": iso(t.started_at),
+        "finished_at": iso(t.finished_at),
+        "estimator_hash": t.estimator_hash,
+        "quality_valid": t.quality_valid,
+        "faults": {name: getattr(t, name) for name in FAULT_FIELDS},
+    }
+
+
+def trial_detail_json(t: TrialRecord) -> dict[str, Any]:
+    """``results trial --json``: the row plus everything stored as JSON."""
+    out = trial_json(t)
+    out.update(
+        {
+            "scores": t.scores,
+            "proposal": t.proposal,
+            "recording": t.recording_meta,
+            "quality_reasons": t.quality_reasons,
+            "servo_tracking_error_rad": t.servo_tracking_error_rad,
+            "fit_seconds": t.fit_seconds,
+            "generation_seconds": t.generation_seconds,
+        }
+    )
+    return out
+
+
+def rescore_json(r: RescoreRecord) -> dict[str, Any]:
+    return {
+        "estimator_hash": r.estimator_hash,
+        "estimator": r.estimator_name,
+        "objective": r.objective,
+        "twi": r.twi,
+        "tip_deflection": r.tip_deflection_rad,
+        "thrust_mean": r.thrust_mean_n,
+        "thrust_std": r.thrust_std_n,
+        "created_at": iso(r.created_at),
+    }
+
+
+def flat_trial_row(t: TrialRecord) -> dict[str, Any]:
+    """One flat row per trial for CSV/parquet/DataFrames: truth and faults as columns."""
+    row = trial_json(t)
+    truth = row.pop("truth") or {}
+    for key in ("twi", "tip_deflection", "thrust_mean"):
+        row[f"truth_{key}"] = truth.get(key)
+    row.update(row.pop("faults"))
+    return row
+
+
+def best_trial(trials: list[TrialRecord], direction: str = "maximize") -> TrialRecord | None:
+    """The completed trial with the best objective (ties: the earliest), or None."""
+    scored = [t for t in trials if t.status == "completed" and t.objective is not None]
+    if not scored:
+        return None
+    sign = 1.0 if direction == "maximize" else -1.0
+    # max() keeps the first of equal keys: the earliest trial wins a tie.
+    return max(scored, key=lambda t: sign * float(t.objective))  # type: ignore[arg-type]
