@@ -76,7 +76,7 @@ class Extraction:
     centerline_lab: NDArray[np.float64]  # (m, n_points, 2) m, lab frame, from the root
     length_m: NDArray[np.float64]  # (m,)
     area_m2: NDArray[np.float64]  # (m,)
-    width_m: NDArray[np.float64]  # (m, n_boundary) nearest distance between the boundaries
+    width_m: NDArray[np.float64]  # (m, 2 n_boundary) nearest distance across, per side
     video_base_angle_rad: NDArray[np.float64]  # (m,) lab angle of the root segment
     reasons: tuple[str, ...]  # (m,) "" for a usable frame
     outlines_px: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.empty(0))
@@ -126,8 +126,12 @@ def summarise(frame_index: ArrayLike, reasons: Iterable[str]) -> dict[str, Any]:
 
 
 def _nearest_width(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """For each point of side a, the distance to the nearest point of side b."""
-    return np.min(np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1), axis=1)
+    """For each point of either side, the distance to the nearest point of the other side.
+
+    Returns (2n,): side a's points first. A bulge on one side shows in that side's half.
+    """
+    d = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
+    return np.concatenate([d.min(axis=1), d.min(axis=0)])
 
 
 def extract(
@@ -157,7 +161,7 @@ def extraction_from_outlines(
     px = calibration.m_per_px
     centre_px = np.stack([o.centerline_px for o in outlines]) if m else np.empty((0, nb, 2))
     area = np.array([o.area_px for o in outlines]) * px * px
-    width = np.full((m, nb), np.nan)
+    width = np.full((m, 2 * nb), np.nan)
     for i, o in enumerate(outlines):
         if o.ok:
             width[i] = _nearest_width(o.side_a_px, o.side_b_px) * px

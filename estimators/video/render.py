@@ -10,7 +10,8 @@ bubbles (dark rings with a bright centre, as backlit bubbles look). Drawing is O
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -45,13 +46,21 @@ class RenderOptions:
     bubbles: tuple[Bubble, ...] = field(default_factory=tuple)
 
 
-def _lighting(opt: RenderOptions) -> NDArray[np.float32]:
-    u = np.linspace(0.0, 1.0, opt.width_px, dtype=np.float32)
-    v = np.linspace(0.0, 1.0, opt.height_px, dtype=np.float32)
+@lru_cache(maxsize=4)
+def _lighting_cached(width: int, height: int, drop: float, vignette: float) -> NDArray[np.float32]:
+    u = np.linspace(0.0, 1.0, width, dtype=np.float32)
+    v = np.linspace(0.0, 1.0, height, dtype=np.float32)
     uu, vv = np.meshgrid(u, v)
-    gradient = 1.0 - opt.lighting_drop * (0.7 * uu + 0.3 * vv)
+    gradient = 1.0 - drop * (0.7 * uu + 0.3 * vv)
     r2 = (uu - 0.5) ** 2 + (vv - 0.5) ** 2
-    return (gradient * (1.0 - opt.vignette * r2 / 0.5)).astype(np.float32)
+    light = (gradient * (1.0 - vignette * r2 / 0.5)).astype(np.float32)
+    light.setflags(write=False)
+    return light
+
+
+def _lighting(opt: RenderOptions) -> NDArray[np.float32]:
+    """Illumination (multiplicative) over the frame: a gradient and a vignette."""
+    return _lighting_cached(opt.width_px, opt.height_px, opt.lighting_drop, opt.vignette)
 
 
 def silhouette_polygon(
@@ -119,6 +128,36 @@ def render_frame(
     if opt.blur_sigma_px > 0:
         image = cv2.GaussianBlur(image, (0, 0), opt.blur_sigma_px)
     if opt.noise_sigma > 0:
-        image = image + rng.normal(0.0, opt.noise_sigma, image.shape).astype(np.float32)
+        image += opt.noise_sigma * rng.standard_normal(image.shape, dtype=np.float32)
     gray = np.clip(np.rint(image), 0, 255).astype(np.uint8)
     return cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+
+
+def render_affine_frames(
+    q: ArrayLike,
+    base_angle_rad: ArrayLike,
+    calibration: CameraCalibration,
+    options: RenderOptions | None = None,
+    bubbles: dict[int, tuple[Bubble, ...]] | None = None,
+    seed: int = 0,
+    n_points: int = 200,
+) -> list[NDArray[np.uint8]]:
+    """Frames of the affine model ``q`` (m, 2) at lab base angles (m,), one per row.
+
+    ``bubbles`` maps a frame index to the bubbles in that frame. The shape comes from
+    ``estimators.shape.affine_centerline`` with the calibration's length.
+    """
+    from estimators.shape import affine_centerline
+
+    q_arr = np.atleast_2d(np.asarray(q, dtype=np.float64))
+    angle = np.broadcast_to(np.asarray(base_angle_rad, dtype=np.float64), q_arr.shape[:1])
+    opt = options or RenderOptions()
+    rng = np.random.default_rng(seed)
+    s = np.linspace(0.0, 1.0, n_points)
+    lines = affine_centerline(q_arr, s, calibration.length_m, angle)
+    frames = []
+    for i, line in enumerate(lines):
+        extra = (bubbles or {}).get(i, ())
+        frame_opt = replace(opt, bubbles=opt.bubbles + tuple(extra)) if extra else opt
+        frames.append(render_frame(line, calibration, frame_opt, rng))
+    return frames

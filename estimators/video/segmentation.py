@@ -42,6 +42,7 @@ class SegmentationOptions:
     max_width_m: float = 0.03  # wider than the tentacle's root: sets the flattening kernel
     n_boundary: int = 64  # points per boundary after resampling
     flatten: bool = True  # black-hat flattening when there is no background frame
+    min_contrast: float = 20.0  # gray levels: an Otsu threshold below this is noise
 
     def __post_init__(self) -> None:
         if self.downscale < 1:
@@ -97,6 +98,9 @@ class Segmenter:
         self._kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
         # The blob must come this close to the root: about a root radius.
         self._root_reach = max(2.0, 0.5 * width_work)
+        # A body has at least a tenth of length x width: anything smaller is noise.
+        length_work = calibration.length_m / calibration.m_per_px / d
+        self._min_area = 0.1 * length_work * width_work
         self._background: NDArray[np.uint8] | None = None
         if calibration.background is not None:
             self._background = self._prepare(calibration.background)
@@ -134,6 +138,9 @@ class Segmenter:
             t, mask = cv2.threshold(contrast, self.cal.threshold, 255, cv2.THRESH_BINARY)
         else:
             t, mask = cv2.threshold(contrast, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+            if t < self.opt.min_contrast:
+                # Otsu always splits something: on an empty frame it splits the noise.
+                t, mask = cv2.threshold(contrast, self.opt.min_contrast, 255, cv2.THRESH_BINARY)
         return mask, float(t)
 
     def outline(self, image: NDArray[np.uint8]) -> Outline:
@@ -158,6 +165,8 @@ class Segmenter:
         k = int(near[np.argmax(stats[near, cv2.CC_STAT_AREA])])
         x, y, bw, bh, area = (int(v) for v in stats[k])
         d2 = float(self.opt.downscale) ** 2
+        if area < self._min_area:
+            return fail(NO_TENTACLE, area * d2)  # a speck of noise, not a body
         blob = (labels[y : y + bh, x : x + bw] == k).astype(np.uint8)
         if self._touches_edge(blob, x, y, w, h):
             return fail(TOUCHES_EDGE, area * d2)

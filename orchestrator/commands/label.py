@@ -1,0 +1,191 @@
+"""``tentacle label VIDEO``: ground-truth shape labels from a video of the tentacle.
+
+Frames -> outline -> centerline -> affine and cubic fits -> synchronised with the sensor
+recording -> a shape dataset for ``tentacle estimator train``. See docs/labelling.md.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from orchestrator.errors import UserInputError
+
+app = typer.Typer(
+    help="Label a video of the tentacle: shape ground truth for estimator training.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+
+
+def _parse_event(text: str | None) -> tuple[int, float] | None:
+    if text is None:
+        return None
+    try:
+        frame, t = text.split(":")
+        return int(frame), float(t)
+    except ValueError:
+        raise UserInputError(
+            f"--sync-event {text!r}: expected FRAME:DEVICE_TIME_S, e.g. 120:2.0335"
+        ) from None
+
+
+@app.callback(invoke_without_command=True)
+def label(
+    video: Annotated[Path, typer.Argument(help="Video file (any OpenCV reads) or image folder.")],
+    calibration: Annotated[
+        Path, typer.Option("--calibration", help="Camera calibration YAML/JSON file.")
+    ],
+    recording: Annotated[
+        Path | None,
+        typer.Option("--recording", help="Sensor recording .npz (t_s, pressure_kpa, ...)."),
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Dataset file to write (.npz).")] = None,
+    preview: Annotated[
+        int | None,
+        typer.Option("--preview", help="Only overlay the first N frames (no dataset).", min=1),
+    ] = None,
+    overlay: Annotated[
+        Path | None,
+        typer.Option("--overlay", help="Overlay output: .png strip or .mp4/.avi video."),
+    ] = None,
+    fps: Annotated[
+        float | None, typer.Option("--fps", help="Camera frame rate (overrides the file's).")
+    ] = None,
+    material: Annotated[str, typer.Option("--material", help="dragonskin|ecoflex|other")] = (
+        "other"
+    ),
+    sync_event: Annotated[
+        str | None,
+        typer.Option("--sync-event", help="FRAME:DEVICE_TIME_S of an event both clocks saw."),
+    ] = None,
+    max_offset: Annotated[
+        float | None, typer.Option("--max-offset", help="Bound on |clock offset|, s.")
+    ] = None,
+    base_angle: Annotated[
+        str, typer.Option("--base-angle", help="Root angle from the 'recording' or 'video'.")
+    ] = "recording",
+    json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
+) -> None:
+    """Label VIDEO and write the dataset (or, with --preview N, overlays of N frames)."""
+    from rich.console import Console
+
+    from estimators.dataset import MATERIALS, save_dataset
+    from estimators.video import overlay as ov
+    from estimators.video.assemble import label_recording
+    from estimators.video.calibration import load_calibration
+    from estimators.video.frames import open_frames
+    from estimators.video.pipeline import LabelOptions, extract, fit
+    from estimators.video.sensors import load_sensor_recording
+
+    err = Console(stderr=True)
+    if material not in MATERIALS:
+        raise UserInputError(f"--material {material!r}: expected one of {', '.join(MATERIALS)}")
+    if base_angle not in ("recording", "video"):
+        raise UserInputError(f"--base-angle {base_angle!r}: expected 'recording' or 'video'")
+    event = _parse_event(sync_event)
+    if preview is None and (recording is None or out is None):
+        raise UserInputError("--recording and --out are required (unless --preview N is given)")
+    try:
+        cal = load_calibration(calibration)
+        source = open_frames(video)
+    except ValueError as exc:
+        raise UserInputError(str(exc)) from None
+    rate = fps or source.fps or cal.fps
+    if rate is None:
+        raise UserInputError(
+            f"{video}: the frame rate is unknown (an image folder): give --fps or 'fps' in "
+            f"{calibration}"
+        )
+    opt = LabelOptions()
+    summary: dict[str, Any]
+    if preview is not None:
+        frames = list(source.frames(stop=preview))
+        labels = fit(extract(frames, cal, opt), cal.length_m, rate, opt)
+        images = [ov.draw_overlay(f, cal, labels, i) for i, f in enumerate(frames)]
+        target = overlay or Path(f"{Path(video).stem}_preview.png")
+        try:
+            if target.suffix.lower() == ".png":
+                ov.write_strip(images, target)
+            else:
+                ov.write_video(images, target, rate)
+        except ValueError as exc:
+            raise UserInputError(str(exc)) from None
+        summary = {"preview": str(target), **labels.summary()}
+    else:
+        assert recording is not None and out is not None
+        try:
+            rec = load_sensor_recording(recording)
+        except ValueError as exc:
+            raise UserInputError(str(exc)) from None
+        if rec.length_m is not None and abs(rec.length_m - cal.length_m) > 1e-3:
+            err.print(
+                f"warning: recording says length {rec.length_m * 1e3:.0f} mm, calibration "
+                f"{cal.length_m * 1e3:.0f} mm; using the calibration's"
+            )
+        try:
+            run = label_recording(
+                source.frames(),
+                cal,
+                rec,
+                rate,
+                opt,
+                sync_event=event,
+                max_offset_s=max_offset,
+                base_angle_source=base_angle,  # type: ignore[arg-type]
+                material=material,
+                provenance={"video": str(video), "calibration": str(calibration)},
+            )
+        except ValueError as exc:
+            raise UserInputError(f"{video}: {exc}") from None
+        path = save_dataset(run.dataset, out)
+        summary = {
+            "dataset": str(path),
+            "sync": {
+                "method": run.sync.method,
+                "offset_s": run.sync.offset_s,
+                "correlation": run.sync.correlation,
+            },
+            "labels_in_recording": int(run.dataset.label_t_s.size),
+            **run.labels.summary(),
+        }
+        if overlay is not None:
+            _write_full_overlay(source, cal, run.labels, overlay, rate)
+            summary["overlay"] = str(overlay)
+    if json_out:
+        print(json.dumps(summary))
+    else:
+        err.print(
+            f"{summary['frames']} frames: {summary['valid']} labelled, "
+            f"{summary['flagged']} flagged {summary['by_reason']}"
+        )
+        for key in ("dataset", "preview", "overlay"):
+            if key in summary:
+                err.print(f"wrote {summary[key]}")
+
+
+def _write_full_overlay(source: Any, cal: Any, labels: Any, target: Path, rate: float) -> None:
+    """Overlay video of every frame, or a strip of 8 evenly spaced frames for a .png."""
+    import numpy as np
+
+    from estimators.video import overlay as ov
+
+    try:
+        if target.suffix.lower() == ".png":
+            pick = set(np.linspace(0, len(labels.reasons) - 1, 8).round().astype(int).tolist())
+            images = [
+                ov.draw_overlay(f, cal, labels, i)
+                for i, f in enumerate(source.frames())
+                if i in pick
+            ]
+            ov.write_strip(images, target)
+        else:
+            images_iter = (
+                ov.draw_overlay(f, cal, labels, i) for i, f in enumerate(source.frames())
+            )
+            ov.write_video(images_iter, target, rate)
+    except ValueError as exc:
+        raise UserInputError(str(exc)) from None

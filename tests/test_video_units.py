@@ -1,0 +1,149 @@
+"""Video labelling, the parts with closed-form answers: calibration, geometry, clock sync."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drivers.waveform import triangle
+from estimators.video import centerline as cl
+from estimators.video.calibration import calibration_from_dict, load_calibration
+from estimators.video.sensors import SensorRecording, load_sensor_recording, save_sensor_recording
+from estimators.video.sync import offset_from_angles, offset_from_event
+
+
+def test_scale_from_two_marked_points_is_distance_over_pixels() -> None:
+    # A 3-4-5 triangle: the points are 500 px apart, 250 mm -> 0.5 mm/px.
+    cal = calibration_from_dict(
+        {"root_px": [640, 60], "scale": {"points_px": [[100, 100], [400, 500]], "distance_mm": 250}}
+    )
+    assert cal.m_per_px == pytest.approx(0.5e-3, rel=1e-12)
+
+
+def test_hanging_down_maps_image_down_to_lab_plus_y_and_image_left_to_plus_x() -> None:
+    cal = calibration_from_dict({"root_px": [640, 60], "mm_per_px": 0.5})
+    # 200 px below the root is 0.1 m along +y; 40 px to the left is +0.02 m in x.
+    np.testing.assert_allclose(cal.px_to_lab([[640, 260], [600, 60]]), [[0, 0.1], [0.02, 0]])
+    mirrored = calibration_from_dict({"root_px": [640, 60], "mm_per_px": 0.5, "mirror": True})
+    np.testing.assert_allclose(mirrored.px_to_lab([[600, 60]]), [[-0.02, 0]])
+    sideways = calibration_from_dict({"root_px": [0, 0], "mm_per_px": 1.0, "hangs": "right"})
+    np.testing.assert_allclose(sideways.px_to_lab([[10, 0]]), [[0, 0.01]], atol=1e-15)
+    pts = np.array([[3.0, 4.0], [-7.5, 12.25]])
+    np.testing.assert_allclose(cal.lab_to_px(cal.px_to_lab(pts)), pts)
+
+
+@pytest.mark.parametrize(
+    ("data", "field"),
+    [
+        ({"mm_per_px": 0.5}, "root_px"),
+        ({"root_px": [1, 2], "mm_per_px": -0.5}, "mm_per_px"),
+        ({"root_px": [1, 2]}, "mm_per_px"),
+        ({"root_px": [1, 2], "mm_per_px": 0.5, "hangs": "sideways"}, "hangs"),
+        ({"root_px": [1, 2], "mm_per_px": 0.5, "threshold": 300}, "threshold"),
+        ({"root_px": [1, 2], "mm_per_px": 0.5, "colour": "red"}, "colour"),
+    ],
+)
+def test_bad_calibration_names_the_field(tmp_path, data: dict, field: str) -> None:
+    import yaml
+
+    path = tmp_path / "cal.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ValueError, match=field) as info:
+        load_calibration(path)
+    assert str(path) in str(info.value)
+
+
+def test_resample_arclength_spaces_points_equally_on_a_circle() -> None:
+    # Unevenly sampled quarter circles of radii 1 and 2; equal arc spacing means equal chords
+    # of 2 R sin(dphi / 2).
+    phi = (np.linspace(0, 1, 40) ** 2) * np.pi / 2
+    arcs = np.stack([r * np.column_stack([1 - np.cos(phi), np.sin(phi)]) for r in (1.0, 2.0)])
+    out = cl.resample_arclength(arcs, 11)
+    chords = np.linalg.norm(np.diff(out, axis=1), axis=-1)
+    dphi = (np.pi / 2) / 10
+    # The input is a polyline: its chords are within 1e-3 of the circle's.
+    np.testing.assert_allclose(chords[0], 2 * math.sin(dphi / 2), rtol=2e-3)
+    np.testing.assert_allclose(chords[1], 4 * math.sin(dphi / 2), rtol=2e-3)
+    np.testing.assert_allclose(out[:, 0], 0, atol=1e-15)
+    np.testing.assert_allclose(out[:, -1], arcs[:, -1])
+
+
+def test_base_angle_of_a_straight_line_and_of_a_circular_arc() -> None:
+    s = np.linspace(0, 1, 50)
+    theta = np.array([0.3, -0.7])
+    lines = np.stack([np.column_stack([-np.sin(t) * s, np.cos(t) * s]) for t in theta])
+    np.testing.assert_allclose(cl.base_angle(lines), theta, atol=1e-12)
+    # Arc of constant curvature k leaving the origin at angle a0: alpha(s) = a0 + k s.
+    a0, k = 0.2, 2.0
+    alpha = a0 + k * s
+    arc = np.column_stack([-(np.cos(a0) - np.cos(alpha)) / k, (np.sin(alpha) - np.sin(a0)) / k])
+    # The quadratic fit leaves an error of order k^3 h^2 over the window h = 0.15.
+    assert cl.base_angle(arc[None])[0] == pytest.approx(a0, abs=5e-3)
+
+
+def test_root_frame_undoes_the_base_rotation() -> None:
+    s = np.linspace(0, 1, 20)
+    line = np.column_stack([-np.sin(0.4) * s, np.cos(0.4) * s])[None]
+    np.testing.assert_allclose(
+        cl.to_root_frame(line, [0.4])[0], np.column_stack([0 * s, s]), atol=1e-15
+    )
+
+
+def _randomised_triangle(t: np.ndarray, f_hz: float, seed: int) -> np.ndarray:
+    """A triangle wave whose amplitude changes every cycle (the paper's training motion)."""
+    rng = np.random.default_rng(seed)
+    amp = rng.uniform(0.1, 0.5, int(t[-1] * f_hz) + 2)
+    return amp[np.floor(t * f_hz).astype(int)] * triangle(f_hz * t)
+
+
+def test_sync_recovers_a_known_offset_to_a_small_fraction_of_a_frame() -> None:
+    fps, offset = 60.0, 0.137
+    td = np.arange(0.0, 30.0, 1e-3)
+    da = _randomised_triangle(td, 1.3, seed=4)
+    tc = np.arange(int(25 * fps)) / fps
+    rng = np.random.default_rng(5)
+    # What the video sees: the servo angle at device time t_cam + offset, a mounting bias,
+    # measurement noise of 5 mrad, and some flagged frames.
+    va = np.interp(tc + offset, td, da) + 0.03 + rng.normal(0, 0.005, tc.size)
+    va[rng.random(tc.size) < 0.1] = np.nan
+    result = offset_from_angles(tc, va, td, da)
+    assert abs(result.offset_s - offset) < 0.05 / fps
+    assert result.angle_bias_rad == pytest.approx(0.03, abs=2e-3)
+    assert result.correlation > 0.99
+
+
+def test_sync_of_a_negative_offset_camera_started_late() -> None:
+    fps, offset = 30.0, -1.234
+    td = np.arange(0.0, 20.0, 2e-3)
+    da = _randomised_triangle(td, 0.9, seed=8)
+    tc = np.arange(int(15 * fps)) / fps
+    va = np.interp(tc + offset, td, da)
+    assert abs(offset_from_angles(tc, va, td, da).offset_s - offset) < 0.01 / fps
+
+
+def test_sync_event_is_device_time_minus_frame_time() -> None:
+    assert offset_from_event(120, 60.0, 2.137).offset_s == pytest.approx(0.137)
+    with pytest.raises(ValueError, match="fps"):
+        offset_from_event(1, 0.0, 1.0)
+
+
+def test_sensor_recording_round_trip_and_bad_files(tmp_path) -> None:
+    t = np.arange(0, 1, 1e-3)
+    rec = SensorRecording(
+        t_s=t,
+        pressure_kpa=np.column_stack([101 + t, 102 + t, 103 + t]),
+        measured_angle_rad=np.sin(t),
+        sample_rate_hz=1000.0,
+        length_m=0.22,
+    )
+    path = save_sensor_recording(rec, tmp_path / "rec.npz", material="dragonskin")
+    back = load_sensor_recording(path)
+    np.testing.assert_array_equal(back.pressure_kpa, rec.pressure_kpa)
+    assert back.material == "dragonskin" and back.length_m == 0.22
+    np.savez(tmp_path / "bad.npz", t_s=t)
+    with pytest.raises(ValueError, match="pressure_kpa"):
+        load_sensor_recording(tmp_path / "bad.npz")
+    with pytest.raises(ValueError, match="strictly increasing"):
+        SensorRecording(t[::-1].copy(), rec.pressure_kpa, rec.measured_angle_rad, 1000.0)
