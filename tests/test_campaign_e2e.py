@@ -15,6 +15,7 @@ import sqlite3
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -74,7 +75,7 @@ def write_campaign(
 
 def tentacle(*args: str, cwd: Path, **kw: object) -> subprocess.Popen[str]:
     env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200")
-    return subprocess.Popen(  # noqa: S603 - our own program
+    return subprocess.Popen(
         [sys.executable, "-m", "orchestrator", *args],
         cwd=cwd,
         env=env,
@@ -96,7 +97,7 @@ def rows(db: Path, where: str = "1=1") -> list[dict[str, object]]:
     con.row_factory = sqlite3.Row
     try:
         cur = con.execute(
-            f'SELECT *, "index" AS idx FROM trials WHERE {where} ORDER BY "index", attempt'  # noqa: S608
+            f'SELECT *, "index" AS idx FROM trials WHERE {where} ORDER BY "index", attempt'
         )
         return [dict(r) for r in cur.fetchall()]
     finally:
@@ -111,7 +112,9 @@ def campaign_status(db: Path) -> tuple[str, str]:
         con.close()
 
 
-def wait_for(predicate, proc: subprocess.Popen[str], timeout: float = 180) -> None:  # noqa: ANN001
+def wait_for(
+    predicate: Callable[[], bool], proc: subprocess.Popen[str], timeout: float = 180
+) -> None:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         if proc.poll() is not None:
@@ -229,17 +232,18 @@ def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Pat
         # Retried at the same slot with the same setting (or given up after the retries).
         later = [a for a in attempts if a["idx"] == r["idx"] and a["attempt"] > r["attempt"]]
         for a in later:
-            assert (a["frequency_hz"], a["amplitude_deg"]) == (r["frequency_hz"], r["amplitude_deg"])
+            assert (a["frequency_hz"], a["amplitude_deg"]) == (
+                r["frequency_hz"],
+                r["amplitude_deg"],
+            )
     assert sum(r["crc_errors"] or 0 for r in attempts) > 0
-    # Never reaching the model: each new proposal saw exactly the slots finished before it
-    # (completed, or given up after its retries), not one failed attempt.
-    finished_before = 0
+    # Never reaching the model: each new proposal was fitted on exactly the trials completed
+    # before it, not on one failed attempt.
+    completed_before = 0
     for index in sorted({r["idx"] for r in attempts}):
-        first = min((a for a in attempts if a["idx"] == index), key=lambda a: a["attempt"])
-        assert json.loads(first["proposal_json"])["n_observations"] == finished_before
         slot = [a for a in attempts if a["idx"] == index]
-        if slot[-1]["status"] == "completed" or len(slot) > 2:
-            finished_before += 1
+        assert json.loads(slot[0]["proposal_json"])["n_observations"] == completed_before
+        completed_before += slot[-1]["status"] == "completed"
     for r in attempts:
         if r["status"] == "completed":
             assert r["quality_valid"] == 1 and r["objective"] is not None
