@@ -352,7 +352,12 @@ class SerialRig:
                 elif silence <= s.stall_timeout_s:
                     in_stall = False
                 if silence > s.stall_abort_s:
-                    if capture.done is None and self.status().state != p.DeviceState.WAVE:
+                    # Ask the device: if it answers that no wave plays, only WAVE_DONE was lost.
+                    try:
+                        state: p.DeviceState | None = self.status().state
+                    except StallError:
+                        state = None
+                    if capture.done is None and state not in (None, p.DeviceState.WAVE):
                         reasons.append("WAVE_DONE never arrived; the device had ended the wave")
                         break
                     raise StallError(

@@ -321,6 +321,8 @@ class SimFirmware:
                 self.stream_s += (stop - w.next) / w.rate_hz
                 w.next = stop
                 continue
+            if self._out:
+                return  # what was sent before the fault reaches the host first
             if self._fault_due(f.disconnect_after_s, self._disconnect_done):
                 self._disconnect_done = True
                 self.disconnect(now)
@@ -336,6 +338,7 @@ class SimFirmware:
                 # The host gets the stall's silence to notice, then the stream resumes.
                 self._last_host = max(self._last_host, self._hold_until)
                 return
+            break  # no fault is due after all (rounding): produce on the next call
         if w.next >= w.n and self.state == p.DeviceState.WAVE:
             self._end_wave(p.WaveEnd.COMPLETED, now)
 

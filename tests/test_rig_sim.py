@@ -1,0 +1,222 @@
+"""End to end through ``sim://``: the real driver, framing and fault handling on the twin.
+
+The independent truth is the twin itself: for the same seed, waveform and trial index,
+``Twin.run_waveform`` gives the arrays the device had to send, so every sample the driver
+hands back is compared with the twin's own sample at the same index. A fault may cost
+samples; it must never change one.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import threading
+
+import numpy as np
+import pytest
+import serial
+
+from drivers import protocol as p
+from drivers.calibration import LoadCellCalibration, RigCalibration
+from drivers.errors import PortLostError, StallError
+from drivers.rig import RigSettings, SerialRig
+from drivers.sim.protocol_sim import parse_sim_url
+from drivers.sim.twin import Twin
+from drivers.waveform import Waveform
+
+SEED = 3
+TRIAL = 4
+RATE = 1000.0
+# float32-exact values, so the wave the device decodes is the wave the reference plays.
+WAVE = Waveform(2.0, 0.25, 0.125, warmup_cycles=1, measured_cycles=2)  # 1.5 s of samples
+
+
+@pytest.fixture(scope="module")
+def twin() -> Twin:
+    return Twin.from_preset("dragonskin", seed=SEED)
+
+
+@pytest.fixture(scope="module")
+def reference(twin: Twin):
+    return twin.run_waveform(WAVE, RATE, TRIAL)
+
+
+def calibration(twin: Twin) -> RigCalibration:
+    """The rig's calibration with a load-cell zero measured beforehand (no tare needed)."""
+    return RigCalibration(load=LoadCellCalibration(offset_counts=twin.load_offset_counts))
+
+
+def open_rig(twin: Twin, query: str = "", **settings: float) -> SerialRig:
+    url = f"sim://dragonskin?seed={SEED}" + (f"&{query}" if query else "")
+    return SerialRig(url, calibration(twin), settings=RigSettings(**settings))
+
+
+def assert_samples_are_the_twins(rec, ref, twin: Twin) -> np.ndarray:
+    """Every received sample equals the twin's sample at its index; returns the indices."""
+    k = np.rint(rec.t_s * RATE).astype(np.int64)
+    np.testing.assert_allclose(rec.t_s, k / RATE, atol=1e-9)
+    assert np.all(np.diff(k) > 0)
+    np.testing.assert_array_equal(rec.pressure_counts, ref.pressure_counts[k])
+    np.testing.assert_array_equal(rec.load_counts, ref.load_counts[k])
+    servo = twin.calibration.servo
+    np.testing.assert_array_equal(
+        rec.measured_angle_rad, servo.to_rad(servo.to_counts(ref.servo_angle_rad[k]))
+    )
+    np.testing.assert_allclose(rec.commanded_angle_rad, WAVE.angle(k / RATE), atol=math.pi / 4096)
+    return k
+
+
+def test_clean_run_is_the_twin_sample_for_sample(twin: Twin, reference) -> None:
+    with open_rig(twin) as rig:
+        rec = rig.run(WAVE, trial_index=TRIAL)
+        fw = rig._port.firmware
+        assert fw.state == p.DeviceState.PARKED  # parked after the wave
+    q = rec.quality
+    assert q.valid, q.reasons
+    assert (q.frames_expected, q.frames_received, q.frames_dropped) == (1500, 1500, 0)
+    assert (q.crc_errors, q.resyncs, q.stalls, q.reconnects) == (0, 0, 0, 0)
+    k = assert_samples_are_the_twins(rec, reference, twin)
+    np.testing.assert_array_equal(k, np.arange(1500))
+    assert rec.truth is not None and rec.truth.twi == reference.truth.twi
+    assert rec.source.startswith("sim://dragonskin")
+
+
+def test_garbage_is_resynchronised_and_never_yields_a_wrong_sample(
+    twin: Twin,
+    reference,
+) -> None:
+    with open_rig(twin, "garbage=0.002") as rig:
+        rec = rig.run(WAVE, trial_index=TRIAL)
+    q = rec.quality
+    # 1500 frames of 26 bytes at 0.2 %: about 78 corrupted frames; each one costs a sample.
+    assert 30 < q.crc_errors < 140
+    assert q.frames_dropped == q.frames_expected - q.frames_received > 0
+    assert q.resyncs > 0
+    assert_samples_are_the_twins(rec, reference, twin)
+
+
+def test_dropped_frames_are_counted_and_judged(twin: Twin, reference) -> None:
+    with open_rig(twin, "drop=0.01") as rig:
+        light = rig.run(WAVE, trial_index=TRIAL)
+    with open_rig(twin, "drop=0.1") as rig:
+        heavy = rig.run(WAVE, trial_index=TRIAL)
+    # Binomial(1500, 0.01): mean 15, sd 3.9; (0.1): mean 150, sd 11.6. Five sd either side.
+    assert 0 < light.quality.frames_dropped <= 35
+    assert light.quality.crc_errors == 0
+    assert light.quality.valid  # within max_dropped_fraction = 2 %
+    assert 92 <= heavy.quality.frames_dropped <= 208
+    assert not heavy.quality.valid
+    assert any("max_dropped_fraction" in r for r in heavy.quality.reasons)
+    assert_samples_are_the_twins(light, reference, twin)
+    assert_samples_are_the_twins(heavy, reference, twin)
+
+
+def test_stall_is_flagged_and_its_lost_samples_counted(twin: Twin, reference) -> None:
+    with open_rig(twin, "stall_after=0.5&stall_for=0.4", stall_timeout_s=0.2) as rig:
+        rec = rig.run(WAVE, trial_index=TRIAL)
+    q = rec.quality
+    assert q.stalls == 1
+    assert q.frames_dropped == 400  # the samples of the 0.4 s silence
+    assert not q.valid and any("stall" in r for r in q.reasons)
+    k = assert_samples_are_the_twins(rec, reference, twin)
+    assert not np.any((k >= 500) & (k < 900))
+
+
+def test_long_stall_raises_and_the_servo_is_parked(twin: Twin) -> None:
+    rig = open_rig(
+        twin,
+        "stall_after=0.3&stall_for=1.5",
+        stall_timeout_s=0.2,
+        stall_abort_s=0.5,
+        command_timeout_s=0.1,
+    )
+    fw = rig._port.firmware
+    with rig, pytest.raises(StallError, match="no data"):
+        rig.run(WAVE, trial_index=TRIAL)
+    assert fw.state == p.DeviceState.PARKED  # the PARK got through though the replies did not
+
+
+def test_disconnect_and_reconnect_mid_trial(twin: Twin, reference) -> None:
+    with open_rig(twin, "disconnect_after=0.5&reconnect_after=0.3") as rig:
+        cut = rig.run(WAVE, trial_index=TRIAL)
+        fw = rig._port.firmware
+        assert fw.boots == 2  # the board came back rebooted
+        again = rig.run(WAVE, trial_index=TRIAL)
+    assert cut.quality.reconnects == 1
+    assert not cut.quality.valid
+    assert any("vanished" in r for r in cut.quality.reasons)
+    assert cut.quality.frames_received == 500
+    assert_samples_are_the_twins(cut, reference, twin)
+    assert again.quality.valid and again.quality.frames_received == 1500
+    assert_samples_are_the_twins(again, reference, twin)
+
+
+def test_disconnect_for_good_raises_port_lost(twin: Twin) -> None:
+    rig = open_rig(twin, "disconnect_after=0.5", reconnect_budget_s=0.4)
+    fw = rig._port.firmware
+    with pytest.raises(PortLostError, match="did not come back"):
+        rig.run(WAVE, trial_index=TRIAL)
+    assert fw.disconnected and fw.wave is None  # no wave plays on a board without power
+    rig.close()  # must not raise on a port that is gone
+
+
+def test_keyboard_interrupt_mid_wave_parks_the_servo(twin: Twin) -> None:
+    rig = open_rig(twin, "realtime=1")
+    fw = rig._port.firmware
+    timer = threading.Timer(0.4, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            rig.run(Waveform(1.0, 0.1, warmup_cycles=0, measured_cycles=3), trial_index=1)
+        assert fw.state == p.DeviceState.PARKED
+        assert fw.servo_counts == twin.calibration.servo.center_counts
+    finally:
+        timer.cancel()
+        rig.close()
+
+
+def test_leaving_the_with_block_by_an_exception_parks(twin: Twin) -> None:
+    short = Waveform(4.0, 0.1, warmup_cycles=0, measured_cycles=1)
+    rig = open_rig(twin, park_after_run=False)
+    fw = rig._port.firmware
+    with pytest.raises(RuntimeError), rig:
+        rig.run(short, trial_index=2)
+        assert fw.state == p.DeviceState.IDLE  # holding the wave's last angle, not parked
+        raise RuntimeError("the caller failed")
+    assert fw.state == p.DeviceState.PARKED
+
+
+@pytest.mark.xfail(
+    reason="the twin cannot yet produce its rest signal (amplitude 0 has no TWI): issue 3",
+    strict=False,
+)
+def test_tare_zeroes_the_load_cell(twin: Twin) -> None:
+    with SerialRig(f"sim://dragonskin?seed={SEED}") as rig:
+        tare = rig.tare(trial_index=0)
+        rec = rig.run(Waveform(4.0, 0.0, warmup_cycles=0, measured_cycles=1), trial_index=0)
+    assert tare.load_offset_counts == pytest.approx(twin.load_offset_counts, abs=2000)
+    assert rec.quality.valid
+    assert abs(float(rec.thrust_n.mean())) < 0.05
+
+
+@pytest.mark.parametrize(
+    "url,word",
+    [
+        ("sim://dragonskin?drop=2", "drop"),
+        ("sim://dragonskin?garbage=x", "garbage"),
+        ("sim://dragonskin?bogus=1", "bogus"),
+        ("sim://dragonskin?realtime=yes", "realtime"),
+        ("sim://?seed=1", "preset"),
+    ],
+)
+def test_bad_sim_urls_name_the_option(url: str, word: str) -> None:
+    with pytest.raises(ValueError, match=word):
+        parse_sim_url(url)
+
+
+def test_sim_port_is_reachable_through_pyserial() -> None:
+    import drivers.rig  # noqa: F401  (registers the handler package)
+
+    port = serial.serial_for_url("sim://dragonskin?seed=1", do_not_open=True)
+    assert type(port).__module__ == "drivers.sim.protocol_sim"
