@@ -31,7 +31,7 @@ class Progress:
     finished: int = 0  # trials in a terminal state, this campaign (earlier runs included)
     completed: int = 0
     run_started: float = field(default_factory=time.monotonic)
-    finished_this_run: int = 0
+    finished_this_run: int = 0  # attempts run by this process (the ETA's time base)
     current_index: int | None = None
     current_setting: str = ""
     last_scores: dict[str, float] = field(default_factory=dict)

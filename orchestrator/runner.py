@@ -668,6 +668,7 @@ class CampaignRunner:
             )
         )
         p = self.progress
+        p.finished_this_run += 1
         p.last_status = status
         p.last_scores = {} if scores is None else _score_summary(scores)
         done = f": {reason}" if reason else f": {cfg.objective.metric}={objective:.4g}"

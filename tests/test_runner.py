@@ -7,14 +7,17 @@ The store is the real SQLite store in a temporary folder.
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from rich.console import Console
 
 from drivers.waveform import Waveform
 from orchestrator.config import CampaignConfig, parse_campaign
+from orchestrator.display import CampaignDisplay, Progress
 from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.plan import Park, Rest, RunWaveform, Settle, Tare, plan_trial
 from orchestrator.runner import log_path_for, open_campaign, slot_state
@@ -174,3 +177,47 @@ def test_resume_rules(store: Store) -> None:
 def test_log_file_lies_beside_the_database(tmp_path: Path) -> None:
     assert log_path_for(f"sqlite:///{tmp_path}/x/results.db", "c") == tmp_path / "x/results.log"
     assert log_path_for("sqlite://", "c") == Path("tentacle-c.log")
+
+
+# ---------------------------------------------------------------------------- display
+
+
+def test_eta_is_this_runs_mean_trial_time_times_the_trials_left() -> None:
+    import time as _time
+
+    p = Progress(campaign="c", objective="twi", total_trials=10, finished=4)
+    p.finished_this_run = 2
+    p.run_started = _time.monotonic() - 100.0
+    assert p.eta_s == pytest.approx(6 * 100.0 / 2, rel=1e-3)  # 6 trials left, 50 s each
+
+
+def test_plain_lines_when_not_a_terminal() -> None:
+    stream = io.StringIO()
+    p = Progress(campaign="dry", objective="twi", total_trials=16, finished=3)
+    with CampaignDisplay(stream=stream) as display:
+        assert not display.live  # a StringIO is not a TTY
+        display.event("trial 3 completed: twi=0.41", p)
+    line = stream.getvalue().strip()
+    assert line.startswith("[dry 3/16 ") and line.endswith("] trial 3 completed: twi=0.41")
+
+
+def test_live_panel_shows_what_the_issue_lists() -> None:
+    stream = io.StringIO()
+    p = Progress(campaign="dry", objective="twi", total_trials=16, finished=5, completed=4)
+    p.current_index, p.current_setting = 5, "1.280 Hz (f/f0 0.400), 20.00 deg"
+    p.last_scores = {"twi": 0.41, "tip_deflection": 0.2}
+    p.best_index, p.best_value, p.best_setting = 2, 0.55, "1.1 Hz, 10 deg"
+    p.rig_status, p.faults = "sim://dragonskin: tentacle-sim-fw 1.0", {"crc_errors": 3}
+    console = Console(file=stream, width=120, force_terminal=False)
+    console.print(CampaignDisplay(stream=stream, live=False).render(p))
+    text = stream.getvalue()
+    for expected in (
+        "5 of 16",
+        "ETA",
+        "#5  1.280 Hz",
+        "twi=0.41",
+        "twi=0.55 at #2",
+        "tentacle-sim-fw",
+        "crc_errors=3",
+    ):
+        assert expected in text
