@@ -353,3 +353,12 @@ def test_results_commands_do_not_import_torch(db: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "HEAVY []" in proc.stderr
     assert json.loads(proc.stdout)["campaigns"]
+
+
+def test_quick_listing_agrees_with_the_store(db: Path) -> None:
+    from orchestrator.store.quick import list_campaigns
+    from orchestrator.store.views import campaign_json
+
+    with Store.open(f"sqlite:///{db}", create=False) as store:
+        via_orm = [campaign_json(s["campaign"], s["counts"]) for s in store.campaign_summaries()]
+    assert list_campaigns(db) == via_orm

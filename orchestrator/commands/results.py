@@ -106,18 +106,53 @@ def _direction(record: Any) -> tuple[str, str]:
 # ------------------------------------------------------------------------------ list
 
 
+def _sqlite_file(db: str) -> Path | None:
+    """The file behind a plain ``sqlite:///path`` URL (or a bare path), else None."""
+    url = db_url(db)
+    prefix = "sqlite:///"
+    if not url.startswith(prefix) or "?" in url or url == prefix or url.endswith(":memory:"):
+        return None
+    return Path(url[len(prefix) :])
+
+
+def _quick_list(db: str) -> list[dict[str, Any]] | None:
+    """Campaign summaries via stdlib sqlite3 when the schema is at head; None: use the Store."""
+    from orchestrator.store.quick import QuickReadError, list_campaigns
+    from orchestrator.store.schema import HEAD_REVISION
+
+    path = _sqlite_file(db)
+    if path is None:
+        return None
+    try:
+        import sqlite3
+
+        if path.is_file():
+            with sqlite3.connect(path) as con:
+                rev = con.execute("SELECT version_num FROM alembic_version").fetchall()
+            if rev != [(HEAD_REVISION,)]:
+                return None  # older (to upgrade) or newer (to refuse): the Store decides
+        return list_campaigns(path)
+    except sqlite3.Error:
+        return None  # not ours or unreadable: let the Store say exactly what is wrong
+    except QuickReadError as exc:
+        raise UserInputError(f"--db {db}: {exc}") from None
+
+
 @app.command("list")
 def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
     """List the campaigns in the database with their trial counts."""
-    from orchestrator.store.views import campaign_json
+    rows = _quick_list(db)
+    if rows is None:
+        from orchestrator.store.views import campaign_json
 
-    store = open_store(db)
-    try:
-        rows = [campaign_json(s["campaign"], s["counts"]) for s in store.campaign_summaries()]
-    finally:
-        store.close()
+        store = open_store(db)
+        try:
+            rows = [campaign_json(s["campaign"], s["counts"]) for s in store.campaign_summaries()]
+        finally:
+            store.close()
     if as_json:
-        emit_json({"database": db, "campaigns": rows})
+        # Plain JSON types only: no need for the numpy-aware encoder (keeps start-up light).
+        sys.stdout.write(json.dumps({"database": db, "campaigns": rows}, indent=2) + "\n")
         return
     from rich.table import Table
 

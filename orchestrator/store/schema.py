@@ -10,8 +10,10 @@ code cannot know what the newer columns mean.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from sqlalchemy import Connection, inspect, text
+if TYPE_CHECKING:
+    from sqlalchemy import Connection
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
 # Every revision this code knows, oldest first; the last is the head. A test checks this
@@ -26,6 +28,8 @@ class SchemaTooNew(Exception):
 
 def current_revision(conn: Connection) -> str | None:
     """The database's alembic revision, or None for a database without our tables."""
+    from sqlalchemy import inspect, text
+
     if not inspect(conn).has_table("alembic_version"):
         return None
     rows = conn.execute(text("SELECT version_num FROM alembic_version")).scalars().all()
@@ -37,6 +41,7 @@ def current_revision(conn: Connection) -> str | None:
 def check_revision(revision: str | None) -> None:
     """Raise SchemaTooNew for a revision this code does not know."""
     if revision is not None and revision not in KNOWN_REVISIONS:
+        # Kept free of SQLAlchemy: orchestrator.store.quick calls this too.
         raise SchemaTooNew(
             f"the database's schema revision {revision!r} is newer than this software "
             f"(which knows up to {HEAD_REVISION!r}); upgrade tentacle to read it"
