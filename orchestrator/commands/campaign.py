@@ -43,8 +43,9 @@ def _guarded(fn: Any, *args: Any, **kwargs: Any) -> Any:
 
     try:
         return fn(*args, **kwargs)
-    except TrialAborted:
-        # A second Ctrl-C after the trial was closed (while shutting down): still a user stop.
+    except (TrialAborted, KeyboardInterrupt):
+        # Ctrl-C before the campaign's handlers were installed (while starting up), or a
+        # second one after the trial was closed (while shutting down): still a user stop.
         raise typer.Exit(130) from None
 
 
