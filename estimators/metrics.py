@@ -1,0 +1,337 @@
+"""Swimming metrics from the shape over time: TWI, tip deflection, thrust, cycle selection.
+
+Every metric is taken over whole steady-state cycles of the pitching wave, chosen from
+device timestamps and the wave's phase (the wave starts at t = 0, ``drivers.waveform``).
+The functions take plain arrays (a displacement field, a tip trace, a thrust trace) so the
+estimator's shape and the twin's full body centerline are scored by the same code;
+``score_trial`` is the one call the campaign loop makes. See docs/shape-and-metrics.md.
+
+Imports numpy and scipy.signal only (never torch).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.signal import hilbert
+
+from estimators.shape import as_finite, check_length, lateral_displacement
+from estimators.types import MetricFrame, Scores, ShapeSeries, ShapeSource
+
+# Provisional: which frame and which shape the project's TWI and tip range are taken from.
+# The paper does not say; the twin's calibration (issue 3) settles both and may change
+# just these two constants.
+DEFAULT_FRAME: MetricFrame = "root"
+DEFAULT_SHAPE_SOURCE: ShapeSource = "affine"
+
+
+# --------------------------------------------------------------------------------------
+# the traveling wave index (complex orthogonal decomposition, Feeny 2008)
+
+
+@dataclass(frozen=True)
+class ComplexModes:
+    """The first complex orthogonal mode of a displacement field, for TWI and for plots.
+
+    ``mode`` (n_points,) is the unit-norm first mode, turned in phase so that its real part
+    is the major axis: ``mode = a*u1 + 1j*b*u2`` with unit real vectors ``u1 ⟂ u2`` and
+    ``a >= b >= 0``. The mode splits into a standing part ``(a - b)*u1`` (``standing``) and
+    a traveling part ``b*(u1 + 1j*u2)`` whose two real quadrature shapes ``b*u1``, ``b*u2``
+    are the rows of ``traveling``. ``modal_coordinate`` (n_samples,) is the mode's complex
+    amplitude over time: the first-mode field is ``Re(outer(modal_coordinate, mode))``.
+    ``eigenvalues`` are the complex covariance's, descending (mode energies);
+    ``energy_fraction`` is the first mode's share. ``twi = b / a = 1 / cond([Re v, Im v])``.
+    """
+
+    mode: NDArray[np.complex128]
+    modal_coordinate: NDArray[np.complex128]
+    eigenvalues: NDArray[np.float64]
+    energy_fraction: float
+    standing: NDArray[np.float64]
+    traveling: NDArray[np.float64]
+    twi: float
+
+
+def _check_field(displacement: ArrayLike) -> NDArray[np.float64]:
+    field = as_finite("displacement", displacement)
+    if field.ndim != 2:
+        raise ValueError(f"displacement must be 2-D (n_samples, n_points), got shape {field.shape}")
+    n_samples, n_points = field.shape
+    if n_points < 2:
+        raise ValueError(f"displacement needs at least two points along the body, got {n_points}")
+    if n_samples < 4:
+        raise ValueError(f"displacement needs at least four samples in time, got {n_samples}")
+    return field
+
+
+def _first_mode(
+    field: NDArray[np.float64],
+) -> tuple[NDArray[np.complex128], NDArray[np.complex128], NDArray[np.float64]]:
+    """Analytic signal, first eigenvector of its complex covariance, and all eigenvalues."""
+    centred = field - field.mean(axis=0)
+    scale = float(np.max(np.abs(centred)))
+    if scale == 0.0 or scale <= 1e-12 * float(np.max(np.abs(field))):
+        raise ValueError("displacement does not vary in time: no wave to decompose")
+    # Scale to order one first so the covariance neither under- nor overflows.
+    z = hilbert(centred / scale, axis=0)  # analytic signal along time
+    cov = (z.T @ z.conj()) / z.shape[0]  # Hermitian; z(t) ~ c(t) * v  =>  cov ~ v v^H
+    eigvals, eigvecs = np.linalg.eigh(cov)
+    return z, eigvecs[:, -1], np.clip(eigvals[::-1], 0.0, None) * scale * scale
+
+
+def _twi_of_mode(v: NDArray[np.complex128]) -> float:
+    sv = np.linalg.svd(np.stack((v.real, v.imag), axis=1), compute_uv=False)
+    return float(sv[1] / sv[0])  # 1 / cond; sv[0] > 0 because |v| = 1
+
+
+def traveling_wave_index(displacement: ArrayLike) -> float:
+    """TWI in [0, 1] of a real displacement field ``(n_samples, n_points)``.
+
+    Time along axis 0 (whole cycles, so the FFT-based analytic signal has no edge effect),
+    position along the body on axis 1, in whichever frame the caller chose. Complex
+    orthogonal decomposition: remove each point's mean, analytic signal in time, complex
+    covariance, first complex mode ``v``; ``TWI = 1 / cond([Re v, Im v])``: 1 for a pure
+    traveling wave, 0 for a pure standing wave.
+    """
+    _, v, _ = _first_mode(_check_field(displacement))
+    return _twi_of_mode(v)
+
+
+def complex_modes(displacement: ArrayLike) -> ComplexModes:
+    """The first complex mode of ``displacement`` and its standing/traveling split."""
+    field = _check_field(displacement)
+    z, v, eigvals = _first_mode(field)
+    # Turn the phase so Re and Im are the ellipse's principal axes: sum(v'^2) real >= 0.
+    v = v * np.exp(-0.5j * np.angle(np.sum(v * v)))
+    a, b = float(np.linalg.norm(v.real)), float(np.linalg.norm(v.imag))
+    u1 = v.real / a
+    u2 = v.imag / b if b > 0 else np.zeros_like(u1)
+    scale = float(np.max(np.abs(field - field.mean(axis=0))))
+    total = float(eigvals.sum())
+    return ComplexModes(
+        mode=v,
+        modal_coordinate=(z @ v.conj()) * scale,
+        eigenvalues=eigvals,
+        energy_fraction=float(eigvals[0] / total) if total > 0 else 0.0,
+        standing=(a - b) * u1,
+        traveling=np.stack((b * u1, b * u2)),
+        twi=b / a,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# tip and thrust
+
+
+def tip_deflection(tip_x: ArrayLike, length: float) -> float:
+    """``atan(range(tip_x) / (2*length))`` in rad, over the samples given (whole cycles)."""
+    x = as_finite("tip_x", tip_x, ndim=1)
+    if x.size < 2:
+        raise ValueError(f"tip_x needs at least two samples, got {x.size}")
+    return math.atan(float(np.ptp(x)) / (2.0 * check_length(length)))
+
+
+def thrust_stats(thrust_n: ArrayLike) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof=1) of the load cell's thrust, in N."""
+    f = as_finite("thrust_n", thrust_n, ndim=1)
+    if f.size < 2:
+        raise ValueError(f"thrust_n needs at least two samples, got {f.size}")
+    return float(f.mean()), float(f.std(ddof=1))
+
+
+# --------------------------------------------------------------------------------------
+# cycle selection
+
+
+@dataclass(frozen=True)
+class CycleWindow:
+    """Whole steady-state cycles ``[start_s, stop_s)`` on the device clock."""
+
+    start_s: float
+    stop_s: float
+    n_cycles: int
+
+    def mask(self, t_s: ArrayLike) -> NDArray[np.bool_]:
+        """Samples of ``t_s`` inside the window (half-open: the stop belongs to the next cycle)."""
+        t = np.asarray(t_s, dtype=np.float64)
+        eps = 1e-9 * (self.stop_s - self.start_s) / max(self.n_cycles, 1)
+        return (t >= self.start_s - eps) & (t < self.stop_s - eps)
+
+
+def _check_times(name: str, t_s: ArrayLike) -> NDArray[np.float64]:
+    t = as_finite(name, t_s, ndim=1)
+    if t.size < 2:
+        raise ValueError(f"{name} needs at least two samples, got {t.size}")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError(f"{name} must be strictly increasing (device timestamps)")
+    return t
+
+
+def _whole_cycles(t: NDArray[np.float64], period: float, start: float) -> tuple[int, int]:
+    """First whole cycle index covered by ``t`` from ``start`` on, and how many follow.
+
+    A cycle [a, a+T) is covered when the record starts at or before a and its last sample
+    lies within one sampling interval of a+T (that sample stands for the interval after it).
+    """
+    dt = float(np.median(np.diff(t)))
+    tol = 1e-6 * dt
+    first = max(0, math.ceil((t[0] - start - tol) / period))
+    end = t[-1] + dt  # the last sample stands for one sampling interval
+    last = math.floor((end - start + tol) / period)  # cycles [first, last) are whole
+    return first, last - first
+
+
+def cycle_window(
+    t_s: ArrayLike,
+    frequency_hz: float,
+    warmup_cycles: int,
+    measured_cycles: int | None = None,
+    phase0_s: float = 0.0,
+) -> CycleWindow:
+    """The whole steady-state cycles that ``t_s`` covers: after ``warmup_cycles``, at most
+    ``measured_cycles`` (all there are when None). The wave's phase 0 is at ``phase0_s``.
+
+    ValueError if not one whole cycle remains.
+    """
+    t = _check_times("t_s", t_s)
+    if not (math.isfinite(frequency_hz) and frequency_hz > 0):
+        raise ValueError(f"frequency_hz must be a finite frequency > 0 Hz, got {frequency_hz!r}")
+    if int(warmup_cycles) != warmup_cycles or warmup_cycles < 0:
+        raise ValueError(f"warmup_cycles must be an integer >= 0, got {warmup_cycles!r}")
+    if measured_cycles is not None and (
+        int(measured_cycles) != measured_cycles or measured_cycles < 1
+    ):
+        raise ValueError(
+            f"measured_cycles must be an integer >= 1 or None, got {measured_cycles!r}"
+        )
+    if not math.isfinite(phase0_s):
+        raise ValueError(f"phase0_s must be finite, got {phase0_s!r}")
+    period = 1.0 / frequency_hz
+    start = phase0_s + warmup_cycles * period
+    first, n = _whole_cycles(t, period, start)
+    if measured_cycles is not None:
+        n = min(n, int(measured_cycles))
+    if n < 1:
+        raise ValueError(
+            f"t_s ({t[0]:.4g} s to {t[-1]:.4g} s) holds no whole steady-state cycle of "
+            f"{frequency_hz:g} Hz after {warmup_cycles} warm-up cycle(s)"
+        )
+    a = start + first * period
+    return CycleWindow(start_s=a, stop_s=a + n * period, n_cycles=n)
+
+
+def select_cycles(
+    t_s: ArrayLike,
+    frequency_hz: float,
+    warmup_cycles: int,
+    measured_cycles: int | None = None,
+    phase0_s: float = 0.0,
+) -> NDArray[np.bool_]:
+    """Boolean mask of the samples of ``t_s`` in whole steady-state cycles (see cycle_window)."""
+    return cycle_window(t_s, frequency_hz, warmup_cycles, measured_cycles, phase0_s).mask(t_s)
+
+
+# --------------------------------------------------------------------------------------
+# scoring a trial
+
+
+def score_displacement(
+    t_s: ArrayLike,
+    displacement: ArrayLike,
+    length_m: float,
+    thrust_t_s: ArrayLike,
+    thrust_n: ArrayLike,
+    frequency_hz: float,
+    warmup_cycles: int,
+    measured_cycles: int | None = None,
+    *,
+    frame: MetricFrame,
+    shape_source: ShapeSource,
+    tip_x: ArrayLike | None = None,
+    phase0_s: float = 0.0,
+) -> Scores:
+    """Scores from a displacement field ``(len(t_s), n_points)`` and the thrust trace.
+
+    The general entry: the twin passes its full body field (``shape_source="body"``),
+    ``score_trial`` the estimator's. ``tip_x`` defaults to the field's last column (the
+    last point along the body is the tip). Shape and thrust have their own clocks; both
+    are cut to the same whole cycles (as many as both cover).
+    """
+    t = _check_times("t_s", t_s)
+    field = as_finite("displacement", displacement)
+    if field.ndim != 2 or field.shape[0] != t.size:
+        raise ValueError(
+            f"displacement must be (len(t_s)={t.size}, n_points), got shape {field.shape}"
+        )
+    tip = field[:, -1] if tip_x is None else as_finite("tip_x", tip_x, ndim=1)
+    if tip.shape != t.shape:
+        raise ValueError(f"tip_x must be (len(t_s)={t.size},), got shape {tip.shape}")
+    tt = _check_times("thrust_t_s", thrust_t_s)
+    thrust = as_finite("thrust_n", thrust_n, ndim=1)
+    if thrust.shape != tt.shape:
+        raise ValueError(f"thrust_n must be (len(thrust_t_s)={tt.size},), got {thrust.shape}")
+    if frame not in ("root", "lab"):
+        raise ValueError(f"frame must be 'root' or 'lab', got {frame!r}")
+    length = check_length(length_m, "length_m")
+    w_shape = cycle_window(t, frequency_hz, warmup_cycles, measured_cycles, phase0_s)
+    w_thrust = cycle_window(tt, frequency_hz, warmup_cycles, measured_cycles, phase0_s)
+    # One window both clocks cover whole: the later start, the fewer cycles.
+    start = max(w_shape.start_s, w_thrust.start_s)
+    stop = min(w_shape.stop_s, w_thrust.stop_s)
+    n = round((stop - start) * frequency_hz)
+    if n < 1:
+        raise ValueError("shape and thrust clocks share no whole steady-state cycle")
+    window = CycleWindow(start_s=start, stop_s=start + n / frequency_hz, n_cycles=n)
+    m_shape, m_thrust = window.mask(t), window.mask(tt)
+    mean, std = thrust_stats(thrust[m_thrust])
+    tip_range_m = float(np.ptp(tip[m_shape])) if m_shape.sum() >= 2 else 0.0
+    return Scores(
+        twi=traveling_wave_index(field[m_shape]),
+        tip_deflection_rad=tip_deflection(tip[m_shape], length),
+        tip_range_m=tip_range_m,
+        thrust_mean_n=mean,
+        thrust_std_n=std,
+        n_cycles=n,
+        frame=frame,
+        shape_source=shape_source,
+    )
+
+
+def score_trial(
+    shape: ShapeSeries,
+    thrust_t_s: ArrayLike,
+    thrust_n: ArrayLike,
+    frequency_hz: float,
+    warmup_cycles: int,
+    measured_cycles: int | None,
+    frame: MetricFrame = DEFAULT_FRAME,
+    n_points: int = 50,
+    phase0_s: float = 0.0,
+) -> Scores:
+    """Score one trial from the estimator's shape and the load cell (the campaign's call).
+
+    The displacement field is the body's x at ``n_points`` equally spaced arc lengths in
+    ``frame`` ("root": relative to the pitching root; "lab": rotated by the servo angle);
+    TWI, tip deflection and thrust are taken over the same whole steady-state cycles.
+    """
+    if not isinstance(shape, ShapeSeries):
+        raise ValueError(f"shape must be an estimators.types.ShapeSeries, got {type(shape)!r}")
+    field = lateral_displacement(
+        shape.coords, shape.length_m, shape.model, n_points, frame, shape.base_angle_rad
+    )
+    return score_displacement(
+        shape.t_s,
+        field,
+        shape.length_m,
+        thrust_t_s,
+        thrust_n,
+        frequency_hz,
+        warmup_cycles,
+        measured_cycles,
+        frame=frame,
+        shape_source=shape.model,
+        phase0_s=phase0_s,
+    )
