@@ -362,3 +362,61 @@ def test_quick_listing_agrees_with_the_store(db: Path) -> None:
     with Store.open(f"sqlite:///{db}", create=False) as store:
         via_orm = [campaign_json(s["campaign"], s["counts"]) for s in store.campaign_summaries()]
     assert list_campaigns(db) == via_orm
+
+
+@pytest.mark.slow
+def test_rescore_keeps_the_originals(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("estimators.metrics")
+    from estimators.estimator import FrozenEstimator
+    from estimators.metrics import score_trial
+    from estimators.training import TrainingConfig, train_estimator
+    from tests.estimator_synthetic import make_dataset
+
+    tiny = TrainingConfig(
+        epochs=1,
+        hidden_size=4,
+        fc_size=4,
+        batch_size=8,
+        window_steps=100,
+        train_hop_steps=50,
+        inference_hop_steps=50,
+    )
+    ckpt = tmp_path / "other.safetensors"
+    train_estimator([make_dataset(6.0, seed=5)], tiny, progress=False).estimator.save(ckpt)
+    est = FrozenEstimator.load(ckpt)
+    path = tmp_path / "r.db"
+    recs = [recording(f, 20.0, i, None) for i, f in enumerate((1.0, 2.0))]
+    with Store.open(f"sqlite:///{path}") as store:
+        c = store.create_campaign("twin-run", TWIN_YAML, "a" * 64, "0.1.0")
+        for i, rec in enumerate(recs):
+            tid = store.begin_trial(c.id, i, rec.waveform.frequency_hz, 20.0, None, None)
+            store.finish_trial(
+                tid,
+                "completed",
+                recording=rec,
+                scores={"twi": 0.9, "tip_deflection_rad": 0.5, "thrust_mean_n": 0.04},
+                objective=0.9,
+                estimator_hash="original",
+            )
+    for _ in range(2):  # re-running replaces the rescore, never the original
+        doc = run_json(
+            capsys, "results", "rescore", "twin-run", "--estimator", str(ckpt), "--db", str(path)
+        )
+    assert doc["estimator_hash"] == est.content_hash
+    assert [t["index"] for t in doc["trials"]] == [0, 1]
+    with Store.open(f"sqlite:///{path}", create=False) as store:
+        cid = store.get_campaign("twin-run").id
+        trials = store.trials(cid)
+        rescores = store.rescores(cid)
+    assert [(t.twi, t.objective, t.estimator_hash) for t in trials] == [(0.9, 0.9, "original")] * 2
+    assert len(rescores) == 2 and {r.estimator_hash for r in rescores} == {est.content_hash}
+    for rec, r in zip(recs, rescores, strict=True):
+        # The new scores are what the other estimator gives on the recording as it was taken.
+        shape = est.estimate(rec)
+        w = rec.waveform
+        expected = score_trial(
+            shape, rec.t_s, rec.thrust_n, w.frequency_hz, w.warmup_cycles, w.measured_cycles
+        )
+        assert r.twi == pytest.approx(expected.twi, rel=1e-12)
+        assert r.tip_deflection_rad == pytest.approx(expected.tip_deflection_rad, rel=1e-12)
+        assert r.objective == pytest.approx(expected.twi, rel=1e-12)  # the campaign's metric
