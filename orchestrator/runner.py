@@ -479,6 +479,8 @@ class CampaignRunner:
 
         cfg = self.config
         while True:
+            # The loop's own bookkeeping (reading the history back) is host overhead too.
+            t_start = time.perf_counter()
             state = slot_state(cfg, self.store.trials(self.campaign.id))
             self._refresh(state)
             fb = cfg.failure_budget
@@ -502,7 +504,6 @@ class CampaignRunner:
             if budget.max_hours is not None and (state.wall_seconds >= budget.max_hours * 3600.0):
                 return "completed", f"budget reached: {budget.max_hours:g} hours of trials"
 
-            t_start = time.perf_counter()
             if state.retry is not None:
                 index = state.retry.index
                 proposal = Proposal.from_dict(state.retry.proposal or {})
@@ -512,10 +513,11 @@ class CampaignRunner:
             else:
                 index = state.next_index
                 try:
+                    t0 = time.perf_counter()
                     proposal = self.proposer.propose(state.observations, state.warm_start)
+                    propose_s = time.perf_counter() - t0
                 except SearchExhausted as exc:
                     return "completed", f"search exhausted: {exc}"
-                propose_s = time.perf_counter() - t_start
             setting = proposal.setting
             plan = self._plan(index, setting.frequency_hz, setting.amplitude_deg)
             if self.stop_at is not None:
