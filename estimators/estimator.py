@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from estimators.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from estimators.checkpoint import content_hash as _hash
 from estimators.resampling import resample_to_rate
 
 if TYPE_CHECKING:
@@ -122,6 +123,12 @@ class FrozenEstimator:
         """Write the checkpoint (bit-exact: the same tensors and metadata); returns its hash."""
         return save_checkpoint(path, self.checkpoint.tensors, self.checkpoint.metadata)
 
+    def with_training_info(self, extra: dict[str, Any]) -> FrozenEstimator:
+        """A copy whose metadata's ``training`` section also holds ``extra`` (new hash)."""
+        meta = {**self.metadata, "training": {**self.metadata.get("training", {}), **extra}}
+        tensors = self.checkpoint.tensors
+        return FrozenEstimator(Checkpoint(tensors, meta, _hash(tensors, meta)))
+
     @property
     def content_hash(self) -> str:
         return self.checkpoint.content_hash
@@ -202,6 +209,14 @@ class FrozenEstimator:
         """The shape over time on the estimator clock, flagged if the input is out of range."""
         from estimators.types import ShapeSeries
 
+        trained_length = self.metadata.get("length_m")
+        if trained_length is not None and not np.isclose(
+            float(recording.length_m), float(trained_length), rtol=0.01
+        ):
+            raise ValueError(
+                f"recording length_m {recording.length_m!r} m does not match the tentacle the "
+                f"estimator was trained on ({trained_length} m)"
+            )
         pred = self.predict(
             recording.t_s,
             recording.pressure_kpa,
@@ -215,10 +230,10 @@ class FrozenEstimator:
         )
         return ShapeSeries(
             t_s=pred.t_s,
-            q=pred.values,
-            model=self.output_model,
-            base_angle_rad=base,
+            model=self.output_model,  # type: ignore[arg-type]
+            coords=pred.values,
             length_m=float(recording.length_m),
+            base_angle_rad=base,
             out_of_distribution=pred.out_of_distribution,
             estimator_hash=self.content_hash,
         )
