@@ -455,9 +455,7 @@ class _Marks:
             p = p[:-1]
 
 
-def _walk(
-    node: yaml.Node, path: tuple[str | int, ...], marks: _Marks, where: str
-) -> Iterator[tuple[int, str]]:
+def _walk(node: yaml.Node, path: tuple[str | int, ...], marks: _Marks) -> Iterator[tuple[int, str]]:
     """Record line marks; yield (line, message) for every duplicate key."""
     marks.value_line.setdefault(path, node.start_mark.line + 1)
     if isinstance(node, yaml.MappingNode):
@@ -471,10 +469,10 @@ def _walk(
                 continue
             seen[key] = line
             marks.key_line[(*path, key)] = line
-            yield from _walk(value_node, (*path, key), marks, where)
+            yield from _walk(value_node, (*path, key), marks)
     elif isinstance(node, yaml.SequenceNode):
         for i, item in enumerate(node.value):
-            yield from _walk(item, (*path, i), marks, where)
+            yield from _walk(item, (*path, i), marks)
 
 
 def _dotted(path: Sequence[str | int]) -> str:
@@ -505,14 +503,17 @@ def load_campaign(path: str | Path, *, check_files: bool = True) -> CampaignConf
         raise UserInputError(f"{shown}: not a text file (expected UTF-8 YAML)") from None
     except OSError as exc:
         raise UserInputError(f"{shown}: cannot read the file ({exc.strerror})") from None
-    config = parse_campaign(text, shown, check_files=False)
+    config = parse_campaign(text, shown)
     config._source = file
     if check_files:
         ckpt = config.estimator_checkpoint_path()
         if not ckpt.is_file():
-            line = _marks_of(text).line_for(("estimator", "checkpoint"))
+            marks = _marks_of(text)
+            given = ("estimator", "checkpoint") in marks.key_line
+            line = marks.line_for(("estimator", "checkpoint")) or 1
+            default = "" if given else f" (not given: the default {config.estimator.checkpoint!r})"
             raise UserInputError(
-                f"{shown}:{line or 1}: estimator.checkpoint: no checkpoint file at {ckpt}"
+                f"{shown}:{line}: estimator.checkpoint{default}: no checkpoint file at {ckpt}"
             )
     return config
 
@@ -521,15 +522,16 @@ def _marks_of(text: str) -> _Marks:
     marks = _Marks()
     node = yaml.compose(text, Loader=yaml.SafeLoader)
     if node is not None:
-        for _ in _walk(node, (), marks, ""):
+        for _ in _walk(node, (), marks):
             pass
     return marks
 
 
-def parse_campaign(
-    text: str, where: str = "<campaign>", *, check_files: bool = False
-) -> CampaignConfig:
-    """Validate campaign YAML text; ``where`` names it in messages (normally the file path)."""
+def parse_campaign(text: str, where: str = "<campaign>") -> CampaignConfig:
+    """Validate campaign YAML text; ``where`` names it in messages (normally the file path).
+
+    No file is checked (a checkpoint path is relative to a file this text may not have).
+    """
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as exc:
@@ -547,7 +549,7 @@ def parse_campaign(
             f"(name:, tentacle:, rig:, ...) at the top level"
         )
     marks = _Marks()
-    problems = [f"{where}:{line}: {msg}" for line, msg in _walk(node, (), marks, where)]
+    problems = [f"{where}:{line}: {msg}" for line, msg in _walk(node, (), marks)]
     if problems:
         raise UserInputError(_join(problems))
     try:
@@ -557,7 +559,7 @@ def parse_campaign(
     try:
         config = CampaignConfig.model_validate(data)
     except ValidationError as exc:
-        raise UserInputError(_join(_describe_errors(exc, data, marks, where))) from None
+        raise UserInputError(_join(_describe_errors(exc, marks, where))) from None
     cross = _cross_checks(config)
     if cross:
         raise UserInputError(
@@ -654,7 +656,7 @@ def _cross_checks(config: CampaignConfig) -> list[tuple[tuple[str | int, ...], s
     return errors
 
 
-def _describe_errors(exc: ValidationError, data: Any, marks: _Marks, where: str) -> list[str]:
+def _describe_errors(exc: ValidationError, marks: _Marks, where: str) -> list[str]:
     out: list[tuple[int, str]] = []
     for err in exc.errors(include_url=False):
         loc = tuple(p for p in err["loc"] if isinstance(p, str | int))
@@ -892,5 +894,5 @@ def compare_configs(old: CampaignConfig, new: CampaignConfig) -> ConfigDiff:
 
 def config_from_stored(yaml_text: str, where: str = "<stored campaign>") -> CampaignConfig:
     """Rebuild the config from the YAML text a database stored (no file checks)."""
-    config: CampaignConfig = parse_campaign(yaml_text, where, check_files=False)
+    config: CampaignConfig = parse_campaign(yaml_text, where)
     return config
