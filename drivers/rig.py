@@ -178,7 +178,7 @@ class SerialRig:
             self._port.timeout = READ_TIMEOUT_S
         self._parser = p.FrameParser()
         self._cv = threading.Condition()
-        self._replies: dict[int, p.Frame] = {}
+        self._replies: dict[tuple[int, int], p.Frame] = {}  # (command type, seq) -> reply
         self._device_errors: list[tuple[int, str]] = []
         self._capture: _Capture | None = None
         self._seq = 0
@@ -480,25 +480,29 @@ class SerialRig:
         wait = s.command_timeout_s if timeout is None else timeout
         seq = self._seq
         self._seq = (self._seq + 1) & 0xFFFF
+        key = (int(msg), seq)
+        with self._cv:
+            self._replies.pop(key, None)  # a stale reply from 65536 commands ago is not ours
         for _ in range(s.command_retries):
             if self._lost.is_set():
                 self._reconnect()
             self._send(msg, payload, seq)
             deadline = time.monotonic() + wait
             with self._cv:
-                while seq not in self._replies and not self._lost.is_set():
+                while key not in self._replies and not self._lost.is_set():
                     left = deadline - time.monotonic()
                     if left <= 0:
                         break
                     self._cv.wait(left)
-                reply = self._replies.pop(seq, None)
+                reply = self._replies.pop(key, None)
             if reply is None:
                 continue
-            cmd_type, _, data = p.unpack_ack(reply.payload)
-            if cmd_type != msg:
-                raise ProtocolError(f"reply to {msg.name} (seq {seq}) names command {cmd_type}")
+            data = p.unpack_ack(reply.payload)[2]
             if reply.type == p.Msg.NAK:
-                code, text = p.unpack_error(data)
+                try:
+                    code, text = p.unpack_error(data)
+                except ValueError as exc:
+                    raise ProtocolError(f"malformed NAK to {msg.name}: {exc}") from exc
                 raise DeviceError(code, p.error_name(code), f"{msg.name} refused: {text}")
             return data
         raise StallError(
@@ -556,6 +560,13 @@ class SerialRig:
                     return
                 if data:
                     self._dispatch(self._parser.feed(data))
+        except Exception:
+            # A reader that died quietly would look like a stall; say what killed it and let
+            # the main thread treat the link as lost (it reconnects and restarts the reader).
+            log.exception("rig reader thread failed")
+            self._lost.set()
+            with self._cv:
+                self._cv.notify_all()
         finally:
             self.reader_cpu_s += time.thread_time() - cpu0
 
@@ -579,11 +590,12 @@ class SerialRig:
                         cap.last_data_wall = now
                 elif t in (p.Msg.ACK, p.Msg.NAK):
                     try:
-                        _, cmd_seq, _ = p.unpack_ack(f.payload)
+                        cmd_type, cmd_seq, _ = p.unpack_ack(f.payload)
                     except ValueError:
                         self.protocol_errors += 1
                         continue
-                    self._replies[cmd_seq] = f
+                    if cmd_type != p.Msg.HEARTBEAT:  # nobody waits for those
+                        self._replies[(cmd_type, cmd_seq)] = f
                 elif t == p.Msg.WAVE_DONE:
                     try:
                         done = p.unpack_wave_done(f.payload)
