@@ -18,6 +18,7 @@ import difflib
 import hashlib
 import json
 import math
+import types
 import typing
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -40,7 +41,7 @@ Number = Annotated[float, Field(allow_inf_nan=False)]
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
 
 
 # ---------------------------------------------------------------------------- tentacle
@@ -754,45 +755,64 @@ def _field_literals(loc: Sequence[str | int]) -> list[str]:
     return out
 
 
+def _non_none(annotation: Any) -> Any:
+    """``X`` from ``X | None`` (the annotation itself otherwise)."""
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType) and len(args) == 1:
+        return args[0]
+    return annotation
+
+
+def _split_annotated(annotation: Any) -> tuple[Any, list[Any]]:
+    """(base type, constraint metadata) of ``Annotated[T, Field(...)]`` or a plain ``T``."""
+    if typing.get_origin(annotation) is not Annotated:
+        return annotation, []
+    base, *extra = typing.get_args(annotation)
+    meta: list[Any] = []
+    for item in extra:
+        meta += list(item.metadata) if isinstance(item, FieldInfo) else [item]
+    return base, meta
+
+
 def _expected(loc: Sequence[str | int]) -> str:
     """'a number between 0 and 10' etc., from the field's type and bounds."""
     info = _field_at(loc)
     if info is None:
         return ""
-    ann = info.annotation
-    base = [a for a in (typing.get_args(ann) or (ann,)) if a is not type(None)]
+    kind = _non_none(info.annotation)
+    meta = list(info.metadata)
     if isinstance(loc[-1], int):  # an item of a list field
-        base = [a for b in base for a in typing.get_args(b)] or base
-        base = [typing.get_args(b)[0] if typing.get_args(b) else b for b in base]
-        lo, hi, strict_lo, strict_hi = None, None, True, False
-        for b in typing.get_args(info.annotation):
-            for inner in typing.get_args(b):
-                for m in getattr(inner, "__metadata__", ()):
-                    lo, strict_lo = _bound(m, lo, strict_lo)
-    else:
-        lo = hi = None
-        strict_lo = strict_hi = False
-        for m in info.metadata:
-            lo, strict_lo = _bound(m, lo, strict_lo)
-            hi, strict_hi = _upper(m, hi, strict_hi)
-    kind = base[0] if base else None
+        if typing.get_origin(kind) is not list:
+            return ""
+        kind, meta = _split_annotated(typing.get_args(kind)[0])
+    lo = hi = None
+    strict_lo = strict_hi = False
+    min_length = None
+    for m in meta:
+        lo, strict_lo = _bound(m, lo, strict_lo)
+        hi, strict_hi = _upper(m, hi, strict_hi)
+        min_length = getattr(m, "min_length", None) or min_length
     if kind is bool:
         return "true or false"
+    if kind is str:
+        return "non-empty text" if min_length else "text"
     if kind is int:
         noun = "an integer"
     elif kind is float:
         noun = "a number"
-    elif kind is str:
-        return "text"
     else:
         return ""
+    low = None if lo is None else f"{'>' if strict_lo else '>='} {_num(lo)}"
+    high = None if hi is None else f"{'<' if strict_hi else '<='} {_num(hi)}"
     if lo is not None and hi is not None:
-        return f"{noun} between {lo:g} and {hi:g}"
-    if lo is not None:
-        return f"{noun} {'>' if strict_lo else '>='} {lo:g}"
-    if hi is not None:
-        return f"{noun} {'<' if strict_hi else '<='} {hi:g}"
-    return noun
+        if not strict_lo and not strict_hi:
+            return f"{noun} between {_num(lo)} and {_num(hi)}"
+        return f"{noun} {low} and {high}"
+    return " ".join(p for p in (noun, low or high) if p)
+
+
+def _num(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else f"{value:g}"
 
 
 def _bound(m: Any, lo: float | None, strict: bool) -> tuple[float | None, bool]:

@@ -364,3 +364,37 @@ def test_meaning_changes_are_refused_with_their_paths() -> None:
     assert not diff.is_extension
     text = diff.explain()
     assert "optimiser.seed" in text and "meaning of earlier trials" in text
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "needle", "expected"),
+    [
+        # YAML's true is not the integer 1, and a quoted "3" is text, not a number.
+        ("seed: 3", "seed: true", "seed:", "optimiser.seed: expected an integer between 0 and"),
+        ("seed: 3", 'seed: "3"', "seed:", "optimiser.seed: expected an integer between 0 and"),
+        (
+            "[10, 20, 30]",
+            "[10, 20, -30]",
+            "amplitude_deg:",
+            "search_space.amplitude_deg.values[2]: expected a number > 0, got -30",
+        ),
+        (
+            'port: "sim://dragonskin?seed=1"',
+            'port: ""',
+            "port:",
+            "rig.port: expected non-empty text, got ''",
+        ),
+        (
+            "material: dragonskin",
+            "material: dragonskin\n  length_mm: 0",
+            "length_mm:",
+            "tentacle.length_mm: expected a number > 0 and <= 5000, got 0",
+        ),
+    ],
+)
+def test_type_and_bound_messages(
+    tmp_path: Path, old: str, new: str, needle: str, expected: str
+) -> None:
+    path = write(tmp_path, good_text(tmp_path).replace(old, new))
+    msg = load_error(path)
+    assert msg.startswith(f"{path}:{line_of(path, needle)}: {expected}")
