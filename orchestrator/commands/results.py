@@ -266,7 +266,11 @@ def trial(
     skip = {"arrays", "rescores", "proposal", "scores", "recording", "faults", "truth"}
     for key, value in doc.items():
         if key not in skip:
-            table.add_row(key, _fmt(value, 6))
+            unit = UNITS.get(key)
+            label = (
+                f"{key} ({unit})" if unit and not key.endswith(("_hz", "_deg", "_seconds")) else key
+            )
+            table.add_row(label, _fmt(value, 6))
     for key, value in (doc["truth"] or {}).items():
         table.add_row(f"truth.{key}", _fmt(value, 6))
     for key, value in doc["faults"].items():
