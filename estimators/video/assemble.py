@@ -24,6 +24,7 @@ from estimators.video.pipeline import (
     Labels,
     extract,
     fit,
+    refine_base_angle,
 )
 from estimators.video.sensors import SensorRecording
 from estimators.video.sync import SyncResult, offset_from_angles, offset_from_event
@@ -46,6 +47,26 @@ def servo_angle_on_frames(
     t = sync.to_device(labels_t_cam_s)
     angle = np.interp(t, recording.t_s, recording.measured_angle_rad)
     angle[(t < recording.t_s[0]) | (t > recording.t_s[-1])] = np.nan
+    return angle
+
+
+def sync_angles(
+    extraction: Extraction, length_m: float, max_frames: int = 600
+) -> NDArray[np.float64]:
+    """Refined root angles of up to ``max_frames`` valid frames, evenly spread; NaN elsewhere.
+
+    The refinement costs three batched fits per frame; a few hundred frames already pin
+    the clock offset far below a frame, so long videos refine a subsample.
+    """
+    if max_frames < 10:
+        raise ValueError(f"max_frames must be >= 10, got {max_frames!r}")
+    angle = np.full(len(extraction.reasons), np.nan)
+    ok = np.flatnonzero(extraction.valid)
+    pick = ok[:: max(1, int(np.ceil(ok.size / max_frames)))]
+    if pick.size:
+        angle[pick] = refine_base_angle(
+            extraction.centerline_lab[pick], extraction.video_base_angle_rad[pick], length_m
+        )
     return angle
 
 
@@ -117,25 +138,23 @@ def label_recording(
         )
     opt = options or LabelOptions()
     ext = extract(frames, calibration, opt)
-    video = fit(ext, calibration.length_m, fps, opt)  # base angle from the video alone
+    video_angle = sync_angles(ext, calibration.length_m, opt.sync_frames)
+    t_cam = ext.frame_index / float(fps)
     if sync_event is not None:
         sync = offset_from_event(sync_event[0], fps, sync_event[1])
     else:
         sync = offset_from_angles(
-            video.t_cam_s,
-            np.where(video.valid, video.video_base_angle_rad, np.nan),
-            recording.t_s,
-            recording.measured_angle_rad,
-            max_offset_s=max_offset_s,
+            t_cam, video_angle, recording.t_s, recording.measured_angle_rad, max_offset_s
         )
-    labels = video
     if base_angle_source == "recording":
-        servo = servo_angle_on_frames(video.t_cam_s, recording, sync)
-        both = video.valid & np.isfinite(servo)
-        diff = video.video_base_angle_rad[both] - servo[both]
-        bias = float(np.median(diff)) if both.any() else 0.0
+        servo = servo_angle_on_frames(t_cam, recording, sync)
+        both = np.isfinite(video_angle) & np.isfinite(servo)
+        # The camera's frame is turned from the servo's zero by a constant: add it back.
+        bias = float(np.median(video_angle[both] - servo[both])) if both.any() else 0.0
         # Frames outside the recording get no servo angle (flagged no_base_angle by fit);
         # build_dataset drops them.
         labels = fit(ext, calibration.length_m, fps, opt, base_angle_rad=servo + bias)
+    else:
+        labels = fit(ext, calibration.length_m, fps, opt)
     dataset = build_dataset(labels, recording, sync, fps, material, provenance)
     return LabelRun(dataset=dataset, labels=labels, sync=sync, extraction=ext)

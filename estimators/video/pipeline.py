@@ -51,6 +51,7 @@ class LabelOptions:
     fit_tolerance_m: float = 0.005  # RMS distance of the affine fit from the centerline
     root_fraction: float = 0.15  # share of the body used to measure the root's angle
     root_skip_fraction: float = 0.6  # x max_width_m: the mean is not trusted that near the root
+    sync_frames: int = 600  # frames whose root angle is refined for the clock sync (at most)
 
     def __post_init__(self) -> None:
         if self.n_points < 4:
@@ -274,8 +275,10 @@ def fit(
     """Fit the affine and cubic models to every valid frame, in the root frame.
 
     ``base_angle_rad`` (m,) is the lab angle of the root per frame (e.g. the servo's measured
-    angle mapped onto the frames by the synchronisation). Without it the angle comes from
-    the video: the root segment's angle refined by ``refine_base_angle``.
+    angle mapped onto the frames by the synchronisation): one batched fit. Without it the
+    angle comes from the video: the root segment's angle refined by ``refine_base_angle``
+    (three more batched fits). ``Labels.video_base_angle_rad`` is the extraction's angle,
+    refined in the second case.
     """
     opt = options or LabelOptions()
     if not fps > 0:
@@ -283,12 +286,12 @@ def fit(
     m = len(extraction.reasons)
     valid = extraction.valid
     video_angle = extraction.video_base_angle_rad.copy()
-    ok = np.flatnonzero(valid)
-    if ok.size:
-        video_angle[ok] = refine_base_angle(
-            extraction.centerline_lab[ok], video_angle[ok], length_m
-        )
     if base_angle_rad is None:
+        ok = np.flatnonzero(valid)
+        if ok.size:
+            video_angle[ok] = refine_base_angle(
+                extraction.centerline_lab[ok], video_angle[ok], length_m
+            )
         angle = video_angle
     else:
         angle = np.asarray(base_angle_rad, dtype=np.float64)

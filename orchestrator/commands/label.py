@@ -14,10 +14,14 @@ import typer
 
 from orchestrator.errors import UserInputError
 
+# `tentacle label VIDEO --options`: a group (the CLI loads `label` as one) whose callback is
+# the command; interspersed arguments let the options follow VIDEO as users expect.
 app = typer.Typer(
     help="Label a video of the tentacle: shape ground truth for estimator training.",
     no_args_is_help=True,
     add_completion=False,
+    context_settings={"allow_interspersed_args": True},
+    subcommand_metavar="",
 )
 
 
