@@ -111,6 +111,7 @@ def predict_sequence(
     batch = xt[torch.from_numpy(idx)]  # (n_windows, window, n_inputs)
     out = model(batch).numpy()  # (n_windows, window, n_outputs)
     centres = starts + (window - 1) / 2.0
-    # For each step, the window whose centre is nearest (ties to the earlier one).
-    best = np.abs(np.arange(n)[:, None] - centres[None, :]).argmin(axis=1)
+    # For each step, the window whose centre is nearest (ties to the earlier one): the
+    # boundaries between windows' territories are the midpoints between their centres.
+    best = np.searchsorted((centres[:-1] + centres[1:]) / 2.0, np.arange(n), side="left")
     return out[best, np.arange(n) - starts[best]]

@@ -134,3 +134,27 @@ def test_table_refuses_still_labels() -> None:
     truth = np.zeros((10, 2))
     with pytest.raises(ValueError, match="do not move"):
         table_from_frames("affine", truth, truth, LENGTH_M)
+
+
+@pytest.mark.parametrize("n", [57, 200, 1000, 1234])
+def test_stitched_windows_put_every_output_at_its_own_step(n: int) -> None:
+    # With the recurrent weights zeroed and the forget gates shut, the network is memoryless:
+    # step t's output depends on x[t] alone, so any slip in cutting and stitching windows
+    # would show.
+    import torch
+
+    from estimators.lstm import Architecture, ShapeLSTM, predict_sequence
+
+    torch.manual_seed(3)
+    model = ShapeLSTM(Architecture(3, 8, 8, 2)).eval()
+    with torch.no_grad():
+        for name, param in model.lstm.named_parameters():
+            if name.startswith("weight_hh"):
+                param.zero_()
+            if name.startswith("bias_ih"):
+                param[8:16] = -1e4  # PyTorch gate order i, f, g, o: f is rows H..2H
+    x = np.random.default_rng(n).standard_normal((n, 3)).astype(np.float32)
+    out = predict_sequence(model, x, window=200, hop=70)
+    with torch.no_grad():
+        pointwise = model(torch.from_numpy(x)[:, None, :])[:, 0].numpy()
+    np.testing.assert_allclose(out, pointwise, rtol=1e-5, atol=1e-6)
