@@ -147,7 +147,15 @@ class FrameParser:
             length = buf[pos + 2]
             end = pos + HEADER_SIZE + length + CRC_SIZE
             if end > n:
-                break
+                # Incomplete. If a whole valid frame starts further on, this start was false
+                # (noise that looked like a sync and a long length): reject it now rather
+                # than hold a short command hostage until 263 more bytes arrive.
+                later = self._next_valid(buf, pos + 1, n)
+                if later is None:
+                    break
+                self.crc_errors += 1
+                pos = later
+                continue
             crc_rx = buf[end - 2] | (buf[end - 1] << 8)
             if crc16(memoryview(buf)[pos + 2 : end - 2]) != crc_rx:
                 self.crc_errors += 1
@@ -162,6 +170,18 @@ class FrameParser:
             pos = end
         del buf[:pos]
         return out
+
+    @staticmethod
+    def _next_valid(buf: bytearray, start: int, n: int) -> int | None:
+        """Index of the first complete, CRC-valid frame at or after ``start``, if any."""
+        i = buf.find(SYNC, start)
+        view = memoryview(buf)
+        while 0 <= i <= n - OVERHEAD:
+            end = i + OVERHEAD + buf[i + 2]
+            if end <= n and crc16(view[i + 2 : end - 2]) == buf[end - 2] | (buf[end - 1] << 8):
+                return i
+            i = buf.find(SYNC, i + 1)
+        return None
 
 
 # ---- payloads -------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import numbers
 import threading
 import time
 from dataclasses import dataclass, fields
@@ -140,6 +141,13 @@ class _Capture:
         self.last_data_wall = time.monotonic()
 
 
+def _check_trial_index(trial_index: int) -> None:
+    # The tag is a uint32 on the wire; the simulator keeps 2**31 and above for its tares.
+    integral = isinstance(trial_index, numbers.Integral) and not isinstance(trial_index, bool)
+    if not integral or not 0 <= trial_index < 1 << 31:
+        raise ValueError(f"trial_index must be an integer in [0, 2**31), got {trial_index!r}")
+
+
 class SerialRig:
     """The rig over a serial port. ``port`` is a URL/device path or an open pyserial-like port.
 
@@ -176,6 +184,11 @@ class SerialRig:
             self.source = str(getattr(port, "port", None) or type(port).__name__)
             self._port = port
             self._port.timeout = READ_TIMEOUT_S
+            if not getattr(port, "is_open", True):
+                try:
+                    port.open()
+                except (SerialException, OSError) as exc:
+                    raise PortLostError(f"cannot open rig port {self.source!r}: {exc}") from exc
         self._parser = p.FrameParser()
         self._cv = threading.Condition()
         self._replies: dict[tuple[int, int], p.Frame] = {}  # (command type, seq) -> reply
@@ -251,9 +264,10 @@ class SerialRig:
 
     def tare(self, trial_index: int = 0) -> TareResult:
         """Zero the load cell at rest: the mean of ``tare_samples`` becomes its offset."""
+        _check_trial_index(trial_index)
         n = self.settings.tare_samples
         wait = self.settings.command_timeout_s + n / self.settings.sample_rate_hz
-        data = self._command(p.Msg.TARE, p.TARE_STRUCT.pack(trial_index & 0xFFFFFFFF, n), wait)
+        data = self._command(p.Msg.TARE, p.TARE_STRUCT.pack(int(trial_index), n), wait)
         if len(data) != p.TARE_ACK_STRUCT.size:
             raise ProtocolError(
                 f"TARE reply of {len(data)} bytes, expected {p.TARE_ACK_STRUCT.size}"
@@ -276,6 +290,7 @@ class SerialRig:
 
     def run(self, waveform: Waveform, trial_index: int = 0) -> Recording:
         """Play ``waveform`` and record it. The servo is parked however this returns."""
+        _check_trial_index(trial_index)
         self.check_waveform(waveform)  # before anything goes on the wire
         if self._closed:
             raise RigError("run() on a closed rig")
@@ -302,7 +317,7 @@ class SerialRig:
 
     def _run(self, waveform: Waveform, trial_index: int) -> Recording:
         s = self.settings
-        tag = trial_index & 0xFFFFFFFF
+        tag = int(trial_index)
         start = p.WaveStart(
             waveform.frequency_hz,
             waveform.amplitude_rad,

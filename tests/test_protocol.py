@@ -212,3 +212,12 @@ def test_malformed_payloads_raise_value_error(fn, data: bytes) -> None:
 def test_encode_refuses_oversized_payload() -> None:
     with pytest.raises(ValueError, match="payload"):
         p.encode_frame(p.Msg.ERROR, 0, bytes(256))
+
+
+def test_false_sync_cannot_hold_a_short_command_hostage() -> None:
+    # Noise ending in a sync pair and a long length, then one short command: the command
+    # must come out now, not after 255 more bytes.
+    parser = p.FrameParser()
+    out = parser.feed(b"\x00\xa5\x5a\xf0" + frame_by_hand(0x01, 9, b""))
+    assert out == [p.Frame(0x01, 9, b"")]
+    assert parser.crc_errors == 1

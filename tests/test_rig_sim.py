@@ -220,3 +220,22 @@ def test_sim_port_is_reachable_through_pyserial() -> None:
 
     port = serial.serial_for_url("sim://dragonskin?seed=1", do_not_open=True)
     assert type(port).__module__ == "drivers.sim.protocol_sim"
+
+
+def test_real_time_gives_the_same_samples_as_virtual_time(twin: Twin) -> None:
+    short = Waveform(4.0, 0.25, warmup_cycles=0, measured_cycles=1)  # 0.25 s of wall time
+    ref = twin.run_waveform(short, RATE, 6)
+    with SerialRig(f"sim://dragonskin?seed={SEED}&realtime=1", calibration(twin)) as rig:
+        rec = rig.run(short, trial_index=6)
+    assert rec.quality.valid, rec.quality.reasons
+    np.testing.assert_array_equal(rec.pressure_counts, ref.pressure_counts)
+    np.testing.assert_array_equal(rec.load_counts, ref.load_counts)
+    np.testing.assert_allclose(rec.t_s, np.arange(250) / RATE, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad", [-1, 1 << 31, 1.5, True])
+def test_trial_index_out_of_range_is_refused(twin: Twin, bad: object) -> None:
+    with open_rig(twin) as rig:
+        with pytest.raises(ValueError, match="trial_index"):
+            rig.run(WAVE, trial_index=bad)  # type: ignore[arg-type]
+        assert rig._port.firmware.truths == {}  # nothing was played

@@ -11,6 +11,8 @@ from __future__ import annotations
 import struct
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from drivers import protocol as p
 from drivers.sim.firmware import FaultPlan, SimFirmware
@@ -179,3 +181,16 @@ def test_faults_are_seeded_and_deterministic(twin: Twin) -> None:
 def test_fault_plan_rejects_bad_values(field: str, value: float) -> None:
     with pytest.raises(ValueError, match=field):
         FaultPlan(**{field: value})
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(soup=st.binary(max_size=400))
+def test_any_host_byte_soup_leaves_the_device_parked_and_talking(twin: Twin, soup: bytes) -> None:
+    fw, _ = device(twin)
+    fw.receive(soup)  # a device never throws into its host
+    p.FrameParser().feed(fw.output(1 << 20))
+    assert fw.state in (p.DeviceState.PARKED, p.DeviceState.IDLE)  # random bytes start no wave
+    (reply,) = say(fw, p.Msg.IDENTIFY, 0xBEEF)
+    assert ack_of(reply)[:2] == (p.Msg.IDENTIFY, 0xBEEF)
