@@ -8,8 +8,12 @@ blob round trips are compared byte for byte with the arrays that went in.
 from __future__ import annotations
 
 import io
+import os
 import pickle  # only to build a hostile blob: the store must refuse it
+import signal
 import sqlite3
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -381,3 +385,51 @@ def test_extend_keeps_config_history(store: Store) -> None:
     store.set_campaign_status(c.id, "completed", "budget reached")
     assert store.get_campaign("c").status == "completed"
     assert store.get_campaign("nope") is None
+
+
+WRITER = """
+import sys
+import numpy as np
+from orchestrator.store import Store
+from tests.test_store import Shape, make_recording
+
+store = Store.open(sys.argv[1])
+c = store.create_campaign("crash", "name: crash\\n", "h", "0.1.0")
+rec = make_recording(5000)
+i = 0
+while True:
+    tid = store.begin_trial(c.id, i, 1.0, 10.0, None, {})
+    print(i, flush=True)
+    store.finish_trial(tid, "completed", recording=rec, shape=Shape(2000), scores={"twi": 0.5})
+    i += 1
+"""
+
+
+def test_kill_9_mid_write_leaves_whole_trials_only(db: Path) -> None:
+    root = Path(__file__).resolve().parent.parent
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WRITER, f"sqlite:///{db}"],
+        cwd=root,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    for _ in range(6):  # let it commit a few trials, then kill it while it writes the next
+        proc.stdout.readline()
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    with raw(db) as con:
+        assert con.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+        rows = con.execute(
+            "SELECT t.status, t.twi, count(b.id) FROM trials t LEFT JOIN blobs b "
+            "ON b.trial_id = t.id GROUP BY t.id ORDER BY t.id"
+        ).fetchall()
+    completed = [r for r in rows if r[0] == "completed"]
+    assert len(completed) >= 5
+    n_blobs = completed[0][2]
+    assert n_blobs > 0
+    # Every trial is either whole (all its blobs and its score) or untouched (running, none).
+    assert all(r == ("completed", 0.5, n_blobs) or r == ("running", None, 0) for r in rows)
+    assert sum(r[0] == "running" for r in rows) <= 1
+    with Store.open(f"sqlite:///{db}") as store:  # and the database opens and settles
+        assert len(store.settle_running(store.get_campaign("crash").id)) <= 1
