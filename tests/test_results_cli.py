@@ -420,3 +420,37 @@ def test_rescore_keeps_the_originals(tmp_path: Path, capsys: pytest.CaptureFixtu
         assert r.twi == pytest.approx(expected.twi, rel=1e-12)
         assert r.tip_deflection_rad == pytest.approx(expected.tip_deflection_rad, rel=1e-12)
         assert r.objective == pytest.approx(expected.twi, rel=1e-12)  # the campaign's metric
+
+
+@pytest.mark.slow
+def test_posterior_reproduces_a_known_smooth_objective(tmp_path: Path) -> None:
+    from orchestrator.config import parse_campaign
+    from orchestrator.reports import posterior_grid
+
+    cfg = parse_campaign(
+        TWIN_YAML.replace("{min: 0.5, max: 5.0}", "{min: 1.0, max: 3.0}").replace(
+            "{values: [10, 20, 30]}", "{min: 10, max: 30}"
+        )
+    )
+
+    def truth(f: float, a: float) -> float:
+        return 1.0 - (f - 2.0) ** 2 - ((a - 20.0) / 10.0) ** 2
+
+    with Store.open(f"sqlite:///{tmp_path / 'p.db'}") as store:
+        c = store.create_campaign("p", TWIN_YAML, "h", "0.1.0")
+        k = 0
+        for f in np.linspace(1.0, 3.0, 5):
+            for a in np.linspace(10.0, 30.0, 5):
+                tid = store.begin_trial(c.id, k, float(f), float(a), None, None)
+                store.finish_trial(tid, "completed", objective=truth(f, a))
+                k += 1
+        trials = store.trials(c.id)
+    post = posterior_grid(trials, cfg, n=21)
+    assert post is not None
+    ff, aa, mean = post["frequency_hz"], post["amplitude_deg"], post["mean"]
+    assert ff[0, 0] == 1.0 and ff[0, -1] == 3.0 and aa[0, 0] == 10.0 and aa[-1, 0] == 30.0
+    # Between and at the trials the posterior mean follows the function it was fitted to.
+    expected = 1.0 - (ff - 2.0) ** 2 - ((aa - 20.0) / 10.0) ** 2
+    assert np.max(np.abs(mean - expected)) < 0.1
+    assert mean[10, 10] == pytest.approx(1.0, abs=0.05)  # the peak at (2 Hz, 20 deg)
+    assert np.all(post["std"] >= 0)
