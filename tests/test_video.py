@@ -12,7 +12,7 @@ Documented accuracy (docs/labelling.md), asserted here with a margin: with the r
 from the synchronised servo, |q1 - true| <= 0.03 rad and |q2 - true| <= 0.12 rad on every
 valid frame (measured: rms 0.006 / 0.026, max 0.016 / 0.069); with the root angle from the
 video alone, <= 0.12 / 0.25 (measured rms 0.024 / 0.061, max 0.081 / 0.165). The clock
-offset is recovered within 0.05 frame (measured: 0.009 frame).
+offset is recovered within 0.05 frame (measured: 0.011 frame).
 """
 
 from __future__ import annotations

@@ -70,6 +70,11 @@ def sync_angles(
     return angle
 
 
+def _json_float(x: float) -> float | None:
+    """NaN is not JSON: None instead."""
+    return float(x) if np.isfinite(x) else None
+
+
 def build_dataset(
     labels: Labels,
     recording: SensorRecording,
@@ -95,7 +100,7 @@ def build_dataset(
         "sync": {
             "method": sync.method,
             "offset_s": sync.offset_s,
-            "correlation": sync.correlation,
+            "correlation": _json_float(sync.correlation),
             "angle_bias_rad": sync.angle_bias_rad,
         },
         "first_frame": int(labels.frame_index[inside][0]),

@@ -151,7 +151,7 @@ def label(
             "sync": {
                 "method": run.sync.method,
                 "offset_s": run.sync.offset_s,
-                "correlation": run.sync.correlation,
+                "correlation": run.sync.correlation if run.sync.method != "event" else None,
             },
             "labels_in_recording": int(run.dataset.label_t_s.size),
             **run.labels.summary(),
