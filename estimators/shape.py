@@ -30,16 +30,9 @@ from numpy.typing import ArrayLike, NDArray
 Model = Literal["affine", "polynomial"]
 Frame = Literal["root", "lab"]
 
-# Gauss-Legendre rules on [0, 1]. The error of an m-point rule on a panel over which alpha
-# turns by d radians is about (m!)^4 / ((2m+1) ((2m)!)^3) * d^(2m) of the panel's length:
-# m=4 with d <= 0.25 gives ~1e-14, m=6 with d <= 1 gives ~2e-16.
-_RULES: dict[int, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
-for _m in (4, 6, 12):
-    _x, _w = leggauss(_m)
-    _RULES[_m] = ((_x + 1.0) / 2.0, _w / 2.0)
-_SMALL_TURN_RAD = 0.25  # largest turn per panel for the 4-point rule
-_PANEL_TURN_RAD = 1.0  # largest turn per panel for the 6-point rule
-_CHUNK_NODES = 2_000_000  # quadrature nodes per chunk of frames (bounds memory to ~100 MB)
+# Gauss-Legendre rule on [0, 1] for the cubic's arc length integral.
+_x12, _w12 = leggauss(12)
+_ARC_NODES, _ARC_WEIGHTS = (_x12 + 1.0) / 2.0, _w12 / 2.0
 
 
 # --------------------------------------------------------------------------------------
@@ -112,51 +105,203 @@ def rotate(points: NDArray[np.float64], angle: NDArray[np.float64]) -> NDArray[n
 # the affine-curvature model
 
 
-def _affine_integrals(
+# ------------------------------------------------------------------ compiled kernel
+
+# Euler-Maclaurin weights B_2p / (2p)! for p = 1..4.
+_EM_C1 = 1.0 / 12.0
+_EM_C2 = -1.0 / 720.0
+_EM_C3 = 1.0 / 30240.0
+_EM_C4 = -1.0 / 1209600.0
+# Largest step (in units of s) times the local rate |alpha'| + sqrt|alpha''|: the first
+# dropped Euler-Maclaurin term is then ~ 2 (0.25 / 2 pi)^10 ~ 2e-14 of the step.
+_EM_STEP_TURN = 0.25
+_RESEED = 32  # recompute exp(i alpha) directly every this many recurrence steps
+
+_KERNEL = None
+
+
+def _build_kernel():
+    """Compile (once per process; cached on disk by numba) the centerline integrator.
+
+    For each frame it walks the s positions in order. Each interval is cut into m equal
+    steps short enough for the corrected trapezoid rule (Euler-Maclaurin with the end
+    derivatives of exp(i alpha), which are known in closed form because alpha is
+    quadratic: f^(n) = H_n(i alpha', i alpha'') f, Hermite-like polynomials). exp(i alpha)
+    on the steps comes from a rotation recurrence (two complex products a step) reseeded
+    with cos/sin every _RESEED steps, so a frame costs few transcendental calls.
+    """
+    import numba  # deferred: importing estimators.shape stays light
+
+    c1, c2, c3, c4 = _EM_C1, _EM_C2, _EM_C3, _EM_C4
+    step_turn, reseed = _EM_STEP_TURN, _RESEED
+
+    @numba.njit(cache=True, nogil=True)
+    def correction(hp: float, kappa: float, q2: float, f: complex) -> complex:
+        # hp * sum_p c_p * hp^(2p-1) H_(2p-1)(i kappa, i q2) * f, with u = hp kappa, v = hp^2 q2
+        u = hp * kappa
+        v = hp * hp * q2
+        uu = u * u
+        re = u * v * (-3.0 * c2 + uu * (10.0 * c3 - 21.0 * c4 * uu) + 105.0 * c4 * v * v)
+        im = u * (
+            c1
+            - c2 * uu
+            + c3 * uu * uu
+            - 15.0 * c3 * v * v
+            - c4 * uu * uu * uu
+            + 105.0 * c4 * uu * v * v
+        )
+        return hp * complex(re, im) * f
+
+    @numba.njit(cache=True, nogil=True)
+    def cis(x: float) -> complex:
+        return complex(np.cos(x), np.sin(x))
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(q1, q2, a0, s, order, scale, jac, out0, out1, out2):
+        n_frames = q1.shape[0]
+        n = s.shape[1]
+        shared = s.shape[0] == 1
+        for fr in range(n_frames):
+            row = 0 if shared else fr
+            k1 = q1[fr]
+            k2 = q2[fr]
+            base = a0[fr]
+            root_q2 = np.sqrt(abs(k2))
+            acc = 0j
+            acc1 = 0j
+            acc2 = 0j
+            prev = 0.0
+            f_prev = cis(base)  # exp(i alpha) at the interval's start
+            hp_prev = -1.0
+            corr_prev = 0j  # correction at prev computed with hp_prev
+            d = 0j
+            e = 0j
+            since = 0
+            have_rec = False
+            for k in range(n):
+                sk = s[row, k]
+                h = sk - prev
+                at = order[k]
+                if h <= 0.0:
+                    out0[fr, at, 0] = -scale * acc.imag
+                    out0[fr, at, 1] = scale * acc.real
+                    if jac:
+                        out1[fr, at, 0] = -scale * acc1.imag
+                        out1[fr, at, 1] = scale * acc1.real
+                        out2[fr, at, 0] = -scale * acc2.imag
+                        out2[fr, at, 1] = scale * acc2.real
+                    continue
+                rate = max(abs(k1 + k2 * prev), abs(k1 + k2 * sk)) + root_q2
+                m = max(1, int(np.ceil(h * rate / step_turn)))
+                hp = h / m
+                kap0 = k1 + k2 * prev
+                same_step = abs(hp - hp_prev) <= 1e-12 * hp
+                corr_start = corr_prev if same_step else correction(hp, kap0, k2, f_prev)
+                # A lone step of a new length: evaluate exp(i alpha) at its end directly.
+                # Runs of equal steps (uniform s): the recurrence, seeded once.
+                direct = (not same_step) and m == 1
+                if not direct and not (same_step and have_rec):
+                    d = cis(hp * (kap0 + 0.5 * k2 * hp))
+                    e = cis(k2 * hp * hp)
+                    have_rec = True
+                if direct:
+                    have_rec = False
+                f = f_prev
+                tsum = 0.5 * f
+                g1 = 0.5 * prev * f
+                g2 = 0.5 * prev * prev * f
+                d1_start = 1j * f - prev * kap0 * f
+                d2_start = 1j * prev * f - 0.5 * prev * prev * kap0 * f
+                for j in range(1, m + 1):
+                    since += 1
+                    v = prev + j * hp
+                    if direct:
+                        f = cis(base + v * (k1 + 0.5 * k2 * v))
+                    elif since >= reseed:
+                        # reseed: direct values at this node bound the recurrence's drift
+                        alpha = base + v * (k1 + 0.5 * k2 * v)
+                        f = cis(alpha)
+                        d = cis(hp * (k1 + k2 * v + 0.5 * k2 * hp))
+                        since = 0
+                    else:
+                        f = f * d
+                        d = d * e
+                    if j == m:
+                        tsum += 0.5 * f
+                        if jac:
+                            g1 += 0.5 * v * f
+                            g2 += 0.5 * v * v * f
+                    else:
+                        tsum += f
+                        if jac:
+                            g1 += v * f
+                            g2 += v * v * f
+                kap_end = k1 + k2 * sk
+                corr_end = correction(hp, kap_end, k2, f)
+                acc += hp * tsum - corr_end + corr_start
+                out0[fr, at, 0] = -scale * acc.imag
+                out0[fr, at, 1] = scale * acc.real
+                if jac:
+                    # int i v f and int i v^2/2 f: trapezoid with the first end correction.
+                    d1_end = 1j * f - sk * kap_end * f
+                    d2_end = 1j * sk * f - 0.5 * sk * sk * kap_end * f
+                    acc1 += 1j * hp * g1 - hp * hp / 12.0 * (d1_end - d1_start)
+                    acc2 += 0.5j * hp * g2 - hp * hp / 12.0 * (d2_end - d2_start)
+                    out1[fr, at, 0] = -scale * acc1.imag
+                    out1[fr, at, 1] = scale * acc1.real
+                    out2[fr, at, 0] = -scale * acc2.imag
+                    out2[fr, at, 1] = scale * acc2.real
+                prev = sk
+                f_prev = f
+                hp_prev = hp
+                corr_prev = corr_end
+        return 0
+
+    return kernel
+
+
+def _affine_points(
     q1: NDArray[np.float64],
     q2: NDArray[np.float64],
     a0: NDArray[np.float64],
     s: NDArray[np.float64],
+    scale: float = 1.0,
     jacobian: bool = False,
-) -> tuple[NDArray[np.complex128], ...]:
-    """``W0 = int_0^s exp(i alpha)``, and with ``jacobian`` its q1 and q2 derivatives.
+) -> tuple[NDArray[np.float64], ...]:
+    """Centerline points ``(F, n, 2)`` = scale * (-Im W, Re W), ``W = int_0^s exp(i alpha)``.
 
-    ``q1, q2, a0`` are ``(F,)``; ``s`` is ``(n,)`` or ``(F, n)`` and ascending along its last
-    axis. Returns ``(F, n)`` complex arrays: ``W0``, and ``dW0/dq1 = int i v e^{i alpha}``,
-    ``dW0/dq2 = int i v^2/2 e^{i alpha}``.
+    ``q1, q2, a0`` are ``(F,)``; ``s`` is ``(n,)`` (any order) or ``(F, n)`` (ascending along
+    its last axis). With ``jacobian`` also the q1 and q2 derivatives of the points (from
+    ``int i v e^{i alpha}`` and ``int i v^2/2 e^{i alpha}``, to ~1e-9: they only steer fits).
     """
+    global _KERNEL
+    if _KERNEL is None:
+        _KERNEL = _build_kernel()
     n_frames = q1.shape[0]
-    s2 = np.broadcast_to(s, (n_frames, s.shape[-1]))
-    edges = np.concatenate((np.zeros((n_frames, 1)), s2), axis=1)
-    h = np.diff(edges, axis=1)  # (F, n) interval widths, >= 0
-    kappa = q1[:, None] + q2[:, None] * edges  # curvature at the interval edges
-    # alpha is quadratic, so |alpha'| = |kappa| peaks at an interval's edge.
-    turn = np.maximum(np.abs(kappa[:, :-1]), np.abs(kappa[:, 1:])) * h
-    max_turn = float(turn.max()) if turn.size else 0.0
-    if max_turn <= _SMALL_TURN_RAD:
-        m, panels = 4, 1
+    if s.ndim == 1:
+        order = np.argsort(s, kind="stable")
+        s2 = np.ascontiguousarray(s[order][None, :], dtype=np.float64)
     else:
-        m, panels = 6, max(1, int(np.ceil(max_turn / _PANEL_TURN_RAD)))
-    nodes01, weights01 = _RULES[m]
-    # Sub-panel nodes in units of the interval: (panels * m,)
-    frac = ((np.arange(panels)[:, None] + nodes01[None, :]) / panels).ravel()
-    wfrac = np.tile(weights01 / panels, panels)
-
-    n_pts = s2.shape[1]
-    chunk = max(1, _CHUNK_NODES // max(1, n_pts * frac.size))
-    outs: list[list[NDArray[np.complex128]]] = [[], [], []] if jacobian else [[]]
-    for lo in range(0, n_frames, chunk):
-        sl = slice(lo, lo + chunk)
-        t = edges[sl, :-1, None] + h[sl, :, None] * frac  # (f, n, k) node positions
-        wt = h[sl, :, None] * wfrac  # (f, n, k) node weights
-        alpha = a0[sl, None, None] + t * (q1[sl, None, None] + 0.5 * q2[sl, None, None] * t)
-        e = np.exp(1j * alpha) * wt
-        outs[0].append(np.cumsum(e.sum(axis=2), axis=1))
-        if jacobian:
-            te = 1j * t * e
-            outs[1].append(np.cumsum(te.sum(axis=2), axis=1))
-            outs[2].append(np.cumsum((0.5 * t * te).sum(axis=2), axis=1))
-    return tuple(np.concatenate(o, axis=0) for o in outs)
+        order = np.arange(s.shape[-1])
+        s2 = np.ascontiguousarray(s, dtype=np.float64)
+    n = s2.shape[1]
+    out0 = np.empty((n_frames, n, 2))
+    shape_j = out0.shape if jacobian else (1, 1, 2)
+    out1 = np.empty(shape_j)
+    out2 = np.empty(shape_j)
+    _KERNEL(
+        np.ascontiguousarray(q1, dtype=np.float64),
+        np.ascontiguousarray(q2, dtype=np.float64),
+        np.ascontiguousarray(a0, dtype=np.float64),
+        s2,
+        order,
+        float(scale),
+        jacobian,
+        out0,
+        out1,
+        out2,
+    )
+    return (out0, out1, out2) if jacobian else (out0,)
 
 
 def _affine_xy(
@@ -165,12 +310,8 @@ def _affine_xy(
     """Core of affine_centerline on validated input: q (..., 2), s (n,), angle (...)."""
     lead = q.shape[:-1]
     flat_q = q.reshape(-1, 2)
-    order = np.argsort(s, kind="stable")
-    (w,) = _affine_integrals(flat_q[:, 0], flat_q[:, 1], angle.reshape(-1), s[order])
-    out = np.empty((flat_q.shape[0], s.size, 2))
-    out[:, order, 0] = -length * w.imag
-    out[:, order, 1] = length * w.real
-    return out.reshape((*lead, s.size, 2))
+    (pts,) = _affine_points(flat_q[:, 0], flat_q[:, 1], angle.reshape(-1), s, length)
+    return pts.reshape((*lead, s.size, 2))
 
 
 def affine_centerline(
@@ -197,7 +338,6 @@ def affine_tip(q: ArrayLike, length: float, base_angle: ArrayLike = 0.0) -> NDAr
 # --------------------------------------------------------------------------------------
 # the cubic model x(y) = c1 y + c2 y^2 + c3 y^3 (root frame)
 
-_ARC_NODES, _ARC_WEIGHTS = _RULES[12]
 _ARC_PANELS = 4  # panels of the 12-point rule on [0, y]: the integrand is smooth but can
 # have complex branch points close to the real axis for strongly bent curves.
 
@@ -339,8 +479,13 @@ def _arc_positions(
 def _tangent_guess(pts: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
     """Linear least-squares q from the polyline's tangent angles: alpha(s) = q1 s + q2 s^2/2."""
     seg = np.diff(pts, axis=1, prepend=np.zeros((pts.shape[0], 1, 2)))
-    ang = np.unwrap(np.arctan2(-seg[..., 0], seg[..., 1]), axis=1)  # alpha of each segment
     w = np.hypot(seg[..., 0], seg[..., 1])
+    raw = np.arctan2(-seg[..., 0], seg[..., 1])  # alpha of each segment
+    # A first point at the base (plus noise) makes a tiny first segment of random direction;
+    # unwrapping from it could shift every angle by 2 pi, so give it its neighbour's angle.
+    tiny = w[:, 0] < 0.5 * np.median(w[:, 1:], axis=1)
+    raw[:, 0] = np.where(tiny, raw[:, 1], raw[:, 0])
+    ang = np.unwrap(raw, axis=1)
     mid = s - 0.5 * np.diff(s, axis=1, prepend=np.zeros((s.shape[0], 1)))
     a = np.stack((mid, 0.5 * mid * mid), axis=-1) * np.sqrt(w)[..., None]
     b = ang * np.sqrt(w)
@@ -381,18 +526,22 @@ def fit_affine(
             start = np.broadcast_to(q0_arr, (pts.shape[0], 2)).copy()
         except ValueError as exc:
             raise ValueError(f"q0 must be (2,) or ({pts.shape[0]}, 2), got {q0_arr.shape}") from exc
-    q, cost = _levenberg_marquardt(pts, s, start, max_iter)
+    q, cost = _levenberg_marquardt(pts, s, start, max_iter, tol=1e-7)
     if q0 is None and pts.shape[0] > 1:
         q, cost = _retry_from_neighbours(pts, s, q, cost, max_iter)
-    for _ in range(_ARC_PASSES):
+    for i in range(_ARC_PASSES):
         # Chords are shorter than arcs: re-place the points at the arc lengths the fitted
-        # shape implies, and refit from where we are, until the positions settle.
+        # shape implies and refit from where we are, frame by frame, until they settle.
         s_new = _arc_positions(pts, length_m, q, s)[0]
-        moved = float(np.max(np.abs(s_new - s)))
-        s = s_new
-        q, cost = _levenberg_marquardt(pts, s, q, max_iter)
-        if moved < 1e-13:
+        moved = np.max(np.abs(s_new - s), axis=1)
+        sel = np.flatnonzero(moved > 1e-14)
+        if sel.size == 0:
             break
+        s[sel] = s_new[sel]
+        last = i == _ARC_PASSES - 1 or float(moved.max()) < 1e-9
+        q[sel], cost[sel] = _levenberg_marquardt(
+            pts[sel], s[sel], q[sel], max_iter, tol=1e-11 if last else 1e-8
+        )
     return q[0] if single else q
 
 
@@ -401,13 +550,7 @@ def _affine_residual(
 ) -> tuple[NDArray[np.float64], ...]:
     """Unit-length model shape u (t, n, 2) and, with jac, du/dq1, du/dq2 (each (t, n, 2))."""
     zero = np.zeros(q.shape[0])
-    ws = _affine_integrals(q[:, 0], q[:, 1], zero, s, jacobian=jac)
-    return tuple(np.stack((-w.imag, w.real), axis=-1) for w in ws)
-
-
-def _solve_scale(pts: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Best length scale for a unit-length shape u: a 1-D linear least squares per frame."""
-    return np.einsum("tni,tni->t", pts, u) / np.einsum("tni,tni->t", u, u)
+    return _affine_points(q[:, 0], q[:, 1], zero, s, 1.0, jacobian=jac)
 
 
 def _levenberg_marquardt(
@@ -415,53 +558,76 @@ def _levenberg_marquardt(
     s: NDArray[np.float64],
     q: NDArray[np.float64],
     max_iter: int,
+    tol: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Batched LM on (q1, q2, scale); returns q (t, 2) and the final cost (t,)."""
+    """Batched Levenberg-Marquardt on (q1, q2, scale); returns q (t, 2) and final cost (t,).
+
+    The residual is ``scale * u(q; s) - pts`` with u the unit-length shape; the 3x3 normal
+    equations come from per-frame dot products, so each iteration costs two kernel calls
+    and a few reductions. A frame stops when its step moves q by less than ``tol`` rad, or
+    when damping stops helping it.
+    """
     q = q.copy()
+    t_all = q.shape[0]
+    flat_p = pts.reshape(t_all, -1)
     (u,) = _affine_residual(pts, s, q, jac=False)
-    scale = _solve_scale(pts, u)
-    cost = np.sum((scale[:, None, None] * u - pts) ** 2, axis=(1, 2))
-    lam = np.full(q.shape[0], 1e-3)
-    active = np.ones(q.shape[0], dtype=bool)
+    flat_u = u.reshape(t_all, -1)
+    scale = np.einsum("tk,tk->t", flat_p, flat_u) / np.einsum("tk,tk->t", flat_u, flat_u)
+    cost = np.sum((scale[:, None] * flat_u - flat_p) ** 2, axis=1)
+    lam = np.full(t_all, 1e-3)
+    active = np.ones(t_all, dtype=bool)
+    eye = np.eye(3)
     for _ in range(max_iter):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        p, sp, qa, la = pts[idx], s[idx], q[idx], scale[idx]
-        u, du1, du2 = _affine_residual(p, sp, qa, jac=True)
-        r = (la[:, None, None] * u - p).reshape(idx.size, -1)
-        jmat = np.stack(
-            (
-                la[:, None] * du1.reshape(idx.size, -1),
-                la[:, None] * du2.reshape(idx.size, -1),
-                u.reshape(idx.size, -1),
-            ),
-            axis=-1,
+        p, qa, la = flat_p[idx], q[idx], scale[idx]
+        u, du1, du2 = (
+            a.reshape(idx.size, -1) for a in _affine_residual(pts[idx], s[idx], qa, True)
         )
-        jtj = np.einsum("tki,tkj->tij", jmat, jmat)
-        jtr = np.einsum("tki,tk->ti", jmat, r)
+
+        def dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+            return np.einsum("tk,tk->t", a, b)
+
+        s11, s12, s22 = dot(du1, du1), dot(du1, du2), dot(du2, du2)
+        s1u, s2u, suu = dot(du1, u), dot(du2, u), dot(u, u)
+        r = la[:, None] * u - p
+        # J = [scale du1, scale du2, u], r = scale u - p (formed directly: no cancellation).
+        l2 = la * la
+        jtj = np.stack(
+            (
+                np.stack((l2 * s11, l2 * s12, la * s1u), axis=-1),
+                np.stack((l2 * s12, l2 * s22, la * s2u), axis=-1),
+                np.stack((la * s1u, la * s2u, suu), axis=-1),
+            ),
+            axis=1,
+        )
+        jtr = np.stack((la * dot(du1, r), la * dot(du2, r), dot(u, r)), axis=-1)
         diag = np.einsum("tii->ti", jtj)
-        damped = jtj + (lam[idx, None] * diag)[..., None] * np.eye(3)
+        damped = jtj + (lam[idx, None] * diag)[..., None] * eye
         step = np.linalg.solve(damped, -jtr[..., None])[..., 0]
         # Trust region: q moves at most _MAX_STEP_RAD per iteration, so a wild step cannot
-        # reach curvatures that need thousands of quadrature panels.
+        # reach curvatures that need thousands of integration steps.
         big = np.max(np.abs(step[:, :2]), axis=1)
         step *= np.minimum(1.0, _MAX_STEP_RAD / np.maximum(big, 1e-300))[:, None]
         q_new = qa + step[:, :2]
         l_new = la + step[:, 2]
-        (u_new,) = _affine_residual(p, sp, q_new, jac=False)
-        c_new = np.sum((l_new[:, None, None] * u_new - p) ** 2, axis=(1, 2))
-        better = c_new < cost[idx]
+        (u_new,) = _affine_residual(pts[idx], s[idx], q_new, jac=False)
+        u_new = u_new.reshape(idx.size, -1)
+        r_new = l_new[:, None] * u_new - p
+        c_new = dot(r_new, r_new)
+        c_old = cost[idx]
+        better = c_new < c_old
         acc = idx[better]
-        q[acc], scale[acc] = q_new[better], l_new[better]
-        lam[acc] = np.maximum(lam[acc] / 3.0, 1e-9)
+        q[acc], scale[acc], cost[acc] = q_new[better], l_new[better], c_new[better]
+        lam[acc] = np.maximum(lam[acc] / 5.0, 1e-12)
         lam[idx[~better]] *= 4.0
-        # Converged: the step moved q by less than ~1e-10 rad, or the cost stopped falling.
-        small = np.max(np.abs(step[:, :2]), axis=1) < 1e-10
-        flat = ~better & (np.abs(c_new - cost[idx]) <= 1e-15 * (cost[idx] + 1e-30))
-        cost[acc] = c_new[better]
-        active[idx[small | flat | (lam[idx] > 1e10)]] = False
-    return q, cost
+        # Done: q moved less than tol, or the cost changed at rounding level (noisy data
+        # fixes q only to its noise; chasing tol below that just inflates the damping).
+        flat = np.abs(c_new - c_old) <= 1e-13 * c_old
+        done = (big < tol) | flat | (lam[idx] > 1e8)
+        active[idx[done]] = False
+    return q, np.maximum(cost, 0.0)
 
 
 def _retry_from_neighbours(
@@ -476,13 +642,16 @@ def _retry_from_neighbours(
     A frame whose cost is far above the median is re-solved from the previous and the next
     frame's solution (consecutive camera frames differ little); the better result is kept.
     """
-    bad = np.flatnonzero(cost > 25.0 * np.median(cost) + 1e-18)
+    n_coords = pts.shape[1] * 2
+    rms = np.sqrt(cost / n_coords)
+    scale = np.sqrt(np.mean(np.sum(pts**2, axis=2), axis=1))
+    bad = np.flatnonzero((rms > 5.0 * np.median(rms)) & (rms > 1e-4 * scale))
     q, cost = q.copy(), cost.copy()
     for shift in (1, -1):
         cand = bad[(bad - shift >= 0) & (bad - shift < q.shape[0])]
         if cand.size == 0:
             continue
-        q_try, c_try = _levenberg_marquardt(pts[cand], s[cand], q[cand - shift], max_iter)
+        q_try, c_try = _levenberg_marquardt(pts[cand], s[cand], q[cand - shift], max_iter, 1e-7)
         better = c_try < cost[cand]
         q[cand[better]], cost[cand[better]] = q_try[better], c_try[better]
     return q, cost
