@@ -12,6 +12,8 @@ Run: ``.venv/bin/python -m benchmarks.bench_results``.
 from __future__ import annotations
 
 import math
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -76,6 +78,22 @@ def _wall(cmd: list[str]) -> float:
     return time.perf_counter() - t0
 
 
+def _cpu(cmd: list[str], repeat: int = 5) -> float:
+    """Least user+system CPU seconds of the child over ``repeat`` runs.
+
+    On a shared, loaded machine the wall time mostly measures the queue for a core; the
+    child's own CPU time is what start-up actually costs.
+    """
+    best = float("inf")
+    for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        used = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        best = min(best, used)
+    return best
+
+
 def main() -> None:
     rows: list[list[object]] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -107,21 +125,35 @@ def main() -> None:
             ]
         )
         rows.append(["database size per trial", size_mb / 200, "MB", "-"])
-        python = best_of(lambda: _wall([sys.executable, "-c", "pass"]), 5)
-        rows.append(["bare python start (reference)", python, "s", "-"])
-        imp = best_of(
-            lambda: _wall([sys.executable, "-c", "import orchestrator.commands.results"]), 5
-        )
-        rows.append(["import orchestrator.commands.results", imp, "s", "-"])
-        floor = best_of(lambda: _wall(_cli("version")), 5)
-        rows.append(["tentacle version (the CLI's own floor, reference)", floor, "s", "-"])
-        listing = best_of(lambda: _wall(_cli("results", "list", "--db", url, "--json")), 5)
-        ok = "yes" if listing <= GOAL_LIST_S else "NO"
-        rows.append(["tentacle results list --json (best of 5)", listing, "s", ok])
-        show = best_of(lambda: _wall(_cli("results", "show", "bench", "--db", url, "--json")), 3)
-        rows.append(["tentacle results show --json, 200 trials (best of 3)", show, "s", "-"])
+        commands = [
+            ("bare python start (reference)", [sys.executable, "-c", "pass"]),
+            (
+                "import orchestrator.commands.results",
+                [sys.executable, "-c", "import orchestrator.commands.results"],
+            ),
+            ("tentacle version (the CLI's own floor, reference)", _cli("version")),
+            ("tentacle results list --json", _cli("results", "list", "--db", url, "--json")),
+            (
+                "tentacle results show --json, 200 trials",
+                _cli("results", "show", "bench", "--db", url, "--json"),
+            ),
+        ]
+        for label, cmd in commands:
+            wall = best_of(lambda cmd=cmd: _wall(cmd), 5)
+            cpu = _cpu(cmd)
+            goal = "-"
+            if "results list" in label:
+                goal = (
+                    "yes"
+                    if wall <= GOAL_LIST_S
+                    else f"no (CPU {'<=' if cpu <= GOAL_LIST_S else '>'} goal)"
+                )
+            rows.append([f"{label}: wall, best of 5", wall, "s", goal])
+            rows.append([f"{label}: CPU user+sys, best of 5", cpu, "s", "-"])
+    load = os.getloadavg()[0]
     print_table(
-        f"Results database (goal: results list <= {GOAL_LIST_S} s)",
+        f"Results database (goal: results list <= {GOAL_LIST_S} s); "
+        f"load average {load:.1f} on {os.cpu_count()} cores",
         ["measure", "value", "unit", "meets goal"],
         rows,
     )
