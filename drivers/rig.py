@@ -36,6 +36,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import serial
+from serial import threaded
 from serial.serialutil import SerialException
 
 from drivers import protocol as p
@@ -141,6 +142,24 @@ class _Capture:
         self.last_data_wall = time.monotonic()
 
 
+class _Link(threaded.Protocol):
+    """pyserial ``serial.threaded`` protocol: bytes from the reader thread into the parser."""
+
+    def __init__(self, rig: SerialRig) -> None:
+        self.rig = rig
+        self._cpu0 = 0.0
+
+    def connection_made(self, transport: threaded.ReaderThread) -> None:
+        self._cpu0 = time.thread_time()
+
+    def data_received(self, data: bytes) -> None:
+        self.rig._dispatch(self.rig._parser.feed(data))
+
+    def connection_lost(self, exc: BaseException | None) -> None:
+        self.rig.reader_cpu_s += time.thread_time() - self._cpu0
+        self.rig._link_lost(exc)
+
+
 def _check_trial_index(trial_index: int) -> None:
     # The tag is a uint32 on the wire; the simulator keeps 2**31 and above for its tares.
     integral = isinstance(trial_index, numbers.Integral) and not isinstance(trial_index, bool)
@@ -202,7 +221,7 @@ class SerialRig:
         self.reader_cpu_s = 0.0
         self._lost = threading.Event()
         self._stop = threading.Event()
-        self._reader: threading.Thread | None = None
+        self._reader: threaded.ReaderThread | None = None
         self._in_reconnect = False
         self._closed = False
         self.identity: p.Identity | None = None
@@ -539,51 +558,35 @@ class SerialRig:
     def _start_reader(self) -> None:
         self._stop.clear()
         self._lost.clear()
-        self._reader = threading.Thread(target=self._read_loop, name="rig-reader", daemon=True)
+        self._reader = threaded.ReaderThread(self._port, lambda: _Link(self))
+        self._reader.name = "rig-reader"
         self._reader.start()
 
     def _stop_reader(self) -> None:
         self._stop.set()
-        cancel = getattr(self._port, "cancel_read", None)
-        if callable(cancel):
+        reader, self._reader = self._reader, None
+        if reader is not None and reader is not threading.current_thread():
             with contextlib.suppress(SerialException, OSError):
-                cancel()
-        if self._reader is not None and self._reader is not threading.current_thread():
-            self._reader.join(timeout=2.0)
-        self._reader = None
+                reader.stop()  # cancel_read() and join
 
     def _shutdown_port(self) -> None:
         self._stop_reader()
         with contextlib.suppress(SerialException, OSError):
             self._port.close()
 
-    def _read_loop(self) -> None:
-        cpu0 = time.thread_time()
-        port = self._port
-        try:
-            while not self._stop.is_set():
-                try:
-                    waiting = port.in_waiting
-                    data = port.read(waiting if waiting else 1)
-                except (SerialException, OSError, TypeError, AttributeError) as exc:
-                    # TypeError/AttributeError: pyserial's posix port closed under the read.
-                    if not self._stop.is_set():
-                        log.warning("rig port lost: %s", exc)
-                        self._lost.set()
-                        with self._cv:
-                            self._cv.notify_all()
-                    return
-                if data:
-                    self._dispatch(self._parser.feed(data))
-        except Exception:
-            # A reader that died quietly would look like a stall; say what killed it and let
-            # the main thread treat the link as lost (it reconnects and restarts the reader).
-            log.exception("rig reader thread failed")
-            self._lost.set()
-            with self._cv:
-                self._cv.notify_all()
-        finally:
-            self.reader_cpu_s += time.thread_time() - cpu0
+    def _link_lost(self, exc: BaseException | None) -> None:
+        """The reader thread ended. Unless we stopped it, the link is gone."""
+        if self._stop.is_set():
+            return
+        if exc is not None and not isinstance(exc, SerialException | OSError):
+            # A reader that died quietly would look like a stall; say what killed it. The
+            # main thread treats the link as lost (it reconnects and restarts the reader).
+            log.error("rig reader thread failed", exc_info=exc)
+        else:
+            log.warning("rig port lost: %s", exc or "port closed")
+        self._lost.set()
+        with self._cv:
+            self._cv.notify_all()
 
     def _dispatch(self, frames: list[p.Frame]) -> None:
         if not frames:
