@@ -1,9 +1,9 @@
 """The host's serial rig driver: configure, start, watch and record a trial over pyserial.
 
 :class:`SerialRig` speaks docs/protocol.md to the rig's microcontroller (or to the
-simulated firmware behind ``sim://``). A reader thread reads the port and feeds the
-streaming parser (pyserial's ``serial.threaded`` style); the calling thread sends commands
-and waits on the replies with timeouts. Real-time work, the wave and the sampling clock,
+simulated firmware behind ``sim://``). A reader thread (pyserial's
+``serial.threaded.ReaderThread``) reads the port and feeds the streaming parser; the calling
+thread sends commands and waits on the replies with timeouts. Real-time work, the wave and the sampling clock,
 stays on the device; the Recording is built from the device's own timestamps.
 
 Faults are kept apart and each reported, never turned into quiet numbers:
