@@ -181,6 +181,7 @@ def posterior_grid(
         "trials_f": x[:, 0],
         "trials_a": x[:, 1],
         "trials_y": y,
+        "trials_index": np.array([t.index for t in done]),
     }
 
 
@@ -203,8 +204,9 @@ def plot_posterior(
         else:
             ax.plot(post["frequency_hz"][0], post[key][0])
         ax.scatter(post["trials_f"], post["trials_a"], c="white", edgecolors="black", s=30)
-        for i, (fx, ay) in enumerate(zip(post["trials_f"], post["trials_a"], strict=True)):
-            ax.annotate(str(i), (fx, ay), textcoords="offset points", xytext=(3, 3), fontsize=7)
+        marks = zip(post["trials_index"], post["trials_f"], post["trials_a"], strict=True)
+        for k, fx, ay in marks:
+            ax.annotate(str(k), (fx, ay), textcoords="offset points", xytext=(3, 3), fontsize=7)
         ax.set_xlabel("f (Hz)")
         ax.set_ylabel("A (deg)")
         ax.set_title(title)
