@@ -48,7 +48,8 @@ class ScriptedPort:
     def write(self, data: bytes) -> int:
         with self._cv:
             self.written.append(bytes(data))
-            if self.script:
+            heartbeat = data[3] == p.Msg.HEARTBEAT  # keep-alives are not part of the script
+            if self.script and not heartbeat:
                 self._buf += self.script.pop(0)
             self._cv.notify_all()
         return len(data)
@@ -320,3 +321,51 @@ def test_no_command_ever_leaves_the_safety_limits(
     if refused:  # and a refusal is never spurious: the request, or its float32 image, was out
         f32 = [float(np.float32(v)) for v in (f, a, off)]
         assert not (within(f, a, off) and within(*f32))
+
+
+def _status(state: p.DeviceState) -> bytes:
+    return p.pack_status(p.DeviceStatus(state, 0, 1, 2048, 1, 0, 1000, 1000))
+
+
+def test_lost_wave_done_is_resolved_by_asking_the_device() -> None:
+    t0 = 5000
+    samples = b"".join(
+        p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_STRUCT.pack(t0 + 1000 * k, 2048, 2048, 1, 1, 1, 0))
+        for k in range(3)
+    )  # and then WAVE_DONE never comes
+    port = ScriptedPort(
+        [
+            *handshake(),
+            ack(0x04, 2, 2, struct.pack("<II", t0, 3)) + samples,
+            ack(0x07, 3, 6, _status(p.DeviceState.IDLE)),  # the STATUS probe
+            ack(0x06, 4, 7),
+            ack(0x06, 5, 8),
+        ]
+    )
+    cal = RigCalibration(load=LoadCellCalibration(offset_counts=1.0))
+    settings = RigSettings(stall_timeout_s=0.05, stall_abort_s=0.1, command_timeout_s=0.1)
+    with SerialRig(port, cal, settings=settings) as rig:
+        rec = rig.run(Waveform(1.0, 0.1, warmup_cycles=0, measured_cycles=1), trial_index=0)
+    assert rec.quality.frames_received == 3
+    assert not rec.quality.valid
+    assert any("WAVE_DONE never arrived" in r for r in rec.quality.reasons)
+
+
+def test_device_error_mid_wave_raises_and_parks() -> None:
+    t0 = 0
+    fault = p.encode_frame(p.Msg.ERROR, 4, p.pack_error(17, "servo overload"))
+    data = p.encode_frame(p.Msg.DATA, 3, p.DATA_STRUCT.pack(t0, 2048, 2048, 1, 1, 1, 0))
+    port = ScriptedPort(
+        [
+            *handshake(),
+            ack(0x04, 2, 2, struct.pack("<II", t0, 1000)) + data + fault,
+            ack(0x06, 3, 5),
+        ]
+    )
+    rig = SerialRig(port, settings=FAST)
+    with pytest.raises(DeviceError, match="SERVO_FAULT") as info:
+        rig.run(Waveform(1.0, 0.1, warmup_cycles=0, measured_cycles=1), trial_index=0)
+    assert info.value.code == 17 and info.value.text == "servo overload"
+    assert [f.type for f in port.commands()][-1] == p.Msg.PARK
+    rig._closed = True  # parked already; nothing scripted for a second PARK
+    rig._shutdown_port()
