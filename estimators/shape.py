@@ -449,7 +449,7 @@ def _arc_positions(
 
     With a fitted ``q`` (t, 2) and the positions ``s_prev`` it was fitted at, each measured
     chord is lengthened by the model's own arc/chord ratio over that stretch (a chord is
-    shorter than its arc by about turn^2/24).
+    shorter than its arc by about turn^2/24). Without them the input is also checked.
     """
     seg = np.diff(pts, axis=1, prepend=np.zeros((pts.shape[0], 1, 2)))
     chord = np.hypot(seg[..., 0], seg[..., 1])
@@ -458,40 +458,55 @@ def _arc_positions(
         useg = np.diff(u, axis=1, prepend=np.zeros((pts.shape[0], 1, 2)))
         uchord = np.hypot(useg[..., 0], useg[..., 1])
         ds = np.diff(s_prev, axis=1, prepend=np.zeros((pts.shape[0], 1)))
-        ratio = np.where(
-            uchord > 1e-12 * np.maximum(ds, 1e-300), ds / np.maximum(uchord, 1e-300), 1.0
-        )
-        chord = chord * np.maximum(ratio, 1.0)
+        ratio = ds / np.maximum(uchord, 1e-300)
+        # Between 1 (straight) and pi/2 (a half turn between two points): outside that the
+        # fit is not yet near the shape, and the chords are left as they are.
+        chord = chord * np.where((ratio >= 1.0) & (ratio <= 0.5 * np.pi), ratio, 1.0)
     cum = np.cumsum(chord, axis=1)
     total = cum[:, -1]
-    if np.any(total <= 0.0):
-        raise ValueError("points has a frame of zero arc length")
-    ratio = total / length
-    if np.any((ratio < 0.5) | (ratio > 2.0)):
-        worst = float(ratio[np.argmax(np.abs(np.log(ratio)))])
-        raise ValueError(
-            f"points' arc length is {worst:.3g} x length: points must be in metres, measured "
-            "from the base, covering the whole body"
-        )
+    if q is None:
+        if np.any(total <= 0.0):
+            raise ValueError("points has a frame of zero arc length")
+        ratio_len = total / length
+        if np.any((ratio_len < 0.5) | (ratio_len > 2.0)):
+            worst = float(ratio_len[np.argmax(np.abs(np.log(ratio_len)))])
+            raise ValueError(
+                f"points' arc length is {worst:.3g} x length: points must be in metres, "
+                "measured from the base, covering the whole body"
+            )
     return cum / total[:, None], total
 
 
+_GUESS_CHORDS = 10  # chords of the initial guess: long enough that noise barely tilts them
+
+
 def _tangent_guess(pts: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Linear least-squares q from the polyline's tangent angles: alpha(s) = q1 s + q2 s^2/2."""
-    seg = np.diff(pts, axis=1, prepend=np.zeros((pts.shape[0], 1, 2)))
-    w = np.hypot(seg[..., 0], seg[..., 1])
-    raw = np.arctan2(-seg[..., 0], seg[..., 1])  # alpha of each segment
-    # A first point at the base (plus noise) makes a tiny first segment of random direction;
-    # unwrapping from it could shift every angle by 2 pi, so give it its neighbour's angle.
-    tiny = w[:, 0] < 0.5 * np.median(w[:, 1:], axis=1)
-    raw[:, 0] = np.where(tiny, raw[:, 1], raw[:, 0])
-    ang = np.unwrap(raw, axis=1)
-    mid = s - 0.5 * np.diff(s, axis=1, prepend=np.zeros((s.shape[0], 1)))
-    a = np.stack((mid, 0.5 * mid * mid), axis=-1) * np.sqrt(w)[..., None]
-    b = ang * np.sqrt(w)
-    ata = np.einsum("tni,tnj->tij", a, a) + 1e-12 * np.eye(2)
-    atb = np.einsum("tni,tn->ti", a, b)
-    return np.linalg.solve(ata, atb[..., None])[..., 0]
+    """Linear least-squares q from chord angles: alpha(s) = q1 s + q2 s^2/2.
+
+    The polyline is resampled at a few equally spaced arc positions; a chord's direction is
+    the tangent's at its middle (exactly so on a circle), and chords many points long are
+    not thrown about by noise on closely spaced points, so unwrapping them is safe.
+    """
+    n_frames, n = s.shape
+    k = min(_GUESS_CHORDS, n)
+    grid = np.linspace(0.0, 1.0, k + 1)
+    full_s = np.concatenate((np.zeros((n_frames, 1)), s), axis=1)
+    full_p = np.concatenate((np.zeros((n_frames, 1, 2)), pts), axis=1)
+    # Linear interpolation of each frame's polyline at the grid positions (vectorised).
+    hi = np.clip(np.sum(full_s[:, :, None] < grid[None, None, :], axis=1), 1, n)  # (t, k+1)
+    lo = hi - 1
+    s_lo = np.take_along_axis(full_s, lo, axis=1)
+    s_hi = np.take_along_axis(full_s, hi, axis=1)
+    frac = np.clip((grid[None, :] - s_lo) / np.maximum(s_hi - s_lo, 1e-300), 0.0, 1.0)
+    p_lo = np.take_along_axis(full_p, lo[..., None], axis=1)
+    p_hi = np.take_along_axis(full_p, hi[..., None], axis=1)
+    samples = p_lo + frac[..., None] * (p_hi - p_lo)  # (t, k+1, 2)
+    seg = np.diff(samples, axis=1)
+    ang = np.unwrap(np.arctan2(-seg[..., 0], seg[..., 1]), axis=1)  # (t, k)
+    mid = 0.5 * (grid[1:] + grid[:-1])
+    design = np.stack((mid, 0.5 * mid * mid), axis=-1)  # (k, 2), the same for every frame
+    coef, *_ = np.linalg.lstsq(design, ang.T, rcond=None)
+    return coef.T
 
 
 def fit_affine(
