@@ -454,3 +454,18 @@ def test_posterior_reproduces_a_known_smooth_objective(tmp_path: Path) -> None:
     assert np.max(np.abs(mean - expected)) < 0.1
     assert mean[10, 10] == pytest.approx(1.0, abs=0.05)  # the peak at (2 Hz, 20 deg)
     assert np.all(post["std"] >= 0)
+
+
+def test_continuous_amplitudes_are_binned_into_at_most_six_series() -> None:
+    from orchestrator.reports import amplitude_groups
+
+    assert list(amplitude_groups([10, 20, 20, 30])) == [10.0, 20.0, 20.0, 30.0]
+    a = np.random.default_rng(3).uniform(5.0, 30.0, 60)
+    labels = amplitude_groups(a)
+    groups = np.unique(labels)
+    assert 2 <= groups.size <= 6
+    for g in groups:  # each label is the mean amplitude of the trials it groups
+        assert a[labels == g].mean() == pytest.approx(g, abs=0.05)
+    # Bins do not overlap: sorted by amplitude, the labels never go back down.
+    order = np.argsort(a)
+    assert np.all(np.diff(labels[order]) >= 0)
