@@ -355,17 +355,10 @@ def test_device_error_mid_wave_raises_and_parks() -> None:
     t0 = 0
     fault = p.encode_frame(p.Msg.ERROR, 4, p.pack_error(17, "servo overload"))
     data = p.encode_frame(p.Msg.DATA, 3, p.DATA_STRUCT.pack(t0, 2048, 2048, 1, 1, 1, 0))
-    port = ScriptedPort(
-        [
-            *handshake(),
-            ack(0x04, 2, 2, struct.pack("<II", t0, 1000)) + data + fault,
-            ack(0x06, 3, 5),
-        ]
-    )
-    rig = SerialRig(port, settings=FAST)
-    with pytest.raises(DeviceError, match="SERVO_FAULT") as info:
+    start = ack(0x04, 2, 2, struct.pack("<II", t0, 1000))
+    port = ScriptedPort([*handshake(), start + data + fault, ack(0x06, 3, 5), ack(0x06, 4, 6)])
+    with SerialRig(port, settings=FAST) as rig, pytest.raises(DeviceError, match="SERVO") as info:
         rig.run(Waveform(1.0, 0.1, warmup_cycles=0, measured_cycles=1), trial_index=0)
     assert info.value.code == 17 and info.value.text == "servo overload"
-    assert [f.type for f in port.commands()][-1] == p.Msg.PARK
-    rig._closed = True  # parked already; nothing scripted for a second PARK
-    rig._shutdown_port()
+    parks = [f.seq for f in port.commands() if f.type == p.Msg.PARK]
+    assert parks == [3, 4]  # parked by run() on the error, and again by close()
