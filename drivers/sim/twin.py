@@ -217,24 +217,13 @@ class Twin:
     ) -> TwinRun:
         """Play an arbitrary commanded trajectory (one goal per sample), e.g. a training run.
 
-        With a ``waveform`` the truth's metrics are taken over its steady-state cycles; without
-        one they are NaN-free zeros-of-information: twi/tip/thrust over the whole run.
+        With a ``waveform`` the truth's metrics are taken over its whole steady-state cycles;
+        without one, over the whole run.
         """
-        if int(trial_index) != trial_index or trial_index < 0:
-            raise ValueError(f"trial_index must be a non-negative integer, got {trial_index!r}")
         servo, phi, _dphi, thrust = self.simulate(commanded_rad, sample_rate_hz)
-        n = servo.shape[0]
-        t = np.arange(n) / sample_rate_hz
-        ch = self.chain
-        theta = np.diff(np.concatenate([servo[:, None], phi], axis=1), axis=1)
-        rng = np.random.default_rng(
-            np.random.SeedSequence(self.seed, spawn_key=(1, int(trial_index)))
-        )
-        p_kpa = sensors.pressure_kpa(
-            theta, float(ch.lengths[0]), sample_rate_hz, self.params, self.seal_offsets_kpa, rng
-        )
-        pressure_counts, load_counts = sensors.sensor_counts(
-            p_kpa, thrust, self.params, self.calibration, self.load_offset_counts, rng
+        t = np.arange(servo.shape[0]) / sample_rate_hz
+        p_kpa, pressure_counts, load_counts, theta = self.sensor_streams(
+            servo, phi, thrust, sample_rate_hz, trial_index
         )
         truth = self._ground_truth(t, servo, phi, thrust, waveform)
         return TwinRun(
@@ -250,6 +239,35 @@ class Twin:
             pressure_kpa=p_kpa,
             joint_angles_rad=theta,
         )
+
+    def sensor_streams(
+        self,
+        servo: NDArray[np.float64],
+        phi: NDArray[np.float64],
+        thrust: NDArray[np.float64],
+        sample_rate_hz: float,
+        trial_index: int = 0,
+    ) -> tuple[NDArray[np.float64], NDArray[np.int32], NDArray[np.int32], NDArray[np.float64]]:
+        """Sensors on a simulated motion: analogue kPa (n, 3), pressure counts (n, 3), load
+        counts (n,) and the joint bending angles (n, links) they were computed from."""
+        if int(trial_index) != trial_index or trial_index < 0:
+            raise ValueError(f"trial_index must be a non-negative integer, got {trial_index!r}")
+        theta = np.diff(np.concatenate([servo[:, None], phi], axis=1), axis=1)
+        rng = np.random.default_rng(
+            np.random.SeedSequence(self.seed, spawn_key=(1, int(trial_index)))
+        )
+        p_kpa = sensors.pressure_kpa(
+            theta,
+            float(self.chain.lengths[0]),
+            sample_rate_hz,
+            self.params,
+            self.seal_offsets_kpa,
+            rng,
+        )
+        pressure_counts, load_counts = sensors.sensor_counts(
+            p_kpa, thrust, self.params, self.calibration, self.load_offset_counts, rng
+        )
+        return p_kpa, pressure_counts, load_counts, theta
 
     def camera_labels(
         self,
@@ -284,17 +302,18 @@ class Twin:
         thrust: NDArray[np.float64],
         waveform: Waveform | None,
     ) -> GroundTruth:
+        from estimators.metrics import cycle_window
+
         t_cam, q, c, base_cam = self.camera_labels(t, servo, phi)
         if waveform is not None:
-            start = waveform.warmup_cycles / waveform.frequency_hz
-            stop = waveform.cycles / waveform.frequency_hz
+            window = cycle_window(
+                t, waveform.frequency_hz, waveform.warmup_cycles, waveform.measured_cycles
+            )
+            start, stop = window.start_s, window.stop_s
         else:
-            start, stop = 0.0, float(t[-1])
+            start, stop = 0.0, float(t[-1]) + 0.5 / (t[1] - t[0])
         cand = self.candidate_metrics(t, servo, phi, thrust, start, stop)
-        from estimators import metrics as m
-
-        frame = getattr(m, "DEFAULT_FRAME", "root")
-        source = getattr(m, "DEFAULT_SHAPE_SOURCE", "affine")
+        frame, source = _default_definition()
         return GroundTruth(
             t_s=t_cam,
             q=q,
@@ -321,7 +340,6 @@ class Twin:
         ``thrust_mean`` and ``thrust_std`` (N) and ``servo_amplitude_rad`` (half range).
         """
         from estimators.metrics import tip_deflection, traveling_wave_index
-
         from estimators.shape import fit_affine, lateral_displacement
 
         fs = 1.0 / (t[1] - t[0])
@@ -367,19 +385,24 @@ class Twin:
         n = max(2, round(wave.duration_s * sample_rate_hz))
         t = np.arange(n) / sample_rate_hz
         servo, phi, _dphi, thrust = self.simulate(wave.angle(t), sample_rate_hz)
-        start = wave.warmup_cycles / wave.frequency_hz
-        stop = wave.cycles / wave.frequency_hz
-        cand = self.candidate_metrics(t, servo, phi, thrust, start, stop)
-        from estimators import metrics as m
+        from estimators.metrics import cycle_window
 
-        frame = getattr(m, "DEFAULT_FRAME", "root")
-        source = getattr(m, "DEFAULT_SHAPE_SOURCE", "affine")
+        window = cycle_window(t, wave.frequency_hz, wave.warmup_cycles, wave.measured_cycles)
+        cand = self.candidate_metrics(t, servo, phi, thrust, window.start_s, window.stop_s)
+        frame, source = _default_definition()
         return {
             "twi": cand[f"twi_{frame}_{source}"],
             "tip_deflection": cand[f"tip_deflection_{frame}_{source}"],
             "thrust_mean": cand["thrust_mean"],
             **cand,
         }
+
+
+def _default_definition() -> tuple[str, str]:
+    """The project's metric definition (frame, shape source): estimators.metrics' defaults."""
+    from estimators.metrics import DEFAULT_FRAME, DEFAULT_SHAPE_SOURCE
+
+    return str(DEFAULT_FRAME), str(DEFAULT_SHAPE_SOURCE)
 
 
 def _check_rate(sample_rate_hz: float) -> None:

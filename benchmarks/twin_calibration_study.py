@@ -1,0 +1,129 @@
+"""The twin's calibration study: which physics and which metric definition match Fig. 5.
+
+For each variant of the physically free parameters (fluid drag and added-mass coefficients,
+material damping and its model, the taper) it sweeps f/f0 over [0.1, 1.5] at 10, 20 and
+30 deg and records every candidate metric (TWI and tip deflection in the lab or root frame,
+from the body or its affine fit) and the thrust. For each candidate it then reports the
+paper's Fig. 5 tests: where the TWI peaks and how far that moves with amplitude, whether
+the tip deflection plateaus past f/f0 ~ 0.6 with its maximum later for smaller amplitude,
+and whether the thrust grows with f and A.
+
+Run (reproducible, ~1 min per variant on one core):
+
+    .venv/bin/python -m benchmarks.twin_calibration_study --out study.json [--variants base cd3]
+
+docs/twin-calibration.md reports its output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from drivers.sim.twin import FRAMES, SHAPE_SOURCES, Twin
+
+AMPLITUDES_DEG = (10.0, 20.0, 30.0)
+RATIOS = tuple(np.round(np.arange(0.1, 1.5001, 0.1), 3))
+
+# Physically plausible ranges: Cd of a cylinder in oscillatory flow 0.6..3 (Sarpkaya's
+# data at Keulegan-Carpenter numbers 5..30), Ca 0.6..1.5, silicone loss ratio 0.02..0.15,
+# tip diameter 4..16 mm for a 24 mm root.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "base": {},
+    "cd0.6": {"drag_coefficient": 0.6},
+    "cd2": {"drag_coefficient": 2.0},
+    "cd3": {"drag_coefficient": 3.0},
+    "ca0.6": {"added_mass_coefficient": 0.6},
+    "ca1.5": {"added_mass_coefficient": 1.5},
+    "zeta0.1": {"damping_ratio": 0.1},
+    "kv0.1": {"damping_ratio": 0.1, "damping_model": "kelvin-voigt"},
+    "tip4": {"tip_diameter_m": 0.004},
+    "tip16": {"tip_diameter_m": 0.016},
+    "cd3-tip4": {"drag_coefficient": 3.0, "tip_diameter_m": 0.004},
+    "cd3-zeta0.1": {"drag_coefficient": 3.0, "damping_ratio": 0.1},
+}
+
+
+def sweep(
+    material: str, overrides: dict[str, Any], ratios=RATIOS, amplitudes=AMPLITUDES_DEG
+) -> dict[str, Any]:
+    """All candidate metrics on the grid: {key: [[per ratio] per amplitude]}."""
+    twin = Twin.from_preset(material, **overrides)
+    table: dict[str, list[list[float]]] = {}
+    for amp in amplitudes:
+        rows = [twin.true_metrics(r * twin.params.f0_hz, np.deg2rad(amp)) for r in ratios]
+        for key in rows[0]:
+            table.setdefault(key, []).append([float(row[key]) for row in rows])
+    return {
+        "material": material,
+        "overrides": overrides,
+        "ratios": list(ratios),
+        "amplitudes_deg": list(amplitudes),
+        "youngs_modulus_pa": twin.youngs_modulus_pa,
+        "metrics": table,
+    }
+
+
+def summarise(result: dict[str, Any]) -> dict[str, Any]:
+    """The Fig. 5 tests for every candidate definition of one sweep."""
+    ratios = np.asarray(result["ratios"])
+    m = {k: np.asarray(v) for k, v in result["metrics"].items()}
+    out: dict[str, Any] = {}
+    for frame in FRAMES:
+        for source in SHAPE_SOURCES:
+            twi = m[f"twi_{frame}_{source}"]
+            tip = m[f"tip_deflection_{frame}_{source}"]
+            peaks = ratios[np.argmax(twi, axis=1)]
+            interior = bool(np.all((peaks > ratios[0]) & (peaks < ratios[-1])))
+            # Tip plateau: first ratio reaching 90% of each amplitude's maximum.
+            plateau = [float(ratios[np.argmax(row >= 0.9 * row.max())]) for row in tip]
+            tip_peak = ratios[np.argmax(tip, axis=1)]
+            out[f"{frame}_{source}"] = {
+                "twi_peak_ratio": peaks.tolist(),
+                "twi_peak_value": twi.max(axis=1).tolist(),
+                "twi_peak_interior": interior,
+                "twi_peak_error": float(np.max(np.abs(peaks - 0.4))),
+                "twi_peak_spread": float(np.ptp(peaks)),
+                "tip_plateau_ratio": plateau,
+                "tip_peak_ratio": tip_peak.tolist(),
+                "tip_grows_with_amplitude": bool(np.all(np.diff(tip, axis=0) > 0)),
+            }
+    thrust = m["thrust_mean"]
+    out["thrust"] = {
+        "grows_with_f": float(np.mean(np.diff(thrust, axis=1) > 0)),
+        "grows_with_a": float(np.mean(np.diff(thrust, axis=0) > 0)),
+        "max_n": float(thrust.max()),
+    }
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--material", default="dragonskin")
+    parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
+    parser.add_argument("--out", default="twin_study.json")
+    args = parser.parse_args(argv)
+    unknown = [v for v in args.variants if v not in VARIANTS]
+    if unknown:
+        parser.error(f"unknown variant(s) {unknown}; known: {sorted(VARIANTS)}")
+    results = {}
+    for name in args.variants:
+        t0 = time.perf_counter()
+        res = sweep(args.material, VARIANTS[name])
+        res["summary"] = summarise(res)
+        results[name] = res
+        s = res["summary"]
+        line = " ".join(f"{k}:{s[k]['twi_peak_ratio']}" for k in s if k != "thrust")
+        print(f"{name} ({time.perf_counter() - t0:.0f} s) {line} thrust={s['thrust']}", flush=True)
+        with open(args.out, "w") as fh:
+            json.dump(results, fh, indent=1)
+    print(f"wrote {args.out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,238 @@
+"""``tentacle twin``: the digital twin's true metrics on a grid, and training recordings.
+
+``tentacle twin sweep --material dragonskin --amplitudes 10 20 30 --ratios 0.1:1.5:0.05``
+prints the noise-free truth (TWI, tip deflection, thrust) at each (f/f0, A); ``--plot`` draws
+the paper's Fig. 5 from it. ``tentacle twin dataset --material dragonskin --duration 100
+--seed N --out FILE`` writes a training recording (``--test``: the 40 s test recording).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from orchestrator.errors import UserInputError
+
+app = typer.Typer(help="The digital twin: true metrics on a grid, and training recordings.")
+
+_MATERIALS = ("dragonskin", "ecoflex")
+
+
+def _check_material(material: str) -> str:
+    if material not in _MATERIALS:
+        raise UserInputError(
+            f"--material: must be one of {', '.join(_MATERIALS)}, got {material!r}"
+        )
+    return material
+
+
+def parse_ratios(text: str) -> list[float]:
+    """``start:stop:step`` (inclusive of stop) or a comma-separated list of f/f0 ratios."""
+    try:
+        if ":" in text:
+            parts = [float(p) for p in text.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if not (step > 0 and stop >= start > 0):
+                raise UserInputError(
+                    f"--ratios {text!r}: need 0 < start <= stop and step > 0 (start:stop:step)"
+                )
+            n = math.floor((stop - start) / step + 1e-9) + 1
+            values = [round(start + i * step, 10) for i in range(n)]
+        else:
+            values = [float(p) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise UserInputError(
+            f"--ratios {text!r}: expected start:stop:step (e.g. 0.1:1.5:0.05) or a list 0.2,0.4"
+        ) from None
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
+        raise UserInputError(f"--ratios {text!r}: ratios must be finite and > 0")
+    if len(values) > 2000:
+        raise UserInputError(f"--ratios {text!r}: {len(values)} points is too many (max 2000)")
+    return values
+
+
+def parse_amplitudes(first: str, extra: list[str]) -> list[float]:
+    """Amplitudes in degrees: ``--amplitudes 10 20 30`` (or ``--amplitudes 10,20,30``)."""
+    tokens = [p for chunk in (first, *extra) for p in chunk.split(",") if p.strip()]
+    try:
+        values = [float(p) for p in tokens]
+    except ValueError:
+        raise UserInputError(
+            f"--amplitudes: expected numbers in degrees, got {' '.join(tokens)!r}"
+        ) from None
+    for v in values:
+        if not (math.isfinite(v) and 0 < v <= 90):
+            raise UserInputError(f"--amplitudes: each amplitude must be in (0, 90] deg, got {v:g}")
+    return values
+
+
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": False})
+def sweep(
+    ctx: typer.Context,
+    material: Annotated[
+        str, typer.Option(help="Twin preset: dragonskin or ecoflex.")
+    ] = "dragonskin",
+    amplitudes: Annotated[
+        str, typer.Option(help="Amplitudes in degrees: --amplitudes 10 20 30.")
+    ] = "10,20,30",
+    ratios: Annotated[
+        str, typer.Option(help="f/f0 grid: start:stop:step (inclusive) or a list.")
+    ] = "0.1:1.5:0.05",
+    warmup_cycles: Annotated[int, typer.Option(min=0, help="Cycles before measuring.")] = 3,
+    measured_cycles: Annotated[int, typer.Option(min=1, help="Cycles measured.")] = 6,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
+    plot: Annotated[
+        Path | None, typer.Option(help="Draw Fig. 5 (thrust, tip, TWI) to a PNG.")
+    ] = None,
+) -> None:
+    """True (noise-free) TWI, tip deflection and thrust of the twin on an (f/f0, A) grid."""
+    _check_material(material)
+    amps = parse_amplitudes(amplitudes, list(ctx.args))
+    grid = parse_ratios(ratios)
+    if plot is not None and plot.suffix.lower() != ".png":
+        raise UserInputError(f"--plot {plot}: the plot is written as PNG; name a .png file")
+    if plot is not None and not plot.parent.exists():
+        raise UserInputError(f"--plot {plot}: folder {plot.parent} does not exist")
+
+    import numpy as np
+    from rich.progress import Progress
+
+    from drivers.sim.twin import Twin
+
+    twin = Twin.from_preset(material)
+    f0 = twin.params.f0_hz
+    rows: list[dict[str, Any]] = []
+    err = Console(stderr=True)
+    with Progress(console=err, transient=True) as progress:
+        task = progress.add_task(f"sweeping {material}", total=len(amps) * len(grid))
+        for amp in amps:
+            for ratio in grid:
+                m = twin.true_metrics(
+                    ratio * f0,
+                    float(np.deg2rad(amp)),
+                    warmup_cycles=warmup_cycles,
+                    measured_cycles=measured_cycles,
+                )
+                rows.append(
+                    {
+                        "frequency_hz": ratio * f0,
+                        "ratio": ratio,
+                        "amplitude_deg": amp,
+                        "twi": m["twi"],
+                        "tip_deflection": m["tip_deflection"],
+                        "thrust_mean": m["thrust_mean"],
+                        "servo_amplitude_deg": float(np.rad2deg(m["servo_amplitude_rad"])),
+                    }
+                )
+                progress.advance(task)
+    if plot is not None:
+        plot_fig5(rows, material, f0, plot)
+    if json_out:
+        doc = {"material": material, "f0_hz": f0, "rows": rows}
+        typer.echo(json.dumps(doc))
+        return
+    from rich.table import Table
+
+    table = Table(title=f"twin sweep: {material} (f0 = {f0:g} Hz)")
+    for col in ("f (Hz)", "f/f0", "A (deg)", "TWI", "tip defl. (rad)", "thrust (N)", "servo A"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        table.add_row(
+            f"{r['frequency_hz']:.3f}",
+            f"{r['ratio']:.3g}",
+            f"{r['amplitude_deg']:g}",
+            f"{r['twi']:.3f}",
+            f"{r['tip_deflection']:.3f}",
+            f"{r['thrust_mean']:.4f}",
+            f"{r['servo_amplitude_deg']:.1f}",
+        )
+    Console().print(table)
+
+
+def plot_fig5(rows: list[dict[str, Any]], material: str, f0_hz: float, path: Path) -> None:
+    """The paper's Fig. 5 a-c: thrust, tip deflection and TWI against f/f0, per amplitude."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), constrained_layout=True)
+    for amp in sorted({r["amplitude_deg"] for r in rows}):
+        sel = [r for r in rows if r["amplitude_deg"] == amp]
+        x = [r["ratio"] for r in sel]
+        for ax, key in zip(axes, ("thrust_mean", "tip_deflection", "twi"), strict=True):
+            ax.plot(x, [r[key] for r in sel], marker="o", ms=3, label=f"A = {amp:g} deg")
+    for ax, label in zip(axes, ("thrust (N)", "tip deflection (rad)", "TWI"), strict=True):
+        ax.set_xlabel("f / f0")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle(f"twin {material}, f0 = {f0_hz:g} Hz")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+@app.command()
+def dataset(
+    out: Annotated[Path, typer.Option(help="Dataset file to write (.npz).")],
+    material: Annotated[
+        str, typer.Option(help="Twin preset: dragonskin or ecoflex.")
+    ] = "dragonskin",
+    duration: Annotated[
+        float | None, typer.Option(help="Seconds to record (default 100, or 40 with --test).")
+    ] = None,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the recording.")] = 0,
+    test: Annotated[
+        bool, typer.Option("--test", help="The test recording (40 s, own streams).")
+    ] = False,
+    sample_rate: Annotated[float, typer.Option(help="Sensor rate, Hz.")] = 1000.0,
+    camera_fps: Annotated[float, typer.Option(help="Camera frame rate of the labels.")] = 60.0,
+    json_out: Annotated[bool, typer.Option("--json", help="Print a JSON summary.")] = False,
+) -> None:
+    """Write a training (or --test) recording made the paper's way on the twin."""
+    _check_material(material)
+    seconds = (40.0 if test else 100.0) if duration is None else duration
+    if not (math.isfinite(seconds) and 1.0 <= seconds <= 7200.0):
+        raise UserInputError(f"--duration: must be between 1 and 7200 s, got {seconds:g}")
+    if not (math.isfinite(sample_rate) and 10.0 <= sample_rate <= 20000.0):
+        raise UserInputError(f"--sample-rate: must be between 10 and 20000 Hz, got {sample_rate:g}")
+    if not (math.isfinite(camera_fps) and 0 < camera_fps <= sample_rate):
+        raise UserInputError(f"--camera-fps: must be in (0, sample rate], got {camera_fps:g}")
+    if not out.parent.exists():
+        raise UserInputError(f"--out {out}: folder {out.parent} does not exist")
+
+    from drivers.sim.dataset import make_training_dataset
+    from estimators.dataset import save_dataset
+
+    err = Console(stderr=True)
+    with err.status(f"simulating {seconds:g} s on the {material} twin"):
+        ds = make_training_dataset(
+            material,
+            seconds,
+            seed,
+            sample_rate_hz=sample_rate,
+            camera_fps=camera_fps,
+            kind="test" if test else "train",
+        )
+        path = save_dataset(ds, out)
+    summary = {
+        "path": str(path),
+        "material": material,
+        "kind": "test" if test else "train",
+        "seed": seed,
+        "duration_s": ds.duration_s,
+        "samples": int(ds.sensor_t_s.size),
+        "frames": int(ds.label_t_s.size),
+        "content_hash": ds.content_hash(),
+    }
+    if json_out:
+        typer.echo(json.dumps(summary))
+    else:
+        err.print(f"wrote {path} ({summary['samples']} samples, {summary['frames']} frames)")
