@@ -10,9 +10,9 @@ two (110).
 
 Documented accuracy (docs/labelling.md), asserted here with a margin: with the root angle
 from the synchronised servo, |q1 - true| <= 0.03 rad and |q2 - true| <= 0.12 rad on every
-valid frame (measured: rms 0.006 / 0.026, max 0.016 / 0.069); with the root angle from the
-video alone, <= 0.12 / 0.25 (measured rms 0.024 / 0.061, max 0.081 / 0.165). The clock
-offset is recovered within 0.05 frame (measured: 0.011 frame).
+valid frame (measured: rms 0.010 / 0.029, max 0.018 / 0.063); with the root angle from the
+video alone, <= 0.12 / 0.25 (measured rms 0.022 / 0.053, max 0.081 / 0.165). The clock
+offset is recovered within 0.05 frame (measured: 0.016 frame).
 """
 
 from __future__ import annotations

@@ -147,3 +147,60 @@ def test_sensor_recording_round_trip_and_bad_files(tmp_path) -> None:
         load_sensor_recording(tmp_path / "bad.npz")
     with pytest.raises(ValueError, match="strictly increasing"):
         SensorRecording(t[::-1].copy(), rec.pressure_kpa, rec.measured_angle_rad, 1000.0)
+
+
+def _one_frame(cal, q=(0.8, -1.0), angle=0.2, **options):
+    from estimators.shape import affine_centerline
+    from estimators.video.render import RenderOptions, render_frame
+
+    truth = affine_centerline(np.array(q), np.linspace(0, 1, 200), cal.length_m, angle)
+    return render_frame(truth, cal, RenderOptions(**options), np.random.default_rng(2)), truth
+
+
+def _centerline_error_m(cal, frame, truth) -> float:
+    """Largest distance from the measured centerline's points to the true curve."""
+    from estimators.video.segmentation import SegmentationOptions, Segmenter
+
+    outline = Segmenter(cal, SegmentationOptions()).outline(frame)
+    assert outline.ok, outline.reason
+    measured = cal.px_to_lab(outline.centerline_px)
+    dense = np.array(
+        [np.interp(np.linspace(0, 1, 4000), np.linspace(0, 1, 200), c) for c in truth.T]
+    ).T
+    d = np.linalg.norm(measured[:, None, :] - dense[None, :, :], axis=-1).min(axis=1)
+    return float(d[measured[:, 1] > 0.02].max())  # beyond the root's cut face
+
+
+def test_centerline_lies_on_the_true_curve_with_roi_background_and_either_polarity() -> None:
+    from dataclasses import replace
+
+    from estimators.video.render import render_frame
+
+    cal = calibration_from_dict({"root_px": [640, 80], "mm_per_px": 0.5})
+    frame, truth = _one_frame(cal)
+    assert _centerline_error_m(cal, frame, truth) < 1e-3
+    # Only a region of interest is processed: same answer.
+    roi = replace(cal, roi_px=(300, 40, 700, 560))
+    assert _centerline_error_m(roi, frame, truth) < 1e-3
+    # With an image of the empty tank (fresh noise) the background is subtracted instead.
+    far = replace(cal, root_px=(-5000.0, -5000.0))
+    empty = render_frame(truth, far, rng=np.random.default_rng(9))
+    with_bg = replace(cal, background=empty[..., 0].copy())
+    assert _centerline_error_m(with_bg, frame, truth) < 1e-3
+    # A light body on dark water.
+    light = replace(cal, polarity="light")
+    assert _centerline_error_m(light, 255 - frame, truth) < 1e-3
+    # A fixed threshold between the body's and the water's contrast works too.
+    fixed = replace(cal, threshold=60)
+    assert _centerline_error_m(fixed, frame, truth) < 1e-3
+
+
+def test_a_threshold_above_the_body_contrast_finds_no_tentacle() -> None:
+    from dataclasses import replace
+
+    from estimators.video.segmentation import NO_TENTACLE, SegmentationOptions, Segmenter
+
+    cal = calibration_from_dict({"root_px": [640, 80], "mm_per_px": 0.5})
+    frame, _ = _one_frame(cal)
+    outline = Segmenter(replace(cal, threshold=250), SegmentationOptions()).outline(frame)
+    assert outline.reason == NO_TENTACLE

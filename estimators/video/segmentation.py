@@ -258,7 +258,11 @@ def split_contour(
         span = float(np.linalg.norm(a[-1 - k] - b[-1 - k]))  # local width near the tip
         near_tip = reach <= max(span, 2.0)
         proj = np.where(near_tip, contour @ (direction / norm), -np.inf)
-        i_tip = int(np.argmax(proj))
+        # A pixel contour's extreme is a flat run of several points: take the run's middle
+        # (counted from the root, so that the run never wraps around the index origin).
+        run = np.flatnonzero(proj >= proj.max() - 0.75)
+        offset = np.sort((run - i_root) % len(contour))
+        i_tip = int((i_root + offset[len(offset) // 2]) % len(contour))
         if i_tip == i_root:
             return None
         a, b = _sides(contour, i_root, i_tip)
