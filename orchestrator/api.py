@@ -5,7 +5,8 @@
     df = api.trials_dataframe("dry-run", db="sqlite:///elsewhere.db")
     arrays = api.trial_arrays("dry-run", 3)              # {"recording.t_s": ndarray, ...}
 
-Every function opens the database read-only (it never creates one), and closes it again.
+Every function opens the database for reading (it never creates one) and closes it again;
+a missing database or campaign raises ``orchestrator.errors.UserInputError`` naming it.
 Values are SI, as stored: tip deflection in rad, thrust in N, times in s; the setting's
 amplitude in degrees as the campaign file gave it.
 """
