@@ -436,45 +436,27 @@ def _check_points(
 
 
 _MAX_STEP_RAD = 1.0
-_ARC_PASSES = 8  # most chord-to-arc corrections in fit_affine (each cuts the error ~100x)
 
 
-def _arc_positions(
-    pts: NDArray[np.float64],
-    length: float,
-    q: NDArray[np.float64] | None = None,
-    s_prev: NDArray[np.float64] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Normalised arc positions (t, n) along the polyline from the base, and its length (t,).
+def _arc_positions(pts: NDArray[np.float64], length: float) -> NDArray[np.float64]:
+    """Normalised arc positions (t, n) of the points along their polyline from the base.
 
-    With a fitted ``q`` (t, 2) and the positions ``s_prev`` it was fitted at, each measured
-    chord is lengthened by the model's own arc/chord ratio over that stretch (a chord is
-    shorter than its arc by about turn^2/24). Without them the input is also checked.
+    Checks the input too: a zero-length frame, or one whose length is far from ``length``
+    (points in millimetres, or not covering the body), is an error.
     """
     seg = np.diff(pts, axis=1, prepend=np.zeros((pts.shape[0], 1, 2)))
-    chord = np.hypot(seg[..., 0], seg[..., 1])
-    if q is not None and s_prev is not None:
-        (u,) = _affine_residual(pts, s_prev, q, jac=False)
-        useg = np.diff(u, axis=1, prepend=np.zeros((pts.shape[0], 1, 2)))
-        uchord = np.hypot(useg[..., 0], useg[..., 1])
-        ds = np.diff(s_prev, axis=1, prepend=np.zeros((pts.shape[0], 1)))
-        ratio = ds / np.maximum(uchord, 1e-300)
-        # Between 1 (straight) and pi/2 (a half turn between two points): outside that the
-        # fit is not yet near the shape, and the chords are left as they are.
-        chord = chord * np.where((ratio >= 1.0) & (ratio <= 0.5 * np.pi), ratio, 1.0)
-    cum = np.cumsum(chord, axis=1)
+    cum = np.cumsum(np.hypot(seg[..., 0], seg[..., 1]), axis=1)
     total = cum[:, -1]
-    if q is None:
-        if np.any(total <= 0.0):
-            raise ValueError("points has a frame of zero arc length")
-        ratio_len = total / length
-        if np.any((ratio_len < 0.5) | (ratio_len > 2.0)):
-            worst = float(ratio_len[np.argmax(np.abs(np.log(ratio_len)))])
-            raise ValueError(
-                f"points' arc length is {worst:.3g} x length: points must be in metres, "
-                "measured from the base, covering the whole body"
-            )
-    return cum / total[:, None], total
+    if np.any(total <= 0.0):
+        raise ValueError("points has a frame of zero arc length")
+    ratio = total / length
+    if np.any((ratio < 0.5) | (ratio > 2.0)):
+        worst = float(ratio[np.argmax(np.abs(np.log(ratio)))])
+        raise ValueError(
+            f"points' arc length is {worst:.3g} x length: points must be in metres, "
+            "measured from the base, covering the whole body"
+        )
+    return cum / total[:, None]
 
 
 _GUESS_CHORDS = 10  # chords of the initial guess: long enough that noise barely tilts them
@@ -532,7 +514,7 @@ def fit_affine(
     pts, single, length_m = _check_points(points, length, base_angle)
     if max_iter < 1:
         raise ValueError(f"max_iter must be >= 1, got {max_iter}")
-    s = _arc_positions(pts, length_m)[0]
+    s = _arc_positions(pts, length_m)
     if q0 is None:
         start = _tangent_guess(pts, s)
     else:
@@ -541,22 +523,9 @@ def fit_affine(
             start = np.broadcast_to(q0_arr, (pts.shape[0], 2)).copy()
         except ValueError as exc:
             raise ValueError(f"q0 must be (2,) or ({pts.shape[0]}, 2), got {q0_arr.shape}") from exc
-    q, cost = _levenberg_marquardt(pts, s, start, max_iter, tol=1e-7)
+    q, cost, s = _levenberg_marquardt(pts, s, start, max_iter, tol=1e-11)
     if q0 is None and pts.shape[0] > 1:
-        q, cost = _retry_from_neighbours(pts, s, q, cost, max_iter)
-    for i in range(_ARC_PASSES):
-        # Chords are shorter than arcs: re-place the points at the arc lengths the fitted
-        # shape implies and refit from where we are, frame by frame, until they settle.
-        s_new = _arc_positions(pts, length_m, q, s)[0]
-        moved = np.max(np.abs(s_new - s), axis=1)
-        sel = np.flatnonzero(moved > 1e-14)
-        if sel.size == 0:
-            break
-        s[sel] = s_new[sel]
-        last = i == _ARC_PASSES - 1 or float(moved.max()) < 1e-9
-        q[sel], cost[sel] = _levenberg_marquardt(
-            pts[sel], s[sel], q[sel], max_iter, tol=1e-11 if last else 1e-8
-        )
+        q = _retry_from_neighbours(pts, s, q, cost, max_iter)
     return q[0] if single else q
 
 
@@ -568,46 +537,70 @@ def _affine_residual(
     return _affine_points(q[:, 0], q[:, 1], zero, s, 1.0, jacobian=jac)
 
 
+def _replace_points(
+    chord: NDArray[np.float64], s: NDArray[np.float64], u: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Arc positions (t, n) implied by the model shape u (t, n, 2) fitted at positions s.
+
+    Each measured chord is lengthened by the model's own arc/chord ratio over that stretch
+    (a chord is shorter than its arc by about turn^2/24), then the sum is normalised.
+    """
+    useg = np.diff(u, axis=1, prepend=np.zeros((u.shape[0], 1, 2)))
+    uchord = np.hypot(useg[..., 0], useg[..., 1])
+    ds = np.diff(s, axis=1, prepend=np.zeros((s.shape[0], 1)))
+    ratio = ds / np.maximum(uchord, 1e-300)
+    # Between 1 (straight) and pi/2 (a half turn between two points): outside that the fit
+    # is not near the shape yet, and the chord is left as it is.
+    arc = chord * np.where((ratio >= 1.0) & (ratio <= 0.5 * np.pi), ratio, 1.0)
+    cum = np.cumsum(arc, axis=1)
+    return cum / cum[:, -1:]
+
+
 def _levenberg_marquardt(
     pts: NDArray[np.float64],
     s: NDArray[np.float64],
     q: NDArray[np.float64],
     max_iter: int,
     tol: float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Batched Levenberg-Marquardt on (q1, q2, scale); returns q (t, 2) and final cost (t,).
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Batched Levenberg-Marquardt on (q1, q2, scale), re-placing the points as it goes.
 
     The residual is ``scale * u(q; s) - pts`` with u the unit-length shape; the 3x3 normal
     equations come from per-frame dot products, so each iteration costs two kernel calls
-    and a few reductions. A frame stops when its step moves q by less than ``tol`` rad, or
-    when damping stops helping it.
+    and a few reductions. After each accepted step the points' arc positions ``s`` are
+    re-placed from the new shape (chords are shorter than arcs), so q and s settle
+    together. A frame stops when its step moves q by less than ``tol`` rad and its points
+    stopped moving, or when the cost changes only at rounding level, or when damping
+    stops helping. Returns q (t, 2), the final cost (t,), and s (t, n).
     """
-    q = q.copy()
+    q, s = q.copy(), s.copy()
     t_all = q.shape[0]
     flat_p = pts.reshape(t_all, -1)
+    seg = np.diff(pts, axis=1, prepend=np.zeros((t_all, 1, 2)))
+    chord = np.hypot(seg[..., 0], seg[..., 1])
     (u,) = _affine_residual(pts, s, q, jac=False)
     flat_u = u.reshape(t_all, -1)
     scale = np.einsum("tk,tk->t", flat_p, flat_u) / np.einsum("tk,tk->t", flat_u, flat_u)
-    cost = np.sum((scale[:, None] * flat_u - flat_p) ** 2, axis=1)
+    cost = np.zeros(t_all)
     lam = np.full(t_all, 1e-3)
     active = np.ones(t_all, dtype=bool)
     eye = np.eye(3)
+
+    def dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.einsum("tk,tk->t", a, b)
+
     for _ in range(max_iter):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        p, qa, la = flat_p[idx], q[idx], scale[idx]
-        u, du1, du2 = (
-            a.reshape(idx.size, -1) for a in _affine_residual(pts[idx], s[idx], qa, True)
-        )
-
-        def dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-            return np.einsum("tk,tk->t", a, b)
-
+        p, qa, la, sa = flat_p[idx], q[idx], scale[idx], s[idx]
+        u, du1, du2 = (a.reshape(idx.size, -1) for a in _affine_residual(pts[idx], sa, qa, True))
+        r = la[:, None] * u - p  # formed directly: no cancellation near the optimum
+        c_old = dot(r, r)
+        cost[idx] = c_old
+        # J = [scale du1, scale du2, u].
         s11, s12, s22 = dot(du1, du1), dot(du1, du2), dot(du2, du2)
         s1u, s2u, suu = dot(du1, u), dot(du2, u), dot(u, u)
-        r = la[:, None] * u - p
-        # J = [scale du1, scale du2, u], r = scale u - p (formed directly: no cancellation).
         l2 = la * la
         jtj = np.stack(
             (
@@ -627,22 +620,27 @@ def _levenberg_marquardt(
         step *= np.minimum(1.0, _MAX_STEP_RAD / np.maximum(big, 1e-300))[:, None]
         q_new = qa + step[:, :2]
         l_new = la + step[:, 2]
-        (u_new,) = _affine_residual(pts[idx], s[idx], q_new, jac=False)
-        u_new = u_new.reshape(idx.size, -1)
+        (u_new3,) = _affine_residual(pts[idx], sa, q_new, jac=False)
+        u_new = u_new3.reshape(idx.size, -1)
         r_new = l_new[:, None] * u_new - p
         c_new = dot(r_new, r_new)
-        c_old = cost[idx]
         better = c_new < c_old
         acc = idx[better]
         q[acc], scale[acc], cost[acc] = q_new[better], l_new[better], c_new[better]
         lam[acc] = np.maximum(lam[acc] / 5.0, 1e-12)
         lam[idx[~better]] *= 4.0
-        # Done: q moved less than tol, or the cost changed at rounding level (noisy data
-        # fixes q only to its noise; chasing tol below that just inflates the damping).
-        flat = np.abs(c_new - c_old) <= 1e-13 * c_old
-        done = (big < tol) | flat | (lam[idx] > 1e8)
+        moved = np.zeros(idx.size)
+        if np.any(better):
+            s_new = _replace_points(chord[acc], sa[better], u_new3[better])
+            moved[better] = np.max(np.abs(s_new - sa[better]), axis=1)
+            s[acc] = s_new
+        settled = moved < 1e-14
+        # Rounding-level cost change: noisy data fixes q only to its noise, and chasing tol
+        # below that would just inflate the damping.
+        flat = settled & (np.abs(c_new - c_old) <= 1e-13 * c_old)
+        done = ((big < tol) & settled) | flat | (lam[idx] > 1e8)
         active[idx[done]] = False
-    return q, np.maximum(cost, 0.0)
+    return q, np.maximum(cost, 0.0), s
 
 
 def _retry_from_neighbours(
@@ -651,25 +649,25 @@ def _retry_from_neighbours(
     q: NDArray[np.float64],
     cost: NDArray[np.float64],
     max_iter: int,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+) -> NDArray[np.float64]:
     """Warm start frame to frame where the independent start ended in a poor local minimum.
 
-    A frame whose cost is far above the median is re-solved from the previous and the next
-    frame's solution (consecutive camera frames differ little); the better result is kept.
+    A frame whose residual is far above the median (and above 1e-4 of the body's size) is
+    re-solved from the previous and from the next frame's solution (consecutive camera
+    frames differ little); the better result is kept.
     """
-    n_coords = pts.shape[1] * 2
-    rms = np.sqrt(cost / n_coords)
-    scale = np.sqrt(np.mean(np.sum(pts**2, axis=2), axis=1))
-    bad = np.flatnonzero((rms > 5.0 * np.median(rms)) & (rms > 1e-4 * scale))
+    rms = np.sqrt(cost / (pts.shape[1] * 2))
+    size = np.sqrt(np.mean(np.sum(pts**2, axis=2), axis=1))
+    bad = np.flatnonzero((rms > 5.0 * np.median(rms)) & (rms > 1e-4 * size))
     q, cost = q.copy(), cost.copy()
     for shift in (1, -1):
         cand = bad[(bad - shift >= 0) & (bad - shift < q.shape[0])]
         if cand.size == 0:
             continue
-        q_try, c_try = _levenberg_marquardt(pts[cand], s[cand], q[cand - shift], max_iter, 1e-7)
+        q_try, c_try, _ = _levenberg_marquardt(pts[cand], s[cand], q[cand - shift], max_iter, 1e-11)
         better = c_try < cost[cand]
         q[cand[better]], cost[cand[better]] = q_try[better], c_try[better]
-    return q, cost
+    return q
 
 
 def fit_polynomial(
