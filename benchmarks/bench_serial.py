@@ -32,6 +32,7 @@ import serial
 
 from benchmarks._table import print_table
 from drivers.calibration import LoadCellCalibration, RigCalibration
+from drivers.recording import Recording
 from drivers.rig import RigSettings, SerialRig
 from drivers.sim.firmware import SimFirmware
 from drivers.sim.twin import Twin
@@ -149,7 +150,9 @@ def bench_pty(twin: Twin, plant: ReplayPlant, seconds: float) -> list[object]:
     return _row("pty", seconds, rec, cpu - device.cpu_s, device.cpu_s, wall)
 
 
-def _row(name: str, seconds: float, rec, host_cpu: float, fw_cpu: float, wall: float) -> list:
+def _row(
+    name: str, seconds: float, rec: Recording, host_cpu: float, fw_cpu: float, wall: float
+) -> list[object]:
     q = rec.quality
     return [
         name,

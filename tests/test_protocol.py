@@ -8,6 +8,7 @@ from docs/protocol.md's byte table.
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 
 import pytest
 from hypothesis import given, settings
@@ -204,7 +205,7 @@ def test_start_wave_layout_by_hand() -> None:
         (p.unpack_error, b""),
     ],
 )
-def test_malformed_payloads_raise_value_error(fn, data: bytes) -> None:
+def test_malformed_payloads_raise_value_error(fn: Callable[[bytes], object], data: bytes) -> None:
     with pytest.raises(ValueError):
         fn(data)
 

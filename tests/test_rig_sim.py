@@ -20,9 +20,10 @@ import serial
 from drivers import protocol as p
 from drivers.calibration import LoadCellCalibration, RigCalibration
 from drivers.errors import PortLostError, StallError
+from drivers.recording import Recording
 from drivers.rig import RigSettings, SerialRig
 from drivers.sim.protocol_sim import parse_sim_url
-from drivers.sim.twin import Twin
+from drivers.sim.twin import Twin, TwinRun
 from drivers.waveform import Waveform
 
 SEED = 3
@@ -38,7 +39,7 @@ def twin() -> Twin:
 
 
 @pytest.fixture(scope="module")
-def reference(twin: Twin):
+def reference(twin: Twin) -> TwinRun:
     return twin.run_waveform(WAVE, RATE, TRIAL)
 
 
@@ -52,7 +53,7 @@ def open_rig(twin: Twin, query: str = "", **settings: float) -> SerialRig:
     return SerialRig(url, calibration(twin), settings=RigSettings(**settings))
 
 
-def assert_samples_are_the_twins(rec, ref, twin: Twin) -> np.ndarray:
+def assert_samples_are_the_twins(rec: Recording, ref: TwinRun, twin: Twin) -> np.ndarray:
     """Every received sample equals the twin's sample at its index; returns the indices."""
     k = np.rint(rec.t_s * RATE).astype(np.int64)
     np.testing.assert_allclose(rec.t_s, k / RATE, atol=1e-9)
@@ -67,7 +68,7 @@ def assert_samples_are_the_twins(rec, ref, twin: Twin) -> np.ndarray:
     return k
 
 
-def test_clean_run_is_the_twin_sample_for_sample(twin: Twin, reference) -> None:
+def test_clean_run_is_the_twin_sample_for_sample(twin: Twin, reference: TwinRun) -> None:
     with open_rig(twin) as rig:
         rec = rig.run(WAVE, trial_index=TRIAL)
         fw = rig._port.firmware
@@ -84,7 +85,7 @@ def test_clean_run_is_the_twin_sample_for_sample(twin: Twin, reference) -> None:
 
 def test_garbage_is_resynchronised_and_never_yields_a_wrong_sample(
     twin: Twin,
-    reference,
+    reference: TwinRun,
 ) -> None:
     with open_rig(twin, "garbage=0.002") as rig:
         rec = rig.run(WAVE, trial_index=TRIAL)
@@ -96,7 +97,7 @@ def test_garbage_is_resynchronised_and_never_yields_a_wrong_sample(
     assert_samples_are_the_twins(rec, reference, twin)
 
 
-def test_dropped_frames_are_counted_and_judged(twin: Twin, reference) -> None:
+def test_dropped_frames_are_counted_and_judged(twin: Twin, reference: TwinRun) -> None:
     with open_rig(twin, "drop=0.01") as rig:
         light = rig.run(WAVE, trial_index=TRIAL)
     with open_rig(twin, "drop=0.1") as rig:
@@ -112,7 +113,7 @@ def test_dropped_frames_are_counted_and_judged(twin: Twin, reference) -> None:
     assert_samples_are_the_twins(heavy, reference, twin)
 
 
-def test_stall_is_flagged_and_its_lost_samples_counted(twin: Twin, reference) -> None:
+def test_stall_is_flagged_and_its_lost_samples_counted(twin: Twin, reference: TwinRun) -> None:
     with open_rig(twin, "stall_after=0.5&stall_for=0.4", stall_timeout_s=0.2) as rig:
         rec = rig.run(WAVE, trial_index=TRIAL)
     q = rec.quality
@@ -137,7 +138,7 @@ def test_long_stall_raises_and_the_servo_is_parked(twin: Twin) -> None:
     assert fw.state == p.DeviceState.PARKED  # the PARK got through though the replies did not
 
 
-def test_disconnect_and_reconnect_mid_trial(twin: Twin, reference) -> None:
+def test_disconnect_and_reconnect_mid_trial(twin: Twin, reference: TwinRun) -> None:
     with open_rig(twin, "disconnect_after=0.5&reconnect_after=0.3") as rig:
         cut = rig.run(WAVE, trial_index=TRIAL)
         fw = rig._port.firmware

@@ -25,7 +25,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,7 +75,7 @@ class Plant(Protocol):
 
     def run_waveform(
         self, waveform: Waveform, sample_rate_hz: float = ..., trial_index: int = ...
-    ) -> Any: ...
+    ) -> PlantRun: ...
 
 
 @dataclass(frozen=True)
