@@ -12,6 +12,7 @@ import math
 import os
 import signal
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from drivers.calibration import LoadCellCalibration, RigCalibration
 from drivers.errors import PortLostError, StallError
 from drivers.recording import Recording
 from drivers.rig import RigSettings, SerialRig
+from drivers.sim.firmware import SimFirmware
 from drivers.sim.protocol_sim import parse_sim_url
 from drivers.sim.twin import Twin, TwinRun
 from drivers.waveform import Waveform
@@ -240,3 +242,31 @@ def test_trial_index_out_of_range_is_refused(twin: Twin, bad: object) -> None:
         with pytest.raises(ValueError, match="trial_index"):
             rig.run(WAVE, trial_index=bad)  # type: ignore[arg-type]
         assert rig._port.firmware.truths == {}  # nothing was played
+
+
+class _Clock:
+    """A wall clock for the device that can be set forward (its microsecond counter wraps)."""
+
+    def __init__(self) -> None:
+        self.offset = 0.0
+
+    def __call__(self) -> float:
+        return time.monotonic() + self.offset
+
+
+def test_device_clock_wrapping_mid_trial_keeps_time_continuous(
+    twin: Twin, reference: TwinRun
+) -> None:
+    clock = _Clock()
+    port = serial.serial_for_url(f"sim://dragonskin?seed={SEED}", do_not_open=True)
+    port.firmware = SimFirmware(twin, twin.calibration, clock=clock)
+    port.open()
+    with SerialRig(port, calibration(twin)) as rig:
+        # 71.58 minutes of uptime: the uint32 microsecond counter wraps 0.3 s into the wave.
+        clock.offset = (1 << 32) / 1e6 - 0.3 - (time.monotonic() - port.firmware._clock_ref)
+        before = port.firmware.device_us(clock())
+        rec = rig.run(WAVE, trial_index=TRIAL)
+    assert (1 << 32) - 400_000 < before < (1 << 32) - 100_000  # the wave did cross the wrap
+    assert rec.quality.valid, rec.quality.reasons
+    np.testing.assert_allclose(rec.t_s, np.arange(1500) / RATE, atol=1e-9)
+    assert_samples_are_the_twins(rec, reference, twin)
