@@ -21,10 +21,22 @@ ACQUISITIONS = ("ei_plus", "ei_per_second_plus", "log_ei", "ucb", "random", "gri
 MODEL_ACQUISITIONS = ("ei_plus", "ei_per_second_plus", "log_ei", "ucb")
 
 
+# The incumbent is sought among this many best-observed settings: the best posterior mean
+# sits at (or next to) a high observation, and predicting at all n inputs costs an n x n solve.
+INCUMBENT_CANDIDATES = 64
+
+
 def incumbent(model: SingleTaskGP) -> Tensor:
-    """Best posterior mean at the training inputs (outcome units)."""
-    with torch.no_grad():
-        return model.posterior(model.train_inputs[0]).mean.max()
+    """Best posterior mean at the observed settings (outcome units)."""
+    import gpytorch
+
+    x = model.train_inputs[0]
+    y = model.train_targets  # standardised, same order as x
+    if x.shape[-2] > INCUMBENT_CANDIDATES:
+        x = x[torch.topk(y, INCUMBENT_CANDIDATES).indices]
+    # Only the mean is needed: skipping the variances avoids another solve.
+    with torch.no_grad(), gpytorch.settings.skip_posterior_variances(True):
+        return model.posterior(x).mean.max()
 
 
 class LogEIPerSecond(AcquisitionFunction):

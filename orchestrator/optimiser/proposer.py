@@ -38,6 +38,8 @@ STATUSES = ("completed", "failed", "abandoned", "interrupted")
 Phase = Literal["initial", "model", "grid", "random"]
 # bayesopt's expected-improvement-plus retries at most five times.
 MAX_OVEREXPLOIT_RETRIES = 5
+# Rank of the LOVE variance cache used while searching (exact up to this many observations).
+LOVE_RANK = 400
 
 
 class SearchExhausted(Exception):
@@ -317,24 +319,23 @@ class Proposer:
         acqf = acq.make(self.acquisition, model, duration_model, self.ucb_beta)
         x, value = self._maximise(acqf, abandoned, raw_seed)
         retries = 0
+        first_posterior = self._posterior(model, x)
         if self.acquisition in ("ei_plus", "ei_per_second_plus"):
             # Expected-improvement-plus (bayesopt): a point whose posterior std is below
             # exploration_ratio * noise std is over-exploiting; scale the kernel's signal
             # variance by the iteration count, then by further factors of 10, and maximise
             # again, at most five times.
             sigma_noise = gp.noise_std(model)
-            current = model
-            while (
-                retries < MAX_OVEREXPLOIT_RETRIES
-                and self._posterior(current, x)[1] < self.exploration_ratio * sigma_noise
-            ):
+            std = first_posterior[1]
+            while retries < MAX_OVEREXPLOIT_RETRIES and std < self.exploration_ratio * sigma_noise:
                 factor = len(completed) * 10.0**retries
                 retries += 1
                 current = gp.with_signal_variance_scaled(model, x_unit, y, factor)
                 acqf = acq.make(self.acquisition, current, duration_model, self.ucb_beta)
                 x, value = self._maximise(acqf, abandoned, raw_seed)
+                std = self._posterior(current, x)[1]
             hp["overexploit_factor"] = len(completed) * 10.0 ** (retries - 1) if retries else 1.0
-        mean, std = self._posterior(model, x)
+        mean, std = self._posterior(model, x) if retries else first_posterior
         setting = self._finalise(x)
         return Proposal(
             setting=setting,
@@ -366,7 +367,26 @@ class Proposer:
     def _maximise(
         self, acqf: Any, abandoned: Sequence[Setting], seed: int
     ) -> tuple[NDArray[np.float64], float]:
-        """Best feasible point: seeded raw candidates, then L-BFGS-B from the best few."""
+        """Best feasible point and its acquisition value.
+
+        Uses gpytorch's LOVE predictive variances (a rank-``LOVE_RANK`` Lanczos cache built
+        once per model: exact up to that many observations, slightly high above), because
+        gpytorch's exact path refactorises the kernel matrix on every call and broadcasts it
+        over the batch of candidates. The over-exploitation check and the stored posterior
+        std use the exact path (:meth:`_posterior`).
+        """
+        import gpytorch
+
+        n = int(acqf.model.train_inputs[0].shape[-2])
+        with (
+            gpytorch.settings.fast_pred_var(True),
+            gpytorch.settings.max_root_decomposition_size(min(n, LOVE_RANK)),
+        ):
+            x = self._search(acqf, abandoned, seed)
+            return x, float(self._evaluate(acqf, x[None, :])[0])
+
+    def _search(self, acqf: Any, abandoned: Sequence[Setting], seed: int) -> NDArray[np.float64]:
+        """Seeded raw candidates, then L-BFGS-B (over the feasible box map) from the best few."""
         from botorch.generation.gen import gen_candidates_scipy
 
         space = self.space
@@ -376,7 +396,7 @@ class Proposer:
                 raise SearchExhausted("no feasible setting is left")
             vals = self._evaluate(acqf, cells)
             i = int(np.argmax(vals))
-            return cells[i], float(vals[i])
+            return cells[i]
         raw = from_box(space, sobol_points(seed, self.raw_samples))
         ok = space.feasible(raw, abandoned)
         # A set-valued axis is indexed by its z coordinate, so each value gets ~raw/k points.
@@ -388,7 +408,7 @@ class Proposer:
         best_x, best_v = raw[order[0]], float(vals[order[0]])
         starts = raw[order[: self.num_restarts]]
         if len(starts) == 0:
-            return best_x, best_v
+            return best_x
         x0 = torch.as_tensor(starts, dtype=gp.DTYPE).unsqueeze(-2)  # (b, 1, 2)
         box = acq.BoxMap(
             space,
@@ -400,10 +420,10 @@ class Proposer:
             # point seen); BoTorch forces such warnings to "always", so record and drop them.
             with warnings.catch_warnings(record=True):
                 z, _ = gen_candidates_scipy(
-                    box.to_z(x0), acq.OnBox(acqf, box), 0.0, 1.0, options={"maxiter": 60}
+                    box.to_z(x0), acq.OnBox(acqf, box), 0.0, 1.0, options={"maxiter": 30}
                 )
         except RuntimeError:
-            return best_x, best_v  # a failed local search keeps the raw candidate
+            return best_x  # a failed local search keeps the raw candidate
         with torch.no_grad():
             refined = box.to_setting(z).reshape(-1, 2).numpy()
         for row in refined:
@@ -414,4 +434,4 @@ class Proposer:
             v = float(self._evaluate(acqf, x[None, :])[0])
             if v > best_v:
                 best_x, best_v = x, v
-        return best_x, best_v
+        return best_x

@@ -1,0 +1,236 @@
+"""Optimiser benchmarks: proposal time against history size, and sample efficiency.
+
+``python -m benchmarks.bench_optimiser [--seeds 20] [--budget 40] [--only time|efficiency]``
+
+Proposal time: one cold proposal, then the best of three warm-started ones (the campaign's
+steady state), at n = 10 ... 3,000 observations of a noisy 2-D landscape.
+
+Sample efficiency: the median over seeds of the number of trials until one comes within 2 %
+of the best value, for each acquisition, on (1) the twin's noise-free TWI landscape over the
+paper's space (f/f0 0.1..1.5 with f0 = 3.2 Hz, A 5..30 deg, servo speed <= 480 deg/s = 80 RPM),
+evaluated once on a grid, cached in benchmarks/output/ and interpolated with a cubic spline;
+(2) Branin and (3) the six-hump camel, both negated for maximisation and rescaled to [0, 1]
+over their usual domains (so "within 2 % of the best" is ``>= 0.98``). A run that never gets
+there within the budget counts as ``budget + 1`` (shown as ``>budget``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import inspect
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from benchmarks._table import print_table
+from orchestrator.optimiser import Observation, Proposer, SearchSpace, Setting, grid_design
+
+OUTPUT = Path(__file__).resolve().parent / "output"
+F0_HZ = 3.2
+MAX_SPEED_DEG_S = 480.0
+TOLERANCE = 0.02
+ACQUISITIONS = ("ei_plus", "log_ei", "ucb", "random", "grid")
+
+Landscape = Callable[[float, float], float]
+
+
+def paper_space(max_speed: float | None = MAX_SPEED_DEG_S) -> SearchSpace:
+    return SearchSpace.from_config(
+        frequency={"min": 0.1, "max": 1.5, "unit": "ratio"},
+        amplitude={"min": 5, "max": 30},
+        f0_hz=F0_HZ,
+        max_speed_deg_s=max_speed,
+    )
+
+
+# ----------------------------------------------------------------------------- landscapes
+
+
+def _unit(space: SearchSpace, f: float, a: float) -> tuple[float, float]:
+    u = space.to_unit([f, a])
+    return float(u[0]), float(u[1])
+
+
+def branin(space: SearchSpace) -> Landscape:
+    """Negated Branin on x1 in [-5, 10], x2 in [0, 15], rescaled to [0, 1] (max 1 at 3 minima)."""
+    b, c, t = 5.1 / (4 * math.pi**2), 5 / math.pi, 1 / (8 * math.pi)
+    f_max = 308.1290  # Branin's maximum on the domain, at (-5, 0)
+    f_min = 0.397887
+
+    def fn(f: float, a: float) -> float:
+        u1, u2 = _unit(space, f, a)
+        x1, x2 = -5 + 15 * u1, 15 * u2
+        v = (x2 - b * x1**2 + c * x1 - 6) ** 2 + 10 * (1 - t) * math.cos(x1) + 10
+        return (f_max - v) / (f_max - f_min)
+
+    return fn
+
+
+def camel(space: SearchSpace) -> Landscape:
+    """Negated six-hump camel on [-2, 2] x [-1, 1], rescaled to [0, 1] (max 1 at 2 minima)."""
+    f_min, f_max = -1.0316284535, 5.7333333333  # its minimum, and its maximum at (+-2, +-1)
+
+    def fn(f: float, a: float) -> float:
+        u1, u2 = _unit(space, f, a)
+        x, y = -2 + 4 * u1, -1 + 2 * u2
+        v = (4 - 2.1 * x**2 + x**4 / 3) * x**2 + x * y + (-4 + 4 * y**2) * y**2
+        return (f_max - v) / (f_max - f_min)
+
+    return fn
+
+
+def _twin_key() -> str:
+    """Changes whenever the twin's code, presets or the metric definitions change."""
+    import drivers.sim.physics
+    import drivers.sim.presets
+    import drivers.sim.twin
+    import estimators.metrics
+
+    h = hashlib.sha256()
+    for mod in (drivers.sim.twin, drivers.sim.physics, drivers.sim.presets, estimators.metrics):
+        h.update(inspect.getsource(mod).encode())
+    return h.hexdigest()[:16]
+
+
+def twin_grid(n_f: int = 16, n_a: int = 6) -> tuple[NDArray, NDArray, NDArray]:
+    """TWI of the Dragon Skin twin on a grid (cached: a twin run costs about a second)."""
+    from drivers.sim.twin import Twin
+
+    path = OUTPUT / f"twin_twi_{_twin_key()}_{n_f}x{n_a}.npz"
+    if path.exists():
+        with np.load(path, allow_pickle=False) as z:
+            return z["f_hz"], z["a_deg"], z["twi"]
+    f_hz = np.linspace(0.1, 1.5, n_f) * F0_HZ
+    a_deg = np.linspace(5, 30, n_a)
+    twin = Twin.from_preset("dragonskin")
+    twi = np.array([[twin.true_metrics(f, math.radians(a))["twi"] for a in a_deg] for f in f_hz])
+    OUTPUT.mkdir(parents=True, exist_ok=True)
+    np.savez(path, f_hz=f_hz, a_deg=a_deg, twi=twi)
+    return f_hz, a_deg, twi
+
+
+def twin_landscape() -> Landscape:
+    from scipy.interpolate import RegularGridInterpolator
+
+    f_hz, a_deg, twi = twin_grid()
+    interp = RegularGridInterpolator((f_hz, a_deg), twi, method="cubic")
+    return lambda f, a: float(interp([[f, a]])[0])
+
+
+def best_value(space: SearchSpace, fn: Landscape, n: int = 201) -> float:
+    grid = space.dense_grid(n)
+    grid = grid[space.feasible(grid)]
+    return max(fn(f, a) for f, a in grid)
+
+
+# ----------------------------------------------------------------------------- runs
+
+
+def trials_to_target(
+    space: SearchSpace, fn: Landscape, target: float, acquisition: str, seed: int, budget: int
+) -> int:
+    """1-based index of the first trial with value >= target (budget + 1 if none)."""
+    grid = grid_design(space, 8, 4) if acquisition == "grid" else None
+    prop = Proposer(space, acquisition=acquisition, seed=seed, grid=grid)
+    hist: list[Observation] = []
+    warm = None
+    from orchestrator.optimiser import SearchExhausted
+
+    for i in range(1, budget + 1):
+        try:
+            p = prop.propose(hist, warm)
+        except SearchExhausted:
+            return budget + 1
+        warm = p.hyperparameters or warm
+        s: Setting = p.setting
+        v = fn(s.frequency_hz, s.amplitude_deg)
+        if v >= target:
+            return i
+        hist.append(Observation(s.frequency_hz, s.amplitude_deg, v))
+    return budget + 1
+
+
+def efficiency(seeds: int, budget: int) -> None:
+    unbounded = paper_space(max_speed=None)
+    cases: list[tuple[str, SearchSpace, Landscape]] = [
+        ("twin TWI (Dragon Skin)", paper_space(), twin_landscape()),
+        ("Branin", unbounded, branin(unbounded)),
+        ("six-hump camel", unbounded, camel(unbounded)),
+    ]
+    rows = []
+    for name, space, fn in cases:
+        best = best_value(space, fn)
+        target = best - TOLERANCE * abs(best)
+        row: list[object] = [name, f"{best:.4g}"]
+        for acquisition in ACQUISITIONS:
+            t0 = time.perf_counter()
+            runs = [
+                trials_to_target(space, fn, target, acquisition, seed, budget)
+                for seed in (range(seeds) if acquisition != "grid" else [0])
+            ]
+            med = float(np.median(runs))
+            row.append(f">{budget}" if med > budget else f"{med:g}")
+            print(f"  {name}: {acquisition} runs {runs} ({time.perf_counter() - t0:.0f} s)")
+        rows.append(row)
+    print_table(
+        f"Trials to come within {TOLERANCE:.0%} of the best value (median of {seeds} seeds; "
+        f"grid is one fixed 8 x 4 sweep)",
+        ["landscape", "best", *ACQUISITIONS],
+        rows,
+    )
+
+
+def proposal_time(sizes: tuple[int, ...] = (10, 50, 200, 1000, 3000)) -> None:
+    space = paper_space()
+    fn = camel(paper_space(max_speed=None))
+    rng = np.random.default_rng(0)
+    rows = []
+    for n in sizes:
+        pts = []
+        while len(pts) < n:
+            cand = np.column_stack([rng.uniform(0.32, 4.8, 4 * n), rng.uniform(5, 30, 4 * n)])
+            pts.extend(cand[space.feasible(cand)].tolist())
+        x = np.array(pts[:n])
+        hist = [Observation(f, a, fn(f, a) + rng.normal(0, 0.01)) for f, a in x]
+        prop = Proposer(space, seed=0)
+        t0 = time.perf_counter()
+        cold = prop.propose(hist)
+        cold_s = time.perf_counter() - t0
+        warm_times, fit, gen = [], [], []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            p = prop.propose(hist, cold.hyperparameters)
+            warm_times.append(time.perf_counter() - t0)
+            fit.append(p.fit_seconds)
+            gen.append(p.generation_seconds)
+        i = int(np.argmin(warm_times))
+        goal = 0.3 if n <= 200 else (1.0 if n <= 1000 else 15.0)
+        rows.append([n, cold_s, warm_times[i], fit[i], gen[i], goal, warm_times[i] <= goal])
+    print_table(
+        "Proposal time (s), ei_plus, paper space with speed limit",
+        ["n", "cold", "warm (best of 3)", "warm fit", "warm generation", "goal", "met"],
+        rows,
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--budget", type=int, default=40)
+    ap.add_argument("--only", choices=("time", "efficiency"), default=None)
+    args = ap.parse_args(argv if argv is not None else [])
+    if args.only in (None, "time"):
+        proposal_time()
+    if args.only in (None, "efficiency"):
+        efficiency(args.seeds, args.budget)
+
+
+if __name__ == "__main__":
+    import sys
+
+    main(sys.argv[1:])
