@@ -65,7 +65,7 @@ def main() -> None:
     )
     rows.append(
         [
-            "affine_centerline 10k x 50",
+            "centerline 10k x 50",
             med * 1e3,
             best * 1e3,
             cpu * 1e3,
@@ -87,12 +87,12 @@ def main() -> None:
     clean_err = float(np.max(np.abs(fit_affine(body[:1000], L) - q_true[:1000])))
     rows.append(
         [
-            "fit_affine 10k frames",
+            "fit 10k frames",
             med * 1e3,
             best * 1e3,
             cpu * 1e3,
             2000.0,
-            f"rms {rms:.1e} rad noisy; max {clean_err:.1e} clean",
+            f"noisy rms {rms:.0e}, clean {clean_err:.0e} rad",
         ]
     )
 
@@ -111,7 +111,7 @@ def main() -> None:
 
     print_table(
         "estimators.shape / estimators.metrics",
-        ["case", "median wall ms", "best wall ms", "best CPU ms", "goal ms", "accuracy"],
+        ["case", "median wall ms", "best wall ms", "best CPU ms", "goal ms", "error"],
         rows,
     )
 

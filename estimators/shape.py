@@ -31,8 +31,8 @@ Model = Literal["affine", "polynomial"]
 Frame = Literal["root", "lab"]
 
 # Gauss-Legendre rule on [0, 1] for the cubic's arc length integral.
-_x12, _w12 = leggauss(12)
-_ARC_NODES, _ARC_WEIGHTS = (_x12 + 1.0) / 2.0, _w12 / 2.0
+_x8, _w8 = leggauss(8)
+_ARC_NODES, _ARC_WEIGHTS = (_x8 + 1.0) / 2.0, _w8 / 2.0
 
 
 # --------------------------------------------------------------------------------------
@@ -338,17 +338,25 @@ def affine_tip(q: ArrayLike, length: float, base_angle: ArrayLike = 0.0) -> NDAr
 # --------------------------------------------------------------------------------------
 # the cubic model x(y) = c1 y + c2 y^2 + c3 y^3 (root frame)
 
-_ARC_PANELS = 4  # panels of the 12-point rule on [0, y]: the integrand is smooth but can
-# have complex branch points close to the real axis for strongly bent curves.
+_ARC_PANELS_PER_BODY = 32  # at least this many 8-point panels along the whole body: the
+# integrand sqrt(1 + x'(y)^2) is smooth, but its complex branch points come close to the
+# real axis for strongly bent curves, so panels stay short.
 
 
 def _poly_arc_length(c: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Arc length from the base to ``y`` of the cubic ``c`` (c: (F, 3), y: (F, n))."""
-    frac = ((np.arange(_ARC_PANELS)[:, None] + _ARC_NODES[None, :]) / _ARC_PANELS).ravel()
-    wfrac = np.tile(_ARC_WEIGHTS / _ARC_PANELS, _ARC_PANELS)
-    u = y[..., None] * frac  # (F, n, k)
+    """Arc length from the base to each ``y`` of the cubic ``c`` (c: (F, 3), y: (F, n)).
+
+    Integrated piece by piece between consecutive y (signed, so any order is correct;
+    ascending y keeps the pieces short) with Gauss-Legendre panels, then summed.
+    """
+    panels = max(1, -(-_ARC_PANELS_PER_BODY // y.shape[1]))
+    frac = ((np.arange(panels)[:, None] + _ARC_NODES[None, :]) / panels).ravel()
+    wfrac = np.tile(_ARC_WEIGHTS / panels, panels)
+    edges = np.concatenate((np.zeros((y.shape[0], 1)), y), axis=1)
+    h = np.diff(edges, axis=1)
+    u = edges[:, :-1, None] + h[..., None] * frac  # (F, n, k)
     slope = c[:, 0, None, None] + u * (2.0 * c[:, 1, None, None] + 3.0 * c[:, 2, None, None] * u)
-    return y * (np.sqrt(1.0 + slope * slope) @ wfrac)
+    return np.cumsum(h * (np.sqrt(1.0 + slope * slope) @ wfrac), axis=1)
 
 
 def _poly_slope(c: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -364,14 +372,13 @@ def _poly_y_at_arc(c: NDArray[np.float64], arc: NDArray[np.float64]) -> NDArray[
     lo = np.zeros_like(arc)
     hi = arc.copy()
     y = arc / np.sqrt(1.0 + c[:, 0, None] ** 2)  # exact for a straight line
-    tol = 1e-15 * max(1.0, float(arc.max(initial=0.0)))
+    tol = 1e-14 * float(arc.max(initial=0.0))
     for _ in range(60):
         f = _poly_arc_length(c, y) - arc
         lo = np.where(f < 0.0, y, lo)
         hi = np.where(f > 0.0, y, hi)
-        step = f / np.sqrt(1.0 + _poly_slope(c, y) ** 2)
-        y_new = y - step
-        outside = (y_new <= lo) | (y_new >= hi)
+        y_new = y - f / np.sqrt(1.0 + _poly_slope(c, y) ** 2)
+        outside = (y_new < lo) | (y_new > hi)
         y_new = np.where(outside, 0.5 * (lo + hi), y_new)
         done = np.abs(y_new - y) <= tol
         y = y_new
@@ -385,8 +392,10 @@ def _poly_xy(
 ) -> NDArray[np.float64]:
     lead = c.shape[:-1]
     flat = c.reshape(-1, 3)
-    arc = np.broadcast_to(s * length, (flat.shape[0], s.size))
-    y = _poly_y_at_arc(flat, arc)
+    order = np.argsort(s, kind="stable")
+    arc = np.broadcast_to(s[order] * length, (flat.shape[0], s.size))
+    y = np.empty_like(arc)
+    y[:, order] = _poly_y_at_arc(flat, arc)
     x = y * (flat[:, 0, None] + y * (flat[:, 1, None] + flat[:, 2, None] * y))
     pts = np.stack((x, y), axis=-1).reshape((*lead, s.size, 2))
     return rotate(pts, angle) if np.any(angle) else pts

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from collections.abc import Callable
 
 import numpy as np
@@ -147,6 +149,17 @@ def test_cubic_tip_arc_length_by_quadrature() -> None:
     assert tip[0] == pytest.approx(c[0] * tip[1] + c[1] * tip[1] ** 2 + c[2] * tip[1] ** 3)
 
 
+def test_cubic_points_in_any_order_sit_at_their_arc_length() -> None:
+    c = np.array([0.0, 8.0, -30.0])  # strongly bent: the slope reaches about 3
+    s = np.array([0.9, 0.1, 0.5, 0.0, 0.73])
+    pts = polynomial_centerline(c, s, L)
+    slope = lambda y: c[0] + 2 * c[1] * y + 3 * c[2] * y * y  # noqa: E731
+    for (x, y), si in zip(pts, s, strict=True):
+        arc = quad(lambda u: math.sqrt(1 + slope(u) ** 2), 0.0, y, epsabs=1e-15)[0]
+        assert arc == pytest.approx(si * L, rel=1e-12, abs=1e-15)
+        assert x == pytest.approx(c[1] * y**2 + c[2] * y**3, rel=1e-13, abs=1e-16)
+
+
 def test_polynomial_lab_frame_rotates_the_root_shape() -> None:
     c = np.array([[0.0, 2.0, -4.0]])
     theta = 0.5
@@ -283,3 +296,14 @@ def test_tip_positions_and_range() -> None:
 def test_bad_input_raises_a_named_value_error(call: Callable[[], object], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_importing_shape_and_metrics_stays_light() -> None:
+    # The twin and the metrics import these modules; torch (and numba, until the first
+    # centerline is computed) must stay out of their import path.
+    code = (
+        "import sys, estimators.shape, estimators.metrics, estimators.types; "
+        "print('torch' in sys.modules, 'numba' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
