@@ -46,6 +46,10 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "tip16": {"tip_diameter_m": 0.016},
     "cd3-tip4": {"drag_coefficient": 3.0, "tip_diameter_m": 0.004},
     "cd3-zeta0.1": {"drag_coefficient": 3.0, "damping_ratio": 0.1},
+    # The sensing voids weaken the root: a softer clamp joint (E re-solved for f0).
+    "root0.3": {"root_stiffness_factor": 0.3},
+    "root0.3-cd2": {"root_stiffness_factor": 0.3, "drag_coefficient": 2.0},
+    "root0.1-cd2": {"root_stiffness_factor": 0.1, "drag_coefficient": 2.0},
 }
 
 

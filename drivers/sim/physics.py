@@ -134,6 +134,7 @@ def build_chain(
     added_mass_coefficient: float,
     friction_coefficient: float,
     damping_model: str = "modal",
+    root_stiffness_factor: float = 1.0,
 ) -> Chain:
     """Discretise the tapered rod into ``n_links`` rigid links (exact integrals of the taper)."""
     if n_links < 2:
@@ -166,7 +167,7 @@ def build_chain(
         / 64.0
     )
     stiffness = ei / link
-    stiffness[0] *= 2.0
+    stiffness[0] *= 2.0 * root_stiffness_factor  # < 1: a root weakened by the sensing voids
     damping = _damping_matrix(
         lengths, centroid, mass, inertia, stiffness, damping_ratio, damping_model
     )

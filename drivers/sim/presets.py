@@ -30,6 +30,7 @@ class TwinParams:
     damping_ratio: float = 0.03  # material damping ratio of the bare structure's modes
     damping_model: str = "modal"  # "modal" (same ratio every mode) or "kelvin-voigt"
     n_links: int = 12
+    root_stiffness_factor: float = 1.0  # clamp joint's stiffness vs the solid section's
     # the fluid
     fluid_density_kg_m3: float = WATER_DENSITY_KG_M3
     drag_coefficient: float = 1.2  # normal drag of a cylinder at Re ~ 1e3..1e4
@@ -47,7 +48,8 @@ class TwinParams:
     pressure_noise_kpa: float = 0.03
     pressure_drift_kpa: float = 0.15  # std of the slow offset drift
     pressure_drift_time_s: float = 180.0
-    out_of_plane_curvature_per_m: float = 0.5  # std of the small out-of-plane root bending
+    out_of_plane_fraction: float = 0.1  # std of out-of-plane vs in-plane root curvature
+    out_of_plane_curvature_per_m: float = 0.05  # std of the out-of-plane wobble at rest
     # the load cell
     load_noise_n: float = 0.02
     load_offset_counts: float = 15_000.0  # untared zero of the amplifier, counts
@@ -71,6 +73,7 @@ class TwinParams:
             "tubing_time_constant_s",
             "pressure_drift_time_s",
             "void_radius_m",
+            "root_stiffness_factor",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -83,6 +86,7 @@ class TwinParams:
             "pressure_noise_kpa",
             "pressure_drift_kpa",
             "out_of_plane_curvature_per_m",
+            "out_of_plane_fraction",
             "load_noise_n",
         )
         for name in non_negative:

@@ -1,9 +1,10 @@
 """The twin's sensors, modelled as sensors: root voids -> tubing -> MPXH6115A -> ADC; load cell.
 
 Pressure. Three sealed air voids sit in the root at different angles around the axis and
-different depths along it. Bending the root strains each void by ``-r * kappa . n_void``
+different depths along it. Bending the root strains each void by ``r * kappa . n_void``
 (the in-plane curvature from the chain plus a small out-of-plane curvature the planar model
-cannot produce: a slow random wobble). The sealed gas follows Boyle's law, the collar's
+cannot produce: a slowly wandering fraction of the in-plane one, and a faint wobble at rest).
+The sealed gas follows Boyle's law, the collar's
 amplification is folded into one gain, the tubing low-passes the signal (first order), the
 offsets drift slowly (an Ornstein-Uhlenbeck process over minutes), white noise is added and
 the ADC quantises through ``drivers.calibration`` so the host's conversion is the exact
@@ -69,8 +70,14 @@ def pressure_kpa(
     n = joint_angles_rad.shape[0]
     dt = 1.0 / sample_rate_hz
     k_in = root_curvature(joint_angles_rad, link_length_m, VOID_DEPTHS_M)
-    k_out = ou_process(rng, n, dt, params.out_of_plane_curvature_per_m, OUT_OF_PLANE_TIME_S)
-    strain = -params.void_radius_m * (
+    # Out of plane: side forces (vortex shedding, imperfect planarity) scale with the in-plane
+    # motion, with a slowly wandering gain; plus a faint wobble of the tank's water at rest.
+    gain = ou_process(rng, n, dt, params.out_of_plane_fraction, OUT_OF_PLANE_TIME_S)
+    rest = ou_process(rng, n, dt, params.out_of_plane_curvature_per_m, OUT_OF_PLANE_TIME_S)
+    k_out = gain * k_in[:, :1] + rest
+    # Fibre strain at (r cos psi, r sin psi) of a section bent toward -x by kappa > 0: the +x
+    # side is on the outside of the bend and stretches, so strain = +r kappa cos(psi).
+    strain = params.void_radius_m * (
         k_in * np.cos(VOID_ANGLES_RAD)[None, :] + k_out * np.sin(VOID_ANGLES_RAD)[None, :]
     )
     p_rest = params.atmospheric_kpa + seal_offsets_kpa

@@ -82,6 +82,7 @@ def _chain(params: TwinParams, modulus: float, fluid_density: float) -> physics.
         youngs_modulus_pa=modulus,
         damping_ratio=params.damping_ratio,
         damping_model=params.damping_model,
+        root_stiffness_factor=params.root_stiffness_factor,
         fluid_density_kg_m3=fluid_density,
         drag_coefficient=params.drag_coefficient,
         added_mass_coefficient=params.added_mass_coefficient,
@@ -358,7 +359,10 @@ class Twin:
             body = physics.centerline(self.chain.lengths, rel + base[:, None])[:, 1:, 0]
             affine = lateral_displacement(q, length, "affine", 50, frame, base)[:, 1:]
             for source, disp in (("body", body), ("affine", affine)):
-                out[f"twi_{frame}_{source}"] = float(traveling_wave_index(disp))
+                # A body at rest (the tare's zero-amplitude wave) has no wave: TWI 0.
+                still = float(np.ptp(disp, axis=0).max()) < 1e-9 * length
+                twi = 0.0 if still else float(traveling_wave_index(disp))
+                out[f"twi_{frame}_{source}"] = twi
                 out[f"tip_deflection_{frame}_{source}"] = float(tip_deflection(disp[:, -1], length))
         out["thrust_mean"] = float(np.mean(thrust[sel]))
         out["thrust_std"] = float(np.std(thrust[sel]))
