@@ -190,17 +190,19 @@ def test_leaving_the_with_block_by_an_exception_parks(twin: Twin) -> None:
     assert fw.state == p.DeviceState.PARKED
 
 
-@pytest.mark.xfail(
-    reason="the twin cannot yet produce its rest signal (amplitude 0 has no TWI): issue 3",
-    strict=False,
-)
 def test_tare_zeroes_the_load_cell(twin: Twin) -> None:
+    # The device averages 500 samples of the twin's rest signal (its own trial stream
+    # 2**31 + tag, docs/protocol.md section 8); the host keeps that mean as the zero.
+    rest = twin.run_waveform(Waveform(2.0, 0.0, warmup_cycles=0, measured_cycles=1), RATE, 2**31)
     with SerialRig(f"sim://dragonskin?seed={SEED}") as rig:
         tare = rig.tare(trial_index=0)
         rec = rig.run(Waveform(4.0, 0.0, warmup_cycles=0, measured_cycles=1), trial_index=0)
-    assert tare.load_offset_counts == pytest.approx(twin.load_offset_counts, abs=2000)
-    assert rec.quality.valid
-    assert abs(float(rec.thrust_n.mean())) < 0.05
+    expected = float(np.float32(rest.load_counts[:500].astype(np.float64).mean()))
+    assert tare.load_offset_counts == expected
+    assert rec.quality.valid, rec.quality.reasons  # tared: thrust has a zero
+    np.testing.assert_allclose(
+        rec.thrust_n, (rec.load_counts - expected) / rig.calibration.load.counts_per_newton
+    )
 
 
 @pytest.mark.parametrize(
