@@ -8,15 +8,18 @@ base angle (adding ``base_angle`` to ``alpha`` is the same rotation).
 Affine curvature (the paper's equations (1)-(3)): ``c(s) = q1 + q2*s`` over the normalised
 arc length ``s`` in [0, 1], ``alpha(s) = base_angle + q1*s + q2*s**2/2``,
 ``x(s) = -L int_0^s sin(alpha)``, ``y(s) = +L int_0^s cos(alpha)``. We integrate the complex
-exponential ``exp(i*alpha)`` with composite Gauss-Legendre quadrature on panels short enough
-that ``alpha`` turns by at most about a radian on each: exact to rounding for every ``q`` (the
-Fresnel closed form loses digits as ``q2 -> 0``; quadrature does not care).
+exponential ``exp(i*alpha)`` with the Euler-Maclaurin corrected trapezoid rule (the end
+derivatives of ``exp(i*alpha)`` are known in closed form because alpha is quadratic) on
+steps short enough that the first dropped term is ~1e-14: exact to rounding for every
+``q`` (the Fresnel closed form loses digits as ``q2 -> 0``; this does not care), and fast
+(a compiled numba kernel, a rotation recurrence instead of most cos/sin calls).
 
 Cubic (the paper's polynomial fit): ``x(y) = c1*y + c2*y**2 + c3*y**3`` in the root frame,
 ``c1`` dimensionless, ``c2`` in 1/m, ``c3`` in 1/m**2; points are placed at arc length
 ``s*L`` along the curve (the tip is at arc length ``L``, not at ``y = L``).
 
-This module imports only numpy and scipy (never torch): the twin and the metrics use it.
+Importing this module loads only numpy (never torch); numba is imported, and the kernel
+compiled or loaded from numba's on-disk cache, on the first affine computation.
 """
 
 from __future__ import annotations
@@ -80,6 +83,16 @@ def _check_coords(name: str, value: ArrayLike, width: int) -> NDArray[np.float64
     if arr.ndim < 1 or arr.shape[-1] != width:
         raise ValueError(f"{name} must have a last dimension of {width}, got shape {arr.shape}")
     return arr
+
+
+_MAX_Q_RAD = 1e4  # far beyond any body (|q| ~ 10 is a tight curl); bounds the work per frame
+
+
+def _check_q(value: ArrayLike, name: str = "q") -> NDArray[np.float64]:
+    q = _check_coords(name, value, 2)
+    if q.size and float(np.max(np.abs(q))) > _MAX_Q_RAD:
+        raise ValueError(f"{name} holds |q| > {_MAX_Q_RAD:g} rad: not a tentacle's curvature")
+    return q
 
 
 def _broadcast_angle(base_angle: ArrayLike, lead: tuple[int, ...]) -> NDArray[np.float64]:
@@ -323,7 +336,7 @@ def affine_centerline(
     (any order); ``length`` the undeformed length L in m; ``base_angle`` in rad, a scalar
     or one per leading index of ``q`` (0 gives the root frame).
     """
-    q_arr = _check_coords("q", q, 2)
+    q_arr = _check_q(q)
     s_arr = _check_s(s)
     length_m = check_length(length)
     angle = _broadcast_angle(base_angle, q_arr.shape[:-1])
@@ -527,7 +540,7 @@ def fit_affine(
     if q0 is None:
         start = _tangent_guess(pts, s)
     else:
-        q0_arr = _check_coords("q0", q0, 2)
+        q0_arr = _check_q(q0, "q0")
         try:
             start = np.broadcast_to(q0_arr, (pts.shape[0], 2)).copy()
         except ValueError as exc:
@@ -728,7 +741,7 @@ def _centerline(
     if frame not in ("root", "lab"):
         raise ValueError(f"frame must be 'root' or 'lab', got {frame!r}")
     width = 2 if model == "affine" else 3
-    arr = _check_coords("q" if model == "affine" else "c", coords, width)
+    arr = _check_q(coords) if model == "affine" else _check_coords("c", coords, 3)
     if arr.ndim != 2:
         raise ValueError(f"coords must be (t, {width}) (one row per time step), got {arr.shape}")
     length_m = check_length(length)

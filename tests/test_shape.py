@@ -276,6 +276,7 @@ def test_tip_positions_and_range() -> None:
         (lambda: affine_centerline([np.nan, 0.0], [0.5], L), "q holds 1 NaN"),
         (lambda: affine_centerline([1.0, 0.0, 0.0], [0.5], L), "q must have a last dimension of 2"),
         (lambda: affine_centerline([1.0, 0.0], [1.5], L), "s must lie in"),
+        (lambda: affine_centerline([1e5, 0.0], [0.5], L), "not a tentacle"),
         (lambda: affine_centerline([1.0, 0.0], [[0.5]], L), "s must be 1-D"),
         (lambda: affine_centerline([1.0, 0.0], [0.5], 0.0), "length must be"),
         (lambda: affine_centerline([1.0, 0.0], [0.5], -1.0), "length must be"),
