@@ -16,6 +16,7 @@ import pytest
 from orchestrator.optimiser import (
     ABANDON_RADIUS,
     Observation,
+    Proposal,
     Proposer,
     SearchExhausted,
     SearchSpace,
@@ -303,3 +304,13 @@ def test_proposals_are_identical_across_processes_and_thread_counts() -> None:
         assert d["phase"] == "model"
         assert s["amplitude_deg"] in (10.0, 20.0, 30.0)
         assert 4 * s["amplitude_deg"] * s["frequency_hz"] <= 400.0
+
+
+def test_stored_proposal_survives_json_and_rebuilds() -> None:
+    p = Proposer(box_space(), seed=0).propose(spread_history())
+    stored = json.loads(json.dumps(p.to_dict()))
+    back = Proposal.from_dict(stored)
+    assert back.setting == p.setting
+    assert back.decision() == p.decision()
+    with pytest.raises(ValueError, match="frequency_hz and amplitude_deg"):
+        Proposal.from_dict({"phase": "model", "acquisition": "ei_plus"})

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import contextlib
 import math
+import numbers
 import time
 import warnings
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 import numpy as np
@@ -61,7 +62,7 @@ class Observation:
             raise ValueError(f"Observation.status must be one of {STATUSES}, got {self.status!r}")
         for name in ("frequency_hz", "amplitude_deg"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
+            if not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ValueError(f"Observation.{name} must be a finite number, got {v!r}")
         if self.status == "completed" and (self.value is None or not math.isfinite(self.value)):
             raise ValueError(
@@ -105,9 +106,17 @@ class Proposal:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Proposal:
-        d = dict(d)
-        s = d.pop("setting")
-        return cls(setting=Setting(s["frequency_hz"], s["amplitude_deg"]), **d)
+        """Rebuild a stored proposal; keys this version does not know are ignored."""
+        s = d.get("setting")
+        if not isinstance(s, dict) or "frequency_hz" not in s or "amplitude_deg" not in s:
+            raise ValueError(
+                f"proposal.setting must hold frequency_hz and amplitude_deg, got {s!r}"
+            )
+        if "phase" not in d or "acquisition" not in d:
+            raise ValueError("a stored proposal needs 'phase' and 'acquisition'")
+        known = {f.name for f in fields(cls)} - {"setting"}
+        rest = {k: v for k, v in d.items() if k in known}
+        return cls(setting=Setting(s["frequency_hz"], s["amplitude_deg"]), **rest)
 
     def decision(self) -> dict[str, Any]:
         """The part that must be identical on resume (everything but the timings)."""
