@@ -6,11 +6,11 @@ follows a triangle wave whose amplitude changes every cycle; the camera's clock 
 behind the device's and its frame is turned 0.02 rad from the servo's zero. Broken frames:
 a bubble merged with the body's side (30), a bubble away from it (60, must stay valid), the
 body swung out of the image (90), an empty frame (100), a glare stripe cutting the body in
-two (110).
+two (110), a specular streak along one edge that eats 9 % of the silhouette (115).
 
 Documented accuracy (docs/labelling.md), asserted here with a margin: with the root angle
 from the synchronised servo, |q1 - true| <= 0.03 rad and |q2 - true| <= 0.12 rad on every
-valid frame (measured: rms 0.010 / 0.029, max 0.018 / 0.063); with the root angle from the
+valid frame (measured: rms 0.009 / 0.028, max 0.017 / 0.062); with the root angle from the
 video alone, <= 0.12 / 0.25 (measured rms 0.022 / 0.053, max 0.081 / 0.165). The clock
 offset is recovered within 0.05 frame (measured: 0.016 frame).
 """
@@ -30,6 +30,7 @@ from estimators.shape import affine_centerline
 from estimators.video.assemble import label_recording
 from estimators.video.calibration import calibration_from_dict
 from estimators.video.pipeline import (
+    AREA_JUMP,
     BLOB_MERGED,
     LENGTH_MISMATCH,
     fit,
@@ -42,7 +43,13 @@ from estimators.video.sensors import SensorRecording, save_sensor_recording
 pytestmark = pytest.mark.slow
 
 FPS, OFFSET_S, N_FRAMES, CAMERA_TILT = 60.0, 0.137, 120, 0.02
-BROKEN = {30: BLOB_MERGED, 90: TOUCHES_EDGE, 100: NO_TENTACLE, 110: LENGTH_MISMATCH}
+BROKEN = {
+    30: BLOB_MERGED,
+    90: TOUCHES_EDGE,
+    100: NO_TENTACLE,
+    110: LENGTH_MISMATCH,
+    115: AREA_JUMP,
+}
 S = np.linspace(0.0, 1.0, 200)
 
 
@@ -70,6 +77,16 @@ class Scene:
         line = affine_centerline(self.q[110], S, 0.22, self.angle[110])
         p0, p1 = self.cal.lab_to_px(line[120] + [[-0.02, 0.0], [0.02, 0.0]]).round().astype(int)
         cv2.line(self.frames[110], tuple(p0), tuple(p1), (200, 200, 200), 8)
+        # A specular streak along one edge over the middle half: the silhouette loses ~9 %
+        # of its area but no length.
+        line = affine_centerline(self.q[115], S, 0.22, self.angle[115])
+        tangent = np.gradient(line, axis=0)
+        tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        half = 0.5 * np.interp(S, [0, 1], [0.024, 0.008])
+        edge = self.cal.lab_to_px((line + normal * half[:, None])[40:160])
+        streak = [edge.round().astype(np.int32).reshape(-1, 1, 2)]
+        cv2.polylines(self.frames[115], streak, False, (205, 205, 205), 7)
         self.recording = SensorRecording(
             t_s=self.td,
             pressure_kpa=np.column_stack([101 + self.servo, 102 - self.servo, 103 + 0 * self.td]),
@@ -182,6 +199,7 @@ def test_label_command_end_to_end(scene: Scene, tmp_path) -> None:
     assert res.exit_code == 0, res.output
     summary = json.loads(res.stdout)
     assert summary["by_reason"] == {
+        "area_jump": 1,
         "blob_merged": 1,
         "length_mismatch": 1,
         "no_tentacle": 1,
