@@ -3,8 +3,9 @@
 :class:`SerialRig` speaks docs/protocol.md to the rig's microcontroller (or to the
 simulated firmware behind ``sim://``). A reader thread (pyserial's
 ``serial.threaded.ReaderThread``) reads the port and feeds the streaming parser; the calling
-thread sends commands and waits on the replies with timeouts. Real-time work, the wave and the sampling clock,
-stays on the device; the Recording is built from the device's own timestamps.
+thread sends commands and waits on the replies with timeouts. Real-time work, the wave and
+the sampling clock, stays on the device; the Recording is built from the device's own
+timestamps.
 
 Faults are kept apart and each reported, never turned into quiet numbers:
 
@@ -380,6 +381,8 @@ class SerialRig:
                     self._send(p.Msg.HEARTBEAT)
                     next_beat = now + s.heartbeat_interval_s
                 silence = now - capture.last_data_wall
+                if silence > s.stall_timeout_s and self._bytes_waiting():
+                    continue  # the reader is behind (a busy host), the device is not silent
                 if silence > s.stall_timeout_s and not in_stall:
                     stalls += 1
                     in_stall = True
@@ -542,6 +545,13 @@ class SerialRig:
         raise StallError(
             f"the rig did not answer {msg.name} in {s.command_retries} tries of {wait:.2f} s"
         )
+
+    def _bytes_waiting(self) -> bool:
+        """Whether the port holds unread bytes (so a silence is ours, not the device's)."""
+        try:
+            return bool(self._port.in_waiting)
+        except (SerialException, OSError):
+            return False
 
     def _park_quietly(self) -> None:
         """Park on an exit path: never raises, so it cannot mask the error being handled."""
