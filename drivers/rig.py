@@ -407,7 +407,9 @@ class SerialRig:
                 self._capture = None
         errors = list(self._device_errors)
         if capture.done is not None and capture.done.reason != p.WaveEnd.COMPLETED:
-            reasons.append(f"wave ended early: {p.WaveEnd(capture.done.reason).name}")
+            reason = capture.done.reason
+            name = p.WaveEnd(reason).name if reason in set(p.WaveEnd) else f"reason code {reason}"
+            reasons.append(f"wave ended early: {name}")
         for code, text in errors:
             reasons.append(f"device reported {p.error_name(code)}: {text}")
         if stalls:
