@@ -272,3 +272,16 @@ def test_device_clock_wrapping_mid_trial_keeps_time_continuous(
     assert rec.quality.valid, rec.quality.reasons
     np.testing.assert_allclose(rec.t_s, np.arange(1500) / RATE, atol=1e-9)
     assert_samples_are_the_twins(rec, reference, twin)
+
+
+def test_another_sample_rate_is_set_on_the_device(twin: Twin) -> None:
+    short = Waveform(2.0, 0.25, warmup_cycles=0, measured_cycles=1)
+    ref = twin.run_waveform(short, 500.0, 8)
+    with SerialRig(
+        f"sim://dragonskin?seed={SEED}", calibration(twin), settings=RigSettings(sample_rate_hz=500)
+    ) as rig:
+        rec = rig.run(short, trial_index=8)
+        assert rig.status().rate_hz == 500
+    assert rec.sample_rate_hz == 500.0
+    np.testing.assert_allclose(rec.t_s, np.arange(250) / 500.0, atol=1e-9)
+    np.testing.assert_array_equal(rec.pressure_counts, ref.pressure_counts)

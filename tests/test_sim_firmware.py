@@ -194,3 +194,14 @@ def test_any_host_byte_soup_leaves_the_device_parked_and_talking(twin: Twin, sou
     assert fw.state in (p.DeviceState.PARKED, p.DeviceState.IDLE)  # random bytes start no wave
     (reply,) = say(fw, p.Msg.IDENTIFY, 0xBEEF)
     assert ack_of(reply)[:2] == (p.Msg.IDENTIFY, 0xBEEF)
+
+
+def test_tare_in_real_time_answers_after_its_samples(twin: Twin) -> None:
+    fw, clock = device(twin, realtime=True)
+    assert say(fw, p.Msg.TARE, 4, struct.pack("<IH", 0, 500)) == []  # still averaging
+    clock.t += 0.49
+    assert fw.output(1 << 20) == b""
+    clock.t += 0.02  # 500 samples at 1 kHz have been taken
+    (reply,) = p.FrameParser().feed(fw.output(1 << 20))
+    cmd, seq, data = ack_of(reply)
+    assert (cmd, seq, len(data)) == (p.Msg.TARE, 4, 16)
