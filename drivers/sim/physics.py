@@ -199,19 +199,19 @@ def _rhs(
 ):
     """Angular accelerations into ``out``; returns the axial (-y) fluid force (thrust, N).
 
-    ``work`` is an (n, n+10) scratch array so the kernel allocates nothing per call.
+    ``work`` is an (n+10, n) scratch array so the kernel allocates nothing per call.
     """
     n = phi.shape[0]
-    cphi = work[:, n + 4]
-    sphi = work[:, n + 5]
+    cphi = work[n + 4]
+    sphi = work[n + 5]
     for i in range(n):
         cphi[i] = math.cos(phi[i])
         sphi[i] = math.sin(phi[i])
-    m = work[:, :n]
-    rhs = work[:, n]
-    v = work[:, n + 1]
-    u = work[:, n + 2]
-    w = work[:, n + 3]
+    m = work[:n]
+    rhs = work[n]
+    v = work[n + 1]
+    u = work[n + 2]
+    w = work[n + 3]
     # cos/sin of angle differences: cij = cos(phi_i - phi_j), sij = sin(phi_i - phi_j)
     for i in range(n):
         for kk in range(n):
@@ -236,9 +236,9 @@ def _rhs(
     # Added-mass part of M, G^T diag(madd) G with g_ji = a_ji cos(phi_i - phi_j), in O(n^2):
     # for links j beyond max(i, k) the levers are l_i, l_k and the cosine products expand into
     # suffix sums of madd_j cos^2, cos*sin, sin^2 of phi_j.
-    scc = work[:, n + 6]
-    scs = work[:, n + 7]
-    sss = work[:, n + 8]
+    scc = work[n + 6]
+    scs = work[n + 7]
+    sss = work[n + 8]
     acc_cc = 0.0
     acc_cs = 0.0
     acc_ss = 0.0
@@ -279,7 +279,7 @@ def _rhs(
         rhs[j] += mj * v[j] * u[j]
     # Joint springs and dampers (joint 0 ties link 0 to the clamp at beta); torque tau_j acts
     # +on link j-1 and -on link j.
-    rate = work[:, n + 9]
+    rate = work[n + 9]
     prev = beta
     dprev = dbeta
     for j in range(n):
@@ -353,7 +353,7 @@ def _rhs(
     return thrust
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def integrate(
     phi0, dphi0, beta, dbeta, nsub, dt, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths
 ):
@@ -369,7 +369,7 @@ def integrate(
     phi_out = np.empty((n_out, n))
     dphi_out = np.empty((n_out, n))
     thrust_out = np.empty(n_out)
-    work = np.zeros((n, n + 10))
+    work = np.zeros((n + 10, n))
     phi = phi0.copy()
     dphi = dphi0.copy()
     k1 = np.empty(n)
