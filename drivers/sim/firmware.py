@@ -134,11 +134,20 @@ class _Wave:
 
 
 def _fault_positions(rng: np.random.Generator, total: int, fraction: float) -> NDArray[np.int64]:
-    """Sorted byte positions, each byte hit independently with probability ``fraction``."""
+    """Sorted byte positions, each byte hit independently with probability ``fraction``.
+
+    A Bernoulli process drawn as geometric gaps: memory in the number of hits, not of bytes.
+    """
     if fraction <= 0 or total == 0:
         return np.zeros(0, dtype=np.int64)
-    k = int(rng.binomial(total, fraction))
-    return np.sort(rng.choice(total, size=k, replace=False)).astype(np.int64)
+    chunks: list[NDArray[np.int64]] = []
+    last = -1
+    batch = int(total * fraction + 6 * math.sqrt(total * fraction) + 16)
+    while last < total:
+        pos = last + np.cumsum(rng.geometric(fraction, size=batch))
+        chunks.append(pos[pos < total])
+        last = int(pos[-1])
+    return np.concatenate(chunks).astype(np.int64)
 
 
 class SimFirmware:
