@@ -250,3 +250,16 @@ def test_label_command_bad_input_exits_2_naming_the_problem(tmp_path) -> None:
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert res.returncode == 2
     assert "mm_per_px" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_subsample_of_refined_angles_still_pins_the_clock(run, scene: Scene) -> None:
+    from estimators.video.assemble import sync_angles
+    from estimators.video.sync import offset_from_angles
+
+    angle = sync_angles(run.extraction, 0.22, max_frames=40)
+    finite = np.isfinite(angle)
+    assert 20 <= finite.sum() <= 40
+    assert not np.any(finite & ~run.extraction.valid)
+    t_cam = np.arange(N_FRAMES) / FPS
+    result = offset_from_angles(t_cam, angle, scene.td, scene.servo)
+    assert abs(result.offset_s - OFFSET_S) < 0.1 / FPS

@@ -204,3 +204,55 @@ def test_a_threshold_above_the_body_contrast_finds_no_tentacle() -> None:
     frame, _ = _one_frame(cal)
     outline = Segmenter(replace(cal, threshold=250), SegmentationOptions()).outline(frame)
     assert outline.reason == NO_TENTACLE
+
+
+def test_split_contour_of_a_straight_rounded_body_gives_its_axis() -> None:
+    from estimators.video.segmentation import split_contour
+
+    # A 20-wide body hanging 200 from (0, 0) with a round end of radius 10 (a stadium),
+    # traced with unit steps like OpenCV's contours, root at the middle of its top edge.
+    phi = np.linspace(np.pi, 0.0, 33)[1:-1]  # steps of ~1, one point at the very end
+    cap = [(-10 * np.cos(p), 190 + 10 * np.sin(p)) for p in phi]
+    contour = np.array(
+        [(x, 0) for x in range(0, -10, -1)]
+        + [(-10, y) for y in range(0, 191)]
+        + cap
+        + [(10, y) for y in range(190, 0, -1)]
+        + [(x, 0) for x in range(10, 0, -1)],
+        dtype=float,
+    )
+    sides = split_contour(contour, np.array([0.0, 0.0]), 64)
+    assert sides is not None
+    a, b = sides
+    mean = 0.5 * (a + b)
+    np.testing.assert_allclose(mean[:, 0], 0.0, atol=0.5)  # the axis, to half a unit
+    np.testing.assert_allclose(mean[-1], [0.0, 200.0], atol=0.5)  # the tip, on the axis
+    assert {round(a[32, 0]), round(b[32, 0])} == {-10, 10}  # the two long sides
+
+
+def test_split_contour_refuses_a_blob_merged_at_the_root_longer_than_the_body() -> None:
+    from estimators.video.segmentation import split_contour
+
+    # A body 20 x 200 with a 300-long spur (a chain of bubbles, a cable) joined at the root:
+    # the farthest point is the spur's end, and one "side" is the whole body's outline.
+    pts = [(0, 0), (-300, 0), (-300, 10), (-10, 10), (-10, 200), (10, 200), (10, 0)]
+    dense = []
+    for p, q in zip(pts, pts[1:] + pts[:1], strict=True):
+        n = int(max(abs(q[0] - p[0]), abs(q[1] - p[1])))
+        dense += [(p[0] + (q[0] - p[0]) * k / n, p[1] + (q[1] - p[1]) * k / n) for k in range(n)]
+    assert split_contour(np.array(dense, dtype=float), np.array([0.0, 0.0]), 64) is None
+
+
+def test_image_folder_frames_come_in_name_order(tmp_path) -> None:
+    import cv2
+
+    from estimators.video.frames import open_frames
+
+    for name, level in (("b.png", 20), ("a.png", 10), ("c.png", 30)):
+        cv2.imwrite(str(tmp_path / name), np.full((8, 12), level, np.uint8))
+    (tmp_path / "notes.txt").write_text("not a frame")
+    source = open_frames(tmp_path)
+    assert (source.count, source.fps, source.width_px, source.height_px) == (3, None, 12, 8)
+    assert [int(f[0, 0]) for f in source.frames()] == [10, 20, 30]
+    with pytest.raises(ValueError, match="no such"):
+        open_frames(tmp_path / "missing.mp4")
