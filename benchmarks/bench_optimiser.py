@@ -9,9 +9,10 @@ Sample efficiency: the median over seeds of the number of trials until one comes
 of the best value, for each acquisition, on (1) the twin's noise-free TWI landscape over the
 paper's space (f/f0 0.1..1.5 with f0 = 3.2 Hz, A 5..30 deg, servo speed <= 480 deg/s = 80 RPM),
 evaluated once on a grid, cached in benchmarks/output/ and interpolated with a cubic spline;
-(2) Branin and (3) the six-hump camel, both negated for maximisation and rescaled to [0, 1]
-over their usual domains (so "within 2 % of the best" is ``>= 0.98``). A run that never gets
-there within the budget counts as ``budget + 1`` (shown as ``>budget``).
+(2) Branin and (3) the six-hump camel over their usual domains, negated for maximisation, with
+their known optima as the best values. "Within 2 %" is ``value >= best - 0.02 * |best|``
+(Branin: <= 0.4059; camel: <= -1.0110 before negation). A run that never gets there within
+the budget counts as ``budget + 1`` (shown as ``>budget``).
 """
 
 from __future__ import annotations
@@ -56,30 +57,30 @@ def _unit(space: SearchSpace, f: float, a: float) -> tuple[float, float]:
     return float(u[0]), float(u[1])
 
 
+# Known optima of the standard test functions (their minima; we maximise the negation).
+BRANIN_MIN = 0.397887  # at (-pi, 12.275), (pi, 2.275), (9.42478, 2.475)
+CAMEL_MIN = -1.0316284535  # at (0.0898, -0.7126) and (-0.0898, 0.7126)
+
+
 def branin(space: SearchSpace) -> Landscape:
-    """Negated Branin on x1 in [-5, 10], x2 in [0, 15], rescaled to [0, 1] (max 1 at 3 minima)."""
+    """Negated Branin, x1 in [-5, 10] along frequency and x2 in [0, 15] along amplitude."""
     b, c, t = 5.1 / (4 * math.pi**2), 5 / math.pi, 1 / (8 * math.pi)
-    f_max = 308.1290  # Branin's maximum on the domain, at (-5, 0)
-    f_min = 0.397887
 
     def fn(f: float, a: float) -> float:
         u1, u2 = _unit(space, f, a)
         x1, x2 = -5 + 15 * u1, 15 * u2
-        v = (x2 - b * x1**2 + c * x1 - 6) ** 2 + 10 * (1 - t) * math.cos(x1) + 10
-        return (f_max - v) / (f_max - f_min)
+        return -((x2 - b * x1**2 + c * x1 - 6) ** 2 + 10 * (1 - t) * math.cos(x1) + 10)
 
     return fn
 
 
 def camel(space: SearchSpace) -> Landscape:
-    """Negated six-hump camel on [-2, 2] x [-1, 1], rescaled to [0, 1] (max 1 at 2 minima)."""
-    f_min, f_max = -1.0316284535, 5.7333333333  # its minimum, and its maximum at (+-2, +-1)
+    """Negated six-hump camel, x in [-2, 2] along frequency and y in [-1, 1] along amplitude."""
 
     def fn(f: float, a: float) -> float:
         u1, u2 = _unit(space, f, a)
         x, y = -2 + 4 * u1, -1 + 2 * u2
-        v = (4 - 2.1 * x**2 + x**4 / 3) * x**2 + x * y + (-4 + 4 * y**2) * y**2
-        return (f_max - v) / (f_max - f_min)
+        return -((4 - 2.1 * x**2 + x**4 / 3) * x**2 + x * y + (-4 + 4 * y**2) * y**2)
 
     return fn
 
@@ -157,14 +158,15 @@ def trials_to_target(
 
 def efficiency(seeds: int, budget: int) -> None:
     unbounded = paper_space(max_speed=None)
-    cases: list[tuple[str, SearchSpace, Landscape]] = [
-        ("twin TWI (Dragon Skin)", paper_space(), twin_landscape()),
-        ("Branin", unbounded, branin(unbounded)),
-        ("six-hump camel", unbounded, camel(unbounded)),
+    twin_space = paper_space()
+    twin = twin_landscape()
+    cases: list[tuple[str, SearchSpace, Landscape, float]] = [
+        ("twin TWI (Dragon Skin)", twin_space, twin, best_value(twin_space, twin)),
+        ("Branin", unbounded, branin(unbounded), -BRANIN_MIN),
+        ("six-hump camel", unbounded, camel(unbounded), -CAMEL_MIN),
     ]
     rows = []
-    for name, space, fn in cases:
-        best = best_value(space, fn)
+    for name, space, fn, best in cases:
         target = best - TOLERANCE * abs(best)
         row: list[object] = [name, f"{best:.4g}"]
         for acquisition in ACQUISITIONS:
