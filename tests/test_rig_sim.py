@@ -227,15 +227,16 @@ def test_sim_port_is_reachable_through_pyserial() -> None:
     assert type(port).__module__ == "drivers.sim.protocol_sim"
 
 
-def test_real_time_gives_the_same_samples_as_virtual_time(twin: Twin) -> None:
-    short = Waveform(4.0, 0.25, warmup_cycles=0, measured_cycles=1)  # 0.25 s of wall time
-    ref = twin.run_waveform(short, RATE, 6)
+def test_real_time_gives_the_same_samples_and_heartbeats_outlast_the_watchdog(
+    twin: Twin, reference: TwinRun
+) -> None:
+    # 1.5 s of wall time: longer than the device's 1 s watchdog, so the wave completes only
+    # if the driver's heartbeats reach the device.
     with SerialRig(f"sim://dragonskin?seed={SEED}&realtime=1", calibration(twin)) as rig:
-        rec = rig.run(short, trial_index=6)
+        rec = rig.run(WAVE, trial_index=TRIAL)
     assert rec.quality.valid, rec.quality.reasons
-    np.testing.assert_array_equal(rec.pressure_counts, ref.pressure_counts)
-    np.testing.assert_array_equal(rec.load_counts, ref.load_counts)
-    np.testing.assert_allclose(rec.t_s, np.arange(250) / RATE, atol=1e-9)
+    assert rec.quality.frames_received == 1500
+    assert_samples_are_the_twins(rec, reference, twin)
 
 
 @pytest.mark.parametrize("bad", [-1, 1 << 31, 1.5, True])
