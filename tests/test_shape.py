@@ -197,6 +197,24 @@ def test_fit_affine_noisy_uneven_points_of_other_length() -> None:
     np.testing.assert_allclose(np.array(fits), q_true, atol=0.05)
 
 
+@settings(max_examples=15, deadline=None)
+@given(
+    q1=st.floats(-6.0, 6.0),
+    q2=st.floats(-8.0, 8.0),
+    n=st.integers(6, 25),
+    stretch=st.floats(0.9, 1.1),
+    seed=st.integers(0, 2**16),
+)
+def test_fit_affine_recovers_any_q_property(
+    q1: float, q2: float, n: int, stretch: float, seed: int
+) -> None:
+    rng = np.random.default_rng(seed)
+    s = np.sort(rng.uniform(0.0, 1.0, n - 1))
+    s = np.r_[s[np.r_[np.diff(s) > 1e-3, s[-1] < 1.0 - 1e-3]], 1.0]  # distinct, ends at the tip
+    pts = np.array([quad_point(q1, q2, si, stretch * L) for si in s])
+    np.testing.assert_allclose(fit_affine(pts, L), [q1, q2], atol=1e-7)
+
+
 def test_fit_affine_lab_points_with_base_angle() -> None:
     q = np.array([[1.0, -2.0], [0.5, 0.7]])
     base = np.array([0.4, -0.3])
