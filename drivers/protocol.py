@@ -351,19 +351,3 @@ def error_name(code: int) -> str:
         return ErrorCode(code).name
     except ValueError:
         return f"UNKNOWN_{code}"
-
-
-def unwrap_us(timestamps_us: list[int] | tuple[int, ...], reference_us: int) -> list[int]:
-    """Device uint32 microsecond stamps made monotonic relative to ``reference_us``.
-
-    Each stamp is taken as the smallest forward distance from the previous one (mod 2**32),
-    so the 71.6-minute wrap of a uint32 microsecond counter never breaks the time axis.
-    """
-    out: list[int] = []
-    last_raw = reference_us & 0xFFFFFFFF
-    acc = 0
-    for raw in timestamps_us:
-        acc += (raw - last_raw) & 0xFFFFFFFF
-        last_raw = raw
-        out.append(acc)
-    return out
