@@ -19,6 +19,11 @@ TRAIN_SEEDS = (101,)
 TEST_SEEDS = (201, 202)
 TRAIN_DURATION_S = 100.0  # the paper's training run
 TEST_DURATION_S = 40.0  # the paper's test run
+SWEEP_SEED = 1  # the twin the example campaigns run on (sim://<material>?seed=1)
+SWEEP_RATIOS = (0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.3)  # f / f0, across the campaigns' space
+SWEEP_AMPLITUDES_DEG = (10.0, 20.0, 30.0)
+TWI_TOLERANCE = 0.05
+TIP_DEFLECTION_TOLERANCE = 0.05  # relative
 
 
 def twin_commit() -> dict[str, Any]:
@@ -49,7 +54,6 @@ def twin_commit() -> dict[str, Any]:
 def make_datasets(material: str, data_dir: Path) -> tuple[list[Any], list[Any]]:
     """The twin's training and test recordings for ``material``, also written to data_dir."""
     from drivers.sim.dataset import make_training_dataset
-
     from estimators.dataset import save_dataset
 
     data_dir.mkdir(parents=True, exist_ok=True)
@@ -59,10 +63,95 @@ def make_datasets(material: str, data_dir: Path) -> tuple[list[Any], list[Any]]:
         (TEST_SEEDS, TEST_DURATION_S, test, "test"),
     ):
         for seed in seeds:
-            ds = make_training_dataset(material, duration, seed)
+            ds = make_training_dataset(material, duration, seed, kind=kind)
             save_dataset(ds, data_dir / f"{material}-{kind}-seed{seed}.npz")
             out.append(ds)
     return train, test
+
+
+def sweep_check(
+    estimator: Any,
+    material: str,
+    ratios: tuple[float, ...] = SWEEP_RATIOS,
+    amplitudes_deg: tuple[float, ...] = SWEEP_AMPLITUDES_DEG,
+    seed: int = SWEEP_SEED,
+    warmup_cycles: int = 2,
+    measured_cycles: int = 6,
+) -> dict[str, Any]:
+    """TWI and tip deflection from the estimated shape against the twin's truth.
+
+    Each setting is a triangular trial on the twin, recorded as the rig would (ADC counts
+    converted by the calibration), estimated, scored with ``estimators.metrics.score_trial``
+    and compared with ``run.truth`` (same frame and shape source: the project's default).
+    """
+    import math
+
+    from drivers.recording import Recording
+    from drivers.sim.twin import Twin
+    from drivers.waveform import Waveform
+    from estimators.metrics import score_trial
+
+    twin = Twin.from_preset(material, seed=seed)
+    f0 = twin.params.f0_hz
+    rows = []
+    for trial, (ratio, amp) in enumerate((r, a) for a in amplitudes_deg for r in ratios):
+        wave = Waveform(
+            frequency_hz=ratio * f0,
+            amplitude_rad=math.radians(amp),
+            warmup_cycles=warmup_cycles,
+            measured_cycles=measured_cycles,
+        )
+        run = twin.run_waveform(wave, 1000.0, trial_index=trial)
+        rec = Recording(
+            t_s=run.t_s,
+            commanded_angle_rad=run.commanded_angle_rad,
+            measured_angle_rad=run.servo_angle_rad,
+            pressure_kpa=twin.calibration.pressure.to_kpa(run.pressure_counts),
+            thrust_n=run.thrust_n,
+            pressure_counts=run.pressure_counts,
+            load_counts=run.load_counts,
+            sample_rate_hz=run.sample_rate_hz,
+            waveform=wave,
+            length_m=twin.params.length_m,
+        )
+        shape = estimator.estimate(rec)
+        scores = score_trial(
+            shape,
+            rec.t_s,
+            rec.thrust_n,
+            wave.frequency_hz,
+            wave.warmup_cycles,
+            wave.measured_cycles,
+        )
+        true_tip = run.truth.tip_deflection_rad
+        rows.append(
+            {
+                "ratio": ratio,
+                "amplitude_deg": amp,
+                "twi_est": scores.twi,
+                "twi_true": run.truth.twi,
+                "twi_error": abs(scores.twi - run.truth.twi),
+                "tip_deflection_est_rad": scores.tip_deflection_rad,
+                "tip_deflection_true_rad": true_tip,
+                "tip_deflection_rel_error": abs(scores.tip_deflection_rad - true_tip) / true_tip,
+                "out_of_distribution": shape.out_of_distribution,
+            }
+        )
+    twi_err = [r["twi_error"] for r in rows]
+    tip_err = [r["tip_deflection_rel_error"] for r in rows]
+    return {
+        "twin_seed": seed,
+        "rows": rows,
+        "twi_error_max": max(twi_err),
+        "twi_error_mean": sum(twi_err) / len(twi_err),
+        "tip_deflection_rel_error_max": max(tip_err),
+        "tip_deflection_rel_error_mean": sum(tip_err) / len(tip_err),
+        "within_tolerance": sum(
+            e <= TWI_TOLERANCE and t <= TIP_DEFLECTION_TOLERANCE
+            for e, t in zip(twi_err, tip_err, strict=True)
+        ),
+        "n_settings": len(rows),
+    }
 
 
 def reproduce(
@@ -73,6 +162,7 @@ def reproduce(
     *,
     progress: bool = True,
     config_overrides: dict[str, Any] | None = None,
+    with_sweep: bool = True,
 ) -> dict[str, Any]:
     """Datasets, training, Table I, checkpoint. Returns a summary (also in the checkpoint)."""
     from estimators.evaluation import table_one
@@ -88,10 +178,12 @@ def reproduce(
     }
     result = train_estimator(train, config, progress=progress, provenance=provenance)
     row = table_one(result.estimator, test).to_dict()
+    sweep = sweep_check(result.estimator, material) if with_sweep else None
     est = result.estimator.with_training_info(
         {
             "test_table": row,
             "test_datasets": [d.content_hash() for d in test],
+            **({"sweep_check": sweep} if sweep is not None else {}),
         }
     )
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -103,5 +195,6 @@ def reproduce(
         "size_bytes": path.stat().st_size,
         "final_loss": result.epoch_losses[-1],
         "table": row,
+        **({"sweep": {k: v for k, v in sweep.items() if k != "rows"}} if sweep else {}),
         **provenance,
     }
