@@ -256,3 +256,17 @@ def test_image_folder_frames_come_in_name_order(tmp_path) -> None:
     assert [int(f[0, 0]) for f in source.frames()] == [10, 20, 30]
     with pytest.raises(ValueError, match="no such"):
         open_frames(tmp_path / "missing.mp4")
+
+
+def test_a_root_or_roi_outside_the_frame_is_an_error_not_a_video_of_empty_frames() -> None:
+    from dataclasses import replace
+
+    from estimators.video.segmentation import SegmentationOptions, Segmenter
+
+    frame = np.full((720, 1280), 200, np.uint8)
+    cal = calibration_from_dict({"root_px": [1400, 80], "mm_per_px": 0.5})
+    with pytest.raises(ValueError, match="root_px"):
+        Segmenter(cal, SegmentationOptions()).outline(frame)
+    roi = replace(cal, root_px=(640.0, 80.0), roi_px=(1000, 0, 400, 300))
+    with pytest.raises(ValueError, match="roi_px"):
+        Segmenter(roi, SegmentationOptions()).outline(frame)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -80,7 +80,6 @@ class Extraction:
     width_m: NDArray[np.float64]  # (m, 2 n_boundary) nearest distance across, per side
     video_base_angle_rad: NDArray[np.float64]  # (m,) lab angle of the root segment
     reasons: tuple[str, ...]  # (m,) "" for a usable frame
-    outlines_px: NDArray[np.float64] = field(repr=False, default_factory=lambda: np.empty(0))
 
     @property
     def valid(self) -> NDArray[np.bool_]:
@@ -189,7 +188,6 @@ def extraction_from_outlines(
         width_m=width,
         video_base_angle_rad=angle,
         reasons=tuple(reasons),
-        outlines_px=centre_px,
     )
 
 
@@ -336,12 +334,3 @@ def label_frames(
     opt = options or LabelOptions()
     ext = extract(frames, calibration, opt)
     return fit(ext, calibration.length_m, fps, opt)
-
-
-def with_reasons(labels: Labels, reasons: Iterable[str]) -> Labels:
-    """A copy with different reasons (labels of newly flagged frames set to NaN)."""
-    reasons = tuple(reasons)
-    bad = np.array([bool(r) for r in reasons])
-    q, poly = labels.q.copy(), labels.poly_c.copy()
-    q[bad], poly[bad] = np.nan, np.nan
-    return replace(labels, q=q, poly_c=poly, reasons=reasons)

@@ -110,6 +110,11 @@ class Segmenter:
         gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
         if self._roi is not None:
             u0, v0, w, h = self._roi
+            if u0 < 0 or v0 < 0 or u0 + w > gray.shape[1] or v0 + h > gray.shape[0]:
+                raise ValueError(
+                    f"roi_px {list(self._roi)} does not fit in a {gray.shape[1]}x"
+                    f"{gray.shape[0]} frame"
+                )
             gray = gray[v0 : v0 + h, u0 : u0 + w]
         d = self.opt.downscale
         if d > 1:
@@ -155,6 +160,11 @@ class Segmenter:
         _, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         h, w = mask.shape
         ru, rv = self._root_work
+        if not (0 <= ru < w and 0 <= rv < h):
+            raise ValueError(
+                f"root_px {list(self.cal.root_px)} lies outside the processed image "
+                f"(the frame or roi_px): check the calibration"
+            )
         r = self._root_reach
         u_lo, u_hi = max(int(ru - r), 0), min(int(ru + r) + 1, w)
         v_lo, v_hi = max(int(rv - r), 0), min(int(rv + r) + 1, h)

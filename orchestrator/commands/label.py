@@ -107,8 +107,11 @@ def label(
     opt = LabelOptions()
     summary: dict[str, Any]
     if preview is not None:
-        frames = list(source.frames(stop=preview))
-        labels = fit(extract(frames, cal, opt), cal.length_m, rate, opt)
+        try:
+            frames = list(source.frames(stop=preview))
+            labels = fit(extract(frames, cal, opt), cal.length_m, rate, opt)
+        except ValueError as exc:
+            raise UserInputError(f"{video}: {exc}") from None
         images = [ov.draw_overlay(f, cal, labels, i) for i, f in enumerate(frames)]
         target = overlay or Path(f"{Path(video).stem}_preview.png")
         try:
