@@ -8,6 +8,7 @@ import math
 import subprocess
 import sys
 import textwrap
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -314,3 +315,28 @@ def test_stored_proposal_survives_json_and_rebuilds() -> None:
     assert back.decision() == p.decision()
     with pytest.raises(ValueError, match="frequency_hz and amplitude_deg"):
         Proposal.from_dict({"phase": "model", "acquisition": "ei_plus"})
+
+
+def test_model_phase_raises_no_input_data_warning() -> None:
+    from botorch.exceptions.warnings import InputDataWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputDataWarning)
+        p = Proposer(box_space(), seed=0).propose(spread_history())
+    assert p.phase == "model"
+
+
+def test_ei_per_second_prefers_the_quicker_of_two_equal_peaks() -> None:
+    # Two equal bumps, at 1.5 Hz and 4.5 Hz, seen symmetrically; a fixed cycle count makes a
+    # trial at 4.5 Hz three times shorter than one at 1.5 Hz.
+    space = SearchSpace.from_config(frequency={"min": 1.0, "max": 5.0}, amplitude={"values": [20]})
+
+    def g(f: float) -> float:
+        return math.exp(-(((f - 1.5) / 0.5) ** 2)) + math.exp(-(((f - 4.5) / 0.5) ** 2))
+
+    hist = [Observation(f, 20.0, g(f), duration_s=12.0 / f) for f in (1.0, 2.0, 3.0, 4.0, 5.0)]
+    for seed in range(3):  # plain EI picks either peak, depending on the seed
+        p = Proposer(space, acquisition="ei_per_second_plus", seed=seed).propose(hist)
+        assert p.phase == "model"
+        assert 3.5 < p.setting.frequency_hz < 5.0
+        assert "duration" in p.hyperparameters

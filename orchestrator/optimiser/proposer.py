@@ -134,7 +134,6 @@ def derive_seed(seed: int, n: int, stream: int) -> int:
 @contextlib.contextmanager
 def _deterministic(seed: int) -> Iterator[None]:
     import gpytorch
-    from botorch import settings as bs
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -143,7 +142,6 @@ def _deterministic(seed: int) -> Iterator[None]:
             torch.random.fork_rng(),
             gpytorch.settings.max_cholesky_size(10**6),
             gpytorch.settings.fast_pred_var(False),
-            bs.validate_input_scaling(False),
         ):
             torch.manual_seed(seed)
             yield
