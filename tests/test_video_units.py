@@ -270,3 +270,28 @@ def test_a_root_or_roi_outside_the_frame_is_an_error_not_a_video_of_empty_frames
     roi = replace(cal, root_px=(640.0, 80.0), roi_px=(1000, 0, 400, 300))
     with pytest.raises(ValueError, match="roi_px"):
         Segmenter(roi, SegmentationOptions()).outline(frame)
+
+
+def test_a_shape_the_affine_model_cannot_describe_is_flagged_not_labelled() -> None:
+    from scipy.integrate import cumulative_trapezoid
+
+    from estimators.video.pipeline import FIT_POOR, extract, fit
+    from estimators.video.render import render_affine_frames, render_frame
+
+    cal = calibration_from_dict({"root_px": [640, 80], "mm_per_px": 0.5})
+    q = np.array([[0.5, -0.5], [0.6, -0.4], [0.7, -0.3], [0.8, -0.2], [0.9, -0.1]])
+    frames = render_affine_frames(q, np.zeros(5), cal)
+    # A full wave of bending (alpha = 0.6 sin(2 pi s)): an S, which no affine curvature makes.
+    s = np.linspace(0, 1, 400)
+    alpha = 0.6 * np.sin(2 * np.pi * s)
+    s_curve = 0.22 * np.column_stack(
+        [
+            -cumulative_trapezoid(np.sin(alpha), s, initial=0),
+            cumulative_trapezoid(np.cos(alpha), s, initial=0),
+        ]
+    )
+    frames[2] = render_frame(s_curve, cal)
+    labels = fit(extract(frames, cal), 0.22, 60.0)
+    assert labels.reasons == ("", "", FIT_POOR, "", "")
+    assert np.all(np.isnan(labels.q[2])) and np.all(np.isnan(labels.poly_c[2]))
+    np.testing.assert_allclose(labels.q[[0, 1, 3, 4]], q[[0, 1, 3, 4]], atol=0.1)
