@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test lint format bench clean
+.PHONY: demo test lint format bench clean estimators
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,12 @@ lint: $(STAMP)
 format: $(STAMP)
 	$(VENV)/bin/ruff check --fix .
 	$(VENV)/bin/ruff format .
+
+# Rebuild the shipped frozen estimators from seeded twin data (docs/estimator.md).
+estimators: $(STAMP)
+	for m in dragonskin ecoflex; do for k in affine polynomial; do \
+		$(PY) -m orchestrator estimator reproduce --material $$m --model $$k || exit 1; \
+	done; done
 
 bench: $(STAMP)
 	$(PY) -m benchmarks

@@ -160,3 +160,34 @@ def test_out_of_distribution_flag(trained: tuple[FrozenEstimator, Path]) -> None
     far[:, 2] += 15.0  # kPa: ~5 spans of the training range away
     pred = est.predict(d.sensor_t_s, far, d.sample_rate_hz, d.channels)
     assert pred.out_of_distribution and pred.ood_fraction > 0.99
+
+
+def test_estimate_returns_a_shape_series_on_the_estimator_clock(
+    trained: tuple[FrozenEstimator, Path],
+) -> None:
+    from types import SimpleNamespace
+
+    from estimators.types import ShapeSeries
+
+    est, _ = trained
+    d = make_dataset(5.0, seed=12)
+    angle = 0.3 * np.sin(2 * np.pi * 0.7 * d.sensor_t_s)
+    rec = SimpleNamespace(
+        t_s=d.sensor_t_s,
+        pressure_kpa=d.pressure_kpa,
+        channels=d.channels,
+        sample_rate_hz=1000.0,
+        measured_angle_rad=angle,
+        length_m=0.22,
+    )
+    shape = est.estimate(rec)
+    assert isinstance(shape, ShapeSeries) and shape.model == "affine"
+    np.testing.assert_allclose(np.diff(shape.t_s), 0.01, atol=1e-12)
+    assert shape.coords.shape == (shape.t_s.size, 2)
+    np.testing.assert_allclose(
+        shape.base_angle_rad, 0.3 * np.sin(2 * np.pi * 0.7 * shape.t_s), atol=1e-4
+    )
+    assert shape.estimator_hash == est.content_hash and not shape.out_of_distribution
+    rec.length_m = 0.30
+    with pytest.raises(ValueError, match="length_m"):
+        est.estimate(rec)
