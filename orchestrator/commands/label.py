@@ -72,6 +72,10 @@ def label(
     base_angle: Annotated[
         str, typer.Option("--base-angle", help="Root angle from the 'recording' or 'video'.")
     ] = "recording",
+    downscale: Annotated[
+        int,
+        typer.Option("--downscale", help="Process at 1/N resolution (1: slower, finer).", min=1),
+    ] = 2,
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Label VIDEO and write the dataset (or, with --preview N, overlays of N frames)."""
@@ -83,6 +87,7 @@ def label(
     from estimators.video.calibration import load_calibration
     from estimators.video.frames import open_frames
     from estimators.video.pipeline import LabelOptions, extract, fit
+    from estimators.video.segmentation import SegmentationOptions
     from estimators.video.sensors import load_sensor_recording
 
     err = Console(stderr=True)
@@ -104,7 +109,7 @@ def label(
             f"{video}: the frame rate is unknown (an image folder): give --fps or 'fps' in "
             f"{calibration}"
         )
-    opt = LabelOptions()
+    opt = LabelOptions(segmentation=SegmentationOptions(downscale=downscale))
     summary: dict[str, Any]
     if preview is not None:
         try:
