@@ -569,10 +569,11 @@ class CampaignRunner:
                 )
             self._acquire_and_store(trial_id, index, proposal, plan, propose_s, t_start, text)
         except TrialAborted:
-            self._park_now()
+            parked = self._park_now()
             if trial_id is not None:
                 self._close_aborted(trial_id)
-            self._event(f"trial {index} interrupted: servo parked", logging.WARNING)
+            where = "servo parked" if parked else "before the rig was connected: servo not moved"
+            self._event(f"trial {index} interrupted ({where})", logging.WARNING)
             raise
         if not self.guard.stop_requested and plan.recover:
             execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
@@ -730,10 +731,10 @@ class CampaignRunner:
             except Exception as exc:  # the port is gone already; say so and go on
                 log.warning("closing the lost rig failed: %s", exc)
 
-    def _park_now(self) -> None:
+    def _park_now(self) -> bool:
         """Park the servo and log where the device says it is (the evidence it parked)."""
         if self.rig is None:
-            return
+            return False
         try:
             self.rig.park()
             status = self.rig.status()
@@ -747,6 +748,8 @@ class CampaignRunner:
             )
         except Exception as exc:
             log.error("%s: parking the servo failed: %s", self.config.name, exc)
+            return False
+        return True
 
     def _shutdown_rig(self) -> None:
         """Park and close on every exit path (the device's watchdog parks it as well)."""

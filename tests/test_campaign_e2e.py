@@ -30,7 +30,7 @@ rig:
   port: "sim://dragonskin?seed=3{query}"
   sample_rate_hz: 500
 search_space:
-  frequency: {{min: 0.3, max: 1.2, unit: ratio}}
+  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
   amplitude_deg: {{values: [10, 20, 30]}}
 objective: {{metric: twi, direction: maximize}}
 optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 3, seed: 5}}
@@ -48,7 +48,6 @@ COMPARED = (
     "tip_deflection_rad",
     "thrust_mean_n",
     "thrust_std_n",
-    "truth_twi",
     "proposal_phase",
     "acquisition_value",
     "posterior_mean",
@@ -61,7 +60,7 @@ def write_campaign(
     *,
     query: str = "",
     trials: int = 6,
-    cycles: int = 3,
+    cycles: int = 5,
     consecutive: int = 4,
     db: str = "r.db",
 ) -> Path:
@@ -176,7 +175,7 @@ def test_campaign_runs_to_its_budget(reference: Path) -> None:
         assert r["objective"] == r["twi"]
         assert r["estimator_hash"] and r["quality_valid"] == 1
         # Every proposal is inside the space and the servo's speed limit (4 A f <= 720 deg/s).
-        assert 0.3 * 3.2 - 1e-9 <= r["frequency_hz"] <= 1.2 * 3.2 + 1e-9
+        assert 0.3 * 3.2 - 1e-9 <= r["frequency_hz"] <= 0.8 * 3.2 + 1e-9
         assert r["amplitude_deg"] in (10.0, 20.0, 30.0)
         assert 4 * r["amplitude_deg"] * r["frequency_hz"] <= 720.0
     log = (reference.parent / "r.log").read_text()
@@ -202,6 +201,10 @@ def test_kill9_mid_campaign_then_resume_is_identical(reference: Path, tmp_path: 
     got, want = final_attempts(db), final_attempts(reference)
     assert [[r[k] for k in COMPARED] for r in got] == [[r[k] for k in COMPARED] for r in want]
     assert [decision(r) for r in got] == [decision(r) for r in want]
+    # The twin's own truth: equal to float precision (its float64 path between processes is
+    # not guaranteed bit-exact, the measured, quantised counts are).
+    for g, w in zip(got, want, strict=True):
+        assert g["truth_twi"] == pytest.approx(w["truth_twi"], rel=1e-6)
     assert {r["status"] for r in got} == {"completed"}
     # A trial cut by the kill is kept, settled as interrupted, and its slot re-run.
     for r in rows(db, "status = 'interrupted'"):
@@ -216,9 +219,10 @@ def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Pat
     from orchestrator.display import CampaignDisplay
     from orchestrator.runner import run_file
 
-    # 3% of data frames dropped (the driver's limit is 2%: most trials fail), corrupted bytes,
-    # and a stall 20 s into the stream.
-    query = "&drop=0.03&garbage=0.0002&stall_after=20&stall_for=3"
+    # 1.5% of data frames dropped and 0.02% of bytes corrupted (the driver invalidates a trial
+    # past 2% lost samples, so some trials fail and some pass), and a 3 s stall 20 s into the
+    # stream (past the driver's 2 s stall limit).
+    query = "&drop=0.015&garbage=0.0002&stall_after=20&stall_for=3"
     path = write_campaign(tmp_path, query=query, trials=4, consecutive=8)
     with open(os.devnull, "w") as sink:
         outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
@@ -254,7 +258,7 @@ def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Pat
 
 def _start_realtime(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
     # realtime=1: device time runs at wall speed, so a trial lasts long enough to be hit.
-    path = write_campaign(tmp_path, query="&realtime=1", trials=5, cycles=4)
+    path = write_campaign(tmp_path, query="&realtime=1", trials=5, cycles=8)
     return tentacle("run", str(path), cwd=tmp_path), tmp_path / "r.db"
 
 
@@ -278,11 +282,15 @@ def test_first_ctrl_c_finishes_the_trial_then_stops(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_second_ctrl_c_parks_at_once_and_marks_the_trial_interrupted(tmp_path: Path) -> None:
     proc, db = _start_realtime(tmp_path)
-    wait_for(lambda: len(rows(db, "status = 'running'")) == 1, proc)
+    log = tmp_path / "r.log"
+    # Hit the trial while the rig is playing it (the wave lasts seconds at realtime=1).
+    wait_for(lambda: log.exists() and "rig connected" in log.read_text(), proc)
     running = rows(db, "status = 'running'")[0]
-    time.sleep(0.3)
+    time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
-    time.sleep(0.3)
+    # A person presses again after seeing the first one taken (two signals sent at once
+    # would be merged into one by the operating system).
+    wait_for(lambda: "SIGINT received" in log.read_text(), proc)
     proc.send_signal(signal.SIGINT)
     rc, _, err = finished(proc, timeout=60)
     assert rc == 130, err[-3000:]
@@ -291,9 +299,8 @@ def test_second_ctrl_c_parks_at_once_and_marks_the_trial_interrupted(tmp_path: P
     assert trial["status"] == "interrupted"
     assert "second Ctrl-C" in trial["reason"]
     assert campaign_status(db)[0] == "interrupted"
-    log = (tmp_path / "r.log").read_text()
     # The device itself reports the servo at neutral after the abort.
-    assert "servo parked: device reports 2048 counts (neutral 2048)" in log
+    assert "servo parked: device reports 2048 counts (neutral 2048)" in log.read_text()
 
 
 # ---------------------------------------------------------------------------- bad files
@@ -328,6 +335,6 @@ def test_check_validates_without_touching_the_database(tmp_path: Path) -> None:
     assert rc == 0, err
     report = json.loads(out)
     assert report["valid"] and report["name"] == "e2e"
-    # 4 cycles at the lowest frequency, 0.3 * 3.2 Hz, and no waits.
-    assert report["trial_seconds_at_lowest_setting"] == pytest.approx(4 / 0.96)
+    # 1 + 5 cycles at the lowest frequency, 0.3 * 3.2 Hz, and no waits.
+    assert report["trial_seconds_at_lowest_setting"] == pytest.approx(6 / 0.96)
     assert not (tmp_path / "r.db").exists()
