@@ -295,3 +295,24 @@ def test_a_shape_the_affine_model_cannot_describe_is_flagged_not_labelled() -> N
     assert labels.reasons == ("", "", FIT_POOR, "", "")
     assert np.all(np.isnan(labels.q[2])) and np.all(np.isnan(labels.poly_c[2]))
     np.testing.assert_allclose(labels.q[[0, 1, 3, 4]], q[[0, 1, 3, 4]], atol=0.1)
+
+
+@pytest.mark.parametrize(
+    ("hangs", "mirror", "root"),
+    [("up", False, [640, 640]), ("left", False, [1200, 360]), ("right", True, [80, 360])],
+)
+def test_any_hanging_direction_and_mirror_recovers_q(hangs: str, mirror: bool, root) -> None:
+    from estimators.video.pipeline import extract, fit
+    from estimators.video.render import render_affine_frames
+
+    cal = calibration_from_dict(
+        {"root_px": root, "mm_per_px": 0.5, "hangs": hangs, "mirror": mirror}
+    )
+    q = np.array([[1.0, -1.2], [-0.6, 1.5], [0.3, 0.4], [-1.2, -0.5]])
+    angle = np.array([0.2, -0.3, 0.1, 0.0])
+    labels = fit(extract(render_affine_frames(q, angle, cal, seed=4), cal), 0.22, 60.0)
+    assert all(not r for r in labels.reasons)
+    # From the video alone (no servo angle): the documented video-only accuracy.
+    err = np.abs(labels.q - q)
+    assert err[:, 0].max() <= 0.12 and err[:, 1].max() <= 0.25, err
+    np.testing.assert_allclose(labels.base_angle_rad, angle, atol=0.03)
