@@ -1,6 +1,6 @@
 """Frames to shape labels: segment every frame, flag the failures, fit both shape models.
 
-Two passes, so that the slow part is batched and the checks can see neighbouring frames:
+Three steps, so that the slow part is batched and the checks can see neighbouring frames:
 
 1. ``extract``: per frame, the outline (estimators.video.segmentation), its mean centerline
    in lab-frame metres resampled by arc length from the root, its length, silhouette area,
