@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import qmc
 
-from orchestrator.optimiser.space import Choice, Range, SearchSpace, Setting, from_box
+from orchestrator.optimiser.space import Choice, Range, SearchSpace, Setting, from_box, from_unit
 
 # Tolerance for "this observation was taken at that setting": relative to each axis' span
 # (or to the value for a pinned axis). Recorded settings come back from SQLite as the same
@@ -55,10 +55,13 @@ def design_candidates(
             if idx not in seen:
                 yield Setting(*cells[idx])
         return
+    # Sobol points of the bounding box, those beyond the limits dropped: space-filling over
+    # the feasible set itself. If the limits leave almost nothing, points of the warped map
+    # (every point within the speed limit) follow.
     z = sobol_points(seed, 4096)
-    x = from_box(space, z)
-    for row in x[space.feasible(x, abandoned)]:
-        yield Setting(float(row[0]), float(row[1]))
+    for x in (from_unit(space, z), from_box(space, z)):
+        for row in x[space.feasible(x, abandoned)]:
+            yield Setting(float(row[0]), float(row[1]))
 
 
 def same_setting(space: SearchSpace, a: Setting, b: Setting) -> bool:

@@ -32,7 +32,7 @@ from orchestrator.optimiser.design import (
     same_setting,
     sobol_points,
 )
-from orchestrator.optimiser.space import Choice, SearchSpace, Setting, from_box
+from orchestrator.optimiser.space import Choice, SearchSpace, Setting, from_box, from_unit
 
 Status = Literal["completed", "failed", "abandoned", "interrupted"]
 STATUSES = ("completed", "failed", "abandoned", "interrupted")
@@ -266,8 +266,10 @@ class Proposer:
             idx = int(np.random.default_rng(seed).integers(len(cells)))
             return Setting(*map(float, cells[idx]))
         rng = np.random.default_rng(seed)
-        for _ in range(1000):
-            x = from_box(self.space, rng.random((64, 2)))
+        for i in range(1000):
+            # Uniform over the feasible set by rejection; the warped map as a last resort.
+            mapping = from_unit if i < 100 else from_box
+            x = mapping(self.space, rng.random((64, 2)))
             ok = self.space.feasible(x, abandoned)
             if np.any(ok):
                 return self._finalise(x[np.argmax(ok)])

@@ -392,3 +392,21 @@ def _largest_at_most(vals: NDArray[np.float64], limit: NDArray[np.float64]) -> N
     """For each limit, the largest of the sorted ``vals`` not above it (or the smallest)."""
     idx = np.searchsorted(vals, limit * (1 + 1e-12), side="right") - 1
     return vals[np.clip(idx, 0, len(vals) - 1)]
+
+
+def from_unit(space: SearchSpace, z: ArrayLike) -> NDArray[np.float64]:
+    """The linear map of the unit square onto the bounding box (set axes: ``values[floor(z k)]``).
+
+    Unlike :func:`from_box` this ignores the speed limit, so uniform ``z`` gives settings
+    uniform over the box; filter them with :meth:`SearchSpace.feasible` to sample the
+    feasible set uniformly.
+    """
+    z = np.clip(np.asarray(z, dtype=np.float64), 0.0, 1.0)
+    lo, hi = space.bounds
+    x = lo + z * (hi - lo)
+    for i, dim in enumerate((space.frequency_hz, space.amplitude_deg)):
+        if isinstance(dim, Choice):
+            vals = np.asarray(dim.values)
+            idx = np.minimum((z[..., i] * len(vals)).astype(np.int64), len(vals) - 1)
+            x[..., i] = vals[idx]
+    return x
