@@ -8,11 +8,13 @@ stored dictionary is the same computation in any process.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from typing import Any
 
 import numpy as np
 import torch
+from botorch.exceptions.errors import ModelFittingError
 from botorch.fit import fit_gpytorch_mll
 from botorch.models import SingleTaskGP
 from botorch.models.transforms.outcome import Standardize
@@ -98,7 +100,10 @@ def fit(
     warm = load_hyperparameters(sub, warm_start)
     mll = ExactMarginalLogLikelihood(sub.likelihood, sub)
     maxiter = WARM_MAXITER if warm else COLD_MAXITER
-    fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"maxiter": maxiter}})
+    # If every attempt fails (BoTorch already retries from prior samples), go on with the
+    # hyperparameters the last attempt left rather than stop the campaign: still a valid GP.
+    with contextlib.suppress(ModelFittingError):
+        fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"maxiter": maxiter}})
     if n > fit_subset:
         model = build_gp(x_unit, y)
         load_hyperparameters(model, hyperparameters(sub))

@@ -214,6 +214,11 @@ class Proposer:
     ) -> Proposal:
         """The next setting; raises :class:`SearchExhausted` when a grid is used up."""
         t0 = time.perf_counter()
+        if warm_start is not None and not isinstance(warm_start, dict):
+            raise ValueError(
+                f"warm_start must be a dict (a previous Proposal.hyperparameters) or None, "
+                f"got {type(warm_start).__name__}"
+            )
         for i, obs in enumerate(history):
             if not isinstance(obs, Observation):
                 raise ValueError(f"history[{i}] must be an Observation, got {type(obs).__name__}")
