@@ -185,7 +185,7 @@ def _build_kernel():
             acc2 = 0j
             prev = 0.0
             f_prev = cis(base)  # exp(i alpha) at the interval's start
-            hp_prev = -1.0
+            hp_prev = 0.0
             corr_prev = 0j  # correction at prev computed with hp_prev
             d = 0j
             e = 0j
@@ -195,7 +195,7 @@ def _build_kernel():
                 sk = s[row, k]
                 h = sk - prev
                 at = order[k]
-                if h <= 0.0:
+                if h == 0.0:
                     out0[fr, at, 0] = -scale * acc.imag
                     out0[fr, at, 1] = scale * acc.real
                     if jac:
@@ -205,10 +205,12 @@ def _build_kernel():
                         out2[fr, at, 1] = scale * acc2.real
                     continue
                 rate = max(abs(k1 + k2 * prev), abs(k1 + k2 * sk)) + root_q2
-                m = max(1, int(np.ceil(h * rate / step_turn)))
+                # h < 0 (a point before the previous one) integrates backwards: the rule
+                # is analytic in the step, so the sign needs no special case.
+                m = max(1, int(np.ceil(abs(h) * rate / step_turn)))
                 hp = h / m
                 kap0 = k1 + k2 * prev
-                same_step = abs(hp - hp_prev) <= 1e-12 * hp
+                same_step = abs(hp - hp_prev) <= 1e-12 * abs(hp)
                 corr_start = corr_prev if same_step else correction(hp, kap0, k2, f_prev)
                 # A lone step of a new length: evaluate exp(i alpha) at its end directly.
                 # Runs of equal steps (uniform s): the recurrence, seeded once.
@@ -283,9 +285,10 @@ def _affine_points(
 ) -> tuple[NDArray[np.float64], ...]:
     """Centerline points ``(F, n, 2)`` = scale * (-Im W, Re W), ``W = int_0^s exp(i alpha)``.
 
-    ``q1, q2, a0`` are ``(F,)``; ``s`` is ``(n,)`` (any order) or ``(F, n)`` (ascending along
-    its last axis). With ``jacobian`` also the q1 and q2 derivatives of the points (from
-    ``int i v e^{i alpha}`` and ``int i v^2/2 e^{i alpha}``, to ~1e-9: they only steer fits).
+    ``q1, q2, a0`` are ``(F,)``; ``s`` is ``(n,)`` or ``(F, n)``, in any order (ascending
+    is fastest: the kernel integrates from each position to the next, backwards if need
+    be). With ``jacobian`` also the q1 and q2 derivatives of the points (from
+    ``int i v e^{i alpha}`` and ``int i v^2/2 e^{i alpha}``, to ~1e-5: they only steer fits).
     """
     global _KERNEL
     if _KERNEL is None:
@@ -559,25 +562,6 @@ def _affine_residual(
     return _affine_points(q[:, 0], q[:, 1], zero, s, 1.0, jacobian=jac)
 
 
-def _replace_points(
-    chord: NDArray[np.float64], s: NDArray[np.float64], u: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Arc positions (t, n) implied by the model shape u (t, n, 2) fitted at positions s.
-
-    Each measured chord is lengthened by the model's own arc/chord ratio over that stretch
-    (a chord is shorter than its arc by about turn^2/24), then the sum is normalised.
-    """
-    useg = np.diff(u, axis=1, prepend=np.zeros((u.shape[0], 1, 2)))
-    uchord = np.hypot(useg[..., 0], useg[..., 1])
-    ds = np.diff(s, axis=1, prepend=np.zeros((s.shape[0], 1)))
-    ratio = ds / np.maximum(uchord, 1e-300)
-    # Between 1 (straight) and pi/2 (a half turn between two points): outside that the fit
-    # is not near the shape yet, and the chord is left as it is.
-    arc = chord * np.where((ratio >= 1.0) & (ratio <= 0.5 * np.pi), ratio, 1.0)
-    cum = np.cumsum(arc, axis=1)
-    return cum / cum[:, -1:]
-
-
 def _levenberg_marquardt(
     pts: NDArray[np.float64],
     s: NDArray[np.float64],
@@ -585,54 +569,59 @@ def _levenberg_marquardt(
     max_iter: int,
     tol: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Batched Levenberg-Marquardt on (q1, q2, scale), re-placing the points as it goes.
+    """Batched orthogonal-distance Levenberg-Marquardt on (q1, q2, scale, s_1..s_n-1).
 
-    The residual is ``scale * u(q; s) - pts`` with u the unit-length shape; the 3x3 normal
-    equations come from per-frame dot products, so each iteration costs two kernel calls
-    and a few reductions. After each accepted step the points' arc positions ``s`` are
-    re-placed from the new shape (chords are shorter than arcs), so q and s settle
-    together. A frame stops when its step moves q by less than ``tol`` rad and its points
-    stopped moving, or when the cost changes only at rounding level, or when damping
-    stops helping. Returns q (t, 2), the final cost (t,), and s (t, n).
+    The residual is ``scale * u(q; s_i) - p_i`` with u the unit-length shape, and every
+    point's arc position s_i is free (chord positions are only the start: chords are
+    shorter than arcs), except the last point's, which is the tip at s = 1 and pins the
+    body's length. The s_i are eliminated exactly (a Schur complement): a point's
+    tangential residual is absorbed by moving it along the curve, so only its normal
+    component enters the 3x3 normal equations of (q1, q2, scale), and each s_i then takes
+    its linearised step. Each iteration costs two kernel calls and a few reductions.
+    A frame stops when q moves less than ``tol`` rad and its points less than 1e-12, when
+    its cost changes only at rounding level, or when damping stops helping.
+    Returns q (t, 2), the final cost (t,), and s (t, n).
     """
     q, s = q.copy(), s.copy()
-    t_all = q.shape[0]
-    flat_p = pts.reshape(t_all, -1)
-    seg = np.diff(pts, axis=1, prepend=np.zeros((t_all, 1, 2)))
-    chord = np.hypot(seg[..., 0], seg[..., 1])
+    t_all = s.shape[0]
     (u,) = _affine_residual(pts, s, q, jac=False)
-    flat_u = u.reshape(t_all, -1)
-    scale = np.einsum("tk,tk->t", flat_p, flat_u) / np.einsum("tk,tk->t", flat_u, flat_u)
+    scale = np.einsum("tni,tni->t", pts, u) / np.einsum("tni,tni->t", u, u)
     cost = np.zeros(t_all)
     lam = np.full(t_all, 1e-3)
     active = np.ones(t_all, dtype=bool)
     eye = np.eye(3)
-
-    def dot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.einsum("tk,tk->t", a, b)
-
     for _ in range(max_iter):
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        p, qa, la, sa = flat_p[idx], q[idx], scale[idx], s[idx]
-        u, du1, du2 = (a.reshape(idx.size, -1) for a in _affine_residual(pts[idx], sa, qa, True))
-        r = la[:, None] * u - p  # formed directly: no cancellation near the optimum
-        c_old = dot(r, r)
+        p, qa, la, sa = pts[idx], q[idx], scale[idx], s[idx]
+        u, du1, du2 = _affine_residual(p, sa, qa, True)
+        r = la[:, None, None] * u - p  # formed directly: no cancellation near the optimum
+        c_old = np.einsum("tni,tni->t", r, r)
         cost[idx] = c_old
-        # J = [scale du1, scale du2, u].
-        s11, s12, s22 = dot(du1, du1), dot(du1, du2), dot(du2, du2)
-        s1u, s2u, suu = dot(du1, u), dot(du2, u), dot(u, u)
-        l2 = la * la
-        jtj = np.stack(
-            (
-                np.stack((l2 * s11, l2 * s12, la * s1u), axis=-1),
-                np.stack((l2 * s12, l2 * s22, la * s2u), axis=-1),
-                np.stack((la * s1u, la * s2u, suu), axis=-1),
-            ),
-            axis=1,
-        )
-        jtr = np.stack((la * dot(du1, r), la * dot(du2, r), dot(u, r)), axis=-1)
+        alpha = sa * (qa[:, :1] + 0.5 * qa[:, 1:] * sa)
+        cos_a, sin_a = np.cos(alpha), np.sin(alpha)
+        # Unit tangent (-sin, cos) and normal (cos, sin) at each point; J's columns are
+        # scale*du1, scale*du2, u. Free points enter by their normal parts only; the tip
+        # by both.
+        cols = (la[:, None, None] * du1, la[:, None, None] * du2, u)
+        j_n = [c[..., 0] * cos_a + c[..., 1] * sin_a for c in cols]  # (t, n) each
+        j_t = [c[..., 1] * cos_a - c[..., 0] * sin_a for c in cols]
+        r_n = r[..., 0] * cos_a + r[..., 1] * sin_a
+        r_t = r[..., 1] * cos_a - r[..., 0] * sin_a
+        # Fixed points: the tip, and any point held at the base (s = 0) that would move
+        # below it (noise on a base point); their tangential parts count too.
+        fixed = np.zeros(sa.shape)
+        fixed[:, -1] = 1.0
+        fixed[(sa <= 0.0) & (r_t > 0.0)] = 1.0
+        jtj = np.empty((idx.size, 3, 3))
+        jtr = np.empty((idx.size, 3))
+        for k in range(3):
+            jt_fixed = j_t[k] * fixed
+            jtr[:, k] = np.einsum("tn,tn->t", j_n[k], r_n) + np.einsum("tn,tn->t", jt_fixed, r_t)
+            for m in range(k, 3):
+                v = np.einsum("tn,tn->t", j_n[k], j_n[m]) + np.einsum("tn,tn->t", jt_fixed, j_t[m])
+                jtj[:, k, m] = jtj[:, m, k] = v
         diag = np.einsum("tii->ti", jtj)
         damped = jtj + (lam[idx, None] * diag)[..., None] * eye
         step = np.linalg.solve(damped, -jtr[..., None])[..., 0]
@@ -642,24 +631,27 @@ def _levenberg_marquardt(
         step *= np.minimum(1.0, _MAX_STEP_RAD / np.maximum(big, 1e-300))[:, None]
         q_new = qa + step[:, :2]
         l_new = la + step[:, 2]
-        (u_new3,) = _affine_residual(pts[idx], sa, q_new, jac=False)
-        u_new = u_new3.reshape(idx.size, -1)
-        r_new = l_new[:, None] * u_new - p
-        c_new = dot(r_new, r_new)
+        ds = -(r_t + sum(j_t[k] * step[:, k, None] for k in range(3))) / la[:, None]
+        ds *= 1.0 - fixed
+        s_new = np.clip(sa + ds, 0.0, 1.0)
+        (u_new,) = _affine_residual(p, s_new, q_new, jac=False)
+        r_new = l_new[:, None, None] * u_new - p
+        c_new = np.einsum("tni,tni->t", r_new, r_new)
         better = c_new < c_old
         acc = idx[better]
-        q[acc], scale[acc], cost[acc] = q_new[better], l_new[better], c_new[better]
+        q[acc], scale[acc], cost[acc], s[acc] = (
+            q_new[better],
+            l_new[better],
+            c_new[better],
+            s_new[better],
+        )
         lam[acc] = np.maximum(lam[acc] / 5.0, 1e-12)
         lam[idx[~better]] *= 4.0
-        moved = np.zeros(idx.size)
-        if np.any(better):
-            s_new = _replace_points(chord[acc], sa[better], u_new3[better])
-            moved[better] = np.max(np.abs(s_new - sa[better]), axis=1)
-            s[acc] = s_new
-        settled = moved < 1e-14
+        # Points moved (after the clip: a noisy base point may want s < 0 and stays at 0).
+        settled = np.max(np.abs(s_new - sa), axis=1) < 1e-12
         # Rounding-level cost change: noisy data fixes q only to its noise, and chasing tol
         # below that would just inflate the damping.
-        flat = settled & (np.abs(c_new - c_old) <= 1e-13 * c_old)
+        flat = np.abs(c_new - c_old) <= 1e-13 * c_old
         done = ((big < tol) & settled) | flat | (lam[idx] > 1e8)
         active[idx[done]] = False
     return q, np.maximum(cost, 0.0), s

@@ -89,6 +89,25 @@ def test_affine_agrees_with_quadrature_property(q1: float, q2: float, s: float) 
     np.testing.assert_allclose(got, quad_point(q1, q2, s, L), rtol=0, atol=2e-13 * L)
 
 
+def test_kernel_integrates_per_frame_positions_in_any_order() -> None:
+    # The fits hand the kernel one row of positions per frame, not always ascending
+    # (points of a noisy centerline may swap): it must integrate backwards correctly.
+    from estimators.shape import _affine_points
+
+    q = np.array([[2.0, -3.0], [-1.0, 6.0]])
+    s = np.array([[0.3, 0.9, 0.1, 1.0, 0.5], [1.0, 0.0, 0.7, 0.2, 0.2]])
+    pts, d1, d2 = _affine_points(q[:, 0], q[:, 1], np.zeros(2), s, L, jacobian=True)
+    for f in range(2):
+        for k in range(5):
+            np.testing.assert_allclose(pts[f, k], quad_point(*q[f], s[f, k], L), atol=2e-13 * L)
+    # Jacobian columns against central differences of the exact points.
+    eps = 1e-6
+    for col, dq in ((d1, [eps, 0.0]), (d2, [0.0, eps])):
+        hi = _affine_points(q[:, 0] + dq[0], q[:, 1] + dq[1], np.zeros(2), s, L)[0]
+        lo = _affine_points(q[:, 0] - dq[0], q[:, 1] - dq[1], np.zeros(2), s, L)[0]
+        np.testing.assert_allclose(col, (hi - lo) / (2 * eps), atol=1e-5 * L)  # steers only
+
+
 def test_broadcasting_over_leading_dims_and_base_angle() -> None:
     rng = np.random.default_rng(1)
     q = rng.uniform(-3, 3, (4, 3, 2))
