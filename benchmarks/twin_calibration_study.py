@@ -46,6 +46,11 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "tip16": {"tip_diameter_m": 0.016},
     "cd3-tip4": {"drag_coefficient": 3.0, "tip_diameter_m": 0.004},
     "cd3-zeta0.1": {"drag_coefficient": 3.0, "damping_ratio": 0.1},
+    "cd2.5": {"drag_coefficient": 2.5},
+    "cd2.5-tip4": {"drag_coefficient": 2.5, "tip_diameter_m": 0.004},
+    "cd3-ca1.5": {"drag_coefficient": 3.0, "added_mass_coefficient": 1.5},
+    "cd2-tip2": {"drag_coefficient": 2.0, "tip_diameter_m": 0.002},
+    "cd3-tip2": {"drag_coefficient": 3.0, "tip_diameter_m": 0.002},
     # The sensing voids weaken the root: a softer clamp joint (E re-solved for f0).
     "root0.3": {"root_stiffness_factor": 0.3},
     "root0.3-cd2": {"root_stiffness_factor": 0.3, "drag_coefficient": 2.0},
@@ -106,12 +111,44 @@ def summarise(result: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def report(paths: list[str]) -> str:
+    """A markdown table of the Fig. 5 tests from one or more study JSON files."""
+    lines = [
+        "| variant | TWI peak f/f0 at 10/20/30 deg: lab body | lab affine | root body "
+        "| root affine | root tip: 90% of max at | root tip max at | thrust grows (f, A) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for path in paths:
+        with open(path) as fh:
+            data = json.load(fh)
+        for name, res in data.items():
+            s = res["summary"]
+
+            def fmt(values: list[float]) -> str:
+                return "/".join(f"{v:.1f}" for v in values)
+
+            lines.append(
+                f"| {name} | {fmt(s['lab_body']['twi_peak_ratio'])} "
+                f"| {fmt(s['lab_affine']['twi_peak_ratio'])} "
+                f"| {fmt(s['root_body']['twi_peak_ratio'])} "
+                f"| {fmt(s['root_affine']['twi_peak_ratio'])} "
+                f"| {fmt(s['root_affine']['tip_plateau_ratio'])} "
+                f"| {fmt(s['root_affine']['tip_peak_ratio'])} "
+                f"| {s['thrust']['grows_with_f']:.2f}, {s['thrust']['grows_with_a']:.2f} |"
+            )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--material", default="dragonskin")
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
     parser.add_argument("--out", default="twin_study.json")
+    parser.add_argument("--report", nargs="*", help="print the markdown table of these JSONs")
     args = parser.parse_args(argv)
+    if args.report:
+        print(report(args.report))
+        return
     unknown = [v for v in args.variants if v not in VARIANTS]
     if unknown:
         parser.error(f"unknown variant(s) {unknown}; known: {sorted(VARIANTS)}")

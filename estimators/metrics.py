@@ -21,10 +21,12 @@ from scipy.signal import hilbert
 from estimators.shape import as_finite, check_length, lateral_displacement
 from estimators.types import MetricFrame, Scores, ShapeSeries, ShapeSource
 
-# Provisional: which frame and which shape the project's TWI and tip range are taken from.
-# The paper does not say; the twin's calibration (issue 3) settles both and may change
-# just these two constants.
-DEFAULT_FRAME: MetricFrame = "root"
+# Which frame and which shape the project's TWI and tip range are taken from. The paper
+# does not say; the twin's calibration study (docs/twin-calibration.md) settled it: only the
+# lab-frame TWI has an interior peak whose position barely moves with amplitude (the
+# root-frame TWI rises monotonically in every plausible variant), and the paper's final
+# results come from the affine reconstruction.
+DEFAULT_FRAME: MetricFrame = "lab"
 DEFAULT_SHAPE_SOURCE: ShapeSource = "affine"
 
 

@@ -149,7 +149,11 @@ def test_ground_truth_fits_describe_the_true_centerline(trial: TwinRun) -> None:
     s = np.arange(1, twin.chain.n + 1) / twin.chain.n
     fit = affine_centerline(truth.q[k], s, twin.params.length_m)
     err = np.linalg.norm(fit - pts, axis=-1)
-    assert np.max(err) < 0.01 * twin.params.length_m  # two parameters describe the body
+    # Two parameters describe the body to about the paper's reconstruction error (its
+    # affine tip error was 6 mm on 220 mm), far below the body's own excursion.
+    assert np.max(err) < 0.02 * twin.params.length_m
+    assert np.sqrt(np.mean(err**2)) < 0.005 * twin.params.length_m
+    assert np.max(np.abs(pts[:, -1, 0])) > 10 * np.max(err)
     assert 0.0 <= truth.twi <= 1.0 and truth.tip_deflection_rad > 0.0
 
 

@@ -25,7 +25,7 @@ class TwinParams:
     f0_hz: float  # first bending frequency in air (the stiffness is solved from it)
     length_m: float = 0.22
     root_diameter_m: float = 0.024
-    tip_diameter_m: float = 0.008
+    tip_diameter_m: float = 0.004  # calibrated (docs/twin-calibration.md): a 6:1 taper
     density_kg_m3: float = 1070.0
     damping_ratio: float = 0.03  # material damping ratio of the bare structure's modes
     damping_model: str = "modal"  # "modal" (same ratio every mode) or "kelvin-voigt"
@@ -33,7 +33,9 @@ class TwinParams:
     root_stiffness_factor: float = 1.0  # clamp joint's stiffness vs the solid section's
     # the fluid
     fluid_density_kg_m3: float = WATER_DENSITY_KG_M3
-    drag_coefficient: float = 1.2  # normal drag of a cylinder at Re ~ 1e3..1e4
+    # Normal drag of a cylinder in oscillatory flow: Sarpkaya's data give 1.5..3 at the
+    # Keulegan-Carpenter numbers the tentacle works at; calibrated to 3.0.
+    drag_coefficient: float = 3.0
     added_mass_coefficient: float = 1.0  # potential flow about a circular cylinder
     friction_coefficient: float = 0.01  # tangential skin friction
     # the servo (a position servo with a speed and an acceleration limit)
