@@ -177,7 +177,10 @@ def efficiency(seeds: int, budget: int) -> None:
             ]
             med = float(np.median(runs))
             row.append(f">{budget}" if med > budget else f"{med:g}")
-            print(f"  {name}: {acquisition} runs {runs} ({time.perf_counter() - t0:.0f} s)")
+            print(
+                f"  {name}: {acquisition} runs {runs} ({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
         rows.append(row)
     print_table(
         f"Trials to come within {TOLERANCE:.0%} of the best value (median of {seeds} seeds; "

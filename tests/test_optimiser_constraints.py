@@ -16,6 +16,10 @@ from orchestrator.optimiser import ABANDON_RADIUS, Observation, Proposer, Search
 def spaces_and_histories(draw: st.DrawFn) -> tuple[SearchSpace, list[Observation], str]:
     f_lo = draw(st.floats(0.2, 2.0))
     f_hi = f_lo + draw(st.floats(0.5, 5.0))
+    freq: dict = {"min": f_lo, "max": f_hi}
+    if draw(st.integers(0, 3)) == 0:  # sometimes a set of frequencies, ends included
+        inner = draw(st.lists(st.floats(f_lo, f_hi), max_size=3))
+        freq = {"values": [f_lo, f_hi, *inner]}
     if draw(st.booleans()):
         amp: dict = {
             "values": draw(
@@ -39,7 +43,7 @@ def spaces_and_histories(draw: st.DrawFn) -> tuple[SearchSpace, list[Observation
         )
     try:
         space = SearchSpace.from_config(
-            frequency={"min": f_lo, "max": f_hi},
+            frequency=freq,
             amplitude=amp,
             max_speed_deg_s=v,
             abandoned=abandoned,
@@ -78,6 +82,8 @@ def test_proposals_respect_speed_bounds_sets_and_abandoned(case) -> None:
     assert a_lo <= a <= a_hi
     if hasattr(space.amplitude_deg, "values"):
         assert a in space.amplitude_deg.values
+    if hasattr(space.frequency_hz, "values"):
+        assert f in space.frequency_hz.values
     for r in space.abandoned_regions:
         inside_f = r.frequency_hz[0] <= f <= r.frequency_hz[1]
         assert not (inside_f and r.amplitude_deg[0] <= a <= r.amplitude_deg[1])
