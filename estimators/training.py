@@ -45,7 +45,7 @@ class TrainingConfig:
     hidden_size: int = 32
     fc_size: int = 32
     estimator_rate_hz: float = 100.0
-    input_centering: str = "none"  # "median": subtract each recording's median pressure
+    input_centering: str = "median"  # subtract each recording's median ("none": absolute)
     ood_margin: float = 0.5  # flag inputs beyond the training range +- margin * its span
     seed: int = 0
 
