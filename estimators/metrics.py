@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import hilbert
 
-from estimators.shape import as_finite, check_length, lateral_displacement
+from estimators.shape import as_finite, check_length, lateral_displacement, tip_range
 from estimators.types import MetricFrame, Scores, ShapeSeries, ShapeSource
 
 # Which frame and which shape the project's TWI and tip range are taken from. The paper
@@ -175,14 +175,14 @@ def _check_times(name: str, t_s: ArrayLike) -> NDArray[np.float64]:
 def _whole_cycles(t: NDArray[np.float64], period: float, start: float) -> tuple[int, int]:
     """First whole cycle index covered by ``t`` from ``start`` on, and how many follow.
 
-    A cycle [a, a+T) is covered when the record starts at or before a and its last sample
-    lies within one sampling interval of a+T (that sample stands for the interval after it).
+    A cycle [a, a+T) is covered when the record's first sample lies within one sampling
+    interval after a and its last sample within one sampling interval before a+T (each
+    sample stands for the interval around it; dt is the median spacing).
     """
     dt = float(np.median(np.diff(t)))
     tol = 1e-6 * dt
-    first = max(0, math.ceil((t[0] - start - tol) / period))
-    end = t[-1] + dt  # the last sample stands for one sampling interval
-    last = math.floor((end - start + tol) / period)  # cycles [first, last) are whole
+    first = max(0, math.ceil((t[0] - dt - start - tol) / period))
+    last = math.floor((t[-1] + dt - start + tol) / period)  # cycles [first, last) are whole
     return first, last - first
 
 
@@ -289,11 +289,10 @@ def score_displacement(
     window = CycleWindow(start_s=start, stop_s=start + n / frequency_hz, n_cycles=n)
     m_shape, m_thrust = window.mask(t), window.mask(tt)
     mean, std = thrust_stats(thrust[m_thrust])
-    tip_range_m = float(np.ptp(tip[m_shape])) if m_shape.sum() >= 2 else 0.0
     return Scores(
         twi=traveling_wave_index(field[m_shape]),
         tip_deflection_rad=tip_deflection(tip[m_shape], length),
-        tip_range_m=tip_range_m,
+        tip_range_m=tip_range(tip[m_shape]),
         thrust_mean_n=mean,
         thrust_std_n=std,
         n_cycles=n,

@@ -198,6 +198,13 @@ def test_select_cycles_with_jitter_late_start_and_phase() -> None:
     assert late.start_s == pytest.approx(2 / 1.5)
 
 
+def test_a_record_starting_one_sample_late_still_holds_its_first_cycle() -> None:
+    t = 0.004 + np.arange(400) / 100.0  # first sample 4 ms after the wave starts
+    w = cycle_window(t, 1.0, warmup_cycles=0)
+    assert (w.start_s, w.n_cycles) == (0.0, 4)
+    assert select_cycles(t, 1.0, 0).sum() == 400
+
+
 def test_select_cycles_rejects_records_without_a_whole_cycle() -> None:
     t = np.arange(150) / 100.0  # 1.5 s
     with pytest.raises(ValueError, match="no whole steady-state cycle"):
