@@ -106,7 +106,7 @@ def _broadcast_angle(base_angle: ArrayLike, lead: tuple[int, ...]) -> NDArray[np
         ) from exc
 
 
-def rotate(points: NDArray[np.float64], angle: NDArray[np.float64]) -> NDArray[np.float64]:
+def _rotate(points: NDArray[np.float64], angle: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rotate ``(..., n, 2)`` points counter-clockwise by ``angle`` (shape ``(...)``), in rad."""
     c = np.cos(angle)[..., None]
     s = np.sin(angle)[..., None]
@@ -414,7 +414,7 @@ def _poly_xy(
     y[:, order] = _poly_y_at_arc(flat, arc)
     x = y * (flat[:, 0, None] + y * (flat[:, 1, None] + flat[:, 2, None] * y))
     pts = np.stack((x, y), axis=-1).reshape((*lead, s.size, 2))
-    return rotate(pts, angle) if np.any(angle) else pts
+    return _rotate(pts, angle) if np.any(angle) else pts
 
 
 def polynomial_centerline(
@@ -456,7 +456,7 @@ def _check_points(
     pts3 = pts[None] if single else pts
     if base_angle is not None:
         angle = _broadcast_angle(base_angle, pts3.shape[:1])
-        pts3 = rotate(pts3, -angle)  # lab -> root
+        pts3 = _rotate(pts3, -angle)  # lab -> root
     return pts3, single, length_m
 
 
