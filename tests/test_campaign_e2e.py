@@ -338,3 +338,18 @@ def test_check_validates_without_touching_the_database(tmp_path: Path) -> None:
     # 1 + 5 cycles at the lowest frequency, 0.3 * 3.2 Hz, and no waits.
     assert report["trial_seconds_at_lowest_setting"] == pytest.approx(6 / 0.96)
     assert not (tmp_path / "r.db").exists()
+
+
+@pytest.mark.slow
+def test_check_rig_talks_to_the_rig_without_moving_it(tmp_path: Path) -> None:
+    path = write_campaign(tmp_path)
+    rc, out, err = finished(tentacle("check", str(path), "--rig", "--json", cwd=tmp_path))
+    assert rc == 0, err
+    rig = json.loads(out)["rig"]
+    assert "tentacle-sim-fw" in rig["identity"] and "protocol 1" in rig["identity"]
+    assert rig["samples"] == 500  # one second at rig.sample_rate_hz = 500
+    assert rig["frames_dropped"] == 0 and rig["crc_errors"] == 0 and rig["valid"]
+    # At rest the voids read about atmospheric pressure (101.3 kPa) plus a little water.
+    for kpa in rig["pressure_kpa_mean"]:
+        assert 99.0 < kpa < 104.0
+    assert not (tmp_path / "r.db").exists()

@@ -168,7 +168,10 @@ def _check_rig(config: Any) -> dict[str, Any]:
         raise RunFailed(f"rig {config.rig.port}: {type(exc).__name__}: {exc}") from None
     q = rec.quality
     return {
-        "identity": str(ident),
+        "identity": (
+            f"{ident.firmware} (protocol {ident.protocol_version}, {ident.adc_bits}-bit ADC, "
+            f"up to {ident.max_rate_hz} Hz, channels {', '.join(ident.channels)})"
+        ),
         "samples": int(rec.t_s.shape[0]),
         "frames_dropped": q.frames_dropped,
         "crc_errors": q.crc_errors,
