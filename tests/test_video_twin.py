@@ -1,11 +1,11 @@
 """Labelling the twin's motion: physically plausible shapes, the twin's own sensor stream.
 
 The twin (drivers.sim) runs the paper's training motion (amplitude randomised every cycle,
-speed varying) on the soft Ecoflex tentacle, whose affine labels reach |q2| ~ 6 rad. Its
+speed varying) on the soft Ecoflex tentacle, whose affine labels reach |q2| ~ 6-7 rad. Its
 camera labels and servo angle are rendered into 1280x720 frames, with the camera 0.137 s
 behind the device; the pipeline must label every frame, recover the twin's q (measured on
-this 3 s run: rms 0.015 / 0.049 rad, max 0.035 / 0.130 rad) and the offset (measured:
-0.003 frame).
+this 3 s run with the twin's presets of the time: rms 0.012 / 0.043 rad, max 0.029 / 0.117
+rad) and the offset (measured: 0.009 frame).
 """
 
 from __future__ import annotations

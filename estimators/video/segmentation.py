@@ -261,7 +261,14 @@ def split_contour(
     # its axis when the body is bent; the end's extreme along the tip direction is on axis.
     mid = 0.5 * (a + b)
     k = max(2, n // 10)
-    direction = mid[-1] - mid[-1 - k]
+    # The tip's direction, extrapolated from the body before it: a quadratic through the
+    # centerline over 60-90 % of its points, its slope at the end. Not the last points: they
+    # lean toward the guessed tip, and over the rounded end the mean of the boundaries
+    # crowds (both sides turn across the end while the mean only moves along it).
+    idx = np.arange(int(0.6 * n), int(0.9 * n))
+    t = idx / (n - 1.0)
+    coef = np.polyfit(t, mid[idx], 2)  # (3, 2): one quadratic per coordinate
+    direction = 2.0 * coef[0] + coef[1]  # slope at t = 1
     norm = float(np.linalg.norm(direction))
     if norm > 0:
         reach = np.linalg.norm(contour - contour[i_tip], axis=1)
