@@ -90,7 +90,6 @@ def bench_inference(threads: int) -> list[list[object]]:
 
 def bench_training(material: str) -> list[object]:
     from drivers.sim.dataset import make_training_dataset
-
     from estimators.training import TrainingConfig, train_estimator
 
     train = [make_training_dataset(material, 100.0, 101)]

@@ -85,6 +85,10 @@ class FrozenEstimator:
             self._range_min = np.asarray(rng["min"], dtype=np.float64)
             self._range_max = np.asarray(rng["max"], dtype=np.float64)
             self.ood_margin: float = float(meta["ood_margin"])
+            med = meta["median_range_kpa"]
+            self._median_min = np.asarray(med["min"], dtype=np.float64)
+            self._median_max = np.asarray(med["max"], dtype=np.float64)
+            self.ood_offset_kpa: float = float(meta["ood_offset_kpa"])
         except (KeyError, TypeError) as exc:
             raise ValueError(f"checkpoint metadata lacks or mangles field {exc}") from exc
         if (
@@ -181,7 +185,17 @@ class FrozenEstimator:
         return p_e
 
     def ood_fraction(self, p_e: NDArray[np.float64]) -> float:
-        """Share of steps where a channel leaves the training range widened by the margin."""
+        """Share of steps where a channel leaves the training range widened by the margin.
+
+        Centring hides a constant offset from the network, so the recording's median is
+        checked on its own: one further than ``ood_offset_kpa`` from every training
+        recording's median (a leak, a blocked tube, another tentacle) makes every step far.
+        """
+        median = np.median(p_e, axis=0)
+        lo_med = self._median_min - self.ood_offset_kpa
+        hi_med = self._median_max + self.ood_offset_kpa
+        if np.any((median < lo_med) | (median > hi_med)):
+            return 1.0
         x = self._centre(p_e)
         span = self._range_max - self._range_min
         lo = self._range_min - self.ood_margin * span

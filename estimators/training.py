@@ -47,6 +47,7 @@ class TrainingConfig:
     estimator_rate_hz: float = 100.0
     input_centering: str = "median"  # subtract each recording's median ("none": absolute)
     ood_margin: float = 0.5  # flag inputs beyond the training range +- margin * its span
+    ood_offset_kpa: float = 10.0  # flag a recording whose median sits this far from training's
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -77,6 +78,8 @@ class TrainingConfig:
             )
         if not self.ood_margin >= 0:
             raise ValueError(f"ood_margin must be >= 0, got {self.ood_margin}")
+        if not self.ood_offset_kpa > 0:
+            raise ValueError(f"ood_offset_kpa must be > 0, got {self.ood_offset_kpa}")
 
     def epochs_for(self, material: str) -> int:
         return self.epochs if self.epochs is not None else PAPER_EPOCHS.get(material, 35)
@@ -90,6 +93,7 @@ class PreparedSequence:
     pressure_kpa: NDArray[np.float64]
     target: NDArray[np.float64]
     usable: NDArray[np.bool_]
+    median_kpa: NDArray[np.float64]  # per channel, before centring
 
 
 @dataclass
@@ -110,12 +114,13 @@ def prepare(dataset: ShapeDataset, config: TrainingConfig) -> PreparedSequence:
         dataset.sample_rate_hz,
         config.estimator_rate_hz,
     )
+    median = np.median(p_e, axis=0)
     if config.input_centering == "median":
-        p_e = p_e - np.median(p_e, axis=0, keepdims=True)
+        p_e = p_e - median
     target, usable = interpolate_labels(
         dataset.label_t_s, labels_for(dataset, config.model), dataset.label_valid, t_e
     )
-    return PreparedSequence(t_e, p_e, target, usable)
+    return PreparedSequence(t_e, p_e, target, usable, median)
 
 
 def _windows(seqs: Sequence[PreparedSequence], window: int, hop: int) -> list[tuple[int, int]]:
@@ -217,6 +222,11 @@ def train_estimator(
             "max": all_p.max(axis=0).tolist(),
         },
         "ood_margin": float(config.ood_margin),
+        "median_range_kpa": {
+            "min": np.min([s.median_kpa for s in seqs], axis=0).tolist(),
+            "max": np.max([s.median_kpa for s in seqs], axis=0).tolist(),
+        },
+        "ood_offset_kpa": float(config.ood_offset_kpa),
         "training": {
             "recipe": {**asdict(config), "epochs": epochs},
             "datasets": [

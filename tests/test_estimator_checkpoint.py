@@ -156,10 +156,15 @@ def test_out_of_distribution_flag(trained: tuple[FrozenEstimator, Path]) -> None
     d = make_dataset(6.0, seed=11)  # same process, other seed: in range
     args = (d.sensor_t_s, d.pressure_kpa, d.sample_rate_hz, d.channels)
     assert not est.predict(*args).out_of_distribution
+    # Swings eight times wider than any in training: far outside the centred range.
+    wide = d.pressure_kpa.mean(axis=0) + 8.0 * (d.pressure_kpa - d.pressure_kpa.mean(axis=0))
+    pred = est.predict(d.sensor_t_s, wide, d.sample_rate_hz, d.channels)
+    assert pred.out_of_distribution and 0.05 < pred.ood_fraction < 1.0
+    # A whole channel 15 kPa off (centring would hide it from the network): flagged too.
     far = d.pressure_kpa.copy()
-    far[:, 2] += 15.0  # kPa: ~5 spans of the training range away
+    far[:, 2] += 15.0
     pred = est.predict(d.sensor_t_s, far, d.sample_rate_hz, d.channels)
-    assert pred.out_of_distribution and pred.ood_fraction > 0.99
+    assert pred.out_of_distribution and pred.ood_fraction == 1.0
 
 
 def test_estimate_returns_a_shape_series_on_the_estimator_clock(
