@@ -52,6 +52,8 @@ def _estimator():  # type: ignore[no-untyped-def]
         },
         "training_range_kpa": {"min": [-2.0] * 3, "max": [2.0] * 3},
         "ood_margin": 0.5,
+        "median_range_kpa": {"min": [101.0] * 3, "max": [101.6] * 3},
+        "ood_offset_kpa": 10.0,
         "format": "tentacle-shape-estimator",
         "version": 1,
     }
