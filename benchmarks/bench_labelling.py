@@ -75,6 +75,8 @@ def main() -> None:
             ("total, with recording", t_image + t_rec),
             ("total, video only", t_image + t_vid),
         )
+        if downscale == 2:
+            default_total = t_image + t_rec
         for name, t in stages:
             fps = N_FRAMES / t
             is_total = name.startswith("total")
@@ -95,6 +97,18 @@ def main() -> None:
         n = sum(1 for _ in source.frames())
         t_decode = time.perf_counter() - t0
     rows.append(["-", "decode MJPG (not ours)", 1e3 * t_decode / n, n / t_decode, "", ""])
+    # From a file: decoding plus the default (1/2) labelling with a recording.
+    t_file = t_decode / n + default_total / N_FRAMES
+    rows.append(
+        [
+            "1/2",
+            "total incl. decoding",
+            1e3 * t_file,
+            1 / t_file,
+            GOAL_FPS,
+            "yes" if 1 / t_file >= GOAL_FPS else "NO",
+        ]
+    )
     print_table(
         f"Video labelling, {N_FRAMES} frames 1280x720, OpenCV threads {cv2.getNumThreads()} "
         "(best of 3)",
