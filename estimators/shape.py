@@ -115,10 +115,7 @@ def _rotate(points: NDArray[np.float64], angle: NDArray[np.float64]) -> NDArray[
 
 
 # --------------------------------------------------------------------------------------
-# the affine-curvature model
-
-
-# ------------------------------------------------------------------ compiled kernel
+# the affine-curvature model: a compiled integrator of exp(i alpha)
 
 # Euler-Maclaurin weights B_2p / (2p)! for p = 1..4.
 _EM_C1 = 1.0 / 12.0
@@ -527,14 +524,17 @@ def fit_affine(
 
     ``points`` is ``(n, 2)`` -> ``q (2,)``, or ``(t, n, 2)`` -> ``(t, 2)``, in metres, in the
     ROOT frame with the base at the origin (pass the servo angle as ``base_angle`` to rotate
-    lab-frame points back first). Points may be unevenly spaced and their total arc length
-    may differ slightly from ``length``: each point is placed at its own normalised arc
-    length along the polyline, and the model's length is a free scale fitted alongside q
-    (so a stretched body or a camera scale error does not bend the fit).
+    lab-frame points back first), running from the base to the tip (the last point IS the
+    tip). Points may be unevenly spaced and their total arc length may differ slightly from
+    ``length``: the model's length is a free scale fitted alongside q (a stretched body or
+    a camera scale error does not bend the fit), and each point's arc position is free too
+    (orthogonal distance regression, starting from its normalised chord length).
 
-    Levenberg-Marquardt over all frames at once (2+1 parameters per frame). ``q0`` ((2,) or
-    (t, 2)) is the start; without it each frame starts from the linear fit of its tangent
-    angles, and frames that end badly are retried from their neighbour's solution.
+    Levenberg-Marquardt over all frames at once. ``q0`` ((2,) or (t, 2)) is the start;
+    without it each frame starts from the linear fit of its chord angles, and frames that
+    end far worse than the rest are retried warm-started from their neighbour's solution.
+    ``length`` also checks the input: points whose length is not within a factor 2 of it
+    are an error (millimetres, a partial body).
     """
     pts, single, length_m = _check_points(points, length, base_angle)
     if max_iter < 1:
