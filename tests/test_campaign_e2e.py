@@ -258,7 +258,7 @@ def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Pat
 
 def _start_realtime(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
     # realtime=1: device time runs at wall speed, so a trial lasts long enough to be hit.
-    path = write_campaign(tmp_path, query="&realtime=1", trials=5, cycles=8)
+    path = write_campaign(tmp_path, query="&realtime=1", trials=5)
     return tentacle("run", str(path), cwd=tmp_path), tmp_path / "r.db"
 
 
