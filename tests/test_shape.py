@@ -216,6 +216,7 @@ def test_fit_affine_noisy_uneven_points_of_other_length() -> None:
     np.testing.assert_allclose(np.array(fits), q_true, atol=0.05)
 
 
+@pytest.mark.slow  # ~750 adaptive quadratures for the ground truth
 @settings(max_examples=15, deadline=None)
 @given(
     q1=st.floats(-6.0, 6.0),
