@@ -68,6 +68,7 @@ def main() -> None:
             cpu = min(cpu, time.process_time() - c0)
         cycles = max(1, round(TRIAL_S * wave.frequency_hz))
         trial_wave = Waveform(wave.frequency_hz, wave.amplitude_rad, 2, cycles - 2)
+        twin.run_waveform(Waveform(wave.frequency_hz, wave.amplitude_rad, 0, 1), RATE_HZ)
         t0 = time.perf_counter()
         twin.run_waveform(trial_wave, RATE_HZ)
         full = time.perf_counter() - t0
@@ -88,9 +89,10 @@ def main() -> None:
             "preset",
             "links",
             "RK4 substeps/sample",
-            "mechanics (s)",
-            "x real time",
-            "x real time, full trial",
+            "mechanics, wall (s)",
+            "x real time, wall",
+            "x real time, CPU",
+            "x real time, full trial (wall)",
         ],
         rows,
     )

@@ -33,10 +33,14 @@ RATIOS = tuple(np.round(np.arange(0.1, 1.5001, 0.1), 3))
 # Physically plausible ranges: Cd of a cylinder in oscillatory flow 0.6..3 (Sarpkaya's
 # data at Keulegan-Carpenter numbers 5..30), Ca 0.6..1.5, silicone loss ratio 0.02..0.15,
 # tip diameter 4..16 mm for a 24 mm root.
-VARIANTS: dict[str, dict[str, Any]] = {
+# Every variant starts from the textbook values below (Cd 1.2 of a steady cylinder, an 8 mm
+# tip) and changes one or two; "calibrated" is the shipped preset as it is.
+TEXTBOOK: dict[str, Any] = {"drag_coefficient": 1.2, "tip_diameter_m": 0.008}
+_CHANGES: dict[str, dict[str, Any]] = {
     "base": {},
     "cd0.6": {"drag_coefficient": 0.6},
     "cd2": {"drag_coefficient": 2.0},
+    "cd2.5": {"drag_coefficient": 2.5},
     "cd3": {"drag_coefficient": 3.0},
     "ca0.6": {"added_mass_coefficient": 0.6},
     "ca1.5": {"added_mass_coefficient": 1.5},
@@ -44,18 +48,19 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "kv0.1": {"damping_ratio": 0.1, "damping_model": "kelvin-voigt"},
     "tip4": {"tip_diameter_m": 0.004},
     "tip16": {"tip_diameter_m": 0.016},
-    "cd3-tip4": {"drag_coefficient": 3.0, "tip_diameter_m": 0.004},
-    "cd3-zeta0.1": {"drag_coefficient": 3.0, "damping_ratio": 0.1},
-    "cd2.5": {"drag_coefficient": 2.5},
-    "cd2.5-tip4": {"drag_coefficient": 2.5, "tip_diameter_m": 0.004},
-    "cd3-ca1.5": {"drag_coefficient": 3.0, "added_mass_coefficient": 1.5},
-    "cd2-tip2": {"drag_coefficient": 2.0, "tip_diameter_m": 0.002},
-    "cd3-tip2": {"drag_coefficient": 3.0, "tip_diameter_m": 0.002},
     # The sensing voids weaken the root: a softer clamp joint (E re-solved for f0).
     "root0.3": {"root_stiffness_factor": 0.3},
     "root0.3-cd2": {"root_stiffness_factor": 0.3, "drag_coefficient": 2.0},
     "root0.1-cd2": {"root_stiffness_factor": 0.1, "drag_coefficient": 2.0},
+    "cd3-zeta0.1": {"drag_coefficient": 3.0, "damping_ratio": 0.1},
+    "cd3-ca1.5": {"drag_coefficient": 3.0, "added_mass_coefficient": 1.5},
+    "cd2.5-tip4": {"drag_coefficient": 2.5, "tip_diameter_m": 0.004},
+    "cd3-tip4": {"drag_coefficient": 3.0, "tip_diameter_m": 0.004},
+    "cd2-tip2": {"drag_coefficient": 2.0, "tip_diameter_m": 0.002},
+    "cd3-tip2": {"drag_coefficient": 3.0, "tip_diameter_m": 0.002},
 }
+VARIANTS: dict[str, dict[str, Any]] = {k: {**TEXTBOOK, **v} for k, v in _CHANGES.items()}
+VARIANTS["calibrated"] = {}
 
 
 def sweep(
@@ -139,12 +144,43 @@ def report(paths: list[str]) -> str:
     return "\n".join(lines)
 
 
+def plot_study(result: dict[str, Any], path: str) -> None:
+    """Fig. 5 with every candidate: thrust, tip deflection and TWI in both frames."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [
+        ("thrust_mean", "thrust (N)"),
+        ("tip_deflection_root_affine", "tip deflection, root frame (rad)"),
+        ("tip_deflection_lab_affine", "tip deflection, lab frame (rad)"),
+        ("twi_lab_affine", "TWI, lab frame, affine"),
+        ("twi_lab_body", "TWI, lab frame, body"),
+        ("twi_root_affine", "TWI, root frame, affine"),
+    ]
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.4), constrained_layout=True)
+    ratios = result["ratios"]
+    for ax, (key, label) in zip(axes.ravel(), panels, strict=True):
+        for amp, row in zip(result["amplitudes_deg"], result["metrics"][key], strict=True):
+            ax.plot(ratios, row, marker="o", ms=3, label=f"A = {amp:g} deg")
+        ax.axvline(0.4, color="grey", lw=0.8, ls=":")
+        ax.set_xlabel("f / f0")
+        ax.set_title(label, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"twin {result['material']}: every candidate metric (dotted: f/f0 = 0.4)")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--material", default="dragonskin")
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
     parser.add_argument("--out", default="twin_study.json")
     parser.add_argument("--report", nargs="*", help="print the markdown table of these JSONs")
+    parser.add_argument("--plot", help="draw the first variant's candidates to this PNG")
     args = parser.parse_args(argv)
     if args.report:
         print(report(args.report))
@@ -163,6 +199,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{name} ({time.perf_counter() - t0:.0f} s) {line} thrust={s['thrust']}", flush=True)
         with open(args.out, "w") as fh:
             json.dump(results, fh, indent=1)
+    if args.plot:
+        plot_study(results[args.variants[0]], args.plot)
     print(f"wrote {args.out}", file=sys.stderr)
 
 
