@@ -205,6 +205,34 @@ def test_a_record_starting_one_sample_late_still_holds_its_first_cycle() -> None
     assert select_cycles(t, 1.0, 0).sum() == 400
 
 
+@settings(max_examples=60, deadline=None)
+@given(
+    f=st.floats(0.3, 6.0),
+    fs=st.floats(40.0, 1000.0),
+    warmup=st.integers(0, 3),
+    total=st.integers(2, 12),
+    measured=st.one_of(st.none(), st.integers(1, 12)),
+)
+def test_select_cycles_counts_whole_cycles_property(
+    f: float, fs: float, warmup: int, total: int, measured: int | None
+) -> None:
+    # A record of exactly `total` whole cycles: every sample at fs in [0, total/f).
+    t = np.arange(math.ceil(total / f * fs - 1e-9)) / fs
+    avail = total - warmup
+    expected = avail if measured is None else min(avail, measured)
+    if expected < 1:
+        with pytest.raises(ValueError, match="no whole steady-state cycle"):
+            select_cycles(t, f, warmup, measured)
+        return
+    w = cycle_window(t, f, warmup, measured)
+    assert w.n_cycles == expected
+    assert w.start_s == pytest.approx(warmup / f)
+    picked = t[w.mask(t)]
+    # Every selected sample lies in the window, and the window holds n*T*fs samples (+-1).
+    assert picked[0] >= warmup / f - 1e-9 and picked[-1] < (warmup + expected) / f
+    assert abs(picked.size - expected / f * fs) <= 1.0 + 1e-9
+
+
 def test_select_cycles_rejects_records_without_a_whole_cycle() -> None:
     t = np.arange(150) / 100.0  # 1.5 s
     with pytest.raises(ValueError, match="no whole steady-state cycle"):
