@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -153,3 +154,25 @@ def test_the_servo_angle_drives_a_rigid_rotation_when_very_stiff() -> None:
     tip = physics.centerline(twin.chain.lengths, phi)[:, -1, :]
     expected = twin.params.length_m * np.stack([-np.sin(servo), np.cos(servo)], axis=1)
     assert np.max(np.abs(tip - expected)) < 2e-4  # 0.2 mm on 220 mm
+
+
+@pytest.mark.slow
+def test_calibrated_twin_shows_the_documented_fig5_behaviours() -> None:
+    """The calibration's claims (docs/twin-calibration.md) on a coarse grid."""
+    twin = Twin.from_preset("dragonskin")
+    ratios = [0.2, 0.6, 1.0, 1.4]
+    grid = {
+        a: [twin.true_metrics(r * twin.params.f0_hz, math.radians(a)) for r in ratios]
+        for a in (10.0, 30.0)
+    }
+    for rows in grid.values():
+        twi = [m["twi"] for m in rows]  # the project's definition: lab frame, affine
+        assert max(twi[1:3]) > max(twi[0], twi[3]) + 0.1  # an interior maximum in f
+        tip = [m["tip_deflection_root_affine"] for m in rows]
+        assert tip[0] < tip[1] < tip[2]  # grows with f ...
+        assert abs(tip[3] - tip[2]) < 0.1 * tip[2]  # ... and has levelled off by 1.4 f0
+        thrust = [m["thrust_mean"] for m in rows]
+        assert all(b > a > 0 for a, b in itertools.pairwise(thrust))
+    for lo, hi in zip(grid[10.0], grid[30.0], strict=True):
+        assert hi["thrust_mean"] > lo["thrust_mean"]
+        assert hi["tip_deflection_root_affine"] > lo["tip_deflection_root_affine"]
