@@ -35,7 +35,7 @@ search_space:
   frequency: {{min: 0.1, max: 1.5, unit: ratio}}
   amplitude_deg: {{values: [10, 20, 30]}}
 optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 4, seed: 0}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
+protocol: {{tare: true, settle_s: 0, warmup_cycles: 2, measured_cycles: 6, rest_s: 0}}
 budget: {{max_trials: {trials}}}
 failure_budget: {{max_consecutive: 10, max_total: 1000, retries: 1}}
 database: "sqlite:///{db}"

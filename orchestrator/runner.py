@@ -290,6 +290,36 @@ def load_estimator(config: CampaignConfig) -> Any:
         raise UserInputError(f"estimator.checkpoint: {exc}") from None
 
 
+def check_trial_length(config: CampaignConfig, estimator: Any, where: str) -> None:
+    """Refuse a protocol whose shortest trial is too short for the estimator (nothing run).
+
+    The shortest trial is at the highest frequency: (warm-up + measured cycles) / f_max.
+    """
+    p = config.protocol
+    f_max = config.frequency_bounds_hz[1]
+    shortest_s = (p.warmup_cycles + p.measured_cycles) / f_max
+    needed_s = estimator.min_steps / estimator.sample_rate_hz
+    if shortest_s < needed_s:
+        line = _line_of(config, ("protocol", "measured_cycles"))
+        raise UserInputError(
+            f"{where}{line}: protocol.measured_cycles: {p.warmup_cycles} + {p.measured_cycles} "
+            "cycles "
+            f"at the highest frequency, {f_max:.4g} Hz, last {shortest_s:.3g} s, but the "
+            f"estimator needs recordings of at least {needed_s:.3g} s: add cycles or lower "
+            "search_space.frequency.max"
+        )
+
+
+def _line_of(config: CampaignConfig, path: tuple[str, ...]) -> str:
+    """``:LINE`` of a field in the campaign's file, or "" when there is no file to point at."""
+    from orchestrator.config import _marks_of
+
+    if config.source is None or not config.source.is_file():
+        return ""
+    line = _marks_of(config.source.read_text(encoding="utf-8")).line_for(path)
+    return f":{line}" if line else ""
+
+
 def score(config: CampaignConfig, recording: Any, shape: Any) -> Any:
     from estimators.metrics import score_trial
 
@@ -393,6 +423,7 @@ class CampaignRunner:
         *,
         guard: InterruptGuard,
         display: CampaignDisplay,
+        estimator: Any = None,
         clock: Callable[[], dt.datetime] = dt.datetime.now,
     ) -> None:
         self.config = config
@@ -403,7 +434,7 @@ class CampaignRunner:
         self.clock = clock
         self.timings: list[TrialTiming] = []
         self.rig: Any = None
-        self.estimator: Any = None
+        self.estimator: Any = estimator
         self.proposer: Any = None
         self.started = clock()
         self.stop_at = config.budget.stop_at_datetime(self.started)
@@ -446,7 +477,8 @@ class CampaignRunner:
         status, reason = "stopped", ""
         try:
             self.proposer = build_proposer(self.config)
-            self.estimator = load_estimator(self.config)
+            if self.estimator is None:
+                self.estimator = load_estimator(self.config)
             self._event(f"estimator {self.estimator.content_hash[:12]} loaded")
             status, reason = self._loop(outcome)
         except TrialAborted:
@@ -796,6 +828,9 @@ def run_campaign(
     """Run (or resume) a validated campaign. Raises UserInputError / RunFailed."""
     url = db_url or config.database
     where = where or (str(config.source) if config.source else config.name)
+    # Everything that can refuse the campaign is checked before the database is touched.
+    estimator = load_estimator(config)
+    check_trial_length(config, estimator, where)
     try:
         store = Store.open(url)
     except StoreError as exc:
@@ -815,7 +850,9 @@ def run_campaign(
         )
         display = display or CampaignDisplay()
         with InterruptGuard() as guard, display:
-            runner = CampaignRunner(config, store, record, guard=guard, display=display)
+            runner = CampaignRunner(
+                config, store, record, guard=guard, display=display, estimator=estimator
+            )
             outcome = runner.run()
         outcome.log_path = path
         outcome.database = url

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -313,6 +314,11 @@ BAD_FILES = {
         CAMPAIGN.format(query="", trials="many", cycles=3, consecutive=3, db="x.db"),
         "budget.max_trials",
     ),
+    # 1 + 1 cycles at 0.8 * 3.2 Hz last 0.78 s: shorter than any estimator window.
+    "too-short-for-the-estimator": (
+        CAMPAIGN.format(query="", trials=3, cycles=1, consecutive=3, db="x.db"),
+        "the estimator needs recordings of at least",
+    ),
 }
 
 
@@ -324,7 +330,8 @@ def test_malformed_campaign_files_exit_2_and_touch_nothing(tmp_path: Path, case:
     before = sorted(p.name for p in tmp_path.iterdir())
     rc, out, err = finished(tentacle("run", str(path), cwd=tmp_path), timeout=60)
     assert rc == 2
-    assert expected in err and "bad.yaml:" in err  # file and line
+    err = " ".join(err.split())  # rich wraps long messages
+    assert expected in err and re.search(r"bad\.yaml:\d+: ", err)  # file and line
     assert "Traceback" not in err and out == ""
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # no database, no log
 

@@ -127,6 +127,11 @@ def check(
         "trial_plan_at_lowest_setting": example.describe(),
         "trial_seconds_at_lowest_setting": example.physical_seconds,
     }
+    from orchestrator.runner import check_trial_length, load_estimator
+
+    estimator = load_estimator(config)
+    check_trial_length(config, estimator, str(file))
+    report["estimator_hash"] = estimator.content_hash
     if rig:
         report["rig"] = _check_rig(config)
     if as_json:
