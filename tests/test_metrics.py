@@ -118,9 +118,11 @@ def test_twi_ignores_scale_and_offsets(a: float, b: float, scale: float, offset:
 
 def test_twi_does_not_depend_on_spatial_sampling_density() -> None:
     # Whole wavelengths: exactly the same value at every density.
+    t_short = np.arange(200) * (2.0 / F_HZ) / 200  # two whole periods
     for n in (12, 50, 150):
         x, k = whole_wavelengths(n)
-        assert traveling_wave_index(two_waves(1.0, 0.4, k, x)) == pytest.approx(3 / 7, abs=1e-12)
+        got = traveling_wave_index(two_waves(1.0, 0.4, k, x, t_short))
+        assert got == pytest.approx(3 / 7, abs=1e-12)
     # A partial wavelength: converges to the continuum value, whose Gram entries are
     # int cos^2 = 1/2 + sin 2k / 4k, int sin^2 = 1/2 - sin 2k / 4k, int sin cos = sin^2 k / 2k.
     k, a, b = 3.0, 1.0, 0.4
@@ -131,7 +133,6 @@ def test_twi_does_not_depend_on_spatial_sampling_density() -> None:
     )
     lo, hi = np.linalg.eigvalsh(g)
     continuum = math.sqrt(lo / hi)
-    t_short = np.arange(200) * (2.0 / F_HZ) / 200  # two whole periods
     for n in (25, 50, 100):
         x = (np.arange(n) + 0.5) / n  # midpoint sampling: O(1/n^2) from the integral
         got = traveling_wave_index(two_waves(a, b, k, x, t_short))
