@@ -28,6 +28,8 @@ from drivers.sim.presets import AIR_DENSITY_KG_M3, PRESETS, TwinParams
 from drivers.sim.servo import servo_track
 from drivers.waveform import Waveform
 
+__all__ = ["PRESETS", "Twin", "TwinParams", "TwinRun"]
+
 CAMERA_FPS = 60.0
 METRIC_RATE_HZ = 200.0  # truth metrics are taken on the state decimated to about this rate
 _RK4_STABILITY = 2.0  # |lambda| dt bound (RK4's stability limit is ~2.8 on both axes)
@@ -57,7 +59,7 @@ def _calibrated(params: TwinParams) -> tuple[float, physics.Chain, physics.Chain
     """Young's modulus that puts the first mode in air at f0, the chains in water and in air,
     and the largest stable RK4 step in the working fluid."""
     probe = _chain(params, 1.0, AIR_DENSITY_KG_M3)
-    # Frequencies scale with sqrt(E), damping eta is set from the calibrated omega_0 below.
+    # Every frequency scales with sqrt(E): solve E from the first mode of a unit-modulus chain.
     w1 = math.sqrt(
         scipy.linalg.eigh(
             probe.linear_stiffness_matrix(),
