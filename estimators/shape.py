@@ -146,28 +146,28 @@ def _build_kernel():
     step_turn, reseed = _EM_STEP_TURN, _RESEED
 
     @numba.njit(cache=True, nogil=True)
-    def correction(hp: float, kappa: float, q2: float, f: complex) -> complex:
-        # hp * sum_p c_p * hp^(2p-1) H_(2p-1)(i kappa, i q2) * f, with u = hp kappa, v = hp^2 q2
-        u = hp * kappa
-        v = hp * hp * q2
-        uu = u * u
-        re = u * v * (-3.0 * c2 + uu * (10.0 * c3 - 21.0 * c4 * uu) + 105.0 * c4 * v * v)
-        im = u * (
-            c1
-            - c2 * uu
-            + c3 * uu * uu
-            - 15.0 * c3 * v * v
-            - c4 * uu * uu * uu
-            + 105.0 * c4 * uu * v * v
-        )
-        return hp * complex(re, im) * f
-
-    @numba.njit(cache=True, nogil=True)
-    def cis(x: float) -> complex:
-        return complex(np.cos(x), np.sin(x))
-
-    @numba.njit(cache=True, nogil=True)
     def kernel(q1, q2, a0, s, order, scale, jac, out0, out1, out2):
+        # Helpers live inside the kernel (numba inlines inner functions): a kernel that
+        # called other dispatchers would miss numba's on-disk cache and recompile each run.
+        def correction(hp: float, kappa: float, dkappa: float, f: complex) -> complex:
+            # hp sum_p c_p hp^(2p-1) H_(2p-1)(i kappa, i dkappa) f; u = hp kappa, v = hp^2 dkappa
+            u = hp * kappa
+            v = hp * hp * dkappa
+            uu = u * u
+            re = u * v * (-3.0 * c2 + uu * (10.0 * c3 - 21.0 * c4 * uu) + 105.0 * c4 * v * v)
+            im = u * (
+                c1
+                - c2 * uu
+                + c3 * uu * uu
+                - 15.0 * c3 * v * v
+                - c4 * uu * uu * uu
+                + 105.0 * c4 * uu * v * v
+            )
+            return hp * complex(re, im) * f
+
+        def cis(x: float) -> complex:
+            return complex(np.cos(x), np.sin(x))
+
         n_frames = q1.shape[0]
         n = s.shape[1]
         shared = s.shape[0] == 1
