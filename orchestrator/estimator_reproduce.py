@@ -10,10 +10,12 @@ import each other.
 
 from __future__ import annotations
 
+import math
 import subprocess
 from pathlib import Path
 from typing import Any
 
+MATERIAL_NAMES = ("dragonskin", "ecoflex")
 # Fixed seeds: training and test recordings never share one.
 TRAIN_SEEDS = (101,)
 TEST_SEEDS = (201, 202)
@@ -84,8 +86,6 @@ def sweep_check(
     converted by the calibration), estimated, scored with ``estimators.metrics.score_trial``
     and compared with ``run.truth`` (same frame and shape source: the project's default).
     """
-    import math
-
     from drivers.recording import Recording
     from drivers.sim.twin import Twin
     from drivers.waveform import Waveform
@@ -198,3 +198,106 @@ def reproduce(
         **({"sweep": {k: v for k, v in sweep.items() if k != "rows"}} if sweep else {}),
         **provenance,
     }
+
+
+def report_markdown(frozen_dir: Path | None = None) -> str:
+    """Table I and the sweep check of the shipped checkpoints, as markdown for docs/."""
+    from estimators.estimator import FROZEN_DIR, FrozenEstimator
+
+    folder = frozen_dir or FROZEN_DIR
+    lines: list[str] = []
+    for material in MATERIAL_NAMES:
+        cols = []
+        for model in ("affine", "polynomial"):
+            path = folder / f"{material}-{model}.safetensors"
+            if path.is_file():
+                cols.append((model, FrozenEstimator.load(path)))
+        if not cols:
+            continue
+        lines += [
+            f"**{material}** (twin commit "
+            f"`{cols[0][1].metadata['training']['provenance']['twin_commit'][:10]}`)",
+            "",
+            "| | " + " | ".join(m for m, _ in cols) + " |",
+            "|---|" + "---|" * len(cols),
+        ]
+        tables = [e.metadata["training"]["test_table"] for _, e in cols]
+        seg = {"affine": ("q1", "q2"), "polynomial": ("c2", "c3")}
+        lines.append(
+            "| NRMSE seg. 1 | "
+            + " | ".join(
+                f"{100 * t['nrmse_seg1']:.1f}% ({seg[m][0]})"
+                for (m, _), t in zip(cols, tables, strict=True)
+            )
+            + " |"
+        )
+        lines.append(
+            "| NRMSE seg. 2 | "
+            + " | ".join(
+                f"{100 * t['nrmse_seg2']:.1f}% ({seg[m][1]})"
+                for (m, _), t in zip(cols, tables, strict=True)
+            )
+            + " |"
+        )
+        lines.append(
+            "| Abs. tip err. [mm] | "
+            + " | ".join(
+                f"{t['abs_tip_error_mean_mm']:.1f} ± {t['abs_tip_error_std_mm']:.1f}"
+                for t in tables
+            )
+            + " |"
+        )
+        lines.append(
+            "| Rel. tip err. | "
+            + " | ".join(f"{100 * t['rel_tip_error']:.1f}%" for t in tables)
+            + " |"
+        )
+        lines.append(
+            "| true tip range [mm] | "
+            + " | ".join(f"{t['tip_range_mm']:.0f}" for t in tables)
+            + " |"
+        )
+        lines.append(
+            "| final training loss | "
+            + " | ".join(f"{e.metadata['training']['final_loss']:.4f}" for _, e in cols)
+            + " |"
+        )
+        lines.append(
+            "| content hash | " + " | ".join(f"`{e.content_hash[:12]}`" for _, e in cols) + " |"
+        )
+        lines.append("")
+    for material in MATERIAL_NAMES:
+        for model in ("affine", "polynomial"):
+            path = folder / f"{material}-{model}.safetensors"
+            if not path.is_file():
+                continue
+            sweep = FrozenEstimator.load(path).metadata["training"].get("sweep_check")
+            if not sweep:
+                continue
+            lines += [
+                f"**{material}-{model}**: {sweep['within_tolerance']} of "
+                f"{sweep['n_settings']} settings within both tolerances; TWI error mean "
+                f"{sweep['twi_error_mean']:.3f}, max {sweep['twi_error_max']:.3f}; tip "
+                f"deflection relative error mean "
+                f"{100 * sweep['tip_deflection_rel_error_mean']:.1f}%, max "
+                f"{100 * sweep['tip_deflection_rel_error_max']:.1f}%",
+                "",
+                "| f/f0 | A [deg] | TWI est | TWI true | |err| | tip defl. est [deg] "
+                "| true [deg] | rel. err | OOD |",
+                "|---|---|---|---|---|---|---|---|---|",
+            ]
+            for r in sweep["rows"]:
+                lines.append(
+                    f"| {r['ratio']:.2f} | {r['amplitude_deg']:.0f} | {r['twi_est']:.3f} | "
+                    f"{r['twi_true']:.3f} | {r['twi_error']:.3f} | "
+                    f"{math.degrees(r['tip_deflection_est_rad']):.1f} | "
+                    f"{math.degrees(r['tip_deflection_true_rad']):.1f} | "
+                    f"{100 * r['tip_deflection_rel_error']:.1f}% | "
+                    f"{'yes' if r['out_of_distribution'] else 'no'} |"
+                )
+            lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(report_markdown())
