@@ -175,13 +175,13 @@ def _check_times(name: str, t_s: ArrayLike) -> NDArray[np.float64]:
 def _whole_cycles(t: NDArray[np.float64], period: float, start: float) -> tuple[int, int]:
     """First whole cycle index covered by ``t`` from ``start`` on, and how many follow.
 
-    A cycle [a, a+T) is covered when the record's first sample lies within one sampling
-    interval after a and its last sample within one sampling interval before a+T (each
-    sample stands for the interval around it; dt is the median spacing).
+    A cycle [a, a+T) is covered when the record's first sample lies less than one sampling
+    interval after a and its last sample at most one sampling interval before a+T (each
+    sample stands for the interval after it; dt is the median spacing).
     """
     dt = float(np.median(np.diff(t)))
     tol = 1e-6 * dt
-    first = max(0, math.ceil((t[0] - dt - start - tol) / period))
+    first = max(0, math.ceil((t[0] - dt - start + tol) / period))
     last = math.floor((t[-1] + dt - start + tol) / period)  # cycles [first, last) are whole
     return first, last - first
 
