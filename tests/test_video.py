@@ -10,9 +10,9 @@ two (110), a specular streak along one edge that eats 9 % of the silhouette (115
 
 Documented accuracy (docs/labelling.md), asserted here with a margin: with the root angle
 from the synchronised servo, |q1 - true| <= 0.03 rad and |q2 - true| <= 0.12 rad on every
-valid frame (measured: rms 0.007 / 0.024, max 0.017 / 0.058); with the root angle from the
-video alone, <= 0.12 / 0.25 (measured rms 0.020 / 0.048, max 0.081 / 0.165). The clock
-offset is recovered within 0.05 frame (measured: 0.018 frame).
+valid frame (measured: rms 0.008 / 0.025, max 0.017 / 0.057); with the root angle from the
+video alone, <= 0.12 / 0.25 (measured rms 0.020 / 0.048, max 0.081 / 0.167). The clock
+offset is recovered within 0.05 frame (measured: 0.017 frame).
 """
 
 from __future__ import annotations

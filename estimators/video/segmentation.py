@@ -43,6 +43,7 @@ class SegmentationOptions:
     n_boundary: int = 64  # points per boundary after resampling
     flatten: bool = True  # black-hat flattening when there is no background frame
     min_contrast: float = 20.0  # gray levels: an Otsu threshold below this is noise
+    coarse_lighting: bool = True  # estimate the lighting on a coarser image (faster)
 
     def __post_init__(self) -> None:
         if self.downscale < 1:
@@ -60,7 +61,7 @@ class Outline:
     """The outline of one frame in full-resolution pixel coordinates (NaN where it failed)."""
 
     reason: str  # "" when the outline is usable
-    area_px: float  # silhouette area in full-resolution pixels
+    area_px: float  # area inside the outline, in full-resolution pixels
     side_a_px: NDArray[np.float64]  # (n, 2) boundary from root to tip
     side_b_px: NDArray[np.float64]  # (n, 2) the other boundary from root to tip
     threshold: float  # the threshold used on the contrasted image
@@ -96,6 +97,10 @@ class Segmenter:
         k = int(np.ceil(1.5 * width_work)) | 1
         # A square (not a disc): OpenCV erodes with it in separable passes, ~5x faster.
         self._kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+        # Lighting is estimated on a coarser image where that kernel is ~11 pixels.
+        self._coarse = max(1, k // 11) if options.coarse_lighting else 1
+        kc = int(np.ceil(k / self._coarse)) | 1
+        self._coarse_kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (kc, kc))
         # The blob must come this close to the root: about a root radius.
         self._root_reach = max(2.0, 0.5 * width_work)
         # A body has at least a tenth of length x width: anything smaller is noise.
@@ -122,6 +127,27 @@ class Segmenter:
             gray = cv2.resize(gray, (w // d, h // d), interpolation=cv2.INTER_AREA)
         return gray
 
+    def _flatten(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        """The body's contrast against the lighting: a black-hat (top-hat if light).
+
+        The lighting is estimated by a closing (opening) with a square wider than the body,
+        which fills the body in with the light around it. Lighting varies slowly, so the
+        estimate is made on an image ``coarse`` times smaller and scaled back up: the same
+        black-hat at a fraction of the cost.
+        """
+        h, w = gray.shape
+        c = self._coarse
+        dark = self.cal.polarity == "dark"
+        if c == 1:
+            op = cv2.MORPH_BLACKHAT if dark else cv2.MORPH_TOPHAT
+            return cv2.morphologyEx(gray, op, self._kernel)
+        small = cv2.resize(gray, (max(1, w // c), max(1, h // c)), interpolation=cv2.INTER_AREA)
+        op = cv2.MORPH_CLOSE if dark else cv2.MORPH_OPEN
+        light = cv2.resize(
+            cv2.morphologyEx(small, op, self._coarse_kernel), (w, h), interpolation=cv2.INTER_LINEAR
+        )
+        return cv2.subtract(light, gray) if dark else cv2.subtract(gray, light)
+
     def binarise(self, image: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
         """Contrast and threshold: a 0/255 mask of tentacle pixels in work coordinates."""
         gray = self._prepare(image)
@@ -133,8 +159,7 @@ class Segmenter:
                 )
             contrast = cv2.absdiff(gray, self._background)
         elif self.opt.flatten:
-            op = cv2.MORPH_BLACKHAT if self.cal.polarity == "dark" else cv2.MORPH_TOPHAT
-            contrast = cv2.morphologyEx(gray, op, self._kernel)
+            contrast = self._flatten(gray)
         else:
             contrast = 255 - gray if self.cal.polarity == "dark" else gray
         if self.opt.blur_sigma_px > 0:
@@ -157,7 +182,6 @@ class Segmenter:
         def fail(reason: str, area: float = 0.0) -> Outline:
             return Outline(reason, area, nan, nan, thr)
 
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
         h, w = mask.shape
         ru, rv = self._root_work
         if not (0 <= ru < w and 0 <= rv < h):
@@ -165,57 +189,41 @@ class Segmenter:
                 f"root_px {list(self.cal.root_px)} lies outside the processed image "
                 f"(the frame or roi_px): check the calibration"
             )
-        r = self._root_reach
-        u_lo, u_hi = max(int(ru - r), 0), min(int(ru + r) + 1, w)
-        v_lo, v_hi = max(int(rv - r), 0), min(int(rv + r) + 1, h)
-        window = labels[v_lo:v_hi, u_lo:u_hi]
-        near = np.unique(window[window > 0])
-        if near.size == 0:
-            return fail(NO_TENTACLE)
-        k = int(near[np.argmax(stats[near, cv2.CC_STAT_AREA])])
-        x, y, bw, bh, area = (int(v) for v in stats[k])
+        # Outer contours of every blob (holes, e.g. a bubble's bright centre, are ignored);
+        # the body is the largest reaching within a root radius of the root.
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        root = (float(ru), float(rv))
+        best, best_area = None, 0.0
+        for c in contours:
+            if len(c) < 8:
+                continue
+            if cv2.pointPolygonTest(c, root, True) < -self._root_reach:
+                continue
+            area = cv2.contourArea(c)
+            if area > best_area:
+                best, best_area = c, area
         d2 = float(self.opt.downscale) ** 2
-        if area < self._min_area:
-            return fail(NO_TENTACLE, area * d2)  # a speck of noise, not a body
-        blob = (labels[y : y + bh, x : x + bw] == k).astype(np.uint8)
-        if self._touches_edge(blob, x, y, w, h):
-            return fail(TOUCHES_EDGE, area * d2)
-        contours, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        contour = max(contours, key=len).reshape(-1, 2).astype(np.float64) + np.array([x, y])
+        if best is None or best_area < self._min_area:
+            return fail(NO_TENTACLE, best_area * d2)  # nothing, or a speck of noise
+        contour = best.reshape(-1, 2).astype(np.float64)
+        if self._touches_edge(contour, w, h):
+            return fail(TOUCHES_EDGE, best_area * d2)
         sides = split_contour(contour, self._root_work, n)
         if sides is None:
-            return fail(SPLIT_FAILED, area * d2)
+            return fail(SPLIT_FAILED, best_area * d2)
         d = self.opt.downscale
         a, b = (s * d + self._offset for s in sides)
-        return Outline("", area * d2, a, b, thr)
+        return Outline("", best_area * d2, a, b, thr)
 
-    def _touches_edge(self, blob: NDArray[np.uint8], x: int, y: int, w: int, h: int) -> bool:
-        """True if the blob reaches the work image's border anywhere but at the root."""
-        bh, bw = blob.shape
-        us: list[NDArray[np.float64]] = []
-        vs: list[NDArray[np.float64]] = []
-        if y == 0:
-            c = np.flatnonzero(blob[0]).astype(np.float64)
-            us.append(c + x)
-            vs.append(np.zeros_like(c))
-        if y + bh == h:
-            c = np.flatnonzero(blob[-1]).astype(np.float64)
-            us.append(c + x)
-            vs.append(np.full_like(c, h - 1))
-        if x == 0:
-            c = np.flatnonzero(blob[:, 0]).astype(np.float64)
-            us.append(np.zeros_like(c))
-            vs.append(c + y)
-        if x + bw == w:
-            c = np.flatnonzero(blob[:, -1]).astype(np.float64)
-            us.append(np.full_like(c, w - 1))
-            vs.append(c + y)
-        if not us:
+    def _touches_edge(self, contour: NDArray[np.float64], w: int, h: int) -> bool:
+        """True if the outline runs along the work image's border anywhere but at the root."""
+        u, v = contour[:, 0], contour[:, 1]
+        on_border = (u <= 0) | (v <= 0) | (u >= w - 1) | (v >= h - 1)
+        if not np.any(on_border):
             return False
-        u, v = np.concatenate(us), np.concatenate(vs)
         ru, rv = self._root_work
-        # A mount cut by the ROI at the root is expected: ignore edge pixels near the root.
-        far = np.hypot(u - ru, v - rv) > 2.0 * self._root_reach
+        # A mount cut by the ROI at the root is expected: ignore border points near the root.
+        far = np.hypot(u[on_border] - ru, v[on_border] - rv) > 2.0 * self._root_reach
         return bool(np.any(far))
 
 
