@@ -8,7 +8,7 @@ contour is extracted, and the centerline is the mean of the two boundaries. Here
    flatten uneven lighting with a morphological black-hat (top-hat for a light tentacle)
    whose kernel is wider than the tentacle, so only features narrower than it survive;
 3. Gaussian blur and Otsu's threshold (or the calibration's fixed threshold);
-4. the largest connected component within reach of the root pixel;
+4. of the blobs' outer contours, the one enclosing most area within reach of the root pixel;
 5. its outer contour, split at the root (the contour point nearest the root pixel) and at
    the tip (first the farthest point from the root, then refined to the contour's extreme
    along the tip's own direction), both sides resampled by normalised arc length, and
