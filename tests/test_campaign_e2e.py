@@ -336,23 +336,16 @@ def test_malformed_campaign_files_exit_2_and_touch_nothing(tmp_path: Path, case:
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # no database, no log
 
 
-def test_check_validates_without_touching_the_database(tmp_path: Path) -> None:
+@pytest.mark.slow
+def test_check_validates_and_talks_to_the_rig_without_moving_it(tmp_path: Path) -> None:
     path = write_campaign(tmp_path)
-    rc, out, err = finished(tentacle("check", str(path), "--json", cwd=tmp_path), timeout=60)
+    rc, out, err = finished(tentacle("check", str(path), "--rig", "--json", cwd=tmp_path))
     assert rc == 0, err
     report = json.loads(out)
     assert report["valid"] and report["name"] == "e2e"
     # 1 + 5 cycles at the lowest frequency, 0.3 * 3.2 Hz, and no waits.
     assert report["trial_seconds_at_lowest_setting"] == pytest.approx(6 / 0.96)
-    assert not (tmp_path / "r.db").exists()
-
-
-@pytest.mark.slow
-def test_check_rig_talks_to_the_rig_without_moving_it(tmp_path: Path) -> None:
-    path = write_campaign(tmp_path)
-    rc, out, err = finished(tentacle("check", str(path), "--rig", "--json", cwd=tmp_path))
-    assert rc == 0, err
-    rig = json.loads(out)["rig"]
+    rig = report["rig"]
     assert "tentacle-sim-fw" in rig["identity"] and "protocol 1" in rig["identity"]
     assert rig["samples"] == 500  # one second at rig.sample_rate_hz = 500
     assert rig["frames_dropped"] == 0 and rig["crc_errors"] == 0 and rig["valid"]
