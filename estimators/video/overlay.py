@@ -30,21 +30,21 @@ def draw_overlay(
     img = img.copy()
     thick = max(1, img.shape[1] // 640)
 
-    def poly(points_lab: NDArray[np.float64], colour: tuple[int, int, int]) -> None:
+    def poly(points_lab: NDArray[np.float64], colour: tuple[int, int, int], width: int) -> None:
         px = calibration.lab_to_px(points_lab)
         if np.all(np.isfinite(px)):
             pts = np.rint(px * 16).astype(np.int32).reshape(-1, 1, 2)
-            cv2.polylines(img, [pts], False, colour, thick, cv2.LINE_AA, 4)
+            cv2.polylines(img, [pts], False, colour, width, cv2.LINE_AA, 4)
 
     reason = labels.reasons[i]
     measured = labels.centerline_lab[i]
     if np.all(np.isfinite(measured)):
-        poly(measured, GREEN)
+        poly(measured, GREEN, 3 * thick)  # wide underneath, so the fits on top stay visible
     if not reason:
         s = np.linspace(0.0, 1.0, 60)
         angle = labels.base_angle_rad[i]
-        poly(shape.affine_centerline(labels.q[i], s, labels.length_m, angle), RED)
-        poly(shape.polynomial_centerline(labels.poly_c[i], s, labels.length_m, angle), BLUE)
+        poly(shape.affine_centerline(labels.q[i], s, labels.length_m, angle), RED, 2 * thick)
+        poly(shape.polynomial_centerline(labels.poly_c[i], s, labels.length_m, angle), BLUE, thick)
         text = f"#{labels.frame_index[i]}  q1={labels.q[i, 0]:+.2f} q2={labels.q[i, 1]:+.2f}"
         colour = (20, 20, 20)
     else:
