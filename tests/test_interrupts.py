@@ -47,10 +47,9 @@ def test_abort_is_deferred_until_a_critical_block_ends() -> None:
     steps: list[str] = []
     with InterruptGuard() as guard:
         _deliver(signal.SIGINT)
-        with pytest.raises(TrialAborted, match="deferred"):
-            with guard.critical():
-                _deliver(signal.SIGINT)
-                steps.append("commit finished")  # reached: the block was not cut
+        with pytest.raises(TrialAborted, match="deferred"), guard.critical():
+            _deliver(signal.SIGINT)
+            steps.append("commit finished")  # reached: the block was not cut
         assert steps == ["commit finished"]
 
 
