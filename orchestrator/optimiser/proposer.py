@@ -291,12 +291,15 @@ class Proposer:
                 snapped = float(vals[np.argmin(np.abs(vals - val))])
                 f, a = (snapped, a) if i == 0 else (f, snapped)
         v = self.space.max_speed_deg_s
-        if v is not None:
-            # Shrink the continuous axis until the product is within the limit in floats.
+        if v is not None and 4.0 * a * f > v and not self.space.is_discrete:
+            # Pull the continuous axis onto the limit, then down by ulps until the product
+            # holds in floats (a point from the search is at most a rounding error over).
             if isinstance(self.space.frequency_hz, Choice):
+                a = max(a_lo, v / (4.0 * f))
                 while 4.0 * a * f > v and a > a_lo:
                     a = float(np.nextafter(a, -np.inf))
             else:
+                f = max(f_lo, v / (4.0 * a))
                 while 4.0 * a * f > v and f > f_lo:
                     f = float(np.nextafter(f, -np.inf))
         return Setting(f, a)
