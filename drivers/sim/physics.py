@@ -17,7 +17,9 @@ Energy and forces (Lagrange's equations, derived in docs/twin-calibration.md):
   the tangential velocity.
 
 A fixed-step RK4 integrates ``M(phi) phi'' = Q - h``; the step is chosen by the caller from the
-linearised system's fastest eigenvalue so that RK4 stays stable and accurate.
+linearised system's fastest eigenvalue so that RK4 stays stable and accurate. The kernels are
+compiled without ``fastmath`` on purpose: it is ~8 % faster but lets LLVM reorder floating
+point differently per CPU, and the twin promises the same numbers for the same seed.
 """
 
 from __future__ import annotations
@@ -193,7 +195,7 @@ def build_chain(
     )
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _rhs(
     phi, dphi, beta, dbeta, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths, out, work
 ):
@@ -353,7 +355,7 @@ def _rhs(
     return thrust
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def integrate(
     phi0, dphi0, beta, dbeta, nsub, dt, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths
 ):
@@ -379,74 +381,42 @@ def integrate(
     p2 = np.empty(n)
     v2 = np.empty(n)
     acc = np.empty(n)
+    args = (a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths)
     b_last = beta[0]
     db_last = dbeta[0]
-    thrust_out[0] = _rhs(
-        phi,
-        dphi,
-        beta[0],
-        dbeta[0],
-        a,
-        bmat,
-        diag_inertia,
-        madd,
-        k,
-        c,
-        gsig,
-        cd,
-        cf,
-        lengths,
-        acc,
-        work,
-    )
-    phi_out[0] = phi
-    dphi_out[0] = dphi
-    row = 1
     for s in range(steps):
         b0 = beta[s]
         db = dbeta[s]
         bh = b0 + 0.5 * dt * db
         b1 = b0 + dt * db
-        _rhs(phi, dphi, b0, db, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths, k1, work)
+        # The first stage is the state at the substep's start: at a sample boundary its
+        # thrust is the sample's (taken with the servo rate of the interval that follows).
+        thrust = _rhs(phi, dphi, b0, db, *args, k1, work)
+        if s % nsub == 0:
+            row = s // nsub
+            thrust_out[row] = thrust
+            phi_out[row] = phi
+            dphi_out[row] = dphi
         for i in range(n):
             p2[i] = phi[i] + 0.5 * dt * dphi[i]
             v2[i] = dphi[i] + 0.5 * dt * k1[i]
-        _rhs(p2, v2, bh, db, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths, k2, work)
+        _rhs(p2, v2, bh, db, *args, k2, work)
         for i in range(n):
             p2[i] = phi[i] + 0.5 * dt * (dphi[i] + 0.5 * dt * k1[i])
             v2[i] = dphi[i] + 0.5 * dt * k2[i]
-        _rhs(p2, v2, bh, db, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths, k3, work)
+        _rhs(p2, v2, bh, db, *args, k3, work)
         for i in range(n):
             p2[i] = phi[i] + dt * (dphi[i] + 0.5 * dt * k2[i])
             v2[i] = dphi[i] + dt * k3[i]
-        _rhs(p2, v2, b1, db, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths, k4, work)
+        _rhs(p2, v2, b1, db, *args, k4, work)
         for i in range(n):
             phi[i] += dt * (dphi[i] + dt * (k1[i] + k2[i] + k3[i]) / 6.0)
             dphi[i] += dt * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) / 6.0
         b_last = b1
         db_last = db
-        if (s + 1) % nsub == 0:
-            thrust_out[row] = _rhs(
-                phi,
-                dphi,
-                b_last,
-                db_last,
-                a,
-                bmat,
-                diag_inertia,
-                madd,
-                k,
-                c,
-                gsig,
-                cd,
-                cf,
-                lengths,
-                acc,
-                work,
-            )
-            phi_out[row] = phi
-            dphi_out[row] = dphi
-            row += 1
+    thrust_out[n_out - 1] = _rhs(phi, dphi, b_last, db_last, *args, acc, work)
+    phi_out[n_out - 1] = phi
+    dphi_out[n_out - 1] = dphi
     return phi_out, dphi_out, thrust_out
 
 
