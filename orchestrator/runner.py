@@ -802,12 +802,16 @@ def _setting_text(frequency_hz: float, amplitude_deg: float, f0_hz: float | None
 
 
 def _score_summary(scores: Any) -> dict[str, float]:
+    """The last scores for the display, in the user's units (degrees at the edge)."""
     out = {}
     for label, names in _METRIC_FIELDS.items():
         for n in names:
             v = getattr(scores, n, None)
             if isinstance(v, int | float) and math.isfinite(v):
-                out[label] = float(v)
+                if label == "tip_deflection":
+                    out["tip_deg"] = math.degrees(float(v))
+                else:
+                    out["thrust_N" if label == "thrust" else label] = float(v)
                 break
     return out
 
