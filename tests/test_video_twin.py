@@ -30,7 +30,8 @@ def test_twin_motion_is_labelled_and_synchronised() -> None:
     q = np.column_stack([np.interp(t_dev, ds.label_t_s, ds.label_q[:, j]) for j in range(2)])
     angle = np.interp(t_dev, ds.sensor_t_s, ds.base_angle_rad)
     assert np.abs(q[:, 1]).max() > 3.0  # a strongly bent body, not a gentle test
-    cal = calibration_from_dict({"root_px": [640, 80], "mm_per_px": 0.5})
+    # Root 120 mm below the top edge: a curled soft body may rise above its root.
+    cal = calibration_from_dict({"root_px": [640, 240], "mm_per_px": 0.5})
     frames = render_affine_frames(q, angle, cal, seed=2)
     rec = SensorRecording(ds.sensor_t_s, ds.pressure_kpa, ds.base_angle_rad, ds.sample_rate_hz)
     run = label_recording(frames, cal, rec, FPS, material="ecoflex")
