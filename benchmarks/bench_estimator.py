@@ -60,26 +60,22 @@ def _estimator():  # type: ignore[no-untyped-def]
     return FrozenEstimator(Checkpoint(tensors, meta, content_hash(tensors, meta))), "untrained"
 
 
-def bench_inference(threads: int) -> list[list[object]]:
+def bench_inference() -> list[list[object]]:
     from estimators.lstm import predict_sequence
 
-    torch.set_num_threads(threads)
     est, name = _estimator()
     rate = est.sample_rate_hz
     rng = np.random.default_rng(0)
     x = rng.standard_normal((STEPS, 3)).astype(np.float32)
-    net = best_of(lambda: predict_sequence(est.model, x, est.window_steps, est.hop_steps), 7)
-    # The whole call as a campaign makes it: 1 kHz pressures -> resample -> network.
-    fs = 1000.0
-    n = int(STEPS / rate * fs)
-    t = np.arange(n) / fs
-    p = 101.3 + 0.5 * np.sin(2 * np.pi * 1.3 * t)[:, None] + rng.normal(0, 0.03, (n, 3))
-    full = best_of(lambda: est.predict(t, p, fs, est.channels), 5)
     rows: list[list[object]] = []
-    for what, sec in (("network only", net), ("resample + network", full)):
+    for threads in (1, 2):
+        sec = best_of(
+            lambda t=threads: predict_sequence(est.model, x, est.window_steps, est.hop_steps, t),
+            7,
+        )
         rows.append(
             [
-                f"inference {STEPS} steps ({what})",
+                f"network on {STEPS} steps",
                 name,
                 threads,
                 sec * 1e3,
@@ -87,6 +83,22 @@ def bench_inference(threads: int) -> list[list[object]]:
                 "yes" if sec <= GOAL_S else "NO",
             ]
         )
+    # The whole call as a campaign makes it: 1 kHz pressures -> resample -> network (1 thread).
+    fs = 1000.0
+    n = int(STEPS / rate * fs)
+    t = np.arange(n) / fs
+    p = 101.3 + 0.5 * np.sin(2 * np.pi * 1.3 * t)[:, None] + rng.normal(0, 0.03, (n, 3))
+    full = best_of(lambda: est.predict(t, p, fs, est.channels), 7)
+    rows.append(
+        [
+            f"FrozenEstimator.predict, {n} samples at 1 kHz -> {STEPS} steps",
+            name,
+            1,
+            full * 1e3,
+            "-",
+            "-",
+        ]
+    )
     return rows
 
 
@@ -114,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--no-train", action="store_true")
     parser.add_argument("--material", default="dragonskin")
     args = parser.parse_args(argv if argv is not None else [])
-    rows = bench_inference(1) + bench_inference(2)
+    rows = bench_inference()
     if not args.no_train:
         rows.append(bench_training(args.material))
     print_table("shape estimator", ["what", "estimator", "threads", "ms", "goal ms", "met"], rows)

@@ -214,7 +214,7 @@ class FrozenEstimator:
 
         t_e, p_e = self.preprocess(t_s, pressure_kpa, sample_rate_hz, channels)
         x = ((self._centre(p_e) - self._in_mean) / self._in_std).astype(np.float32)
-        y = predict_sequence(self.model, x, self.window_steps, self.hop_steps)
+        y = predict_sequence(self.model, x, self.window_steps, self.hop_steps, threads=1)
         values = y.astype(np.float64) * self._out_std + self._out_mean
         frac = self.ood_fraction(p_e)
         return Prediction(t_e, values, self.outputs, frac > 0.0, frac)

@@ -97,11 +97,29 @@ def window_starts(n_steps: int, window: int, hop: int) -> NDArray[np.int64]:
     return starts
 
 
-@torch.no_grad()
 def predict_sequence(
+    model: ShapeLSTM, x: NDArray[np.float32], window: int, hop: int, threads: int | None = None
+) -> NDArray[np.float32]:
+    """Run a long normalised sequence (T, n_inputs) through the network in stitched windows.
+
+    ``threads`` (e.g. 1) pins torch's intra-op threads for the call: a 200-step batch gains
+    nothing from more, and on a busy 2-core host extra threads only contend (measured in
+    benchmarks/bench_estimator.py); the previous setting is restored afterwards.
+    """
+    if threads is None:
+        return _predict(model, x, window, hop)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        return _predict(model, x, window, hop)
+    finally:
+        torch.set_num_threads(before)
+
+
+@torch.no_grad()
+def _predict(
     model: ShapeLSTM, x: NDArray[np.float32], window: int, hop: int
 ) -> NDArray[np.float32]:
-    """Run a long normalised sequence (T, n_inputs) through the network in stitched windows."""
     n = x.shape[0]
     xt = torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
     if n <= window:
