@@ -4,8 +4,8 @@ The twin (drivers.sim) runs the paper's training motion (amplitude randomised ev
 speed varying) on the soft Ecoflex tentacle, whose affine labels reach |q2| ~ 6-7 rad. Its
 camera labels and servo angle are rendered into 1280x720 frames, with the camera 0.137 s
 behind the device; the pipeline must label every frame, recover the twin's q (measured on
-this 3 s run with the twin's presets of the time: rms 0.012 / 0.044 rad, max 0.029 / 0.122
-rad) and the offset (measured: 0.007 frame).
+this 3 s run with the twin's presets of the time: rms 0.013 / 0.049 rad, max 0.033 / 0.132
+rad) and the offset (measured: 0.006 frame).
 """
 
 from __future__ import annotations
