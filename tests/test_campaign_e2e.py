@@ -221,9 +221,9 @@ def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Pat
     from orchestrator.runner import run_file
 
     # 1.5% of data frames dropped and 0.02% of bytes corrupted (the driver invalidates a trial
-    # past 2% lost samples, so some trials fail and some pass), and a 3 s stall 20 s into the
-    # stream (past the driver's 2 s stall limit).
-    query = "&drop=0.015&garbage=0.0002&stall_after=20&stall_for=3"
+    # past 2% lost samples, so some trials fail and some pass), and a 3 s stall 8 s into the
+    # stream (past the driver's 2 s stall limit): every kind of failure, then retries.
+    query = "&drop=0.015&garbage=0.0002&stall_after=8&stall_for=3"
     path = write_campaign(tmp_path, query=query, trials=4, consecutive=8)
     with open(os.devnull, "w") as sink:
         outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
@@ -232,6 +232,8 @@ def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Pat
     attempts = rows(db)
     failed = [r for r in attempts if r["status"] == "failed"]
     assert failed, "the injected faults should have failed some attempts"
+    reasons = " ".join(str(r["reason"]) for r in failed)
+    assert "samples lost" in reasons and "StallError" in reasons  # both kinds were hit
     for r in failed:
         assert r["reason"] and ("invalid recording" in r["reason"] or "rig:" in r["reason"])
         # Retried at the same slot with the same setting (or given up after the retries).
