@@ -355,3 +355,32 @@ def test_check_validates_and_talks_to_the_rig_without_moving_it(tmp_path: Path) 
     for kpa in rig["pressure_kpa_mean"]:
         assert 99.0 < kpa < 104.0
     assert not (tmp_path / "r.db").exists()
+
+
+@pytest.mark.slow
+def test_time_budgets_stop_the_campaign(tmp_path: Path) -> None:
+    import datetime as dt
+
+    from orchestrator.display import CampaignDisplay
+    from orchestrator.runner import run_file
+
+    sink = open(os.devnull, "w")  # noqa: SIM115 - closed below
+    # max_hours: 0.0001 h = 0.36 s, less than any trial's wall time: one trial, then stop.
+    path = write_campaign(tmp_path)
+    text = path.read_text().replace("budget: {max_trials: 6}", "budget: {max_hours: 0.0001}")
+    path.write_text(text)
+    outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
+    assert outcome.exit_code == 0 and "0.0001 hours" in outcome.stop_reason
+    assert len(rows(tmp_path / "r.db")) == 1
+    # stop_at one second from now: no trial (each lasts several seconds of tank time) fits.
+    soon = (dt.datetime.now() + dt.timedelta(seconds=1)).isoformat(timespec="seconds")
+    other = tmp_path / "later"
+    other.mkdir()
+    path = write_campaign(other)
+    path.write_text(
+        path.read_text().replace("budget: {max_trials: 6}", f'budget: {{stop_at: "{soon}"}}')
+    )
+    outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
+    sink.close()
+    assert outcome.exit_code == 0 and "stop_at" in outcome.stop_reason
+    assert rows(other / "r.db") == []
