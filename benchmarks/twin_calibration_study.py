@@ -61,6 +61,9 @@ _CHANGES: dict[str, dict[str, Any]] = {
 }
 VARIANTS: dict[str, dict[str, Any]] = {k: {**TEXTBOOK, **v} for k, v in _CHANGES.items()}
 VARIANTS["calibrated"] = {}
+# Discretisation check: the calibrated twin with fewer and more links (E re-solved each time).
+VARIANTS["calibrated-n8"] = {"n_links": 8}
+VARIANTS["calibrated-n20"] = {"n_links": 20}
 
 
 def sweep(
