@@ -56,12 +56,19 @@ def run_loop(trials: int) -> list[object]:
 
 
 def overhead_table(timings: list[object]) -> None:
+    # Trial 1 includes the one-off start-up (port handshake, first inference, JIT warm-up).
     marks = [n for n in (1, 10, 25, 50, 100, 150, 200) if n <= len(timings)]
     rows = []
     for n in marks:
         # The trials around the n-th (a window of 5) so one noisy trial does not decide.
         window = timings[max(0, n - 3) : n + 2]
         host = statistics.median(t.host_s for t in window)  # type: ignore[attr-defined]
+        # The loop's own share: everything not in a named phase (history read-back, plan,
+        # begin_trial, bookkeeping; on trial 1 also opening the port).
+        loop = statistics.median(
+            t.host_s - t.propose_s - t.estimate_s - t.score_s - t.store_s  # type: ignore[attr-defined]
+            for t in window
+        )
         rows.append(
             (
                 n,
@@ -69,6 +76,7 @@ def overhead_table(timings: list[object]) -> None:
                 statistics.median(t.estimate_s for t in window),  # type: ignore[attr-defined]
                 statistics.median(t.score_s for t in window),  # type: ignore[attr-defined]
                 statistics.median(t.store_s for t in window),  # type: ignore[attr-defined]
+                loop,
                 host,
                 f"{100 * host / TRIAL_S:.2f}%",
                 "yes" if host <= GOAL_FRACTION * TRIAL_S else "NO",
@@ -76,7 +84,7 @@ def overhead_table(timings: list[object]) -> None:
         )
     print_table(
         "campaign host overhead per trial (s, median of 5 trials around trial n)",
-        ["trial n", "propose", "estimate", "score", "store", "host total", "of 30 s", "<= 2%"],
+        ["trial n", "propose", "estimate", "score", "store", "loop", "host", "of 30 s", "<= 2%"],
         rows,
     )
 
