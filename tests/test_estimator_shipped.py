@@ -1,0 +1,65 @@
+"""The shipped frozen estimators: small, genuine, and right about a twin trial they never saw."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from estimators.estimator import FROZEN_DIR, FrozenEstimator
+
+SHIPPED = ("dragonskin-affine", "ecoflex-affine", "dragonskin-polynomial", "ecoflex-polynomial")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_checkpoint_is_small_and_genuine(name: str) -> None:
+    path = FROZEN_DIR / f"{name}.safetensors"
+    assert path.stat().st_size < 300_000
+    est = FrozenEstimator.load(name)  # verifies the content hash and rebuilds the network
+    material, model = name.split("-")
+    assert est.output_model == model and est.metadata["material"] == material
+    training = est.metadata["training"]
+    assert training["provenance"]["twin_commit"] != "unknown"
+    assert all(
+        d["provenance"]["generator"] == "drivers.sim.dataset.make_training_dataset"
+        for d in training["datasets"]
+    )
+    # Held-out test recordings are other seeds than the training ones.
+    train_seeds = {d["provenance"]["seed"] for d in training["datasets"]}
+    assert not train_seeds & set(training["provenance"]["test_seeds"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("material", ["dragonskin", "ecoflex"])
+def test_twi_from_the_estimated_shape_matches_the_twin(material: str) -> None:
+    # A triangular trial on the twin the example campaigns use (seed 1: not a training
+    # seed), through the calibration as the rig reads it; the truth is the twin's own.
+    from drivers.recording import Recording
+    from drivers.sim.twin import Twin
+    from drivers.waveform import Waveform
+    from estimators.metrics import score_trial
+
+    twin = Twin.from_preset(material, seed=1)
+    wave = Waveform(
+        frequency_hz=0.4 * twin.params.f0_hz,
+        amplitude_rad=math.radians(20.0),
+        warmup_cycles=2,
+        measured_cycles=4,
+    )
+    run = twin.run_waveform(wave, 1000.0, trial_index=5)
+    rec = Recording(
+        t_s=run.t_s,
+        commanded_angle_rad=run.commanded_angle_rad,
+        measured_angle_rad=run.servo_angle_rad,
+        pressure_kpa=twin.calibration.pressure.to_kpa(run.pressure_counts),
+        thrust_n=run.thrust_n,
+        pressure_counts=run.pressure_counts,
+        load_counts=run.load_counts,
+        sample_rate_hz=1000.0,
+        waveform=wave,
+        length_m=twin.params.length_m,
+    )
+    shape = FrozenEstimator.load(f"{material}-affine").estimate(rec)
+    assert not shape.out_of_distribution
+    scores = score_trial(shape, rec.t_s, rec.thrust_n, wave.frequency_hz, 2, 4)
+    assert abs(scores.twi - run.truth.twi) <= 0.05
