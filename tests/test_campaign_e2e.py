@@ -197,7 +197,9 @@ def test_kill9_mid_campaign_then_resume_is_identical(reference: Path, tmp_path: 
     assert proc.returncode == -signal.SIGKILL
     assert len(rows(db)) < 6  # it really was killed before the end
 
-    rc, _, err = finished(tentacle("run", str(path), "--resume", cwd=tmp_path))
+    # Resumed by name, from the campaign file the database keeps (not the file on disk).
+    path.unlink()
+    rc, _, err = finished(tentacle("resume", "e2e", "--db", f"sqlite:///{db}", cwd=tmp_path))
     assert rc == 0, err[-3000:]
     got, want = final_attempts(db), final_attempts(reference)
     assert [[r[k] for k in COMPARED] for r in got] == [[r[k] for k in COMPARED] for r in want]
