@@ -386,3 +386,26 @@ def test_time_budgets_stop_the_campaign(tmp_path: Path) -> None:
     sink.close()
     assert outcome.exit_code == 0 and "stop_at" in outcome.stop_reason
     assert rows(other / "r.db") == []
+
+
+@pytest.mark.slow
+def test_a_larger_budget_continues_with_extend(reference: Path, tmp_path: Path) -> None:
+    import shutil
+
+    from orchestrator.display import CampaignDisplay
+    from orchestrator.errors import UserInputError
+    from orchestrator.runner import run_file
+
+    shutil.copy(reference, tmp_path / "r.db")  # a finished 6-trial campaign
+    path = write_campaign(tmp_path, trials=7)
+    sink = open(os.devnull, "w")  # noqa: SIM115 - closed below
+    with pytest.raises(UserInputError, match=r"budget\.max_trials.*--extend"):
+        run_file(path, resume=True, display=CampaignDisplay(stream=sink, live=False))
+    outcome = run_file(path, resume=True, extend=True, display=CampaignDisplay(stream=sink))
+    sink.close()
+    assert outcome.exit_code == 0 and outcome.trials_run == 1
+    assert [r["idx"] for r in rows(tmp_path / "r.db")] == list(range(7))
+    # The first six are untouched.
+    assert [[r[k] for k in COMPARED] for r in rows(tmp_path / "r.db")[:6]] == [
+        [r[k] for k in COMPARED] for r in rows(reference)
+    ]
