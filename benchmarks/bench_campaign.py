@@ -78,13 +78,13 @@ def overhead_table(timings: list[object]) -> None:
                 statistics.median(t.store_s for t in window),  # type: ignore[attr-defined]
                 loop,
                 host,
-                f"{100 * host / TRIAL_S:.2f}%",
+                f"{100 * host / TRIAL_S:.1f}%",
                 "yes" if host <= GOAL_FRACTION * TRIAL_S else "NO",
             )
         )
     print_table(
         "campaign host overhead per trial (s, median of 5 trials around trial n)",
-        ["trial n", "propose", "estimate", "score", "store", "loop", "host", "of 30 s", "<= 2%"],
+        ["n", "propose", "estim.", "score", "store", "loop", "host", "/30 s", "<=2%"],
         rows,
     )
 
