@@ -206,19 +206,31 @@ def proposal_time(sizes: tuple[int, ...] = (10, 50, 200, 1000, 3000)) -> None:
         t0 = time.perf_counter()
         cold = prop.propose(hist)
         cold_s = time.perf_counter() - t0
-        warm_times, fit, gen = [], [], []
+        warm_times, fit, gen, retries = [], [], [], []
         for _ in range(3):
             t0 = time.perf_counter()
             p = prop.propose(hist, cold.hyperparameters)
             warm_times.append(time.perf_counter() - t0)
             fit.append(p.fit_seconds)
             gen.append(p.generation_seconds)
+            retries.append(p.overexploit_retries)
         i = int(np.argmin(warm_times))
         goal = 0.3 if n <= 200 else (1.0 if n <= 1000 else 15.0)
-        rows.append([n, cold_s, warm_times[i], fit[i], gen[i], goal, warm_times[i] <= goal])
+        rows.append(
+            [n, cold_s, warm_times[i], fit[i], gen[i], retries[i], goal, warm_times[i] <= goal]
+        )
     print_table(
         "Proposal time (s), ei_plus, paper space with speed limit",
-        ["n", "cold", "warm (best of 3)", "warm fit", "warm generation", "goal", "met"],
+        [
+            "n",
+            "cold",
+            "warm (best of 3)",
+            "warm fit",
+            "warm generation",
+            "EI+ retries",
+            "goal",
+            "met",
+        ],
         rows,
     )
 

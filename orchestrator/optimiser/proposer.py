@@ -437,7 +437,7 @@ class Proposer:
             # point seen); BoTorch forces such warnings to "always", so record and drop them.
             with warnings.catch_warnings(record=True):
                 z, _ = gen_candidates_scipy(
-                    box.to_z(x0), acq.OnBox(acqf, box), 0.0, 1.0, options={"maxiter": 30}
+                    box.to_z(x0), acq.OnBox(acqf, box), 0.0, 1.0, options={"maxiter": 20}
                 )
         except RuntimeError:
             return best_x  # a failed local search keeps the raw candidate
