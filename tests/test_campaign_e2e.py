@@ -367,13 +367,15 @@ def test_time_budgets_stop_the_campaign(tmp_path: Path) -> None:
     from orchestrator.runner import run_file
 
     sink = open(os.devnull, "w")  # noqa: SIM115 - closed below
-    # max_hours: 0.0001 h = 0.36 s, less than any trial's wall time: one trial, then stop.
+    # max_hours: 0.0003 h = 1.08 s of trial wall time; a trial starts only while the trials
+    # so far used less than that, so the campaign ends at the first trial that reaches it.
     path = write_campaign(tmp_path)
-    text = path.read_text().replace("budget: {max_trials: 6}", "budget: {max_hours: 0.0001}")
+    text = path.read_text().replace("budget: {max_trials: 6}", "budget: {max_hours: 0.0003}")
     path.write_text(text)
     outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
-    assert outcome.exit_code == 0 and "0.0001 hours" in outcome.stop_reason
-    assert len(rows(tmp_path / "r.db")) == 1
+    assert outcome.exit_code == 0 and "0.0003 hours" in outcome.stop_reason
+    walls = [float(r["wall_seconds"]) for r in rows(tmp_path / "r.db")]
+    assert walls and sum(walls[:-1]) < 1.08 <= sum(walls)
     # stop_at one second from now: no trial (each lasts several seconds of tank time) fits.
     soon = (dt.datetime.now() + dt.timedelta(seconds=1)).isoformat(timespec="seconds")
     other = tmp_path / "later"
