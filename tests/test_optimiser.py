@@ -340,3 +340,14 @@ def test_ei_per_second_prefers_the_quicker_of_two_equal_peaks() -> None:
         assert p.phase == "model"
         assert 3.5 < p.setting.frequency_hz < 5.0
         assert "duration" in p.hyperparameters
+
+
+def test_space_and_designs_import_without_torch() -> None:
+    code = (
+        "import sys; from orchestrator.optimiser import SearchSpace, grid_design; "
+        "s = SearchSpace.from_config(frequency={'min': 1, 'max': 7}, amplitude={'values': [20]}); "
+        "assert len(grid_design(s)) == 7; print('torch' in sys.modules)"
+    )
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "False"
