@@ -11,6 +11,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from orchestrator.errors import UserInputError
@@ -105,7 +106,7 @@ def _table_rows(results: list[tuple[str, dict[str, Any]]]) -> Table:
         ("out of distribution", lambda r: "yes" if r["out_of_distribution"] else "no"),
     ]
     for label, fmt in rows:
-        table.add_row(label, *(fmt(r) for _, r in results))
+        table.add_row(escape(label), *(fmt(r) for _, r in results))
     return table
 
 
@@ -146,6 +147,16 @@ def evaluate(
         Console().print(_table_rows([(f"{n} ({r['model']})", r) for n, r in results]))
 
 
+def _table_line(row: dict[str, Any] | None) -> str:
+    if not row:
+        return "-"
+    return (
+        f"NRMSE {100 * row['nrmse_seg1']:.1f}% / {100 * row['nrmse_seg2']:.1f}%, tip "
+        f"{row['abs_tip_error_mean_mm']:.1f} ± {row['abs_tip_error_std_mm']:.1f} mm "
+        f"({100 * row['rel_tip_error']:.1f}%)"
+    )
+
+
 @app.command()
 def info(
     file: Annotated[str, typer.Argument(help="checkpoint file or shipped estimator name")],
@@ -184,6 +195,8 @@ def info(
         ),
         ("training data", ", ".join(d["content_hash"][:12] for d in training.get("datasets", []))),
         ("software", str(meta.get("software_version"))),
+        ("twin commit", str(training.get("provenance", {}).get("twin_commit", "-"))),
+        ("test Table I", _table_line(training.get("test_table"))),
     ):
         table.add_row(key, value)
     Console().print(table)
