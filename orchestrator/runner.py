@@ -706,7 +706,7 @@ class CampaignRunner:
         p.finished_this_run += 1
         p.last_status = status
         p.last_scores = {} if scores is None else _score_summary(scores)
-        done = f": {reason}" if reason else f": {cfg.objective.metric}={objective:.4g}"
+        done = f": {reason}" if reason else f": {_objective_text(cfg.objective.metric, objective)}"
         self._event(f"trial {index} {status}{done}")
 
     # -- helpers --------------------------------------------------------------------
@@ -799,6 +799,17 @@ class CampaignRunner:
 def _setting_text(frequency_hz: float, amplitude_deg: float, f0_hz: float | None = None) -> str:
     ratio = f" (f/f0 {frequency_hz / f0_hz:.3f})" if f0_hz else ""
     return f"{frequency_hz:.3f} Hz{ratio}, {amplitude_deg:.2f} deg"
+
+
+def _objective_text(metric: str, value: float | None) -> str:
+    """The objective as the user reads it: degrees for the tip, newtons for thrust."""
+    if value is None:
+        return f"{metric}=-"
+    if metric == "tip_deflection":
+        return f"tip_deflection={math.degrees(value):.4g} deg"
+    if metric == "thrust":
+        return f"thrust={value:.4g} N"
+    return f"{metric}={value:.4g}"
 
 
 def _score_summary(scores: Any) -> dict[str, float]:
