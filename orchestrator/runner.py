@@ -438,9 +438,10 @@ class CampaignRunner:
         self.proposer: Any = None
         self.started = clock()
         self.stop_at = config.budget.stop_at_datetime(self.started)
+        metric = config.objective.metric
         self.progress = Progress(
             campaign=config.name,
-            objective=config.objective.metric,
+            objective={"tip_deflection": "tip_deg", "thrust": "thrust_N"}.get(metric, metric),
             total_trials=config.budget.max_trials,
         )
         self._faults: dict[str, int] = dict.fromkeys(FAULT_FIELDS, 0)
@@ -462,7 +463,10 @@ class CampaignRunner:
         p.total_failures = state.total_failures
         if state.best is not None:
             p.best_index = state.best.index
-            p.best_value = _objective_value(self.config, state.best)
+            value = _objective_value(self.config, state.best)
+            if value is not None and self.config.objective.metric == "tip_deflection":
+                value = math.degrees(value)  # the user's unit, as the display's label says
+            p.best_value = value
             p.best_setting = _setting_text(state.best.frequency_hz, state.best.amplitude_deg)
         p.faults = dict(self._faults)
 
