@@ -154,7 +154,7 @@ def test_stitched_windows_put_every_output_at_its_own_step(n: int) -> None:
             if name.startswith("bias_ih"):
                 param[8:16] = -1e4  # PyTorch gate order i, f, g, o: f is rows H..2H
     x = np.random.default_rng(n).standard_normal((n, 3)).astype(np.float32)
-    out = predict_sequence(model, x, window=200, hop=70)
+    out = predict_sequence(model, x, window=200, hop=70, threads=1)
     with torch.no_grad():
         pointwise = model(torch.from_numpy(x)[:, None, :])[:, 0].numpy()
     np.testing.assert_allclose(out, pointwise, rtol=1e-5, atol=1e-6)
