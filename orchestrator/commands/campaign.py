@@ -18,8 +18,19 @@ import typer
 FileArg = Annotated[Path, typer.Argument(help="campaign YAML file", show_default=False)]
 DbOpt = Annotated[
     str | None,
-    typer.Option("--db", help="SQLAlchemy URL of the results database (default: the file's)"),
+    typer.Option(
+        "--db", help="results database: SQLAlchemy URL or file path (default: the file's)"
+    ),
 ]
+
+
+def _url(db: str | None) -> str | None:
+    """A plain path means an SQLite file, as for ``tentacle results --db``."""
+    if db is None:
+        return None
+    from orchestrator.commands.results import db_url
+
+    return db_url(db)
 
 
 def _finish(outcome: Any) -> None:
@@ -66,14 +77,14 @@ def run(
 
     if extend and not resume:
         raise UserInputError("--extend only applies with --resume (to continue a campaign)")
-    _finish(_guarded(run_file, file, resume=resume, extend=extend, db_url=db))
+    _finish(_guarded(run_file, file, resume=resume, extend=extend, db_url=_url(db)))
 
 
 def resume(
     name: Annotated[str, typer.Argument(help="campaign name", show_default=False)],
     db: Annotated[
-        str, typer.Option("--db", help="SQLAlchemy URL of the results database")
-    ] = "sqlite:///results.db",
+        str, typer.Option("--db", help="results database: SQLAlchemy URL or file path")
+    ] = "results.db",
     extend: Annotated[
         bool, typer.Option("--extend", help="accepted for symmetry; see docs/campaigns.md")
     ] = False,
@@ -81,7 +92,7 @@ def resume(
     """Continue an interrupted campaign from the database (after a crash, kill or Ctrl-C)."""
     from orchestrator.runner import resume_named
 
-    _finish(_guarded(resume_named, name, db_url=db, extend=extend))
+    _finish(_guarded(resume_named, name, db_url=_url(db) or "sqlite:///results.db", extend=extend))
 
 
 def check(
