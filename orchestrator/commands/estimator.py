@@ -62,6 +62,10 @@ def train(
 
     if model not in ("affine", "polynomial"):
         raise UserInputError(f"--model must be 'affine' or 'polynomial', got {model!r}")
+    if out.suffix != ".safetensors":
+        out = out.with_suffix(".safetensors")
+    if not out.parent.is_dir():
+        raise UserInputError(f"--out {out}: folder {out.parent} does not exist")
     loaded = _load_datasets(datasets)
     kwargs: dict[str, Any] = {"model": model, "epochs": epochs, "seed": seed}
     if batch_size is not None:
@@ -71,10 +75,6 @@ def train(
         result = train_estimator(loaded, config, progress=not json_out)
     except ValueError as exc:
         raise UserInputError(str(exc)) from exc
-    if out.suffix != ".safetensors":
-        out = out.with_suffix(".safetensors")
-    if not out.parent.is_dir():
-        raise UserInputError(f"--out {out}: folder {out.parent} does not exist")
     digest = result.estimator.save(out)
     summary = {
         "out": str(out),
@@ -206,9 +206,9 @@ def info(
 def reproduce(
     material: Annotated[str, typer.Option(help="dragonskin or ecoflex")],
     model: Annotated[str, typer.Option(help="affine or polynomial")] = "affine",
-    out_dir: Annotated[Path, typer.Option(help="where the checkpoint goes")] = Path(
-        "estimators/frozen"
-    ),
+    out_dir: Annotated[
+        Path | None, typer.Option(help="where the checkpoint goes (default: the shipped folder)")
+    ] = None,
     data_dir: Annotated[Path, typer.Option(help="where the twin's datasets go")] = Path(
         "build/estimator-data"
     ),
@@ -221,7 +221,9 @@ def reproduce(
         raise UserInputError(f"--material must be one of {MATERIAL_PRESETS}, got {material!r}")
     if model not in ("affine", "polynomial"):
         raise UserInputError(f"--model must be 'affine' or 'polynomial', got {model!r}")
-    doc = run(material, model, out_dir, data_dir, progress=not json_out)
+    from estimators.estimator import FROZEN_DIR
+
+    doc = run(material, model, out_dir or FROZEN_DIR, data_dir, progress=not json_out)
     if json_out:
         print(json.dumps(doc))
     else:
