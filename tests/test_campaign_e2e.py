@@ -285,6 +285,21 @@ def test_first_ctrl_c_finishes_the_trial_then_stops(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+def test_sigterm_acts_as_a_first_ctrl_c_even_twice(tmp_path: Path) -> None:
+    proc, db = _start_realtime(tmp_path)
+    log = tmp_path / "r.log"
+    wait_for(lambda: log.exists() and "rig connected" in log.read_text(), proc)
+    running = rows(db, "status = 'running'")[0]
+    proc.send_signal(signal.SIGTERM)
+    wait_for(lambda: "SIGTERM received" in log.read_text(), proc)
+    proc.send_signal(signal.SIGTERM)  # a service manager repeating itself never aborts a trial
+    rc, _, err = finished(proc)
+    assert rc == 143, err[-3000:]  # 128 + SIGTERM
+    assert rows(db, f"id = {running['id']}")[0]["status"] == "completed"
+    assert campaign_status(db)[0] == "stopped"
+
+
+@pytest.mark.slow
 def test_second_ctrl_c_parks_at_once_and_marks_the_trial_interrupted(tmp_path: Path) -> None:
     proc, db = _start_realtime(tmp_path)
     log = tmp_path / "r.log"
