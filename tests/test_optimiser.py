@@ -351,3 +351,14 @@ def test_space_and_designs_import_without_torch() -> None:
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "False"
+
+
+def test_flat_objective_gives_a_finite_proposal_at_the_constant() -> None:
+    # A constant objective: the posterior mean everywhere is that constant (no NaN from a
+    # zero outcome std), and the proposal is still a valid setting.
+    hist = [Observation(o.frequency_hz, o.amplitude_deg, 0.37) for o in spread_history()]
+    p = Proposer(box_space(max_speed_deg_s=300.0), seed=0).propose(hist)
+    assert p.phase == "model"
+    assert p.posterior_mean == pytest.approx(0.37, abs=1e-6)
+    assert math.isfinite(p.posterior_std)
+    assert 4 * p.setting.amplitude_deg * p.setting.frequency_hz <= 300.0
