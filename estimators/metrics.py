@@ -21,12 +21,16 @@ from scipy.signal import hilbert
 from estimators.shape import as_finite, check_length, lateral_displacement, tip_range
 from estimators.types import MetricFrame, Scores, ShapeSeries, ShapeSource
 
-# Which frame and which shape the project's TWI and tip range are taken from. The paper
-# does not say; the twin's calibration study (docs/twin-calibration.md) settled it: only the
-# lab-frame TWI has an interior peak whose position barely moves with amplitude (the
-# root-frame TWI rises monotonically in every plausible variant), and the paper's final
-# results come from the affine reconstruction.
-DEFAULT_FRAME: MetricFrame = "lab"
+# The project's one metric definition. The paper does not say in which frame or from which
+# shape its TWI and tip range were taken; the twin's calibration study
+# (docs/twin-calibration.md) settled it, metric by metric:
+# - TWI in the lab frame: only the lab-frame TWI has an interior peak whose position barely
+#   moves with amplitude (the root-frame TWI rises monotonically in every plausible variant);
+# - tip deflection in the root frame: only there does it grow with f and A and plateau past
+#   the first mode in water, as the paper's Fig. 5b (in the lab frame it falls with f);
+# - both from the affine reconstruction, as the paper's final results are.
+DEFAULT_FRAME: MetricFrame = "lab"  # the TWI's frame
+DEFAULT_TIP_FRAME: MetricFrame = "root"  # the tip deflection's (and tip range's) frame
 DEFAULT_SHAPE_SOURCE: ShapeSource = "affine"
 
 
@@ -253,13 +257,15 @@ def score_displacement(
     frame: MetricFrame,
     shape_source: ShapeSource,
     tip_x: ArrayLike | None = None,
+    tip_frame: MetricFrame | None = None,
     phase0_s: float = 0.0,
 ) -> Scores:
     """Scores from a displacement field ``(len(t_s), n_points)`` and the thrust trace.
 
     The general entry: the twin passes its full body field (``shape_source="body"``),
     ``score_trial`` the estimator's. ``tip_x`` defaults to the field's last column (the
-    last point along the body is the tip). Shape and thrust have their own clocks; both
+    last point along the body is the tip); ``tip_frame`` records the frame ``tip_x`` was
+    taken in (default: the field's ``frame``). Shape and thrust have their own clocks; both
     are cut to the same whole cycles (as many as both cover).
     """
     t = _check_times("t_s", t_s)
@@ -277,6 +283,9 @@ def score_displacement(
         raise ValueError(f"thrust_n must be (len(thrust_t_s)={tt.size},), got {thrust.shape}")
     if frame not in ("root", "lab"):
         raise ValueError(f"frame must be 'root' or 'lab', got {frame!r}")
+    tip_frame = frame if tip_frame is None else tip_frame
+    if tip_frame not in ("root", "lab"):
+        raise ValueError(f"tip_frame must be 'root' or 'lab', got {tip_frame!r}")
     length = check_length(length_m, "length_m")
     w_shape = cycle_window(t, frequency_hz, warmup_cycles, measured_cycles, phase0_s)
     w_thrust = cycle_window(tt, frequency_hz, warmup_cycles, measured_cycles, phase0_s)
@@ -298,6 +307,7 @@ def score_displacement(
         n_cycles=n,
         frame=frame,
         shape_source=shape_source,
+        tip_frame=tip_frame,
     )
 
 
@@ -311,17 +321,26 @@ def score_trial(
     frame: MetricFrame = DEFAULT_FRAME,
     n_points: int = 50,
     phase0_s: float = 0.0,
+    tip_frame: MetricFrame = DEFAULT_TIP_FRAME,
 ) -> Scores:
     """Score one trial from the estimator's shape and the load cell (the campaign's call).
 
     The displacement field is the body's x at ``n_points`` equally spaced arc lengths in
-    ``frame`` ("root": relative to the pitching root; "lab": rotated by the servo angle);
-    TWI, tip deflection and thrust are taken over the same whole steady-state cycles.
+    ``frame`` ("root": relative to the pitching root; "lab": rotated by the servo angle),
+    the tip's x in ``tip_frame``; TWI, tip deflection and thrust are taken over the same
+    whole steady-state cycles.
     """
     if not isinstance(shape, ShapeSeries):
         raise ValueError(f"shape must be an estimators.types.ShapeSeries, got {type(shape)!r}")
     field = lateral_displacement(
         shape.coords, shape.length_m, shape.model, n_points, frame, shape.base_angle_rad
+    )
+    tip_x = (
+        field[:, -1]
+        if tip_frame == frame
+        else lateral_displacement(
+            shape.coords, shape.length_m, shape.model, 2, tip_frame, shape.base_angle_rad
+        )[:, -1]
     )
     return score_displacement(
         shape.t_s,
@@ -334,5 +353,7 @@ def score_trial(
         measured_cycles,
         frame=frame,
         shape_source=shape.model,
+        tip_x=tip_x,
+        tip_frame=tip_frame,
         phase0_s=phase0_s,
     )

@@ -109,9 +109,10 @@ class ShapeSeries:
 class Scores:
     """A trial's scores over whole steady-state cycles.
 
-    ``frame`` ("root" or "lab") and ``shape_source`` ("affine", "polynomial" or "body": the
-    estimator's model coordinates, or the twin's full body centerline) say how TWI and the
-    tip range were taken, so scores from different definitions are never mixed silently.
+    ``frame`` (the TWI's: "root" or "lab"), ``tip_frame`` (the tip range's and deflection's)
+    and ``shape_source`` ("affine", "polynomial" or "body": the estimator's model
+    coordinates, or the twin's full body centerline) say how the scores were taken, so
+    scores from different definitions are never mixed silently.
     """
 
     twi: float
@@ -122,6 +123,7 @@ class Scores:
     n_cycles: int
     frame: MetricFrame
     shape_source: ShapeSource
+    tip_frame: MetricFrame
 
     def as_dict(self) -> dict[str, float | int | str]:
         """Plain JSON-ready values (for the store and ``--json`` output)."""

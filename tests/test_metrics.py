@@ -271,12 +271,16 @@ def test_score_trial_lab_frame_of_a_straight_pitched_body() -> None:
     f, fs = 2.0, 200.0
     t = np.arange(int(5 / f * fs)) / fs
     theta = 0.3 * np.sin(2 * np.pi * f * t)
-    scores = score_trial(
-        _shape(np.zeros((t.size, 2)), theta, t), t, np.zeros_like(t), f, 1, 3, frame="lab"
-    )
+    shape = _shape(np.zeros((t.size, 2)), theta, t)
+    scores = score_trial(shape, t, np.zeros_like(t), f, 1, 3, frame="lab", tip_frame="lab")
     assert scores.tip_range_m == pytest.approx(2 * L * math.sin(0.3), rel=1e-9)
     assert scores.tip_deflection_rad == pytest.approx(math.atan(math.sin(0.3)), rel=1e-9)
     assert scores.twi == pytest.approx(0.0, abs=1e-9)
+    # The project's default takes the tip in the root frame, where a rigid body's tip is still.
+    default = score_trial(shape, t, np.zeros_like(t), f, 1, 3)
+    assert (default.frame, default.tip_frame) == ("lab", "root")
+    assert default.twi == pytest.approx(0.0, abs=1e-9)
+    assert default.tip_range_m == pytest.approx(0.0, abs=1e-15)
     # In the root's own frame a rigid body does not move: no wave, and no silent NaN.
     with pytest.raises(ValueError, match="does not vary"):
         score_trial(_shape(np.zeros((t.size, 2)), theta, t), t, t, f, 1, 3, frame="root")
