@@ -138,9 +138,9 @@ def check(
         "trial_plan_at_lowest_setting": example.describe(),
         "trial_seconds_at_lowest_setting": example.physical_seconds,
     }
-    from orchestrator.runner import check_trial_length, load_estimator
+    from orchestrator.runner import check_trial_length
 
-    estimator = load_estimator(config)
+    estimator = _estimator_without_torch(config)
     check_trial_length(config, estimator, str(file))
     report["estimator_hash"] = estimator.content_hash
     if rig:
@@ -160,6 +160,22 @@ def check(
     if rig:
         for key, value in report["rig"].items():
             out.print(f"  rig.{key}: {value}")
+
+
+def _estimator_without_torch(config: Any) -> Any:
+    """The frozen estimator, hash and metadata verified, its network not built.
+
+    ``check`` must stay torch-free (fast, and usable on a host without torch); the network's
+    tensors are checked against its metadata when ``run`` loads it.
+    """
+    from estimators.checkpoint import load_checkpoint
+    from estimators.estimator import FrozenEstimator
+    from orchestrator.errors import UserInputError
+
+    try:
+        return FrozenEstimator(load_checkpoint(config.estimator_checkpoint_path()))
+    except (ValueError, OSError) as exc:
+        raise UserInputError(f"estimator.checkpoint: {exc}") from None
 
 
 def _check_rig(config: Any) -> dict[str, Any]:
