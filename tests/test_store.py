@@ -151,6 +151,13 @@ def test_bad_paths_and_foreign_files_are_refused(tmp_path: Path) -> None:
         Store.open("results.db")
 
 
+@pytest.mark.parametrize("url", ["nosuchdialect://host/db", "sqlite+nosuchdriver:///x.db"])
+def test_unusable_url_is_a_store_error_not_a_traceback(url: str) -> None:
+    # No such dialect or driver exists in SQLAlchemy: the CLI must get a StoreError (exit 2).
+    with pytest.raises(StoreError, match="cannot use this URL"):
+        Store.open(url)
+
+
 @pytest.mark.parametrize(
     "array",
     [

@@ -293,9 +293,16 @@ class Store:
                     )
                 if not path.parent.is_dir():
                     raise StoreError(f"database {url!r}: the folder {path.parent} does not exist")
-        write_engine = cls._engine(parsed, immediate=True)
-        read_engine = write_engine if parsed.database in (None, "", ":memory:") else None
-        read_engine = read_engine or cls._engine(parsed, immediate=False)
+        try:
+            write_engine = cls._engine(parsed, immediate=True)
+            read_engine = write_engine if parsed.database in (None, "", ":memory:") else None
+            read_engine = read_engine or cls._engine(parsed, immediate=False)
+        except (ArgumentError, ImportError) as exc:
+            # An unknown dialect, or one whose driver is not installed: the URL is at fault.
+            raise StoreError(
+                f"database {parsed.render_as_string(hide_password=True)!r}: cannot use this "
+                f"URL ({type(exc).__name__}: {exc})"
+            ) from None
         store = cls(parsed, write_engine, read_engine)
         try:
             store._prepare_schema(create=create)
