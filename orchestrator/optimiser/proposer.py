@@ -32,6 +32,7 @@ from orchestrator.optimiser.design import (
     same_setting,
     sobol_points,
 )
+from orchestrator.optimiser.predictive import CachedPosterior
 from orchestrator.optimiser.space import Choice, SearchSpace, Setting, from_box, from_unit
 
 Status = Literal["completed", "failed", "abandoned", "interrupted"]
@@ -39,8 +40,6 @@ STATUSES = ("completed", "failed", "abandoned", "interrupted")
 Phase = Literal["initial", "model", "grid", "random"]
 # bayesopt's expected-improvement-plus retries at most five times.
 MAX_OVEREXPLOIT_RETRIES = 5
-# Rank of the LOVE variance cache used while searching (exact up to this many observations).
-LOVE_RANK = 400
 
 
 class SearchExhausted(Exception):
@@ -333,10 +332,13 @@ class Proposer:
                 hp["duration"] = gp.hyperparameters(duration_model)
 
         raw_seed = derive_seed(self.seed, n, 3)
-        acqf = acq.make(self.acquisition, model, duration_model, self.ucb_beta)
+        # The search evaluates the posterior hundreds of times: do the training solves once.
+        fitted = CachedPosterior(model)
+        duration = CachedPosterior(duration_model) if duration_model is not None else None
+        acqf = acq.make(self.acquisition, fitted, duration, self.ucb_beta)
         x, value = self._maximise(acqf, abandoned, raw_seed)
         retries = 0
-        first_posterior = self._posterior(model, x)
+        first_posterior = self._posterior(fitted, x)
         if self.acquisition in ("ei_plus", "ei_per_second_plus"):
             # Expected-improvement-plus (bayesopt): a point whose posterior std is below
             # exploration_ratio * noise std is over-exploiting; scale the kernel's signal
@@ -347,12 +349,13 @@ class Proposer:
             while retries < MAX_OVEREXPLOIT_RETRIES and std < self.exploration_ratio * sigma_noise:
                 factor = len(completed) * 10.0**retries
                 retries += 1
-                current = gp.with_signal_variance_scaled(model, x_unit, y, factor)
-                acqf = acq.make(self.acquisition, current, duration_model, self.ucb_beta)
+                # The same fit with its signal variance scaled (noise, mean, data unchanged).
+                current = CachedPosterior(model, signal_variance_factor=factor)
+                acqf = acq.make(self.acquisition, current, duration, self.ucb_beta)
                 x, value = self._maximise(acqf, abandoned, raw_seed)
                 std = self._posterior(current, x)[1]
             hp["overexploit_factor"] = len(completed) * 10.0 ** (retries - 1) if retries else 1.0
-        mean, std = self._posterior(model, x) if retries else first_posterior
+        mean, std = self._posterior(fitted, x) if retries else first_posterior
         setting = self._finalise(x)
         return Proposal(
             setting=setting,
@@ -367,11 +370,11 @@ class Proposer:
             **base,
         )
 
-    def _posterior(self, model: Any, x: NDArray[np.float64]) -> tuple[float, float]:
+    def _posterior(self, model: CachedPosterior, x: NDArray[np.float64]) -> tuple[float, float]:
         xu = torch.as_tensor(self.space.to_unit(x), dtype=gp.DTYPE).reshape(1, 2)
         with torch.no_grad():
-            post = model.posterior(xu)
-        return float(post.mean.reshape(())), float(post.variance.clamp_min(0).sqrt().reshape(()))
+            mean, var = model.mean_and_variance(xu)
+        return float(mean.reshape(())), float(var.sqrt().reshape(()))
 
     def _evaluate(self, acqf: Any, x: NDArray[np.float64]) -> NDArray[np.float64]:
         xu = torch.as_tensor(self.space.to_unit(x), dtype=gp.DTYPE).unsqueeze(-2)
@@ -384,23 +387,9 @@ class Proposer:
     def _maximise(
         self, acqf: Any, abandoned: Sequence[Setting], seed: int
     ) -> tuple[NDArray[np.float64], float]:
-        """Best feasible point and its acquisition value.
-
-        Uses gpytorch's LOVE predictive variances (a rank-``LOVE_RANK`` Lanczos cache built
-        once per model: exact up to that many observations, slightly high above), because
-        gpytorch's exact path refactorises the kernel matrix on every call and broadcasts it
-        over the batch of candidates. The over-exploitation check and the stored posterior
-        std use the exact path (:meth:`_posterior`).
-        """
-        import gpytorch
-
-        n = int(acqf.model.train_inputs[0].shape[-2])
-        with (
-            gpytorch.settings.fast_pred_var(True),
-            gpytorch.settings.max_root_decomposition_size(min(n, LOVE_RANK)),
-        ):
-            x = self._search(acqf, abandoned, seed)
-            return x, float(self._evaluate(acqf, x[None, :])[0])
+        """Best feasible point and its acquisition value (on a :class:`CachedPosterior`)."""
+        x = self._search(acqf, abandoned, seed)
+        return x, float(self._evaluate(acqf, x[None, :])[0])
 
     def _search(self, acqf: Any, abandoned: Sequence[Setting], seed: int) -> NDArray[np.float64]:
         """Seeded raw candidates, then L-BFGS-B (over the feasible box map) from the best few."""
