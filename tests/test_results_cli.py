@@ -305,6 +305,10 @@ def test_moving_average_matches_matlab_movmean() -> None:
     a = [4, 8, 6, -1, -2, -3, -1, 3, 4, 5]
     expected = [6, 6, 4.3333, 1, -2, -2, -0.3333, 2, 4, 4.5]
     assert moving_average(a, 3) == pytest.approx(expected, abs=1e-4)
+    # Even k: MATLAB centres the window on the current and previous elements (k/2 before,
+    # k/2 - 1 after); movmean(A, 4) worked out by hand from that rule.
+    expected4 = [6, 6, 4.25, 2.75, 0, -1.75, -0.75, 0.75, 2.75, 4]
+    assert moving_average(a, 4) == pytest.approx(expected4, abs=1e-12)
     with pytest.raises(ValueError, match="NaN"):
         moving_average([1.0, float("nan")])
 
