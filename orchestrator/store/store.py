@@ -44,6 +44,17 @@ from orchestrator.store.models import (
 
 BUSY_TIMEOUT_MS = 30_000  # a writer waits this long for another writer before giving up
 
+# The link-quality counters of a recording, stored as integer columns of a trial.
+FAULT_FIELDS: tuple[str, ...] = (
+    "frames_expected",
+    "frames_received",
+    "frames_dropped",
+    "crc_errors",
+    "resyncs",
+    "stalls",
+    "reconnects",
+)
+
 
 class StoreError(Exception):
     """The database cannot be opened or used (bad path, not a database, schema too new)."""
@@ -653,15 +664,7 @@ class Store:
             }
             blobs.update(score_arrays)
         if quality is not None:
-            for name in (
-                "frames_expected",
-                "frames_received",
-                "frames_dropped",
-                "crc_errors",
-                "resyncs",
-                "stalls",
-                "reconnects",
-            ):
+            for name in FAULT_FIELDS:
                 v = _attr(quality, name)
                 values[name] = None if v is None else int(v)
             values["servo_tracking_error_rad"] = _float(_attr(quality, "servo_tracking_error_rad"))

@@ -10,7 +10,7 @@ from __future__ import annotations
 import datetime as dt
 from typing import Any
 
-from orchestrator.store.store import CampaignRecord, RescoreRecord, TrialRecord
+from orchestrator.store.store import FAULT_FIELDS, CampaignRecord, RescoreRecord, TrialRecord
 
 UNITS: dict[str, str] = {
     "frequency_hz": "Hz",
@@ -25,16 +25,6 @@ UNITS: dict[str, str] = {
     "proposal_seconds": "s (host clock)",
     "timestamps": "UTC, ISO 8601",
 }
-
-FAULT_FIELDS: tuple[str, ...] = (
-    "frames_expected",
-    "frames_received",
-    "frames_dropped",
-    "crc_errors",
-    "resyncs",
-    "stalls",
-    "reconnects",
-)
 
 
 def iso(value: dt.datetime | None) -> str | None:
