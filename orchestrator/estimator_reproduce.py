@@ -17,13 +17,23 @@ from typing import Any
 
 MATERIAL_NAMES = ("dragonskin", "ecoflex")
 # Fixed seeds: training and test recordings never share one.
-TRAIN_SEEDS = (101,)
+# The paper trains on one 100 s recording of its recipe; three of its recipe plus three of
+# steady triangles (the campaigns' motion) measurably fix the high-frequency TWI
+# (docs/estimator.md, "What the recipe reaches").
+TRAIN_SEEDS = (101, 102, 103)
+STEADY_SEEDS = (301, 302, 303)
 TEST_SEEDS = (201, 202)
 TRAIN_DURATION_S = 100.0  # the paper's training run
+STEADY_DURATION_S = 100.0
 TEST_DURATION_S = 40.0  # the paper's test run
 SWEEP_SEED = 1  # the twin the example campaigns run on (sim://<material>?seed=1)
 SWEEP_RATIOS = (0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.3)  # f / f0, across the campaigns' space
 SWEEP_AMPLITUDES_DEG = (10.0, 20.0, 30.0)
+# The campaigns' kind of motion, added to the paper's recipe (see docs/estimator.md): steady
+# triangles with (f/f0, amplitude) drawn across the campaigns' search space.
+STEADY_RATIO_RANGE = (0.1, 1.5)
+STEADY_AMPLITUDE_RANGE_DEG = (5.0, 30.0)
+STEADY_SEGMENT_MIN_S = 4.0  # each setting lasts at least this long and 8 whole cycles
 TWI_TOLERANCE = 0.05
 TIP_DEFLECTION_TOLERANCE = 0.05  # relative
 
@@ -53,6 +63,81 @@ def twin_commit() -> dict[str, Any]:
     return {"twin_commit": commit or "unknown", "twin_dirty": bool(dirty)}
 
 
+def steady_command(
+    f0_hz: float, duration_s: float, sample_rate_hz: float, rng: Any
+) -> tuple[Any, list[tuple[float, float]]]:
+    """Back-to-back steady triangles (whole cycles each, so the path is continuous).
+
+    Returns the commanded angle per sample (rad) and the (frequency Hz, amplitude rad) of
+    each segment, drawn uniformly from STEADY_RATIO_RANGE x STEADY_AMPLITUDE_RANGE_DEG.
+    """
+    import numpy as np
+
+    from drivers.waveform import triangle
+
+    n = round(duration_s * sample_rate_hz)
+    out = np.zeros(n)
+    settings: list[tuple[float, float]] = []
+    i = 0
+    while i < n:
+        f = float(rng.uniform(*STEADY_RATIO_RANGE)) * f0_hz
+        a = math.radians(float(rng.uniform(*STEADY_AMPLITUDE_RANGE_DEG)))
+        cycles = max(8, math.ceil(STEADY_SEGMENT_MIN_S * f))
+        m = min(n - i, round(cycles / f * sample_rate_hz))
+        out[i : i + m] = a * triangle(f * np.arange(m) / sample_rate_hz)
+        settings.append((f, a))
+        i += m
+    return out, settings
+
+
+def make_steady_dataset(
+    material: str, duration_s: float, seed: int, sample_rate_hz: float = 1000.0
+) -> Any:
+    """A recording of steady triangles on the ``material`` twin (seed ``seed``), labelled
+    at 60 fps the way drivers.sim.dataset labels the paper's recipe."""
+    import numpy as np
+
+    from drivers.sim.twin import CAMERA_FPS, Twin
+    from estimators.dataset import ShapeDataset
+
+    if not (math.isfinite(duration_s) and duration_s >= 4.0):
+        raise ValueError(f"duration_s must be a finite duration >= 4 s, got {duration_s!r}")
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(7,)))
+    twin = Twin.from_preset(material, seed=int(seed))
+    command, settings = steady_command(twin.params.f0_hz, duration_s, sample_rate_hz, rng)
+    servo, phi, _dphi, thrust = twin.simulate(command, sample_rate_hz)
+    _kpa, counts, _load, _theta = twin.sensor_streams(servo, phi, thrust, sample_rate_hz, 0)
+    cal = twin.calibration
+    t = np.arange(servo.size) / sample_rate_hz
+    t_cam, q, c, _base = twin.camera_labels(t, servo, phi)
+    return ShapeDataset(
+        sensor_t_s=t,
+        pressure_kpa=cal.pressure.to_kpa(counts),
+        base_angle_rad=cal.servo.to_rad(cal.servo.to_counts(servo)),
+        label_t_s=t_cam,
+        label_q=q,
+        label_poly_c=c,
+        label_valid=np.ones(t_cam.size, dtype=bool),
+        length_m=twin.params.length_m,
+        material=material,
+        sample_rate_hz=float(sample_rate_hz),
+        camera_fps=CAMERA_FPS,
+        provenance={
+            "generator": "orchestrator.estimator_reproduce.make_steady_dataset",
+            "kind": "train-steady",
+            "material": material,
+            "seed": int(seed),
+            "duration_s": float(duration_s),
+            "recipe": {
+                "ratio_range": list(STEADY_RATIO_RANGE),
+                "amplitude_range_deg": list(STEADY_AMPLITUDE_RANGE_DEG),
+                "segment_min_s": STEADY_SEGMENT_MIN_S,
+                "n_segments": len(settings),
+            },
+        },
+    )
+
+
 def make_datasets(material: str, data_dir: Path) -> tuple[list[Any], list[Any]]:
     """The twin's training and test recordings for ``material``, also written to data_dir."""
     from drivers.sim.dataset import make_training_dataset
@@ -68,6 +153,10 @@ def make_datasets(material: str, data_dir: Path) -> tuple[list[Any], list[Any]]:
             ds = make_training_dataset(material, duration, seed, kind=kind)
             save_dataset(ds, data_dir / f"{material}-{kind}-seed{seed}.npz")
             out.append(ds)
+    for seed in STEADY_SEEDS:
+        ds = make_steady_dataset(material, STEADY_DURATION_S, seed)
+        save_dataset(ds, data_dir / f"{material}-train-steady-seed{seed}.npz")
+        train.append(ds)
     return train, test
 
 
@@ -173,6 +262,7 @@ def reproduce(
     provenance = {
         **twin_commit(),
         "train_seeds": list(TRAIN_SEEDS),
+        "steady_seeds": list(STEADY_SEEDS),
         "test_seeds": list(TEST_SEEDS),
         "command": f"tentacle estimator reproduce --material {material} --model {model}",
     }
