@@ -151,6 +151,16 @@ def test_bad_paths_and_foreign_files_are_refused(tmp_path: Path) -> None:
         Store.open("results.db")
 
 
+def test_completed_trial_with_a_nan_objective_is_refused(store: Store) -> None:
+    c = store.create_campaign("nan", "name: nan\n", "h", "0.1.0")
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, None)
+    with pytest.raises(ValueError, match="objective"):
+        store.finish_trial(tid, "completed", objective=float("nan"))
+    # A failed trial may carry no usable value: it is stored as NULL.
+    store.finish_trial(tid, "failed", objective=float("nan"), reason="objective not finite")
+    assert store.trials(c.id)[0].objective is None
+
+
 @pytest.mark.parametrize("url", ["nosuchdialect://host/db", "sqlite+nosuchdriver:///x.db"])
 def test_unusable_url_is_a_store_error_not_a_traceback(url: str) -> None:
     # No such dialect or driver exists in SQLAlchemy: the CLI must get a StoreError (exit 2).

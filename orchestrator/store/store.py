@@ -630,6 +630,11 @@ class Store:
         """
         if status not in FINAL_STATUSES:
             raise ValueError(f"status: expected one of {FINAL_STATUSES}, got {status!r}")
+        if status == "completed" and objective is not None and not math.isfinite(objective):
+            # Stored as NULL it would make a "completed" trial the campaign cannot resume from.
+            raise ValueError(
+                f"objective: a completed trial needs a finite value, got {objective!r}"
+            )
         # Build everything before touching the session, then write it in one go.
         blobs: dict[str, NDArray[Any]] = {}
         values: dict[str, Any] = {}
