@@ -279,6 +279,17 @@ def test_ratio_unit_scales_by_f0_and_other_material_needs_f0() -> None:
         _cfg(tentacle={"material": "other"})
 
 
+def test_bounds_of_an_unsorted_value_list_are_its_extremes() -> None:
+    cfg = _cfg(
+        search_space={
+            "frequency": {"values": [2.0, 0.5, 3.0, 1.0]},
+            "amplitude_deg": {"values": [20, 10, 30, 15]},
+        },
+    )
+    assert cfg.frequency_bounds_hz == (0.5, 3.0)
+    assert cfg.amplitude_bounds_deg == (10, 30)
+
+
 def test_abandoned_regions() -> None:
     cfg = _cfg(
         search_space={
