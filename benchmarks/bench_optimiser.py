@@ -3,7 +3,11 @@
 ``python -m benchmarks.bench_optimiser [--seeds 20] [--budget 40] [--only time|efficiency]``
 
 Proposal time: one cold proposal, then the best of three warm-started ones (the campaign's
-steady state), at n = 10 ... 3,000 observations of a noisy 2-D landscape.
+steady state), at n = 10 ... 3,000 observations of a noisy 2-D landscape spread over the
+space; and, best of five, at n = 50 ... 200 on a campaign's own history in the shipped
+campaigns' mixed space (trials proposed by ei_plus itself, piled up at the optimum), where
+expected-improvement-plus retries up to five times, each retry a further search: what the
+campaign loop pays.
 
 Sample efficiency: the median over seeds of the number of trials until one comes within 2 %
 of the best value, for each acquisition, on (1) the twin's noise-free TWI landscape over the
@@ -235,6 +239,63 @@ def proposal_time(sizes: tuple[int, ...] = (10, 50, 200, 1000, 3000)) -> None:
     )
 
 
+def campaign_space() -> SearchSpace:
+    """The shipped campaigns' space: f/f0 0.1..1.5 continuous by A in {10, 20, 30} deg."""
+    return SearchSpace.from_config(
+        frequency={"min": 0.1, "max": 1.5, "unit": "ratio"},
+        amplitude={"values": [10, 20, 30]},
+        f0_hz=F0_HZ,
+        max_speed_deg_s=720.0,
+    )
+
+
+def campaign_history(space: SearchSpace, n: int, seed: int = 0) -> list[Observation]:
+    """The history a campaign builds: ``n`` trials proposed by ei_plus itself (warm-started,
+    as the runner does) on the negated six-hump camel with noise of sd 0.01. Late in such a
+    run the trials pile up at the optimum, expected-improvement-plus finds the best point
+    over-exploiting and retries (up to five times: six searches a proposal)."""
+    fn = camel(paper_space(max_speed=None))
+    rng = np.random.default_rng(seed)
+    prop = Proposer(space, seed=seed)
+    hist: list[Observation] = []
+    warm = None
+    for _ in range(n):
+        p = prop.propose(hist, warm)
+        warm = p.hyperparameters
+        f, a = p.setting.frequency_hz, p.setting.amplitude_deg
+        hist.append(Observation(f, a, fn(f, a) + float(rng.normal(0, 0.01))))
+    return hist
+
+
+def proposal_time_converged(sizes: tuple[int, ...] = (50, 100, 150, 200)) -> None:
+    """What a campaign's loop pays per proposal late in a run (bench_campaign's case)."""
+    space = campaign_space()
+    full = campaign_history(space, max(sizes))
+    rows = []
+    for n in sizes:
+        hist = full[:n]
+        prop = Proposer(space, seed=0)
+        warm = prop.propose(hist).hyperparameters
+        best = None
+        for _ in range(5):
+            t0 = time.perf_counter()
+            p = prop.propose(hist, warm)
+            t = time.perf_counter() - t0
+            if best is None or t < best[0]:
+                best = (t, p)
+        assert best is not None
+        t, p = best
+        rows.append(
+            [n, t, p.fit_seconds, p.generation_seconds, p.overexploit_retries, 0.3, t <= 0.3]
+        )
+    print_table(
+        "Proposal time (s), ei_plus, a campaign's own history, f x {10, 20, 30} deg "
+        "(best of 5, warm-started)",
+        ["n", "warm", "fit", "generation", "EI+ retries", "goal", "met"],
+        rows,
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
@@ -243,6 +304,7 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv if argv is not None else [])
     if args.only in (None, "time"):
         proposal_time()
+        proposal_time_converged()
     if args.only in (None, "efficiency"):
         efficiency(args.seeds, args.budget)
 
