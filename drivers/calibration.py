@@ -19,6 +19,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 
+def _finite(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    """``value`` as floats; ValueError for NaN or inf (a cast would give garbage counts)."""
+    x = np.asarray(value, dtype=np.float64)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name}: must be finite to convert to counts")
+    return x
+
+
 @dataclass(frozen=True)
 class PressureCalibration:
     supply_v: float = 5.0
@@ -38,7 +46,8 @@ class PressureCalibration:
 
     def to_counts(self, kpa: ArrayLike) -> NDArray[np.int32]:
         """What the ADC would read (rounded and clipped to the converter's range)."""
-        v = self.supply_v * (self.sensitivity_per_kpa * np.asarray(kpa) + self.offset_fraction)
+        kpa = _finite("kpa", kpa)
+        v = self.supply_v * (self.sensitivity_per_kpa * kpa + self.offset_fraction)
         counts = np.rint(v / self.vref_v * self.full_scale_counts)
         return np.clip(counts, 0, self.full_scale_counts).astype(np.int32)
 
@@ -57,7 +66,7 @@ class LoadCellCalibration:
         return (np.asarray(counts, dtype=np.float64) - self.offset_counts) / self.counts_per_newton
 
     def to_counts(self, newton: ArrayLike, offset_counts: float) -> NDArray[np.int32]:
-        counts = np.rint(offset_counts + np.asarray(newton) * self.counts_per_newton)
+        counts = np.rint(offset_counts + _finite("newton", newton) * self.counts_per_newton)
         return np.clip(counts, -(1 << 23), (1 << 23) - 1).astype(np.int32)
 
     def tared(self, offset_counts: float) -> LoadCellCalibration:
@@ -74,7 +83,10 @@ class ServoCalibration:
         return c * (2.0 * math.pi / self.counts_per_rev)
 
     def to_counts(self, rad: ArrayLike) -> NDArray[np.int32]:
-        c = np.rint(np.asarray(rad) * self.counts_per_rev / (2.0 * math.pi)) + self.center_counts
+        c = (
+            np.rint(_finite("rad", rad) * self.counts_per_rev / (2.0 * math.pi))
+            + self.center_counts
+        )
         return np.clip(c, 0, self.counts_per_rev - 1).astype(np.int32)
 
 

@@ -52,6 +52,21 @@ def test_servo_counts_are_a_quarter_turn_per_1024() -> None:
     assert cal.to_rad(2048 + 1024) == pytest.approx(math.pi / 2)
 
 
+@pytest.mark.parametrize(
+    "convert,arg",
+    [
+        (lambda x: PressureCalibration().to_counts(x), "kpa"),
+        (lambda x: LoadCellCalibration().to_counts(x, offset_counts=0.0), "newton"),
+        (lambda x: ServoCalibration().to_counts(x), "rad"),
+    ],
+)
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_non_finite_values_never_become_counts(convert, arg: str, bad: float) -> None:
+    # Casting NaN to int32 yields an arbitrary count: the sim would stream it as data.
+    with pytest.raises(ValueError, match=arg):
+        convert([0.0, bad])
+
+
 def _dataset(n: int = 50, m: int = 10) -> ShapeDataset:
     rng = np.random.default_rng(0)
     return ShapeDataset(
