@@ -151,6 +151,25 @@ def test_bad_paths_and_foreign_files_are_refused(tmp_path: Path) -> None:
         Store.open("results.db")
 
 
+def test_every_link_fault_counter_is_stored(store: Store) -> None:
+    c = store.create_campaign("q", "name: q\n", "h", "0.1.0")
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, None)
+    counts = {
+        "frames_expected": 1000,
+        "frames_received": 991,
+        "frames_dropped": 9,
+        "crc_errors": 2,
+        "resyncs": 3,
+        "stalls": 1,
+        "reconnects": 4,
+    }
+    quality = RecordingQuality(**counts, servo_tracking_error_rad=0.01, valid=False)
+    store.finish_trial(tid, "failed", reason="stall", quality=quality)
+    t = store.trials(c.id)[0]
+    assert {name: getattr(t, name) for name in counts} == counts
+    assert t.quality_valid is False
+
+
 def test_completed_trial_with_a_nan_objective_is_refused(store: Store) -> None:
     c = store.create_campaign("nan", "name: nan\n", "h", "0.1.0")
     tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, None)
