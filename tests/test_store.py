@@ -151,6 +151,14 @@ def test_bad_paths_and_foreign_files_are_refused(tmp_path: Path) -> None:
         Store.open("results.db")
 
 
+def test_a_proposed_trial_is_settled_too(store: Store) -> None:
+    # Written before the rig ran it, then the process died: it must not stay open.
+    c = store.create_campaign("p", "name: p\n", "h", "0.1.0")
+    tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {}, status="proposed")
+    assert store.settle_running(c.id) == [tid]
+    assert store.trial(tid).status == "interrupted"
+
+
 def test_every_link_fault_counter_is_stored(store: Store) -> None:
     c = store.create_campaign("q", "name: q\n", "h", "0.1.0")
     tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, None)
