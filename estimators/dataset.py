@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -136,6 +137,9 @@ def load_dataset(path: str | Path) -> ShapeDataset:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such dataset file")
+    if not zipfile.is_zipfile(path):
+        # np.load would call any other file a pickle, which misleads more than it helps.
+        raise ValueError(f"{path}: not a .npz archive (numpy's savez format)")
     try:
         with np.load(path, allow_pickle=False) as archive:
             contents = {name: archive[name] for name in archive.files}

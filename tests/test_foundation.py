@@ -107,6 +107,16 @@ def test_dataset_never_unpickles(tmp_path) -> None:
         load_dataset(bad)
 
 
+def test_a_file_that_is_not_an_npz_is_named_as_such(tmp_path) -> None:
+    from estimators.video.sensors import load_sensor_recording
+
+    text = tmp_path / "notes.npz"
+    text.write_text("pressure,angle\n101.3,0.0\n")
+    for load in (load_dataset, load_sensor_recording):
+        with pytest.raises(ValueError, match=r"notes\.npz: not a \.npz archive"):
+            load(text)
+
+
 def test_cli_bad_argument_exits_2() -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "orchestrator", "no-such-command"], capture_output=True

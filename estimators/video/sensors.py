@@ -14,6 +14,7 @@ REC is a ``.npz`` archive of plain arrays (read with ``allow_pickle=False``), ei
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -94,6 +95,9 @@ def load_sensor_recording(path: str | Path) -> SensorRecording:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: no such recording file")
+    if not zipfile.is_zipfile(path):
+        # np.load would call any other file a pickle, which misleads more than it helps.
+        raise ValueError(f"{path}: not a .npz archive (numpy's savez format)")
     try:
         with np.load(path, allow_pickle=False) as archive:
             data = {name: archive[name] for name in archive.files}
