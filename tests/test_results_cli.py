@@ -286,6 +286,10 @@ def test_bad_database_and_names_exit_2(
         capsys, "results", "export", "twin-run", "--format", "xlsx", "--out", "x", "--db", str(db)
     )
     assert code == 2 and "--format" in err
+    # No SQLAlchemy dialect is called this: a clear exit 2, and the password stays hidden.
+    code, out, err = run(capsys, "results", "list", "--db", "nosuchdialect://me:s3cret@host/db")
+    assert code == 2 and out == "" and "Traceback" not in err
+    assert "cannot use this URL" in " ".join(err.split()) and "s3cret" not in err
 
 
 def test_newer_database_is_refused_with_exit_2(

@@ -47,7 +47,18 @@ def open_store(db: str) -> Any:
     try:
         return Store.open(db_url(db), create=False)
     except StoreError as exc:
-        raise UserInputError(f"--db {db}: {exc}") from None
+        raise UserInputError(f"--db {_shown(db)}: {exc}") from None
+
+
+def _shown(db: str) -> str:
+    """The --db value fit for a message: a URL's password masked."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        return make_url(db_url(db)).render_as_string(hide_password=True) if "://" in db else db
+    except ArgumentError:
+        return db
 
 
 def find_campaign(store: Any, name: str, db: str) -> Any:
