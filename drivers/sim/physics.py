@@ -438,33 +438,6 @@ def kernel_args(chain: Chain) -> tuple[NDArray[np.float64], ...]:
     )
 
 
-def mechanical_energy(
-    chain: Chain, phi: NDArray[np.float64], dphi: NDArray[np.float64], beta: float = 0.0
-) -> NDArray[np.float64]:
-    """Kinetic (body + added mass) plus spring energy for states ``(t, n)``: J.
-
-    Computed from link-centroid velocities, independently of the kernel's mass matrix.
-    """
-    phi = np.atleast_2d(phi)
-    dphi = np.atleast_2d(dphi)
-    a = chain.lever
-    # Centroid velocity: sum_i a_ji dphi_i e'(phi_i), e'(phi) = (-cos, -sin).
-    ex = -np.cos(phi) * dphi
-    ey = -np.sin(phi) * dphi
-    vx = ex @ a.T
-    vy = ey @ a.T
-    # Normal velocity: projection on e'(phi_j).
-    vn = vx * (-np.cos(phi)) + vy * (-np.sin(phi))
-    kin = 0.5 * (
-        (vx**2 + vy**2) @ chain.mass
-        + dphi**2 @ (chain.inertia + chain.added_inertia)
-        + vn**2 @ chain.added_mass
-    )
-    theta = np.diff(np.concatenate([np.full((phi.shape[0], 1), beta), phi], axis=1), axis=1)
-    pot = 0.5 * theta**2 @ chain.stiffness
-    return kin + pot
-
-
 def centerline(
     lengths: NDArray[np.float64], phi: NDArray[np.float64], beta: NDArray[np.float64] | None = None
 ) -> NDArray[np.float64]:

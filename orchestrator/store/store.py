@@ -453,11 +453,6 @@ class Store:
             row = s.scalar(select(Campaign).where(Campaign.name == name))
             return None if row is None else _campaign_record(row)
 
-    def get_campaign_by_id(self, campaign_id: int) -> CampaignRecord | None:
-        with self._reading() as s:
-            row = s.get(Campaign, campaign_id)
-            return None if row is None else _campaign_record(row)
-
     def list_campaigns(self) -> list[CampaignRecord]:
         with self._reading() as s:
             rows = s.scalars(select(Campaign).order_by(Campaign.created_at, Campaign.id))
@@ -596,13 +591,6 @@ class Store:
             s.add(row)
             s.flush()
             return row.id
-
-    def start_trial(self, trial_id: int) -> None:
-        """Move a 'proposed' trial to 'running' and stamp its start."""
-        with self._writing() as s:
-            row = self._trial_row(s, trial_id)
-            row.status = "running"
-            row.started_at = utcnow()
 
     def finish_trial(
         self,
@@ -769,12 +757,6 @@ class Store:
         return row
 
     # ------------------------------------------------------------------ blobs
-
-    def blob_names(self, trial_id: int) -> list[str]:
-        with self._reading() as s:
-            return list(
-                s.scalars(select(Blob.name).where(Blob.trial_id == trial_id).order_by(Blob.name))
-            )
 
     def blobs(self, trial_id: int, prefix: str = "") -> dict[str, NDArray[Any]]:
         """The trial's arrays whose names start with ``prefix``, decoded (never unpickled)."""
