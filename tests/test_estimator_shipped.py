@@ -20,10 +20,10 @@ def test_shipped_checkpoint_is_small_and_genuine(name: str) -> None:
     assert est.output_model == model and est.metadata["material"] == material
     training = est.metadata["training"]
     assert training["provenance"]["twin_commit"] != "unknown"
-    assert all(
-        d["provenance"]["generator"] == "drivers.sim.dataset.make_training_dataset"
-        for d in training["datasets"]
-    )
+    generators = [d["provenance"]["generator"] for d in training["datasets"]]
+    # The paper's recipe plus the steady triangles of the campaigns (docs/estimator.md).
+    assert generators.count("drivers.sim.dataset.make_training_dataset") == 3
+    assert generators.count("orchestrator.estimator_reproduce.make_steady_dataset") == 3
     # Held-out test recordings are other seeds than the training ones.
     train_seeds = {d["provenance"]["seed"] for d in training["datasets"]}
     assert not train_seeds & set(training["provenance"]["test_seeds"])
@@ -31,9 +31,11 @@ def test_shipped_checkpoint_is_small_and_genuine(name: str) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("material", ["dragonskin", "ecoflex"])
-def test_twi_from_the_estimated_shape_matches_the_twin(material: str) -> None:
+@pytest.mark.parametrize("ratio", [0.4, 1.0])
+def test_twi_from_the_estimated_shape_matches_the_twin(material: str, ratio: float) -> None:
     # A triangular trial on the twin the example campaigns use (seed 1: not a training
     # seed), through the calibration as the rig reads it; the truth is the twin's own.
+    # f/f0 = 1.0 is near the twin's TWI maximum, where the metric is most sensitive.
     from drivers.recording import Recording
     from drivers.sim.twin import Twin
     from drivers.waveform import Waveform
@@ -41,7 +43,7 @@ def test_twi_from_the_estimated_shape_matches_the_twin(material: str) -> None:
 
     twin = Twin.from_preset(material, seed=1)
     wave = Waveform(
-        frequency_hz=0.4 * twin.params.f0_hz,
+        frequency_hz=ratio * twin.params.f0_hz,
         amplitude_rad=math.radians(20.0),
         warmup_cycles=2,
         measured_cycles=4,
@@ -63,3 +65,5 @@ def test_twi_from_the_estimated_shape_matches_the_twin(material: str) -> None:
     assert not shape.out_of_distribution
     scores = score_trial(shape, rec.t_s, rec.thrust_n, wave.frequency_hz, 2, 4)
     assert abs(scores.twi - run.truth.twi) <= 0.05
+    true_tip = run.truth.tip_deflection_rad
+    assert abs(scores.tip_deflection_rad - true_tip) <= 0.05 * true_tip
