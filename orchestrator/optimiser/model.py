@@ -113,22 +113,6 @@ def fit(
     return model, time.perf_counter() - t0
 
 
-def with_signal_variance_scaled(
-    model: SingleTaskGP, x_unit: NDArray[np.float64], y: NDArray[np.float64], factor: float
-) -> SingleTaskGP:
-    """A copy of ``model`` (fitted on ``x_unit``, ``y``), its signal variance times ``factor``.
-
-    The noise stays as fitted, so the posterior variance stays small where observations pile
-    up and rises between them: the over-exploitation remedy of expected-improvement-plus
-    (see docs/optimiser.md for why this reading of bayesopt's "multiply theta").
-    """
-    new = build_gp(x_unit, y)
-    load_hyperparameters(new, hyperparameters(model))
-    new.covar_module.outputscale = new.covar_module.outputscale.detach() * factor
-    new.eval()
-    return new
-
-
 def noise_std(model: SingleTaskGP) -> float:
     """The fitted observation-noise standard deviation in outcome units."""
     stdv = float(model.outcome_transform.stdvs.reshape(-1)[0])
