@@ -9,7 +9,13 @@ import pytest
 from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 
-from orchestrator.optimiser import ABANDON_RADIUS, Observation, Proposer, SearchSpace
+from orchestrator.optimiser import (
+    ABANDON_RADIUS,
+    Observation,
+    Proposer,
+    SearchExhausted,
+    SearchSpace,
+)
 
 
 @st.composite
@@ -74,9 +80,40 @@ def spaces_and_histories(draw: st.DrawFn) -> tuple[SearchSpace, list[Observation
 def test_proposals_respect_speed_bounds_sets_and_abandoned(case) -> None:
     space, hist, acquisition = case
     prop = Proposer(space, acquisition=acquisition, initial_design=2, seed=3, raw_samples=128)
-    proposal = prop.propose(hist)
-    f, a = proposal.setting.frequency_hz, proposal.setting.amplitude_deg
     (f_lo, a_lo), (f_hi, a_hi) = space.bounds
+
+    def abandoned_near(f: float, a: float) -> bool:
+        return any(
+            o.status == "abandoned"
+            and math.hypot(
+                (f - o.frequency_hz) / (f_hi - f_lo),
+                (a - o.amplitude_deg) / (a_hi - a_lo) if a_hi > a_lo else 0.0,
+            )
+            <= ABANDON_RADIUS
+            for o in hist
+        )
+
+    try:
+        proposal = prop.propose(hist)
+    except SearchExhausted:
+        # Only right when nothing is left: a finite space whose every feasible setting
+        # (speed limit, abandoned regions) was abandoned. Enumerated independently here.
+        assert hasattr(space.frequency_hz, "values") and hasattr(space.amplitude_deg, "values")
+        left = [
+            (f, a)
+            for f in space.frequency_hz.values
+            for a in space.amplitude_deg.values
+            if 4.0 * a * f <= space.max_speed_deg_s
+            and not any(
+                r.frequency_hz[0] <= f <= r.frequency_hz[1]
+                and r.amplitude_deg[0] <= a <= r.amplitude_deg[1]
+                for r in space.abandoned_regions
+            )
+            and not abandoned_near(f, a)
+        ]
+        assert left == []
+        return
+    f, a = proposal.setting.frequency_hz, proposal.setting.amplitude_deg
     assert 4.0 * a * f <= space.max_speed_deg_s  # the servo's angular speed of the triangle wave
     assert f_lo <= f <= f_hi
     assert a_lo <= a <= a_hi
@@ -87,10 +124,4 @@ def test_proposals_respect_speed_bounds_sets_and_abandoned(case) -> None:
     for r in space.abandoned_regions:
         inside_f = r.frequency_hz[0] <= f <= r.frequency_hz[1]
         assert not (inside_f and r.amplitude_deg[0] <= a <= r.amplitude_deg[1])
-    for o in hist:
-        if o.status == "abandoned":
-            d = math.hypot(
-                (f - o.frequency_hz) / (f_hi - f_lo),
-                (a - o.amplitude_deg) / (a_hi - a_lo) if a_hi > a_lo else 0.0,
-            )
-            assert d > ABANDON_RADIUS
+    assert not abandoned_near(f, a)
