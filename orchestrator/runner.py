@@ -320,6 +320,21 @@ def _line_of(config: CampaignConfig, path: tuple[str, ...]) -> str:
     return f":{line}" if line else ""
 
 
+class TrialRefused(Exception):
+    """The estimator or the metrics refused a recording they cannot judge (a failed trial).
+
+    Only ValueErrors raised by those two calls become this; a ValueError anywhere else in
+    the loop is a fault of the program and stops the run rather than burning the budget.
+    """
+
+
+def _refusing(what: str, fn: Any, *args: Any) -> Any:
+    try:
+        return fn(*args)
+    except ValueError as exc:
+        raise TrialRefused(f"{what}: {exc}") from exc
+
+
 def score(config: CampaignConfig, recording: Any, shape: Any) -> Any:
     from estimators.metrics import score_trial
 
@@ -654,13 +669,13 @@ class CampaignRunner:
                 reason = "invalid recording: " + "; ".join(recording.quality.reasons)
             else:
                 t0 = time.perf_counter()
-                shape = self.estimator.estimate(recording)
+                shape = _refusing("estimator", self.estimator.estimate, recording)
                 estimate_s = time.perf_counter() - t0
                 if getattr(shape, "out_of_distribution", False):
                     status, reason = "failed", "estimator: pressures out of its training range"
                 else:
                     t0 = time.perf_counter()
-                    scores = score(cfg, recording, shape)
+                    scores = _refusing("metrics", score, cfg, recording, shape)
                     objective = objective_of(cfg, scores)
                     score_s = time.perf_counter() - t0
                     if objective is None or not math.isfinite(objective):
@@ -738,8 +753,7 @@ class CampaignRunner:
             return "rig-lost", f"rig: {type(exc).__name__}: {exc}"
         if isinstance(exc, RigError):
             return "failed", f"rig: {type(exc).__name__}: {exc}"
-        if isinstance(exc, ValueError):
-            # The estimator and the metrics refuse what they cannot judge with ValueError.
+        if isinstance(exc, TrialRefused):
             return "failed", f"refused: {exc}"
         raise exc
 

@@ -221,3 +221,26 @@ def test_live_panel_shows_what_the_issue_lists() -> None:
         "crc_errors=3",
     ):
         assert expected in text
+
+
+# ---------------------------------------------------------------------------- failures
+
+
+def test_only_estimator_and_metric_refusals_fail_a_trial() -> None:
+    from drivers.errors import SafetyLimitError, StallError
+    from orchestrator.runner import CampaignRunner, TrialRefused, _refusing
+
+    def refuse(_: object) -> None:
+        raise ValueError("recording too short")
+
+    with pytest.raises(TrialRefused, match="estimator: recording too short"):
+        _refusing("estimator", refuse, None)
+    classify = CampaignRunner._classify
+    refused = TrialRefused("metrics: no whole cycle")
+    assert classify(None, refused) == ("failed", "refused: metrics: no whole cycle")
+    assert classify(None, StallError("no frame"))[0] == "failed"
+    assert classify(None, SafetyLimitError("speed", 20.0, 10.0, "rad/s"))[0] == "abandoned"
+    # A ValueError from anywhere else is a fault of the program: it is raised, not counted
+    # against the failure budget as if the tentacle had misbehaved.
+    with pytest.raises(ValueError, match="bug"):
+        classify(None, ValueError("bug"))
