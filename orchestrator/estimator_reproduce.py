@@ -97,31 +97,20 @@ def make_steady_dataset(
     at 60 fps the way drivers.sim.dataset labels the paper's recipe."""
     import numpy as np
 
+    from drivers.sim.dataset import labelled_dataset
     from drivers.sim.twin import CAMERA_FPS, Twin
-    from estimators.dataset import ShapeDataset
 
     if not (math.isfinite(duration_s) and duration_s >= 4.0):
         raise ValueError(f"duration_s must be a finite duration >= 4 s, got {duration_s!r}")
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(7,)))
     twin = Twin.from_preset(material, seed=int(seed))
     command, settings = steady_command(twin.params.f0_hz, duration_s, sample_rate_hz, rng)
-    servo, phi, _dphi, thrust = twin.simulate(command, sample_rate_hz)
-    _kpa, counts, _load, _theta = twin.sensor_streams(servo, phi, thrust, sample_rate_hz, 0)
-    cal = twin.calibration
-    t = np.arange(servo.size) / sample_rate_hz
-    t_cam, q, c, _base = twin.camera_labels(t, servo, phi)
-    return ShapeDataset(
-        sensor_t_s=t,
-        pressure_kpa=cal.pressure.to_kpa(counts),
-        base_angle_rad=cal.servo.to_rad(cal.servo.to_counts(servo)),
-        label_t_s=t_cam,
-        label_q=q,
-        label_poly_c=c,
-        label_valid=np.ones(t_cam.size, dtype=bool),
-        length_m=twin.params.length_m,
-        material=material,
-        sample_rate_hz=float(sample_rate_hz),
+    return labelled_dataset(
+        twin,
+        command,
+        sample_rate_hz,
         camera_fps=CAMERA_FPS,
+        trial_index=0,
         provenance={
             "generator": "orchestrator.estimator_reproduce.make_steady_dataset",
             "kind": "train-steady",
@@ -175,7 +164,6 @@ def sweep_check(
     converted by the calibration), estimated, scored with ``estimators.metrics.score_trial``
     and compared with ``run.truth`` (same frame and shape source: the project's default).
     """
-    from drivers.recording import Recording
     from drivers.sim.twin import Twin
     from drivers.waveform import Waveform
     from estimators.metrics import score_trial
@@ -191,18 +179,7 @@ def sweep_check(
             measured_cycles=measured_cycles,
         )
         run = twin.run_waveform(wave, 1000.0, trial_index=trial)
-        rec = Recording(
-            t_s=run.t_s,
-            commanded_angle_rad=run.commanded_angle_rad,
-            measured_angle_rad=run.servo_angle_rad,
-            pressure_kpa=twin.calibration.pressure.to_kpa(run.pressure_counts),
-            thrust_n=run.thrust_n,
-            pressure_counts=run.pressure_counts,
-            load_counts=run.load_counts,
-            sample_rate_hz=run.sample_rate_hz,
-            waveform=wave,
-            length_m=twin.params.length_m,
-        )
+        rec = twin.recording_of(run)
         shape = estimator.estimate(rec)
         scores = score_trial(
             shape,

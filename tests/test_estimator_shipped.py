@@ -36,7 +36,6 @@ def test_twi_from_the_estimated_shape_matches_the_twin(material: str, ratio: flo
     # A triangular trial on the twin the example campaigns use (seed 1: not a training
     # seed), through the calibration as the rig reads it; the truth is the twin's own.
     # f/f0 = 1.0 is near the twin's TWI maximum, where the metric is most sensitive.
-    from drivers.recording import Recording
     from drivers.sim.twin import Twin
     from drivers.waveform import Waveform
     from estimators.metrics import score_trial
@@ -49,18 +48,7 @@ def test_twi_from_the_estimated_shape_matches_the_twin(material: str, ratio: flo
         measured_cycles=4,
     )
     run = twin.run_waveform(wave, 1000.0, trial_index=5)
-    rec = Recording(
-        t_s=run.t_s,
-        commanded_angle_rad=run.commanded_angle_rad,
-        measured_angle_rad=run.servo_angle_rad,
-        pressure_kpa=twin.calibration.pressure.to_kpa(run.pressure_counts),
-        thrust_n=run.thrust_n,
-        pressure_counts=run.pressure_counts,
-        load_counts=run.load_counts,
-        sample_rate_hz=1000.0,
-        waveform=wave,
-        length_m=twin.params.length_m,
-    )
+    rec = twin.recording_of(run)
     shape = FrozenEstimator.load(f"{material}-affine").estimate(rec)
     assert not shape.out_of_distribution
     scores = score_trial(shape, rec.t_s, rec.thrust_n, wave.frequency_hz, 2, 4)

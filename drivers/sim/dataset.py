@@ -69,6 +69,41 @@ def random_command(
     return amp[k] * triangle(phase), speed
 
 
+def labelled_dataset(
+    twin: Twin,
+    command: NDArray[np.float64],
+    sample_rate_hz: float,
+    *,
+    camera_fps: float,
+    trial_index: int,
+    provenance: dict,
+) -> ShapeDataset:
+    """Play ``command`` (rad, one per sample) on ``twin`` and label it as the paper did:
+    pressures as the host sees them (the ADC counts converted back), the servo's encoder
+    reading, and the affine and cubic fits of the true centerline at ``camera_fps``."""
+    servo, phi, _dphi, thrust = twin.simulate(command, sample_rate_hz)
+    _kpa, pressure_counts, _load, _theta = twin.sensor_streams(
+        servo, phi, thrust, sample_rate_hz, trial_index=trial_index
+    )
+    cal = twin.calibration
+    t = np.arange(servo.size) / sample_rate_hz
+    t_cam, q, c, _base = twin.camera_labels(t, servo, phi, fps=camera_fps)
+    return ShapeDataset(
+        sensor_t_s=t,
+        pressure_kpa=cal.pressure.to_kpa(pressure_counts),
+        base_angle_rad=cal.servo.to_rad(cal.servo.to_counts(servo)),
+        label_t_s=t_cam,
+        label_q=q,
+        label_poly_c=c,
+        label_valid=np.ones(t_cam.size, dtype=bool),
+        length_m=twin.params.length_m,
+        material=twin.params.material,
+        sample_rate_hz=float(sample_rate_hz),
+        camera_fps=float(camera_fps),
+        provenance=provenance,
+    )
+
+
 def make_training_dataset(
     material: str,
     duration_s: float,
@@ -99,25 +134,12 @@ def make_training_dataset(
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(2, stream)))
     command, _speed = random_command(duration_s, sample_rate_hz, rng)
     twin = Twin.from_preset(material, seed=int(seed))
-    servo, phi, _dphi, thrust = twin.simulate(command, sample_rate_hz)
-    _kpa, pressure_counts, _load, _theta = twin.sensor_streams(
-        servo, phi, thrust, sample_rate_hz, trial_index=stream
-    )
-    cal = twin.calibration
-    t = np.arange(servo.size) / sample_rate_hz
-    t_cam, q, c, _base = twin.camera_labels(t, servo, phi, fps=camera_fps)
-    return ShapeDataset(
-        sensor_t_s=t,
-        pressure_kpa=cal.pressure.to_kpa(pressure_counts),
-        base_angle_rad=cal.servo.to_rad(cal.servo.to_counts(servo)),
-        label_t_s=t_cam,
-        label_q=q,
-        label_poly_c=c,
-        label_valid=np.ones(t_cam.size, dtype=bool),
-        length_m=twin.params.length_m,
-        material=material,
-        sample_rate_hz=float(sample_rate_hz),
-        camera_fps=float(camera_fps),
+    return labelled_dataset(
+        twin,
+        command,
+        sample_rate_hz,
+        camera_fps=camera_fps,
+        trial_index=stream,
         provenance={
             "generator": "drivers.sim.dataset.make_training_dataset",
             "kind": kind,

@@ -22,7 +22,7 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from drivers.calibration import RigCalibration
-from drivers.recording import GroundTruth
+from drivers.recording import GroundTruth, Recording
 from drivers.sim import physics, sensors
 from drivers.sim.presets import AIR_DENSITY_KG_M3, PRESETS, TwinParams
 from drivers.sim.servo import servo_track
@@ -210,6 +210,28 @@ class Twin:
         t = np.arange(n) / sample_rate_hz
         cmd = waveform.angle(t)
         return self.run_commanded(cmd, sample_rate_hz, trial_index, waveform=waveform)
+
+    def recording_of(self, run: TwinRun) -> Recording:
+        """``run`` as a perfect host would record it, without the serial path: pressures
+        converted back from the ADC counts, the measured angle the servo's actual one, the
+        thrust the true (noise-free, tared) thrust, the truth attached. Used where the wire
+        is not the point (estimator checks); campaigns go through ``sim://`` instead."""
+        if run.waveform is None:
+            raise ValueError("recording_of needs a run played from a Waveform (run_waveform)")
+        return Recording(
+            t_s=run.t_s,
+            commanded_angle_rad=run.commanded_angle_rad,
+            measured_angle_rad=run.servo_angle_rad,
+            pressure_kpa=self.calibration.pressure.to_kpa(run.pressure_counts),
+            thrust_n=run.thrust_n,
+            pressure_counts=run.pressure_counts,
+            load_counts=run.load_counts,
+            sample_rate_hz=run.sample_rate_hz,
+            waveform=run.waveform,
+            length_m=self.params.length_m,
+            truth=run.truth,
+            source=f"twin:{self.params.material}",
+        )
 
     def run_commanded(
         self,
