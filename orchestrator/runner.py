@@ -320,6 +320,24 @@ def _line_of(config: CampaignConfig, path: tuple[str, ...]) -> str:
     return f":{line}" if line else ""
 
 
+def plan_for(
+    config: CampaignConfig, index: int, frequency_hz: float, amplitude_deg: float
+) -> TrialPlan:
+    """The trial plan of one setting under the campaign's protocol (the one place it is made)."""
+    p = config.protocol
+    return plan_trial(
+        index,
+        frequency_hz,
+        math.radians(amplitude_deg),
+        offset_rad=math.radians(p.offset_deg),
+        warmup_cycles=p.warmup_cycles,
+        measured_cycles=p.measured_cycles,
+        tare=p.tare,
+        settle_s=p.settle_s,
+        rest_s=p.rest_s,
+    )
+
+
 class TrialRefused(Exception):
     """The estimator or the metrics refused a recording they cannot judge (a failed trial).
 
@@ -585,18 +603,7 @@ class CampaignRunner:
             outcome.trials_run += 1
 
     def _plan(self, index: int, frequency_hz: float, amplitude_deg: float) -> TrialPlan:
-        p = self.config.protocol
-        return plan_trial(
-            index,
-            frequency_hz,
-            math.radians(amplitude_deg),
-            offset_rad=math.radians(p.offset_deg),
-            warmup_cycles=p.warmup_cycles,
-            measured_cycles=p.measured_cycles,
-            tare=p.tare,
-            settle_s=p.settle_s,
-            rest_s=p.rest_s,
-        )
+        return plan_for(self.config, index, frequency_hz, amplitude_deg)
 
     def _run_trial(
         self, index: int, proposal: Any, plan: TrialPlan, propose_s: float, t_start: float

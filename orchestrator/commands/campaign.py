@@ -9,7 +9,6 @@ number as shells report it: the campaign is resumable either way.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -104,23 +103,12 @@ def check(
 ) -> None:
     """Validate a campaign file (and with --rig, the rig) without running a trial."""
     from orchestrator.config import config_hash, load_campaign
-    from orchestrator.plan import plan_trial
+    from orchestrator.runner import plan_for
 
     config = load_campaign(file)
-    p = config.protocol
     f_lo, f_hi = config.frequency_bounds_hz
     a_lo, a_hi = config.amplitude_bounds_deg
-    example = plan_trial(
-        0,
-        f_lo,
-        math.radians(a_lo),
-        offset_rad=math.radians(p.offset_deg),
-        warmup_cycles=p.warmup_cycles,
-        measured_cycles=p.measured_cycles,
-        tare=p.tare,
-        settle_s=p.settle_s,
-        rest_s=p.rest_s,
-    )
+    example = plan_for(config, 0, f_lo, a_lo)
     report: dict[str, Any] = {
         "file": str(file),
         "valid": True,
