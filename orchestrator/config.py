@@ -392,11 +392,6 @@ class CampaignConfig(_Model):
         return min(hz), max(hz)
 
     @property
-    def frequency_values_hz(self) -> list[float] | None:
-        axis = self.search_space.frequency
-        return None if axis.values is None else [self.frequency_to_hz(v) for v in axis.values]
-
-    @property
     def amplitude_bounds_deg(self) -> tuple[float, float]:
         axis = self.search_space.amplitude_deg
         vals = axis.values if axis.values is not None else [axis.min, axis.max]

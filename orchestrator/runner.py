@@ -30,7 +30,6 @@ exit path.
 from __future__ import annotations
 
 import datetime as dt
-import json
 import logging
 import math
 import time
@@ -953,19 +952,4 @@ def resume_named(
         db_url=db_url,
         display=display,
         where=f"{name} (stored in {db_url})",
-    )
-
-
-def outcome_json(outcome: RunOutcome) -> str:
-    """A one-line JSON summary (for scripts)."""
-    return json.dumps(
-        {
-            "campaign": outcome.campaign,
-            "stop_reason": outcome.stop_reason,
-            "exit_code": outcome.exit_code,
-            "counts": outcome.counts,
-            "trials_run": outcome.trials_run,
-            "database": outcome.database,
-            "log": str(outcome.log_path) if outcome.log_path else None,
-        }
     )
