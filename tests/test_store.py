@@ -15,7 +15,6 @@ import sqlite3
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -372,10 +371,10 @@ def test_a_reader_never_blocks_the_writer(store: Store, db: Path) -> None:
     reader.isolation_level = None
     reader.execute("BEGIN")
     assert reader.execute("SELECT count(*) FROM trials").fetchone() == (0,)  # holds a snapshot
-    t0 = time.monotonic()
+    # Without WAL this commit would need the lock the reader's snapshot holds and fail with
+    # "database is locked" after the busy timeout; in WAL mode it simply goes through.
     tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
     store.finish_trial(tid, "completed", recording=make_recording(), scores={"twi": 0.4})
-    assert time.monotonic() - t0 < 5.0  # far below the 30 s busy timeout: nothing waited
     # The reader still sees its own consistent snapshot, then the new row once it ends.
     assert reader.execute("SELECT count(*) FROM trials").fetchone() == (0,)
     reader.execute("COMMIT")
