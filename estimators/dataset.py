@@ -132,19 +132,28 @@ def save_dataset(dataset: ShapeDataset, path: str | Path) -> Path:
     return path
 
 
-def load_dataset(path: str | Path) -> ShapeDataset:
-    """Read and validate a dataset file; errors name the file and the field at fault."""
-    path = Path(path)
+def read_npz(path: Path, what: str) -> dict[str, NDArray[Any]]:
+    """Every array of an ``.npz`` file, never unpickled; ValueErrors name the file.
+
+    ``what`` ("dataset", "recording") words the messages. Shared by every reader of the
+    project's ``.npz`` files so they refuse bad files the same way.
+    """
     if not path.is_file():
-        raise ValueError(f"{path}: no such dataset file")
+        raise ValueError(f"{path}: no such {what} file")
     if not zipfile.is_zipfile(path):
         # np.load would call any other file a pickle, which misleads more than it helps.
         raise ValueError(f"{path}: not a .npz archive (numpy's savez format)")
     try:
         with np.load(path, allow_pickle=False) as archive:
-            contents = {name: archive[name] for name in archive.files}
+            return {name: archive[name] for name in archive.files}
     except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable .npz dataset ({exc})") from exc
+        raise ValueError(f"{path}: not a readable .npz {what} ({exc})") from exc
+
+
+def load_dataset(path: str | Path) -> ShapeDataset:
+    """Read and validate a dataset file; errors name the file and the field at fault."""
+    path = Path(path)
+    contents = read_npz(path, "dataset")
     missing = [name for name in (*_ARRAY_FIELDS, "metadata_json") if name not in contents]
     if missing:
         raise ValueError(f"{path}: dataset lacks field(s) {', '.join(missing)}")

@@ -14,13 +14,14 @@ REC is a ``.npz`` archive of plain arrays (read with ``allow_pickle=False``), ei
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+
+from estimators.dataset import read_npz
 
 FORMAT_NAME = "tentacle-sensor-recording"
 
@@ -93,16 +94,7 @@ def save_sensor_recording(recording: RecordingLike, path: str | Path, **metadata
 def load_sensor_recording(path: str | Path) -> SensorRecording:
     """Read REC (a sensor recording or a shape dataset); ValueError names file and field."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such recording file")
-    if not zipfile.is_zipfile(path):
-        # np.load would call any other file a pickle, which misleads more than it helps.
-        raise ValueError(f"{path}: not a .npz archive (numpy's savez format)")
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            data = {name: archive[name] for name in archive.files}
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable .npz recording ({exc})") from None
+    data = read_npz(path, "recording")
     meta: dict[str, Any] = {}
     if "metadata_json" in data:
         try:
