@@ -338,15 +338,15 @@ class Twin:
         else:
             start, stop = 0.0, float(t[-1]) + 0.5 / (t[1] - t[0])
         cand = self.candidate_metrics(t, servo, phi, thrust, start, stop)
-        frame, tip_frame, source = _default_definition()
+        project = _project_metrics(cand)
         return GroundTruth(
             t_s=t_cam,
             q=q,
             poly_c=c,
             base_angle_rad=base_cam,
-            twi=cand[f"twi_{frame}_{source}"],
-            tip_deflection_rad=cand[f"tip_deflection_{tip_frame}_{source}"],
-            thrust_mean_n=cand["thrust_mean"],
+            twi=project["twi"],
+            tip_deflection_rad=project["tip_deflection"],
+            thrust_mean_n=project["thrust_mean"],
             extra=cand,
         )
 
@@ -417,21 +417,20 @@ class Twin:
 
         window = cycle_window(t, wave.frequency_hz, wave.warmup_cycles, wave.measured_cycles)
         cand = self.candidate_metrics(t, servo, phi, thrust, window.start_s, window.stop_s)
-        frame, tip_frame, source = _default_definition()
-        return {
-            "twi": cand[f"twi_{frame}_{source}"],
-            "tip_deflection": cand[f"tip_deflection_{tip_frame}_{source}"],
-            "thrust_mean": cand["thrust_mean"],
-            **cand,
-        }
+        return {**_project_metrics(cand), **cand}
 
 
-def _default_definition() -> tuple[str, str, str]:
-    """The project's metric definition (TWI frame, tip frame, shape source): the defaults of
-    estimators.metrics, so the twin's truth is scored exactly as the estimate is."""
+def _project_metrics(cand: dict[str, float]) -> dict[str, float]:
+    """``twi``, ``tip_deflection``, ``thrust_mean`` under the project's metric definition
+    (estimators.metrics' defaults: TWI frame, tip frame, shape source), picked from the
+    candidates, so the twin's truth is scored exactly as the estimate is."""
     from estimators.metrics import DEFAULT_FRAME, DEFAULT_SHAPE_SOURCE, DEFAULT_TIP_FRAME
 
-    return str(DEFAULT_FRAME), str(DEFAULT_TIP_FRAME), str(DEFAULT_SHAPE_SOURCE)
+    return {
+        "twi": cand[f"twi_{DEFAULT_FRAME}_{DEFAULT_SHAPE_SOURCE}"],
+        "tip_deflection": cand[f"tip_deflection_{DEFAULT_TIP_FRAME}_{DEFAULT_SHAPE_SOURCE}"],
+        "thrust_mean": cand["thrust_mean"],
+    }
 
 
 def _check_rate(sample_rate_hz: float) -> None:
