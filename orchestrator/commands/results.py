@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -59,6 +61,16 @@ def _shown(db: str) -> str:
         return make_url(db_url(db)).render_as_string(hide_password=True) if "://" in db else db
     except ArgumentError:
         return db
+
+
+@contextmanager
+def campaign_in(name: str, db: str) -> Iterator[tuple[Any, Any]]:
+    """The store (closed afterwards) and the named campaign's record; user errors exit 2."""
+    store = open_store(db)
+    try:
+        yield store, find_campaign(store, name, db)
+    finally:
+        store.close()
 
 
 def find_campaign(store: Any, name: str, db: str) -> Any:
@@ -192,12 +204,8 @@ def show(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
     """Every trial of a campaign: setting, scores, truth (on the twin), times."""
     from orchestrator.store.views import UNITS, campaign_json, trial_json
 
-    store = open_store(db)
-    try:
-        record = find_campaign(store, name, db)
+    with campaign_in(name, db) as (store, record):
         trials = store.trials(record.id)
-    finally:
-        store.close()
     counts: dict[str, int] = {}
     for t in trials:
         counts[t.status] = counts.get(t.status, 0) + 1
@@ -252,17 +260,13 @@ def trial(
     """One trial in full: proposal details, fault counts, stored arrays, rescores."""
     from orchestrator.store.views import UNITS, rescore_json, trial_detail_json
 
-    store = open_store(db)
-    try:
-        record = find_campaign(store, name, db)
+    with campaign_in(name, db) as (store, record):
         t = store.trial_by_index(record.id, index, attempt)
         if t is None:
             which = f" attempt {attempt}" if attempt is not None else ""
             raise UserInputError(f"campaign {name!r} has no trial {index}{which}")
         arrays = store.blobs(t.id)
         rescores = store.rescores(record.id, [t.id])
-    finally:
-        store.close()
     doc = trial_detail_json(t)
     doc["arrays"] = {n: {"dtype": str(a.dtype), "shape": list(a.shape)} for n, a in arrays.items()}
     doc["rescores"] = [rescore_json(r) for r in rescores]
@@ -303,12 +307,8 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
     """The completed trial with the best objective (the campaign's metric and direction)."""
     from orchestrator.store.views import UNITS, best_trial, trial_json
 
-    store = open_store(db)
-    try:
-        record = find_campaign(store, name, db)
+    with campaign_in(name, db) as (store, record):
         trials = store.trials(record.id)
-    finally:
-        store.close()
     metric, direction = _direction(record)
     top = best_trial(trials, direction)
     completed = sum(t.status == "completed" for t in trials)
@@ -381,12 +381,8 @@ def plot(
 
     if out.exists() and not out.is_dir():
         raise UserInputError(f"--out {out}: exists and is not a folder")
-    store = open_store(db)
-    try:
-        record = find_campaign(store, name, db)
+    with campaign_in(name, db) as (store, record):
         written = reports.write_all(store, record, out, trial_index=trial_index)
-    finally:
-        store.close()
     for path in written:
         print(f"wrote {path}", file=sys.stderr)
 
@@ -406,12 +402,8 @@ def rescore(
     """Re-estimate every stored recording with another estimator; originals are kept."""
     from orchestrator import api
 
-    store = open_store(db)
-    try:
-        record = find_campaign(store, name, db)
+    with campaign_in(name, db) as (store, record):
         summary = api.rescore_campaign(store, record, estimator)
-    finally:
-        store.close()
     if as_json:
         emit_json(summary)
         return
