@@ -157,29 +157,21 @@ def _loads(text: str | None) -> Any:
     return None if text is None else json.loads(text)
 
 
+def _copied(record_type: type, row: Any, **decoded: Any) -> Any:
+    """A frozen record from an ORM row: every dataclass field copied from the same-named
+    column, except those given already decoded (the JSON columns)."""
+    names = (f.name for f in dataclasses.fields(record_type) if f.name not in decoded)
+    return record_type(**{name: getattr(row, name) for name in names}, **decoded)
+
+
 def _campaign_record(row: Campaign) -> CampaignRecord:
-    return CampaignRecord(
-        id=row.id,
-        name=row.name,
-        yaml_text=row.yaml_text,
-        config_hash=row.config_hash,
-        software_version=row.software_version,
-        status=row.status,
-        status_reason=row.status_reason,
-        created_at=row.created_at,
-        updated_at=row.updated_at,
-    )
-
-
-# Columns copied as they are; the JSON ones are decoded below.
-_TRIAL_JSON = {"scores", "proposal", "recording_meta", "quality_reasons"}
-_TRIAL_COPY = [f.name for f in dataclasses.fields(TrialRecord) if f.name not in _TRIAL_JSON]
+    return _copied(CampaignRecord, row)
 
 
 def _trial_record(row: Trial) -> TrialRecord:
-    values = {name: getattr(row, name) for name in _TRIAL_COPY}
-    return TrialRecord(
-        **values,
+    return _copied(
+        TrialRecord,
+        row,
         scores=_loads(row.scores_json),
         proposal=_loads(row.proposal_json),
         recording_meta=_loads(row.recording_json),
@@ -188,19 +180,7 @@ def _trial_record(row: Trial) -> TrialRecord:
 
 
 def _rescore_record(row: Rescore) -> RescoreRecord:
-    return RescoreRecord(
-        id=row.id,
-        trial_id=row.trial_id,
-        estimator_hash=row.estimator_hash,
-        estimator_name=row.estimator_name,
-        objective=row.objective,
-        twi=row.twi,
-        tip_deflection_rad=row.tip_deflection_rad,
-        thrust_mean_n=row.thrust_mean_n,
-        thrust_std_n=row.thrust_std_n,
-        scores=_loads(row.scores_json),
-        created_at=row.created_at,
-    )
+    return _copied(RescoreRecord, row, scores=_loads(row.scores_json))
 
 
 def _float(value: Any) -> float | None:
