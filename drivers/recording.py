@@ -32,10 +32,6 @@ class RecordingQuality:
     valid: bool = True
     reasons: tuple[str, ...] = ()
 
-    @property
-    def dropped_fraction(self) -> float:
-        return self.frames_dropped / self.frames_expected if self.frames_expected else 0.0
-
 
 @dataclass(frozen=True)
 class GroundTruth:
