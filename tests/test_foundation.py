@@ -42,9 +42,11 @@ def test_mpxh6115a_datasheet_points() -> None:
 
 
 def test_load_cell_tare_and_scale() -> None:
+    # 1000 counts per newton above a zero of 12345 counts, worked by hand.
     cal = LoadCellCalibration(counts_per_newton=1000.0)
-    counts = cal.to_counts([0.0, 0.5], offset_counts=12345)
-    assert cal.tared(12345).to_newton(counts) == pytest.approx([0.0, 0.5])
+    assert cal.to_counts([0.0, 0.5, -0.25], offset_counts=12345).tolist() == [12345, 12845, 12095]
+    assert cal.tared(12345).to_newton([12345, 12845, 12095]) == pytest.approx([0.0, 0.5, -0.25])
+    assert cal.to_newton([12845]) == pytest.approx([12.845])  # untared: the zero is counted
 
 
 def test_servo_counts_are_a_quarter_turn_per_1024() -> None:
