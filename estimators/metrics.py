@@ -140,6 +140,33 @@ def tip_deflection(tip_x: ArrayLike, length: float) -> float:
     return math.atan(float(np.ptp(x)) / (2.0 * check_length(length)))
 
 
+def cycle_average(
+    t_s: ArrayLike, values: ArrayLike, frequency_hz: float, window: CycleWindow
+) -> NDArray[np.float64]:
+    """The average cycle of ``values`` (time on axis 0) over the window's whole cycles.
+
+    Each cycle is read at the same phases (a cubic spline through the samples, at least 256
+    phases per cycle and twice the samples' density) and the cycles are averaged, phase by
+    phase: what repeats every cycle stays, what does not (sensor noise, offset drift
+    propagated through an estimator) averages out. Returns ``(n_phases, ...)``.
+    """
+    from scipy.interpolate import CubicSpline
+
+    t = _check_times("t_s", t_s)
+    v = as_finite("values", values)
+    if v.shape[0] != t.size:
+        raise ValueError(f"values must have len(t_s)={t.size} rows, got shape {v.shape}")
+    if not (math.isfinite(frequency_hz) and frequency_hz > 0):
+        raise ValueError(f"frequency_hz must be a finite frequency > 0 Hz, got {frequency_hz!r}")
+    period = 1.0 / frequency_hz
+    per_cycle = period / float(np.median(np.diff(t)))
+    n_phases = int(min(4000, max(256, math.ceil(2 * per_cycle))))
+    phases = np.arange(n_phases) / n_phases
+    times = window.start_s + period * (np.arange(window.n_cycles)[:, None] + phases[None, :])
+    spline = CubicSpline(t, v, axis=0)
+    return spline(times.ravel()).reshape(window.n_cycles, n_phases, *v.shape[1:]).mean(axis=0)
+
+
 def thrust_stats(thrust_n: ArrayLike) -> tuple[float, float]:
     """Mean and sample standard deviation (ddof=1) of the load cell's thrust, in N."""
     f = as_finite("thrust_n", thrust_n, ndim=1)
@@ -298,10 +325,14 @@ def score_displacement(
     window = CycleWindow(start_s=start, stop_s=start + n / frequency_hz, n_cycles=n)
     m_shape, m_thrust = window.mask(t), window.mask(tt)
     mean, std = thrust_stats(thrust[m_thrust])
+    # The tip's range is taken on the average cycle: the range of the raw samples is an
+    # extreme value that noise only ever widens, and more the more cycles are measured
+    # (docs/shape-and-metrics.md, "Tip deflection on the average cycle").
+    tip_cycle = cycle_average(t, tip, frequency_hz, window)
     return Scores(
         twi=traveling_wave_index(field[m_shape]),
-        tip_deflection_rad=tip_deflection(tip[m_shape], length),
-        tip_range_m=tip_range(tip[m_shape]),
+        tip_deflection_rad=tip_deflection(tip_cycle, length),
+        tip_range_m=tip_range(tip_cycle),
         thrust_mean_n=mean,
         thrust_std_n=std,
         n_cycles=n,

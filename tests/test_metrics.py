@@ -25,6 +25,7 @@ from estimators.metrics import (
     DEFAULT_FRAME,
     DEFAULT_SHAPE_SOURCE,
     complex_modes,
+    cycle_average,
     cycle_window,
     score_displacement,
     score_trial,
@@ -163,6 +164,57 @@ def test_complex_modes_split_standing_and_traveling_parts() -> None:
 def test_tip_deflection_closed_form() -> None:
     tip_x = 0.05 * np.sin(np.linspace(0, 2 * np.pi, 101))
     assert tip_deflection(tip_x, L) == pytest.approx(math.atan(0.1 / (2 * L)), rel=1e-12)
+
+
+def test_cycle_average_reproduces_a_periodic_signal_and_cancels_what_is_not() -> None:
+    # x = a sin(wt) + b cos(2wt + 0.4) repeats every cycle; a component at f/2 alternates
+    # sign from cycle to cycle and so averages to zero over an even number of cycles.
+    f, fs, a, b = 1.3, 100.0, 0.03, 0.01
+    t = np.arange(int(10 / f * fs)) / fs
+    periodic = a * np.sin(OMEGA * t) + b * np.cos(2 * OMEGA * t + 0.4)
+    alternating = 0.02 * np.sin(0.5 * OMEGA * t + 0.3)
+    window = cycle_window(t, f, 2, 6)
+    avg = cycle_average(t, np.stack((periodic, periodic + alternating), axis=-1), f, window)
+    phases = window.start_s + np.arange(avg.shape[0]) / (avg.shape[0] * f)
+    expected = a * np.sin(OMEGA * phases) + b * np.cos(2 * OMEGA * phases + 0.4)
+    assert avg.shape[0] >= 256
+    np.testing.assert_allclose(avg[:, 0], expected, atol=2e-6)
+    np.testing.assert_allclose(avg[:, 1], expected, atol=2e-6)
+    # The raw range sees the alternating part; the average cycle's range does not.
+    fine = np.linspace(0.0, 1.0 / f, 20001)
+    true_range = np.ptp(a * np.sin(OMEGA * fine) + b * np.cos(2 * OMEGA * fine + 0.4))
+    assert np.ptp(avg[:, 1]) == pytest.approx(true_range, rel=1e-4)
+    assert np.ptp((periodic + alternating)[window.mask(t)]) > 1.3 * true_range
+
+
+def test_tip_deflection_on_the_average_cycle_is_not_widened_by_noise() -> None:
+    # A noisy tip: the raw samples' range grows with the noise's extremes; the average
+    # cycle's range stays at the noise-free value (within noise / sqrt(cycles)).
+    f, fs, cycles, peak = 1.0, 100.0, 8, 0.02
+    t = np.arange(int((cycles + 1) / f * fs)) / fs
+    q1 = peak * np.sin(OMEGA / F_HZ * f * t)
+    noisy = q1 + np.random.default_rng(3).normal(0.0, 0.1 * peak, t.size)
+    q = np.stack((noisy, np.zeros_like(t)), axis=-1)
+    scores = score_trial(_shape(q, np.zeros_like(t), t), t, np.zeros_like(t), f, 1, cycles)
+    # Small-curvature arc: the tip's x is -L q1 / 2, so the true range is L * peak.
+    true_tip = math.atan(L * peak / (2 * L))
+    assert scores.tip_deflection_rad == pytest.approx(true_tip, rel=0.05)
+    raw = score_displacement(
+        t,
+        np.stack((np.zeros_like(t), -L * noisy / 2), axis=-1),
+        L,
+        t,
+        np.zeros_like(t),
+        f,
+        1,
+        cycles,
+        frame="root",
+        shape_source="affine",
+    )
+    assert raw.tip_deflection_rad == pytest.approx(scores.tip_deflection_rad, rel=1e-3)
+    assert math.atan(np.ptp(-L * noisy[select_cycles(t, f, 1, cycles)] / 2) / (2 * L)) > (
+        1.2 * true_tip
+    )
 
 
 def test_thrust_stats_over_whole_cycles() -> None:

@@ -337,7 +337,9 @@ class Twin:
             start, stop = window.start_s, window.stop_s
         else:
             start, stop = 0.0, float(t[-1]) + 0.5 / (t[1] - t[0])
-        cand = self.candidate_metrics(t, servo, phi, thrust, start, stop)
+        cand = self.candidate_metrics(
+            t, servo, phi, thrust, start, stop, waveform.frequency_hz if waveform else None
+        )
         project = _project_metrics(cand)
         return GroundTruth(
             t_s=t_cam,
@@ -358,13 +360,21 @@ class Twin:
         thrust: NDArray[np.float64],
         start_s: float,
         stop_s: float,
+        frequency_hz: float | None = None,
     ) -> dict[str, float]:
         """Every candidate metric definition over [start_s, stop_s): lab/root x body/affine.
 
         Keys ``twi_<frame>_<source>`` and ``tip_deflection_<frame>_<source>`` (rad), plus
         ``thrust_mean`` and ``thrust_std`` (N) and ``servo_amplitude_rad`` (half range).
+        With the wave's ``frequency_hz`` (the window then holds whole cycles of it) the tip
+        deflection is taken on the average cycle, as ``estimators.metrics`` scores a trial.
         """
-        from estimators.metrics import tip_deflection, traveling_wave_index
+        from estimators.metrics import (
+            CycleWindow,
+            cycle_average,
+            tip_deflection,
+            traveling_wave_index,
+        )
         from estimators.shape import fit_affine, lateral_displacement
 
         fs = 1.0 / (t[1] - t[0])
@@ -377,6 +387,10 @@ class Twin:
         rel = phi[idx] - servo[idx, None]
         pts_root = physics.centerline(self.chain.lengths, rel)[:, 1:, :]
         q = fit_affine(pts_root, length)
+        cycles = None
+        if frequency_hz is not None:
+            n_cycles = round((stop_s - start_s) * frequency_hz)
+            cycles = CycleWindow(start_s, start_s + n_cycles / frequency_hz, n_cycles)
         out: dict[str, float] = {}
         for frame in FRAMES:
             base = servo[idx] if frame == "lab" else np.zeros(idx.size)
@@ -387,7 +401,10 @@ class Twin:
                 still = float(np.ptp(disp, axis=0).max()) < 1e-9 * length
                 twi = 0.0 if still else float(traveling_wave_index(disp))
                 out[f"twi_{frame}_{source}"] = twi
-                out[f"tip_deflection_{frame}_{source}"] = float(tip_deflection(disp[:, -1], length))
+                tip = disp[:, -1]
+                if cycles is not None and frequency_hz is not None:
+                    tip = cycle_average(t[idx], tip, frequency_hz, cycles)
+                out[f"tip_deflection_{frame}_{source}"] = float(tip_deflection(tip, length))
         out["thrust_mean"] = float(np.mean(thrust[sel]))
         out["thrust_std"] = float(np.std(thrust[sel]))
         out["servo_amplitude_rad"] = float(0.5 * np.ptp(servo[sel]))
@@ -416,7 +433,9 @@ class Twin:
         from estimators.metrics import cycle_window
 
         window = cycle_window(t, wave.frequency_hz, wave.warmup_cycles, wave.measured_cycles)
-        cand = self.candidate_metrics(t, servo, phi, thrust, window.start_s, window.stop_s)
+        cand = self.candidate_metrics(
+            t, servo, phi, thrust, window.start_s, window.stop_s, wave.frequency_hz
+        )
         return {**_project_metrics(cand), **cand}
 
 
