@@ -42,7 +42,7 @@ def _estimator():  # type: ignore[no-untyped-def]
         "estimator_rate_hz": cfg.estimator_rate_hz,
         "window_steps": cfg.window_steps,
         "inference_hop_steps": cfg.inference_hop_steps,
-        "min_steps": cfg.window_steps // 2,
+        "min_steps": cfg.min_steps,
         "input_centering": "median",
         "normalisation": {
             "input_mean": [0.0] * 3,

@@ -38,10 +38,16 @@ class TrainingConfig:
     learning_rate: float = 0.01
     momentum: float = 0.8
     lr_decay: float = 0.85  # multiplied into the learning rate after every epoch
+    # "sgd" (the paper's, with momentum and lr_decay) or "adam" (Adam with a cosine decay of
+    # the learning rate to zero over the epochs; momentum and lr_decay unused): see
+    # docs/estimator.md for why the shipped checkpoints use the latter.
+    optimizer: str = "sgd"
+    grad_clip: float | None = None  # clip the gradient's global norm (None: no clipping)
     batch_size: int = 4
     window_steps: int = 200  # 2 s at 100 Hz: several cycles of the slowest wave
     train_hop_steps: int = 10  # stride between training windows (overlap gives many windows)
     inference_hop_steps: int = 100
+    min_steps: int = 100  # shortest recording the estimator accepts (1 s at 100 Hz)
     hidden_size: int = 32
     fc_size: int = 32
     estimator_rate_hz: float = 100.0
@@ -60,6 +66,7 @@ class TrainingConfig:
             "window_steps",
             "train_hop_steps",
             "inference_hop_steps",
+            "min_steps",
             "hidden_size",
             "fc_size",
         ):
@@ -67,11 +74,17 @@ class TrainingConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.inference_hop_steps > self.window_steps:
             raise ValueError("inference_hop_steps must not exceed window_steps")
+        if self.min_steps > self.window_steps:
+            raise ValueError("min_steps must not exceed window_steps")
         for name in ("learning_rate", "estimator_rate_hz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 <= self.momentum < 1 or not 0 < self.lr_decay <= 1:
             raise ValueError("momentum must be in [0, 1) and lr_decay in (0, 1]")
+        if self.optimizer not in ("sgd", "adam"):
+            raise ValueError(f"optimizer must be 'sgd' or 'adam', got {self.optimizer!r}")
+        if self.grad_clip is not None and not self.grad_clip > 0:
+            raise ValueError(f"grad_clip must be > 0 or None, got {self.grad_clip}")
         if self.input_centering not in ("none", "median"):
             raise ValueError(
                 f"input_centering must be 'none' or 'median', got {self.input_centering!r}"
@@ -209,7 +222,7 @@ def train_estimator(
         "estimator_rate_hz": float(config.estimator_rate_hz),
         "window_steps": config.window_steps,
         "inference_hop_steps": config.inference_hop_steps,
-        "min_steps": config.window_steps // 2,
+        "min_steps": config.min_steps,
         "input_centering": config.input_centering,
         "normalisation": {
             "input_mean": in_mean.tolist(),
@@ -253,6 +266,19 @@ def train_estimator(
     return TrainingResult(FrozenEstimator(ckpt), losses)
 
 
+def _optimizer(
+    model: ShapeLSTM, config: TrainingConfig, epochs: int
+) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:
+    """The optimiser and its per-epoch learning-rate schedule."""
+    if config.optimizer == "sgd":  # the paper's
+        opt: torch.optim.Optimizer = torch.optim.SGD(
+            model.parameters(), lr=config.learning_rate, momentum=config.momentum
+        )
+        return opt, torch.optim.lr_scheduler.ExponentialLR(opt, gamma=config.lr_decay)
+    opt = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    return opt, torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs)
+
+
 def _fit(
     arch: Architecture,
     x_all: list[NDArray[np.float32]],
@@ -266,8 +292,7 @@ def _fit(
     torch.manual_seed(config.seed)
     gen = torch.Generator().manual_seed(config.seed)
     model = ShapeLSTM(arch)
-    opt = torch.optim.SGD(model.parameters(), lr=config.learning_rate, momentum=config.momentum)
-    sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=config.lr_decay)
+    opt, sched = _optimizer(model, config, epochs)
     w = config.window_steps
     xs = [torch.from_numpy(a) for a in x_all]
     ys = [torch.from_numpy(a) for a in y_all]
@@ -304,6 +329,8 @@ def _fit(
                 loss = err.sum() / (mb.sum() * yb.shape[-1])
                 opt.zero_grad()
                 loss.backward()
+                if config.grad_clip is not None:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
                 opt.step()
                 total += float(loss.detach()) * len(chosen)
                 count += len(chosen)

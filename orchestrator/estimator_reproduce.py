@@ -12,28 +12,62 @@ from __future__ import annotations
 
 import math
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 MATERIAL_NAMES = ("dragonskin", "ecoflex")
 # Fixed seeds: training and test recordings never share one.
-# The paper trains on one 100 s recording of its recipe; three of its recipe plus three of
-# steady triangles (the campaigns' motion) measurably fix the high-frequency TWI
-# (docs/estimator.md, "What the recipe reaches").
+# The paper trains on one 100 s recording of its recipe. The shipped checkpoints add steady
+# triangles (the campaigns' motion) over the rig's whole operating range, weighted to where
+# the TWI is most sensitive to shape error, and train longer with Adam (docs/estimator.md,
+# "What the recipe reaches").
 TRAIN_SEEDS = (101, 102, 103)
-STEADY_SEEDS = (301, 302, 303)
 TEST_SEEDS = (201, 202)
 TRAIN_DURATION_S = 100.0  # the paper's training run
 STEADY_DURATION_S = 100.0
 TEST_DURATION_S = 40.0  # the paper's test run
-SWEEP_SEED = 1  # the twin the example campaigns run on (sim://<material>?seed=1)
-SWEEP_RATIOS = (0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.3)  # f / f0, across the campaigns' space
-SWEEP_AMPLITUDES_DEG = (10.0, 20.0, 30.0)
-# The campaigns' kind of motion, added to the paper's recipe (see docs/estimator.md): steady
-# triangles with (f/f0, amplitude) drawn across the campaigns' search space.
-STEADY_RATIO_RANGE = (0.1, 1.5)
-STEADY_AMPLITUDE_RANGE_DEG = (5.0, 30.0)
+MAX_SPEED_DEG_S = 720.0  # 4*A*f of the example campaigns' rig limits
 STEADY_SEGMENT_MIN_S = 4.0  # each setting lasts at least this long and 8 whole cycles
+
+
+@dataclass(frozen=True)
+class SteadyRecipe:
+    """Back-to-back steady triangles with (f/f0, amplitude) drawn uniformly over a region
+    (and under MAX_SPEED_DEG_S), one 100 s recording per seed."""
+
+    name: str
+    ratio_range: tuple[float, float]
+    amplitude_range_deg: tuple[float, float]
+    seeds: tuple[int, ...]
+
+
+STEADY_RECIPES = (
+    # the campaigns' search space (f/f0 0.1-1.5 x 5-30 deg)
+    SteadyRecipe("campaign", (0.1, 1.5), (5.0, 30.0), (301, 302, 303)),
+    # near and above resonance, where the TWI is most sensitive to shape error
+    SteadyRecipe("resonance", (0.8, 1.6), (5.0, 32.0), (401, 402, 403, 404, 405, 406)),
+    # slow waves: periods longer than the 2 s window
+    SteadyRecipe("slow", (0.08, 0.4), (5.0, 32.0), (501, 502, 503, 504, 505, 506)),
+    # fast waves up to the static sweep's 7 Hz (2.2 f0 on Dragon Skin) within the speed limit
+    SteadyRecipe("fast", (1.4, 2.3), (5.0, 25.0), (601, 602, 603)),
+)
+# The optimiser settings of the shipped checkpoints (the network is the paper's).
+SHIPPED_RECIPE: dict[str, Any] = {
+    "optimizer": "adam",
+    "learning_rate": 3e-3,
+    "batch_size": 32,
+    "epochs": 60,
+    "grad_clip": 1.0,
+    "window_steps": 400,  # 4 s: more than one cycle of the slowest wave (0.1 f0 = 0.32 Hz)
+    "train_hop_steps": 20,
+}
+SWEEP_SEED = 1  # the twin the example campaigns run on (sim://<material>?seed=1)
+# f/f0 across the campaigns' search space (0.1-1.5) at their amplitudes, and the static
+# sweep's 20 deg up to its 7 Hz.
+SWEEP_RATIOS = (0.1, 0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.15, 1.3, 1.5)
+SWEEP_AMPLITUDES_DEG = (10.0, 20.0, 30.0)
+SWEEP_FAST = ((1.75, 20.0), (2.0, 20.0), (2.2, 20.0))
 TWI_TOLERANCE = 0.05
 TIP_DEFLECTION_TOLERANCE = 0.05  # relative
 
@@ -64,12 +98,20 @@ def twin_commit() -> dict[str, Any]:
 
 
 def steady_command(
-    f0_hz: float, duration_s: float, sample_rate_hz: float, rng: Any
+    f0_hz: float,
+    duration_s: float,
+    sample_rate_hz: float,
+    rng: Any,
+    ratio_range: tuple[float, float] = STEADY_RECIPES[0].ratio_range,
+    amplitude_range_deg: tuple[float, float] = STEADY_RECIPES[0].amplitude_range_deg,
+    max_speed_deg_s: float = MAX_SPEED_DEG_S,
 ) -> tuple[Any, list[tuple[float, float]]]:
     """Back-to-back steady triangles (whole cycles each, so the path is continuous).
 
     Returns the commanded angle per sample (rad) and the (frequency Hz, amplitude rad) of
-    each segment, drawn uniformly from STEADY_RATIO_RANGE x STEADY_AMPLITUDE_RANGE_DEG.
+    each segment: f/f0 uniform in ``ratio_range``, then the amplitude uniform in
+    ``amplitude_range_deg`` cut to what ``max_speed_deg_s`` allows at that frequency
+    (4*A*f); a frequency that leaves no amplitude is drawn again.
     """
     import numpy as np
 
@@ -80,8 +122,11 @@ def steady_command(
     settings: list[tuple[float, float]] = []
     i = 0
     while i < n:
-        f = float(rng.uniform(*STEADY_RATIO_RANGE)) * f0_hz
-        a = math.radians(float(rng.uniform(*STEADY_AMPLITUDE_RANGE_DEG)))
+        f = float(rng.uniform(*ratio_range)) * f0_hz
+        top = min(amplitude_range_deg[1], max_speed_deg_s / (4.0 * f))
+        if top <= amplitude_range_deg[0]:
+            continue
+        a = math.radians(float(rng.uniform(amplitude_range_deg[0], top)))
         cycles = max(8, math.ceil(STEADY_SEGMENT_MIN_S * f))
         m = min(n - i, round(cycles / f * sample_rate_hz))
         out[i : i + m] = a * triangle(f * np.arange(m) / sample_rate_hz)
@@ -91,10 +136,14 @@ def steady_command(
 
 
 def make_steady_dataset(
-    material: str, duration_s: float, seed: int, sample_rate_hz: float = 1000.0
+    material: str,
+    duration_s: float,
+    seed: int,
+    sample_rate_hz: float = 1000.0,
+    recipe: SteadyRecipe = STEADY_RECIPES[0],
 ) -> Any:
-    """A recording of steady triangles on the ``material`` twin (seed ``seed``), labelled
-    at 60 fps the way drivers.sim.dataset labels the paper's recipe."""
+    """A recording of steady triangles on the ``material`` twin (seed ``seed``) drawn by
+    ``recipe``, labelled at 60 fps the way drivers.sim.dataset labels the paper's recipe."""
     import numpy as np
 
     from drivers.sim.dataset import labelled_dataset
@@ -104,7 +153,14 @@ def make_steady_dataset(
         raise ValueError(f"duration_s must be a finite duration >= 4 s, got {duration_s!r}")
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(7,)))
     twin = Twin.from_preset(material, seed=int(seed))
-    command, settings = steady_command(twin.params.f0_hz, duration_s, sample_rate_hz, rng)
+    command, settings = steady_command(
+        twin.params.f0_hz,
+        duration_s,
+        sample_rate_hz,
+        rng,
+        recipe.ratio_range,
+        recipe.amplitude_range_deg,
+    )
     return labelled_dataset(
         twin,
         command,
@@ -118,8 +174,10 @@ def make_steady_dataset(
             "seed": int(seed),
             "duration_s": float(duration_s),
             "recipe": {
-                "ratio_range": list(STEADY_RATIO_RANGE),
-                "amplitude_range_deg": list(STEADY_AMPLITUDE_RANGE_DEG),
+                "name": recipe.name,
+                "ratio_range": list(recipe.ratio_range),
+                "amplitude_range_deg": list(recipe.amplitude_range_deg),
+                "max_speed_deg_s": MAX_SPEED_DEG_S,
                 "segment_min_s": STEADY_SEGMENT_MIN_S,
                 "n_segments": len(settings),
             },
@@ -142,10 +200,11 @@ def make_datasets(material: str, data_dir: Path) -> tuple[list[Any], list[Any]]:
             ds = make_training_dataset(material, duration, seed, kind=kind)
             save_dataset(ds, data_dir / f"{material}-{kind}-seed{seed}.npz")
             out.append(ds)
-    for seed in STEADY_SEEDS:
-        ds = make_steady_dataset(material, STEADY_DURATION_S, seed)
-        save_dataset(ds, data_dir / f"{material}-train-steady-seed{seed}.npz")
-        train.append(ds)
+    for recipe in STEADY_RECIPES:
+        for seed in recipe.seeds:
+            ds = make_steady_dataset(material, STEADY_DURATION_S, seed, recipe=recipe)
+            save_dataset(ds, data_dir / f"{material}-train-steady-{recipe.name}-seed{seed}.npz")
+            train.append(ds)
     return train, test
 
 
@@ -154,13 +213,16 @@ def sweep_check(
     material: str,
     ratios: tuple[float, ...] = SWEEP_RATIOS,
     amplitudes_deg: tuple[float, ...] = SWEEP_AMPLITUDES_DEG,
+    extra: tuple[tuple[float, float], ...] = SWEEP_FAST,
     seed: int = SWEEP_SEED,
     warmup_cycles: int = 2,
-    measured_cycles: int = 6,
+    measured_cycles: int = 10,
+    sample_rate_hz: float = 1000.0,
 ) -> dict[str, Any]:
     """TWI and tip deflection from the estimated shape against the twin's truth.
 
-    Each setting is a triangular trial on the twin, recorded as the rig would (ADC counts
+    Each setting is a triangular trial on the twin with the example campaigns' protocol
+    (2 warm-up and 10 measured cycles), recorded as the rig would (ADC counts
     converted by the calibration), estimated, scored with ``estimators.metrics.score_trial``
     and compared with ``run.truth`` (same frame and shape source: the project's default).
     """
@@ -171,14 +233,15 @@ def sweep_check(
     twin = Twin.from_preset(material, seed=seed)
     f0 = twin.params.f0_hz
     rows = []
-    for trial, (ratio, amp) in enumerate((r, a) for a in amplitudes_deg for r in ratios):
+    settings = [(r, a) for a in amplitudes_deg for r in ratios] + list(extra)
+    for trial, (ratio, amp) in enumerate(settings):
         wave = Waveform(
             frequency_hz=ratio * f0,
             amplitude_rad=math.radians(amp),
             warmup_cycles=warmup_cycles,
             measured_cycles=measured_cycles,
         )
-        run = twin.run_waveform(wave, 1000.0, trial_index=trial)
+        run = twin.run_waveform(wave, sample_rate_hz, trial_index=trial)
         rec = twin.recording_of(run)
         shape = estimator.estimate(rec)
         scores = score_trial(
@@ -207,6 +270,9 @@ def sweep_check(
     tip_err = [r["tip_deflection_rel_error"] for r in rows]
     return {
         "twin_seed": seed,
+        "sample_rate_hz": sample_rate_hz,
+        "warmup_cycles": warmup_cycles,
+        "measured_cycles": measured_cycles,
         "rows": rows,
         "twi_error_max": max(twi_err),
         "twi_error_mean": sum(twi_err) / len(twi_err),
@@ -235,11 +301,11 @@ def reproduce(
     from estimators.training import TrainingConfig, train_estimator
 
     train, test = make_datasets(material, data_dir)
-    config = TrainingConfig(model=model, **(config_overrides or {}))
+    config = TrainingConfig(model=model, **{**SHIPPED_RECIPE, **(config_overrides or {})})
     provenance = {
         **twin_commit(),
         "train_seeds": list(TRAIN_SEEDS),
-        "steady_seeds": list(STEADY_SEEDS),
+        "steady_seeds": {r.name: list(r.seeds) for r in STEADY_RECIPES},
         "test_seeds": list(TEST_SEEDS),
         "command": f"tentacle estimator reproduce --material {material} --model {model}",
     }

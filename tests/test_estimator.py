@@ -53,10 +53,34 @@ def test_training_is_reproducible_bit_for_bit(synthetic_run) -> None:  # type: i
     assert other.estimator.content_hash != synthetic_run.estimator.content_hash
 
 
+@pytest.mark.slow
+def test_adam_recipe_converges_further_than_the_papers_in_as_many_epochs(  # type: ignore[no-untyped-def]
+    synthetic_run,
+) -> None:
+    # What the shipped checkpoints rely on (docs/estimator.md): with the same network, data
+    # and epochs, Adam with a cosine decay ends at a lower loss than the paper's SGD.
+    adam = train_estimator(
+        [make_dataset(40.0, seed=1)],
+        TrainingConfig(
+            **{**SMALL.__dict__, "optimizer": "adam", "learning_rate": 3e-3, "grad_clip": 1.0}
+        ),
+        progress=False,
+    )
+    assert adam.epoch_losses[-1] < 0.7 * synthetic_run.epoch_losses[-1]
+    recipe = adam.estimator.metadata["training"]["recipe"]
+    assert (recipe["optimizer"], recipe["grad_clip"]) == ("adam", 1.0)
+    held_out = make_dataset(15.0, seed=2)
+    assert (
+        table_one(adam.estimator, [held_out]).nrmse_seg1
+        < table_one(synthetic_run.estimator, [held_out]).nrmse_seg1
+    )
+
+
 def test_paper_recipe_is_the_default() -> None:
     cfg = TrainingConfig()
     assert (cfg.learning_rate, cfg.momentum, cfg.lr_decay) == (0.01, 0.8, 0.85)
     assert cfg.epochs_for("dragonskin") == 35 and cfg.epochs_for("ecoflex") == 20
+    assert (cfg.optimizer, cfg.grad_clip) == ("sgd", None)
 
 
 @pytest.mark.parametrize(
@@ -68,6 +92,8 @@ def test_paper_recipe_is_the_default() -> None:
         ("momentum", 1.0),
         ("input_centering", "mean"),
         ("learning_rate", -1.0),
+        ("optimizer", "rmsprop"),
+        ("grad_clip", 0.0),
     ],
 )
 def test_bad_training_options_name_the_field(field: str, value: object) -> None:

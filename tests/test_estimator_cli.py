@@ -58,6 +58,30 @@ def test_train_writes_a_checkpoint_and_one_json_document(
     assert trained["epochs"] == 1 and len(str(trained["content_hash"])) == 64
 
 
+def test_train_with_the_shipped_recipe_records_it(
+    workdir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from estimators.estimator import FrozenEstimator
+
+    ckpt = workdir / "shipped-recipe.safetensors"
+    code, out, err = _tentacle(
+        capsys,
+        "train",
+        str(workdir / "train.npz"),
+        "--out",
+        str(ckpt),
+        "--recipe",
+        "shipped",
+        "--epochs",
+        "1",
+        "--json",
+    )
+    assert code == 0, err
+    assert json.loads(out)["epochs"] == 1
+    recipe = FrozenEstimator.load(ckpt).metadata["training"]["recipe"]
+    assert (recipe["optimizer"], recipe["batch_size"], recipe["epochs"]) == ("adam", 32, 1)
+
+
 def test_info_and_evaluate_json(
     workdir: Path, trained: dict[str, object], capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -92,6 +116,17 @@ def test_bad_input_exits_2_with_a_message(
         "spline",
     )
     assert code == 2 and "--model" in err
+    code, _, err = _tentacle(
+        capsys,
+        "train",
+        str(workdir / "train.npz"),
+        "--out",
+        str(workdir / "x.safetensors"),
+        "--recipe",
+        "fancy",
+    )
+    assert code == 2 and "--recipe" in err
+    assert not (workdir / "x.safetensors").exists()
     blob = bytearray((workdir / "est.safetensors").read_bytes())
     blob[-5] ^= 0xFF
     (workdir / "tampered.safetensors").write_bytes(bytes(blob))

@@ -6,24 +6,31 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from orchestrator.estimator_reproduce import (
-    STEADY_AMPLITUDE_RANGE_DEG,
-    STEADY_RATIO_RANGE,
+    MAX_SPEED_DEG_S,
+    STEADY_RECIPES,
     STEADY_SEGMENT_MIN_S,
+    SteadyRecipe,
     steady_command,
 )
 
 
-def test_steady_command_is_whole_triangles_in_the_search_space() -> None:
+@pytest.mark.parametrize("recipe", STEADY_RECIPES, ids=lambda r: r.name)
+def test_steady_command_is_whole_triangles_in_the_recipes_region(recipe: SteadyRecipe) -> None:
     fs, f0 = 1000.0, 3.2
-    cmd, settings = steady_command(f0, 60.0, fs, np.random.default_rng(5))
+    cmd, settings = steady_command(
+        f0, 60.0, fs, np.random.default_rng(5), recipe.ratio_range, recipe.amplitude_range_deg
+    )
     assert cmd.shape == (60_000,) and len(settings) >= 3
     start = 0
     for k, (f, a) in enumerate(settings):
-        assert STEADY_RATIO_RANGE[0] * f0 <= f <= STEADY_RATIO_RANGE[1] * f0
-        lo, hi = np.deg2rad(STEADY_AMPLITUDE_RANGE_DEG)
+        assert recipe.ratio_range[0] * f0 <= f <= recipe.ratio_range[1] * f0
+        lo, hi = np.deg2rad(recipe.amplitude_range_deg)
         assert lo <= a <= hi
+        # The rig's speed limit (4 A f) holds for every segment, also in the fast recipe.
+        assert 4 * math.degrees(a) * f <= MAX_SPEED_DEG_S * (1 + 1e-12)
         cycles = max(8, math.ceil(STEADY_SEGMENT_MIN_S * f))
         n = min(cmd.size - start, round(cycles / f * fs))
         seg = cmd[start : start + n]

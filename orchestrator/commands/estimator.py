@@ -54,20 +54,33 @@ def train(
         int | None, typer.Option(help="default: the paper's 35 (Dragon Skin) / 20 (Ecoflex)")
     ] = None,
     seed: Annotated[int, typer.Option(help="seed of initialisation and window order")] = 0,
-    batch_size: Annotated[int | None, typer.Option(help="windows per SGD step")] = None,
+    batch_size: Annotated[int | None, typer.Option(help="windows per optimiser step")] = None,
+    recipe: Annotated[
+        str,
+        typer.Option(
+            help="paper (SGD, momentum 0.8, lr 0.01 x 0.85 per epoch) or shipped (Adam, "
+            "cosine decay, 60 epochs: how the shipped checkpoints were trained)"
+        ),
+    ] = "paper",
     json_out: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
 ) -> None:
-    """Train an estimator on DATASET... with the paper's recipe and freeze it to --out."""
+    """Train an estimator on DATASET... (the paper's recipe by default) and freeze it to --out."""
     from estimators.training import TrainingConfig, train_estimator
+    from orchestrator.estimator_reproduce import SHIPPED_RECIPE
 
     if model not in ("affine", "polynomial"):
         raise UserInputError(f"--model must be 'affine' or 'polynomial', got {model!r}")
+    if recipe not in ("paper", "shipped"):
+        raise UserInputError(f"--recipe must be 'paper' or 'shipped', got {recipe!r}")
     if out.suffix != ".safetensors":
         out = out.with_suffix(".safetensors")
     if not out.parent.is_dir():
         raise UserInputError(f"--out {out}: folder {out.parent} does not exist")
     loaded = _load_datasets(datasets)
-    kwargs: dict[str, Any] = {"model": model, "epochs": epochs, "seed": seed}
+    kwargs: dict[str, Any] = dict(SHIPPED_RECIPE) if recipe == "shipped" else {}
+    kwargs.update(model=model, seed=seed)
+    if epochs is not None or recipe == "paper":
+        kwargs["epochs"] = epochs
     if batch_size is not None:
         kwargs["batch_size"] = batch_size
     try:
