@@ -59,9 +59,25 @@ SHIPPED_RECIPE: dict[str, Any] = {
     "batch_size": 32,
     "epochs": 60,
     "grad_clip": 1.0,
-    "window_steps": 400,  # 4 s: more than one cycle of the slowest wave (0.1 f0 = 0.32 Hz)
+    "window_steps": 400,  # 4 s; the shipped files size it per material (shipped_recipe)
     "train_hop_steps": 20,
 }
+SLOWEST_RATIO = 0.1  # the campaigns' lowest f/f0
+WINDOW_CYCLES = 1.25  # a training window spans at least this many cycles of the slowest wave
+
+
+def shipped_recipe(material: str) -> dict[str, Any]:
+    """SHIPPED_RECIPE with the window sized to the preset: at least WINDOW_CYCLES cycles of
+    its slowest campaign wave (f/f0 = SLOWEST_RATIO), in whole 100-step blocks, and a stride
+    of a twentieth of it (400 / 20 steps on Dragon Skin, 500 / 25 on Ecoflex)."""
+    from drivers.sim.presets import PRESETS
+
+    rate = 100.0  # the estimator clock (TrainingConfig.estimator_rate_hz)
+    period_steps = rate / (SLOWEST_RATIO * PRESETS[material].f0_hz)
+    window = 100 * math.ceil(WINDOW_CYCLES * period_steps / 100)
+    return {**SHIPPED_RECIPE, "window_steps": window, "train_hop_steps": window // 20}
+
+
 SWEEP_SEED = 1  # the twin the example campaigns run on (sim://<material>?seed=1)
 # f/f0 across the campaigns' search space (0.1-1.5) at their amplitudes, and the static
 # sweep's 20 deg up to its 7 Hz.
@@ -301,7 +317,7 @@ def reproduce(
     from estimators.training import TrainingConfig, train_estimator
 
     train, test = make_datasets(material, data_dir)
-    config = TrainingConfig(model=model, **{**SHIPPED_RECIPE, **(config_overrides or {})})
+    config = TrainingConfig(model=model, **{**shipped_recipe(material), **(config_overrides or {})})
     provenance = {
         **twin_commit(),
         "train_seeds": list(TRAIN_SEEDS),
