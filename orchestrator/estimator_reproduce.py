@@ -2,7 +2,8 @@
 
 ``tentacle estimator reproduce --material dragonskin --model affine`` (or ``make
 estimators`` for all four) writes the twin's training and held-out test recordings with fixed
-seeds, trains with the paper's recipe, scores Table I on the test recordings and freezes the
+seeds, trains with the shipped recipe (``shipped_recipe``), scores Table I on the test
+recordings and the TWI/tip-deflection sweep on the campaigns' twin, and freezes the
 checkpoint with all of that, and the twin's git commit, in its metadata. It lives in
 ``orchestrator`` because it joins ``drivers`` (the twin) and ``estimators``, which must not
 import each other.
@@ -21,7 +22,7 @@ MATERIAL_NAMES = ("dragonskin", "ecoflex")
 # The paper trains on one 100 s recording of its recipe. The shipped checkpoints add steady
 # triangles (the campaigns' motion) over the rig's whole operating range, weighted to where
 # the TWI is most sensitive to shape error, and train longer with Adam (docs/estimator.md,
-# "What the recipe reaches").
+# "How the shipped recipe and data were found").
 TRAIN_SEEDS = (101, 102, 103)
 TEST_SEEDS = (201, 202)
 TRAIN_DURATION_S = 100.0  # the paper's training run
