@@ -24,6 +24,23 @@ def _tentacle(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str,
     return (0 if code is None else int(code)), out, err
 
 
+def _train_one_epoch(
+    capsys: pytest.CaptureFixture[str], workdir: Path, out: Path, *extra: str
+) -> tuple[int, str, str]:
+    """``tentacle estimator train train.npz --out OUT --epochs 1 --json EXTRA...``."""
+    return _tentacle(
+        capsys,
+        "train",
+        str(workdir / "train.npz"),
+        "--out",
+        str(out),
+        "--epochs",
+        "1",
+        "--json",
+        *extra,
+    )
+
+
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("cli")
@@ -36,16 +53,7 @@ def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def trained(workdir: Path, capsys: pytest.CaptureFixture[str]) -> dict[str, object]:
     ckpt = workdir / "est.safetensors"
     if not ckpt.exists():
-        code, out, err = _tentacle(
-            capsys,
-            "train",
-            str(workdir / "train.npz"),
-            "--out",
-            str(ckpt),
-            "--epochs",
-            "1",
-            "--json",
-        )
+        code, out, err = _train_one_epoch(capsys, workdir, ckpt)
         assert code == 0, err
         (workdir / "train.json").write_text(out)
     return json.loads((workdir / "train.json").read_text())
@@ -64,18 +72,7 @@ def test_train_with_the_shipped_recipe_records_it(
     from estimators.estimator import FrozenEstimator
 
     ckpt = workdir / "shipped-recipe.safetensors"
-    code, out, err = _tentacle(
-        capsys,
-        "train",
-        str(workdir / "train.npz"),
-        "--out",
-        str(ckpt),
-        "--recipe",
-        "shipped",
-        "--epochs",
-        "1",
-        "--json",
-    )
+    code, out, err = _train_one_epoch(capsys, workdir, ckpt, "--recipe", "shipped")
     assert code == 0, err
     assert json.loads(out)["epochs"] == 1
     recipe = FrozenEstimator.load(ckpt).metadata["training"]["recipe"]

@@ -765,15 +765,7 @@ class Store:
         quality = RecordingQuality(
             **{
                 name: getattr(record, name)
-                for name in (
-                    "frames_expected",
-                    "frames_received",
-                    "frames_dropped",
-                    "crc_errors",
-                    "resyncs",
-                    "stalls",
-                    "reconnects",
-                )
+                for name in FAULT_FIELDS
                 if getattr(record, name) is not None
             },
             servo_tracking_error_rad=record.servo_tracking_error_rad or 0.0,
