@@ -225,6 +225,49 @@ def make_datasets(material: str, data_dir: Path) -> tuple[list[Any], list[Any]]:
     return train, test
 
 
+def score_setting(
+    estimator: Any,
+    twin: Any,
+    ratio: float,
+    amplitude_deg: float,
+    trial_index: int,
+    warmup_cycles: int = 2,
+    measured_cycles: int = 10,
+    sample_rate_hz: float = 1000.0,
+) -> dict[str, Any]:
+    """One triangular trial (f/f0 ``ratio``, ``amplitude_deg``) on ``twin``, recorded as the
+    rig would (ADC counts through the calibration), estimated, scored with
+    ``estimators.metrics.score_trial`` and compared with the twin's truth (same frame and
+    shape source: the project's default)."""
+    from drivers.waveform import Waveform
+    from estimators.metrics import score_trial
+
+    wave = Waveform(
+        frequency_hz=ratio * twin.params.f0_hz,
+        amplitude_rad=math.radians(amplitude_deg),
+        warmup_cycles=warmup_cycles,
+        measured_cycles=measured_cycles,
+    )
+    run = twin.run_waveform(wave, sample_rate_hz, trial_index=trial_index)
+    rec = twin.recording_of(run)
+    shape = estimator.estimate(rec)
+    scores = score_trial(
+        shape, rec.t_s, rec.thrust_n, wave.frequency_hz, wave.warmup_cycles, wave.measured_cycles
+    )
+    true_tip = run.truth.tip_deflection_rad
+    return {
+        "ratio": ratio,
+        "amplitude_deg": amplitude_deg,
+        "twi_est": scores.twi,
+        "twi_true": run.truth.twi,
+        "twi_error": abs(scores.twi - run.truth.twi),
+        "tip_deflection_est_rad": scores.tip_deflection_rad,
+        "tip_deflection_true_rad": true_tip,
+        "tip_deflection_rel_error": abs(scores.tip_deflection_rad - true_tip) / true_tip,
+        "out_of_distribution": shape.out_of_distribution,
+    }
+
+
 def sweep_check(
     estimator: Any,
     material: str,
@@ -238,51 +281,19 @@ def sweep_check(
 ) -> dict[str, Any]:
     """TWI and tip deflection from the estimated shape against the twin's truth.
 
-    Each setting is a triangular trial on the twin with the example campaigns' protocol
-    (2 warm-up and 10 measured cycles), recorded as the rig would (ADC counts
-    converted by the calibration), estimated, scored with ``estimators.metrics.score_trial``
-    and compared with ``run.truth`` (same frame and shape source: the project's default).
+    Each setting is one trial (``score_setting``) with the example campaigns' protocol (2
+    warm-up and 10 measured cycles) on the campaigns' twin, trial index = setting number.
     """
     from drivers.sim.twin import Twin
-    from drivers.waveform import Waveform
-    from estimators.metrics import score_trial
 
     twin = Twin.from_preset(material, seed=seed)
-    f0 = twin.params.f0_hz
-    rows = []
     settings = [(r, a) for a in amplitudes_deg for r in ratios] + list(extra)
-    for trial, (ratio, amp) in enumerate(settings):
-        wave = Waveform(
-            frequency_hz=ratio * f0,
-            amplitude_rad=math.radians(amp),
-            warmup_cycles=warmup_cycles,
-            measured_cycles=measured_cycles,
+    rows = [
+        score_setting(
+            estimator, twin, ratio, amp, trial, warmup_cycles, measured_cycles, sample_rate_hz
         )
-        run = twin.run_waveform(wave, sample_rate_hz, trial_index=trial)
-        rec = twin.recording_of(run)
-        shape = estimator.estimate(rec)
-        scores = score_trial(
-            shape,
-            rec.t_s,
-            rec.thrust_n,
-            wave.frequency_hz,
-            wave.warmup_cycles,
-            wave.measured_cycles,
-        )
-        true_tip = run.truth.tip_deflection_rad
-        rows.append(
-            {
-                "ratio": ratio,
-                "amplitude_deg": amp,
-                "twi_est": scores.twi,
-                "twi_true": run.truth.twi,
-                "twi_error": abs(scores.twi - run.truth.twi),
-                "tip_deflection_est_rad": scores.tip_deflection_rad,
-                "tip_deflection_true_rad": true_tip,
-                "tip_deflection_rel_error": abs(scores.tip_deflection_rad - true_tip) / true_tip,
-                "out_of_distribution": shape.out_of_distribution,
-            }
-        )
+        for trial, (ratio, amp) in enumerate(settings)
+    ]
     twi_err = [r["twi_error"] for r in rows]
     tip_err = [r["tip_deflection_rel_error"] for r in rows]
     return {
@@ -301,6 +312,81 @@ def sweep_check(
         ),
         "n_settings": len(rows),
     }
+
+
+# The slowest sweep settings, where the tip deflection is set by the ringing after each
+# reversal and the sensors' drift moves it from trial to trial (docs/estimator.md, "Where
+# the goal is not met"); and the twin's sensor nuisances, each switched off on its own.
+NOISE_FLOOR_SETTINGS = tuple((r, a) for r in (0.1, 0.15) for a in SWEEP_AMPLITUDES_DEG)
+NOISE_FLOOR_TRIALS = tuple(range(100, 112))  # trial streams the sweep (0-32) does not use
+NOISE_FLOOR_VARIANTS: dict[str, dict[str, float]] = {
+    "no drift": {"pressure_drift_kpa": 0.0},
+    "no white noise": {"pressure_noise_kpa": 0.0},
+    "no out-of-plane": {"out_of_plane_fraction": 0.0, "out_of_plane_curvature_per_m": 0.0},
+}
+
+
+def noise_floor_study(
+    estimator: Any,
+    material: str,
+    settings: tuple[tuple[float, float], ...] = NOISE_FLOOR_SETTINGS,
+    trials: tuple[int, ...] = NOISE_FLOOR_TRIALS,
+    variants: dict[str, dict[str, float]] = NOISE_FLOOR_VARIANTS,
+    variant_setting: tuple[float, float] = (0.1, 10.0),
+) -> list[dict[str, Any]]:
+    """The signed tip-deflection error (percent) over many trials of each setting on the
+    campaigns' twin, and at ``variant_setting`` on twins with one sensor nuisance removed.
+    One row per (twin, setting): mean, sample standard deviation, worst, trials within
+    the 5% goal, and the errors themselves."""
+    from drivers.sim.twin import Twin
+
+    cases = [("twin as shipped", {}, s) for s in settings]
+    cases += [(name, overrides, variant_setting) for name, overrides in variants.items()]
+    rows = []
+    for name, overrides, (ratio, amp) in cases:
+        twin = Twin.from_preset(material, seed=SWEEP_SEED, **overrides)
+        errors = []
+        for trial in trials:
+            row = score_setting(estimator, twin, ratio, amp, trial)
+            est, true = row["tip_deflection_est_rad"], row["tip_deflection_true_rad"]
+            errors.append(100.0 * (est - true) / true)
+        mean = sum(errors) / len(errors)
+        sd = math.sqrt(sum((e - mean) ** 2 for e in errors) / max(len(errors) - 1, 1))
+        rows.append(
+            {
+                "twin": name,
+                "ratio": ratio,
+                "amplitude_deg": amp,
+                "mean_pct": mean,
+                "sd_pct": sd,
+                "worst_pct": max(errors, key=abs),
+                "within_goal": sum(abs(e) <= 100 * TIP_DEFLECTION_TOLERANCE for e in errors),
+                "n_trials": len(errors),
+                "errors_pct": errors,
+            }
+        )
+    return rows
+
+
+def noise_floor_markdown(material: str, frozen_dir: Path | None = None) -> str:
+    """``noise_floor_study`` of the shipped affine estimator as a markdown table."""
+    from estimators.estimator import FROZEN_DIR, FrozenEstimator
+
+    est = FrozenEstimator.load((frozen_dir or FROZEN_DIR) / f"{material}-affine.safetensors")
+    lines = [
+        f"**{material}-affine**, tip-deflection error over trials "
+        f"{NOISE_FLOOR_TRIALS[0]}-{NOISE_FLOOR_TRIALS[-1]} (twin seed {SWEEP_SEED})",
+        "",
+        "| twin | f/f0 | A [deg] | mean | sd | worst | within 5% |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in noise_floor_study(est, material):
+        lines.append(
+            f"| {r['twin']} | {r['ratio']:g} | {r['amplitude_deg']:.0f} | "
+            f"{r['mean_pct']:+.1f}% | {r['sd_pct']:.1f}% | {r['worst_pct']:+.1f}% | "
+            f"{r['within_goal']} of {r['n_trials']} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def reproduce(
@@ -450,4 +536,12 @@ def report_markdown(frozen_dir: Path | None = None) -> str:
 
 
 if __name__ == "__main__":
-    print(report_markdown())
+    import sys
+
+    # python -m orchestrator.estimator_reproduce [--noise-floor MATERIAL]
+    if sys.argv[1:2] == ["--noise-floor"] and len(sys.argv) == 3:
+        print(noise_floor_markdown(sys.argv[2]))
+    elif len(sys.argv) == 1:
+        print(report_markdown())
+    else:
+        sys.exit("usage: python -m orchestrator.estimator_reproduce [--noise-floor MATERIAL]")

@@ -46,3 +46,32 @@ def test_steady_command_is_whole_triangles_in_the_recipes_region(recipe: SteadyR
             assert n / fs >= STEADY_SEGMENT_MIN_S - 1.0 / f
         start += n
     assert start == cmd.size
+
+
+@pytest.mark.slow
+def test_noise_floor_study_scores_trials_against_the_twins_truth() -> None:
+    # Two extra trials of a mid-range setting on the campaigns' twin and on the same twin
+    # without offset drift: the shipped estimator is within the goal on each, the summary is
+    # the plain statistics of the listed errors, and the variant is another sensor stream.
+    import numpy as np
+
+    from estimators.estimator import FrozenEstimator
+    from orchestrator.estimator_reproduce import noise_floor_study
+
+    rows = noise_floor_study(
+        FrozenEstimator.load("dragonskin-affine"),
+        "dragonskin",
+        settings=((0.6, 20.0),),
+        trials=(100, 101),
+        variants={"no drift": {"pressure_drift_kpa": 0.0}},
+        variant_setting=(0.6, 20.0),
+    )
+    assert [r["twin"] for r in rows] == ["twin as shipped", "no drift"]
+    for r in rows:
+        e = np.asarray(r["errors_pct"])
+        assert r["n_trials"] == 2 and np.all(np.abs(e) <= 5.0)
+        assert r["mean_pct"] == pytest.approx(e.mean())
+        assert r["sd_pct"] == pytest.approx(e.std(ddof=1))
+        assert r["worst_pct"] == e[np.argmax(np.abs(e))]
+        assert r["within_goal"] == 2
+    assert rows[0]["errors_pct"] != rows[1]["errors_pct"]

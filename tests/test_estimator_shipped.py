@@ -79,9 +79,10 @@ def test_the_sweep_from_the_estimated_shape_meets_the_tolerances(material: str) 
     # campaigns' search space (f/f0 0.1-1.5 x 10/20/30 deg) and the static sweep's 20 deg up
     # to 2.2 f0, trials on the campaigns' twin (seed 1, not a training seed) scored from the
     # shipped affine estimator against the twin's own noise-free truth.
-    # At f/f0 = 0.1 the root-frame tip's quasi-static bend is a pressure step of a few ADC
-    # counts: its tip deflection scatters by -9..+10% from trial to trial (docs/estimator.md,
-    # "Where the goal is not met"), so there the test holds it to 10%, not 5%.
+    # At f/f0 = 0.1 the tip deflection is the overshoot after each reversal and the sensors'
+    # offset drift moves its estimate from trial to trial (sd 5.3% Dragon Skin, 2.4% Ecoflex
+    # at 10 deg over 12 trials: docs/estimator.md, "Where the goal is not met"), so there the
+    # test holds it to 10%, not 5%.
     sweep = sweep_check(FrozenEstimator.load(f"{material}-affine"), material)
     assert sweep["n_settings"] == 33
     for row in sweep["rows"]:
