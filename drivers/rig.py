@@ -31,6 +31,7 @@ import math
 import numbers
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from types import TracebackType
 from typing import Any, Protocol
@@ -308,14 +309,25 @@ class SerialRig:
         """Raise SafetyLimitError naming the limit the waveform breaks (nothing is sent)."""
         self.limits.check(waveform)
 
-    def run(self, waveform: Waveform, trial_index: int = 0) -> Recording:
-        """Play ``waveform`` and record it. The servo is parked however this returns."""
+    def run(
+        self,
+        waveform: Waveform,
+        trial_index: int = 0,
+        *,
+        abort_check: Callable[[], None] | None = None,
+    ) -> Recording:
+        """Play ``waveform`` and record it. The servo is parked however this returns.
+
+        ``abort_check`` is called on every pass of the wait for data (at least twice per
+        heartbeat interval) and stops the wave by raising: the caller's own abort flag is
+        honoured mid-wave even where the exception its signal handler raised was lost.
+        """
         _check_trial_index(trial_index)
         self.check_waveform(waveform)  # before anything goes on the wire
         if self._closed:
             raise RigError("run() on a closed rig")
         try:
-            recording = self._run(waveform, trial_index)
+            recording = self._run(waveform, trial_index, abort_check)
         except BaseException:
             self._park_quietly()
             raise
@@ -335,7 +347,9 @@ class SerialRig:
 
     # ---- the trial --------------------------------------------------------------------
 
-    def _run(self, waveform: Waveform, trial_index: int) -> Recording:
+    def _run(
+        self, waveform: Waveform, trial_index: int, abort_check: Callable[[], None] | None
+    ) -> Recording:
         s = self.settings
         tag = int(trial_index)
         start = p.WaveStart(
@@ -366,6 +380,8 @@ class SerialRig:
                     self._cv.wait(min(s.heartbeat_interval_s, s.stall_timeout_s) / 2)
                     done = capture.done
                     errors = list(self._device_errors)
+                if abort_check is not None:
+                    abort_check()
                 if done is not None:
                     break
                 if self._lost.is_set():

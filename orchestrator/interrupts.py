@@ -58,6 +58,14 @@ class InterruptGuard:
     def abort_requested(self) -> bool:
         return self._abort_requested
 
+    def check_abort(self) -> None:
+        """Raise :class:`TrialAborted` once a second Ctrl-C has asked for it (outside a
+        critical block). The rig polls this mid-wave, so the abort holds even where the
+        handler's own raise was lost: Python drops an exception raised by a signal handler
+        that happens to run inside a finaliser (``__del__``, a weakref callback)."""
+        if self._abort_requested and not self._critical_depth:
+            raise TrialAborted("aborted by a second Ctrl-C")
+
     @property
     def signal_name(self) -> str | None:
         return None if self._first_signal is None else signal.Signals(self._first_signal).name

@@ -149,7 +149,13 @@ class RigLike(Protocol):
 
     def tare(self, trial_index: int = 0) -> object: ...
 
-    def run(self, waveform: Waveform, *, trial_index: int) -> Recording: ...
+    def run(
+        self,
+        waveform: Waveform,
+        *,
+        trial_index: int,
+        abort_check: Callable[[], None] | None = None,
+    ) -> Recording: ...
 
     def park(self) -> object: ...
 
@@ -170,22 +176,28 @@ def execute(
     *,
     wait: Callable[[float], None] = time.sleep,
     should_stop: Callable[[], bool] = lambda: False,
+    abort_check: Callable[[], None] | None = None,
     times: StepTimes | None = None,
 ) -> Recording | None:
     """Interpret ``steps`` on ``rig``; returns the recording of the RunWaveform step, if any.
 
     ``wait`` performs Settle and Rest (``time.sleep`` on hardware; the runner passes a no-op on
-    the simulated rig, whose time is virtual). A Rest is cut short by ``should_stop``.
+    the simulated rig, whose time is virtual). A Rest is cut short by ``should_stop``; a wave
+    is stopped by ``abort_check`` raising (``SerialRig.run`` polls it mid-wave).
     """
     recording: Recording | None = None
     for step in steps:
+        if abort_check is not None:
+            abort_check()  # no step starts once an abort was asked for
         t0 = time.perf_counter()
         if isinstance(step, Tare):
             rig.tare(trial_index=step.trial_index)
         elif isinstance(step, Settle):
             wait(step.seconds)
         elif isinstance(step, RunWaveform):
-            recording = rig.run(step.waveform, trial_index=step.trial_index)
+            recording = rig.run(
+                step.waveform, trial_index=step.trial_index, abort_check=abort_check
+            )
         elif isinstance(step, Park):
             rig.park()
         elif isinstance(step, Rest):

@@ -665,6 +665,7 @@ class CampaignRunner:
                 self.rig,
                 wait=self._wait,
                 should_stop=lambda: self.guard.abort_requested,
+                abort_check=self.guard.check_abort,
                 times=times,
             )
             if recording is None:

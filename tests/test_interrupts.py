@@ -58,3 +58,33 @@ def test_handlers_are_restored_on_exit() -> None:
     with InterruptGuard():
         assert signal.getsignal(signal.SIGINT) is not before
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_an_abort_lost_in_a_finaliser_is_still_honoured_by_check_abort() -> None:
+    # Python drops an exception raised while a finaliser runs (it goes to
+    # sys.unraisablehook). A second Ctrl-C whose handler happens to run inside one therefore
+    # raises nothing where the runner is; the rig's mid-wave check_abort() still stops.
+    import sys
+
+    dropped: list[BaseException | None] = []
+
+    class SignalledWhileFinalised:
+        def __del__(self) -> None:
+            _deliver(signal.SIGINT)  # the handler runs here, inside __del__
+
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = lambda info: dropped.append(info.exc_value)
+    try:
+        with InterruptGuard() as guard:
+            _deliver(signal.SIGINT)
+            guard.check_abort()  # one Ctrl-C: a stop request, not an abort
+            obj = SignalledWhileFinalised()
+            del obj  # CPython finalises at once; the TrialAborted raised in it is dropped
+            assert len(dropped) == 1 and isinstance(dropped[0], TrialAborted)
+            assert guard.abort_requested
+            with pytest.raises(TrialAborted):
+                guard.check_abort()
+            with guard.critical():
+                guard.check_abort()  # never inside a commit
+    finally:
+        sys.unraisablehook = previous_hook

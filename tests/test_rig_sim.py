@@ -164,9 +164,11 @@ def test_disconnect_for_good_raises_port_lost(twin: Twin) -> None:
 def test_keyboard_interrupt_mid_wave_parks_the_servo(twin: Twin) -> None:
     # Ctrl-C raises KeyboardInterrupt in the main thread wherever it is; mid-wave that is the
     # trial loop's wait for data. It is raised there, 0.4 s into a 3 s real-time wave. (A
-    # real SIGINT from a timer thread failed 2 of 3 full-suite runs on 2026-12-12 and never
-    # alone: the run returned normally; the cause was not found. The suspicion is a handler
-    # run inside a garbage-collection finaliser, where Python drops the exception.)
+    # real SIGINT from a timer thread failed 2 of 3 full-suite runs on 2026-12-12, never
+    # alone, and not in 35 later tries: the run returned normally. The likely cause, a handler
+    # run inside a finaliser, where Python drops the exception, is real
+    # (tests/test_interrupts.py shows it); campaigns therefore also poll their abort flag
+    # mid-wave: test_abort_check_stops_the_wave_and_parks_the_servo below.)
     rig = open_rig(twin, "realtime=1")
     fw = rig._port.firmware
     wait = rig._cv.wait
@@ -189,6 +191,33 @@ def test_keyboard_interrupt_mid_wave_parks_the_servo(twin: Twin) -> None:
         assert fw.servo_counts == twin.calibration.servo.center_counts
     finally:
         rig._cv.wait = wait  # type: ignore[method-assign]
+        rig.close()
+
+
+def test_abort_check_stops_the_wave_and_parks_the_servo(twin: Twin) -> None:
+    # The caller's abort check (the campaign's InterruptGuard.check_abort) is polled while
+    # the wave plays; raising from it stops a 3 s real-time wave 0.4 s in, servo at neutral.
+    class Stop(BaseException):
+        pass
+
+    rig = open_rig(twin, "realtime=1")
+    fw = rig._port.firmware
+    playing_since: list[float] = []
+
+    def check() -> None:
+        if fw.state == p.DeviceState.WAVE:
+            if not playing_since:
+                playing_since.append(time.monotonic())
+            if time.monotonic() - playing_since[0] > 0.4:
+                raise Stop
+
+    try:
+        with pytest.raises(Stop):
+            rig.run(Waveform(1.0, 0.1, warmup_cycles=0, measured_cycles=3), 1, abort_check=check)
+        assert playing_since and time.monotonic() - playing_since[0] < 1.5  # cut short
+        assert fw.state == p.DeviceState.PARKED
+        assert fw.servo_counts == twin.calibration.servo.center_counts
+    finally:
         rig.close()
 
 

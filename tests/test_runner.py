@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -19,7 +19,7 @@ from drivers.waveform import Waveform
 from orchestrator.config import CampaignConfig, parse_campaign
 from orchestrator.display import CampaignDisplay, Progress
 from orchestrator.errors import RunFailed, UserInputError
-from orchestrator.plan import Park, Rest, RunWaveform, Settle, Tare, plan_trial
+from orchestrator.plan import Park, Rest, RunWaveform, Settle, Tare, execute, plan_trial
 from orchestrator.runner import log_path_for, open_campaign, slot_state
 from orchestrator.store import Store
 
@@ -57,6 +57,61 @@ def test_plan_steps_and_tank_time_follow_the_protocol() -> None:
     assert plan.physical_seconds == pytest.approx(14.0)
     text = "\n".join(plan.describe())
     assert "2 Hz" in text and "20 deg" in text and "2+10 cycles" in text
+
+
+class _ScriptRig:
+    """Records what a plan asks of it; ``aborted`` flips when the tare runs (a second
+    Ctrl-C during the tare whose own exception was lost)."""
+
+    def __init__(self, abort_during_tare: bool) -> None:
+        self.calls: list[str] = []
+        self.abort_during_tare = abort_during_tare
+        self.aborted = False
+        self.run_abort_check: object = None
+
+    def tare(self, trial_index: int = 0) -> None:
+        self.calls.append("tare")
+        self.aborted = self.abort_during_tare
+
+    def run(
+        self,
+        waveform: Waveform,
+        *,
+        trial_index: int,
+        abort_check: Callable[[], None] | None = None,
+    ) -> str:
+        self.calls.append("run")
+        self.run_abort_check = abort_check
+        return "recording"
+
+    def park(self) -> None:
+        self.calls.append("park")
+
+
+class _Abort(BaseException):
+    pass
+
+
+@pytest.mark.parametrize("abort_during_tare", [False, True])
+def test_execute_checks_for_an_abort_before_each_step_and_hands_the_check_to_the_wave(
+    abort_during_tare: bool,
+) -> None:
+    plan = plan_trial(3, 1.0, 0.1, warmup_cycles=0, measured_cycles=1, settle_s=1, rest_s=0)
+    rig = _ScriptRig(abort_during_tare)
+
+    def check() -> None:
+        if rig.aborted:
+            raise _Abort
+
+    waits: list[float] = []
+    if abort_during_tare:
+        with pytest.raises(_Abort):
+            execute(plan.acquire, rig, wait=waits.append, abort_check=check)
+        assert rig.calls == ["tare"] and waits == []  # nothing after the tare started
+    else:
+        assert execute(plan.acquire, rig, wait=waits.append, abort_check=check) == "recording"
+        assert rig.calls == ["tare", "run", "park"] and waits == [1.0]
+        assert rig.run_abort_check is check  # the wave polls the same check mid-wave
 
 
 def test_plan_without_waits_or_tare_is_just_run_and_park() -> None:
