@@ -12,6 +12,7 @@ import each other.
 from __future__ import annotations
 
 import math
+import statistics
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
@@ -350,8 +351,8 @@ def noise_floor_study(
             row = score_setting(estimator, twin, ratio, amp, trial)
             est, true = row["tip_deflection_est_rad"], row["tip_deflection_true_rad"]
             errors.append(100.0 * (est - true) / true)
-        mean = sum(errors) / len(errors)
-        sd = math.sqrt(sum((e - mean) ** 2 for e in errors) / max(len(errors) - 1, 1))
+        mean = statistics.fmean(errors)
+        sd = statistics.stdev(errors) if len(errors) > 1 else 0.0
         rows.append(
             {
                 "twin": name,

@@ -103,26 +103,17 @@ def test_bad_input_exits_2_with_a_message(
     ckpt = str(workdir / "est.safetensors")
     code, _, err = _tentacle(capsys, "evaluate", ckpt, str(workdir / "missing.npz"))
     assert code == 2 and "missing.npz" in err
-    code, _, err = _tentacle(
-        capsys,
-        "train",
-        str(workdir / "train.npz"),
-        "--out",
-        str(workdir / "x.safetensors"),
-        "--model",
-        "spline",
-    )
-    assert code == 2 and "--model" in err
-    code, _, err = _tentacle(
-        capsys,
-        "train",
-        str(workdir / "train.npz"),
-        "--out",
-        str(workdir / "x.safetensors"),
-        "--recipe",
-        "fancy",
-    )
-    assert code == 2 and "--recipe" in err
+    for option, value in (("--model", "spline"), ("--recipe", "fancy")):
+        code, _, err = _tentacle(
+            capsys,
+            "train",
+            str(workdir / "train.npz"),
+            "--out",
+            str(workdir / "x.safetensors"),
+            option,
+            value,
+        )
+        assert code == 2 and option in err
     assert not (workdir / "x.safetensors").exists()
     blob = bytearray((workdir / "est.safetensors").read_bytes())
     blob[-5] ^= 0xFF

@@ -161,63 +161,51 @@ def test_disconnect_for_good_raises_port_lost(twin: Twin) -> None:
     rig.close()  # must not raise on a port that is gone
 
 
-def test_keyboard_interrupt_mid_wave_parks_the_servo(twin: Twin) -> None:
-    # Ctrl-C raises KeyboardInterrupt in the main thread wherever it is; mid-wave that is the
-    # trial loop's wait for data. It is raised there, 0.4 s into a 3 s real-time wave. (A
-    # real SIGINT from a timer thread failed 2 of 3 full-suite runs on 2026-12-12, never
-    # alone, and not in 35 later tries: the run returned normally. The likely cause, a handler
-    # run inside a finaliser, where Python drops the exception, is real
-    # (tests/test_interrupts.py shows it); campaigns therefore also poll their abort flag
-    # mid-wave: test_abort_check_stops_the_wave_and_parks_the_servo below.)
+class _Stop(BaseException):
+    """What the caller's abort check raises (the campaign's is TrialAborted)."""
+
+
+@pytest.mark.parametrize("how", ["keyboard_interrupt", "abort_check"])
+def test_interrupt_mid_wave_parks_the_servo(twin: Twin, how: str) -> None:
+    # 0.4 s into a 3 s real-time wave the trial is interrupted, two ways:
+    # - KeyboardInterrupt, raised where Ctrl-C lands mid-wave: the trial loop's wait for data.
+    #   (A real SIGINT from a timer thread failed 2 of 3 full-suite runs on 2026-12-12, never
+    #   alone, and not in 35 later tries: the run returned normally. The likely cause, a
+    #   handler run inside a finaliser, where Python drops the exception, is real:
+    #   tests/test_interrupts.py shows it. Hence the second way.)
+    # - the caller's abort check (the campaign's InterruptGuard.check_abort), which the rig
+    #   polls on every pass of that wait.
+    # Either way the wave is cut short and the servo is at neutral.
     rig = open_rig(twin, "realtime=1")
     fw = rig._port.firmware
     wait = rig._cv.wait
     playing_since: list[float] = []
+    exc: type[BaseException] = KeyboardInterrupt if how == "keyboard_interrupt" else _Stop
+
+    def stop_once_played() -> None:
+        if fw.state == p.DeviceState.WAVE:
+            if not playing_since:
+                playing_since.append(time.monotonic())
+            if time.monotonic() - playing_since[0] > 0.4:
+                raise exc
 
     def wait_then_interrupt(timeout: float | None = None) -> bool:
-        if fw.state == p.DeviceState.WAVE:
-            if not playing_since:
-                playing_since.append(time.monotonic())
-            if time.monotonic() - playing_since[0] > 0.4:
-                raise KeyboardInterrupt
+        stop_once_played()
         return wait(timeout)
 
-    rig._cv.wait = wait_then_interrupt  # type: ignore[method-assign]
+    wave = Waveform(1.0, 0.1, warmup_cycles=0, measured_cycles=3)
     try:
-        with pytest.raises(KeyboardInterrupt):
-            rig.run(Waveform(1.0, 0.1, warmup_cycles=0, measured_cycles=3), trial_index=1)
-        assert playing_since  # interrupted while the wave played
-        assert fw.state == p.DeviceState.PARKED
-        assert fw.servo_counts == twin.calibration.servo.center_counts
-    finally:
-        rig._cv.wait = wait  # type: ignore[method-assign]
-        rig.close()
-
-
-def test_abort_check_stops_the_wave_and_parks_the_servo(twin: Twin) -> None:
-    # The caller's abort check (the campaign's InterruptGuard.check_abort) is polled while
-    # the wave plays; raising from it stops a 3 s real-time wave 0.4 s in, servo at neutral.
-    class Stop(BaseException):
-        pass
-
-    rig = open_rig(twin, "realtime=1")
-    fw = rig._port.firmware
-    playing_since: list[float] = []
-
-    def check() -> None:
-        if fw.state == p.DeviceState.WAVE:
-            if not playing_since:
-                playing_since.append(time.monotonic())
-            if time.monotonic() - playing_since[0] > 0.4:
-                raise Stop
-
-    try:
-        with pytest.raises(Stop):
-            rig.run(Waveform(1.0, 0.1, warmup_cycles=0, measured_cycles=3), 1, abort_check=check)
+        with pytest.raises(exc):
+            if how == "keyboard_interrupt":
+                rig._cv.wait = wait_then_interrupt  # type: ignore[method-assign]
+                rig.run(wave, trial_index=1)
+            else:
+                rig.run(wave, trial_index=1, abort_check=stop_once_played)
         assert playing_since and time.monotonic() - playing_since[0] < 1.5  # cut short
         assert fw.state == p.DeviceState.PARKED
         assert fw.servo_counts == twin.calibration.servo.center_counts
     finally:
+        rig._cv.wait = wait  # type: ignore[method-assign]
         rig.close()
 
 
