@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 import statistics
 import subprocess
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,12 @@ TRAIN_DURATION_S = 100.0  # the paper's training run
 STEADY_DURATION_S = 100.0
 TEST_DURATION_S = 40.0  # the paper's test run
 MAX_SPEED_DEG_S = 720.0  # 4*A*f of the example campaigns' rig limits
+# The estimator's recordings (training and Table I's test) come from twins whose offset drift
+# is a bare Ornstein-Uhlenbeck process, rougher on the scale of seconds than the preset's
+# thermal drift: a margin for a real sensor whose drift spectrum nobody has measured yet, and
+# the data the shipped weights were first trained on (docs/estimator.md, "The slowest corner
+# and the sensors' drift").
+ESTIMATOR_DATA_TWIN: dict[str, float] = {"pressure_drift_smoothing_s": 0.0}
 STEADY_SEGMENT_MIN_S = 4.0  # each setting lasts at least this long and 8 whole cycles
 
 
@@ -170,7 +176,7 @@ def make_steady_dataset(
     if not (math.isfinite(duration_s) and duration_s >= 4.0):
         raise ValueError(f"duration_s must be a finite duration >= 4 s, got {duration_s!r}")
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(7,)))
-    twin = Twin.from_preset(material, seed=int(seed))
+    twin = Twin.from_preset(material, seed=int(seed), **ESTIMATOR_DATA_TWIN)
     command, settings = steady_command(
         twin.params.f0_hz,
         duration_s,
@@ -199,6 +205,7 @@ def make_steady_dataset(
                 "segment_min_s": STEADY_SEGMENT_MIN_S,
                 "n_segments": len(settings),
             },
+            "twin_params": asdict(twin.params),
         },
     )
 
@@ -215,7 +222,9 @@ def make_datasets(material: str, data_dir: Path) -> tuple[list[Any], list[Any]]:
         (TEST_SEEDS, TEST_DURATION_S, test, "test"),
     ):
         for seed in seeds:
-            ds = make_training_dataset(material, duration, seed, kind=kind)
+            ds = make_training_dataset(
+                material, duration, seed, kind=kind, twin_overrides=ESTIMATOR_DATA_TWIN
+            )
             save_dataset(ds, data_dir / f"{material}-{kind}-seed{seed}.npz")
             out.append(ds)
     for recipe in STEADY_RECIPES:
@@ -299,6 +308,7 @@ def sweep_check(
     tip_err = [r["tip_deflection_rel_error"] for r in rows]
     return {
         "twin_seed": seed,
+        "twin_drift_smoothing_s": twin.params.pressure_drift_smoothing_s,
         "sample_rate_hz": sample_rate_hz,
         "warmup_cycles": warmup_cycles,
         "measured_cycles": measured_cycles,
@@ -321,6 +331,7 @@ def sweep_check(
 NOISE_FLOOR_SETTINGS = tuple((r, a) for r in (0.1, 0.15) for a in SWEEP_AMPLITUDES_DEG)
 NOISE_FLOOR_TRIALS = tuple(range(100, 112))  # trial streams the sweep (0-32) does not use
 NOISE_FLOOR_VARIANTS: dict[str, dict[str, float]] = {
+    "bare OU drift": dict(ESTIMATOR_DATA_TWIN),
     "no drift": {"pressure_drift_kpa": 0.0},
     "no white noise": {"pressure_noise_kpa": 0.0},
     "no out-of-plane": {"out_of_plane_fraction": 0.0, "out_of_plane_curvature_per_m": 0.0},
@@ -411,6 +422,7 @@ def reproduce(
         "train_seeds": list(TRAIN_SEEDS),
         "steady_seeds": {r.name: list(r.seeds) for r in STEADY_RECIPES},
         "test_seeds": list(TEST_SEEDS),
+        "data_twin_overrides": dict(ESTIMATOR_DATA_TWIN),
         "command": f"tentacle estimator reproduce --material {material} --model {model}",
     }
     result = train_estimator(train, config, progress=progress, provenance=provenance)

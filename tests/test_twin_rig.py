@@ -128,6 +128,41 @@ def test_a_zero_amplitude_wave_is_the_rest_signal() -> None:
     assert abs(np.mean(tared.to_newton(rest.load_counts))) < 1e-3
 
 
+@pytest.mark.parametrize("smoothing_s", [0.0, 30.0])
+def test_offset_drift_has_the_closed_form_covariance_of_a_lagged_ou_process(
+    smoothing_s: float,
+) -> None:
+    # An OU process (rate a = 1/tau) through a first-order lag (rate b = 1/smoothing) has
+    # the normalised autocovariance (b e^{-a d} - a e^{-b d}) / (b - a); the bare OU e^{-a d}.
+    # So Var(x(t + d) - x(t)) = 2 std^2 (1 - rho(d)), and a stationary start gives std at
+    # t = 0 as at the end.
+    import dataclasses
+
+    from drivers.sim.presets import PRESETS
+    from drivers.sim.sensors import offset_drift
+
+    params = dataclasses.replace(PRESETS["dragonskin"], pressure_drift_smoothing_s=smoothing_s)
+    std, a = params.pressure_drift_kpa, 1.0 / params.pressure_drift_time_s
+    dt, n, runs = 0.01, 6001, 400
+    draws = np.stack(
+        [offset_drift(np.random.default_rng(k), n, dt, params) for k in range(runs)]
+    )  # (runs, n, 3): 1,200 independent channels
+    x = draws.transpose(1, 0, 2).reshape(n, -1)
+
+    def rho(d: float) -> float:
+        if smoothing_s == 0.0:
+            return math.exp(-a * d)
+        b = 1.0 / smoothing_s
+        return (b * math.exp(-a * d) - a * math.exp(-b * d)) / (b - a)
+
+    # sd of a sample sd over 1,200 draws is ~2%: 7% is a wide margin, 1.6 s and 60 s apart.
+    assert np.std(x[0]) == pytest.approx(std, rel=0.07)
+    assert np.std(x[-1]) == pytest.approx(std, rel=0.07)
+    for steps in (160, 6000):
+        expected = std * math.sqrt(2.0 * (1.0 - rho(steps * dt)))
+        assert np.std(x[steps] - x[0]) == pytest.approx(expected, rel=0.07)
+
+
 def test_load_cell_reads_the_mean_thrust_after_tare(trial: TwinRun) -> None:
     twin = Twin.from_preset("dragonskin", seed=3)
     cal = RigCalibration().load.tared(twin.load_offset_counts)

@@ -16,6 +16,7 @@ base angle are what the host would read: the twin's raw counts through drivers.c
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict
 from importlib import metadata
 
@@ -112,11 +113,14 @@ def make_training_dataset(
     camera_fps: float = 60.0,
     *,
     kind: str = "train",
+    twin_overrides: Mapping[str, float] | None = None,
 ) -> ShapeDataset:
     """A recording of ``duration_s`` on the ``material`` twin with camera labels.
 
     ``kind`` "train" or "test" selects independent random streams, so a test recording with
-    the same seed never repeats the training one. Same arguments, same bytes.
+    the same seed never repeats the training one. ``twin_overrides`` replace preset fields
+    (``TwinParams``), e.g. a rougher sensor drift; the file's provenance records the twin's
+    parameters either way. Same arguments, same bytes.
     """
     if material not in PRESETS:
         raise ValueError(f"material must be one of {sorted(PRESETS)}, got {material!r}")
@@ -133,7 +137,7 @@ def make_training_dataset(
     stream = KINDS.index(kind)
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(2, stream)))
     command, _speed = random_command(duration_s, sample_rate_hz, rng)
-    twin = Twin.from_preset(material, seed=int(seed))
+    twin = Twin.from_preset(material, seed=int(seed), **dict(twin_overrides or {}))
     return labelled_dataset(
         twin,
         command,

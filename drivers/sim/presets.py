@@ -50,6 +50,9 @@ class TwinParams:
     pressure_noise_kpa: float = 0.03
     pressure_drift_kpa: float = 0.15  # std of the slow offset drift
     pressure_drift_time_s: float = 180.0
+    # Thermal lag on the drift (sensors.offset_drift): smooth below ~30 s, as a temperature
+    # drift of gas sealed in silicone is; 0 gives a bare OU process, rough at every scale.
+    pressure_drift_smoothing_s: float = 30.0
     out_of_plane_fraction: float = 0.1  # std of out-of-plane vs in-plane root curvature
     out_of_plane_curvature_per_m: float = 0.05  # std of the out-of-plane wobble at rest
     # the load cell
@@ -87,6 +90,7 @@ class TwinParams:
             "friction_coefficient",
             "pressure_noise_kpa",
             "pressure_drift_kpa",
+            "pressure_drift_smoothing_s",
             "out_of_plane_curvature_per_m",
             "out_of_plane_fraction",
             "load_noise_n",

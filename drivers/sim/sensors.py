@@ -88,9 +88,39 @@ def pressure_kpa(
     a = math.exp(-dt / params.tubing_time_constant_s)
     zi = (a * p[0])[None, :]
     p, _ = lfilter([1.0 - a], [1.0, -a], p, axis=0, zi=zi)
-    drift = ou_process(rng, n, dt, params.pressure_drift_kpa, params.pressure_drift_time_s, 3)
+    drift = offset_drift(rng, n, dt, params)
     noise = rng.standard_normal((n, 3)) * params.pressure_noise_kpa
     return p + drift + noise
+
+
+def offset_drift(
+    rng: np.random.Generator, n: int, dt_s: float, params: TwinParams
+) -> NDArray[np.float64]:
+    """The voids' slow offset drift (n, 3), kPa: an Ornstein-Uhlenbeck process over minutes
+    (std ``pressure_drift_kpa``, time ``pressure_drift_time_s``), seen through a first-order
+    thermal lag of ``pressure_drift_smoothing_s`` and rescaled to the same std.
+
+    Why the lag: the drift's cause is the sealed gas's temperature (Gay-Lussac: 0.1 K moves
+    101 kPa by 0.035 kPa), and the gas sits millimetres deep in silicone, which passes the
+    tank's temperature on only over tens of seconds. A bare OU process is as rough as a
+    Markov process can be (increments ~ sqrt(dt) at every scale); the lag makes it smooth
+    below its time constant, as a thermal drift is. 0 keeps the bare OU process.
+    """
+    tau, lag = params.pressure_drift_time_s, params.pressure_drift_smoothing_s
+    ou = ou_process(rng, n, dt_s, params.pressure_drift_kpa, tau, 3)
+    if lag == 0.0 or params.pressure_drift_kpa == 0.0:
+        return ou
+    # Stationary start of the pair (ou, lagged): Var(lagged) = Cov(ou, lagged) = r * std^2
+    # with r = tau / (tau + lag), so lagged(0) | ou(0) ~ N(r ou(0), r (1 - r) std^2). The
+    # draw comes from a child stream so the other noises' draws do not move.
+    r = tau / (tau + lag)
+    start_rng = rng.spawn(1)[0]
+    start = r * ou[0] + start_rng.standard_normal(3) * params.pressure_drift_kpa * math.sqrt(
+        r * (1.0 - r)
+    )
+    a = math.exp(-dt_s / lag)
+    lagged, _ = lfilter([1.0 - a], [1.0, -a], ou, axis=0, zi=(a * start)[None, :])
+    return lagged / math.sqrt(r)
 
 
 def sensor_counts(
