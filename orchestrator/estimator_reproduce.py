@@ -32,9 +32,9 @@ TEST_DURATION_S = 40.0  # the paper's test run
 MAX_SPEED_DEG_S = 720.0  # 4*A*f of the example campaigns' rig limits
 # The estimator's recordings (training and Table I's test) come from twins whose offset drift
 # is a bare Ornstein-Uhlenbeck process, rougher on the scale of seconds than the preset's
-# thermal drift: a margin for a real sensor whose drift spectrum nobody has measured yet, and
-# the data the shipped weights were first trained on (docs/estimator.md, "The slowest corner
-# and the sensors' drift").
+# thermal drift: a margin for a real sensor whose drift spectrum nobody has measured yet.
+# Training on the thermal drift instead was measured no better (docs/estimator.md, "The
+# slowest corner and the sensors' drift").
 ESTIMATOR_DATA_TWIN: dict[str, float] = {"pressure_drift_smoothing_s": 0.0}
 STEADY_SEGMENT_MIN_S = 4.0  # each setting lasts at least this long and 8 whole cycles
 
@@ -326,8 +326,10 @@ def sweep_check(
 
 
 # The slowest sweep settings, where the tip deflection is set by the ringing after each
-# reversal and the sensors' drift moves it from trial to trial (docs/estimator.md, "Where
-# the goal is not met"); and the twin's sensor nuisances, each switched off on its own.
+# reversal and the sensors' drift moves it from trial to trial (docs/estimator.md, "The
+# slowest corner and the sensors' drift"); and twins with one sensor nuisance changed: the
+# bare OU drift of the estimator's data (and of the twin before the thermal lag), or one
+# nuisance switched off.
 NOISE_FLOOR_SETTINGS = tuple((r, a) for r in (0.1, 0.15) for a in SWEEP_AMPLITUDES_DEG)
 NOISE_FLOOR_TRIALS = tuple(range(100, 112))  # trial streams the sweep (0-32) does not use
 NOISE_FLOOR_VARIANTS: dict[str, dict[str, float]] = {

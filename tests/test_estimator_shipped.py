@@ -8,6 +8,7 @@ import pytest
 
 from estimators.estimator import FROZEN_DIR, FrozenEstimator
 from orchestrator.estimator_reproduce import (
+    ESTIMATOR_DATA_TWIN,
     STEADY_RECIPES,
     TIP_DEFLECTION_TOLERANCE,
     TRAIN_SEEDS,
@@ -39,6 +40,13 @@ def test_shipped_checkpoint_is_small_and_genuine(name: str) -> None:
     assert sorted(steady) == sorted(r.name for r in STEADY_RECIPES for _ in r.seeds)
     recipe = shipped_recipe(material)
     assert {k: training["recipe"][k] for k in recipe} == recipe
+    # Every training recording came from a twin with the estimator's data drift (the bare
+    # OU process, rougher than the preset's thermal drift: docs/estimator.md).
+    smoothing = {
+        d["provenance"]["twin_params"]["pressure_drift_smoothing_s"] for d in training["datasets"]
+    }
+    assert smoothing == {ESTIMATOR_DATA_TWIN["pressure_drift_smoothing_s"]}
+    assert training["provenance"]["data_twin_overrides"] == ESTIMATOR_DATA_TWIN
     # Held-out test recordings are other seeds than the training ones.
     train_seeds = {d["provenance"]["seed"] for d in training["datasets"]}
     assert not train_seeds & set(training["provenance"]["test_seeds"])
@@ -78,21 +86,17 @@ def test_the_sweep_from_the_estimated_shape_meets_the_tolerances(material: str) 
     # Issue 5's goal, checked afresh rather than read back from the checkpoint: across the
     # campaigns' search space (f/f0 0.1-1.5 x 10/20/30 deg) and the static sweep's 20 deg up
     # to 2.2 f0, trials on the campaigns' twin (seed 1, not a training seed) scored from the
-    # shipped affine estimator against the twin's own noise-free truth.
-    # At f/f0 = 0.1 the tip deflection is the overshoot after each reversal and the sensors'
-    # offset drift moves its estimate from trial to trial (sd 5.3% Dragon Skin, 2.4% Ecoflex
-    # at 10 deg over 12 trials: docs/estimator.md, "Where the goal is not met"), so there the
-    # test holds it to 10%, not 5%.
+    # shipped affine estimator against the twin's own noise-free truth, every setting to
+    # the goal. The thinnest margin is the tip deflection at f/f0 = 0.1, 10 deg (Dragon Skin
+    # -3.7% on average over 12 trials, sd 0.8%: docs/estimator.md, "The slowest corner and
+    # the sensors' drift").
     sweep = sweep_check(FrozenEstimator.load(f"{material}-affine"), material)
     assert sweep["n_settings"] == 33
     for row in sweep["rows"]:
         setting = f"f/f0 {row['ratio']}, {row['amplitude_deg']} deg"
         assert not row["out_of_distribution"], setting
         assert row["twi_error"] <= TWI_TOLERANCE, setting
-        tip_tolerance = (
-            2 * TIP_DEFLECTION_TOLERANCE if row["ratio"] < 0.12 else TIP_DEFLECTION_TOLERANCE
-        )
-        assert row["tip_deflection_rel_error"] <= tip_tolerance, setting
+        assert row["tip_deflection_rel_error"] <= TIP_DEFLECTION_TOLERANCE, setting
     # The stored sweep in the checkpoint is the same computation on the same code.
     stored = FrozenEstimator.load(f"{material}-affine").metadata["training"]["sweep_check"]
     assert [r["twi_est"] for r in stored["rows"]] == pytest.approx(
