@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import statistics
 import subprocess
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -165,9 +166,12 @@ def make_steady_dataset(
     seed: int,
     sample_rate_hz: float = 1000.0,
     recipe: SteadyRecipe = STEADY_RECIPES[0],
+    *,
+    twin_overrides: Mapping[str, float] | None = None,
 ) -> Any:
     """A recording of steady triangles on the ``material`` twin (seed ``seed``) drawn by
-    ``recipe``, labelled at 60 fps the way drivers.sim.dataset labels the paper's recipe."""
+    ``recipe``, labelled at 60 fps the way drivers.sim.dataset labels the paper's recipe;
+    ``twin_overrides`` replace preset fields, as in ``make_training_dataset``."""
     import numpy as np
 
     from drivers.sim.dataset import labelled_dataset
@@ -176,7 +180,7 @@ def make_steady_dataset(
     if not (math.isfinite(duration_s) and duration_s >= 4.0):
         raise ValueError(f"duration_s must be a finite duration >= 4 s, got {duration_s!r}")
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(7,)))
-    twin = Twin.from_preset(material, seed=int(seed), **ESTIMATOR_DATA_TWIN)
+    twin = Twin.from_preset(material, seed=int(seed), **dict(twin_overrides or {}))
     command, settings = steady_command(
         twin.params.f0_hz,
         duration_s,
@@ -229,7 +233,13 @@ def make_datasets(material: str, data_dir: Path) -> tuple[list[Any], list[Any]]:
             out.append(ds)
     for recipe in STEADY_RECIPES:
         for seed in recipe.seeds:
-            ds = make_steady_dataset(material, STEADY_DURATION_S, seed, recipe=recipe)
+            ds = make_steady_dataset(
+                material,
+                STEADY_DURATION_S,
+                seed,
+                recipe=recipe,
+                twin_overrides=ESTIMATOR_DATA_TWIN,
+            )
             save_dataset(ds, data_dir / f"{material}-train-steady-{recipe.name}-seed{seed}.npz")
             train.append(ds)
     return train, test

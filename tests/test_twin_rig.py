@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -12,6 +13,8 @@ from typer.testing import CliRunner
 from drivers.calibration import RigCalibration
 from drivers.sim import physics
 from drivers.sim.dataset import make_training_dataset
+from drivers.sim.presets import PRESETS
+from drivers.sim.sensors import offset_drift
 from drivers.sim.servo import servo_track
 from drivers.sim.twin import Twin, TwinRun
 from drivers.waveform import Waveform
@@ -136,11 +139,6 @@ def test_offset_drift_has_the_closed_form_covariance_of_a_lagged_ou_process(
     # the normalised autocovariance (b e^{-a d} - a e^{-b d}) / (b - a); the bare OU e^{-a d}.
     # So Var(x(t + d) - x(t)) = 2 std^2 (1 - rho(d)), and a stationary start gives std at
     # t = 0 as at the end.
-    import dataclasses
-
-    from drivers.sim.presets import PRESETS
-    from drivers.sim.sensors import offset_drift
-
     params = dataclasses.replace(PRESETS["dragonskin"], pressure_drift_smoothing_s=smoothing_s)
     std, a = params.pressure_drift_kpa, 1.0 / params.pressure_drift_time_s
     dt, n, runs = 0.01, 6001, 400
