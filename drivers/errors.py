@@ -30,7 +30,16 @@ class VersionMismatchError(ProtocolError):
 
 
 class StallError(RigError):
-    """Nothing arrived from the device within the timeout (the device or its link hung)."""
+    """Nothing arrived from the device within the timeout (the device or its link hung).
+
+    ``samples_received`` counts the samples of the wave in flight that did arrive; it is 0
+    when a command went unanswered. A stall without any data means the rig is gone, not
+    that the trial went wrong (the campaign runner keeps the two apart).
+    """
+
+    def __init__(self, message: str, samples_received: int = 0) -> None:
+        super().__init__(message)
+        self.samples_received = samples_received
 
 
 class PortLostError(RigError):

@@ -13,8 +13,10 @@ Faults are kept apart and each reported, never turned into quiet numbers:
   silence past ``stall_abort_s`` raises :class:`StallError`;
 - corrupt data (bad CRC or framing) is skipped by the parser, which resynchronises and
   counts it; the samples it cost are counted as dropped;
-- dropped frames: a trial missing more than ``max_dropped_fraction`` of its samples is
-  invalid, with the reason;
+- dropped frames: a trial missing more than ``max_dropped_fraction`` of its samples, or
+  with a run of lost samples longer than ``max_gap_s``, is invalid, with the reason (the
+  thresholds come from a measurement: docs/protocol.md, "What counts as a valid
+  recording");
 - a vanished port is reopened with exponential backoff; a trial it interrupted is returned
   invalid; past ``reconnect_budget_s`` :class:`PortLostError` is raised.
 
@@ -103,7 +105,11 @@ class RigSettings:
     reconnect_backoff_s: float = 0.05  # first wait; doubles up to reconnect_max_backoff_s
     reconnect_max_backoff_s: float = 1.0
     reconnect_budget_s: float = 5.0
-    max_dropped_fraction: float = 0.02
+    # What a recording may lose and still be scored (measured: docs/protocol.md, section
+    # "What counts as a valid recording"): scattered losses barely move the estimate, a
+    # long gap does.
+    max_dropped_fraction: float = 0.10
+    max_gap_s: float = 0.02
     tare_samples: int = p.TARE_SAMPLES_DEFAULT
     park_after_run: bool = True
 
@@ -112,7 +118,7 @@ class RigSettings:
             v = getattr(self, f.name)
             if isinstance(v, bool):
                 continue
-            zero_ok = f.name == "max_dropped_fraction" and v == 0
+            zero_ok = f.name in ("max_dropped_fraction", "max_gap_s") and v == 0
             if not zero_ok and not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"RigSettings.{f.name} must be a finite number > 0, got {v!r}")
         if not 1 <= self.sample_rate_hz <= 0xFFFF:
@@ -160,6 +166,18 @@ class _Link(threaded.Protocol):
     def connection_lost(self, exc: BaseException | None) -> None:
         self.rig.reader_cpu_s += time.thread_time() - self._cpu0
         self.rig._link_lost(exc)
+
+
+def longest_gap(sample_index: np.ndarray, n_expected: int) -> int:
+    """The longest run of missing samples, counting lost ones at either end.
+
+    ``sample_index`` holds the received samples' indices k (t = k / rate) in order; the
+    device announced samples 0 .. n_expected - 1.
+    """
+    if n_expected <= 0:
+        return 0
+    bounds = np.concatenate(([-1], sample_index, [n_expected]))
+    return int(max(np.max(np.diff(bounds)) - 1, 0))
 
 
 def _check_trial_index(trial_index: int) -> None:
@@ -335,6 +353,17 @@ class SerialRig:
             self.park()
         return recording
 
+    def reconnect(self) -> None:
+        """Reopen the port and redo the handshake (after the rig was lost or fell silent).
+
+        The same port object is reopened, so a device that is still gone stays gone: this
+        raises PortLostError past ``reconnect_budget_s``, or StallError if nothing answers.
+        """
+        if self._closed:
+            raise RigError("reconnect() on a closed rig")
+        self._lost.set()  # whatever the reader thinks, the link is to be rebuilt
+        self._reconnect()
+
     def close(self) -> None:
         """Park the servo, stop the reader thread and close the port (idempotent)."""
         if self._closed:
@@ -416,7 +445,8 @@ class SerialRig:
                     raise StallError(
                         f"no data from the rig for {silence:.2f} s during a wave "
                         f"(stall_abort_s={s.stall_abort_s}); {capture.received} of "
-                        f"{n_expected} samples received"
+                        f"{n_expected} samples received",
+                        samples_received=capture.received,
                     )
         finally:
             with self._cv:
@@ -471,6 +501,12 @@ class SerialRig:
             reasons.append(
                 f"{dropped} of {n_expected} samples lost ({fraction:.2%} > "
                 f"max_dropped_fraction {self.settings.max_dropped_fraction:.2%})"
+            )
+        gap = longest_gap(np.rint(index).astype(np.int64), n_expected)
+        if gap / rate > self.settings.max_gap_s + 1e-9:
+            reasons.append(
+                f"{gap} samples in a row lost ({gap / rate * 1e3:.4g} ms > max_gap_s "
+                f"{self.settings.max_gap_s * 1e3:.4g} ms)"
             )
         pressure_counts = arr["p"].astype(np.int32).reshape(-1, 3)
         if received and pressure_counts.max() > cal.pressure.full_scale_counts:

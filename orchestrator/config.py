@@ -131,6 +131,14 @@ class TimeoutsConfig(_Model):
     reconnect_backoff_s: float = Field(1.0, ge=0, le=600)
 
 
+class RecordingRuleConfig(_Model):
+    """What a recording may lose and still be scored (docs/protocol.md, "What counts as a
+    valid recording", has the measurement behind the defaults)."""
+
+    max_dropped_fraction: float = Field(0.10, ge=0, lt=1)  # of the samples the wave played
+    max_gap_s: float = Field(0.02, ge=0, le=10)  # the longest run of lost samples
+
+
 class RigConfig(_Model):
     port: str = Field(min_length=1)  # `sim://dragonskin?seed=1`, `/dev/ttyACM0`, `COM3`
     baud: int = Field(115200, gt=0)
@@ -138,6 +146,7 @@ class RigConfig(_Model):
     calibration: CalibrationConfig = CalibrationConfig()
     limits: LimitsConfig = LimitsConfig()
     timeouts: TimeoutsConfig = TimeoutsConfig()
+    recording: RecordingRuleConfig = RecordingRuleConfig()
 
     @property
     def simulated(self) -> bool:
@@ -847,6 +856,7 @@ EXTENSION_PATHS: tuple[str, ...] = (
     "rig.port",
     "rig.baud",
     "rig.timeouts",
+    "rig.recording",
     "rig.limits",
     "protocol.rest_s",
     "database",

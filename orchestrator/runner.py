@@ -270,6 +270,8 @@ def open_rig(config: CampaignConfig) -> Any:
         stall_abort_s=max(4 * t.read_s, 2.0),
         reconnect_max_backoff_s=max(t.reconnect_backoff_s, 0.05),
         reconnect_budget_s=max(t.reconnect_attempts * t.reconnect_backoff_s, 0.1),
+        max_dropped_fraction=config.rig.recording.max_dropped_fraction,
+        max_gap_s=config.rig.recording.max_gap_s,
     )
     return SerialRig(
         config.rig.port,
@@ -278,6 +280,25 @@ def open_rig(config: CampaignConfig) -> Any:
         settings=settings,
         length_m=config.length_m,
     )
+
+
+def connect_rig(config: CampaignConfig, where: str) -> Any:
+    """Open the rig before anything is stored: a rig that cannot be opened is bad input.
+
+    A wrong port, a device that does not answer, or another firmware would fail every
+    trial; refusing the campaign here (exit 2) stores nothing, so fixing the port and
+    running again starts it cleanly.
+    """
+    from drivers.errors import RigError
+
+    try:
+        return open_rig(config)
+    except RigError as exc:
+        line = _line_of(config, ("rig", "port"))
+        raise UserInputError(
+            f"{where}{line}: rig.port: cannot open the rig at {config.rig.port!r}: {exc} "
+            "(check the cable and the port name; `tentacle check FILE --rig` tests it)"
+        ) from None
 
 
 def load_estimator(config: CampaignConfig) -> Any:
@@ -335,6 +356,35 @@ def plan_for(
         settle_s=p.settle_s,
         rest_s=p.rest_s,
     )
+
+
+@dataclass
+class RigLoss:
+    """The rig lost during this run: the trial's reason, and losses in a row (this run only).
+
+    Not kept in the database on purpose: a resume starts after the rig was fixed, so
+    earlier losses say nothing about the rig it talks to now.
+    """
+
+    pending: str | None = None  # a loss not yet recovered from
+    came_back: bool = False  # the port came back within the trial (nothing to reconnect)
+    in_a_row: int = 0
+
+    def judge(self, status: str, reason: str | None, recording: Any) -> tuple[str, str | None]:
+        """The attempt's stored (status, reason): a lost rig makes it ``interrupted``.
+
+        Interrupted, the setting spends no retry and no failure budget, and the slot is
+        re-run first with the same setting and proposal (on resume too).
+        """
+        if status == "failed" and recording is not None and recording.quality.reconnects:
+            # The port vanished mid-trial and came back: the link's fault, not the setting's.
+            status, self.came_back = "rig-lost", True
+            reason = (reason or "").replace("invalid recording", "rig lost", 1)
+        if status != "rig-lost":
+            self.in_a_row = 0
+            return status, reason
+        self.pending = reason
+        return "interrupted", reason
 
 
 class TrialRefused(Exception):
@@ -477,6 +527,8 @@ class CampaignRunner:
             total_trials=config.budget.max_trials,
         )
         self._faults: dict[str, int] = dict.fromkeys(FAULT_FIELDS, 0)
+        self._rig_loss = RigLoss()
+        self._rig_announced = False
         # Device time is virtual on the simulator: waiting would only waste the host's time.
         self._wait: Callable[[float], None] = (
             (lambda _s: None) if config.rig.simulated else time.sleep
@@ -549,6 +601,8 @@ class CampaignRunner:
         while True:
             # The loop's own bookkeeping (reading the history back) is host overhead too.
             t_start = time.perf_counter()
+            if self._rig_loss.pending is not None:
+                self._recover_rig()
             state = slot_state(cfg, self.store.trials(self.campaign.id))
             self._refresh(state)
             fb = cfg.failure_budget
@@ -697,9 +751,7 @@ class CampaignRunner:
                         trial_id, "failed", reason=f"internal error: {type(exc).__name__}: {exc}"
                     )
                 raise
-            if status == "rig-lost":
-                status = "failed"
-                self._drop_rig()
+        status, reason = self._rig_loss.judge(status, reason, recording)
         rig_s = sum(times.seconds.get(k, 0.0) for k in ("Tare", "Settle", "RunWaveform", "Park"))
         t0 = time.perf_counter()
         with self.guard.critical():
@@ -752,12 +804,14 @@ class CampaignRunner:
 
     def _classify(self, exc: Exception) -> tuple[str, str]:
         """Map an exception during a trial to (status, reason)."""
-        from drivers.errors import PortLostError, RigError, SafetyLimitError
+        from drivers.errors import PortLostError, RigError, SafetyLimitError, StallError
 
         if isinstance(exc, SafetyLimitError):
             return "abandoned", f"refused by the rig's safety limits: {exc}"
-        if isinstance(exc, PortLostError):
-            return "rig-lost", f"rig: {type(exc).__name__}: {exc}"
+        if isinstance(exc, PortLostError) or (
+            isinstance(exc, StallError) and exc.samples_received == 0
+        ):
+            return "rig-lost", f"rig lost: {type(exc).__name__}: {exc}"
         if isinstance(exc, RigError):
             return "failed", f"rig: {type(exc).__name__}: {exc}"
         if isinstance(exc, TrialRefused):
@@ -769,24 +823,51 @@ class CampaignRunner:
             self._faults[name] += int(getattr(quality, name, 0) or 0)
 
     def _ensure_rig(self) -> None:
+        """Open the rig if nobody did (run_campaign opens it before the database)."""
         if self.rig is None:
             self.progress.rig_status = f"connecting to {self.config.rig.port}"
-            rig = open_rig(self.config)
-            ident = rig.identity
-            self.rig = rig
-            firmware = getattr(ident, "firmware", "") or "connected"
+            self.rig = open_rig(self.config)
+            self._rig_announced = False
+        if not self._rig_announced:
+            self._rig_announced = True
+            firmware = getattr(self.rig.identity, "firmware", "") or "connected"
             self.progress.rig_status = f"{self.config.rig.port}: {firmware}"
             self._event(f"rig connected: {self.progress.rig_status}")
 
-    def _drop_rig(self) -> None:
-        """Close a rig whose port went away; the next attempt reconnects."""
-        rig, self.rig = self.rig, None
-        self.progress.rig_status = "port lost: reconnecting on the next trial"
-        if rig is not None:
-            try:
-                rig.close()
-            except Exception as exc:  # the port is gone already; say so and go on
-                log.warning("closing the lost rig failed: %s", exc)
+    def _recover_rig(self) -> None:
+        """After a trial lost the rig: reconnect once, or stop the run (it stays resumable).
+
+        Bounded: one reconnect (the driver's ``reconnect_budget_s``) per loss, and
+        ``failure_budget.max_consecutive`` losses in a row in this run stop it.
+        """
+        from drivers.errors import RigError
+
+        if self.guard.stop_requested:
+            return  # the user asked to stop: no reconnect wait first (the slot stays to re-run)
+        loss = self._rig_loss
+        reason, loss.pending = loss.pending, None
+        came_back, loss.came_back = loss.came_back, False
+        loss.in_a_row += 1
+        name, limit = self.config.name, self.config.failure_budget.max_consecutive
+        again = f"reconnect the rig, then: tentacle resume {name} (the trial is re-run first)"
+        if loss.in_a_row >= limit:
+            raise RunFailed(
+                f"the rig was lost in {loss.in_a_row} trials in a row (failure_budget."
+                f"max_consecutive = {limit}); last: {reason}; {again}"
+            )
+        if came_back:
+            return
+        self.progress.rig_status = "rig lost: reconnecting"
+        try:
+            if self.rig is None:
+                self.rig = open_rig(self.config)
+            else:
+                self.rig.reconnect()
+        except RigError as exc:
+            self.progress.rig_status = "rig lost"
+            raise RunFailed(f"{reason}; it did not come back ({exc}); {again}") from None
+        self.progress.rig_status = f"{self.config.rig.port}: reconnected"
+        self._event(f"rig reconnected after: {reason}", logging.WARNING)
 
     def _park_now(self) -> bool:
         """Park the servo and log where the device says it is (the evidence it parked)."""
@@ -871,9 +952,11 @@ def run_campaign(
     # Everything that can refuse the campaign is checked before the database is touched.
     estimator = load_estimator(config)
     check_trial_length(config, estimator, where)
+    rig = connect_rig(config, where)
     try:
         store = Store.open(url)
     except StoreError as exc:
+        rig.close()
         raise UserInputError(str(exc)) from None
     handler: logging.Handler | None = None
     try:
@@ -893,11 +976,13 @@ def run_campaign(
             runner = CampaignRunner(
                 config, store, record, guard=guard, display=display, estimator=estimator
             )
+            runner.rig = rig
             outcome = runner.run()
         outcome.log_path = path
         outcome.database = url
         return outcome
     finally:
+        rig.close()  # idempotent: the runner parked and closed it on its own way out
         if handler is not None:
             log.removeHandler(handler)
             handler.close()

@@ -222,10 +222,10 @@ def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Pat
     from orchestrator.display import CampaignDisplay
     from orchestrator.runner import run_file
 
-    # 1.5% of data frames dropped and 0.02% of bytes corrupted (the driver invalidates a trial
-    # past 2% lost samples, so some trials fail and some pass), and a 3 s stall 8 s into the
+    # 9.5% of data frames dropped and 0.02% of bytes corrupted (the driver invalidates a trial
+    # past 10% lost samples, so some trials fail and some pass), and a 3 s stall 8 s into the
     # stream (past the driver's 2 s stall limit): every kind of failure, then retries.
-    query = "&drop=0.015&garbage=0.0002&stall_after=8&stall_for=3"
+    query = "&drop=0.095&garbage=0.0002&stall_after=8&stall_for=3"
     path = write_campaign(tmp_path, query=query, trials=4, consecutive=8)
     with open(os.devnull, "w") as sink:
         outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))

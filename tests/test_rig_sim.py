@@ -99,13 +99,13 @@ def test_garbage_is_resynchronised_and_never_yields_a_wrong_sample(
 def test_dropped_frames_are_counted_and_judged(twin: Twin, reference: TwinRun) -> None:
     with open_rig(twin, "drop=0.01") as rig:
         light = rig.run(WAVE, trial_index=TRIAL)
-    with open_rig(twin, "drop=0.1") as rig:
+    with open_rig(twin, "drop=0.2") as rig:
         heavy = rig.run(WAVE, trial_index=TRIAL)
-    # Binomial(1500, 0.01): mean 15, sd 3.9; (0.1): mean 150, sd 11.6. Five sd either side.
+    # Binomial(1500, 0.01): mean 15, sd 3.9; (0.2): mean 300, sd 15.5. Five sd either side.
     assert 0 < light.quality.frames_dropped <= 35
     assert light.quality.crc_errors == 0
-    assert light.quality.valid  # within max_dropped_fraction = 2 %
-    assert 92 <= heavy.quality.frames_dropped <= 208
+    assert light.quality.valid  # within max_dropped_fraction = 10 %
+    assert 222 <= heavy.quality.frames_dropped <= 378  # beyond it
     assert not heavy.quality.valid
     assert any("max_dropped_fraction" in r for r in heavy.quality.reasons)
     assert_samples_are_the_twins(light, reference, twin)

@@ -282,7 +282,7 @@ def test_live_panel_shows_what_the_issue_lists() -> None:
 
 
 def test_only_estimator_and_metric_refusals_fail_a_trial() -> None:
-    from drivers.errors import SafetyLimitError, StallError
+    from drivers.errors import PortLostError, SafetyLimitError, StallError
     from orchestrator.runner import CampaignRunner, TrialRefused, _refusing
 
     def refuse(_: object) -> None:
@@ -293,7 +293,11 @@ def test_only_estimator_and_metric_refusals_fail_a_trial() -> None:
     classify = CampaignRunner._classify
     refused = TrialRefused("metrics: no whole cycle")
     assert classify(None, refused) == ("failed", "refused: metrics: no whole cycle")
-    assert classify(None, StallError("no frame"))[0] == "failed"
+    # A stall after data arrived is the trial's failure; a rig that answers nothing at all
+    # (a command unanswered, no sample of the wave) is lost, not the setting's fault.
+    assert classify(None, StallError("no frame for 2 s", samples_received=120))[0] == "failed"
+    assert classify(None, StallError("STATUS unanswered"))[0] == "rig-lost"
+    assert classify(None, PortLostError("port gone"))[0] == "rig-lost"
     assert classify(None, SafetyLimitError("speed", 20.0, 10.0, "rad/s"))[0] == "abandoned"
     # A ValueError from anywhere else is a fault of the program: it is raised, not counted
     # against the failure budget as if the tentacle had misbehaved.
