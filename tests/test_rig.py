@@ -127,8 +127,9 @@ def test_nak_becomes_device_error_with_code_name() -> None:
 
 def test_silent_device_is_a_stall_after_retries_with_one_seq() -> None:
     port = ScriptedPort([*handshake(), b"", b"", b"", ack(0x06, 3, 2)])
-    with SerialRig(port, settings=FAST) as rig, pytest.raises(StallError, match="STATUS in 3"):
+    with SerialRig(port, settings=FAST) as rig, pytest.raises(StallError, match="STATUS in 3") as e:
         rig.status()
+    assert e.value.samples_received == 0  # nothing at all: the campaign counts the rig lost
     status_frames = [f for f in port.commands() if f.type == p.Msg.STATUS]
     assert [f.seq for f in status_frames] == [2, 2, 2]  # retried as one command
 

@@ -9,6 +9,7 @@ scores and proposal details, and must not have spent a retry or its failure budg
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import sqlite3
@@ -120,6 +121,11 @@ def test_a_rig_that_cannot_be_opened_is_bad_input_and_nothing_is_stored(
     text = " ".join(err.split())
     assert "lost.yaml:4: rig.port: cannot open the rig" in text and "Traceback" not in text
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lost.yaml"]  # no database, no log
+    # `check` (without --rig, it talks to nothing) warns that the device is not there.
+    rc, out, err = finished(tentacle("check", str(path), "--json", cwd=tmp_path), timeout=120)
+    assert rc == 0 and json.loads(out)["port_present"] is False, err[-3000:]
+    rc, _, err = finished(tentacle("check", str(path), cwd=tmp_path), timeout=120)
+    assert rc == 0 and "does not exist on this machine" in " ".join(err.split())
     # Resuming a stored campaign with a wrong port changes nothing in it either.
     shutil.copy(reference, tmp_path / "r.db")
     before = rows(tmp_path / "r.db")

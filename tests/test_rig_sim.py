@@ -132,9 +132,10 @@ def test_long_stall_raises_and_the_servo_is_parked(twin: Twin) -> None:
         command_timeout_s=0.1,
     )
     fw = rig._port.firmware
-    with rig, pytest.raises(StallError, match="no data"):
+    with rig, pytest.raises(StallError, match="no data") as stall:
         rig.run(WAVE, trial_index=TRIAL)
     assert fw.state == p.DeviceState.PARKED  # the PARK got through though the replies did not
+    assert stall.value.samples_received == 300  # 0.3 s at 1 kHz: a stall with data
 
 
 def test_disconnect_and_reconnect_mid_trial(twin: Twin, reference: TwinRun) -> None:

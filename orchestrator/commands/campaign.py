@@ -9,6 +9,7 @@ number as shells report it: the campaign is resumable either way.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -131,12 +132,14 @@ def check(
     estimator = _estimator_without_torch(config)
     check_trial_length(config, estimator, str(file))
     report["estimator_hash"] = estimator.content_hash
+    report["port_present"] = _port_present(config.rig.port)
     if rig:
         report["rig"] = _check_rig(config)
     if as_json:
         print(json.dumps(report))
         return
     from rich.console import Console
+    from rich.markup import escape
 
     out = Console(stderr=True, highlight=False)
     out.print(f"[green]ok[/]: {file} is a valid campaign {config.name!r}")
@@ -145,9 +148,32 @@ def check(
             continue
         out.print(f"  {key}: {value}")
     out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
+    if report["port_present"] is False:
+        out.print(
+            f"  [yellow]warning[/]: rig.port {escape(config.rig.port)} does not exist on this "
+            "machine: `run` refuses a rig it cannot open (plug it in or fix rig.port; --rig "
+            "talks to it)"
+        )
     if rig:
         for key, value in report["rig"].items():
             out.print(f"  rig.{key}: {value}")
+
+
+def _port_present(port: str) -> bool | None:
+    """Whether the rig's device exists here (None: a network URL, which only --rig can tell).
+
+    Only a warning in ``check``: whether the rig is plugged in is not a property of the
+    file, and a file may be checked on another machine than the rig's.
+    """
+    if port.startswith("sim://"):
+        return True
+    if "://" in port:
+        return None
+    if os.name == "nt":
+        from serial.tools.list_ports import comports
+
+        return port.upper() in {p.device.upper() for p in comports()}
+    return Path(port).exists()
 
 
 def _estimator_without_torch(config: Any) -> Any:
