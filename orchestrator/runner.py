@@ -16,7 +16,9 @@ power loss) and resumed proposes and measures exactly what the uninterrupted one
 Failures (rig errors, invalid recordings, an estimator refusal or an out-of-distribution
 input) are stored as ``failed`` and never reach the model; a failed setting is retried
 ``failure_budget.retries`` times, then avoided like an abandoned one. A setting the rig's
-safety limits refuse is ``abandoned`` and never proposed again. The failure budget
+safety limits refuse is ``abandoned`` and never proposed again. A rig lost mid-trial is not
+the setting's fault: the attempt is kept ``interrupted`` (no retry, no failure budget spent)
+and re-run; the run reconnects once, or stops resumably (docs/campaigns.md). The failure budget
 (consecutive and total failed attempts) stops a campaign that keeps failing with
 :class:`~orchestrator.errors.RunFailed`.
 
