@@ -851,7 +851,8 @@ class CampaignRunner:
         came_back, loss.came_back = loss.came_back, False
         loss.in_a_row += 1
         name, limit = self.config.name, self.config.failure_budget.max_consecutive
-        again = f"reconnect the rig, then: tentacle resume {name} (the trial is re-run first)"
+        db = self.store.url.render_as_string(hide_password=True)
+        again = f"reconnect the rig, then: tentacle resume {name} --db {db} (its trial is re-run)"
         if loss.in_a_row >= limit:
             raise RunFailed(
                 f"the rig was lost in {loss.in_a_row} trials in a row (failure_budget."
