@@ -26,7 +26,7 @@ app = typer.Typer(
 # or `register(app)` (top-level commands). A missing module is skipped so the CLI works
 # while the project grows.
 _GROUPS = ("twin", "estimator", "results", "label")
-_TOP_LEVEL = ("campaign", "demo")
+_TOP_LEVEL = ("campaign", "demo", "serve")
 
 
 def _load_commands() -> None:

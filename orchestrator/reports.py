@@ -247,30 +247,18 @@ def plot_trial(store: Store, trial: TrialRecord, path: Path, length_m: float) ->
         twin.set_ylabel("servo angle (deg)")
     ax.set_title(f"trial {trial.index}: {trial.frequency_hz:.3g} Hz, {trial.amplitude_deg:.3g} deg")
     ax = axes[1]
-    meta: dict[str, Any] = {}
-    if "shape.meta" in blobs:
-        meta = json.loads(blobs["shape.meta"].tobytes().decode())
-    coords = blobs.get("shape.coords")
-    if coords is not None and coords.shape[0] > 0:
-        st = blobs.get("shape.t_s", np.arange(coords.shape[0], dtype=np.float64))
-        base = blobs.get("shape.base_angle_rad", np.zeros(coords.shape[0]))
-        model = str(meta.get("model", "affine"))
-        length = float(meta.get("length_m", length_m))
-        picks = _one_cycle(st, trial.frequency_hz, 12)
-        pts = _centerlines(coords[picks], model, length, base[picks]) * 1000.0
+    shapes = cycle_centerlines(blobs, trial.frequency_hz, length_m)
+    if shapes is not None:
         cmap = plt.get_cmap("viridis")
+        pts = shapes["estimated_mm"]
         for i, line in enumerate(pts):
             ax.plot(line[:, 0], line[:, 1], color=cmap(i / max(len(pts) - 1, 1)), lw=1.2)
-        if "truth.q" in blobs and "truth.t_s" in blobs:
-            tt = blobs["truth.t_s"]
-            near = [int(np.argmin(np.abs(tt - st[p]))) for p in picks]
-            tbase = blobs.get("truth.base_angle_rad", np.zeros(tt.shape[0]))
-            true_pts = _centerlines(blobs["truth.q"][near], "affine", length, tbase[near]) * 1000
-            for line in true_pts:
+        if shapes["truth_mm"] is not None:
+            for line in shapes["truth_mm"]:
                 ax.plot(line[:, 0], line[:, 1], "k--", lw=0.6, alpha=0.6)
             ax.plot([], [], "k--", lw=0.6, label="twin's true shape")
             ax.legend(loc="lower left")
-        ax.set_title(f"reconstructed centerlines over one cycle ({model})")
+        ax.set_title(f"reconstructed centerlines over one cycle ({shapes['model']})")
     else:
         ax.text(0.5, 0.5, "no stored shape", ha="center", transform=ax.transAxes)
     ax.set_xlabel("x (mm)")
@@ -280,6 +268,32 @@ def plot_trial(store: Store, trial: TrialRecord, path: Path, length_m: float) ->
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def cycle_centerlines(
+    blobs: dict[str, NDArray[Any]], frequency_hz: float, length_m: float, n: int = 12
+) -> dict[str, Any] | None:
+    """Centerlines (mm) at ``n`` instants of the last cycle of a trial's stored shape, with
+    the twin's true ones at the nearest instants when stored; None without a shape."""
+    coords = blobs.get("shape.coords")
+    if coords is None or coords.shape[0] == 0:
+        return None
+    meta: dict[str, Any] = {}
+    if "shape.meta" in blobs:
+        meta = json.loads(blobs["shape.meta"].tobytes().decode())
+    st = blobs.get("shape.t_s", np.arange(coords.shape[0], dtype=np.float64))
+    base = blobs.get("shape.base_angle_rad", np.zeros(coords.shape[0]))
+    model = str(meta.get("model", "affine"))
+    length = float(meta.get("length_m", length_m))
+    picks = _one_cycle(st, frequency_hz, n)
+    estimated = _centerlines(coords[picks], model, length, base[picks]) * 1000.0
+    truth = None
+    if "truth.q" in blobs and "truth.t_s" in blobs:
+        tt = blobs["truth.t_s"]
+        near = [int(np.argmin(np.abs(tt - st[p]))) for p in picks]
+        tbase = blobs.get("truth.base_angle_rad", np.zeros(tt.shape[0]))
+        truth = _centerlines(blobs["truth.q"][near], "affine", length, tbase[near]) * 1000.0
+    return {"model": model, "t_s": st[picks], "estimated_mm": estimated, "truth_mm": truth}
 
 
 def _one_cycle(t_s: NDArray[np.float64], frequency_hz: float, n: int) -> NDArray[np.int64]:

@@ -1,0 +1,108 @@
+"""``tentacle serve``: the live, read-only campaign dashboard in the browser (docs/dashboard.md).
+
+Binds to 127.0.0.1 unless told otherwise; on any other address every request needs the
+token (``--token``, or one generated and printed). Optionally watches the database and sends
+alerts (``--alert-webhook``/``--alert-email``) when a campaign completes, fails, reaches
+stop_at or stalls.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from orchestrator.errors import UserInputError
+
+
+def serve(
+    db: Annotated[
+        str,
+        typer.Option("--db", help="Results database: an SQLAlchemy URL or a file path."),
+    ] = "sqlite:///results.db",
+    host: Annotated[
+        str, typer.Option("--host", help="Address to bind (anything but loopback needs a token).")
+    ] = "127.0.0.1",
+    port: Annotated[int, typer.Option("--port", min=0, max=65535, help="TCP port.")] = 8050,
+    token: Annotated[
+        str | None,
+        typer.Option(
+            "--token",
+            envvar="TENTACLE_TOKEN",
+            help="Access token (default: none on loopback, generated otherwise).",
+        ),
+    ] = None,
+    alert_webhook: Annotated[
+        list[str] | None,
+        typer.Option("--alert-webhook", help="POST Slack-style JSON here on an alert (repeat)."),
+    ] = None,
+    alert_email: Annotated[
+        list[str] | None, typer.Option("--alert-email", help="E-mail alerts to this address.")
+    ] = None,
+    smtp: Annotated[
+        str, typer.Option("--smtp", help="SMTP server for --alert-email, HOST[:PORT].")
+    ] = "localhost:25",
+    stalled_minutes: Annotated[
+        float,
+        typer.Option("--stalled-minutes", min=0.01, help="Alert when no trial came for this long."),
+    ] = 30.0,
+) -> None:
+    """Serve the live campaign dashboard (read-only) over the results database."""
+    import uvicorn
+
+    from orchestrator.store.store import StoreError
+    from orchestrator.web.app import create_app
+    from orchestrator.web.readonly import ReadOnlyDatabase
+    from orchestrator.web.security import is_loopback, new_token
+
+    if token is not None and len(token) < 8:
+        raise UserInputError("--token: use at least 8 characters")
+    if token is None and not is_loopback(host):
+        token = new_token()
+    try:
+        database = ReadOnlyDatabase(db)
+    except StoreError as exc:
+        raise UserInputError(f"--db {db}: {exc}") from None
+    watcher = _alert_watcher(database, alert_webhook, alert_email, smtp, stalled_minutes)
+    shown = f"[{host}]" if ":" in host else host
+    url = f"http://{shown}:{port}/" + (f"?token={token}" if token else "")
+    print(f"tentacle dashboard on {url}  (database {database.shown}; Ctrl-C stops)", flush=True)
+    try:
+        if watcher is not None:
+            watcher.start()
+        uvicorn.run(create_app(database, token), host=host, port=port, log_level="warning")
+    finally:
+        if watcher is not None:
+            watcher.stop()
+        database.close()
+
+
+def _alert_watcher(
+    database: object,
+    webhooks: list[str] | None,
+    emails: list[str] | None,
+    smtp: str,
+    stalled_minutes: float,
+) -> object | None:
+    if not webhooks and not emails:
+        return None
+    from orchestrator.alerts import AlertsConfig, DatabaseWatcher, parse_smtp
+
+    try:
+        host, port = parse_smtp(smtp)
+        config = AlertsConfig.model_validate(
+            {
+                "webhook": list(webhooks or []),
+                "email": {"to": list(emails), "smtp_host": host, "smtp_port": port}
+                if emails
+                else None,
+                "stalled_after_minutes": stalled_minutes,
+            }
+        )
+    except ValueError as exc:
+        raise UserInputError(f"alert options: {exc}") from None
+    return DatabaseWatcher(database, config)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("serve")(serve)

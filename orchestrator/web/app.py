@@ -1,0 +1,215 @@
+"""The dashboard's Starlette application: pages, the JSON API, fixed static files.
+
+Pages are server-rendered Jinja2 templates (autoescaped: every campaign name, reason and
+the stored YAML is text, never markup); the live parts (tables, counters, plots) are filled
+in by ``static/dashboard.js`` from the JSON API, which it polls through the small
+``/api/.../state`` documents. No route takes a file path: the few static files are a fixed
+name-to-file table, so no URL reaches the file system.
+
+Store calls are blocking; Starlette runs each sync endpoint in its thread pool, and every
+read is one short read-only transaction (``orchestrator.web.readonly``).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from pathlib import Path
+from typing import Any
+
+import jinja2
+from starlette.applications import Starlette
+from starlette.exceptions import HTTPException
+from starlette.requests import Request
+from starlette.responses import FileResponse, HTMLResponse, JSONResponse, Response
+from starlette.routing import Route
+
+from orchestrator.store.blobs import jsonable
+from orchestrator.store.store import CampaignRecord
+from orchestrator.web import documents, figures
+from orchestrator.web.readonly import ReadOnlyDatabase
+from orchestrator.web.security import AccessMiddleware
+
+HERE = Path(__file__).resolve().parent
+
+
+def _plotly_js() -> Path:
+    import plotly
+
+    return Path(plotly.__file__).resolve().parent / "package_data" / "plotly.min.js"
+
+
+# The only files the server ever reads from disk, by fixed name.
+STATIC: dict[str, tuple[Any, str]] = {
+    "dashboard.js": (lambda: HERE / "static" / "dashboard.js", "text/javascript"),
+    "dashboard.css": (lambda: HERE / "static" / "dashboard.css", "text/css"),
+    "plotly.min.js": (_plotly_js, "text/javascript"),
+}
+
+_templates = jinja2.Environment(
+    loader=jinja2.FileSystemLoader(HERE / "templates"),
+    autoescape=True,
+    undefined=jinja2.StrictUndefined,
+)
+
+
+def _now() -> dt.datetime:
+    return dt.datetime.now(dt.UTC).replace(tzinfo=None)
+
+
+def _json(doc: Any) -> JSONResponse:
+    return JSONResponse(jsonable(doc), headers={"Cache-Control": "no-store"})
+
+
+def _page(name: str, status_code: int = 200, **context: Any) -> HTMLResponse:
+    html = _templates.get_template(name).render(**context)
+    return HTMLResponse(html, status_code=status_code, headers={"Cache-Control": "no-store"})
+
+
+class Dashboard:
+    """The endpoints, over one read-only database."""
+
+    def __init__(self, db: ReadOnlyDatabase) -> None:
+        self.db = db
+        self.posteriors = figures.PosteriorCache()
+
+    # -- lookups -------------------------------------------------------------------
+    def _campaign(self, request: Request) -> CampaignRecord:
+        name = request.path_params["name"]
+        record = self.db.store.get_campaign(name)
+        if record is None:
+            raise HTTPException(404, f"no campaign named {name!r}")
+        return record
+
+    def _trial(self, request: Request, record: CampaignRecord) -> Any:
+        index = request.path_params["index"]
+        attempt_text = request.query_params.get("attempt")
+        try:
+            attempt = None if attempt_text is None else int(attempt_text)
+        except ValueError:
+            raise HTTPException(
+                400, f"attempt: expected a whole number, got {attempt_text!r}"
+            ) from None
+        trial = self.db.store.trial_by_index(record.id, index, attempt)
+        if trial is None:
+            which = f" attempt {attempt}" if attempt is not None else ""
+            raise HTTPException(404, f"campaign {record.name!r} has no trial {index}{which}")
+        return trial
+
+    # -- API -----------------------------------------------------------------------
+    def api_campaigns(self, request: Request) -> Response:
+        return _json(documents.campaigns_document(self.db, _now()))
+
+    def api_trials(self, request: Request) -> Response:
+        record = self._campaign(request)
+        return _json(documents.trials_document(record, self.db.store.trials(record.id)))
+
+    def api_trial(self, request: Request) -> Response:
+        record = self._campaign(request)
+        trial = self._trial(request, record)
+        return _json(documents.trial_document(self.db.store, record.name, trial))
+
+    def api_state(self, request: Request) -> Response:
+        return _json(self.db.fingerprint())
+
+    def api_campaign_state(self, request: Request) -> Response:
+        record = self._campaign(request)
+        return _json({"status": record.status, **self.db.fingerprint(record.id)})
+
+    def api_figures(self, request: Request) -> Response:
+        """Best-so-far and Fig. 5 for the campaign page (cheap: no GP)."""
+        record = self._campaign(request)
+        trials = self.db.store.trials(record.id)
+        config = documents.stored_config(record)
+        objective = documents.objective_of(config)
+        doc: dict[str, Any] = {
+            "objective": objective,
+            "best_so_far": documents.best_so_far(trials, objective["direction"]),
+            "fig5": None if config is None else figures.fig5_document(trials, config.f0_hz),
+            "progress": documents.progress_json(record, trials, config, _now()),
+            "status": record.status,
+            "status_reason": record.status_reason,
+        }
+        return _json(doc)
+
+    def api_posterior(self, request: Request) -> Response:
+        record = self._campaign(request)
+        config = documents.stored_config(record)
+        if config is None:
+            raise HTTPException(404, f"campaign {record.name!r}: its stored file does not parse")
+        trials = self.db.store.trials(record.id)
+        return _json(self.posteriors.get(record.id, trials, config))
+
+    def api_traces(self, request: Request) -> Response:
+        record = self._campaign(request)
+        trial = self._trial(request, record)
+        config = documents.stored_config(record)
+        length = config.length_m if config is not None else 0.22
+        return _json(figures.traces_document(self.db.store, trial, length))
+
+    # -- pages ---------------------------------------------------------------------
+    def index(self, request: Request) -> Response:
+        return _page("index.html", database=self.db.shown)
+
+    def campaign_page(self, request: Request) -> Response:
+        record = self._campaign(request)
+        config = documents.stored_config(record)
+        return _page(
+            "campaign.html",
+            campaign=record,
+            objective=documents.objective_of(config),
+            boot=json.dumps({"campaign": record.name}),
+        )
+
+    def trial_page(self, request: Request) -> Response:
+        record = self._campaign(request)
+        trial = self._trial(request, record)
+        doc = documents.trial_document(self.db.store, record.name, trial)["trial"]
+        boot = {"campaign": record.name, "index": trial.index, "attempt": trial.attempt}
+        return _page(
+            "trial.html", campaign=record, trial=doc, boot=json.dumps(boot), pretty=_pretty
+        )
+
+    def static(self, request: Request) -> Response:
+        entry = STATIC.get(request.path_params["name"])
+        if entry is None:
+            raise HTTPException(404, "no such file")
+        path, media = entry
+        return FileResponse(path(), media_type=media, headers={"Cache-Control": "max-age=3600"})
+
+    def routes(self) -> list[Route]:
+        # A stored name may hold "/" (only campaign files forbid it), so names match as
+        # paths; the more specific routes come first.
+        api = "/api/campaigns/{name:path}"
+        return [
+            Route("/", self.index),
+            Route("/campaigns/{name:path}/trials/{index:int}", self.trial_page),
+            Route("/campaigns/{name:path}", self.campaign_page),
+            Route("/api/state", self.api_state),
+            Route("/api/campaigns", self.api_campaigns),
+            Route(f"{api}/trials/{{index:int}}/traces", self.api_traces),
+            Route(f"{api}/trials/{{index:int}}", self.api_trial),
+            Route(f"{api}/trials", self.api_trials),
+            Route(f"{api}/state", self.api_campaign_state),
+            Route(f"{api}/figures", self.api_figures),
+            Route(f"{api}/posterior", self.api_posterior),
+            Route("/static/{name}", self.static),
+        ]
+
+
+def _pretty(value: Any) -> str:
+    return json.dumps(jsonable(value), indent=2, sort_keys=True)
+
+
+async def _http_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, HTTPException)
+    if request.url.path.startswith("/api/"):
+        return JSONResponse({"error": exc.detail}, status_code=exc.status_code)
+    return _page("error.html", status_code=exc.status_code, message=exc.detail)
+
+
+def create_app(db: ReadOnlyDatabase, token: str | None = None) -> Any:
+    """The ASGI app: the dashboard's routes behind the access rules."""
+    dashboard = Dashboard(db)
+    app = Starlette(routes=dashboard.routes(), exception_handlers={HTTPException: _http_error})
+    return AccessMiddleware(app, token)

@@ -1,0 +1,147 @@
+"""The JSON documents the dashboard serves and draws from.
+
+The three API documents are the CLI's ``--json`` documents, built from the same views
+(``orchestrator.store.views``): ``/api/campaigns`` is ``results list --json``,
+``/api/campaigns/NAME/trials`` is ``results show NAME --json`` and
+``/api/campaigns/NAME/trials/INDEX`` is ``results trial NAME INDEX --json`` (a test compares
+them with the CLI's output). Values are SI with a ``units`` map. The campaign list adds one
+key per campaign, ``progress``, with what the dashboard shows beyond the CLI.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from orchestrator.errors import UserInputError
+from orchestrator.store.store import FAULT_FIELDS, CampaignRecord, Store, TrialRecord
+from orchestrator.store.views import (
+    UNITS,
+    best_trial,
+    campaign_json,
+    iso,
+    rescore_json,
+    trial_detail_json,
+    trial_json,
+)
+
+# Link faults counted in the campaign list (frames_expected/received are not faults).
+_FAULT_COUNTERS = tuple(f for f in FAULT_FIELDS if f not in ("frames_expected", "frames_received"))
+
+
+def stored_config(record: CampaignRecord) -> Any:
+    """The campaign's validated config from its stored YAML, or None if it no longer parses."""
+    from orchestrator.config import config_from_stored
+
+    try:
+        return config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
+    except UserInputError:
+        return None
+
+
+def objective_of(config: Any) -> dict[str, str]:
+    if config is None:
+        return {"metric": "objective", "direction": "maximize"}
+    return {"metric": config.objective.metric, "direction": config.objective.direction}
+
+
+def counts_of(trials: Sequence[TrialRecord]) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for t in trials:
+        counts[t.status] = counts.get(t.status, 0) + 1
+    return counts
+
+
+def finished_slots(trials: Sequence[TrialRecord], retries: int) -> int:
+    """Slots that count toward ``max_trials``, as the runner counts them: the last attempt
+    completed or abandoned, or failed more often than the retries allow."""
+    by_index: dict[int, list[TrialRecord]] = {}
+    for t in trials:
+        by_index.setdefault(t.index, []).append(t)
+    done = 0
+    for attempts in by_index.values():
+        last = attempts[-1]
+        failed = sum(a.status == "failed" for a in attempts)
+        if last.status in ("completed", "abandoned") or (
+            last.status == "failed" and failed > retries
+        ):
+            done += 1
+    return done
+
+
+def progress_json(
+    record: CampaignRecord, trials: Sequence[TrialRecord], config: Any, now: dt.datetime
+) -> dict[str, Any]:
+    """k of N, elapsed and ETA (host clock, s), best so far, fault counts, last update, rig."""
+    retries = config.failure_budget.retries if config is not None else 0
+    total = config.budget.max_trials if config is not None else None
+    done = finished_slots(trials, retries)
+    started = [t.started_at for t in trials if t.started_at is not None]
+    finished = [t.finished_at for t in trials if t.finished_at is not None]
+    first = min(started) if started else None
+    last_commit = max(finished) if finished else None
+    end = now if record.status == "running" else (last_commit or now)
+    elapsed = (end - first).total_seconds() if first is not None else None
+    walls = [t.wall_seconds for t in trials if t.wall_seconds]
+    eta = None
+    if record.status == "running" and total is not None and walls:
+        eta = max(total - done, 0) * (sum(walls) / len(walls))
+    best = best_trial(list(trials), objective_of(config)["direction"])
+    updated = max(filter(None, [record.updated_at, last_commit]))
+    return {
+        "finished_slots": done,
+        "max_trials": total,
+        "elapsed_seconds": elapsed,
+        "eta_seconds": eta,
+        "best": None if best is None else {"index": best.index, "objective": best.objective},
+        "faults": {f: sum(getattr(t, f) or 0 for t in trials) for f in _FAULT_COUNTERS},
+        "last_update": iso(updated),
+        "rigs": [config.rig.port] if config is not None else [],
+        "workers": 1,
+    }
+
+
+def campaigns_document(db: Any, now: dt.datetime) -> dict[str, Any]:
+    """``results list --json`` plus ``progress`` per campaign."""
+    store: Store = db.store
+    rows = []
+    for summary in store.campaign_summaries():
+        record = summary["campaign"]
+        row = campaign_json(record, summary["counts"])
+        trials = store.trials(record.id)
+        row["progress"] = progress_json(record, trials, stored_config(record), now)
+        rows.append(row)
+    return {"database": db.shown, "campaigns": rows}
+
+
+def trials_document(record: CampaignRecord, trials: Sequence[TrialRecord]) -> dict[str, Any]:
+    """``results show NAME --json``."""
+    doc = campaign_json(record, counts_of(trials))
+    doc["objective"] = objective_of(stored_config(record))
+    return {"campaign": doc, "units": UNITS, "trials": [trial_json(t) for t in trials]}
+
+
+def trial_document(store: Store, name: str, trial: TrialRecord) -> dict[str, Any]:
+    """``results trial NAME INDEX --json``."""
+    arrays = store.blobs(trial.id)
+    doc = trial_detail_json(trial)
+    doc["arrays"] = {n: {"dtype": str(a.dtype), "shape": list(a.shape)} for n, a in arrays.items()}
+    doc["rescores"] = [rescore_json(r) for r in store.rescores(trial.campaign_id, [trial.id])]
+    return {"campaign": name, "units": UNITS, "trial": doc}
+
+
+def best_so_far(trials: Sequence[TrialRecord], direction: str) -> dict[str, list[Any]]:
+    """Per completed trial (by index): its objective and the best up to it."""
+    sign = 1.0 if direction == "maximize" else -1.0
+    index, value, best = [], [], []
+    current = -math.inf
+    for t in sorted(trials, key=lambda t: (t.index, t.attempt)):
+        if t.status != "completed" or t.objective is None:
+            continue
+        current = max(current, sign * t.objective)
+        index.append(t.index)
+        value.append(t.objective)
+        best.append(sign * current)
+    return {"index": index, "objective": value, "best": best}

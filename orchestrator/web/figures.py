@@ -1,0 +1,107 @@
+"""The data behind the dashboard's plots, as plain JSON (the browser draws it with plotly.js).
+
+The preparation is ``orchestrator.reports``'s, shared with ``tentacle results plot``: Fig. 5's
+per-amplitude series (``fig5_series``), the GP posterior grid (``posterior_grid``, the
+optimiser's own model refitted on the completed trials) and one trial's centerlines over a
+cycle (``cycle_centerlines``). Values stay SI except where the paper's figures use degrees
+(tip deflection and shapes are labelled with their unit).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from orchestrator import reports
+from orchestrator.store.blobs import jsonable
+from orchestrator.store.store import Store, TrialRecord
+
+# The GP refit is cubic in the number of trials: beyond this many completed trials the
+# posterior is refitted on an evenly spaced subset (the page says so).
+POSTERIOR_MAX_TRIALS = 300
+POSTERIOR_GRID = 40
+# Raw traces are decimated to at most this many points per channel for the browser.
+TRACE_POINTS = 2000
+
+
+def fig5_document(trials: Sequence[TrialRecord], f0_hz: float) -> dict[str, Any]:
+    series = reports.fig5_series(trials, f0_hz)
+    return {"f0_hz": f0_hz, "series": jsonable(series)}
+
+
+class PosteriorCache:
+    """One posterior per (campaign, completed trials): a refit only when a trial was added."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._cache: dict[tuple[int, tuple[int, ...]], dict[str, Any]] = {}
+
+    def get(self, campaign_id: int, trials: Sequence[TrialRecord], config: Any) -> dict[str, Any]:
+        done = [t for t in trials if t.status == "completed" and t.objective is not None]
+        key = (campaign_id, tuple(t.id for t in done))
+        with self._lock:  # one refit at a time: the GP fit is the server's heaviest work
+            if key not in self._cache:
+                self._cache = {k: v for k, v in self._cache.items() if k[0] != campaign_id}
+                self._cache[key] = posterior_document(done, config)
+            return self._cache[key]
+
+
+def posterior_document(done: Sequence[TrialRecord], config: Any) -> dict[str, Any]:
+    used = list(done)
+    if len(used) > POSTERIOR_MAX_TRIALS:
+        picks = np.linspace(0, len(used) - 1, POSTERIOR_MAX_TRIALS).round().astype(int)
+        used = [used[i] for i in picks]
+    post = reports.posterior_grid(used, config, n=POSTERIOR_GRID)
+    doc: dict[str, Any] = {
+        "metric": config.objective.metric,
+        "completed": len(done),
+        "fitted_on": len(used),
+    }
+    if post is None:
+        return doc | {"grid": None}
+    doc["grid"] = {
+        "frequency_hz": post["frequency_hz"][0],
+        "amplitude_deg": post["amplitude_deg"][:, 0],
+        "mean": post["mean"],
+        "std": post["std"],
+    }
+    doc["trials"] = {
+        "frequency_hz": post["trials_f"],
+        "amplitude_deg": post["trials_a"],
+        "objective": post["trials_y"],
+        "index": post["trials_index"],
+    }
+    return jsonable(doc)
+
+
+def _decimated(n: int) -> np.ndarray:
+    step = max(1, -(-n // TRACE_POINTS))
+    return np.arange(0, n, step)
+
+
+def traces_document(store: Store, trial: TrialRecord, length_m: float) -> dict[str, Any]:
+    """Raw traces (decimated), q1/q2 over time, centerlines over one cycle (SI; shapes mm)."""
+    blobs = store.blobs(trial.id)
+    doc: dict[str, Any] = {"recording": None, "shape": None, "cycle": None}
+    if "recording.t_s" in blobs:
+        keep = _decimated(blobs["recording.t_s"].shape[0])
+        rec = {"t_s": blobs["recording.t_s"][keep]}
+        for name in ("commanded_angle_rad", "measured_angle_rad", "pressure_kpa", "thrust_n"):
+            arr = blobs.get(f"recording.{name}")
+            if arr is not None:
+                rec[name] = arr[keep].T if arr.ndim == 2 else arr[keep]
+        doc["recording"] = rec
+    coords = blobs.get("shape.coords")
+    if coords is not None and coords.shape[0] > 0:
+        keep = _decimated(coords.shape[0])
+        t = blobs.get("shape.t_s", np.arange(coords.shape[0], dtype=np.float64))
+        doc["shape"] = {"t_s": t[keep], "coords": coords[keep].T}
+        if "truth.q" in blobs and "truth.t_s" in blobs:
+            tk = _decimated(blobs["truth.t_s"].shape[0])
+            doc["shape"]["truth_t_s"] = blobs["truth.t_s"][tk]
+            doc["shape"]["truth_q"] = blobs["truth.q"][tk].T
+    doc["cycle"] = reports.cycle_centerlines(blobs, trial.frequency_hz, length_m)
+    return jsonable(doc)

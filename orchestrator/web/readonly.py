@@ -1,0 +1,120 @@
+"""Read-only access to the results database for the dashboard.
+
+The server must never slow or block the campaign writing the database (optuna-dashboard's
+users lost studies to a dashboard that held their SQLite file). So:
+
+- an SQLite file is opened through a URI with ``mode=ro``: SQLite itself refuses any write
+  on these connections, and nothing here issues a ``PRAGMA journal_mode`` (the writer put
+  the file in WAL mode; a WAL reader reads a snapshot and takes no lock the writer waits on);
+- ``PRAGMA query_only`` as a second guard; every read is its own short transaction (each
+  :class:`~orchestrator.store.Store` method opens and closes one);
+- any other URL (PostgreSQL) is used as given, its sessions marked read-only.
+
+The schema must be at the head revision: an older database needs an upgrade, which is a
+write, and is left to the next ``tentacle run`` or ``tentacle results`` command.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+import urllib.parse
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event, func, select
+from sqlalchemy.engine import URL, make_url
+from sqlalchemy.exc import ArgumentError, DatabaseError
+from sqlalchemy.pool import QueuePool
+
+from orchestrator.store import schema
+from orchestrator.store.models import Campaign, Trial
+from orchestrator.store.store import BUSY_TIMEOUT_MS, Store, StoreError
+
+
+def db_url(db: str) -> str:
+    """A plain path means an SQLite file (as ``tentacle results --db``)."""
+    return db if "://" in db else f"sqlite:///{db}"
+
+
+def _sqlite_ro_engine(path: Path) -> Engine:
+    uri = f"file:{urllib.parse.quote(str(path.resolve()))}?mode=ro"
+
+    def connect() -> sqlite3.Connection:
+        conn = sqlite3.connect(
+            uri, uri=True, timeout=BUSY_TIMEOUT_MS / 1000, check_same_thread=False
+        )
+        conn.isolation_level = None  # SQLAlchemy's "begin" event below issues BEGIN
+        conn.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+        conn.execute("PRAGMA query_only=ON")
+        return conn
+
+    engine = create_engine("sqlite://", creator=connect, poolclass=QueuePool, pool_size=4)
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Any) -> None:
+        conn.exec_driver_sql("BEGIN")  # deferred: a reader takes no write lock
+
+    return engine
+
+
+class ReadOnlyDatabase:
+    """A :class:`Store` over read-only connections, plus the cheap queries live pages poll."""
+
+    def __init__(self, db: str) -> None:
+        try:
+            self.url: URL = make_url(db_url(db))
+        except ArgumentError:
+            raise StoreError(f"--db {db!r}: not an SQLAlchemy URL") from None
+        self.shown = self.url.render_as_string(hide_password=True)
+        if self.url.get_backend_name() == "sqlite":
+            path = Path(self.url.database or "")
+            if not self.url.database or self.url.database == ":memory:":
+                raise StoreError(f"--db {db!r}: the dashboard needs a database file")
+            if not path.is_file():
+                raise StoreError(f"no database at {path} (run a campaign first, or name one)")
+            self.engine = _sqlite_ro_engine(path)
+        else:
+            self.engine = create_engine(self.url, execution_options={"postgresql_readonly": True})
+        self._check_schema()
+        self.store = Store(self.url, self.engine, self.engine)
+
+    def _check_schema(self) -> None:
+        try:
+            with self.engine.connect() as conn:
+                revision = schema.current_revision(conn)
+        except DatabaseError as exc:
+            raise StoreError(f"cannot open {self.shown}: {exc.orig}") from None
+        except schema.SchemaTooNew as exc:
+            raise StoreError(f"{self.shown}: {exc}") from None
+        if revision is None:
+            raise StoreError(f"{self.shown} is not a tentacle results database")
+        try:
+            schema.check_revision(revision)
+        except schema.SchemaTooNew as exc:
+            raise StoreError(f"{self.shown}: {exc}") from None
+        if revision != schema.HEAD_REVISION:
+            raise StoreError(
+                f"{self.shown} is at schema revision {revision!r}; the dashboard only reads "
+                f"{schema.HEAD_REVISION!r} (any `tentacle results list --db ...` upgrades it)"
+            )
+
+    def fingerprint(self, campaign_id: int | None = None) -> dict[str, Any]:
+        """What changes whenever a trial or a campaign row is written (one small query)."""
+        trials = select(func.count(Trial.id), func.max(Trial.id), func.max(Trial.finished_at))
+        campaigns = select(func.count(Campaign.id), func.max(Campaign.updated_at))
+        if campaign_id is not None:
+            trials = trials.where(Trial.campaign_id == campaign_id)
+            campaigns = campaigns.where(Campaign.id == campaign_id)
+        with self.engine.connect() as conn:
+            n, last_id, last_finished = conn.execute(trials).one()
+            n_campaigns, updated = conn.execute(campaigns).one()
+        return {
+            "attempts": n,
+            "last_trial_id": last_id,
+            "last_finished_at": None if last_finished is None else str(last_finished),
+            "campaigns": n_campaigns,
+            "campaign_updated_at": None if updated is None else str(updated),
+        }
+
+    def close(self) -> None:
+        self.engine.dispose()

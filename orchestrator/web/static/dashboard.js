@@ -1,0 +1,299 @@
+// tentacle dashboard: fills the server-rendered pages from the JSON API and keeps them live.
+// Every value goes into the page as text (textContent), never as HTML. Live updates poll a
+// small /state document every POLL_MS and refetch the rest only when it changed.
+"use strict";
+
+const POLL_MS = 1500;
+const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"];
+const PLOT_CONFIG = { responsive: true, displaylogo: false };
+const dashboard = { renders: 0, polls: 0, errors: [] };
+window.tentacleDashboard = dashboard;
+
+const boot = JSON.parse(document.body.dataset.boot || "{}");
+const enc = encodeURIComponent;
+
+async function getJSON(url) {
+  const response = await fetch(url, { credentials: "same-origin", cache: "no-store" });
+  if (!response.ok) throw new Error(`${url}: HTTP ${response.status}`);
+  return response.json();
+}
+
+function fmt(value, digits = 4) {
+  if (value === null || value === undefined) return "–";
+  if (typeof value === "number") return Number(value.toPrecision(digits)).toString();
+  return String(value);
+}
+
+function duration(seconds) {
+  if (seconds === null || seconds === undefined) return "–";
+  const s = Math.round(seconds);
+  const h = Math.floor(s / 3600), m = Math.floor((s % 3600) / 60);
+  return h > 0 ? `${h} h ${m} min` : m > 0 ? `${m} min ${s % 60} s` : `${s} s`;
+}
+
+function setText(id, text) {
+  const el = document.getElementById(id);
+  if (el) el.textContent = text;
+}
+
+function cell(row, text, href) {
+  const td = row.insertCell();
+  if (href) {
+    const a = document.createElement("a");
+    a.href = href;
+    a.textContent = text;
+    td.appendChild(a);
+  } else {
+    td.textContent = text;
+  }
+  return td;
+}
+
+function faultsText(faults) {
+  const parts = Object.entries(faults || {}).filter(([, n]) => n > 0).map(([k, n]) => `${k} ${n}`);
+  return parts.length ? parts.join(", ") : "none";
+}
+
+function showLive(ok, text) {
+  const el = document.getElementById("live");
+  if (!el) return;
+  el.textContent = text;
+  el.className = ok ? "live ok" : "live stale";
+}
+
+// Poll `stateUrl`; call `refresh()` whenever its document changes (and once at start).
+function keepLive(stateUrl, refresh) {
+  let last = null, busy = false;
+  async function tick() {
+    if (busy) return;
+    busy = true;
+    try {
+      const state = JSON.stringify(await getJSON(stateUrl));
+      dashboard.polls += 1;
+      if (state !== last) {
+        await refresh();
+        last = state;
+        dashboard.renders += 1;
+      }
+      showLive(true, `live · ${new Date().toLocaleTimeString()}`);
+    } catch (err) {
+      dashboard.errors.push(String(err));
+      showLive(false, `not updating: ${err.message}`);
+    } finally {
+      busy = false;
+    }
+  }
+  tick();
+  setInterval(tick, POLL_MS);
+}
+
+// ------------------------------------------------------------------ campaign list
+
+async function renderCampaigns() {
+  const doc = await getJSON("/api/campaigns");
+  const body = document.querySelector("#campaigns tbody");
+  body.replaceChildren();
+  if (!doc.campaigns.length) {
+    const row = body.insertRow();
+    cell(row, "no campaigns yet").colSpan = 9;
+  }
+  for (const c of doc.campaigns) {
+    const p = c.progress, row = body.insertRow();
+    cell(row, c.name, `/campaigns/${enc(c.name)}`);
+    cell(row, c.status).className = `status ${c.status}`;
+    cell(row, `${p.finished_slots} of ${p.max_trials ?? "?"} (${c.trials} attempts)`);
+    cell(row, duration(p.elapsed_seconds));
+    cell(row, duration(p.eta_seconds));
+    cell(row, p.best ? `${fmt(p.best.objective)} (trial ${p.best.index})` : "–");
+    cell(row, faultsText(p.faults));
+    cell(row, (p.last_update || "").slice(0, 19).replace("T", " "));
+    cell(row, p.rigs.join(", "));
+  }
+}
+
+// ------------------------------------------------------------------ campaign page
+
+const table = { trials: [], key: "index", dir: 1 };
+
+function renderTrialRows() {
+  const body = document.querySelector("#trials tbody");
+  const { key, dir } = table;
+  const rows = [...table.trials].sort((a, b) => {
+    const x = a[key], y = b[key];
+    if (x === y) return a.index - b.index || a.attempt - b.attempt;
+    if (x === null || x === undefined) return 1;
+    if (y === null || y === undefined) return -1;
+    return (x < y ? -1 : 1) * dir;
+  });
+  const fresh = document.createElement("tbody");
+  for (const t of rows) {
+    const row = fresh.insertRow();
+    row.className = `status-${t.status}`;
+    const link = `/campaigns/${enc(boot.campaign)}/trials/${t.index}?attempt=${t.attempt}`;
+    cell(row, String(t.index), link);
+    cell(row, String(t.attempt));
+    cell(row, t.status);
+    cell(row, t.reason || "");
+    cell(row, fmt(t.frequency_hz));
+    cell(row, fmt(t.ratio, 3));
+    cell(row, fmt(t.amplitude_deg, 3));
+    cell(row, fmt(t.objective));
+    cell(row, fmt(t.twi, 3));
+    cell(row, t.tip_deflection === null ? "–" : fmt((t.tip_deflection * 180) / Math.PI, 3));
+    cell(row, fmt(t.thrust_mean, 3));
+    cell(row, t.proposal_phase || "–");
+    cell(row, (t.finished_at || "").slice(0, 19).replace("T", " "));
+  }
+  body.replaceWith(fresh);
+}
+
+function setupSorting() {
+  for (const th of document.querySelectorAll("#trials th")) {
+    th.addEventListener("click", () => {
+      table.dir = table.key === th.dataset.key ? -table.dir : 1;
+      table.key = th.dataset.key;
+      renderTrialRows();
+    });
+  }
+}
+
+function drawBest(doc) {
+  const b = doc.best_so_far;
+  Plotly.react("plot-best", [
+    { x: b.index, y: b.objective, mode: "markers", name: "trial", marker: { color: "#999" } },
+    { x: b.index, y: b.best, mode: "lines", name: "best so far", line: { shape: "hv", color: COLOURS[0] } },
+  ], {
+    margin: { t: 10, r: 10 }, xaxis: { title: { text: "trial" } },
+    yaxis: { title: { text: `${doc.objective.metric}` } }, height: 300,
+  }, PLOT_CONFIG);
+}
+
+function drawFig5(doc) {
+  const traces = [];
+  (doc.fig5 ? doc.fig5.series : []).forEach((s, i) => {
+    const colour = COLOURS[i % COLOURS.length], name = `A = ${s.amplitude_deg} deg`;
+    const common = { x: s.ratio, legendgroup: name, line: { color: colour }, marker: { color: colour } };
+    traces.push({ ...common, y: s.thrust_n, mode: "markers", opacity: 0.4, showlegend: false, xaxis: "x", yaxis: "y" });
+    traces.push({ ...common, y: s.thrust_smooth_n, mode: "lines", name, xaxis: "x", yaxis: "y" });
+    traces.push({ ...common, y: s.tip_deflection_deg, mode: "lines+markers", showlegend: false, xaxis: "x2", yaxis: "y2" });
+    traces.push({ ...common, y: s.twi, mode: "lines+markers", showlegend: false, xaxis: "x3", yaxis: "y3" });
+  });
+  Plotly.react("plot-fig5", traces, {
+    grid: { rows: 1, columns: 3, pattern: "independent" }, height: 340, margin: { t: 10 },
+    xaxis: { title: { text: "f / f0" } }, xaxis2: { title: { text: "f / f0" } }, xaxis3: { title: { text: "f / f0" } },
+    yaxis: { title: { text: "thrust (N), k = 3 average" } }, yaxis2: { title: { text: "tip deflection (deg)" } },
+    yaxis3: { title: { text: "TWI" } },
+  }, PLOT_CONFIG);
+}
+
+async function drawPosterior() {
+  const doc = await getJSON(`/api/campaigns/${enc(boot.campaign)}/posterior`);
+  if (!doc.grid) {
+    setText("posterior-note", "needs at least two completed trials");
+    return;
+  }
+  const g = doc.grid, t = doc.trials;
+  const subset = doc.fitted_on < doc.completed ? ` (an evenly spaced ${doc.fitted_on} of them)` : "";
+  setText("posterior-note", `refitted on ${doc.completed} completed trials${subset}`);
+  const marks = (axes) => ({
+    x: t.frequency_hz, y: t.amplitude_deg, text: t.index.map((k) => `trial ${k}`), mode: "markers",
+    marker: { color: "white", line: { color: "black", width: 1 }, size: 7 }, showlegend: false, ...axes,
+  });
+  Plotly.react("plot-posterior", [
+    { type: "contour", x: g.frequency_hz, y: g.amplitude_deg, z: g.mean, colorscale: "Viridis",
+      colorbar: { x: 0.45, title: { text: "mean" } }, xaxis: "x", yaxis: "y" },
+    marks({ xaxis: "x", yaxis: "y" }),
+    { type: "contour", x: g.frequency_hz, y: g.amplitude_deg, z: g.std, colorscale: "Cividis",
+      colorbar: { title: { text: "sd" } }, xaxis: "x2", yaxis: "y2" },
+    marks({ xaxis: "x2", yaxis: "y2" }),
+  ], {
+    grid: { rows: 1, columns: 2, pattern: "independent", xgap: 0.15 }, height: 380, margin: { t: 10 },
+    xaxis: { title: { text: "f (Hz)" } }, xaxis2: { title: { text: "f (Hz)" } },
+    yaxis: { title: { text: "A (deg)" } }, yaxis2: { title: { text: "A (deg)" } },
+  }, PLOT_CONFIG);
+}
+
+async function renderCampaign() {
+  const base = `/api/campaigns/${enc(boot.campaign)}`;
+  const [trials, figs] = await Promise.all([getJSON(`${base}/trials`), getJSON(`${base}/figures`)]);
+  table.trials = trials.trials;
+  renderTrialRows();
+  const p = figs.progress;
+  setText("status", figs.status);
+  setText("status-reason", figs.status_reason || "");
+  setText("trial-count", String(trials.trials.length));
+  setText("progress", `${p.finished_slots} of ${p.max_trials ?? "?"}`);
+  setText("elapsed", duration(p.elapsed_seconds));
+  setText("eta", duration(p.eta_seconds));
+  setText("best", p.best ? `${fmt(p.best.objective)} (trial ${p.best.index})` : "–");
+  setText("faults", faultsText(p.faults));
+  drawBest(figs);
+  drawFig5(figs);
+  // The GP refit can take a while: drawn when ready, without holding up the rest.
+  drawPosterior().catch((err) => {
+    dashboard.errors.push(String(err));
+    setText("posterior-note", `posterior unavailable: ${err.message}`);
+  });
+}
+
+// ------------------------------------------------------------------ trial page
+
+const DEG = 180 / Math.PI;
+
+function line(x, y, name, extra = {}) {
+  return { x, y, name, mode: "lines", ...extra };
+}
+
+function timeLayout(ytitle) {
+  return { height: 260, margin: { t: 10 }, xaxis: { title: { text: "device time (s)" } }, yaxis: { title: { text: ytitle } } };
+}
+
+async function renderTrial() {
+  const doc = await getJSON(`/api/campaigns/${enc(boot.campaign)}/trials/${boot.index}/traces?attempt=${boot.attempt}`);
+  const r = doc.recording;
+  if (r) {
+    Plotly.react("plot-angle", [
+      line(r.t_s, (r.commanded_angle_rad || []).map((v) => v * DEG), "commanded"),
+      line(r.t_s, (r.measured_angle_rad || []).map((v) => v * DEG), "measured"),
+    ], timeLayout("servo angle (deg)"), PLOT_CONFIG);
+    Plotly.react("plot-pressure", (r.pressure_kpa || []).map((p, j) => line(r.t_s, p, `p${j + 1}`)),
+      timeLayout("pressure (kPa)"), PLOT_CONFIG);
+    Plotly.react("plot-load", [line(r.t_s, r.thrust_n || [], "load cell")], timeLayout("thrust (N)"), PLOT_CONFIG);
+  }
+  const s = doc.shape;
+  if (s) {
+    const traces = s.coords.map((q, j) => line(s.t_s, q, `q${j + 1} estimated`, { line: { color: COLOURS[j] } }));
+    (s.truth_q || []).forEach((q, j) => traces.push(
+      line(s.truth_t_s, q, `q${j + 1} twin's truth`, { line: { color: COLOURS[j], dash: "dash" } })));
+    Plotly.react("plot-q", traces, timeLayout("curvature coordinate"), PLOT_CONFIG);
+  }
+  const c = doc.cycle;
+  if (c) {
+    const traces = c.estimated_mm.map((pts, i) => line(pts.map((p) => p[0]), pts.map((p) => p[1]),
+      `t = ${fmt(c.t_s[i], 4)} s`, { line: { color: `hsl(${(i * 300) / c.estimated_mm.length}, 70%, 45%)` } }));
+    (c.truth_mm || []).forEach((pts, i) => traces.push(line(pts.map((p) => p[0]), pts.map((p) => p[1]),
+      i === 0 ? "twin's truth" : "", { line: { color: "black", dash: "dash", width: 1 }, showlegend: i === 0 })));
+    Plotly.react("plot-cycle", traces, {
+      height: 420, margin: { t: 10 }, xaxis: { title: { text: "x (mm)" } },
+      yaxis: { title: { text: "y (mm)" }, scaleanchor: "x" },
+    }, PLOT_CONFIG);
+  }
+  dashboard.renders += 1;
+}
+
+// ------------------------------------------------------------------ start
+
+document.addEventListener("DOMContentLoaded", () => {
+  const page = document.body.dataset.page;
+  if (page === "index") keepLive("/api/state", renderCampaigns);
+  if (page === "campaign") {
+    setupSorting();
+    keepLive(`/api/campaigns/${enc(boot.campaign)}/state`, renderCampaign);
+  }
+  if (page === "trial") {
+    renderTrial().then(() => showLive(true, "recorded trial"), (err) => {
+      dashboard.errors.push(String(err));
+      showLive(false, err.message);
+    });
+  }
+});

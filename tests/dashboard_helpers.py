@@ -1,0 +1,147 @@
+"""Helpers for the dashboard tests: a real `tentacle serve` subprocess on a free local port,
+plain-stdlib HTTP requests to it, and short campaigns run as `tentacle run` subprocesses."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Served:
+    proc: subprocess.Popen[str]
+    port: int
+    banner: str
+
+    @property
+    def base(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def get(
+        self, path: str, headers: dict[str, str] | None = None, method: str = "GET"
+    ) -> tuple[int, dict[str, str], bytes]:
+        conn = http.client.HTTPConnection("127.0.0.1", self.port, timeout=120)
+        try:
+            conn.request(method, path, headers=headers or {})
+            response = conn.getresponse()
+            return response.status, dict(response.getheaders()), response.read()
+        finally:
+            conn.close()
+
+    def json(self, path: str, headers: dict[str, str] | None = None) -> Any:
+        status, _, body = self.get(path, headers)
+        assert status == 200, (path, status, body[:500])
+        return json.loads(body)
+
+
+@contextmanager
+def serving(db: Path | str, *args: str, timeout: float = 90) -> Iterator[Served]:
+    """`tentacle serve --db DB --port FREE ARGS...`, up and answering; stopped afterwards."""
+    port = free_port()
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "orchestrator",
+            "serve",
+            "--db",
+            str(db),
+            "--port",
+            str(port),
+            *args,
+        ],
+        env=env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        banner = proc.stdout.readline()
+        served = Served(proc, port, banner)
+        t_end = time.monotonic() + timeout
+        while True:
+            if proc.poll() is not None:
+                raise AssertionError(f"serve ended ({proc.returncode}): {proc.stderr.read()}")  # type: ignore[union-attr]
+            try:
+                with socket.create_connection(("127.0.0.1", port), timeout=1):
+                    break
+            except OSError:
+                if time.monotonic() > t_end:
+                    raise AssertionError("serve did not start listening") from None
+                time.sleep(0.1)
+        yield served
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def token_in(banner: str) -> str:
+    match = re.search(r"\?token=([A-Za-z0-9_\-]+)", banner)
+    assert match, f"no token in {banner!r}"
+    return match.group(1)
+
+
+CAMPAIGN = """\
+name: {name}
+tentacle: {{material: dragonskin}}
+rig:
+  port: "sim://dragonskin?seed=3"
+  sample_rate_hz: 500
+search_space:
+  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
+  amplitude_deg: {{values: [10, 20, 30]}}
+objective: {{metric: twi, direction: maximize}}
+optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 2, seed: 5}}
+protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
+budget: {{max_trials: {trials}}}
+database: "sqlite:///{db}"
+{extra}"""
+
+
+def write_campaign(
+    folder: Path, name: str = "web", trials: int = 3, db: str = "r.db", extra: str = ""
+) -> Path:
+    path = folder / f"{name}.yaml"
+    path.write_text(
+        CAMPAIGN.format(name=name, trials=trials, db=folder / db, extra=extra), encoding="utf-8"
+    )
+    return path
+
+
+def run_tentacle(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=cwd,
+        env=env(),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
