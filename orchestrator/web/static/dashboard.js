@@ -6,6 +6,7 @@
 const POLL_MS = 1500;
 const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"];
 const PLOT_CONFIG = { responsive: true, displaylogo: false };
+const LEGEND = { orientation: "h", x: 0, y: 1.12 };
 const dashboard = { renders: 0, polls: 0, errors: [] };
 window.tentacleDashboard = dashboard;
 
@@ -163,7 +164,7 @@ function drawBest(doc) {
     { x: b.index, y: b.objective, mode: "markers", name: "trial", marker: { color: "#999" } },
     { x: b.index, y: b.best, mode: "lines", name: "best so far", line: { shape: "hv", color: COLOURS[0] } },
   ], {
-    margin: { t: 10, r: 10 }, xaxis: { title: { text: "trial" } },
+    margin: { t: 30, r: 10 }, xaxis: { title: { text: "trial" } }, legend: LEGEND,
     yaxis: { title: { text: `${doc.objective.metric}` } }, height: 300,
   }, PLOT_CONFIG);
 }
@@ -179,7 +180,7 @@ function drawFig5(doc) {
     traces.push({ ...common, y: s.twi, mode: "lines+markers", showlegend: false, xaxis: "x3", yaxis: "y3" });
   });
   Plotly.react("plot-fig5", traces, {
-    grid: { rows: 1, columns: 3, pattern: "independent" }, height: 340, margin: { t: 10 },
+    grid: { rows: 1, columns: 3, pattern: "independent" }, height: 360, margin: { t: 30 }, legend: LEGEND,
     xaxis: { title: { text: "f / f0" } }, xaxis2: { title: { text: "f / f0" } }, xaxis3: { title: { text: "f / f0" } },
     yaxis: { title: { text: "thrust (N), k = 3 average" } }, yaxis2: { title: { text: "tip deflection (deg)" } },
     yaxis3: { title: { text: "TWI" } },
@@ -229,6 +230,10 @@ async function renderCampaign() {
   setText("faults", faultsText(p.faults));
   drawBest(figs);
   drawFig5(figs);
+  if (!figs.fig5) {
+    setText("posterior-note", "the stored campaign file does not parse: no search space to draw");
+    return;
+  }
   // The GP refit can take a while: drawn when ready, without holding up the rest.
   drawPosterior().catch((err) => {
     dashboard.errors.push(String(err));
@@ -245,7 +250,7 @@ function line(x, y, name, extra = {}) {
 }
 
 function timeLayout(ytitle) {
-  return { height: 260, margin: { t: 10 }, xaxis: { title: { text: "device time (s)" } }, yaxis: { title: { text: ytitle } } };
+  return { height: 260, margin: { t: 30 }, legend: LEGEND, xaxis: { title: { text: "device time (s)" } }, yaxis: { title: { text: ytitle } } };
 }
 
 async function renderTrial() {

@@ -1,0 +1,190 @@
+"""The dashboard in a real browser: headless Chromium (Debian's chromium + chromium-driver,
+installed by `make system-deps`) driven by selenium, watching a dry-run campaign live.
+
+`tentacle run campaigns/dry-run.yaml` (the simulated rig) writes the database while
+`tentacle serve` serves it; the test checks what a person would see: the campaign's name,
+the trial count rising without a reload, the plots drawn, no JavaScript errors in the
+console, a hostile campaign name shown as text. Screenshots go to $DASHBOARD_SCREENSHOTS
+(docs/img/ when making the docs) or the test's temp folder.
+
+Without chromium the test skips locally and FAILS in CI (a skipped browser test there would
+hide a dashboard nobody has seen work).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sqlite3
+import subprocess
+import sys
+import time
+import urllib.parse
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from orchestrator.store import Store
+from tests.dashboard_helpers import REPO, env, serving
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMEDRIVER = shutil.which("chromedriver")
+HOSTILE = "<script>alert(1)</script>"
+DRY_RUN = REPO / "campaigns" / "dry-run.yaml"
+
+
+def _require_browser() -> None:
+    if CHROMIUM and CHROMEDRIVER:
+        return
+    message = "chromium and chromium-driver are needed (make system-deps installs them)"
+    if os.environ.get("CI"):
+        pytest.fail(f"CI: {message}")
+    pytest.skip(message)
+
+
+@pytest.fixture
+def browser(tmp_path: Path) -> Iterator[Any]:
+    _require_browser()
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    options.binary_location = str(CHROMIUM)
+    for flag in (
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-dev-shm-usage",
+        f"--user-data-dir={tmp_path / 'chromium-profile'}",
+        "--window-size=1400,2400",
+    ):
+        options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(options=options, service=Service(str(CHROMEDRIVER)))
+    driver.set_page_load_timeout(60)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+def screenshots(tmp_path: Path) -> Path:
+    folder = Path(os.environ.get("DASHBOARD_SCREENSHOTS") or tmp_path)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def completed_trials(db: Path) -> int:
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
+    except sqlite3.OperationalError:
+        return 0
+    try:
+        return con.execute("SELECT count(*) FROM trials WHERE status = 'completed'").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
+    finally:
+        con.close()
+
+
+def wait_until(predicate: Any, timeout: float, what: str) -> Any:
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.2)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def severe_console(driver: Any) -> list[dict[str, Any]]:
+    return [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+
+
+def plotted(driver: Any, element_id: str) -> int:
+    """How many traces plotly drew into the element (0 before it drew)."""
+    script = (
+        "const el = document.getElementById(arguments[0]);"
+        "return el && el.data && el.querySelector('.main-svg') ? el.data.length : 0;"
+    )
+    return int(driver.execute_script(script, element_id))
+
+
+def trial_count(driver: Any) -> int:
+    text = driver.find_element("id", "trial-count").text
+    return int(text) if text.isdigit() else 0
+
+
+def test_a_dry_run_campaign_watched_live(browser: Any, tmp_path: Path) -> None:
+    db = tmp_path / "live.db"
+    run = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "run", str(DRY_RUN), "--db", f"sqlite:///{db}"],
+        cwd=tmp_path,
+        env=env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    shots = screenshots(tmp_path)
+    try:
+        wait_until(lambda: completed_trials(db) >= 2 or run.poll() is not None, 300, "2 trials")
+        assert run.poll() is None, f"the campaign ended early: {run.stderr.read()}"  # type: ignore[union-attr]
+        with Store.open(f"sqlite:///{db}") as store:  # a name no campaign file may have
+            store.create_campaign(
+                HOSTILE, "name: x\n# </pre><img src=x onerror=alert(2)>", "0", "t"
+            )
+        with serving(db) as srv:
+            browser.get(srv.base + "/campaigns/dry-run")
+            assert browser.find_element("tag name", "h1").text == "dry-run"
+            first = wait_until(lambda: trial_count(browser), 30, "the trial count")
+            browser.execute_script("window.notReloaded = true;")
+            wait_until(lambda: plotted(browser, "plot-fig5"), 60, "Fig. 5 drawn")
+            wait_until(lambda: plotted(browser, "plot-best"), 60, "best-so-far drawn")
+            # A new trial commits about every 10 s: the page shows it without a reload.
+            later = wait_until(
+                lambda: trial_count(browser) > first and trial_count(browser), 120, "a new trial"
+            )
+            assert browser.execute_script("return window.notReloaded === true;")
+            assert later > first
+            rows = browser.find_elements("css selector", "#trials tbody tr")
+            assert len(rows) == later
+            wait_until(lambda: plotted(browser, "plot-posterior"), 120, "the GP posterior drawn")
+            browser.save_screenshot(str(shots / "dashboard-campaign.png"))
+            assert severe_console(browser) == []
+
+            browser.set_window_size(1400, 500)
+            browser.get(srv.base + "/")
+            wait_until(
+                lambda: "dry-run" in browser.find_element("id", "campaigns").text, 30, "the list"
+            )
+            cells = browser.find_elements("css selector", "#campaigns tbody tr td:first-child")
+            assert HOSTILE in [c.text for c in cells]  # shown as text, not run
+            browser.save_screenshot(str(shots / "dashboard-list.png"))
+
+            browser.set_window_size(1400, 2400)
+            browser.get(srv.base + "/campaigns/dry-run/trials/1")
+            for plot in ("plot-angle", "plot-pressure", "plot-load", "plot-q", "plot-cycle"):
+                wait_until(lambda plot=plot: plotted(browser, plot), 60, f"{plot} drawn")
+            assert plotted(browser, "plot-pressure") == 3
+            browser.save_screenshot(str(shots / "dashboard-trial.png"))
+            assert severe_console(browser) == []
+
+            browser.get(srv.base + "/campaigns/" + urllib.parse.quote(HOSTILE, safe=""))
+            assert browser.find_element("tag name", "h1").text == HOSTILE
+            from selenium.common.exceptions import NoAlertPresentException
+
+            with pytest.raises(NoAlertPresentException):
+                browser.switch_to.alert.text  # noqa: B018 (the alert would have run)
+            assert browser.find_elements("css selector", "img") == []
+            wait_until(lambda: browser.find_element("id", "status").text, 30, "the status")
+            assert severe_console(browser) == []
+    finally:
+        run.terminate()
+        run.wait(timeout=120)
