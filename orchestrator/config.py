@@ -29,6 +29,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
 from pydantic.fields import FieldInfo
 
+from orchestrator.alerts import AlertsConfig
 from orchestrator.errors import UserInputError
 
 # The natural bending frequency in air the paper measured for each material (Hz).
@@ -350,6 +351,9 @@ class CampaignConfig(_Model):
     budget: BudgetConfig = BudgetConfig()
     failure_budget: FailureBudgetConfig = FailureBudgetConfig()
     database: str = "sqlite:///results.db"
+    # Who to tell when the campaign ends or stalls (docs/dashboard.md). Excluded from the
+    # dump, so from the config hash: alerts change nothing a trial means.
+    alerts: AlertsConfig | None = Field(None, exclude=True)
 
     # Where the file was read from (not part of the hash: moving a file changes no meaning).
     _source: Path | None = PrivateAttr(default=None)

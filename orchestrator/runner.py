@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from orchestrator import __version__
+from orchestrator import __version__, alerts
 from orchestrator.config import (
     CampaignConfig,
     compare_configs,
@@ -511,6 +511,7 @@ class CampaignRunner:
         self.store.set_campaign_status(self.campaign.id, "running")
         outcome = RunOutcome(campaign=name, stop_reason="")
         status, reason = "stopped", ""
+        stall = alerts.start_stall_watch(self.config.alerts, name, lambda: len(self.timings))
         try:
             self.proposer = build_proposer(self.config)
             if self.estimator is None:
@@ -540,6 +541,9 @@ class CampaignRunner:
             self._refresh(state)
             self.progress.current_index = None
             self._event(f"campaign {status}: {reason}")
+            if stall is not None:
+                stall.stop()
+            alerts.notify_end(self.config.alerts, name, status, reason)
         return outcome
 
     def _loop(self, outcome: RunOutcome) -> tuple[str, str]:

@@ -113,7 +113,7 @@ CAMPAIGN = """\
 name: {name}
 tentacle: {{material: dragonskin}}
 rig:
-  port: "sim://dragonskin?seed=3"
+  port: "sim://dragonskin?seed=3{query}"
   sample_rate_hz: 500
 search_space:
   frequency: {{min: 0.3, max: 0.8, unit: ratio}}
@@ -127,12 +127,16 @@ database: "sqlite:///{db}"
 
 
 def write_campaign(
-    folder: Path, name: str = "web", trials: int = 3, db: str = "r.db", extra: str = ""
+    folder: Path,
+    name: str = "web",
+    trials: int = 3,
+    db: str = "r.db",
+    extra: str = "",
+    query: str = "",
 ) -> Path:
     path = folder / f"{name}.yaml"
-    path.write_text(
-        CAMPAIGN.format(name=name, trials=trials, db=folder / db, extra=extra), encoding="utf-8"
-    )
+    text = CAMPAIGN.format(name=name, trials=trials, db=folder / db, extra=extra, query=query)
+    path.write_text(text, encoding="utf-8")
     return path
 
 

@@ -1,0 +1,270 @@
+"""Alerts when a night goes wrong (or right): completed, failed, stalled, stop_at reached.
+
+Two senders, both optional: a webhook POST of Slack-compatible JSON (``{"text": ...}``,
+which Slack, Mattermost, Rocket.Chat and Teams' incoming webhooks accept) and an e-mail over
+SMTP. Two places raise them:
+
+- the campaign itself, from the ``alerts:`` key of its file: the runner calls
+  :func:`notify_end` when the campaign ends, and a :class:`StallWatch` thread alerts when no
+  trial has been committed for ``stalled_after_minutes`` (a hung rig, a stuck estimator);
+- ``tentacle serve --alert-webhook/--alert-email``: a :class:`DatabaseWatcher` reads the
+  database and alerts on every campaign's end and on stalls, including a runner that died
+  and so cannot alert itself.
+
+An alert that cannot be delivered (target down, DNS, refused) is logged and dropped: it
+never raises into the campaign, and a slow target costs at most ``timeout_s`` per target.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+# A child of the campaign logger: alert troubles land in the campaign's log file.
+log = logging.getLogger("tentacle.campaign.alerts")
+
+Event = Literal["completed", "failed", "stalled", "stop_at"]
+EVENTS: tuple[Event, ...] = ("completed", "failed", "stalled", "stop_at")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
+
+
+class EmailConfig(_Model):
+    to: list[str] = Field(min_length=1)
+    sender: str = "tentacle@localhost"
+    smtp_host: str = "localhost"
+    smtp_port: int = Field(25, ge=1, le=65535)
+    starttls: bool = False
+    username: str | None = None
+    # The password is never written in the campaign file: name the variable that holds it.
+    password_env: str | None = None
+
+
+class AlertsConfig(_Model):
+    # Not "on": YAML 1.1 reads an unquoted on as the boolean true.
+    events: list[Event] = Field(default_factory=lambda: list(EVENTS))
+    webhook: list[str] = Field(default_factory=list)
+    email: EmailConfig | None = None
+    stalled_after_minutes: float = Field(30.0, gt=0, le=7 * 24 * 60)
+    timeout_s: float = Field(10.0, gt=0, le=120)
+
+    @field_validator("webhook")
+    @classmethod
+    def _http_urls(cls, urls: list[str]) -> list[str]:
+        for url in urls:
+            if not url.startswith(("http://", "https://")):
+                raise ValueError(f"expected an http:// or https:// URL, got {url!r}")
+        return urls
+
+
+@dataclass(frozen=True)
+class Alert:
+    event: Event
+    campaign: str
+    message: str
+
+    @property
+    def text(self) -> str:
+        return f"tentacle: campaign {self.campaign} {self.event}: {self.message}"
+
+
+def parse_smtp(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":") if ":" in text else (text, "", "25")
+    if not host or not port.isdigit():
+        raise ValueError(f"--smtp: expected HOST[:PORT], got {text!r}")
+    return host, int(port)
+
+
+def event_of(status: str, reason: str | None) -> Event | None:
+    """The alert a campaign's final status means (none for a Ctrl-C stop)."""
+    if status == "failed":
+        return "failed"
+    if status == "completed":
+        return "stop_at" if (reason or "").startswith("stop_at") else "completed"
+    return None
+
+
+# ------------------------------------------------------------------ sending
+
+
+def _post_webhook(url: str, alert: Alert, timeout_s: float) -> None:
+    import urllib.request
+
+    body = json.dumps({"text": alert.text, "event": alert.event, "campaign": alert.campaign})
+    request = urllib.request.Request(
+        url, data=body.encode(), headers={"Content-Type": "application/json"}, method="POST"
+    )
+    with urllib.request.urlopen(request, timeout=timeout_s) as response:
+        response.read()
+
+
+def _send_email(cfg: EmailConfig, alert: Alert, timeout_s: float) -> None:
+    import smtplib
+    from email.message import EmailMessage
+
+    msg = EmailMessage()
+    msg["Subject"] = f"[tentacle] {alert.campaign}: {alert.event}"
+    msg["From"] = cfg.sender
+    msg["To"] = ", ".join(cfg.to)
+    msg.set_content(alert.text + "\n")
+    with smtplib.SMTP(cfg.smtp_host, cfg.smtp_port, timeout=timeout_s) as smtp:
+        if cfg.starttls:
+            smtp.starttls()
+        if cfg.username:
+            smtp.login(cfg.username, os.environ.get(cfg.password_env or "", ""))
+        smtp.send_message(msg)
+
+
+def send(config: AlertsConfig, alert: Alert) -> list[str]:
+    """Deliver to every target; the failures as messages (logged, never raised)."""
+    if alert.event not in config.events:
+        return []
+    problems: list[str] = []
+    targets: list[tuple[str, Callable[[], None]]] = [
+        (f"webhook {url}", lambda url=url: _post_webhook(url, alert, config.timeout_s))
+        for url in config.webhook
+    ]
+    if config.email is not None:
+        email = config.email
+        targets.append(
+            (
+                f"e-mail via {email.smtp_host}:{email.smtp_port}",
+                lambda: _send_email(email, alert, config.timeout_s),
+            )
+        )
+    for name, deliver in targets:
+        try:
+            deliver()
+            log.info("alert %s sent to %s", alert.event, name)
+        except Exception as exc:  # any failure of a target: logged, the campaign goes on
+            problems.append(f"{name}: {type(exc).__name__}: {exc}")
+            log.warning("alert %s not delivered to %s: %s", alert.event, name, exc)
+    return problems
+
+
+def notify_end(config: AlertsConfig | None, campaign: str, status: str, reason: str) -> None:
+    """The runner's end-of-campaign hook: alert if the campaign file asks for it."""
+    event = event_of(status, reason)
+    if config is None or event is None:
+        return
+    try:
+        send(config, Alert(event, campaign, reason))
+    except Exception:  # a bug here must not turn a finished campaign into a crash
+        log.exception("alert %s for %s failed", event, campaign)
+
+
+# ------------------------------------------------------------------ watching
+
+
+class StallWatch:
+    """Inside the runner: alert once when ``progress()`` has not changed for the stall time."""
+
+    def __init__(self, config: AlertsConfig, campaign: str, progress: Callable[[], int]) -> None:
+        self.config = config
+        self.campaign = campaign
+        self.progress = progress
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="tentacle-stall-watch", daemon=True)
+
+    def start(self) -> StallWatch:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        limit = self.config.stalled_after_minutes * 60.0
+        last, since, alerted = self.progress(), time.monotonic(), False
+        while not self._stop.wait(min(30.0, limit / 4)):
+            now_count = self.progress()
+            if now_count != last:
+                last, since, alerted = now_count, time.monotonic(), False
+            elif not alerted and time.monotonic() - since >= limit:
+                minutes = (time.monotonic() - since) / 60
+                send(self.config, Alert("stalled", self.campaign, _stall_text(minutes)))
+                alerted = True
+
+
+def start_stall_watch(
+    config: AlertsConfig | None, campaign: str, progress: Callable[[], int]
+) -> StallWatch | None:
+    if config is None or "stalled" not in config.events:
+        return None
+    return StallWatch(config, campaign, progress).start()
+
+
+def _stall_text(minutes: float) -> str:
+    return f"no trial committed for {minutes:.1f} minutes"
+
+
+class DatabaseWatcher:
+    """For ``tentacle serve``: alerts from what the (read-only) database shows, every poll."""
+
+    def __init__(self, database: Any, config: AlertsConfig, poll_s: float | None = None) -> None:
+        self.database = database
+        self.config = config
+        self.limit_s = config.stalled_after_minutes * 60.0
+        self.poll_s = poll_s if poll_s is not None else min(15.0, self.limit_s / 4)
+        self._status: dict[str, str] | None = None  # None until the first look
+        self._stalled: set[tuple[str, str]] = set()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="tentacle-alerts", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        while True:
+            try:
+                self.check(dt.datetime.now(dt.UTC).replace(tzinfo=None))
+            except Exception:  # a database hiccup must not end the watch
+                log.exception("alert watch: reading the database failed")
+            if self._stop.wait(self.poll_s):
+                return
+
+    def check(self, now: dt.datetime) -> list[Alert]:
+        """One look at the database; the alerts it raised."""
+        store = self.database.store
+        raised: list[Alert] = []
+        seen: dict[str, str] = {}
+        for summary in store.campaign_summaries():
+            c = summary["campaign"]
+            seen[c.name] = c.status
+            before = None if self._status is None else self._status.get(c.name)
+            event = event_of(c.status, c.status_reason)
+            if before is not None and before != c.status and event is not None:
+                raised.append(Alert(event, c.name, c.status_reason or c.status))
+            if c.status == "running":
+                last = _last_commit(store, c)
+                if (now - last).total_seconds() >= self.limit_s:
+                    key = (c.name, str(last))
+                    if key not in self._stalled:
+                        self._stalled.add(key)
+                        minutes = (now - last).total_seconds() / 60
+                        raised.append(Alert("stalled", c.name, _stall_text(minutes)))
+        self._status = seen
+        for alert in raised:
+            send(self.config, alert)
+        return raised
+
+
+def _last_commit(store: Any, campaign: Any) -> dt.datetime:
+    finished = [t.finished_at for t in store.trials(campaign.id) if t.finished_at is not None]
+    return max([campaign.updated_at, *finished])
