@@ -252,7 +252,7 @@ class DatabaseWatcher:
             if before is not None and before != c.status and event is not None:
                 raised.append(Alert(event, c.name, c.status_reason or c.status))
             if c.status == "running":
-                last = _last_commit(store, c)
+                last = _last_commit(self.database, c)
                 if (now - last).total_seconds() >= self.limit_s:
                     key = (c.name, str(last))
                     if key not in self._stalled:
@@ -265,6 +265,7 @@ class DatabaseWatcher:
         return raised
 
 
-def _last_commit(store: Any, campaign: Any) -> dt.datetime:
-    finished = [t.finished_at for t in store.trials(campaign.id) if t.finished_at is not None]
+def _last_commit(database: Any, campaign: Any) -> dt.datetime:
+    trials = database.trials(campaign.id)
+    finished = [t.finished_at for t in trials if t.finished_at is not None]
     return max([campaign.updated_at, *finished])

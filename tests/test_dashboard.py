@@ -201,3 +201,28 @@ def test_serve_refuses_a_missing_database(tmp_path: Path) -> None:
     assert done.returncode == 2
     assert "no database at" in done.stderr and "none.db" in done.stderr
     assert not (tmp_path / "none.db").exists()
+
+
+def test_the_servers_trial_read_equals_the_stores_and_follows_new_commits(
+    campaign_db: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    from orchestrator.web.readonly import ReadOnlyDatabase
+
+    db = tmp_path / "copy.db"
+    shutil.copy(campaign_db, db)  # the campaign's writer is closed: the file is complete
+    reader = ReadOnlyDatabase(str(db))
+    try:
+        with Store.open(f"sqlite:///{db}") as store:
+            c = store.get_campaign("web")
+            assert c is not None
+            assert reader.trials(c.id) == store.trials(c.id)
+            tid = store.begin_trial(c.id, 3, 2.0, 20.0, 0.625, {"phase": "model"})
+            seen = reader.trials(c.id)  # a new attempt: the cached list is read again
+            assert seen == store.trials(c.id) and seen[-1].status == "running"
+            store.mark_trial(tid, "interrupted", "test")
+            seen = reader.trials(c.id)
+            assert seen == store.trials(c.id) and seen[-1].status == "interrupted"
+    finally:
+        reader.close()

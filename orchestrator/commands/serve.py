@@ -8,6 +8,7 @@ stop_at or stalls.
 
 from __future__ import annotations
 
+import os
 from typing import Annotated
 
 import typer
@@ -64,6 +65,8 @@ def serve(
     except StoreError as exc:
         raise UserInputError(f"--db {db}: {exc}") from None
     watcher = _alert_watcher(database, alert_webhook, alert_email, smtp, stalled_minutes)
+    if hasattr(os, "nice"):
+        os.nice(5)  # the campaign on the same PC comes first: the dashboard yields the CPU
     shown = f"[{host}]" if ":" in host else host
     url = f"http://{shown}:{port}/" + (f"?token={token}" if token else "")
     print(f"tentacle dashboard on {url}  (database {database.shown}; Ctrl-C stops)", flush=True)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -57,8 +58,20 @@ def _now() -> dt.datetime:
     return dt.datetime.now(dt.UTC).replace(tzinfo=None)
 
 
-def _json(doc: Any) -> JSONResponse:
-    return JSONResponse(jsonable(doc), headers={"Cache-Control": "no-store"})
+def _dumps(doc: Any) -> bytes:
+    try:  # the documents are plain JSON already, as a rule: skip the slow walk
+        text = json.dumps(doc, allow_nan=False, separators=(",", ":"))
+    except (TypeError, ValueError):  # numpy values, NaN: make them plain (NaN -> null)
+        text = json.dumps(jsonable(doc), allow_nan=False, separators=(",", ":"))
+    return text.encode()
+
+
+def _json(doc: Any) -> Response:
+    return _json_body(_dumps(doc))
+
+
+def _json_body(body: bytes) -> Response:
+    return Response(body, media_type="application/json", headers={"Cache-Control": "no-store"})
 
 
 def _page(name: str, status_code: int = 200, **context: Any) -> HTMLResponse:
@@ -72,6 +85,28 @@ class Dashboard:
     def __init__(self, db: ReadOnlyDatabase) -> None:
         self.db = db
         self.posteriors = figures.PosteriorCache()
+        # (document, campaign id) -> (fingerprint, JSON bytes): a page polling a campaign
+        # that has not changed is answered without reading or encoding its trials again.
+        self._bodies: dict[tuple[str, int], tuple[Any, bytes]] = {}
+        threading.Thread(target=self._warm, name="tentacle-warm", daemon=True).start()
+
+    def _warm(self) -> None:
+        """Parse every stored campaign file and read its trials once, before the first visit."""
+        try:
+            for record in self.db.store.list_campaigns():
+                documents.stored_config(record)
+                self.db.trials(record.id)
+        except Exception:  # only a head start: a failure shows on the first real request
+            pass
+
+    def _cached(self, kind: str, record: CampaignRecord, build: Any) -> Response:
+        key = (self.db.fingerprint(record.id), record.updated_at, record.status)
+        hit = self._bodies.get((kind, record.id))
+        if hit is not None and hit[0] == key:
+            return _json_body(hit[1])
+        body = _dumps(build())
+        self._bodies[(kind, record.id)] = (key, body)
+        return _json_body(body)
 
     # -- lookups -------------------------------------------------------------------
     def _campaign(self, request: Request) -> CampaignRecord:
@@ -102,7 +137,9 @@ class Dashboard:
 
     def api_trials(self, request: Request) -> Response:
         record = self._campaign(request)
-        return _json(documents.trials_document(record, self.db.store.trials(record.id)))
+        return self._cached(
+            "trials", record, lambda: documents.trials_document(record, self.db.trials(record.id))
+        )
 
     def api_trial(self, request: Request) -> Response:
         record = self._campaign(request)
@@ -119,10 +156,13 @@ class Dashboard:
     def api_figures(self, request: Request) -> Response:
         """Best-so-far and Fig. 5 for the campaign page (cheap: no GP)."""
         record = self._campaign(request)
-        trials = self.db.store.trials(record.id)
+        return self._cached("figures", record, lambda: self._figures(record))
+
+    def _figures(self, record: CampaignRecord) -> dict[str, Any]:
+        trials = self.db.trials(record.id)
         config = documents.stored_config(record)
         objective = documents.objective_of(config)
-        doc: dict[str, Any] = {
+        return {
             "objective": objective,
             "best_so_far": documents.best_so_far(trials, objective["direction"]),
             "fig5": None if config is None else figures.fig5_document(trials, config.f0_hz),
@@ -130,14 +170,13 @@ class Dashboard:
             "status": record.status,
             "status_reason": record.status_reason,
         }
-        return _json(doc)
 
     def api_posterior(self, request: Request) -> Response:
         record = self._campaign(request)
         config = documents.stored_config(record)
         if config is None:
             raise HTTPException(404, f"campaign {record.name!r}: its stored file does not parse")
-        trials = self.db.store.trials(record.id)
+        trials = self.db.trials(record.id)
         return _json(self.posteriors.get(record.id, trials, config))
 
     def api_traces(self, request: Request) -> Response:

@@ -11,6 +11,7 @@ key per campaign, ``progress``, with what the dashboard shows beyond the CLI.
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -33,10 +34,16 @@ _FAULT_COUNTERS = tuple(f for f in FAULT_FIELDS if f not in ("frames_expected", 
 
 def stored_config(record: CampaignRecord) -> Any:
     """The campaign's validated config from its stored YAML, or None if it no longer parses."""
+    return _parsed(record.yaml_text, record.name)
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(yaml_text: str, name: str) -> Any:
+    # Validating a campaign file takes a while; the stored text rarely changes (--extend).
     from orchestrator.config import config_from_stored
 
     try:
-        return config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
+        return config_from_stored(yaml_text, f"campaign {name!r} (stored)")
     except UserInputError:
         return None
 
@@ -110,7 +117,7 @@ def campaigns_document(db: Any, now: dt.datetime) -> dict[str, Any]:
     for summary in store.campaign_summaries():
         record = summary["campaign"]
         row = campaign_json(record, summary["counts"])
-        trials = store.trials(record.id)
+        trials = db.trials(record.id)
         row["progress"] = progress_json(record, trials, stored_config(record), now)
         rows.append(row)
     return {"database": db.shown, "campaigns": rows}

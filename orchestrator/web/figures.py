@@ -10,6 +10,7 @@ cycle (``cycle_centerlines``). Values stay SI except where the paper's figures u
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -21,8 +22,11 @@ from orchestrator.store.store import Store, TrialRecord
 
 # The GP refit is cubic in the number of trials: beyond this many completed trials the
 # posterior is refitted on an evenly spaced subset (the page says so).
-POSTERIOR_MAX_TRIALS = 300
+POSTERIOR_MAX_TRIALS = 150
 POSTERIOR_GRID = 40
+# A running campaign's posterior is refitted at most this often (the fit takes CPU from the
+# lab PC the campaign itself runs on); in between the page shows the last fit.
+POSTERIOR_MIN_INTERVAL_S = 60.0
 # Raw traces are decimated to at most this many points per channel for the browser.
 TRACE_POINTS = 2000
 
@@ -37,16 +41,20 @@ class PosteriorCache:
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
-        self._cache: dict[tuple[int, tuple[int, ...]], dict[str, Any]] = {}
+        # campaign id -> (completed trial ids, monotonic time of the fit, document)
+        self._cache: dict[int, tuple[tuple[int, ...], float, dict[str, Any]]] = {}
 
     def get(self, campaign_id: int, trials: Sequence[TrialRecord], config: Any) -> dict[str, Any]:
         done = [t for t in trials if t.status == "completed" and t.objective is not None]
-        key = (campaign_id, tuple(t.id for t in done))
+        ids = tuple(t.id for t in done)
         with self._lock:  # one refit at a time: the GP fit is the server's heaviest work
-            if key not in self._cache:
-                self._cache = {k: v for k, v in self._cache.items() if k[0] != campaign_id}
-                self._cache[key] = posterior_document(done, config)
-            return self._cache[key]
+            hit = self._cache.get(campaign_id)
+            fresh = hit is not None and (
+                hit[0] == ids or time.monotonic() - hit[1] < POSTERIOR_MIN_INTERVAL_S
+            )
+            if not fresh:
+                self._cache[campaign_id] = (ids, time.monotonic(), posterior_document(done, config))
+            return self._cache[campaign_id][2]
 
 
 def posterior_document(done: Sequence[TrialRecord], config: Any) -> dict[str, Any]:

@@ -16,7 +16,10 @@ write, and is left to the next ``tentacle run`` or ``tentacle results`` command.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import sqlite3
+import threading
 import urllib.parse
 from pathlib import Path
 from typing import Any
@@ -28,7 +31,17 @@ from sqlalchemy.pool import QueuePool
 
 from orchestrator.store import schema
 from orchestrator.store.models import Campaign, Trial
-from orchestrator.store.store import BUSY_TIMEOUT_MS, Store, StoreError
+from orchestrator.store.store import BUSY_TIMEOUT_MS, Store, StoreError, TrialRecord
+
+# TrialRecord fields read from a JSON column (the Store's mapping; a test checks that
+# ReadOnlyDatabase.trials and Store.trials give equal records).
+_JSON_COLUMNS = {
+    "scores": "scores_json",
+    "proposal": "proposal_json",
+    "recording_meta": "recording_json",
+    "quality_reasons": "quality_reasons",
+}
+_TRIAL_FIELDS = tuple(f.name for f in dataclasses.fields(TrialRecord))
 
 
 def db_url(db: str) -> str:
@@ -77,6 +90,8 @@ class ReadOnlyDatabase:
             self.engine = create_engine(self.url, execution_options={"postgresql_readonly": True})
         self._check_schema()
         self.store = Store(self.url, self.engine, self.engine)
+        self._lock = threading.Lock()
+        self._trials: dict[int, tuple[dict[str, Any], list[TrialRecord]]] = {}
 
     def _check_schema(self) -> None:
         try:
@@ -116,5 +131,39 @@ class ReadOnlyDatabase:
             "campaign_updated_at": None if updated is None else str(updated),
         }
 
+    def trials(self, campaign_id: int) -> list[TrialRecord]:
+        """``Store.trials``, read with SQLAlchemy Core (the ORM costs ~0.4 ms a row) and
+        kept until the campaign's fingerprint changes: polling a 3,000-trial campaign then
+        costs one small query, not 3,000 rows."""
+        key = self.fingerprint(campaign_id)
+        with self._lock:
+            cached = self._trials.get(campaign_id)
+            if cached is not None and cached[0] == key:
+                return cached[1]
+        table = Trial.__table__
+        stmt = (
+            select(table)
+            .where(table.c.campaign_id == campaign_id)
+            .order_by(table.c["index"], table.c.attempt)
+        )
+        with self.engine.connect() as conn:
+            rows = conn.execute(stmt).mappings().all()
+        records = [_record(row) for row in rows]
+        with self._lock:
+            self._trials[campaign_id] = (key, records)
+        return records
+
     def close(self) -> None:
         self.engine.dispose()
+
+
+def _record(row: Any) -> TrialRecord:
+    values = {}
+    for name in _TRIAL_FIELDS:
+        column = _JSON_COLUMNS.get(name)
+        if column is None:
+            values[name] = row[name]
+        else:
+            text = row[column]
+            values[name] = None if text is None else json.loads(text)
+    return TrialRecord(**values)

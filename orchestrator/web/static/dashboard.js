@@ -7,6 +7,11 @@ const POLL_MS = 1500;
 const COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"];
 const PLOT_CONFIG = { responsive: true, displaylogo: false };
 const LEGEND = { orientation: "h", x: 0, y: 1.12 };
+// plotly draws each marker as an SVG node: beyond this many points a series is a line only.
+const MAX_MARKERS = 400;
+// Rows of the trials table drawn at first (all of them on request): a long campaign's
+// table would otherwise cost the browser seconds on every update.
+const TABLE_ROWS = 500;
 const dashboard = { renders: 0, polls: 0, errors: [] };
 window.tentacleDashboard = dashboard;
 
@@ -114,7 +119,7 @@ async function renderCampaigns() {
 
 // ------------------------------------------------------------------ campaign page
 
-const table = { trials: [], key: "index", dir: 1 };
+const table = { trials: [], key: "index", dir: 1, all: false };
 
 function renderTrialRows() {
   const body = document.querySelector("#trials tbody");
@@ -127,7 +132,8 @@ function renderTrialRows() {
     return (x < y ? -1 : 1) * dir;
   });
   const fresh = document.createElement("tbody");
-  for (const t of rows) {
+  const shown = table.all ? rows : rows.slice(0, TABLE_ROWS);
+  for (const t of shown) {
     const row = fresh.insertRow();
     row.className = `status-${t.status}`;
     const link = `/campaigns/${enc(boot.campaign)}/trials/${t.index}?attempt=${t.attempt}`;
@@ -146,9 +152,16 @@ function renderTrialRows() {
     cell(row, (t.finished_at || "").slice(0, 19).replace("T", " "));
   }
   body.replaceWith(fresh);
+  const more = document.getElementById("more-rows");
+  more.hidden = shown.length === rows.length;
+  more.textContent = `show all ${rows.length} rows (${shown.length} shown)`;
 }
 
 function setupSorting() {
+  document.getElementById("more-rows").addEventListener("click", () => {
+    table.all = true;
+    renderTrialRows();
+  });
   for (const th of document.querySelectorAll("#trials th")) {
     th.addEventListener("click", () => {
       table.dir = table.key === th.dataset.key ? -table.dir : 1;
@@ -158,10 +171,17 @@ function setupSorting() {
   }
 }
 
+function markers(n, withLine) {
+  if (n > MAX_MARKERS) return "lines";
+  return withLine ? "lines+markers" : "markers";
+}
+
 function drawBest(doc) {
   const b = doc.best_so_far;
+  const many = b.index.length > MAX_MARKERS;
   Plotly.react("plot-best", [
-    { x: b.index, y: b.objective, mode: "markers", name: "trial", marker: { color: "#999" } },
+    { x: b.index, y: b.objective, mode: many ? "lines" : "markers", name: "trial",
+      marker: { color: "#999" }, line: { color: "#bbb", width: 0.5 } },
     { x: b.index, y: b.best, mode: "lines", name: "best so far", line: { shape: "hv", color: COLOURS[0] } },
   ], {
     margin: { t: 30, r: 10 }, xaxis: { title: { text: "trial" } }, legend: LEGEND,
@@ -174,10 +194,13 @@ function drawFig5(doc) {
   (doc.fig5 ? doc.fig5.series : []).forEach((s, i) => {
     const colour = COLOURS[i % COLOURS.length], name = `A = ${s.amplitude_deg} deg`;
     const common = { x: s.ratio, legendgroup: name, line: { color: colour }, marker: { color: colour } };
-    traces.push({ ...common, y: s.thrust_n, mode: "markers", opacity: 0.4, showlegend: false, xaxis: "x", yaxis: "y" });
+    const n = s.ratio.length;
+    if (n <= MAX_MARKERS) {
+      traces.push({ ...common, y: s.thrust_n, mode: "markers", opacity: 0.4, showlegend: false, xaxis: "x", yaxis: "y" });
+    }
     traces.push({ ...common, y: s.thrust_smooth_n, mode: "lines", name, xaxis: "x", yaxis: "y" });
-    traces.push({ ...common, y: s.tip_deflection_deg, mode: "lines+markers", showlegend: false, xaxis: "x2", yaxis: "y2" });
-    traces.push({ ...common, y: s.twi, mode: "lines+markers", showlegend: false, xaxis: "x3", yaxis: "y3" });
+    traces.push({ ...common, y: s.tip_deflection_deg, mode: markers(n, true), showlegend: false, xaxis: "x2", yaxis: "y2" });
+    traces.push({ ...common, y: s.twi, mode: markers(n, true), showlegend: false, xaxis: "x3", yaxis: "y3" });
   });
   Plotly.react("plot-fig5", traces, {
     grid: { rows: 1, columns: 3, pattern: "independent" }, height: 360, margin: { t: 30 }, legend: LEGEND,
@@ -216,9 +239,12 @@ async function drawPosterior() {
 
 async function renderCampaign() {
   const base = `/api/campaigns/${enc(boot.campaign)}`;
+  const t0 = performance.now();
   const [trials, figs] = await Promise.all([getJSON(`${base}/trials`), getJSON(`${base}/figures`)]);
+  const t1 = performance.now();
   table.trials = trials.trials;
   renderTrialRows();
+  const t2 = performance.now();
   const p = figs.progress;
   setText("status", figs.status);
   setText("status-reason", figs.status_reason || "");
@@ -230,6 +256,8 @@ async function renderCampaign() {
   setText("faults", faultsText(p.faults));
   drawBest(figs);
   drawFig5(figs);
+  // Where the time goes, for benchmarks/bench_dashboard.py (milliseconds).
+  dashboard.timings = { fetch: t1 - t0, table: t2 - t1, plots: performance.now() - t2 };
   if (!figs.fig5) {
     setText("posterior-note", "the stored campaign file does not parse: no search space to draw");
     return;
