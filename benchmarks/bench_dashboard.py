@@ -29,6 +29,7 @@ from benchmarks._table import print_table
 from benchmarks.bench_results import _recording
 from orchestrator.store import Store
 from orchestrator.store.models import Trial
+from orchestrator.web.figures import POSTERIOR_MAX_TRIALS
 from tests.dashboard_helpers import REPO, serving
 
 N_TRIALS = 3000
@@ -98,7 +99,8 @@ def served_rows(port: int) -> list[list[Any]]:
         rows.append([*again, _verdict(best, GOAL_SERVE_S)])
     first = timed_get(port, "/api/campaigns/big/posterior")
     cached = min(timed_get(port, "/api/campaigns/big/posterior") for _ in range(3))
-    rows.append(["GP posterior, first fit (300 of the trials)", first, first, "async"])
+    label = f"GP posterior, first fit (on {POSTERIOR_MAX_TRIALS} of the trials)"
+    rows.append([label, first, first, "async"])
     rows.append(["GP posterior, cached", cached, cached, ""])
     return rows
 
@@ -165,12 +167,17 @@ def _poll(driver: Any, script: str, *args: Any) -> float:
     raise RuntimeError("the page never finished")
 
 
-def commit_latencies(db: Path, n: int, port: int | None) -> list[float]:
+DB_PATHS = ("/api/campaigns/big/state", "/api/campaigns/writer/trials", "/api/campaigns")
+NO_DB_PATHS = ("/static/dashboard.css",)  # the control: the same CPU load, no database
+
+
+def commit_latencies(
+    db: Path, n: int, port: int | None, paths: tuple[str, ...] = DB_PATHS
+) -> list[float]:
     """Seconds per ``finish_trial`` of a 30 s trial at 1 kHz, optionally under polling."""
     stop = threading.Event()
 
     def hammer() -> None:
-        paths = ["/api/campaigns/big/state", "/api/campaigns/writer/trials", "/api/campaigns"]
         i = 0
         while not stop.is_set():
             timed_get(port, paths[i % len(paths)])  # type: ignore[arg-type]
@@ -206,6 +213,7 @@ def main() -> None:
             rows = served_rows(srv.port)
             rows += render_rows(srv.base, Path(tmp) / "profile")
             polled = commit_latencies(db, 8, srv.port)
+            control = commit_latencies(db, 8, srv.port, NO_DB_PATHS)
         print_table(
             f"Dashboard on a {N_TRIALS:,}-trial campaign (seconds)",
             ["what", "best", "median", "goal"],
@@ -214,7 +222,11 @@ def main() -> None:
         print_table(
             "Trial commit latency (finish_trial, 30 s at 1 kHz with blobs), seconds",
             ["dashboard", "median", "p90", "max", "commits"],
-            [_spread("not running", idle), _spread("8 clients polling flat out", polled)],
+            [
+                _spread("not running", idle),
+                _spread("8 clients polling the API flat out", polled),
+                _spread("8 clients fetching a static file (no database)", control),
+            ],
         )
 
 
