@@ -36,6 +36,7 @@ N_TRIALS = 3000
 TABLE_ROWS = 500  # the page draws this many rows until asked for all
 GOAL_SERVE_S = 1.0
 GOAL_RENDER_S = 2.0
+COMMITS = 16  # trial commits timed per case
 
 
 def big_campaign(db: Path, n: int = N_TRIALS) -> None:
@@ -82,7 +83,20 @@ def timed_get(port: int, path: str) -> float:
     return elapsed
 
 
-def served_rows(port: int) -> list[list[Any]]:
+def after_a_commit(db: Path, port: int, repeat: int = 3) -> list[float]:
+    """Seconds for the trials document right after a trial was committed (cache invalid)."""
+    out = []
+    with Store.open(f"sqlite:///{db}") as store:
+        c = store.get_campaign("big")
+        assert c is not None
+        for k in range(repeat):
+            tid = store.begin_trial(c.id, N_TRIALS + k, 3.2, 20.0, 1.0, {"phase": "model"})
+            store.mark_trial(tid, "interrupted", "bench")
+            out.append(timed_get(port, "/api/campaigns/big/trials"))
+    return out
+
+
+def served_rows(port: int, db: Path) -> list[list[Any]]:
     rows = []
     for path in (
         "/campaigns/big",
@@ -97,6 +111,9 @@ def served_rows(port: int) -> list[list[Any]]:
         rows.append([f"served {path} (first)", cold, cold, _verdict(cold, GOAL_SERVE_S)])
         again = [f"served {path} (again)", best, statistics.median(times)]
         rows.append([*again, _verdict(best, GOAL_SERVE_S)])
+    fresh = after_a_commit(db, port)
+    label = "served /api/campaigns/big/trials (after a commit)"
+    rows.append([label, min(fresh), statistics.median(fresh), _verdict(min(fresh), GOAL_SERVE_S)])
     first = timed_get(port, "/api/campaigns/big/posterior")
     cached = min(timed_get(port, "/api/campaigns/big/posterior") for _ in range(3))
     label = f"GP posterior, first fit (on {POSTERIOR_MAX_TRIALS} of the trials)"
@@ -208,12 +225,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "big.db"
         big_campaign(db)
-        idle = commit_latencies(db, 8, None)
+        idle = commit_latencies(db, COMMITS, None)
         with serving(db) as srv:
-            rows = served_rows(srv.port)
+            rows = served_rows(srv.port, db)
             rows += render_rows(srv.base, Path(tmp) / "profile")
-            polled = commit_latencies(db, 8, srv.port)
-            control = commit_latencies(db, 8, srv.port, NO_DB_PATHS)
+            polled = commit_latencies(db, COMMITS, srv.port)
+            control = commit_latencies(db, COMMITS, srv.port, NO_DB_PATHS)
         print_table(
             f"Dashboard on a {N_TRIALS:,}-trial campaign (seconds)",
             ["what", "best", "median", "goal"],

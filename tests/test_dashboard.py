@@ -199,7 +199,8 @@ def test_nothing_writes_and_no_url_reaches_the_file_system(campaign_db: Path) ->
 def test_serve_refuses_a_missing_database(tmp_path: Path) -> None:
     done = run_tentacle("serve", "--db", str(tmp_path / "none.db"), cwd=tmp_path, timeout=120)
     assert done.returncode == 2
-    assert "no database at" in done.stderr and "none.db" in done.stderr
+    message = done.stderr.replace("\n", "")  # rich may fold a long temp path
+    assert "no database at" in message and "none.db" in message
     assert not (tmp_path / "none.db").exists()
 
 

@@ -94,19 +94,18 @@ class Dashboard:
         """Parse every stored campaign file and read its trials once, before the first visit."""
         try:
             for record in self.db.store.list_campaigns():
-                documents.stored_config(record)
-                self.db.trials(record.id)
+                self._cached("trials", record, lambda r=record: self._trials_document(r))
+                self._cached("figures", record, lambda r=record: self._figures(r))
         except Exception:  # only a head start: a failure shows on the first real request
             pass
 
     def _cached(self, kind: str, record: CampaignRecord, build: Any) -> Response:
         key = (self.db.fingerprint(record.id), record.updated_at, record.status)
         hit = self._bodies.get((kind, record.id))
-        if hit is not None and hit[0] == key:
-            return _json_body(hit[1])
-        body = _dumps(build())
-        self._bodies[(kind, record.id)] = (key, body)
-        return _json_body(body)
+        if hit is None or hit[0] != key:
+            hit = (key, _dumps(build()))
+            self._bodies[(kind, record.id)] = hit
+        return _json_body(hit[1])
 
     # -- lookups -------------------------------------------------------------------
     def _campaign(self, request: Request) -> CampaignRecord:
@@ -137,9 +136,10 @@ class Dashboard:
 
     def api_trials(self, request: Request) -> Response:
         record = self._campaign(request)
-        return self._cached(
-            "trials", record, lambda: documents.trials_document(record, self.db.trials(record.id))
-        )
+        return self._cached("trials", record, lambda: self._trials_document(record))
+
+    def _trials_document(self, record: CampaignRecord) -> dict[str, Any]:
+        return documents.trials_document(record, self.db.trials(record.id))
 
     def api_trial(self, request: Request) -> Response:
         record = self._campaign(request)
