@@ -10,9 +10,9 @@ import importlib
 import sys
 
 import typer
-from rich.console import Console
 
 from orchestrator.errors import RunFailed, UserInputError
+from orchestrator.terminal import stderr_console, styled
 
 app = typer.Typer(
     name="tentacle",
@@ -66,12 +66,12 @@ _load_commands()
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: typer handles usage errors (exit 2); we map our own exceptions."""
-    err = Console(stderr=True)
+    err = stderr_console()  # literal text (the message quotes the user), never hard-wrapped
     try:
         app(args=argv, prog_name="tentacle")
     except UserInputError as exc:
-        err.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True)
+        err.print(styled("error:", "bold red", f" {exc}"))
         sys.exit(2)
     except RunFailed as exc:
-        err.print(f"[bold red]run failed:[/] {exc}", highlight=False)
+        err.print(styled("run failed:", "bold red", f" {exc}"))
         sys.exit(1)

@@ -33,9 +33,9 @@ def _url(db: str | None) -> str | None:
 
 
 def _finish(outcome: Any) -> None:
-    from rich.console import Console
+    from orchestrator.terminal import stderr_console
 
-    err = Console(stderr=True, highlight=False)
+    err = stderr_console()
     counts = ", ".join(f"{n} {s}" for s, n in sorted(outcome.counts.items())) or "no trials"
     err.print(f"{outcome.campaign}: {outcome.stop_reason} ({counts})")
     if outcome.log_path is not None:
@@ -136,10 +136,10 @@ def check(
     if as_json:
         print(json.dumps(report))
         return
-    from rich.console import Console
+    from orchestrator.terminal import stderr_console, styled
 
-    out = Console(stderr=True, highlight=False)
-    out.print(f"[green]ok[/]: {file} is a valid campaign {config.name!r}")
+    out = stderr_console()
+    out.print(styled("ok", "green", f": {file} is a valid campaign {config.name!r}"))
     for key, value in report.items():
         if key in ("file", "valid", "trial_plan_at_lowest_setting", "rig"):
             continue

@@ -26,13 +26,12 @@ def demo(
     ] = DRY_RUN,
 ) -> None:
     """Run the dry-run campaign on the simulated rig, print its results, write the plots."""
-    from rich.console import Console
-
     from orchestrator.config import load_campaign
     from orchestrator.errors import UserInputError
     from orchestrator.runner import run_campaign
+    from orchestrator.terminal import stderr_console, styled
 
-    err = Console(stderr=True, highlight=False)
+    err = stderr_console()
     config = load_campaign(campaign)
     if not config.rig.simulated:
         raise UserInputError(f"{campaign}: the demo runs only on a simulated rig (sim://...)")
@@ -43,7 +42,9 @@ def demo(
         Path(f"{db_path}{suffix}").unlink(missing_ok=True)
     db_path.with_suffix(".log").unlink(missing_ok=True)
     db_url = f"sqlite:///{db_path}"
-    err.print(f"[bold]tentacle demo[/]: running {campaign} on {config.rig.port} into {db_url}")
+    err.print(
+        styled("tentacle demo", "bold", f": running {campaign} on {config.rig.port} into {db_url}")
+    )
     text = campaign.read_text(encoding="utf-8")
     outcome = run_campaign(config, text, db_url=db_url, where=str(campaign))
     err.print(f"campaign {outcome.campaign}: {outcome.stop_reason}")

@@ -10,16 +10,15 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.markup import escape
 from rich.table import Table
 
 from orchestrator.errors import UserInputError
+from orchestrator.terminal import stderr_console, table_console
 
 app = typer.Typer(
     help="Train, evaluate and inspect frozen LSTM shape estimators.", no_args_is_help=True
 )
-_err = Console(stderr=True)
+_err = stderr_console()
 
 MATERIAL_PRESETS = ("dragonskin", "ecoflex")
 
@@ -119,7 +118,7 @@ def _table_rows(results: list[tuple[str, dict[str, Any]]]) -> Table:
         ("out of distribution", lambda r: "yes" if r["out_of_distribution"] else "no"),
     ]
     for label, fmt in rows:
-        table.add_row(escape(label), *(fmt(r) for _, r in results))
+        table.add_row(label, *(fmt(r) for _, r in results))
     return table
 
 
@@ -157,7 +156,7 @@ def evaluate(
             )
         )
     else:
-        Console().print(_table_rows([(f"{n} ({r['model']})", r) for n, r in results]))
+        table_console().print(_table_rows([(f"{n} ({r['model']})", r) for n, r in results]))
 
 
 def _table_line(row: dict[str, Any] | None) -> str:
@@ -212,7 +211,7 @@ def info(
         ("test Table I", _table_line(training.get("test_table"))),
     ):
         table.add_row(key, value)
-    Console().print(table)
+    table_console().print(table)
 
 
 @app.command()

@@ -79,8 +79,6 @@ def label(
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Label VIDEO and write the dataset (or, with --preview N, overlays of N frames)."""
-    from rich.console import Console
-
     from estimators.dataset import MATERIALS, save_dataset
     from estimators.video import overlay as ov
     from estimators.video.assemble import label_recording
@@ -89,8 +87,9 @@ def label(
     from estimators.video.pipeline import LabelOptions, extract, fit
     from estimators.video.segmentation import SegmentationOptions
     from estimators.video.sensors import load_sensor_recording
+    from orchestrator.terminal import stderr_console
 
-    err = Console(stderr=True)
+    err = stderr_console()
     if material not in MATERIALS:
         raise UserInputError(f"--material {material!r}: expected one of {', '.join(MATERIALS)}")
     if base_angle not in ("recording", "video"):

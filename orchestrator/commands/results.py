@@ -93,12 +93,9 @@ def emit_json(document: Any) -> None:
 
 
 def _console() -> Any:
-    from rich.console import Console
+    from orchestrator.terminal import table_console
 
-    console = Console()
-    if not console.is_terminal:  # piped: do not squeeze the table into 80 columns
-        console = Console(width=200)
-    return console
+    return table_console()  # piped: 200 columns; user text literal (no markup)
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
@@ -325,7 +322,7 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
         return
     console = _console()
     if top is None:
-        console.print(f"{name}: no completed trial yet")
+        console.print(f"{name}: no completed trial yet", soft_wrap=True)
         return
     console.print(
         f"{name}: best {metric} ({direction}) = {_fmt(top.objective, 5)} at trial {top.index}: "
@@ -333,7 +330,7 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
         f"A = {_fmt(top.amplitude_deg, 3)} deg; TWI {_fmt(top.twi, 3)}, "
         f"tip {_deg(top.tip_deflection_rad)} deg, thrust {_fmt(top.thrust_mean_n, 3)} N "
         f"(of {completed} completed trials)",
-        highlight=False,
+        soft_wrap=True,
     )
 
 

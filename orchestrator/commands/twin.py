@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 
 from orchestrator.errors import UserInputError
+from orchestrator.terminal import stderr_console, table_console
 
 app = typer.Typer(help="The digital twin: true metrics on a grid, and training recordings.")
 
@@ -109,7 +109,7 @@ def sweep(
     twin = Twin.from_preset(material)
     f0 = twin.params.f0_hz
     rows: list[dict[str, Any]] = []
-    err = Console(stderr=True)
+    err = stderr_console()
     with Progress(console=err, transient=True) as progress:
         task = progress.add_task(f"sweeping {material}", total=len(amps) * len(grid))
         for amp in amps:
@@ -153,7 +153,7 @@ def sweep(
             f"{r['thrust_mean']:.4f}",
             f"{r['servo_amplitude_deg']:.1f}",
         )
-    Console().print(table)
+    table_console().print(table)
 
 
 def plot_fig5(rows: list[dict[str, Any]], material: str, f0_hz: float, path: Path) -> None:
@@ -211,7 +211,7 @@ def dataset(
     from drivers.sim.dataset import make_training_dataset
     from estimators.dataset import save_dataset
 
-    err = Console(stderr=True)
+    err = stderr_console()
     with err.status(f"simulating {seconds:g} s on the {material} twin"):
         ds = make_training_dataset(
             material,
