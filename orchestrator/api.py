@@ -130,11 +130,10 @@ def load_recording(name: str, index: int, db: str = DEFAULT_DB, attempt: int | N
         return store.load_recording(t.id)
 
 
-def export_trials(name: str, out: str | Path, fmt: str, db: str = DEFAULT_DB) -> int:
-    """Write the trials table as csv, json (a list of records) or parquet; the row count."""
+def export_bytes(name: str, fmt: str, db: str = DEFAULT_DB) -> tuple[bytes, int]:
+    """The trials table as csv, json (a list of records) or parquet bytes; and the row count."""
     if fmt not in EXPORT_FORMATS:
         raise ValueError(f"fmt: expected one of {EXPORT_FORMATS}, got {fmt!r}")
-    path = Path(out)
     if fmt == "json":
         # The json module writes the shortest repr that reads back to the same double;
         # pandas' writer rounds to 10 digits by default.
@@ -143,14 +142,31 @@ def export_trials(name: str, out: str | Path, fmt: str, db: str = DEFAULT_DB) ->
 
         with open_results(db) as store:
             rows = [flat_trial_row(t) for t in store.trials(_campaign(store, name).id)]
-        path.write_text(json.dumps(jsonable(rows), indent=2, allow_nan=False) + "\n")
-        return len(rows)
+        text = json.dumps(jsonable(rows), indent=2, allow_nan=False) + "\n"
+        return text.encode("utf-8"), len(rows)
     df = trials_dataframe(name, db)
     if fmt == "csv":
-        df.to_csv(path, index=False)
+        return df.to_csv(index=False).encode("utf-8"), len(df)
+    return df.to_parquet(index=False), len(df)
+
+
+def export_trials(
+    name: str, out: str | Path, fmt: str, db: str = DEFAULT_DB, *, force: bool = False
+) -> int:
+    """Write the trials table to ``out`` (``-``: stdout); the row count.
+
+    ``out`` must be new (or ``force``), never the database itself; the file is written whole
+    or not at all (orchestrator/export.py).
+    """
+    from orchestrator import export
+
+    target = export.check_target(str(out), force=force, protected=export.sqlite_files(_url(db)))
+    data, n = export_bytes(name, fmt, db)
+    if target is None:
+        export.write_stdout(data, fmt)
     else:
-        df.to_parquet(path, index=False)
-    return len(df)
+        export.write_atomically(target, data)
+    return n
 
 
 def rescore_campaign(store: Store, record: CampaignRecord, estimator: str) -> dict[str, Any]:

@@ -254,6 +254,98 @@ def test_export_reads_back_with_pandas(
     assert "frames_dropped" in df.columns
 
 
+def export(capsys: pytest.CaptureFixture[str], db: Path, *args: str) -> tuple[int, str, str]:
+    return run(capsys, "results", "export", "twin-run", "--db", str(db), *args)
+
+
+def test_export_never_overwrites_unless_forced_and_then_replaces_whole(
+    db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    kept = tmp_path / "trials.csv"
+    kept.write_text("precious\n")
+    code, _, err = export(capsys, db, "--out", str(kept))
+    assert code == 2 and "exists; add --force" in err and "Traceback" not in err
+    assert kept.read_text() == "precious\n"
+    inode = kept.stat().st_ino
+    code, _, err = export(capsys, db, "--out", str(kept), "--force")
+    assert code == 0, err
+    assert len(pd.read_csv(kept)) == 8
+    # Renamed into place, not rewritten in place: a new inode, and no temporary file left.
+    assert kept.stat().st_ino != inode
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["trials.csv"]
+
+
+def test_export_format_follows_the_suffix_or_is_refused(
+    db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, _, err = export(capsys, db, "--out", str(tmp_path / "t.parquet"))
+    assert code == 0, err
+    assert (tmp_path / "t.parquet").read_bytes()[:4] == b"PAR1"  # Parquet's magic number
+    assert len(pd.read_parquet(tmp_path / "t.parquet")) == 8
+    for args, words in (
+        (("--out", str(tmp_path / "u.parquet"), "--format", "csv"), "suffix says parquet"),
+        (("--out", str(tmp_path / "u.txt")), "'.txt' is not an export format"),
+        (("--out", str(tmp_path / "u")), "no suffix"),
+    ):
+        code, _, err = export(capsys, db, *args)
+        assert code == 2 and words in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.parquet"]
+    code, _, err = export(capsys, db, "--out", str(tmp_path / "u"), "--format", "json")
+    assert code == 0 and len(json.loads((tmp_path / "u").read_text())) == 8
+
+
+def test_export_dash_is_stdout(
+    db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import io
+
+    monkeypatch.chdir(tmp_path)
+    code, out, err = export(capsys, db, "--out", "-")
+    assert code == 0, err
+    assert list(pd.read_csv(io.StringIO(out))["index"]) == list(range(8))
+    assert list(tmp_path.iterdir()) == []  # no file called "-"
+
+
+def test_export_refuses_bad_targets_and_the_database_itself(
+    db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import hashlib
+
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    for args, words in (
+        (("--out", str(tmp_path)), "is a folder"),
+        (("--out", "/dev/full", "--force"), "not a regular file"),
+        (("--out", ""), "empty file name"),
+        (("--out", str(db), "--format", "csv", "--force"), "results database"),
+    ):
+        code, _, err = export(capsys, db, *args)
+        assert code == 2 and words in err and "Traceback" not in err, err
+    # The default database, ./results.db, named as the output: refused too.
+    monkeypatch.chdir(db.parent)
+    code, _, err = run(
+        capsys, "results", "export", "twin-run", "--out", "results.db", "--format", "csv"
+    )
+    assert code == 2 and "results database" in err
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_export_to_a_full_stdout_exits_2_without_a_traceback(db: Path) -> None:
+    argv = ["results", "export", "twin-run", "--out", "-", "--db", str(db)]
+    with open("/dev/full", "wb") as full:  # every write fails with ENOSPC
+        proc = subprocess.run(
+            [sys.executable, "-m", "orchestrator", *argv],
+            cwd=ROOT,
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    assert proc.returncode == 2, proc.stderr
+    assert "No space left on device" in proc.stderr
+    assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
+
+
 def test_api_dataframe(db: Path) -> None:
     from orchestrator import api
 

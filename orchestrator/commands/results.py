@@ -340,24 +340,39 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
 @app.command("export")
 def export(
     name: NameArg,
-    out: Annotated[Path, typer.Option("--out", help="File to write.")],
+    out: Annotated[
+        str,
+        typer.Option(
+            "--out",
+            help="File to write (.csv, .json, .parquet), or - for stdout.",
+            metavar="FILE",
+        ),
+    ],
     fmt: Annotated[
-        str, typer.Option("--format", help="csv, json or parquet.", case_sensitive=False)
-    ] = "csv",
+        str | None,
+        typer.Option(
+            "--format",
+            help="csv, json or parquet (default: the --out suffix's; csv on stdout).",
+            case_sensitive=False,
+            metavar="FORMAT",
+        ),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing file.")] = False,
     db: DbOption = DEFAULT_DB,
 ) -> None:
-    """Write a campaign's trials as CSV, JSON (records) or Parquet, one row per trial."""
-    from orchestrator import api
+    """Write a campaign's trials as CSV, JSON (records) or Parquet, one row per trial.
 
-    fmt = fmt.lower()
-    if fmt not in api.EXPORT_FORMATS:
-        raise UserInputError(
-            f"--format: expected one of {', '.join(api.EXPORT_FORMATS)}, got {fmt!r}"
-        )
-    if not out.parent.is_dir():
-        raise UserInputError(f"--out {out}: the folder {out.parent} does not exist")
-    n = api.export_trials(name, out, fmt, db=db)
-    print(f"wrote {n} trials of {name!r} to {out} ({fmt})", file=sys.stderr)
+    An existing file is kept unless --force; the file is written whole or not at all, and the
+    results database is never a target.
+    """
+    from orchestrator import api
+    from orchestrator.export import STDOUT, check_target, export_format, sqlite_files
+
+    check_target(out, force=force, protected=sqlite_files(db_url(db)))  # before reading
+    fmt = export_format(out, fmt)
+    n = api.export_trials(name, out, fmt, db=db, force=force)
+    where = "stdout" if out == STDOUT else out
+    print(f"wrote {n} trials of {name!r} to {where} ({fmt})", file=sys.stderr)
 
 
 # ------------------------------------------------------------------------------ plot
