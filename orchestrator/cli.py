@@ -8,18 +8,41 @@ from __future__ import annotations
 
 import importlib
 import sys
+from typing import Annotated
 
 import typer
 
-from orchestrator.errors import RunFailed, UserInputError
+from orchestrator.cli_help import HELP_OPTION_NAMES, make_readable
+from orchestrator.errors import RigCheckFailed, RunFailed, UserInputError
 from orchestrator.terminal import stderr_console, styled
+
+EXIT_STATUSES = (
+    "Exit statuses: 0 done; 1 the run failed (its failure budget spent, the rig gone); "
+    "2 bad input (a file, an argument, a database); 130 stopped by Ctrl-C and 143 by SIGTERM "
+    "(the campaign is resumable)."
+)
+
+HELP = """Closed-loop Bayesian optimisation of a sensorised soft tentacle in a tank.
+
+Examples:
+
+  tentacle demo                        (a dry run on the simulated rig, no tank needed)
+  tentacle check my-campaign.yaml --rig
+  tentacle run my-campaign.yaml
+  tentacle resume my-campaign-name
+  tentacle results show my-campaign-name
+
+Every command takes -h for its own help; docs/quickstart-real-rig.md starts from a rig on the
+bench.
+"""
 
 app = typer.Typer(
     name="tentacle",
-    help="Closed-loop Bayesian optimisation of a sensorised soft tentacle in a tank.",
+    help=HELP,
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": HELP_OPTION_NAMES},
 )
 
 # Command groups live in orchestrator/commands/<name>.py, each exposing `app` (a sub-group)
@@ -48,8 +71,23 @@ def _load_commands() -> None:
         module.register(app)
 
 
-@app.callback()
-def _root() -> None:
+def _print_version(value: bool) -> None:
+    if value:
+        from orchestrator import __version__
+
+        print(f"tentacle {__version__}")
+        raise typer.Exit()
+
+
+@app.callback(epilog=EXIT_STATUSES)
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", help="Print the version and exit.", is_eager=True, callback=_print_version
+        ),
+    ] = False,
+) -> None:
     """Closed-loop Bayesian optimisation of a sensorised soft tentacle in a tank."""
 
 
@@ -67,11 +105,16 @@ _load_commands()
 def main(argv: list[str] | None = None) -> None:
     """Entry point: typer handles usage errors (exit 2); we map our own exceptions."""
     err = stderr_console()  # literal text (the message quotes the user), never hard-wrapped
+    if argv is None:  # the program itself, not a caller in its own process (a test)
+        from orchestrator.interrupts import install_program_handler
+
+        install_program_handler()
     try:
-        app(args=argv, prog_name="tentacle")
+        make_readable(typer.main.get_command(app))(args=argv, prog_name="tentacle")
     except UserInputError as exc:
         err.print(styled("error:", "bold red", f" {exc}"))
         sys.exit(2)
     except RunFailed as exc:
-        err.print(styled("run failed:", "bold red", f" {exc}"))
+        label = "rig check failed:" if isinstance(exc, RigCheckFailed) else "run failed:"
+        err.print(styled(label, "bold red", f" {exc}"))
         sys.exit(1)

@@ -5,11 +5,20 @@ happened; the display only renders. On a TTY it is a ``rich.live.Live`` panel (t
 elapsed and ETA, current setting, last scores, best so far, rig status and fault counts);
 when stderr is not a terminal (CI, ``nohup``, a pipe) every event is one plain line, so logs
 stay greppable. Everything goes to stderr: stdout stays free for ``--json`` documents.
+
+The panel is drawn from the :class:`Progress` each time rich refreshes it (4 times a second),
+not from a copy made at the last event, so the clock and the bar of the trial in flight move
+between events and a line printed above the panel never sits over stale rows. A signal
+handler may not print (the main thread may be halfway through a write): it calls
+:meth:`CampaignDisplay.notice`, which only queues, and the display's own thread prints it
+within a quarter of a second.
 """
 
 from __future__ import annotations
 
+import queue
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -17,6 +26,7 @@ from typing import TextIO
 
 from rich.console import Console, Group
 from rich.live import Live
+from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
@@ -39,23 +49,43 @@ class Progress:
     best_index: int | None = None
     best_value: float | None = None
     best_setting: str = ""
-    rig_status: str = "not connected"
+    rig_status: str = "not connected yet"
     faults: dict[str, int] = field(default_factory=dict)
     consecutive_failures: int = 0
     total_failures: int = 0
     note: str = ""
+    trial_started: float | None = None  # time.monotonic() when the trial in flight began
+    trial_seconds: float | None = None  # its planned tank time
 
     @property
     def elapsed_s(self) -> float:
         return time.monotonic() - self.run_started
 
+    def start_trial(self, planned_seconds: float) -> None:
+        self.trial_started = time.monotonic()
+        self.trial_seconds = planned_seconds
+
+    def end_trial(self) -> None:
+        self.trial_started = self.trial_seconds = None
+
+    @property
+    def trial_elapsed_s(self) -> float | None:
+        return None if self.trial_started is None else time.monotonic() - self.trial_started
+
     @property
     def eta_s(self) -> float | None:
-        """Remaining trials times this run's mean wall time per trial (None until known)."""
-        if self.total_trials is None or self.finished_this_run == 0:
+        """Remaining trials times this run's mean wall time per trial; before the first trial
+        of this run has ended, the trial in flight's planned time stands in for the mean."""
+        if self.total_trials is None:
             return None
         remaining = max(self.total_trials - self.finished, 0)
-        return remaining * self.elapsed_s / self.finished_this_run
+        if self.finished_this_run:
+            return remaining * self.elapsed_s / self.finished_this_run
+        in_trial = self.trial_elapsed_s
+        if in_trial is None or not self.trial_seconds:
+            return None
+        left_in_trial = max(self.trial_seconds - in_trial, 0.0)
+        return left_in_trial + max(remaining - 1, 0) * self.trial_seconds
 
 
 def _clock(seconds: float | None) -> str:
@@ -76,17 +106,33 @@ class CampaignDisplay:
 
     def __init__(self, stream: TextIO | None = None, live: bool | None = None) -> None:
         self._stream = stream if stream is not None else sys.stderr
-        self._console = Console(file=self._stream, highlight=False)
+        self._console = Console(
+            file=self._stream,
+            highlight=False,
+            markup=False,
+            emoji=False,
+            force_terminal=True if live else None,  # live=True: the panel, whatever the stream
+        )
         self.live = self._console.is_terminal if live is None else live
         self._live: Live | None = None
         self._progress: Progress | None = None
+        self._notices: queue.SimpleQueue[str | None] = queue.SimpleQueue()  # reentrant put
+        self._printer: threading.Thread | None = None
+        self._write_lock = threading.Lock()
 
     def __enter__(self) -> CampaignDisplay:
         if self.live:
             self._live = Live(
-                Text(""), console=self._console, refresh_per_second=4, transient=False
+                console=self._console,
+                refresh_per_second=4,
+                transient=False,
+                get_renderable=self._panel,
             )
             self._live.__enter__()
+        self._printer = threading.Thread(
+            target=self._print_notices, name="display-notices", daemon=True
+        )
+        self._printer.start()
         return self
 
     def __exit__(
@@ -95,20 +141,62 @@ class CampaignDisplay:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
+        if self._printer is not None:
+            self._notices.put(None)  # wakes the printer, which prints what is queued, then ends
+            self._printer.join(timeout=2.0)
+            self._printer = None
         if self._live is not None:
-            if self._progress is not None:
-                self._live.update(self.render(self._progress))
+            self._live.refresh()
             self._live.__exit__(exc_type, exc, tb)
             self._live = None
 
     def event(self, message: str, progress: Progress) -> None:
-        """Something happened: a line (plain mode, or above the live panel) and a repaint."""
+        """Something happened: a line (plain mode, or above the live panel, which is redrawn
+        from ``progress`` as it is now)."""
         self._progress = progress
-        if self._live is not None:
-            self._live.console.print(Text(message))
-            self._live.update(self.render(progress))
+        self._write(message)
+
+    def notice(self, message: str) -> None:
+        """Show ``message`` soon; safe from a signal handler (it only queues)."""
+        self._notices.put(message)
+
+    def stop_requested(self, signal_name: str) -> None:
+        """The first Ctrl-C or SIGTERM (called from the signal handler): say at once what
+        happens now, and what a second Ctrl-C would do, before anyone presses it again."""
+        then = "then the campaign stops (resume it with `tentacle resume`)"
+        if signal_name == "SIGINT":
+            message = (
+                f"Ctrl-C: the trial in progress will finish and be stored, {then}. "
+                "Ctrl-C again aborts the trial now: the servo is parked and the trial marked "
+                "interrupted (it is re-run on resume)."
+            )
         else:
-            print(self.line(message, progress), file=self._stream, flush=True)
+            message = f"{signal_name}: the trial in progress will finish and be stored, {then}."
+        if self._progress is not None:
+            self._progress.note = "stopping after this trial"
+        self.notice(message)
+
+    def _print_notices(self) -> None:
+        while True:
+            message = self._notices.get()
+            if message is None:
+                return
+            self._write(message)
+
+    def _write(self, message: str) -> None:
+        with self._write_lock:  # the main thread's events and the printer's notices
+            if self._live is not None:
+                # rich redraws the panel it drew last under a printed line: bring it up to
+                # date first, so the line never sits over stale rows.
+                self._live.refresh()
+                self._live.console.print(Text(message), soft_wrap=True)
+            elif self._progress is not None:
+                print(self.line(message, self._progress), file=self._stream, flush=True)
+            else:
+                print(message, file=self._stream, flush=True)
+
+    def _panel(self) -> Group:
+        return Group() if self._progress is None else self.render(self._progress)
 
     def line(self, message: str, p: Progress) -> str:
         total = "?" if p.total_trials is None else str(p.total_trials)
@@ -126,7 +214,7 @@ class CampaignDisplay:
             else f"{p.objective}={p.best_value:.4g} at #{p.best_index}  {p.best_setting}"
         )
         faults = "  ".join(f"{k}={v}" for k, v in sorted(p.faults.items()) if v) or "none"
-        rows = [
+        rows: list[tuple[str, str]] = [
             ("campaign", f"{p.campaign}  (objective {p.objective})"),
             ("trial", f"{p.finished} of {total}  ({p.completed} completed)"),
             ("elapsed / ETA", f"{_clock(p.elapsed_s)} / {_clock(p.eta_s)}"),
@@ -141,4 +229,13 @@ class CampaignDisplay:
             rows.append(("note", p.note))
         for key, value in rows:
             table.add_row(key, Text(value))
+        in_trial = p.trial_elapsed_s
+        if in_trial is not None and p.trial_seconds:
+            done = min(in_trial, p.trial_seconds)
+            line = Table.grid(padding=(0, 1))
+            line.add_row(
+                ProgressBar(total=p.trial_seconds, completed=done, width=30),
+                Text(f"{in_trial:.0f} s of {p.trial_seconds:.0f} s (tank time)"),
+            )
+            table.add_row("this trial", line)
         return Group(table)

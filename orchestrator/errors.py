@@ -12,3 +12,7 @@ class UserInputError(Exception):
 
 class RunFailed(Exception):
     """A run that could not complete (failure budget spent, rig gone). The CLI exits with 1."""
+
+
+class RigCheckFailed(RunFailed):
+    """``tentacle check --rig`` could not identify, tare or stream from the rig (exit 1)."""

@@ -11,12 +11,19 @@ DelayedKeyboardInterrupt).
 
 Exit status after a user stop is ``128 + signal number`` of the first signal (130 for
 Ctrl-C, 143 for SIGTERM), the shell's convention for "ended by a signal".
+
+No Ctrl-C prints a traceback: once the campaign is closing (:meth:`InterruptGuard.closing`)
+a press is only noted, an abort raised inside a finaliser (which Python would report with a
+traceback) is dropped quietly while the guard is installed (the polled flag still holds
+it), and the ``tentacle`` program itself installs :func:`install_program_handler`, which
+ignores Ctrl-C once a campaign has ended, while the program closes its files and exits.
 """
 
 from __future__ import annotations
 
 import logging
 import signal
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -31,6 +38,7 @@ class TrialAborted(BaseException):
 
 
 _Handler = Callable[[int, FrameType | None], Any] | int | None
+_campaign_ran = False  # a guard was installed in this process (see install_program_handler)
 
 
 class InterruptGuard:
@@ -47,6 +55,8 @@ class InterruptGuard:
         self._abort_requested = False
         self._critical_depth = 0
         self._abort_pending = False
+        self._closing = False
+        self._previous_unraisable: Callable[[Any], Any] | None = None
         self.installed = False
 
     # -- state the runner reads ------------------------------------------------------------
@@ -84,8 +94,18 @@ class InterruptGuard:
             if self._on_first is not None:
                 self._on_first(name)
 
+    def closing(self) -> None:
+        """The campaign is over (parking, storing its status, closing): from now on a signal
+        is only noted. Aborting what remains would only cut the clean-up short."""
+        self._closing = True
+
     # -- signal plumbing -------------------------------------------------------------------
     def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self._closing:
+            if self._first_signal is None:
+                self._first_signal = signum
+            log.info("%s received while closing: nothing left to stop", signal.Signals(signum).name)
+            return
         if signum == signal.SIGINT and self._first_signal is not None:
             self._abort_requested = True
             if self._critical_depth:
@@ -96,11 +116,24 @@ class InterruptGuard:
         self.request_stop(signum)
 
     def __enter__(self) -> InterruptGuard:
+        global _campaign_ran
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._previous[sig] = signal.signal(sig, self._handle)
             self.installed = True
+            _campaign_ran = True
+            self._previous_unraisable = sys.unraisablehook
+            sys.unraisablehook = self._unraisable
         return self
+
+    def _unraisable(self, info: Any) -> None:
+        """An abort raised inside a finaliser is lost there (``check_abort`` still honours
+        it): note it in the log instead of printing its traceback on the user's screen."""
+        if isinstance(info.exc_value, TrialAborted | KeyboardInterrupt):
+            log.info("Ctrl-C landed in a finaliser (%r); the abort flag holds it", info.object)
+            return
+        previous = self._previous_unraisable or sys.__unraisablehook__
+        previous(info)
 
     def __exit__(
         self,
@@ -111,6 +144,9 @@ class InterruptGuard:
         for sig, previous in self._previous.items():
             signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
         self._previous.clear()
+        if self._previous_unraisable is not None:
+            sys.unraisablehook = self._previous_unraisable
+            self._previous_unraisable = None
         self.installed = False
 
     @contextmanager
@@ -124,3 +160,20 @@ class InterruptGuard:
         if self._critical_depth == 0 and self._abort_pending:
             self._abort_pending = False
             raise TrialAborted("aborted by a second Ctrl-C (deferred until the commit ended)")
+
+
+def _program_sigint(signum: int, frame: FrameType | None) -> None:
+    if _campaign_ran:
+        # The campaign has ended (stored, servo parked); the program only closes its files
+        # and exits. A KeyboardInterrupt now would land in SQLAlchemy's or torch's clean-up.
+        log.info("SIGINT after the campaign ended: ignored while the program exits")
+        return
+    raise KeyboardInterrupt
+
+
+def install_program_handler() -> None:
+    """For the ``tentacle`` program, not a library caller: Ctrl-C stops start-up as usual
+    (KeyboardInterrupt, exit 130), is handled by the campaign's guard while one runs, and is
+    ignored after that, until the process has exited."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _program_sigint)

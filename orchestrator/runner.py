@@ -466,6 +466,8 @@ class CampaignRunner:
         self.clock = clock
         self.timings: list[TrialTiming] = []
         self.rig: Any = None
+        self._rig_was_connected = False  # since this process started (the servo may move)
+        self._park_error = ""
         self.estimator: Any = estimator
         self.proposer: Any = None
         self.started = clock()
@@ -527,6 +529,7 @@ class CampaignRunner:
             status, reason = "failed", f"{type(exc).__name__}: {exc}"
             raise
         finally:
+            self.guard.closing()  # a Ctrl-C from here on must not cut the clean-up short
             self._shutdown_rig()
             outcome.stop_reason = reason
             try:
@@ -612,6 +615,7 @@ class CampaignRunner:
         text = _setting_text(s.frequency_hz, s.amplitude_deg, cfg.f0_hz)
         self.progress.current_index = index
         self.progress.current_setting = text
+        self.progress.start_trial(plan.physical_seconds)
         trial_id: int | None = None
         try:
             with self.guard.critical():
@@ -626,11 +630,11 @@ class CampaignRunner:
                 )
             self._acquire_and_store(trial_id, index, proposal, plan, propose_s, t_start, text)
         except TrialAborted:
-            parked = self._park_now()
+            self.progress.end_trial()
+            servo = self._servo_after_abort(self._park_now())
             if trial_id is not None:
                 self._close_aborted(trial_id)
-            where = "servo parked" if parked else "before the rig was connected: servo not moved"
-            self._event(f"trial {index} interrupted ({where})", logging.WARNING)
+            self._event(f"trial {index} interrupted ({servo})", logging.WARNING)
             raise
         if not self.guard.stop_requested and plan.recover:
             execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
@@ -730,6 +734,7 @@ class CampaignRunner:
         )
         p = self.progress
         p.finished_this_run += 1
+        p.end_trial()
         p.last_status = status
         p.last_scores = {} if scores is None else _score_summary(scores)
         done = f": {reason}" if reason else f": {_objective_text(cfg.objective.metric, objective)}"
@@ -775,6 +780,7 @@ class CampaignRunner:
             ident = rig.identity
             self.rig = rig
             firmware = getattr(ident, "firmware", "") or "connected"
+            self._rig_was_connected = True
             self.progress.rig_status = f"{self.config.rig.port}: {firmware}"
             self._event(f"rig connected: {self.progress.rig_status}")
 
@@ -805,8 +811,20 @@ class CampaignRunner:
             )
         except Exception as exc:
             log.error("%s: parking the servo failed: %s", self.config.name, exc)
+            self._park_error = f"{type(exc).__name__}: {exc}"
             return False
         return True
+
+    def _servo_after_abort(self, parked: bool) -> str:
+        """What is true about the servo after an abort, for the person who pressed Ctrl-C."""
+        watchdog = "the device's watchdog parks it 1 s after the host falls silent"
+        if parked:
+            return "servo parked"
+        if self.rig is not None:  # connected, but PARK went unanswered (the port is failing)
+            return f"parking the servo failed ({self._park_error}): {watchdog}"
+        if self._rig_was_connected:  # dropped after its port was lost, mid-campaign
+            return f"the rig's port is lost, so the servo could not be parked from here: {watchdog}"
+        return "the rig was not connected yet: servo not moved"
 
     def _shutdown_rig(self) -> None:
         """Park and close on every exit path (the device's watchdog parks it as well)."""
@@ -889,7 +907,7 @@ def run_campaign(
             url,
         )
         display = display or CampaignDisplay()
-        with InterruptGuard() as guard, display:
+        with InterruptGuard(on_first=display.stop_requested) as guard, display:
             runner = CampaignRunner(
                 config, store, record, guard=guard, display=display, estimator=estimator
             )

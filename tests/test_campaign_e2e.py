@@ -279,6 +279,10 @@ def test_first_ctrl_c_finishes_the_trial_then_stops(tmp_path: Path) -> None:
     assert "Traceback" not in err
     trial = rows(db, f"id = {running['id']}")[0]
     assert trial["status"] == "completed"  # the trial in progress was finished and stored
+    # Said on screen at once, before the trial ended: what happens, and what a second press does.
+    notice = err.find("Ctrl-C again aborts the trial now: the servo is parked")
+    assert 0 <= notice < err.find(f"trial {running['idx']} completed"), err[-3000:]
+    assert "the trial in progress will finish and be stored" in err
     assert rows(db, "status = 'running'") == []
     assert len(rows(db)) == running["idx"] + 1  # and no further trial was started
     assert campaign_status(db)[0] == "stopped"
@@ -321,6 +325,110 @@ def test_second_ctrl_c_parks_at_once_and_marks_the_trial_interrupted(tmp_path: P
     assert campaign_status(db)[0] == "interrupted"
     # The device itself reports the servo at neutral after the abort.
     assert "servo parked: device reports 2048 counts (neutral 2048)" in log.read_text()
+
+
+class Lines:
+    """A process's stderr read line by line as it comes (for waiting on what it says)."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        import threading
+
+        self.lines: list[str] = []
+        assert proc.stderr is not None
+        stream = proc.stderr
+        self._reader = threading.Thread(target=lambda: self.lines.extend(stream), daemon=True)
+        self._reader.start()
+
+    def has(self, *words: str) -> bool:
+        return any(w in line for line in list(self.lines) for w in words)
+
+    def text(self) -> str:
+        self._reader.join(timeout=30)
+        return "".join(self.lines)
+
+
+@pytest.mark.slow
+def test_second_ctrl_c_during_a_rig_outage_tells_the_truth_about_the_servo(
+    tmp_path: Path,
+) -> None:
+    # 2 s into the stream (the tare's 1 s, then 1 s into the wave) the port fails for good;
+    # the driver spends its 5 s reconnect budget, and that is when the person presses twice.
+    path = write_campaign(tmp_path, query="&realtime=1&disconnect_after=2", trials=3)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", "run", str(path)],
+        cwd=tmp_path,
+        env=dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    err = Lines(proc)
+    log = tmp_path / "r.log"
+    wait_for(lambda: err.has("rig port lost", "write to the rig failed"), proc, timeout=120)
+    proc.send_signal(signal.SIGINT)
+    wait_for(lambda: "SIGINT received" in log.read_text(), proc)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=120) == 130
+    text = err.text()
+    assert "Traceback" not in text
+    (line,) = [x for x in text.splitlines() if "trial 0 interrupted" in x]
+    assert "servo not moved" not in line and "servo parked" not in line  # neither is true
+    assert "parking the servo failed" in line and "watchdog parks it" in line, line
+
+
+HARNESS = """
+import atexit, os, signal, sys, time
+
+from orchestrator import runner
+from orchestrator.display import CampaignDisplay
+
+
+def press() -> None:
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(0.05)  # the handler runs at once; a person's presses are apart
+
+
+class PressingDisplay(CampaignDisplay):
+    # Twice as "campaign completed" appears, once more as the display closes.
+    def event(self, message, progress):
+        super().event(message, progress)
+        if message.startswith("campaign completed"):
+            press()
+            press()
+
+    def __exit__(self, *exc):
+        super().__exit__(*exc)
+        press()
+
+
+runner.CampaignDisplay = PressingDisplay
+atexit.register(press)  # and once more while the interpreter shuts down (runs last)
+from orchestrator.cli import main
+
+sys.argv = ["tentacle", "run", sys.argv[1]]
+main()
+"""
+
+
+@pytest.mark.slow
+def test_ctrl_c_just_after_the_campaign_completed_prints_no_traceback(tmp_path: Path) -> None:
+    path = write_campaign(tmp_path, trials=2)
+    rc, _, err = finished(
+        subprocess.Popen(
+            [sys.executable, "-c", HARNESS, str(path)],
+            cwd=tmp_path,
+            env=dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200"),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    )
+    for noise in ("Traceback", "KeyboardInterrupt", "Exception ignored", "TrialAborted"):
+        assert noise not in err, err[-3000:]
+    # The campaign did complete: its summary is printed and the exit status says so.
+    assert rc == 0, err[-3000:]
+    assert "e2e: budget reached: 2 trials (2 completed)" in err
+    assert campaign_status(tmp_path / "r.db")[0] == "completed"
 
 
 # ---------------------------------------------------------------------------- bad files

@@ -60,10 +60,14 @@ def test_handlers_are_restored_on_exit() -> None:
     assert signal.getsignal(signal.SIGINT) is before
 
 
-def test_an_abort_lost_in_a_finaliser_is_still_honoured_by_check_abort() -> None:
+def test_an_abort_lost_in_a_finaliser_is_still_honoured_by_check_abort(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     # Python drops an exception raised while a finaliser runs (it goes to
-    # sys.unraisablehook). A second Ctrl-C whose handler happens to run inside one therefore
-    # raises nothing where the runner is; the rig's mid-wave check_abort() still stops.
+    # sys.unraisablehook, which prints its traceback). A second Ctrl-C whose handler happens
+    # to run inside one therefore raises nothing where the runner is; the rig's mid-wave
+    # check_abort() still stops. The guard's hook logs it instead of printing a traceback.
+    import logging
     import sys
 
     dropped: list[BaseException | None] = []
@@ -75,12 +79,13 @@ def test_an_abort_lost_in_a_finaliser_is_still_honoured_by_check_abort() -> None
     previous_hook = sys.unraisablehook
     sys.unraisablehook = lambda info: dropped.append(info.exc_value)
     try:
-        with InterruptGuard() as guard:
+        with caplog.at_level(logging.INFO, "tentacle.campaign"), InterruptGuard() as guard:
             _deliver(signal.SIGINT)
             guard.check_abort()  # one Ctrl-C: a stop request, not an abort
             obj = SignalledWhileFinalised()
             del obj  # CPython finalises at once; the TrialAborted raised in it is dropped
-            assert len(dropped) == 1 and isinstance(dropped[0], TrialAborted)
+            assert "Ctrl-C landed in a finaliser" in caplog.text
+            assert dropped == []  # not passed on to the hook that prints tracebacks
             assert guard.abort_requested
             with pytest.raises(TrialAborted):
                 guard.check_abort()
@@ -88,3 +93,13 @@ def test_an_abort_lost_in_a_finaliser_is_still_honoured_by_check_abort() -> None
                 guard.check_abort()  # never inside a commit
     finally:
         sys.unraisablehook = previous_hook
+
+
+def test_once_closing_a_second_sigint_is_only_noted() -> None:
+    with InterruptGuard() as guard:
+        _deliver(signal.SIGINT)
+        guard.closing()  # the campaign has ended: parking, storing, closing
+        _deliver(signal.SIGINT)  # would have raised TrialAborted before closing()
+        assert not guard.abort_requested
+        guard.check_abort()
+        assert guard.exit_code == 130

@@ -18,7 +18,9 @@ FileArg = Annotated[Path, typer.Argument(help="campaign YAML file", show_default
 DbOpt = Annotated[
     str | None,
     typer.Option(
-        "--db", help="results database: SQLAlchemy URL or file path (default: the file's)"
+        "--db",
+        help="results database: SQLAlchemy URL or file path (default: the file's)",
+        metavar="URL",
     ),
 ]
 
@@ -70,7 +72,18 @@ def run(
     ] = False,
     db: DbOpt = None,
 ) -> None:
-    """Run a campaign: propose, run the trial, estimate, score, store, until the budget."""
+    """Run a campaign: propose, run the trial, estimate, score, store, until the budget.
+
+    Examples:
+
+      tentacle run campaigns/dry-run.yaml
+      tentacle run my-campaign.yaml --db sqlite:///tank.db
+      tentacle run my-campaign.yaml --resume --extend   (after raising budget.max_trials)
+
+    Ctrl-C once finishes the trial in progress and stops; twice aborts it and parks the servo.
+    Exit statuses: 0 budget reached; 1 the run failed; 2 bad input; 130 Ctrl-C, 143 SIGTERM
+    (resumable).
+    """
     from orchestrator.errors import UserInputError
     from orchestrator.runner import run_file
 
@@ -82,13 +95,23 @@ def run(
 def resume(
     name: Annotated[str, typer.Argument(help="campaign name", show_default=False)],
     db: Annotated[
-        str, typer.Option("--db", help="results database: SQLAlchemy URL or file path")
+        str,
+        typer.Option("--db", help="results database: SQLAlchemy URL or file path", metavar="URL"),
     ] = "results.db",
     extend: Annotated[
         bool, typer.Option("--extend", help="accepted for symmetry; see docs/campaigns.md")
     ] = False,
 ) -> None:
-    """Continue an interrupted campaign from the database (after a crash, kill or Ctrl-C)."""
+    """Continue an interrupted campaign from the database (after a crash, kill or Ctrl-C).
+
+    Examples:
+
+      tentacle resume dry-run
+      tentacle resume ds-tank-2026-12-12 --db sqlite:///tank.db
+
+    Exit statuses: 0 budget reached; 1 the run failed; 2 bad input (no such campaign or
+    database); 130 Ctrl-C, 143 SIGTERM (resumable).
+    """
     from orchestrator.runner import resume_named
 
     _finish(_guarded(resume_named, name, db_url=_url(db) or "sqlite:///results.db", extend=extend))
@@ -101,7 +124,39 @@ def check(
     ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="one JSON document on stdout")] = False,
 ) -> None:
-    """Validate a campaign file (and with --rig, the rig) without running a trial."""
+    """Validate a campaign file (and with --rig, the rig) without running a trial.
+
+    Examples:
+
+      tentacle check campaigns/dragonskin.yaml
+      tentacle check my-campaign.yaml --rig --json
+
+    Exit statuses: 0 valid; 1 the rig check failed; 2 the file is not valid (with --json,
+    the errors are in the JSON document on stdout).
+    """
+    from orchestrator.errors import RunFailed, UserInputError
+
+    try:
+        _check(file, rig, as_json)
+    except (UserInputError, RunFailed) as exc:
+        if as_json:  # the one JSON document promised, saying what is wrong; stderr says it too
+            print(json.dumps(_refusal(file, exc)))
+        raise
+
+
+def _refusal(file: Path, exc: Exception) -> dict[str, Any]:
+    """``check --json`` when the file or the rig is refused: the errors, one per line."""
+    from orchestrator.errors import RigCheckFailed
+
+    errors = [line for line in str(exc).splitlines() if line.strip()]
+    doc: dict[str, Any] = {"file": str(file), "valid": isinstance(exc, RigCheckFailed)}
+    if isinstance(exc, RigCheckFailed):
+        doc["rig"] = {"ok": False, "error": str(exc)}
+    doc["errors"] = errors
+    return doc
+
+
+def _check(file: Path, rig: bool, as_json: bool) -> None:
     from orchestrator.config import config_hash, load_campaign
     from orchestrator.runner import plan_for
 
@@ -170,7 +225,7 @@ def _check_rig(config: Any) -> dict[str, Any]:
     """Identify, tare and stream one second at rest (amplitude 0: the servo stays parked)."""
     from drivers.errors import RigError
     from drivers.waveform import Waveform
-    from orchestrator.errors import RunFailed
+    from orchestrator.errors import RigCheckFailed
     from orchestrator.runner import open_rig
 
     try:
@@ -185,7 +240,7 @@ def _check_rig(config: Any) -> dict[str, Any]:
         finally:
             rig.close()
     except RigError as exc:
-        raise RunFailed(f"rig {config.rig.port}: {type(exc).__name__}: {exc}") from None
+        raise RigCheckFailed(f"rig {config.rig.port}: {type(exc).__name__}: {exc}") from None
     q = rec.quality
     return {
         "identity": (

@@ -31,6 +31,7 @@ DbOption = Annotated[
     typer.Option(
         "--db",
         help="Results database: an SQLAlchemy URL or a file path (default: ./results.db).",
+        metavar="URL",
     ),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON document on stdout.")]
@@ -198,7 +199,13 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
 
 @app.command("show")
 def show(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
-    """Every trial of a campaign: setting, scores, truth (on the twin), times."""
+    """Every trial of a campaign: setting, scores, truth (on the twin), times.
+
+    Examples:
+
+      tentacle results show dry-run
+      tentacle results show dry-run --db sqlite:///tank.db --json
+    """
     from orchestrator.store.views import UNITS, campaign_json, trial_json
 
     with campaign_in(name, db) as (store, record):
@@ -362,8 +369,13 @@ def export(
 ) -> None:
     """Write a campaign's trials as CSV, JSON (records) or Parquet, one row per trial.
 
-    An existing file is kept unless --force; the file is written whole or not at all, and the
-    results database is never a target.
+    The format follows the suffix of --out. An existing file is kept unless --force; the
+    file is written whole or not at all, and the results database is never a target.
+
+    Examples:
+
+      tentacle results export dry-run --out trials.parquet
+      tentacle results export dry-run --out - --format json | jq length
     """
     from orchestrator import api
     from orchestrator.export import STDOUT, check_target, export_format, sqlite_files

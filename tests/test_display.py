@@ -1,0 +1,132 @@
+"""The live view: it moves between events, shows the trial in flight, and says what Ctrl-C does.
+
+The panel is drawn on a real pseudo-terminal (what a person's terminal is to the program),
+read back from its other end; the truths are the values the test put into the Progress and
+the wall clock.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import io
+import os
+import pty
+import re
+import struct
+import termios
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import TextIO
+
+import pytest
+
+from orchestrator.display import CampaignDisplay, Progress
+
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")  # colours and cursor moves
+ELAPSED = re.compile(r"elapsed / ETA\s+(\d\d:\d\d) / (\d+:\d\d(?::\d\d)?|--:--)")
+
+
+class Screen:
+    """What the terminal received so far, colours and cursor moves removed."""
+
+    def __init__(self) -> None:
+        self.raw = bytearray()
+
+    @property
+    def text(self) -> str:
+        return ANSI.sub("", self.raw.decode("utf-8", "replace"))
+
+
+@contextmanager
+def terminal(columns: int = 100, rows: int = 40) -> Iterator[tuple[TextIO, Screen]]:
+    """A pseudo-terminal: the display writes to its slave end, the test reads the master."""
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, columns, 0, 0))
+    screen = Screen()
+
+    def read() -> None:
+        while True:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # the slave end closed
+                return
+            if not chunk:
+                return
+            screen.raw += chunk
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    stream = open(slave, "w", encoding="utf-8", closefd=True)  # noqa: SIM115 - closed below
+    try:
+        yield stream, screen
+    finally:
+        stream.close()
+        reader.join(timeout=5)
+        os.close(master)
+
+
+def test_eta_before_any_trial_of_this_run_ended_comes_from_the_trial_in_flight() -> None:
+    p = Progress(campaign="c", objective="twi", total_trials=5)
+    assert p.eta_s is None  # nothing to go by yet
+    p.start_trial(30.0)
+    assert p.trial_started is not None
+    p.trial_started -= 12.0  # 12 s into a 30 s trial
+    # 18 s left of this trial, then 4 more trials of the same planned length.
+    assert p.eta_s == pytest.approx(18.0 + 4 * 30.0, abs=0.5)
+    p.end_trial()
+    p.finished, p.finished_this_run = 1, 1
+    p.run_started = time.monotonic() - 40.0  # one trial took 40 s of wall time
+    assert p.eta_s == pytest.approx(4 * 40.0, abs=0.5)
+
+
+def test_the_live_panel_ticks_between_events_with_a_bar_for_the_trial(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("TERM", "xterm-256color")
+    p = Progress(campaign="c", objective="twi", total_trials=3)
+    p.start_trial(10.0)
+    with terminal() as (stream, screen), CampaignDisplay(stream=stream) as display:
+        assert display.live  # a terminal: the panel
+        display.event("trial 0 (attempt 1) started", p)
+        time.sleep(2.6)  # no event in this time: only the panel's own refresh draws
+    out = screen.text
+    readings = {m.group(1) for m in ELAPSED.finditer(out)}
+    assert {"00:00", "00:01", "00:02"} <= readings, readings
+    etas = {m.group(2) for m in ELAPSED.finditer(out)}
+    assert "--:--" not in etas  # known from the trial in flight: 10 s + 2 more of 10 s
+    assert "━" in out and "of 10 s (tank time)" in out  # the trial's progress bar
+
+
+def test_a_line_printed_above_the_panel_is_followed_by_current_rows(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("TERM", "xterm-256color")  # an interactive terminal, as a user's
+    p = Progress(campaign="c", objective="twi", total_trials=3)
+    with terminal() as (stream, screen):
+        with CampaignDisplay(stream=stream) as display:
+            display.event("estimator loaded", p)
+            time.sleep(0.3)  # the panel is drawn (rig: not connected yet), then the rig opens
+            p.rig_status = "sim://dragonskin: tentacle-sim-fw 1.0"
+            display.event("rig connected: sim://dragonskin: tentacle-sim-fw 1.0", p)
+            time.sleep(0.5)  # the panel's next refreshes
+        after = screen.text.split("rig connected: sim://dragonskin")[1]
+    assert "not connected" not in after
+    assert re.search(r"rig\s+sim://dragonskin: tentacle-sim-fw 1\.0", after)
+
+
+def test_a_first_ctrl_c_is_said_on_screen_at_once() -> None:
+    stream = io.StringIO()  # not a terminal: plain lines
+    p = Progress(campaign="c", objective="twi", total_trials=3)
+    with CampaignDisplay(stream=stream) as display:
+        assert not display.live
+        display.event("trial 0 (attempt 1) started", p)
+        display.stop_requested("SIGINT")  # what the signal handler calls; no event follows
+        t_end = time.monotonic() + 5.0
+        while "Ctrl-C again" not in stream.getvalue() and time.monotonic() < t_end:
+            time.sleep(0.02)
+        shown = stream.getvalue()  # before the display closes (which would flush it anyway)
+    text = " ".join(shown.split())
+    assert "the trial in progress will finish and be stored" in text
+    assert "Ctrl-C again aborts the trial now: the servo is parked" in text
