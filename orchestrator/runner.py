@@ -907,7 +907,8 @@ def run_campaign(
             url,
         )
         display = display or CampaignDisplay()
-        with InterruptGuard(on_first=display.stop_requested) as guard, display:
+        notice = getattr(display, "stop_requested", None)  # says on screen what Ctrl-C does
+        with InterruptGuard(on_first=notice) as guard, display:
             runner = CampaignRunner(
                 config, store, record, guard=guard, display=display, estimator=estimator
             )
