@@ -82,12 +82,13 @@ def test_brackets_and_colons_in_user_text_are_printed_as_given(
     Store.open(f"sqlite:///{db}").close()
     code, _, err = run(capsys, "results", "show", "[red]zz[/red]", "--db", str(db))
     assert code == 2 and "no campaign named '[red]zz[/red]'" in err
-    # A table's title quoting the user (laid out to the table's width, so it may wrap).
+    # A table's title quoting the user: not markup, no emoji (laid out to the table's width,
+    # it may wrap, so the spaces are taken out before comparing).
     odd = tmp_path / "[blink]lab :boom:"
     odd.mkdir()
     Store.open(f"sqlite:///{odd / 'results.db'}").close()
     code, out, _ = run(capsys, "results", "list", "--db", str(odd / "results.db"))
-    assert code == 0 and "[blink]lab" in out and ":boom:" in out  # not markup, no emoji
+    assert code == 0 and "[blink]lab:boom:/results.db" in re.sub(r"\s+", "", out)
     # A file in a folder whose name is markup and an emoji code: the ok line names it exactly.
     folder = tmp_path / "[bold]runs :smile:"
     folder.mkdir()
