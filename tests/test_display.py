@@ -67,6 +67,14 @@ def terminal(columns: int = 100, rows: int = 40) -> Iterator[tuple[TextIO, Scree
         os.close(master)
 
 
+def interactive_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    """As a user's: an interactive TERM, and the size the terminal reports (COLUMNS and
+    LINES, which rich would prefer, left to the pty's window size)."""
+    monkeypatch.setenv("TERM", "xterm-256color")
+    monkeypatch.delenv("COLUMNS", raising=False)
+    monkeypatch.delenv("LINES", raising=False)
+
+
 def test_eta_before_any_trial_of_this_run_ended_comes_from_the_trial_in_flight() -> None:
     p = Progress(campaign="c", objective="twi", total_trials=5)
     assert p.eta_s is None  # nothing to go by yet
@@ -84,7 +92,7 @@ def test_eta_before_any_trial_of_this_run_ended_comes_from_the_trial_in_flight()
 def test_the_live_panel_ticks_between_events_with_a_bar_for_the_trial(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    monkeypatch.setenv("TERM", "xterm-256color")
+    interactive_terminal(monkeypatch)
     p = Progress(campaign="c", objective="twi", total_trials=3)
     p.start_trial(10.0)
     with terminal() as (stream, screen), CampaignDisplay(stream=stream) as display:
@@ -102,7 +110,7 @@ def test_the_live_panel_ticks_between_events_with_a_bar_for_the_trial(
 def test_a_line_printed_above_the_panel_is_followed_by_current_rows(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    monkeypatch.setenv("TERM", "xterm-256color")  # an interactive terminal, as a user's
+    interactive_terminal(monkeypatch)
     p = Progress(campaign="c", objective="twi", total_trials=3)
     with terminal() as (stream, screen):
         with CampaignDisplay(stream=stream) as display:
