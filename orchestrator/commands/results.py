@@ -31,6 +31,7 @@ DbOption = Annotated[
     typer.Option(
         "--db",
         help="Results database: an SQLAlchemy URL or a file path (default: ./results.db).",
+        metavar="URL",
     ),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON document on stdout.")]
@@ -93,12 +94,9 @@ def emit_json(document: Any) -> None:
 
 
 def _console() -> Any:
-    from rich.console import Console
+    from orchestrator.terminal import table_console
 
-    console = Console()
-    if not console.is_terminal:  # piped: do not squeeze the table into 80 columns
-        console = Console(width=200)
-    return console
+    return table_console()  # piped: 200 columns; user text literal (no markup)
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
@@ -201,7 +199,13 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
 
 @app.command("show")
 def show(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
-    """Every trial of a campaign: setting, scores, truth (on the twin), times."""
+    """Every trial of a campaign: setting, scores, truth (on the twin), times.
+
+    Examples:
+
+      tentacle results show dry-run
+      tentacle results show dry-run --db sqlite:///tank.db --json
+    """
     from orchestrator.store.views import UNITS, campaign_json, trial_json
 
     with campaign_in(name, db) as (store, record):
@@ -325,7 +329,7 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
         return
     console = _console()
     if top is None:
-        console.print(f"{name}: no completed trial yet")
+        console.print(f"{name}: no completed trial yet", soft_wrap=True)
         return
     console.print(
         f"{name}: best {metric} ({direction}) = {_fmt(top.objective, 5)} at trial {top.index}: "
@@ -333,7 +337,7 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
         f"A = {_fmt(top.amplitude_deg, 3)} deg; TWI {_fmt(top.twi, 3)}, "
         f"tip {_deg(top.tip_deflection_rad)} deg, thrust {_fmt(top.thrust_mean_n, 3)} N "
         f"(of {completed} completed trials)",
-        highlight=False,
+        soft_wrap=True,
     )
 
 
@@ -343,24 +347,44 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
 @app.command("export")
 def export(
     name: NameArg,
-    out: Annotated[Path, typer.Option("--out", help="File to write.")],
+    out: Annotated[
+        str,
+        typer.Option(
+            "--out",
+            help="File to write (.csv, .json, .parquet), or - for stdout.",
+            metavar="FILE",
+        ),
+    ],
     fmt: Annotated[
-        str, typer.Option("--format", help="csv, json or parquet.", case_sensitive=False)
-    ] = "csv",
+        str | None,
+        typer.Option(
+            "--format",
+            help="csv, json or parquet (default: the --out suffix's; csv on stdout).",
+            case_sensitive=False,
+            metavar="FORMAT",
+        ),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing file.")] = False,
     db: DbOption = DEFAULT_DB,
 ) -> None:
-    """Write a campaign's trials as CSV, JSON (records) or Parquet, one row per trial."""
-    from orchestrator import api
+    """Write a campaign's trials as CSV, JSON (records) or Parquet, one row per trial.
 
-    fmt = fmt.lower()
-    if fmt not in api.EXPORT_FORMATS:
-        raise UserInputError(
-            f"--format: expected one of {', '.join(api.EXPORT_FORMATS)}, got {fmt!r}"
-        )
-    if not out.parent.is_dir():
-        raise UserInputError(f"--out {out}: the folder {out.parent} does not exist")
-    n = api.export_trials(name, out, fmt, db=db)
-    print(f"wrote {n} trials of {name!r} to {out} ({fmt})", file=sys.stderr)
+    The format follows the suffix of --out. An existing file is kept unless --force; the
+    file is written whole or not at all, and the results database is never a target.
+
+    Examples:
+
+      tentacle results export dry-run --out trials.parquet
+      tentacle results export dry-run --out - --format json | jq length
+    """
+    from orchestrator import api
+    from orchestrator.export import STDOUT, check_target, export_format, sqlite_files
+
+    check_target(out, force=force, protected=sqlite_files(db_url(db)))  # before reading
+    fmt = export_format(out, fmt)
+    n = api.export_trials(name, out, fmt, db=db, force=force)
+    where = "stdout" if out == STDOUT else out
+    print(f"wrote {n} trials of {name!r} to {where} ({fmt})", file=sys.stderr)
 
 
 # ------------------------------------------------------------------------------ plot
