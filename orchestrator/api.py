@@ -33,7 +33,9 @@ EXPORT_FORMATS: tuple[str, ...] = ("csv", "json", "parquet")
 
 
 def _url(db: str) -> str:
-    return db if "://" in db else f"sqlite:///{db}"
+    from orchestrator.database_url import cli_db_url
+
+    return cli_db_url(db)  # a plain path is SQLite; an in-memory database holds no results
 
 
 @contextmanager

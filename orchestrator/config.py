@@ -366,6 +366,11 @@ class CampaignConfig(_Model):
             raise ValueError(
                 f"expected an SQLAlchemy URL like 'sqlite:///results.db', got {value!r}"
             ) from None
+        from orchestrator.database_url import in_memory_reason
+
+        memory = in_memory_reason(value)
+        if memory is not None:
+            raise ValueError(memory)
         return value
 
     @property

@@ -38,8 +38,13 @@ NameArg = Annotated[str, typer.Argument(help="Campaign name.")]
 
 
 def db_url(db: str) -> str:
-    """A plain path means an SQLite file; anything with ``://`` is an SQLAlchemy URL."""
-    return db if "://" in db else f"sqlite:///{db}"
+    """A plain path means an SQLite file; anything with ``://`` is an SQLAlchemy URL.
+
+    An empty value or an in-memory database is refused (UserInputError): it stores nothing.
+    """
+    from orchestrator.database_url import cli_db_url
+
+    return cli_db_url(db)
 
 
 def open_store(db: str) -> Any:

@@ -1,0 +1,51 @@
+"""What the user may name as the results database (``--db`` and the campaign's ``database:``).
+
+A plain path is an SQLite file; anything with ``://`` is an SQLAlchemy URL. A URL that names
+no file (``sqlite://``, ``sqlite:///``, ``sqlite:///:memory:``, or ``--db ""`` from an unset
+shell variable) is an in-memory database: a campaign would run, report its trials and lose
+every one of them when the process ends. Nothing tentacle does is useful without the rows
+surviving the process, so such a URL is bad input, refused before anything runs.
+"""
+
+from __future__ import annotations
+
+from orchestrator.errors import UserInputError
+
+
+def in_memory_reason(url: str) -> str | None:
+    """Why ``url`` (an SQLAlchemy URL) stores nothing, or None when it names a real database."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import ArgumentError
+
+    try:
+        parsed = make_url(url)
+    except ArgumentError:
+        return None  # not a URL at all: the caller's own parsing says so
+    if parsed.get_backend_name() != "sqlite":
+        return None
+    database = parsed.database or ""
+    memory = (
+        database in ("", ":memory:")
+        or database.startswith("file::memory:")
+        or parsed.query.get("mode") == "memory"
+    )
+    if not memory:
+        return None
+    return (
+        f"{url!r} is an in-memory SQLite database: every trial would be lost when the run "
+        "ends; name a file, e.g. 'sqlite:///results.db' or a plain path like results.db"
+    )
+
+
+def cli_db_url(db: str, option: str = "--db") -> str:
+    """The SQLAlchemy URL for a ``--db`` value; UserInputError for one that stores nothing."""
+    if not db.strip():
+        raise UserInputError(
+            f"{option} {db!r}: empty (an unset shell variable?); name a database file, "
+            "e.g. results.db"
+        )
+    url = db if "://" in db else f"sqlite:///{db}"
+    reason = in_memory_reason(url)
+    if reason is not None:
+        raise UserInputError(f"{option} {reason}")
+    return url

@@ -1,0 +1,102 @@
+"""Bad input at the command line and in the campaign file: refused with exit 2, nothing stored.
+
+Each case is a finding of issue 14: something ``check`` passed, or a ``run`` that reported
+success while storing nothing. The program is driven as a user drives it (a subprocess, the
+shell's exit status) and the folder it ran in is listed before and after: a refused command
+leaves no database, no log, no campaign behind.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+CAMPAIGN = """\
+name: bad-input
+tentacle: {material: dragonskin}
+rig:
+  port: "sim://dragonskin?seed=1"
+  sample_rate_hz: 500
+search_space:
+  frequency: {min: 0.3, max: 0.8, unit: ratio}
+  amplitude_deg: {values: [10, 20, 30]}
+protocol: {settle_s: 0, warmup_cycles: 1, measured_cycles: 5, rest_s: 0}
+budget: {max_trials: 2}
+database: "sqlite:///r.db"
+"""
+
+
+def tentacle(*args: str, cwd: Path, timeout: float = 120) -> tuple[int, str, str]:
+    """Run the CLI; (exit status, stdout, stderr with rich's line wrapping undone)."""
+    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="80")
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    return proc.returncode, proc.stdout, " ".join(proc.stderr.split())
+
+
+def listing(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+def refused(args: list[str], folder: Path, *expected: str) -> str:
+    """Assert the command exits 2 with the expected words, no traceback, nothing written."""
+    before = listing(folder)
+    rc, out, err = tentacle(*args, cwd=folder)
+    assert rc == 2, err
+    assert "Traceback" not in err and out == ""
+    for words in expected:
+        assert words in err, err
+    assert listing(folder) == before
+    return err
+
+
+# ---------------------------------------------------------------------------- --db
+
+
+IN_MEMORY = ["", "sqlite://", "sqlite:///", "sqlite:///:memory:"]
+
+
+@pytest.mark.parametrize("db", IN_MEMORY, ids=["empty", "sqlite-2", "sqlite-3", "memory"])
+def test_run_into_an_in_memory_database_is_refused(tmp_path: Path, db: str) -> None:
+    # Before the fix the campaign ran, said "2 completed", exited 0 and stored nothing.
+    (tmp_path / "c.yaml").write_text(CAMPAIGN)
+    refused(["run", "c.yaml", "--db", db], tmp_path, f"--db {db!r}")
+
+
+@pytest.mark.parametrize(
+    ("command", "db"),
+    [
+        (["resume", "bad-input"], ""),
+        (["results", "list"], "sqlite://"),
+        (["results", "show", "bad-input"], ""),
+        (["results", "best", "bad-input"], "sqlite:///:memory:"),
+        (["results", "trial", "bad-input", "0"], "sqlite:///"),
+        (["results", "export", "bad-input", "--out", "x.csv"], ""),
+    ],
+    ids=lambda c: "-".join(c[:2]) if isinstance(c, list) else repr(c),
+)
+def test_every_db_option_refuses_an_in_memory_database(
+    tmp_path: Path, command: list[str], db: str
+) -> None:
+    err = refused([*command, "--db", db], tmp_path, f"--db {db!r}")
+    assert "empty" in err or "in-memory" in err
+
+
+def test_campaign_file_database_in_memory_is_refused_by_check(tmp_path: Path) -> None:
+    text = CAMPAIGN.replace('"sqlite:///r.db"', '"sqlite://"')
+    (tmp_path / "c.yaml").write_text(text)
+    line = text.splitlines().index('database: "sqlite://"') + 1
+    for command in ("check", "run"):
+        refused([command, "c.yaml"], tmp_path, f"c.yaml:{line}: database:", "in-memory")
