@@ -29,6 +29,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
 from pydantic.fields import FieldInfo
 
+from orchestrator import yaml_bounds
 from orchestrator.errors import UserInputError
 
 # The natural bending frequency in air the paper measured for each material (Hz).
@@ -521,7 +522,7 @@ def load_campaign(path: str | Path, *, check_files: bool = True) -> CampaignConf
 
 def _marks_of(text: str) -> _Marks:
     marks = _Marks()
-    node = yaml.compose(text, Loader=yaml.SafeLoader)
+    node = yaml_bounds.compose(text)
     if node is not None:
         for _ in _walk(node, (), marks):
             pass
@@ -534,7 +535,7 @@ def parse_campaign(text: str, where: str = "<campaign>") -> CampaignConfig:
     No file is checked (a checkpoint path is relative to a file this text may not have).
     """
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        node = yaml_bounds.compose(text)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else 1

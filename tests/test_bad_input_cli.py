@@ -100,3 +100,21 @@ def test_campaign_file_database_in_memory_is_refused_by_check(tmp_path: Path) ->
     line = text.splitlines().index('database: "sqlite://"') + 1
     for command in ("check", "run"):
         refused([command, "c.yaml"], tmp_path, f"c.yaml:{line}: database:", "in-memory")
+
+
+# ---------------------------------------------------------------------------- YAML aliases
+
+
+@pytest.mark.parametrize("kind", ["bomb", "recursive"])
+def test_alias_bombs_and_recursive_aliases_exit_2(tmp_path: Path, kind: str) -> None:
+    if kind == "bomb":  # nine levels of nine aliases: 9**9 strings once expanded
+        lines = ["l0: &l0 [" + ", ".join(["lol"] * 9) + "]"]
+        lines += [f"l{k}: &l{k} [" + ", ".join([f"*l{k - 1}"] * 9) + "]" for k in range(1, 9)]
+        text = CAMPAIGN + "\n".join(lines) + "\n"
+        expected = "alias bomb"
+    else:
+        text = CAMPAIGN + "x: &a [*a]\n"
+        expected = "recursive alias"
+    (tmp_path / "c.yaml").write_text(text)
+    for command in ("check", "run"):
+        refused([command, "c.yaml"], tmp_path, "c.yaml:", expected)

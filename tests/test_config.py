@@ -409,3 +409,46 @@ def test_type_and_bound_messages(
     path = write(tmp_path, good_text(tmp_path).replace(old, new))
     msg = load_error(path)
     assert msg.startswith(f"{path}:{line_of(path, needle)}: {expected}")
+
+
+# ---------------------------------------------------------------------------- YAML aliases
+
+
+def _alias_bomb(levels: int = 9, fan: int = 9) -> str:
+    """The billion-laughs shape: level k lists level k-1 ``fan`` times (fan**levels leaves)."""
+    lines = ["name: bomb", f"l0: &l0 [{', '.join(['lol'] * fan)}]"]
+    for k in range(1, levels):
+        lines.append(f"l{k}: &l{k} [{', '.join([f'*l{k - 1}'] * fan)}]")
+    return "\n".join(lines) + "\n"
+
+
+def test_an_alias_bomb_is_refused_at_the_line_it_explodes(tmp_path: Path) -> None:
+    # 9 levels of 9 aliases stand for 9**9 = 387,420,489 strings; before the fix the loader
+    # expanded them (27 s, then MemoryError). Counted by hand: level 0 is a list node and its
+    # 9 strings (10 nodes), level k one list node and 9 copies of level k-1.
+    sizes = [10]
+    for _ in range(1, 9):
+        sizes.append(1 + 9 * sizes[-1])
+    first_over = next(k for k, s in enumerate(sizes) if s > 100_000)
+    path = write(tmp_path, _alias_bomb())
+    msg = load_error(path)
+    assert msg.startswith(f"{path}:{line_of(path, f'l{first_over}: ')}: ")
+    assert f"expands to {sizes[first_over]:,} nodes" in msg and "alias bomb" in msg
+
+
+def test_a_recursive_alias_is_refused(tmp_path: Path) -> None:
+    path = write(tmp_path, "name: loop\nx: &a [1, *a]\n")
+    msg = load_error(path)  # before the fix: RecursionError
+    assert msg.startswith(f"{path}:2: ") and "*a refers to a node that contains it" in msg
+
+
+def test_modest_aliases_still_load(tmp_path: Path) -> None:
+    text = good_text(tmp_path).replace(
+        "amplitude_deg: {values: [10, 20, 30]}",
+        "amplitude_deg: &amp {min: 5, max: 30}\n"
+        "  abandoned:\n"
+        "    - {frequency: {min: 5.5}, amplitude_deg: *amp, reason: stalls}\n",
+    )
+    cfg = load_campaign(write(tmp_path, text), check_files=False)
+    assert cfg.search_space.abandoned[0].amplitude_deg.max == 30
+    assert cfg.is_abandoned(5.6, 10.0) and not cfg.is_abandoned(5.4, 10.0)
