@@ -140,6 +140,24 @@ class RigConfig(_Model):
     limits: LimitsConfig = LimitsConfig()
     timeouts: TimeoutsConfig = TimeoutsConfig()
 
+    @field_validator("port")
+    @classmethod
+    def _sim_port_opens(cls, value: str) -> str:
+        # The sim port's own parser: a URL passing here is one the simulated port opens.
+        if value.startswith("sim://"):
+            from drivers.sim.protocol_sim import parse_sim_url
+
+            parse_sim_url(value)
+        return value
+
+    @field_validator("sample_rate_hz")
+    @classmethod
+    def _whole_hz(cls, value: float) -> float:
+        # The rig streams a whole number of samples per second (the wire carries an integer).
+        if value < 1 or not float(value).is_integer():
+            raise ValueError(f"expected a whole number of samples per second (>= 1), got {value}")
+        return value
+
     @property
     def simulated(self) -> bool:
         return self.port.startswith("sim://")
@@ -302,14 +320,21 @@ class BudgetConfig(_Model):
         return value
 
     def stop_at_datetime(self, started: dt.datetime) -> dt.datetime | None:
-        """The instant to stop by, for a campaign started at ``started`` (same tz-awareness)."""
+        """The instant to stop by, for a campaign started at ``started`` (same tz-awareness).
+
+        A date-time with an offset ("2030-01-01T00:00+05:00") is that instant; one without
+        is the computer's local time, like a clock time. The result is naive local time when
+        ``started`` is naive (the runner's clock), so the two always compare.
+        """
         if self.stop_at is None:
             return None
         parsed = _parse_stop_at(self.stop_at)
         if isinstance(parsed, dt.datetime):
-            if parsed.tzinfo is None and started.tzinfo is not None:
-                parsed = parsed.replace(tzinfo=started.tzinfo)
-            return parsed
+            if started.tzinfo is None:
+                # An aware instant in local wall time; a naive one is local time already.
+                return parsed.astimezone().replace(tzinfo=None) if parsed.tzinfo else parsed
+            # A naive time is local: astimezone() reads a naive datetime as local time.
+            return parsed.astimezone(started.tzinfo)
         candidate = started.replace(
             hour=parsed.hour, minute=parsed.minute, second=parsed.second, microsecond=0
         )
@@ -616,6 +641,17 @@ def _cross_checks(config: CampaignConfig) -> list[tuple[tuple[str | int, ...], s
                 f"{4 * a_lo * f_lo:g} deg/s, above rig.limits.max_speed_deg_s",
             )
         )
+    if config.rig.simulated:
+        from drivers.sim.firmware import MAX_RATE_HZ
+
+        if config.rig.sample_rate_hz > MAX_RATE_HZ:
+            errors.append(
+                (
+                    ("rig", "sample_rate_hz"),
+                    f"{config.rig.sample_rate_hz:g} Hz is above the simulated rig's maximum "
+                    f"of {MAX_RATE_HZ} Hz",
+                )
+            )
     if limits.min_offset_deg > limits.max_offset_deg:
         errors.append((("rig", "limits", "max_offset_deg"), "expected max_offset_deg >= min"))
     off = config.protocol.offset_deg

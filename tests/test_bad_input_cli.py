@@ -118,3 +118,34 @@ def test_alias_bombs_and_recursive_aliases_exit_2(tmp_path: Path, kind: str) -> 
     (tmp_path / "c.yaml").write_text(text)
     for command in ("check", "run"):
         refused([command, "c.yaml"], tmp_path, "c.yaml:", expected)
+
+
+# ---------------------------------------------------------------------------- check == run
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "words"),
+    [
+        ("seed=1", "seed=1&drop=2", "rig.port: sim URL option drop='2'"),
+        ("seed=1", "seed=abc", "rig.port: sim URL option seed='abc'"),
+        ("sim://dragonskin", "sim://silicone", "no twin preset 'silicone'"),
+        ("sample_rate_hz: 500", "sample_rate_hz: 0.4", "rig.sample_rate_hz: expected a whole"),
+    ],
+    ids=["drop", "seed", "host", "rate"],
+)
+def test_what_run_would_refuse_check_refuses(
+    tmp_path: Path, old: str, new: str, words: str
+) -> None:
+    # Before the fix `check` passed these and `run` left a failed campaign and a traceback.
+    (tmp_path / "c.yaml").write_text(CAMPAIGN.replace(old, new))
+    for command in ("check", "run"):
+        refused([command, "c.yaml"], tmp_path, "c.yaml:", words)
+
+
+def test_stop_at_with_a_utc_offset_runs(tmp_path: Path) -> None:
+    # Before the fix: TypeError (offset-aware vs naive) after the campaign was stored.
+    text = CAMPAIGN.replace("{max_trials: 2}", '{max_trials: 1, stop_at: "2099-01-01T00:00+05:00"}')
+    (tmp_path / "c.yaml").write_text(text)
+    rc, out, err = tentacle("run", "c.yaml", cwd=tmp_path, timeout=300)
+    assert rc == 0, err
+    assert "Traceback" not in err and "budget reached: 1 trials (1 completed)" in err

@@ -452,3 +452,83 @@ def test_modest_aliases_still_load(tmp_path: Path) -> None:
     cfg = load_campaign(write(tmp_path, text), check_files=False)
     assert cfg.search_space.abandoned[0].amplitude_deg.max == 30
     assert cfg.is_abandoned(5.6, 10.0) and not cfg.is_abandoned(5.4, 10.0)
+
+
+# ---------------------------------------------------------------------------- what run refuses
+
+
+@pytest.mark.parametrize(
+    ("port", "words"),
+    [
+        ("sim://dragonskin?drop=2", "option drop='2': must be a fraction in [0, 1)"),
+        ("sim://dragonskin?drop=-1", "option drop='-1': must be a fraction in [0, 1)"),
+        ("sim://dragonskin?garbage=nan", "option garbage='nan': must be finite"),
+        ("sim://dragonskin?seed=abc", "option seed='abc': must be a whole number >= 0"),
+        ("sim://dragonskin?garbag=0.01", "garbag='0.01': unknown option; did you mean 'garbage'"),
+        ("sim://dragonskn?seed=1", "no twin preset 'dragonskn'; did you mean 'dragonskin'"),
+        ("sim://dragonskin?stall_after=-3", "option stall_after='-3': must be >= 0"),
+    ],
+)
+def test_sim_port_options_are_checked_by_the_ports_own_parser(
+    tmp_path: Path, port: str, words: str
+) -> None:
+    # Before the fix these passed `check` and crashed `run` when the port opened.
+    text = good_text(tmp_path).replace("sim://dragonskin?seed=1", port)
+    path = write(tmp_path, text)
+    msg = load_error(path)
+    assert msg.startswith(f"{path}:{line_of(path, 'port:')}: rig.port: sim URL")
+    assert words in msg
+
+
+def test_every_sim_url_the_config_accepts_opens_the_simulated_port(tmp_path: Path) -> None:
+    import serial
+
+    import drivers.rig  # noqa: F401  (registers the sim:// handler with pyserial)
+
+    port = "sim://ecoflex?seed=4&garbage=0.001&drop=0.002&stall_after=3&realtime=0"
+    cfg = load_campaign(
+        write(tmp_path, good_text(tmp_path).replace("sim://dragonskin?seed=1", port)),
+        check_files=False,
+    )
+    link = serial.serial_for_url(cfg.rig.port)
+    try:
+        assert link.firmware.faults.drop == 0.002 and link.firmware.faults.seed == 4
+    finally:
+        link.close()
+
+
+@pytest.mark.parametrize(
+    ("rate", "words"),
+    [
+        ("0.4", "expected a whole number of samples per second (>= 1), got 0.4"),
+        ("500.5", "expected a whole number of samples per second (>= 1), got 500.5"),
+        ("5000", "5000 Hz is above the simulated rig's maximum of 2000 Hz"),
+    ],
+)
+def test_sample_rate_must_be_a_rate_the_rig_streams(tmp_path: Path, rate: str, words: str) -> None:
+    text = good_text(tmp_path).replace(
+        '  port: "sim://dragonskin?seed=1"\n',
+        f'  port: "sim://dragonskin?seed=1"\n  sample_rate_hz: {rate}\n',
+    )
+    path = write(tmp_path, text)
+    msg = load_error(path)
+    assert msg.startswith(f"{path}:{line_of(path, 'sample_rate_hz')}: rig.sample_rate_hz: ")
+    assert words in msg
+
+
+def test_stop_at_with_an_offset_is_that_instant_and_without_is_local_time() -> None:
+    # 2030-01-01T00:00+05:00 is 2029-12-31T19:00 UTC: 1893438000 s after the Unix epoch
+    # (60 years of 365 days plus 15 leap days, less 5 hours).
+    instant = (60 * 365 + 15) * 86400 - 5 * 3600
+    aware = _cfg(budget={"stop_at": "2030-01-01T00:00+05:00"})
+    started = dt.datetime(2029, 6, 1, 12, 0)  # the runner's clock: naive local time
+    stop = aware.budget.stop_at_datetime(started)
+    assert stop is not None and stop.tzinfo is None  # comparable with the runner's clock
+    assert stop.timestamp() == instant  # .timestamp() reads a naive datetime as local time
+    started_utc = dt.datetime(2029, 6, 1, 12, 0, tzinfo=dt.UTC)
+    stop = aware.budget.stop_at_datetime(started_utc)
+    assert stop is not None and stop.timestamp() == instant
+    naive = _cfg(budget={"stop_at": "2030-01-01T00:00"})
+    stop = naive.budget.stop_at_datetime(started_utc)
+    assert stop is not None
+    assert stop.timestamp() == dt.datetime(2030, 1, 1, 0, 0).timestamp()  # local midnight

@@ -29,6 +29,7 @@ the driver reconnects after a disconnection.
 
 from __future__ import annotations
 
+import difflib
 import math
 import threading
 import time
@@ -48,36 +49,47 @@ _FLOAT_OPTIONS = {
     "disconnect_after": "disconnect_after_s",
     "reconnect_after": "reconnect_after_s",
 }
+_FRACTIONS = ("garbage", "drop")  # fractions of the stream; the rest are seconds
 _POLL_S = 0.002  # how often a blocked read looks at the clock (realtime pacing, stall end)
 
 
 def parse_sim_url(url: str) -> tuple[str, FaultPlan, bool]:
-    """(preset, faults, realtime) from a ``sim://`` URL; ValueError names a bad option."""
+    """(preset, faults, realtime) from a ``sim://`` URL; ValueError names a bad option.
+
+    The one parser of these URLs: the port uses it when it opens, and the campaign file's
+    validation (``tentacle check``) uses it too, so a URL that passes ``check`` opens.
+    """
+    from drivers.sim.presets import PRESETS  # parameters only: no physics is loaded
+
     parts = urllib.parse.urlsplit(url)
     if parts.scheme.lower() != "sim":
         raise ValueError(f"expected a sim:// URL, got {url!r}")
     preset = (parts.netloc or parts.path.strip("/")).lower()
     if not preset:
         raise ValueError(f"sim URL {url!r} names no twin preset (e.g. sim://dragonskin)")
+    if preset not in PRESETS:
+        raise ValueError(
+            f"sim URL {url!r}: no twin preset {preset!r}{_suggest(preset, PRESETS)} "
+            f"(presets: {', '.join(sorted(PRESETS))})"
+        )
     kwargs: dict[str, Any] = {}
     realtime = False
     for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
         value = values[-1]
         try:
+            if len(values) > 1:
+                raise ValueError(f"given {len(values)} times")
             if key == "seed":
-                kwargs["seed"] = int(value)
+                kwargs["seed"] = _seed(value)
             elif key == "realtime":
                 if value not in ("0", "1"):
                     raise ValueError("must be 0 or 1")
                 realtime = value == "1"
             elif key in _FLOAT_OPTIONS:
-                number = float(value)
-                if not math.isfinite(number):
-                    raise ValueError("must be finite")
-                kwargs[_FLOAT_OPTIONS[key]] = number
+                kwargs[_FLOAT_OPTIONS[key]] = _number(key, value)
             else:
-                known = ", ".join(["seed", "realtime", *_FLOAT_OPTIONS])
-                raise ValueError(f"unknown option (known: {known})")
+                known = ["seed", "realtime", *_FLOAT_OPTIONS]
+                raise ValueError(f"unknown option{_suggest(key, known)} (known: {', '.join(known)})")
         except ValueError as exc:
             raise ValueError(f"sim URL option {key}={value!r}: {exc}") from None
     try:
@@ -85,6 +97,35 @@ def parse_sim_url(url: str) -> tuple[str, FaultPlan, bool]:
     except ValueError as exc:
         raise ValueError(f"sim URL {url!r}: {exc}") from None
     return preset, faults, realtime
+
+
+def _seed(text: str) -> int:
+    try:
+        seed = int(text)
+    except ValueError:
+        raise ValueError("must be a whole number >= 0") from None
+    if seed < 0:
+        raise ValueError("must be a whole number >= 0")
+    return seed
+
+
+def _number(key: str, text: str) -> float:
+    try:
+        number = float(text)
+    except ValueError:
+        raise ValueError("must be a number") from None
+    if not math.isfinite(number):
+        raise ValueError("must be finite")
+    if key in _FRACTIONS and not 0.0 <= number < 1.0:
+        raise ValueError("must be a fraction in [0, 1)")
+    if number < 0:
+        raise ValueError("must be >= 0 (seconds)")
+    return number
+
+
+def _suggest(word: str, known: Any) -> str:
+    hint = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
+    return f"; did you mean {hint[0]!r}?" if hint else ""
 
 
 class Serial(SerialBase):
