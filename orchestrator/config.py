@@ -174,8 +174,25 @@ class FrequencyAxis(_Model):
     values: list[Annotated[float, Field(gt=0)]] | None = Field(None, min_length=1)
     unit: Literal["hz", "ratio"] = "hz"
 
+    @field_validator("unit", mode="before")
+    @classmethod
+    def _unit_spelling(cls, value: Any) -> Any:
+        # Units are written many ways by hand: Hz, HZ, hz all mean hertz.
+        if not isinstance(value, str):
+            return value
+        spelt = value.strip().lower()
+        if spelt.replace(" ", "") in _RATIO_SPELLINGS:
+            raise ValueError(
+                f"expected 'hz' or 'ratio', got {value!r}; did you mean 'ratio' (f/f0)?"
+            )
+        return spelt
+
     def _check(self) -> list[tuple[tuple[str, ...], str]]:
         return _axis_errors(self.min, self.max, self.values)
+
+
+# How people write the frequency ratio; the file's spelling is `unit: ratio`.
+_RATIO_SPELLINGS = ("f/f0", "f/f_0", "f/fo", "ratio(f/f0)", "f_over_f0", "fratio")
 
 
 class AmplitudeAxis(_Model):
@@ -428,6 +445,18 @@ class CampaignConfig(_Model):
         vals = axis.values if axis.values is not None else [axis.min, axis.max]
         return min(v for v in vals if v is not None), max(v for v in vals if v is not None)
 
+    def speed_limit_removes(self) -> float:
+        """Fraction of the search space above the servo speed limit (see space_coverage)."""
+        from orchestrator.space_coverage import Axis, speed_limit_removed_fraction
+
+        fa, aa = self.search_space.frequency, self.search_space.amplitude_deg
+        f_values = None if fa.values is None else [self.frequency_to_hz(v) for v in fa.values]
+        return speed_limit_removed_fraction(
+            Axis.of(*self.frequency_bounds_hz, f_values),
+            Axis.of(*self.amplitude_bounds_deg, aa.values),
+            self.rig.limits.max_speed_deg_s,
+        )
+
     def is_abandoned(self, frequency_hz: float, amplitude_deg: float) -> bool:
         """Whether a setting lies in one of the campaign's abandoned regions."""
         for region in self.search_space.abandoned:
@@ -641,6 +670,15 @@ def _cross_checks(config: CampaignConfig) -> list[tuple[tuple[str | int, ...], s
                 f"{4 * a_lo * f_lo:g} deg/s, above rig.limits.max_speed_deg_s",
             )
         )
+    elif config.speed_limit_removes() >= 1.0 - 1e-12:
+        # Only the corner itself is on the limit: a space of zero area.
+        errors.append(
+            (
+                ("rig", "limits", "max_speed_deg_s"),
+                f"{limits.max_speed_deg_s:g} deg/s leaves none of the search space: only "
+                f"the slowest corner ({f_lo:g} Hz, {a_lo:g} deg) is at the limit",
+            )
+        )
     if config.rig.simulated:
         from drivers.sim.firmware import MAX_RATE_HZ
 
@@ -728,7 +766,14 @@ def _explain(err: Mapping[str, Any], loc: tuple[str | int, ...]) -> str:
     if kind == "string_pattern_mismatch" and loc == ("name",):
         return (
             f"expected letters, digits, '_', '-' or '.' (starting with a letter or digit), "
-            f"got {got!r}"
+            f"got {_show(got)}"
+        )
+    if kind == "string_too_long":
+        # The name goes into file names (tentacle-NAME.log) and onto every screen line.
+        why = " (it becomes part of file names, which are limited to 255 bytes)"
+        return (
+            f"expected at most {err['ctx']['max_length']} characters"
+            f"{why if loc == ('name',) else ''}, got {len(got)} characters"
         )
     if expected:
         return f"expected {expected}, got {_show(got)}"
@@ -740,6 +785,8 @@ def _show(value: Any) -> str:
         return "a mapping"
     if isinstance(value, list):
         return "a list"
+    if isinstance(value, str) and len(value) > 60:  # a message quotes, it does not reprint
+        return f"{value[:40]!r}... ({len(value)} characters)"
     return repr(value)
 
 

@@ -888,6 +888,13 @@ def run_campaign(
             __version__,
             url,
         )
+        from orchestrator.space_coverage import describe
+
+        log.info(
+            "%s: %s",
+            config.name,
+            describe(config.speed_limit_removes(), config.rig.limits.max_speed_deg_s),
+        )
         display = display or CampaignDisplay()
         with InterruptGuard() as guard, display:
             runner = CampaignRunner(

@@ -8,6 +8,7 @@ leaves no database, no log, no campaign behind.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -146,6 +147,54 @@ def test_stop_at_with_a_utc_offset_runs(tmp_path: Path) -> None:
     # Before the fix: TypeError (offset-aware vs naive) after the campaign was stored.
     text = CAMPAIGN.replace("{max_trials: 2}", '{max_trials: 1, stop_at: "2099-01-01T00:00+05:00"}')
     (tmp_path / "c.yaml").write_text(text)
-    rc, out, err = tentacle("run", "c.yaml", cwd=tmp_path, timeout=300)
+    rc, _out, err = tentacle("run", "c.yaml", cwd=tmp_path, timeout=300)
     assert rc == 0, err
     assert "Traceback" not in err and "budget reached: 1 trials (1 completed)" in err
+    # The start-up log says how much of the space the speed limit takes (none here).
+    assert (
+        "(rig.limits.max_speed_deg_s) removes 0.0% of the search space"
+        in (tmp_path / "r.log").read_text()
+    )
+
+
+# ---------------------------------------------------------------------------- messages
+
+
+def test_a_trial_found_running_is_rerun_with_its_reason_said_once(tmp_path: Path) -> None:
+    from orchestrator import __version__
+    from orchestrator.config import config_hash, parse_campaign
+    from orchestrator.store import Store
+
+    # A campaign whose first trial was left running (the process died under it).
+    store = Store.open(f"sqlite:///{tmp_path / 'r.db'}")
+    try:
+        cfg = parse_campaign(CAMPAIGN, "c.yaml")
+        c = store.create_campaign(cfg.name, CAMPAIGN, config_hash(cfg), __version__)
+        proposal = {
+            "setting": {"frequency_hz": 1.5, "amplitude_deg": 10.0},
+            "phase": "initial",
+            "acquisition": "ei_plus",
+        }
+        store.begin_trial(c.id, 0, 1.5, 10.0, 1.5 / 3.2, proposal)
+    finally:
+        store.close()
+    rc, _out, err = tentacle("resume", "bad-input", "--db", "r.db", cwd=tmp_path, timeout=300)
+    assert rc == 0, err
+    # Before the fix: "re-running trial 0 (interrupted: interrupted: found running at start-up)".
+    assert "re-running trial 0 (interrupted: found running at start-up)" in err
+    assert "interrupted: interrupted" not in err
+
+
+def test_check_says_how_much_of_the_space_the_speed_limit_removes(tmp_path: Path) -> None:
+    # The dry run's space (0.1..1.5 f/f0 of 3.2 Hz; 10, 20, 30 deg) at 300 deg/s: A f <= 75
+    # keeps all of 10 deg, loses f > 3.75 Hz at 20 deg and f > 2.5 Hz at 30 deg, of 0.32..4.8.
+    expected = ((4.8 - 3.75) / 4.48 + (4.8 - 2.5) / 4.48) / 3  # 0.2493
+    text = (REPO / "campaigns" / "dry-run.yaml").read_text()
+    text = text.replace("max_speed_deg_s: 720", "max_speed_deg_s: 300")
+    (tmp_path / "c.yaml").write_text(text)
+    rc, out, err = tentacle("check", "c.yaml", cwd=tmp_path)
+    assert rc == 0, err
+    assert f"4*A*f <= 300 deg/s (rig.limits.max_speed_deg_s) removes {100 * expected:.1f}%" in err
+    rc, out, err = tentacle("check", "c.yaml", "--json", cwd=tmp_path)
+    assert rc == 0, err
+    assert json.loads(out)["speed_limit_removes_fraction"] == pytest.approx(expected)

@@ -532,3 +532,40 @@ def test_stop_at_with_an_offset_is_that_instant_and_without_is_local_time() -> N
     stop = naive.budget.stop_at_datetime(started_utc)
     assert stop is not None
     assert stop.timestamp() == dt.datetime(2030, 1, 1, 0, 0).timestamp()  # local midnight
+
+
+# ---------------------------------------------------------------------------- spellings
+
+
+@pytest.mark.parametrize("spelt", ["Hz", "HZ", "hz", " Hz "])
+def test_frequency_unit_is_read_case_insensitively(tmp_path: Path, spelt: str) -> None:
+    text = good_text(tmp_path).replace(
+        "{min: 0.5, max: 6.0}", f"{{min: 0.5, max: 6.0, unit: '{spelt}'}}"
+    )
+    cfg = load_campaign(write(tmp_path, text), check_files=False)
+    assert cfg.search_space.frequency.unit == "hz"
+    # The same campaign as one that leaves the unit at its default: the same hash.
+    assert config_hash(cfg) == config_hash(
+        load_campaign(write(tmp_path, good_text(tmp_path), "d.yaml"), check_files=False)
+    )
+
+
+@pytest.mark.parametrize("spelt", ["f/f0", "F/F0", "f / f0"])
+def test_the_ratio_written_as_f_over_f0_gets_the_accepted_spelling(
+    tmp_path: Path, spelt: str
+) -> None:
+    text = good_text(tmp_path).replace(
+        "{min: 0.5, max: 6.0}", f"{{min: 0.5, max: 1.5, unit: '{spelt}'}}"
+    )
+    path = write(tmp_path, text)
+    msg = load_error(path)
+    assert msg.startswith(f"{path}:{line_of(path, 'unit:')}: search_space.frequency.unit: ")
+    assert "did you mean 'ratio' (f/f0)?" in msg
+
+
+def test_an_overlong_name_is_told_its_limit_and_why(tmp_path: Path) -> None:
+    path = write(tmp_path, good_text(tmp_path).replace("name: t1", "name: " + "n" * 5000))
+    msg = load_error(path)  # before the fix: "expected non-empty text"
+    assert msg.startswith(f"{path}:1: name: expected at most 200 characters")
+    assert "file names" in msg and "got 5000 characters" in msg
+    assert len(msg) < 300  # the 5000 characters are not echoed back

@@ -346,7 +346,8 @@ def test_settle_running_and_attempts(store: Store) -> None:
         (1, 1, "interrupted"),
         (1, 2, "running"),
     ]
-    assert rows[1].reason == "interrupted: found running at start-up"
+    # The status is the status; the reason does not repeat it ("interrupted: interrupted: ...").
+    assert rows[1].reason == "found running at start-up"
     assert store.trial_by_index(c.id, 1).id == again
     store.mark_trial(again, "abandoned", "servo could not follow")
     assert store.trial(again).status == "abandoned"

@@ -89,7 +89,9 @@ def parse_sim_url(url: str) -> tuple[str, FaultPlan, bool]:
                 kwargs[_FLOAT_OPTIONS[key]] = _number(key, value)
             else:
                 known = ["seed", "realtime", *_FLOAT_OPTIONS]
-                raise ValueError(f"unknown option{_suggest(key, known)} (known: {', '.join(known)})")
+                raise ValueError(
+                    f"unknown option{_suggest(key, known)} (known: {', '.join(known)})"
+                )
         except ValueError as exc:
             raise ValueError(f"sim URL option {key}={value!r}: {exc}") from None
     try:

@@ -125,6 +125,7 @@ def check(
         "max_trials": config.budget.max_trials,
         "trial_plan_at_lowest_setting": example.describe(),
         "trial_seconds_at_lowest_setting": example.physical_seconds,
+        "speed_limit_removes_fraction": config.speed_limit_removes(),
     }
     from orchestrator.runner import check_trial_length
 
@@ -141,10 +142,21 @@ def check(
     out = Console(stderr=True, highlight=False)
     out.print(f"[green]ok[/]: {file} is a valid campaign {config.name!r}")
     for key, value in report.items():
-        if key in ("file", "valid", "trial_plan_at_lowest_setting", "rig"):
+        if key in (
+            "file",
+            "valid",
+            "trial_plan_at_lowest_setting",
+            "rig",
+            "speed_limit_removes_fraction",
+        ):
             continue
         out.print(f"  {key}: {value}")
     out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
+    from orchestrator.space_coverage import describe
+
+    out.print(
+        "  " + describe(report["speed_limit_removes_fraction"], config.rig.limits.max_speed_deg_s)
+    )
     if rig:
         for key, value in report["rig"].items():
             out.print(f"  rig.{key}: {value}")

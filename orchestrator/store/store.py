@@ -687,7 +687,7 @@ class Store:
                 row.finished_at = utcnow()
 
     def settle_running(
-        self, campaign_id: int, reason: str = "interrupted: found running at start-up"
+        self, campaign_id: int, reason: str = "found running at start-up"
     ) -> list[int]:
         """Mark every 'running' or 'proposed' trial of a campaign interrupted; their ids."""
         with self._writing() as s:
