@@ -679,6 +679,16 @@ def _cross_checks(config: CampaignConfig) -> list[tuple[tuple[str | int, ...], s
                 f"the slowest corner ({f_lo:g} Hz, {a_lo:g} deg) is at the limit",
             )
         )
+    for i, region in enumerate(ss.abandoned):
+        for axis in ("frequency", "amplitude_deg"):
+            bounds = getattr(region, axis)
+            if bounds.min is not None and bounds.max is not None and bounds.min > bounds.max:
+                errors.append(
+                    (
+                        ("search_space", "abandoned", i, axis, "max"),
+                        f"expected max >= min, got min={bounds.min:g} and max={bounds.max:g}",
+                    )
+                )
     if config.rig.simulated:
         from drivers.sim.firmware import MAX_RATE_HZ
 

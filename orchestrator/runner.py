@@ -210,9 +210,9 @@ def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> _SlotSt
 # ---------------------------------------------------------------------------- components
 
 
-def build_proposer(config: CampaignConfig) -> Any:
-    """The optimiser for this campaign (imports torch/BoTorch)."""
-    from orchestrator.optimiser import Proposer, SearchSpace, Setting
+def build_search_space(config: CampaignConfig) -> Any:
+    """The optimiser's search space (no torch); ValueError when nothing in it is feasible."""
+    from orchestrator.optimiser import SearchSpace
 
     ss = config.search_space
     big = 1e6  # an open side of an abandoned region spans everything
@@ -223,13 +223,30 @@ def build_proposer(config: CampaignConfig) -> Any:
         a_lo = region.amplitude_deg.min if region.amplitude_deg.min is not None else 0.0
         a_hi = region.amplitude_deg.max if region.amplitude_deg.max is not None else big
         abandoned.append({"frequency_hz": [f_lo, f_hi], "amplitude_deg": [a_lo, a_hi]})
-    space = SearchSpace.from_config(
+    return SearchSpace.from_config(
         ss.frequency.model_dump(exclude_none=True),
         ss.amplitude_deg.model_dump(exclude_none=True),
         f0_hz=config.f0_hz,
         max_speed_deg_s=config.rig.limits.max_speed_deg_s,
         abandoned=abandoned,
     )
+
+
+def check_search_space(config: CampaignConfig, where: str) -> None:
+    """Refuse a space the optimiser could not search (all of it abandoned): nothing run."""
+    try:
+        build_search_space(config)
+    except ValueError as exc:
+        path = ("search_space", "abandoned") if config.search_space.abandoned else ("search_space",)
+        line = _line_of(config, path)
+        raise UserInputError(f"{where}{line}: {'.'.join(path)}: {exc}") from None
+
+
+def build_proposer(config: CampaignConfig) -> Any:
+    """The optimiser for this campaign (imports torch/BoTorch)."""
+    from orchestrator.optimiser import Proposer, Setting
+
+    space = build_search_space(config)
     opt = config.optimiser
     grid = None
     if opt.acquisition == "grid":
@@ -871,6 +888,7 @@ def run_campaign(
     # Everything that can refuse the campaign is checked before the database is touched.
     estimator = load_estimator(config)
     check_trial_length(config, estimator, where)
+    check_search_space(config, where)
     try:
         store = Store.open(url)
     except StoreError as exc:

@@ -131,8 +131,18 @@ def test_alias_bombs_and_recursive_aliases_exit_2(tmp_path: Path, kind: str) -> 
         ("seed=1", "seed=abc", "rig.port: sim URL option seed='abc'"),
         ("sim://dragonskin", "sim://silicone", "no twin preset 'silicone'"),
         ("sample_rate_hz: 500", "sample_rate_hz: 0.4", "rig.sample_rate_hz: expected a whole"),
+        (
+            "[10, 20, 30]}\n",
+            "[10, 20, 30]}\n  abandoned: [{reason: all of it}]\n",
+            "search_space.abandoned: no feasible setting: the abandoned settings cover",
+        ),
+        (
+            "[10, 20, 30]}\n",
+            "[10, 20, 30]}\n  abandoned: [{frequency: {min: 0.7, max: 0.5}}]\n",
+            "search_space.abandoned[0].frequency.max: expected max >= min",
+        ),
     ],
-    ids=["drop", "seed", "host", "rate"],
+    ids=["drop", "seed", "host", "rate", "all-abandoned", "backwards-region"],
 )
 def test_what_run_would_refuse_check_refuses(
     tmp_path: Path, old: str, new: str, words: str

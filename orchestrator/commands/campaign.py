@@ -131,6 +131,9 @@ def check(
 
     estimator = _estimator_without_torch(config)
     check_trial_length(config, estimator, str(file))
+    from orchestrator.runner import check_search_space
+
+    check_search_space(config, str(file))
     report["estimator_hash"] = estimator.content_hash
     if rig:
         report["rig"] = _check_rig(config)
