@@ -9,7 +9,8 @@ composes: each node's *expanded* size (itself plus its children, an alias counti
 whole node it names) is summed bottom-up in time linear in the text, and a document over
 ``MAX_EXPANDED_NODES`` or an alias to a node still being composed (a recursive alias) is
 refused with the line of the offending node. A campaign file has a few hundred nodes; a long
-grid a few thousand; the bound leaves a hundredfold room above that.
+grid a few thousand; the bound leaves a hundredfold room above that. Nesting is bounded too
+(``[[[[...]]]]`` thousands deep ran the recursive composer into RecursionError).
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ import yaml
 from yaml.composer import ComposerError
 
 MAX_EXPANDED_NODES = 100_000
+# Nesting deeper than this is refused: PyYAML's composer recurses once per level and would end
+# in RecursionError near 1,000 (a campaign file nests about 5 deep).
+MAX_DEPTH = 100
 
 
 class BoundedSafeLoader(yaml.SafeLoader):
@@ -28,6 +32,7 @@ class BoundedSafeLoader(yaml.SafeLoader):
     def __init__(self, stream: Any) -> None:
         super().__init__(stream)
         self._expanded: dict[int, int] = {}  # id(node) -> its expanded size, once composed
+        self._depth = 0
 
     def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
         if self.check_event(yaml.AliasEvent):
@@ -43,7 +48,18 @@ class BoundedSafeLoader(yaml.SafeLoader):
                     event.start_mark,
                 )
             return super().compose_node(parent, index)  # type: ignore[no-any-return]
-        node = super().compose_node(parent, index)
+        if self._depth >= MAX_DEPTH:
+            raise ComposerError(
+                None,
+                None,
+                f"nested more than {MAX_DEPTH} levels deep (a campaign file needs about 5)",
+                self.peek_event().start_mark,
+            )
+        self._depth += 1
+        try:
+            node = super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
         size = 1 + sum(self._expanded[id(child)] for child in _children(node))
         if size > MAX_EXPANDED_NODES:
             raise ComposerError(

@@ -569,3 +569,9 @@ def test_an_overlong_name_is_told_its_limit_and_why(tmp_path: Path) -> None:
     assert msg.startswith(f"{path}:1: name: expected at most 200 characters")
     assert "file names" in msg and "got 5000 characters" in msg
     assert len(msg) < 300  # the 5000 characters are not echoed back
+
+
+def test_absurdly_deep_nesting_is_refused_not_a_recursion_error(tmp_path: Path) -> None:
+    path = write(tmp_path, "name: deep\nx: " + "[" * 3000 + "]" * 3000 + "\n")
+    msg = load_error(path)  # before the fix: RecursionError from PyYAML's composer
+    assert msg.startswith(f"{path}:2: ") and "nested more than 100 levels deep" in msg
