@@ -166,6 +166,10 @@ class RigConfig(_Model):
 # ---------------------------------------------------------------------------- search space
 
 
+# How people write the frequency ratio; the file's spelling is `unit: ratio`.
+_RATIO_SPELLINGS = ("f/f0", "f/f_0", "f/fo", "ratio(f/f0)", "f_over_f0", "fratio")
+
+
 class FrequencyAxis(_Model):
     """A continuous range (``min``/``max``) or a set of ``values``, in Hz or as f/f0."""
 
@@ -189,10 +193,6 @@ class FrequencyAxis(_Model):
 
     def _check(self) -> list[tuple[tuple[str, ...], str]]:
         return _axis_errors(self.min, self.max, self.values)
-
-
-# How people write the frequency ratio; the file's spelling is `unit: ratio`.
-_RATIO_SPELLINGS = ("f/f0", "f/f_0", "f/fo", "ratio(f/f0)", "f_over_f0", "fratio")
 
 
 class AmplitudeAxis(_Model):
