@@ -37,6 +37,8 @@ DEFAULT_F0_HZ: dict[str, float] = {"dragonskin": 3.2, "ecoflex": 2.7}
 # Where shipped estimator checkpoints live: a bare name like `dragonskin-affine` resolves here.
 FROZEN_DIR = Path(__file__).resolve().parent.parent / "estimators" / "frozen"
 CHECKPOINT_SUFFIX = ".safetensors"
+# A campaign file is a few kB; a long grid some tens. Beyond this it is not a campaign file.
+MAX_CAMPAIGN_BYTES = 1_000_000
 
 Number = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -550,7 +552,14 @@ def load_campaign(path: str | Path, *, check_files: bool = True) -> CampaignConf
     file = Path(path)
     shown = str(path)
     try:
-        text = file.read_text(encoding="utf-8")
+        with file.open("rb") as stream:  # bounded: /dev/zero or a huge file is not a campaign
+            raw = stream.read(MAX_CAMPAIGN_BYTES + 1)
+        if len(raw) > MAX_CAMPAIGN_BYTES:
+            raise UserInputError(
+                f"{shown}: more than {MAX_CAMPAIGN_BYTES // 1_000_000} MB; a campaign file is "
+                "a few kilobytes of YAML"
+            )
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise UserInputError(f"{shown}: campaign file not found") from None
     except IsADirectoryError:

@@ -575,3 +575,13 @@ def test_absurdly_deep_nesting_is_refused_not_a_recursion_error(tmp_path: Path) 
     path = write(tmp_path, "name: deep\nx: " + "[" * 3000 + "]" * 3000 + "\n")
     msg = load_error(path)  # before the fix: RecursionError from PyYAML's composer
     assert msg.startswith(f"{path}:2: ") and "nested more than 100 levels deep" in msg
+
+
+def test_a_file_far_too_big_for_a_campaign_is_refused_unread(tmp_path: Path) -> None:
+    path = tmp_path / "huge.yaml"
+    path.write_text("# " + "x" * 1_500_000 + "\n")  # 1.5 MB of comment
+    assert load_error(path) == (
+        f"{path}: more than 1 MB; a campaign file is a few kilobytes of YAML"
+    )
+    if Path("/dev/zero").exists():  # endless: before the fix, read until MemoryError
+        assert "more than 1 MB" in load_error(Path("/dev/zero"))
