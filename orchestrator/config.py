@@ -29,6 +29,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
 from pydantic.fields import FieldInfo
 
+from orchestrator import yaml_bounds
 from orchestrator.alerts import AlertsConfig
 from orchestrator.errors import UserInputError
 
@@ -37,6 +38,8 @@ DEFAULT_F0_HZ: dict[str, float] = {"dragonskin": 3.2, "ecoflex": 2.7}
 # Where shipped estimator checkpoints live: a bare name like `dragonskin-affine` resolves here.
 FROZEN_DIR = Path(__file__).resolve().parent.parent / "estimators" / "frozen"
 CHECKPOINT_SUFFIX = ".safetensors"
+# A campaign file is a few kB; a long grid some tens. Beyond this it is not a campaign file.
+MAX_CAMPAIGN_BYTES = 1_000_000
 
 Number = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -149,12 +152,34 @@ class RigConfig(_Model):
     timeouts: TimeoutsConfig = TimeoutsConfig()
     recording: RecordingRuleConfig = RecordingRuleConfig()
 
+    @field_validator("port")
+    @classmethod
+    def _sim_port_opens(cls, value: str) -> str:
+        # The sim port's own parser: a URL passing here is one the simulated port opens.
+        if value.startswith("sim://"):
+            from drivers.sim.protocol_sim import parse_sim_url
+
+            parse_sim_url(value)
+        return value
+
+    @field_validator("sample_rate_hz")
+    @classmethod
+    def _whole_hz(cls, value: float) -> float:
+        # The rig streams a whole number of samples per second (the wire carries an integer).
+        if value < 1 or not float(value).is_integer():
+            raise ValueError(f"expected a whole number of samples per second (>= 1), got {value}")
+        return value
+
     @property
     def simulated(self) -> bool:
         return self.port.startswith("sim://")
 
 
 # ---------------------------------------------------------------------------- search space
+
+
+# How people write the frequency ratio; the file's spelling is `unit: ratio`.
+_RATIO_SPELLINGS = ("f/f0", "f/f_0", "f/fo", "ratio(f/f0)", "f_over_f0", "fratio")
 
 
 class FrequencyAxis(_Model):
@@ -164,6 +189,19 @@ class FrequencyAxis(_Model):
     max: float | None = Field(None, gt=0)
     values: list[Annotated[float, Field(gt=0)]] | None = Field(None, min_length=1)
     unit: Literal["hz", "ratio"] = "hz"
+
+    @field_validator("unit", mode="before")
+    @classmethod
+    def _unit_spelling(cls, value: Any) -> Any:
+        # Units are written many ways by hand: Hz, HZ, hz all mean hertz.
+        if not isinstance(value, str):
+            return value
+        spelt = value.strip().lower()
+        if spelt.replace(" ", "") in _RATIO_SPELLINGS:
+            raise ValueError(
+                f"expected 'hz' or 'ratio', got {value!r}; did you mean 'ratio' (f/f0)?"
+            )
+        return spelt
 
     def _check(self) -> list[tuple[tuple[str, ...], str]]:
         return _axis_errors(self.min, self.max, self.values)
@@ -311,14 +349,21 @@ class BudgetConfig(_Model):
         return value
 
     def stop_at_datetime(self, started: dt.datetime) -> dt.datetime | None:
-        """The instant to stop by, for a campaign started at ``started`` (same tz-awareness)."""
+        """The instant to stop by, for a campaign started at ``started`` (same tz-awareness).
+
+        A date-time with an offset ("2030-01-01T00:00+05:00") is that instant; one without
+        is the computer's local time, like a clock time. The result is naive local time when
+        ``started`` is naive (the runner's clock), so the two always compare.
+        """
         if self.stop_at is None:
             return None
         parsed = _parse_stop_at(self.stop_at)
         if isinstance(parsed, dt.datetime):
-            if parsed.tzinfo is None and started.tzinfo is not None:
-                parsed = parsed.replace(tzinfo=started.tzinfo)
-            return parsed
+            if started.tzinfo is None:
+                # An aware instant in local wall time; a naive one is local time already.
+                return parsed.astimezone().replace(tzinfo=None) if parsed.tzinfo else parsed
+            # A naive time is local: astimezone() reads a naive datetime as local time.
+            return parsed.astimezone(started.tzinfo)
         candidate = started.replace(
             hour=parsed.hour, minute=parsed.minute, second=parsed.second, microsecond=0
         )
@@ -379,6 +424,11 @@ class CampaignConfig(_Model):
             raise ValueError(
                 f"expected an SQLAlchemy URL like 'sqlite:///results.db', got {value!r}"
             ) from None
+        from orchestrator.database_url import in_memory_reason
+
+        memory = in_memory_reason(value)
+        if memory is not None:
+            raise ValueError(memory)
         return value
 
     @property
@@ -409,6 +459,18 @@ class CampaignConfig(_Model):
         axis = self.search_space.amplitude_deg
         vals = axis.values if axis.values is not None else [axis.min, axis.max]
         return min(v for v in vals if v is not None), max(v for v in vals if v is not None)
+
+    def speed_limit_removes(self) -> float:
+        """Fraction of the search space above the servo speed limit (see space_coverage)."""
+        from orchestrator.space_coverage import Axis, speed_limit_removed_fraction
+
+        fa, aa = self.search_space.frequency, self.search_space.amplitude_deg
+        f_values = None if fa.values is None else [self.frequency_to_hz(v) for v in fa.values]
+        return speed_limit_removed_fraction(
+            Axis.of(*self.frequency_bounds_hz, f_values),
+            Axis.of(*self.amplitude_bounds_deg, aa.values),
+            self.rig.limits.max_speed_deg_s,
+        )
 
     def is_abandoned(self, frequency_hz: float, amplitude_deg: float) -> bool:
         """Whether a setting lies in one of the campaign's abandoned regions."""
@@ -503,7 +565,14 @@ def load_campaign(path: str | Path, *, check_files: bool = True) -> CampaignConf
     file = Path(path)
     shown = str(path)
     try:
-        text = file.read_text(encoding="utf-8")
+        with file.open("rb") as stream:  # bounded: /dev/zero or a huge file is not a campaign
+            raw = stream.read(MAX_CAMPAIGN_BYTES + 1)
+        if len(raw) > MAX_CAMPAIGN_BYTES:
+            raise UserInputError(
+                f"{shown}: more than {MAX_CAMPAIGN_BYTES // 1_000_000} MB; a campaign file is "
+                "a few kilobytes of YAML"
+            )
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise UserInputError(f"{shown}: campaign file not found") from None
     except IsADirectoryError:
@@ -529,7 +598,7 @@ def load_campaign(path: str | Path, *, check_files: bool = True) -> CampaignConf
 
 def _marks_of(text: str) -> _Marks:
     marks = _Marks()
-    node = yaml.compose(text, Loader=yaml.SafeLoader)
+    node = yaml_bounds.compose(text)
     if node is not None:
         for _ in _walk(node, (), marks):
             pass
@@ -542,7 +611,7 @@ def parse_campaign(text: str, where: str = "<campaign>") -> CampaignConfig:
     No file is checked (a checkpoint path is relative to a file this text may not have).
     """
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        node = yaml_bounds.compose(text)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else 1
@@ -623,6 +692,36 @@ def _cross_checks(config: CampaignConfig) -> list[tuple[tuple[str | int, ...], s
                 f"{4 * a_lo * f_lo:g} deg/s, above rig.limits.max_speed_deg_s",
             )
         )
+    elif config.speed_limit_removes() >= 1.0 - 1e-12:
+        # Only the corner itself is on the limit: a space of zero area.
+        errors.append(
+            (
+                ("rig", "limits", "max_speed_deg_s"),
+                f"{limits.max_speed_deg_s:g} deg/s leaves none of the search space: only "
+                f"the slowest corner ({f_lo:g} Hz, {a_lo:g} deg) is at the limit",
+            )
+        )
+    for i, region in enumerate(ss.abandoned):
+        for axis in ("frequency", "amplitude_deg"):
+            bounds = getattr(region, axis)
+            if bounds.min is not None and bounds.max is not None and bounds.min > bounds.max:
+                errors.append(
+                    (
+                        ("search_space", "abandoned", i, axis, "max"),
+                        f"expected max >= min, got min={bounds.min:g} and max={bounds.max:g}",
+                    )
+                )
+    if config.rig.simulated:
+        from drivers.sim.firmware import MAX_RATE_HZ
+
+        if config.rig.sample_rate_hz > MAX_RATE_HZ:
+            errors.append(
+                (
+                    ("rig", "sample_rate_hz"),
+                    f"{config.rig.sample_rate_hz:g} Hz is above the simulated rig's maximum "
+                    f"of {MAX_RATE_HZ} Hz",
+                )
+            )
     if limits.min_offset_deg > limits.max_offset_deg:
         errors.append((("rig", "limits", "max_offset_deg"), "expected max_offset_deg >= min"))
     off = config.protocol.offset_deg
@@ -699,7 +798,14 @@ def _explain(err: Mapping[str, Any], loc: tuple[str | int, ...]) -> str:
     if kind == "string_pattern_mismatch" and loc == ("name",):
         return (
             f"expected letters, digits, '_', '-' or '.' (starting with a letter or digit), "
-            f"got {got!r}"
+            f"got {_show(got)}"
+        )
+    if kind == "string_too_long":
+        # The name goes into file names (tentacle-NAME.log) and onto every screen line.
+        why = " (it becomes part of file names, which are limited to 255 bytes)"
+        return (
+            f"expected at most {err['ctx']['max_length']} characters"
+            f"{why if loc == ('name',) else ''}, got {len(got)} characters"
         )
     if expected:
         return f"expected {expected}, got {_show(got)}"
@@ -711,6 +817,8 @@ def _show(value: Any) -> str:
         return "a mapping"
     if isinstance(value, list):
         return "a list"
+    if isinstance(value, str) and len(value) > 60:  # a message quotes, it does not reprint
+        return f"{value[:40]!r}... ({len(value)} characters)"
     return repr(value)
 
 

@@ -35,6 +35,13 @@ def yaml_blocks() -> list[tuple[str, str]]:
 BLOCKS = yaml_blocks()
 
 
+def campaign_keys() -> set[str]:
+    """The top-level keys of a campaign file."""
+    from orchestrator.config import CampaignConfig
+
+    return set(CampaignConfig.model_fields)
+
+
 def test_the_docs_hold_campaign_files_to_check() -> None:
     kinds = [yaml.safe_load(body) for _, body in BLOCKS]
     campaigns = [k for k in kinds if isinstance(k, dict) and "name" in k]
@@ -63,5 +70,17 @@ def test_yaml_block_passes_its_loader(where: str, body: str, tmp_path: Path) -> 
         path.write_text(body, encoding="utf-8")
         calibration = load_calibration(path)
         assert calibration.root_px == tuple(data["root_px"])
+    elif set(data) <= campaign_keys():
+        # A fragment of a campaign file (say, its `alerts:` block): grafted onto the shipped
+        # dry run, the whole must pass the loader.
+        from orchestrator.config import load_campaign
+
+        whole = yaml.safe_load((ROOT / "campaigns" / "dry-run.yaml").read_text(encoding="utf-8"))
+        whole.update(data)
+        path = tmp_path / "campaign.yaml"
+        path.write_text(yaml.safe_dump(whole), encoding="utf-8")
+        config = load_campaign(path, check_files=False)
+        for key in data:
+            assert getattr(config, key) is not None, f"{where}: {key} was not read"
     else:
         pytest.fail(f"{where}: a YAML block this test has no loader for (keys {sorted(data)})")

@@ -181,11 +181,15 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
         "max_trials": config.budget.max_trials,
         "trial_plan_at_lowest_setting": example.describe(),
         "trial_seconds_at_lowest_setting": example.physical_seconds,
+        "speed_limit_removes_fraction": config.speed_limit_removes(),
     }
     from orchestrator.runner import check_trial_length
 
     estimator = _estimator_without_torch(config)
     check_trial_length(config, estimator, str(file))
+    from orchestrator.runner import check_search_space
+
+    check_search_space(config, str(file))
     report["estimator_hash"] = estimator.content_hash
     report["port_present"] = _port_present(config.rig.port)
     if rig:
@@ -198,10 +202,21 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     out = stderr_console()
     out.print(styled("ok", "green", f": {file} is a valid campaign {config.name!r}"))
     for key, value in report.items():
-        if key in ("file", "valid", "trial_plan_at_lowest_setting", "rig"):
+        if key in (
+            "file",
+            "valid",
+            "trial_plan_at_lowest_setting",
+            "rig",
+            "speed_limit_removes_fraction",
+        ):
             continue
         out.print(f"  {key}: {value}")
     out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
+    from orchestrator.space_coverage import describe
+
+    out.print(
+        "  " + describe(report["speed_limit_removes_fraction"], config.rig.limits.max_speed_deg_s)
+    )
     if report["port_present"] is False:
         out.print(
             styled(

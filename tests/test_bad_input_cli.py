@@ -1,0 +1,210 @@
+"""Bad input at the command line and in the campaign file: refused with exit 2, nothing stored.
+
+Each case is a finding of issue 14: something ``check`` passed, or a ``run`` that reported
+success while storing nothing. The program is driven as a user drives it (a subprocess, the
+shell's exit status) and the folder it ran in is listed before and after: a refused command
+leaves no database, no log, no campaign behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+CAMPAIGN = """\
+name: bad-input
+tentacle: {material: dragonskin}
+rig:
+  port: "sim://dragonskin?seed=1"
+  sample_rate_hz: 500
+search_space:
+  frequency: {min: 0.3, max: 0.8, unit: ratio}
+  amplitude_deg: {values: [10, 20, 30]}
+protocol: {settle_s: 0, warmup_cycles: 1, measured_cycles: 5, rest_s: 0}
+budget: {max_trials: 2}
+database: "sqlite:///r.db"
+"""
+
+
+def tentacle(*args: str, cwd: Path, timeout: float = 120) -> tuple[int, str, str]:
+    """Run the CLI; (exit status, stdout, stderr with rich's line wrapping undone)."""
+    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="80")
+    proc = subprocess.run(
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    return proc.returncode, proc.stdout, " ".join(proc.stderr.split())
+
+
+def listing(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+def refused(args: list[str], folder: Path, *expected: str) -> str:
+    """Assert the command exits 2 with the expected words, no traceback, nothing written."""
+    before = listing(folder)
+    rc, out, err = tentacle(*args, cwd=folder)
+    assert rc == 2, err
+    assert "Traceback" not in err and out == ""
+    for words in expected:
+        assert words in err, err
+    assert listing(folder) == before
+    return err
+
+
+# ---------------------------------------------------------------------------- --db
+
+
+IN_MEMORY = ["", "sqlite://", "sqlite:///", "sqlite:///:memory:"]
+
+
+@pytest.mark.parametrize("db", IN_MEMORY, ids=["empty", "sqlite-2", "sqlite-3", "memory"])
+def test_run_into_an_in_memory_database_is_refused(tmp_path: Path, db: str) -> None:
+    # Before the fix the campaign ran, said "2 completed", exited 0 and stored nothing.
+    (tmp_path / "c.yaml").write_text(CAMPAIGN)
+    refused(["run", "c.yaml", "--db", db], tmp_path, f"--db {db!r}")
+
+
+@pytest.mark.parametrize(
+    ("command", "db"),
+    [
+        (["resume", "bad-input"], ""),
+        (["results", "list"], "sqlite://"),
+        (["results", "show", "bad-input"], ""),
+        (["results", "best", "bad-input"], "sqlite:///:memory:"),
+        (["results", "trial", "bad-input", "0"], "sqlite:///"),
+        (["results", "export", "bad-input", "--out", "x.csv"], ""),
+    ],
+    ids=lambda c: "-".join(c[:2]) if isinstance(c, list) else repr(c),
+)
+def test_every_db_option_refuses_an_in_memory_database(
+    tmp_path: Path, command: list[str], db: str
+) -> None:
+    err = refused([*command, "--db", db], tmp_path, f"--db {db!r}")
+    assert "empty" in err or "in-memory" in err
+
+
+def test_campaign_file_database_in_memory_is_refused_by_check(tmp_path: Path) -> None:
+    text = CAMPAIGN.replace('"sqlite:///r.db"', '"sqlite://"')
+    (tmp_path / "c.yaml").write_text(text)
+    line = text.splitlines().index('database: "sqlite://"') + 1
+    for command in ("check", "run"):
+        refused([command, "c.yaml"], tmp_path, f"c.yaml:{line}: database:", "in-memory")
+
+
+# ---------------------------------------------------------------------------- YAML aliases
+
+
+@pytest.mark.parametrize("kind", ["bomb", "recursive"])
+def test_alias_bombs_and_recursive_aliases_exit_2(tmp_path: Path, kind: str) -> None:
+    if kind == "bomb":  # nine levels of nine aliases: 9**9 strings once expanded
+        lines = ["l0: &l0 [" + ", ".join(["lol"] * 9) + "]"]
+        lines += [f"l{k}: &l{k} [" + ", ".join([f"*l{k - 1}"] * 9) + "]" for k in range(1, 9)]
+        text = CAMPAIGN + "\n".join(lines) + "\n"
+        expected = "alias bomb"
+    else:
+        text = CAMPAIGN + "x: &a [*a]\n"
+        expected = "recursive alias"
+    (tmp_path / "c.yaml").write_text(text)
+    for command in ("check", "run"):
+        refused([command, "c.yaml"], tmp_path, "c.yaml:", expected)
+
+
+# ---------------------------------------------------------------------------- check == run
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "words"),
+    [
+        ("seed=1", "seed=1&drop=2", "rig.port: sim URL option drop='2'"),
+        ("seed=1", "seed=abc", "rig.port: sim URL option seed='abc'"),
+        ("sim://dragonskin", "sim://silicone", "no twin preset 'silicone'"),
+        ("sample_rate_hz: 500", "sample_rate_hz: 0.4", "rig.sample_rate_hz: expected a whole"),
+        (
+            "[10, 20, 30]}\n",
+            "[10, 20, 30]}\n  abandoned: [{reason: all of it}]\n",
+            "search_space.abandoned: no feasible setting: the abandoned settings cover",
+        ),
+        (
+            "[10, 20, 30]}\n",
+            "[10, 20, 30]}\n  abandoned: [{frequency: {min: 0.7, max: 0.5}}]\n",
+            "search_space.abandoned[0].frequency.max: expected max >= min",
+        ),
+    ],
+    ids=["drop", "seed", "host", "rate", "all-abandoned", "backwards-region"],
+)
+def test_what_run_would_refuse_check_refuses(
+    tmp_path: Path, old: str, new: str, words: str
+) -> None:
+    # Before the fix `check` passed these and `run` left a failed campaign and a traceback.
+    (tmp_path / "c.yaml").write_text(CAMPAIGN.replace(old, new))
+    for command in ("check", "run"):
+        refused([command, "c.yaml"], tmp_path, "c.yaml:", words)
+
+
+def test_stop_at_with_a_utc_offset_runs(tmp_path: Path) -> None:
+    # Before the fix: TypeError (offset-aware vs naive) after the campaign was stored.
+    text = CAMPAIGN.replace("{max_trials: 2}", '{max_trials: 1, stop_at: "2099-01-01T00:00+05:00"}')
+    (tmp_path / "c.yaml").write_text(text)
+    rc, _out, err = tentacle("run", "c.yaml", cwd=tmp_path, timeout=300)
+    assert rc == 0, err
+    assert "Traceback" not in err and "budget reached: 1 trials (1 completed)" in err
+    # The start-up log says how much of the space the speed limit takes (none here).
+    assert (
+        "(rig.limits.max_speed_deg_s) removes 0.0% of the search space"
+        in (tmp_path / "r.log").read_text()
+    )
+
+
+# ---------------------------------------------------------------------------- messages
+
+
+def test_a_trial_found_running_is_rerun_with_its_reason_said_once(tmp_path: Path) -> None:
+    from orchestrator import __version__
+    from orchestrator.config import config_hash, parse_campaign
+    from orchestrator.store import Store
+
+    # A campaign whose first trial was left running (the process died under it).
+    store = Store.open(f"sqlite:///{tmp_path / 'r.db'}")
+    try:
+        cfg = parse_campaign(CAMPAIGN, "c.yaml")
+        c = store.create_campaign(cfg.name, CAMPAIGN, config_hash(cfg), __version__)
+        proposal = {
+            "setting": {"frequency_hz": 1.5, "amplitude_deg": 10.0},
+            "phase": "initial",
+            "acquisition": "ei_plus",
+        }
+        store.begin_trial(c.id, 0, 1.5, 10.0, 1.5 / 3.2, proposal)
+    finally:
+        store.close()
+    rc, _out, err = tentacle("resume", "bad-input", "--db", "r.db", cwd=tmp_path, timeout=300)
+    assert rc == 0, err
+    # Before the fix: "re-running trial 0 (interrupted: interrupted: found running at start-up)".
+    assert "re-running trial 0 (interrupted: found running at start-up)" in err
+    assert "interrupted: interrupted" not in err
+
+
+def test_check_says_how_much_of_the_space_the_speed_limit_removes(tmp_path: Path) -> None:
+    # The dry run's space (0.1..1.5 f/f0 of 3.2 Hz; 10, 20, 30 deg) at 300 deg/s: A f <= 75
+    # keeps all of 10 deg, loses f > 3.75 Hz at 20 deg and f > 2.5 Hz at 30 deg, of 0.32..4.8.
+    expected = ((4.8 - 3.75) / 4.48 + (4.8 - 2.5) / 4.48) / 3  # 0.2493
+    text = (REPO / "campaigns" / "dry-run.yaml").read_text()
+    text = text.replace("max_speed_deg_s: 720", "max_speed_deg_s: 300")
+    (tmp_path / "c.yaml").write_text(text)
+    rc, out, err = tentacle("check", "c.yaml", cwd=tmp_path)
+    assert rc == 0, err
+    assert f"4*A*f <= 300 deg/s (rig.limits.max_speed_deg_s) removes {100 * expected:.1f}%" in err
+    rc, out, err = tentacle("check", "c.yaml", "--json", cwd=tmp_path)
+    assert rc == 0, err
+    assert json.loads(out)["speed_limit_removes_fraction"] == pytest.approx(expected)
