@@ -42,7 +42,7 @@ def open_results(db: str = DEFAULT_DB) -> Iterator[Store]:
     from orchestrator.store import Store, StoreError
 
     try:
-        store = Store.open(_url(db), create=False)
+        store = Store.open(_url(db), create=False, readonly=True)
     except StoreError as exc:
         raise UserInputError(f"--db {db}: {exc}") from None
     try:

@@ -50,7 +50,8 @@ from orchestrator.display import CampaignDisplay, Progress
 from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.plan import StepTimes, TrialPlan, execute, plan_trial
-from orchestrator.store.store import CampaignRecord, Store, StoreError, TrialRecord
+from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, LeaseHeld, new_owner
+from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError, TrialRecord
 
 log = logging.getLogger("tentacle.campaign")
 
@@ -408,22 +409,57 @@ def open_campaign(
     resume: bool,
     extend: bool,
     where: str,
+    lease_owner: str | None = None,
+    lease_grace_s: float = DEFAULT_GRACE_S,
+    estimator_hash: str | None = None,
+    allow_estimator_change: bool = False,
 ) -> CampaignRecord:
-    """Create the campaign, or check that resuming it with this file is allowed."""
+    """Create the campaign, or check that resuming it with this file is allowed.
+
+    With ``lease_owner`` the campaign's lease is claimed first (with the creation, or before
+    anything of a resume is written): a campaign another live process runs is refused.
+    With ``estimator_hash`` a resume must score with the estimator the campaign began with.
+    """
     record = store.get_campaign(config.name)
     shown = store.url.render_as_string(hide_password=True)
+    exists = (
+        f"{where}: a campaign named {config.name!r} already exists in {shown}; add "
+        "--resume to continue it, or give the new campaign another name"
+    )
     if record is None:
         if resume:
             raise UserInputError(
                 f"{where}: no campaign named {config.name!r} in {shown} to resume "
                 "(run it without --resume to start it)"
             )
-        return store.create_campaign(config.name, yaml_text, config_hash(config), __version__)
+        source = config.source.resolve().parent if config.source is not None else None
+        try:
+            return store.create_campaign(
+                config.name,
+                yaml_text,
+                config_hash(config),
+                __version__,
+                source_dir=None if source is None else str(source),
+                estimator_hash=estimator_hash,
+                lease_owner=lease_owner,
+                lease_grace_s=lease_grace_s,
+            )
+        except CampaignExists:  # another process created it between our look and our write
+            raise UserInputError(exists + " (another process created it just now)") from None
     if not resume:
-        raise UserInputError(
-            f"{where}: a campaign named {config.name!r} already exists in {shown}; add "
-            "--resume to continue it, or give the new campaign another name"
-        )
+        raise UserInputError(exists)
+    if lease_owner is not None:
+        try:
+            lease = store.claim_lease(record.id, lease_owner, lease_grace_s)
+        except LeaseHeld as exc:
+            raise UserInputError(
+                f"{where}: campaign {config.name!r} in {shown} is running in another "
+                f"process: {exc}. Wait for it to end, or stop it (Ctrl-C) first"
+            ) from None
+        if lease.taken_over:
+            log.warning(
+                "campaign %s: took over the stale lease of %s", config.name, lease.taken_over
+            )
     old = config_from_stored(record.yaml_text, f"{config.name} (stored)")
     diff = compare_configs(old, config)
     if diff.refused:
@@ -438,7 +474,55 @@ def open_campaign(
             record.id, yaml_text, config_hash(config), __version__, "extended"
         )
         log.info("campaign %s extended: %s", config.name, ", ".join(diff.allowed))
+    if estimator_hash is not None:
+        check_estimator(store, record, config, estimator_hash, allow_estimator_change, where)
     return record
+
+
+def campaign_estimator_hash(store: Store, record: CampaignRecord) -> str | None:
+    """The estimator a campaign scores with: as recorded, else (a campaign from before the
+    record was kept) the one its last scored trial used; None if nothing was scored."""
+    _source, recorded = store.provenance(record.id)
+    if recorded is not None:
+        return recorded
+    scored = [t for t in store.trials(record.id) if t.estimator_hash]
+    return scored[-1].estimator_hash if scored else None
+
+
+def check_estimator(
+    store: Store,
+    record: CampaignRecord,
+    config: CampaignConfig,
+    estimator_hash: str,
+    allow_change: bool,
+    where: str,
+) -> None:
+    """Refuse to resume with an estimator other than the campaign's, unless allowed; an
+    allowed change is recorded in the campaign's config history."""
+    old = campaign_estimator_hash(store, record)
+    if old == estimator_hash:
+        return
+    if old is None:
+        store.record_estimator(record.id, estimator_hash)
+        return
+    if not allow_change:
+        raise UserInputError(
+            f"{where}: estimator.checkpoint {config.estimator_checkpoint_path()} has content "
+            f"hash {estimator_hash}, but campaign {config.name!r} was scored with {old}: its "
+            "trials would be scored by two estimators. Put the original checkpoint back, or "
+            "add --allow-estimator-change to continue with this one (the change is recorded)"
+        )
+    store.record_estimator(
+        record.id,
+        estimator_hash,
+        reason=f"estimator changed: {old} -> {estimator_hash} (--allow-estimator-change)",
+    )
+    log.warning(
+        "campaign %s: estimator changed from %s to %s (--allow-estimator-change)",
+        config.name,
+        old,
+        estimator_hash,
+    )
 
 
 # ---------------------------------------------------------------------------- the loop
@@ -527,8 +611,16 @@ class CampaignRunner:
             status, reason = "failed", f"{type(exc).__name__}: {exc}"
             raise
         finally:
-            self._shutdown_rig()
-            outcome.stop_reason = reason
+            self._wrap_up(outcome, status, reason, failing=status == "failed")
+        return outcome
+
+    def _wrap_up(self, outcome: RunOutcome, status: str, reason: str, *, failing: bool) -> None:
+        """Park, record how the run ended, count. While an error is on its way out, a second
+        one here (the disk that failed the trial fails this write too) must not hide it."""
+        self._shutdown_rig()
+        outcome.stop_reason = reason
+        outcome.timings = self.timings
+        try:
             try:
                 with self.guard.critical():
                     self.store.set_campaign_status(self.campaign.id, status, reason)
@@ -536,11 +628,19 @@ class CampaignRunner:
                 pass  # already shutting down: the status was written (the block was not cut)
             state = slot_state(self.config, self.store.trials(self.campaign.id))
             outcome.counts = state.counts
-            outcome.timings = self.timings
             self._refresh(state)
+        except Exception as exc:
+            if not failing:
+                raise
+            log.error(
+                "%s: could not record the end of the run (%s: %s)",
+                self.config.name,
+                type(exc).__name__,
+                exc,
+            )
+        finally:
             self.progress.current_index = None
             self._event(f"campaign {status}: {reason}")
-        return outcome
 
     def _loop(self, outcome: RunOutcome) -> tuple[str, str]:
         from orchestrator.optimiser import Proposal, SearchExhausted
@@ -864,20 +964,40 @@ def run_campaign(
     db_url: str | None = None,
     display: CampaignDisplay | None = None,
     where: str | None = None,
+    allow_estimator_change: bool = False,
+    lease_grace_s: float = DEFAULT_GRACE_S,
 ) -> RunOutcome:
-    """Run (or resume) a validated campaign. Raises UserInputError / RunFailed."""
+    """Run (or resume) a validated campaign. Raises UserInputError / RunFailed.
+
+    The campaign's lease is held from its opening to the end (renewed by a heartbeat
+    thread), so a second process on the same campaign is refused (see store/leases.py).
+    """
     url = db_url or config.database
     where = where or (str(config.source) if config.source else config.name)
     # Everything that can refuse the campaign is checked before the database is touched.
     estimator = load_estimator(config)
     check_trial_length(config, estimator, where)
     try:
-        store = Store.open(url)
+        store = Store.open(url, create=not resume)  # a resume never creates a database
     except StoreError as exc:
-        raise UserInputError(str(exc)) from None
+        raise UserInputError(f"{where}: {exc}") from None
     handler: logging.Handler | None = None
+    heartbeat: Heartbeat | None = None
     try:
-        record = open_campaign(store, config, yaml_text, resume=resume, extend=extend, where=where)
+        record = open_campaign(
+            store,
+            config,
+            yaml_text,
+            resume=resume,
+            extend=extend,
+            where=where,
+            lease_owner=new_owner(),
+            lease_grace_s=lease_grace_s,
+            estimator_hash=estimator.content_hash,
+            allow_estimator_change=allow_estimator_change,
+        )
+        if store.lease is not None:
+            heartbeat = Heartbeat(store, store.lease).start()
         path = log_path_for(url, config.name)
         handler = _attach_log(path)
         log.info(
@@ -898,10 +1018,25 @@ def run_campaign(
         outcome.database = url
         return outcome
     finally:
+        _let_go(store, heartbeat)
         if handler is not None:
             log.removeHandler(handler)
             handler.close()
         store.close()
+
+
+def _let_go(store: Store, heartbeat: Heartbeat | None) -> None:
+    """Stop renewing and release the lease; a failure here (the disk is full) only means
+    the lease expires by itself after its grace period."""
+    if heartbeat is not None:
+        heartbeat.stop()
+    lease = store.lease
+    if lease is None:
+        return
+    try:
+        store.release_lease(lease)
+    except Exception as exc:
+        log.warning("releasing the campaign's lease failed (it expires by itself): %s", exc)
 
 
 def run_file(
@@ -911,11 +1046,22 @@ def run_file(
     extend: bool = False,
     db_url: str | None = None,
     display: CampaignDisplay | None = None,
+    allow_estimator_change: bool = False,
+    lease_grace_s: float = DEFAULT_GRACE_S,
 ) -> RunOutcome:
     """``tentacle run FILE``: validate the file completely first (nothing touched if bad)."""
     config = load_campaign(path)
     text = Path(path).read_text(encoding="utf-8")
-    return run_campaign(config, text, resume=resume, extend=extend, db_url=db_url, display=display)
+    return run_campaign(
+        config,
+        text,
+        resume=resume,
+        extend=extend,
+        db_url=db_url,
+        display=display,
+        allow_estimator_change=allow_estimator_change,
+        lease_grace_s=lease_grace_s,
+    )
 
 
 def resume_named(
@@ -924,15 +1070,19 @@ def resume_named(
     db_url: str = "sqlite:///results.db",
     extend: bool = False,
     display: CampaignDisplay | None = None,
+    allow_estimator_change: bool = False,
+    lease_grace_s: float = DEFAULT_GRACE_S,
 ) -> RunOutcome:
     """``tentacle resume NAME``: continue from the campaign file stored in the database.
 
     The stored YAML is the campaign's own record of what it is; ``--extend`` is accepted for
     symmetry with ``run --resume`` but has nothing to extend with (give the edited file to
-    ``tentacle run FILE --resume --extend`` instead).
+    ``tentacle run FILE --resume --extend`` instead). Relative paths in it (the estimator's
+    checkpoint) resolve against the folder the campaign file was in when it started; a
+    campaign stored before that folder was recorded resolves them from the current folder.
     """
     try:
-        store = Store.open(db_url, create=False)
+        store = Store.open(db_url, create=False, readonly=True)
     except StoreError as exc:
         raise UserInputError(str(exc)) from None
     try:
@@ -942,9 +1092,13 @@ def resume_named(
             raise UserInputError(
                 f"no campaign named {name!r} in {db_url} (campaigns there: {known})"
             )
+        source_dir, _estimator = store.provenance(record.id)
     finally:
         store.close()
     config = config_from_stored(record.yaml_text, f"{name} (stored in {db_url})")
+    if source_dir is not None:
+        # The file itself may have changed or gone: only its folder is used (for paths).
+        config._source = Path(source_dir) / f"{name}.stored.yaml"
     return run_campaign(
         config,
         record.yaml_text,
@@ -953,4 +1107,6 @@ def resume_named(
         db_url=db_url,
         display=display,
         where=f"{name} (stored in {db_url})",
+        allow_estimator_change=allow_estimator_change,
+        lease_grace_s=lease_grace_s,
     )

@@ -23,6 +23,25 @@ DbOpt = Annotated[
 ]
 
 
+AllowEstimatorOpt = Annotated[
+    bool,
+    typer.Option(
+        "--allow-estimator-change",
+        help="resume even though the estimator's content hash differs from the campaign's "
+        "(the change is recorded)",
+    ),
+]
+LeaseGraceOpt = Annotated[
+    float,
+    typer.Option(
+        "--lease-grace",
+        min=0.2,
+        help="seconds without a heartbeat after which another process may take the "
+        "campaign over (default 60)",
+    ),
+]
+
+
 def _url(db: str | None) -> str | None:
     """A plain path means an SQLite file, as for ``tentacle results --db``."""
     if db is None:
@@ -69,6 +88,8 @@ def run(
         typer.Option("--extend", help="with --resume: accept a larger budget in the file"),
     ] = False,
     db: DbOpt = None,
+    allow_estimator_change: AllowEstimatorOpt = False,
+    lease_grace: LeaseGraceOpt = 60.0,
 ) -> None:
     """Run a campaign: propose, run the trial, estimate, score, store, until the budget."""
     from orchestrator.errors import UserInputError
@@ -76,7 +97,16 @@ def run(
 
     if extend and not resume:
         raise UserInputError("--extend only applies with --resume (to continue a campaign)")
-    _finish(_guarded(run_file, file, resume=resume, extend=extend, db_url=_url(db)))
+    outcome = _guarded(
+        run_file,
+        file,
+        resume=resume,
+        extend=extend,
+        db_url=_url(db),
+        allow_estimator_change=allow_estimator_change,
+        lease_grace_s=lease_grace,
+    )
+    _finish(outcome)
 
 
 def resume(
@@ -87,11 +117,21 @@ def resume(
     extend: Annotated[
         bool, typer.Option("--extend", help="accepted for symmetry; see docs/campaigns.md")
     ] = False,
+    allow_estimator_change: AllowEstimatorOpt = False,
+    lease_grace: LeaseGraceOpt = 60.0,
 ) -> None:
     """Continue an interrupted campaign from the database (after a crash, kill or Ctrl-C)."""
     from orchestrator.runner import resume_named
 
-    _finish(_guarded(resume_named, name, db_url=_url(db) or "sqlite:///results.db", extend=extend))
+    outcome = _guarded(
+        resume_named,
+        name,
+        db_url=_url(db) or "sqlite:///results.db",
+        extend=extend,
+        allow_estimator_change=allow_estimator_change,
+        lease_grace_s=lease_grace,
+    )
+    _finish(outcome)
 
 
 def check(

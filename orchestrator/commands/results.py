@@ -42,12 +42,12 @@ def db_url(db: str) -> str:
     return db if "://" in db else f"sqlite:///{db}"
 
 
-def open_store(db: str) -> Any:
-    """Open an existing results database for reading; bad paths are the user's error."""
+def open_store(db: str, *, readonly: bool = True) -> Any:
+    """Open an existing results database (read-only unless asked); bad paths exit 2."""
     from orchestrator.store import Store, StoreError
 
     try:
-        return Store.open(db_url(db), create=False)
+        return Store.open(db_url(db), create=False, readonly=readonly)
     except StoreError as exc:
         raise UserInputError(f"--db {_shown(db)}: {exc}") from None
 
@@ -64,9 +64,9 @@ def _shown(db: str) -> str:
 
 
 @contextmanager
-def campaign_in(name: str, db: str) -> Iterator[tuple[Any, Any]]:
+def campaign_in(name: str, db: str, *, readonly: bool = True) -> Iterator[tuple[Any, Any]]:
     """The store (closed afterwards) and the named campaign's record; user errors exit 2."""
-    store = open_store(db)
+    store = open_store(db, readonly=readonly)
     try:
         yield store, find_campaign(store, name, db)
     finally:
@@ -150,8 +150,14 @@ def _quick_list(db: str) -> list[dict[str, Any]] | None:
         import sqlite3
 
         if path.is_file():
-            with sqlite3.connect(path) as con:
+            from urllib.parse import quote
+
+            uri = f"file:{quote(str(path.resolve()))}?mode=ro"  # look, never write
+            con = sqlite3.connect(uri, uri=True)
+            try:
                 rev = con.execute("SELECT version_num FROM alembic_version").fetchall()
+            finally:
+                con.close()
             if rev != [(HEAD_REVISION,)]:
                 return None  # older (to upgrade) or newer (to refuse): the Store decides
         return list_campaigns(path)
@@ -402,7 +408,7 @@ def rescore(
     """Re-estimate every stored recording with another estimator; originals are kept."""
     from orchestrator import api
 
-    with campaign_in(name, db) as (store, record):
+    with campaign_in(name, db, readonly=False) as (store, record):
         summary = api.rescore_campaign(store, record, estimator)
     if as_json:
         emit_json(summary)

@@ -181,3 +181,48 @@ class Rescore(Base):
     thrust_std_n: Mapped[float | None] = mapped_column(Float)
     scores_json: Mapped[str | None] = mapped_column(Text)
     created_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+
+
+class CampaignLease(Base):
+    """Who may write a campaign now: one running process, renewed by its heartbeat.
+
+    A lease is *held* while ``released_at`` is null and ``expires_at`` lies ahead; each
+    take-over increments ``token``, and every write of the holder checks it (fencing), so a
+    process that lost its lease cannot write over its successor. ``scope`` names what is
+    leased: ``"campaign"`` today; several workers on one campaign (issue 18) can lease
+    narrower scopes (a trial slot) in the same table.
+    """
+
+    __tablename__ = "campaign_leases"
+    __table_args__ = (UniqueConstraint("campaign_id", "scope", name="uq_lease_scope"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    scope: Mapped[str] = mapped_column(String(200), nullable=False)
+    owner: Mapped[str] = mapped_column(Text, nullable=False)  # "host:pid:random"
+    host: Mapped[str] = mapped_column(String(255), nullable=False)
+    pid: Mapped[int] = mapped_column(Integer, nullable=False)
+    token: Mapped[int] = mapped_column(Integer, nullable=False)
+    grace_seconds: Mapped[float] = mapped_column(Float, nullable=False)
+    acquired_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    heartbeat_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    expires_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    released_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+
+
+class CampaignProvenance(Base):
+    """Where a campaign's relative paths point, and which estimator it scores with.
+
+    A table of its own (not new columns on ``campaigns``) so that read-only commands can
+    still read a database at the previous revision without upgrading it.
+    """
+
+    __tablename__ = "campaign_provenance"
+
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), primary_key=True
+    )
+    source_dir: Mapped[str | None] = mapped_column(Text)  # the campaign file's folder, absolute
+    estimator_hash: Mapped[str | None] = mapped_column(String(64))

@@ -13,6 +13,7 @@ import datetime as dt
 import sqlite3
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 from orchestrator.store.schema import SchemaTooNew, check_revision
 
@@ -34,7 +35,9 @@ def list_campaigns(path: Path) -> list[dict[str, Any]]:
     if not path.is_file():
         raise QuickReadError(f"no database at {path} (run a campaign first, or name one with --db)")
     try:
-        con = sqlite3.connect(path, timeout=BUSY_TIMEOUT_S)
+        # Read-only: listing a database never creates, converts or upgrades anything.
+        uri = f"file:{quote(str(path.resolve()))}?mode=ro"
+        con = sqlite3.connect(uri, uri=True, timeout=BUSY_TIMEOUT_S)
     except sqlite3.Error as exc:
         raise QuickReadError(f"cannot open {path}: {exc}") from None
     try:

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
 # Every revision this code knows, oldest first; the last is the head. A test checks this
 # list against the alembic scripts so the two cannot drift apart.
-KNOWN_REVISIONS: tuple[str, ...] = ("0001_initial",)
+KNOWN_REVISIONS: tuple[str, ...] = ("0001_initial", "0002_campaign_lease")
 HEAD_REVISION = KNOWN_REVISIONS[-1]
 
 

@@ -25,12 +25,14 @@ import numpy as np
 from numpy.typing import NDArray
 from sqlalchemy import Engine, create_engine, event, func, select
 from sqlalchemy.engine import URL, make_url
-from sqlalchemy.exc import ArgumentError, DatabaseError, OperationalError
+from sqlalchemy.exc import ArgumentError, DatabaseError, IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
-from sqlalchemy.pool import StaticPool
+from sqlalchemy.pool import NullPool, StaticPool
 
-from orchestrator.store import schema
+from orchestrator.errors import UserInputError
+from orchestrator.store import leases, schema
 from orchestrator.store.blobs import decode_npy, dumps, encode_npy, jsonable, split_arrays
+from orchestrator.store.diagnose import explain_database_error
 from orchestrator.store.models import (
     CAMPAIGN_STATUSES,
     FINAL_STATUSES,
@@ -38,6 +40,7 @@ from orchestrator.store.models import (
     Blob,
     Campaign,
     CampaignConfigVersion,
+    CampaignProvenance,
     Rescore,
     Trial,
 )
@@ -56,8 +59,13 @@ FAULT_FIELDS: tuple[str, ...] = (
 )
 
 
-class StoreError(Exception):
-    """The database cannot be opened or used (bad path, not a database, schema too new)."""
+class StoreError(UserInputError):
+    """The database cannot be opened or used (bad path, not a database, schema too new,
+    damaged, read-only, locked, disk full). The CLI exits with 2 and this message."""
+
+
+class CampaignExists(ValueError):
+    """A campaign of this name is in the database already (perhaps created a moment ago)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -242,6 +250,21 @@ def _is_sqlite(url: URL) -> bool:
     return url.get_backend_name() == "sqlite"
 
 
+def _readonly_engine(path: Path) -> Engine:
+    """An engine on an existing SQLite file opened ``mode=ro``: it cannot write a byte."""
+    import sqlite3
+    from urllib.parse import quote
+
+    uri = f"file:{quote(str(path.resolve()))}?mode=ro"
+
+    def connect() -> sqlite3.Connection:
+        return sqlite3.connect(
+            uri, uri=True, timeout=BUSY_TIMEOUT_MS / 1000, check_same_thread=False
+        )
+
+    return create_engine("sqlite://", creator=connect, poolclass=NullPool)
+
+
 def _sqlite_path(url: URL) -> Path | None:
     db = url.database
     if not db or db == ":memory:" or db.startswith("file:"):
@@ -252,21 +275,29 @@ def _sqlite_path(url: URL) -> Path | None:
 class Store:
     """The results database. Open with ``Store.open(url)``; close with ``close()``."""
 
-    def __init__(self, url: URL, write_engine: Engine, read_engine: Engine) -> None:
+    def __init__(
+        self, url: URL, write_engine: Engine, read_engine: Engine, *, readonly: bool = False
+    ) -> None:
         self.url = url
+        self.readonly = readonly
+        self.revision: str | None = None
         self._write = sessionmaker(write_engine, expire_on_commit=False)
         self._read = sessionmaker(read_engine, expire_on_commit=False)
         self._engines = (write_engine, read_engine)
+        self._fence: leases.Lease | None = None  # every write checks it (see leases.py)
 
     # ------------------------------------------------------------------ opening
 
     @classmethod
-    def open(cls, url: str, *, create: bool = True) -> Store:
+    def open(cls, url: str, *, create: bool = True, readonly: bool = False) -> Store:
         """Open (and with ``create`` create or upgrade) the database at an SQLAlchemy URL.
 
+        ``readonly`` (every query command) opens an SQLite file with ``mode=ro``: nothing
+        is created, upgraded or switched to WAL; an older schema is read as it is.
         Raises StoreError when the URL is malformed, the file is missing (without
         ``create``) or unreadable, or the schema is newer than this code's.
         """
+        create = create and not readonly
         try:
             parsed = make_url(url)
         except ArgumentError:
@@ -284,34 +315,39 @@ class Store:
                     )
                 if not path.parent.is_dir():
                     raise StoreError(f"database {url!r}: the folder {path.parent} does not exist")
+        ro_path = path if readonly and path is not None else None
         try:
-            write_engine = cls._engine(parsed, immediate=True)
-            read_engine = write_engine if parsed.database in (None, "", ":memory:") else None
-            read_engine = read_engine or cls._engine(parsed, immediate=False)
+            write_engine = cls._engine(parsed, immediate=not readonly, ro_path=ro_path)
+            shared = readonly or parsed.database in (None, "", ":memory:")
+            read_engine = write_engine if shared else cls._engine(parsed, immediate=False)
         except (ArgumentError, ImportError) as exc:
             # An unknown dialect, or one whose driver is not installed: the URL is at fault.
             raise StoreError(
                 f"database {parsed.render_as_string(hide_password=True)!r}: cannot use this "
                 f"URL ({type(exc).__name__}: {exc})"
             ) from None
-        store = cls(parsed, write_engine, read_engine)
+        store = cls(parsed, write_engine, read_engine, readonly=readonly)
         try:
-            store._prepare_schema(create=create)
+            store._prepare_schema(create=create, inspect_path=path)
         except BaseException:
             store.close()
             raise
         return store
 
     @staticmethod
-    def _engine(url: URL, *, immediate: bool) -> Engine:
+    def _engine(url: URL, *, immediate: bool, ro_path: Path | None = None) -> Engine:
         if not _is_sqlite(url):
             return create_engine(url)
         memory = url.database in (None, "", ":memory:")
-        engine = create_engine(
-            url,
-            connect_args={"timeout": BUSY_TIMEOUT_MS / 1000, "check_same_thread": False},
-            poolclass=StaticPool if memory else None,
-        )
+        if ro_path is not None:
+            engine = _readonly_engine(ro_path)
+        else:
+            engine = create_engine(
+                url,
+                connect_args={"timeout": BUSY_TIMEOUT_MS / 1000, "check_same_thread": False},
+                poolclass=StaticPool if memory else None,
+            )
+        wal = not memory and ro_path is None
 
         @event.listens_for(engine, "connect")
         def _on_connect(dbapi_conn: Any, _record: Any) -> None:
@@ -319,7 +355,7 @@ class Store:
             # recipe in SQLAlchemy's docs), so BEGIN IMMEDIATE below is really ours.
             dbapi_conn.isolation_level = None
             cur = dbapi_conn.cursor()
-            if not memory:
+            if wal:
                 cur.execute("PRAGMA journal_mode=WAL")
             cur.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
             cur.execute("PRAGMA foreign_keys=ON")
@@ -333,14 +369,26 @@ class Store:
 
         return engine
 
-    def _prepare_schema(self, *, create: bool) -> None:
+    def _prepare_schema(self, *, create: bool, inspect_path: Path | None) -> None:
         try:
-            with self._engines[1].connect() as conn:
-                revision = schema.current_revision(conn)
-                empty = self._is_empty(conn)
+            # Look before writing anything: a foreign or newer database is refused untouched
+            # (a read-only look at an existing SQLite file never switches it to WAL).
+            look = self._engines[1]
+            if inspect_path is not None and inspect_path.exists() and not self.readonly:
+                look = _readonly_engine(inspect_path)
+            try:
+                with look.connect() as conn:
+                    revision = schema.current_revision(conn)
+                    empty = self._is_empty(conn)
+            finally:
+                if look is not self._engines[1]:
+                    look.dispose()
             schema.check_revision(revision)
+            self.revision = revision
             if revision == schema.HEAD_REVISION:
                 return
+            if self.readonly and revision is not None:
+                return  # an older schema, read as it is: the new tables are only ever added
             if revision is None and not empty:
                 raise StoreError(
                     f"{self._shown()} holds other tables; it is not a tentacle results database"
@@ -351,10 +399,16 @@ class Store:
                 # Re-read under the write lock: another process may have upgraded meanwhile.
                 schema.check_revision(schema.current_revision(conn))
                 schema.upgrade_to_head(conn)
+            self.revision = schema.HEAD_REVISION
         except schema.SchemaTooNew as exc:
             raise StoreError(f"{self._shown()}: {exc}") from None
         except DatabaseError as exc:
-            raise StoreError(f"cannot open {self._shown()}: {exc.orig}") from None
+            raise self._database_error("cannot open", exc) from None
+
+    def _database_error(self, doing: str, exc: DatabaseError) -> StoreError:
+        """A StoreError that names the file, the original cause and what to do about it."""
+        path = _sqlite_path(self.url) if _is_sqlite(self.url) else None
+        return StoreError(explain_database_error(doing, self._shown(), path, exc.orig))
 
     @staticmethod
     def _is_empty(conn: Any) -> bool:
@@ -376,17 +430,24 @@ class Store:
         self.close()
 
     @contextmanager
-    def _writing(self) -> Iterator[Session]:
+    def _writing(self, *, fenced: bool = True) -> Iterator[Session]:
         try:
             with self._write() as session, session.begin():
+                if fenced and self._fence is not None:
+                    leases.check(session, self._fence)
                 yield session
-        except OperationalError as exc:
-            raise StoreError(f"write to {self._shown()} failed: {exc.orig}") from exc
+        except IntegrityError:
+            raise
+        except DatabaseError as exc:
+            raise self._database_error("write to", exc) from exc
 
     @contextmanager
     def _reading(self) -> Iterator[Session]:
-        with self._read() as session, session.begin():
-            yield session
+        try:
+            with self._read() as session, session.begin():
+                yield session
+        except DatabaseError as exc:
+            raise self._database_error("read from", exc) from exc
 
     @property
     def journal_mode(self) -> str:
@@ -397,13 +458,52 @@ class Store:
     # ------------------------------------------------------------------ campaigns
 
     def create_campaign(
-        self, name: str, yaml_text: str, config_hash: str, software_version: str
+        self,
+        name: str,
+        yaml_text: str,
+        config_hash: str,
+        software_version: str,
+        *,
+        source_dir: str | None = None,
+        estimator_hash: str | None = None,
+        lease_owner: str | None = None,
+        lease_grace_s: float = leases.DEFAULT_GRACE_S,
     ) -> CampaignRecord:
-        """A new campaign (status 'created'); ValueError if the name is taken."""
+        """A new campaign (status 'created'); CampaignExists if the name is taken.
+
+        With ``lease_owner`` the campaign's lease is claimed in the same transaction (see
+        ``claim_lease``), so no other process can run it between its creation and its start.
+        """
+        try:
+            return self._create_campaign(
+                name,
+                yaml_text,
+                config_hash,
+                software_version,
+                source_dir=source_dir,
+                estimator_hash=estimator_hash,
+                lease_owner=lease_owner,
+                lease_grace_s=lease_grace_s,
+            )
+        except IntegrityError as exc:  # a concurrent creation won the unique name
+            raise CampaignExists(f"name: a campaign called {name!r} already exists") from exc
+
+    def _create_campaign(
+        self,
+        name: str,
+        yaml_text: str,
+        config_hash: str,
+        software_version: str,
+        *,
+        source_dir: str | None,
+        estimator_hash: str | None,
+        lease_owner: str | None,
+        lease_grace_s: float,
+    ) -> CampaignRecord:
         now = utcnow()
         with self._writing() as s:
             if s.scalar(select(Campaign.id).where(Campaign.name == name)) is not None:
-                raise ValueError(f"name: a campaign called {name!r} already exists")
+                raise CampaignExists(f"name: a campaign called {name!r} already exists")
             row = Campaign(
                 name=name,
                 yaml_text=yaml_text,
@@ -425,7 +525,15 @@ class Store:
                     created_at=now,
                 )
             )
+            if self.revision == schema.HEAD_REVISION:
+                s.add(
+                    CampaignProvenance(
+                        campaign_id=row.id, source_dir=source_dir, estimator_hash=estimator_hash
+                    )
+                )
             s.flush()
+            if lease_owner is not None:
+                self._fence = leases.claim(s, row.id, lease_owner, lease_grace_s)
             return _campaign_record(row)
 
     def get_campaign(self, name: str) -> CampaignRecord | None:
@@ -502,6 +610,76 @@ class Store:
                 }
                 for r in rows
             ]
+
+    # ------------------------------------------------------------------ leases
+
+    @property
+    def lease(self) -> leases.Lease | None:
+        """The lease this store holds (and fences its writes with), if any."""
+        return self._fence
+
+    def claim_lease(
+        self, campaign_id: int, owner: str, grace_s: float = leases.DEFAULT_GRACE_S
+    ) -> leases.Lease:
+        """Take the campaign's lease (leases.LeaseHeld if a live process holds it); from
+        now on every write of this store checks it is still ours."""
+        with self._writing(fenced=False) as s:
+            self._campaign_row(s, campaign_id)
+            lease = leases.claim(s, campaign_id, owner, grace_s)
+        self._fence = lease
+        return lease
+
+    def renew_lease(self, lease: leases.Lease) -> bool:
+        with self._writing(fenced=False) as s:
+            return leases.renew(s, lease)
+
+    def release_lease(self, lease: leases.Lease) -> None:
+        self._fence = None
+        with self._writing(fenced=False) as s:
+            leases.release(s, lease)
+
+    def lease_info(self, campaign_id: int) -> leases.LeaseInfo | None:
+        """The campaign's lease as readers see it (None before revision 0002 or never run)."""
+        if self.revision != schema.HEAD_REVISION:
+            return None
+        with self._reading() as s:
+            return leases.info(s, campaign_id)
+
+    # ------------------------------------------------------------------ provenance
+
+    def provenance(self, campaign_id: int) -> tuple[str | None, str | None]:
+        """(the campaign file's folder, the estimator hash it scores with); Nones if unknown."""
+        if self.revision != schema.HEAD_REVISION:
+            return None, None
+        with self._reading() as s:
+            row = s.get(CampaignProvenance, campaign_id)
+            return (None, None) if row is None else (row.source_dir, row.estimator_hash)
+
+    def record_estimator(
+        self, campaign_id: int, estimator_hash: str, reason: str | None = None
+    ) -> None:
+        """Set the campaign's estimator hash; with ``reason`` (an allowed change) also add a
+        line to its config history, so the change is on record."""
+        with self._writing() as s:
+            row = self._campaign_row(s, campaign_id)
+            prov = s.get(CampaignProvenance, campaign_id)
+            if prov is None:
+                s.add(CampaignProvenance(campaign_id=campaign_id, estimator_hash=estimator_hash))
+            else:
+                prov.estimator_hash = estimator_hash
+            if reason is not None:
+                now = utcnow()
+                row.updated_at = now
+                s.add(
+                    CampaignConfigVersion(
+                        campaign_id=campaign_id,
+                        yaml_text=row.yaml_text,
+                        config_hash=row.config_hash,
+                        software_version=row.software_version,
+                        reason=reason[:200],
+                        created_at=now,
+                    )
+                )
 
     @staticmethod
     def _campaign_row(s: Session, campaign_id: int) -> Campaign:
