@@ -195,12 +195,17 @@ class SerialRig:
         self._tared = self.calibration.load.offset_counts != 0.0
         if isinstance(port, str):
             self.source = port
+            # A device path is locked exclusively (flock), so a second process cannot drive
+            # the same servo; URL handlers (sim://, socket://) have no such lock to take.
+            lock = {} if "://" in port else {"exclusive": True}
             try:
                 self._port: Any = serial.serial_for_url(
-                    port, baudrate=self.settings.baudrate, timeout=READ_TIMEOUT_S
+                    port, baudrate=self.settings.baudrate, timeout=READ_TIMEOUT_S, **lock
                 )
-            except SerialException as exc:
-                raise PortLostError(f"cannot open rig port {port!r}: {exc}") from exc
+            except (SerialException, ValueError) as exc:
+                held = "exclusively lock" in str(exc)
+                why = "another process has it open" if held else str(exc)
+                raise PortLostError(f"cannot open rig port {port!r}: {why}") from exc
         else:
             self.source = str(getattr(port, "port", None) or type(port).__name__)
             self._port = port

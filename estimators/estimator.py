@@ -121,7 +121,26 @@ class FrozenEstimator:
         path = resolve(path_or_name)
         est = cls(load_checkpoint(path))
         est.model  # noqa: B018 - build now so a mismatched file fails at load, not mid-run
+        est.check_finite(str(path))
         return est
+
+    def check_finite(self, where: str = "checkpoint") -> None:
+        """Refuse weights that turn a plain input into NaN or inf (a valid hash says only
+        that the file is as frozen, not that what was frozen works).
+
+        The probe is one window of pressures at the middle of the training medians with a
+        small ripple: well inside the range, so a sound network answers with finite values.
+        """
+        n = max(self.min_steps, self.window_steps)
+        t = np.arange(n) / self.sample_rate_hz
+        mid = (self._median_min + self._median_max) / 2.0
+        ripple = 0.05 * (self._range_max - self._range_min) * np.sin(2 * np.pi * t)[:, None]
+        pred = self.predict(t, mid[None, :] + ripple, self.sample_rate_hz, self.channels)
+        if not np.all(np.isfinite(pred.values)):
+            raise ValueError(
+                f"{where}: the estimator's output is not finite (NaN or inf) on a plain "
+                "input inside its training range: its weights are broken; refusing it"
+            )
 
     def save(self, path: str | Path) -> str:
         """Write the checkpoint (bit-exact: the same tensors and metadata); returns its hash."""

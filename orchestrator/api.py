@@ -160,6 +160,8 @@ def rescore_campaign(store: Store, record: CampaignRecord, estimator: str) -> di
     scoring is the loop's own (``orchestrator.runner.score``), so a rescore differs from the
     original only by the estimator.
     """
+    import numpy as np
+
     from estimators.estimator import FrozenEstimator
     from orchestrator.config import config_from_stored
     from orchestrator.runner import objective_of, score
@@ -172,6 +174,9 @@ def rescore_campaign(store: Store, record: CampaignRecord, estimator: str) -> di
     config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
     done: list[dict[str, Any]] = []
     skipped: list[int] = []
+    results = []
+    # Every trial is re-scored before anything is written: an estimator that fails on one
+    # recording is refused without leaving half a rescore behind.
     for t in store.trials(record.id):
         if t.status != "completed":
             continue
@@ -179,8 +184,18 @@ def rescore_campaign(store: Store, record: CampaignRecord, estimator: str) -> di
         if recording is None:
             skipped.append(t.index)
             continue
-        shape = est.estimate(recording)
-        scores = score(config, recording, shape)
+        try:
+            shape = est.estimate(recording)
+            if not np.all(np.isfinite(shape.coords)):
+                raise ValueError("its output is not finite (NaN or inf)")
+            scores = score(config, recording, shape)
+        except ValueError as exc:
+            raise UserInputError(
+                f"--estimator {estimator}: cannot re-score trial {t.index} of "
+                f"{record.name!r}: {exc}; nothing was written"
+            ) from None
+        results.append((t, shape, scores))
+    for t, shape, scores in results:
         objective = objective_of(config, scores)
         rid = store.add_rescore(
             t.id,

@@ -450,16 +450,12 @@ def open_campaign(
         raise UserInputError(exists)
     if lease_owner is not None:
         try:
-            lease = store.claim_lease(record.id, lease_owner, lease_grace_s)
+            store.claim_lease(record.id, lease_owner, lease_grace_s)
         except LeaseHeld as exc:
             raise UserInputError(
                 f"{where}: campaign {config.name!r} in {shown} is running in another "
                 f"process: {exc}. Wait for it to end, or stop it (Ctrl-C) first"
             ) from None
-        if lease.taken_over:
-            log.warning(
-                "campaign %s: took over the stale lease of %s", config.name, lease.taken_over
-            )
     old = config_from_stored(record.yaml_text, f"{config.name} (stored)")
     diff = compare_configs(old, config)
     if diff.refused:
@@ -1000,6 +996,8 @@ def run_campaign(
             heartbeat = Heartbeat(store, store.lease).start()
         path = log_path_for(url, config.name)
         handler = _attach_log(path)
+        if store.lease is not None and store.lease.taken_over:
+            log.warning("%s: took over the stale lease of %s", config.name, store.lease.taken_over)
         log.info(
             "%s: %s (config %s, software %s, database %s)",
             config.name,

@@ -176,7 +176,10 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
 
         store = open_store(db)
         try:
-            rows = [campaign_json(s["campaign"], s["counts"]) for s in store.campaign_summaries()]
+            rows = [
+                campaign_json(s["campaign"], s["counts"], s["lease"])
+                for s in store.campaign_summaries()
+            ]
         finally:
             store.close()
     if as_json:

@@ -32,14 +32,22 @@ def integrity_report(path: Path, limit: int = 5) -> str:
     return "; ".join(lines) or "no result"
 
 
-def _readonly_culprit(path: Path) -> str:
-    """Which of the file, its folder (for the -wal and -shm files) cannot be written."""
+def readonly_culprit(path: Path) -> str | None:
+    """Which of the file, its folder (for the -wal and -shm files) this process cannot
+    write; None when both can be written."""
     if path.exists() and not os.access(path, os.W_OK):
         return f"the file {path} is read-only"
     folder = path.resolve().parent
     if not os.access(folder, os.W_OK):
         return f"the folder {folder} is read-only (SQLite writes {path.name}-wal beside it)"
-    return f"{path} cannot be written"
+    return None
+
+
+def readonly_message(shown: str, culprit: str) -> str:
+    return (
+        f"cannot write to {shown}: {culprit}; make it writable, or copy the database "
+        "somewhere writable and name the copy with --db"
+    )
 
 
 def explain_database_error(doing: str, shown: str, path: Path | None, orig: object) -> str:
@@ -56,10 +64,8 @@ def explain_database_error(doing: str, shown: str, path: Path | None, orig: obje
             f"with `sqlite3 {path} .recover | sqlite3 recovered.db`"
         )
     if any(k in low for k in _READONLY):
-        return (
-            f"{head}: {_readonly_culprit(path)}; make it writable, or copy the database "
-            "somewhere writable and name the copy with --db"
-        )
+        culprit = readonly_culprit(path) or f"{path} cannot be written"
+        return f"{head}: " + readonly_message(shown, culprit)
     if any(k in low for k in _LOCKED):
         return (
             f"{head}: another process held the database's write lock for longer than the "

@@ -48,3 +48,11 @@ def lease_state(
     if host == this_host() and not pid_alive(pid):
         return STALE
     return HELD
+
+
+def shown_status(status: str, lease: str | None) -> str:
+    """A campaign's status as listings show it: ``running`` whose lease nobody renews any
+    more (the process died without recording its end) is ``stale``, not running forever."""
+    if status == "running" and lease in (STALE, RELEASED):
+        return STALE
+    return status

@@ -32,7 +32,11 @@ from sqlalchemy.pool import NullPool, StaticPool
 from orchestrator.errors import UserInputError
 from orchestrator.store import leases, schema
 from orchestrator.store.blobs import decode_npy, dumps, encode_npy, jsonable, split_arrays
-from orchestrator.store.diagnose import explain_database_error
+from orchestrator.store.diagnose import (
+    explain_database_error,
+    readonly_culprit,
+    readonly_message,
+)
 from orchestrator.store.models import (
     CAMPAIGN_STATUSES,
     FINAL_STATUSES,
@@ -308,6 +312,10 @@ class Store:
         if path is not None:
             if path.is_dir():
                 raise StoreError(f"database {url!r}: {path} is a folder, not a database file")
+            culprit = None if readonly else readonly_culprit(path)
+            if culprit is not None and (path.exists() or create):
+                # Refused before anything runs: a campaign must be able to store its trials.
+                raise StoreError(readonly_message(str(path), culprit))
             if not path.exists():
                 if not create:
                     raise StoreError(
@@ -556,7 +564,13 @@ class Store:
             for cid, status, n in s.execute(stmt):
                 counts.setdefault(cid, {})[status] = n
             rows = s.scalars(select(Campaign).order_by(Campaign.created_at, Campaign.id))
-            return [{"campaign": _campaign_record(r), "counts": counts.get(r.id, {})} for r in rows]
+            out = [{"campaign": _campaign_record(r), "counts": counts.get(r.id, {})} for r in rows]
+            for summary in out:
+                lease = None
+                if self.revision == schema.HEAD_REVISION:
+                    lease = leases.info(s, summary["campaign"].id)
+                summary["lease"] = None if lease is None else lease.state
+            return out
 
     def set_campaign_status(self, campaign_id: int, status: str, reason: str | None = None) -> None:
         if status not in CAMPAIGN_STATUSES:

@@ -31,10 +31,16 @@ def iso(value: dt.datetime | None) -> str | None:
     return None if value is None else value.replace(tzinfo=dt.UTC).isoformat()
 
 
-def campaign_json(c: CampaignRecord, counts: dict[str, int] | None = None) -> dict[str, Any]:
+def campaign_json(
+    c: CampaignRecord, counts: dict[str, int] | None = None, lease: str | None = None
+) -> dict[str, Any]:
+    """``lease`` (held/stale/released, from the lease table) turns a dead run's ``running``
+    into ``stale``."""
+    from orchestrator.store.liveness import shown_status
+
     out: dict[str, Any] = {
         "name": c.name,
-        "status": c.status,
+        "status": shown_status(c.status, lease),
         "status_reason": c.status_reason,
         "config_hash": c.config_hash,
         "software_version": c.software_version,
@@ -44,6 +50,7 @@ def campaign_json(c: CampaignRecord, counts: dict[str, int] | None = None) -> di
     if counts is not None:
         out["trials"] = sum(counts.values())
         out["trials_by_status"] = dict(sorted(counts.items()))
+        out["lease"] = lease
     return out
 
 
