@@ -17,7 +17,6 @@ import shutil
 import sqlite3
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -132,43 +131,48 @@ def test_a_damaged_database_is_exit_2_with_its_integrity_check(
     assert "integrity_check" in err and flat(first_line) in flat(err)
 
 
-def _as_nobody() -> None:
-    os.setgid(65534)
-    os.setuid(65534)
+def write_protect(path: Path) -> None:
+    """Make ``path`` read-only to this process: chmod for a user, the immutable attribute
+    for root (whom permissions do not stop)."""
+    path.chmod(0o444)
+    if os.geteuid() != 0:
+        return
+    if shutil.which("chattr") is None:
+        if os.environ.get("CI"):
+            pytest.fail("chattr (e2fsprogs, system-packages.txt) is needed to test as root")
+        pytest.skip("chattr not installed: root cannot be refused a write otherwise")
+    done = subprocess.run(["chattr", "+i", str(path)], capture_output=True, text=True)
+    if done.returncode != 0:
+        if os.environ.get("CI"):
+            pytest.fail(f"chattr +i failed: {done.stderr}")
+        pytest.skip(f"this file system has no immutable attribute: {done.stderr}")
 
 
-def test_a_read_only_database_is_exit_2_naming_the_file() -> None:
-    # A world-readable folder of our own: the process that may not write must still read.
-    folder = Path(tempfile.mkdtemp(prefix="tentacle-ro-", dir="/tmp"))
+def unprotect(path: Path) -> None:
+    if os.geteuid() == 0 and shutil.which("chattr"):
+        subprocess.run(["chattr", "-i", str(path)], capture_output=True)
+    path.chmod(0o644)
+
+
+def test_a_read_only_database_is_exit_2_naming_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = twin_db(tmp_path / "results.db")
+    campaign = tmp_path / "new.yaml"
+    campaign.write_text(
+        CAMPAIGN.format(name="new", checkpoint="dragonskin-affine", trials=1, db=f"sqlite:///{db}")
+    )
+    write_protect(db)
     try:
-        folder.chmod(0o755)
-        db = twin_db(folder / "results.db")
-        campaign = folder / "new.yaml"
-        campaign.write_text(
-            CAMPAIGN.format(
-                name="new", checkpoint="dragonskin-affine", trials=1, db=f"sqlite:///{db}"
-            )
-        )
-        db.chmod(0o444)
         before = sha(db)
-        env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200", HOME=str(folder))
-        drop = _as_nobody if os.geteuid() == 0 else None  # root writes read-only files
         for argv in (["resume", "twin-run", "--db", str(db)], ["run", str(campaign)]):
-            proc = subprocess.run(
-                [sys.executable, "-m", "orchestrator", *argv],
-                cwd=folder,
-                env=env,
-                capture_output=True,
-                text=True,
-                timeout=300,
-                preexec_fn=drop,
-            )
-            assert proc.returncode == 2, proc.stderr[-3000:]
-            assert "Traceback" not in proc.stderr
-            assert "read-only" in proc.stderr and flat(str(db)) in flat(proc.stderr)
+            code, _out, err = run(capsys, *argv)
+            assert code == 2, err
+            assert "Traceback" not in err
+            assert "read-only" in err and flat(str(db)) in flat(err)
         assert sha(db) == before
     finally:
-        shutil.rmtree(folder, ignore_errors=True)
+        unprotect(db)
 
 
 # ---------------------------------------------------------------------------- foreign files

@@ -64,7 +64,7 @@ def explain_database_error(doing: str, shown: str, path: Path | None, orig: obje
             f"with `sqlite3 {path} .recover | sqlite3 recovered.db`"
         )
     if any(k in low for k in _READONLY):
-        culprit = readonly_culprit(path) or f"{path} cannot be written"
+        culprit = readonly_culprit(path) or f"the file {path} is read-only to this process"
         return f"{head}: " + readonly_message(shown, culprit)
     if any(k in low for k in _LOCKED):
         return (
