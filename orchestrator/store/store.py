@@ -312,10 +312,6 @@ class Store:
         if path is not None:
             if path.is_dir():
                 raise StoreError(f"database {url!r}: {path} is a folder, not a database file")
-            culprit = None if readonly else readonly_culprit(path)
-            if culprit is not None and (path.exists() or create):
-                # Refused before anything runs: a campaign must be able to store its trials.
-                raise StoreError(readonly_message(str(path), culprit))
             if not path.exists():
                 if not create:
                     raise StoreError(
@@ -323,6 +319,10 @@ class Store:
                     )
                 if not path.parent.is_dir():
                     raise StoreError(f"database {url!r}: the folder {path.parent} does not exist")
+            culprit = None if readonly else readonly_culprit(path)
+            if culprit is not None and (path.exists() or create):
+                # Refused before anything runs: a campaign must be able to store its trials.
+                raise StoreError(readonly_message(str(path), culprit))
         ro_path = path if readonly and path is not None else None
         try:
             write_engine = cls._engine(parsed, immediate=not readonly, ro_path=ro_path)
