@@ -342,7 +342,7 @@ def test_a_resume_never_creates_a_database(
 
 def test_a_full_disk_reports_the_real_cause(tmp_path: Path) -> None:
     path = _campaign_in(tmp_path, "full", "dragonskin-affine", f"sqlite:///{tmp_path}/r.db", 6)
-    limit = 1_500_000  # bytes per file: the schema and a trial or two fit, six trials do not
+    limit = 400_000  # bytes per file: the schema and a trial or two fit (6 take ~1 MB)
 
     def small_files() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
