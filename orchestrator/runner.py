@@ -460,18 +460,18 @@ def open_campaign(
     diff = compare_configs(old, config)
     if diff.refused:
         raise UserInputError(f"{where}: {diff.explain()}")
+    if diff.allowed and not extend:
+        raise UserInputError(
+            f"{where}: the campaign file changed since {config.name!r} started "
+            f"({', '.join(diff.allowed)}); add --extend to continue under the new values"
+        )
+    if estimator_hash is not None:  # before the extension is written: refused, nothing is
+        check_estimator(store, record, config, estimator_hash, allow_estimator_change, where)
     if diff.allowed:
-        if not extend:
-            raise UserInputError(
-                f"{where}: the campaign file changed since {config.name!r} started "
-                f"({', '.join(diff.allowed)}); add --extend to continue under the new values"
-            )
         store.update_campaign_config(
             record.id, yaml_text, config_hash(config), __version__, "extended"
         )
         log.info("campaign %s extended: %s", config.name, ", ".join(diff.allowed))
-    if estimator_hash is not None:
-        check_estimator(store, record, config, estimator_hash, allow_estimator_change, where)
     return record
 
 
