@@ -20,6 +20,14 @@ MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
 # list against the alembic scripts so the two cannot drift apart.
 KNOWN_REVISIONS: tuple[str, ...] = ("0001_initial", "0002_campaign_lease")
 HEAD_REVISION = KNOWN_REVISIONS[-1]
+LEASE_REVISION = "0002_campaign_lease"  # campaign_leases and campaign_provenance from here on
+
+
+def reached(revision: str | None, target: str) -> bool:
+    """Whether a database at ``revision`` has the tables ``target`` added."""
+    if revision is None or revision not in KNOWN_REVISIONS:
+        return False
+    return KNOWN_REVISIONS.index(revision) >= KNOWN_REVISIONS.index(target)
 
 
 class SchemaTooNew(Exception):

@@ -533,7 +533,7 @@ class Store:
                     created_at=now,
                 )
             )
-            if self.revision == schema.HEAD_REVISION:
+            if self._has_leases:
                 s.add(
                     CampaignProvenance(
                         campaign_id=row.id, source_dir=source_dir, estimator_hash=estimator_hash
@@ -567,7 +567,7 @@ class Store:
             out = [{"campaign": _campaign_record(r), "counts": counts.get(r.id, {})} for r in rows]
             for summary in out:
                 lease = None
-                if self.revision == schema.HEAD_REVISION:
+                if self._has_leases:
                     lease = leases.info(s, summary["campaign"].id)
                 summary["lease"] = None if lease is None else lease.state
             return out
@@ -628,6 +628,11 @@ class Store:
     # ------------------------------------------------------------------ leases
 
     @property
+    def _has_leases(self) -> bool:
+        """Whether the schema has the lease and provenance tables (0002 or a later one)."""
+        return schema.reached(self.revision, schema.LEASE_REVISION)
+
+    @property
     def lease(self) -> leases.Lease | None:
         """The lease this store holds (and fences its writes with), if any."""
         return self._fence
@@ -654,7 +659,7 @@ class Store:
 
     def lease_info(self, campaign_id: int) -> leases.LeaseInfo | None:
         """The campaign's lease as readers see it (None before revision 0002 or never run)."""
-        if self.revision != schema.HEAD_REVISION:
+        if not self._has_leases:
             return None
         with self._reading() as s:
             return leases.info(s, campaign_id)
@@ -663,7 +668,7 @@ class Store:
 
     def provenance(self, campaign_id: int) -> tuple[str | None, str | None]:
         """(the campaign file's folder, the estimator hash it scores with); Nones if unknown."""
-        if self.revision != schema.HEAD_REVISION:
+        if not self._has_leases:
             return None, None
         with self._reading() as s:
             row = s.get(CampaignProvenance, campaign_id)
