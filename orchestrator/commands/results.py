@@ -48,12 +48,12 @@ def db_url(db: str) -> str:
     return cli_db_url(db)
 
 
-def open_store(db: str) -> Any:
-    """Open an existing results database for reading; bad paths are the user's error."""
+def open_store(db: str, *, readonly: bool = True) -> Any:
+    """Open an existing results database (read-only unless asked); bad paths exit 2."""
     from orchestrator.store import Store, StoreError
 
     try:
-        return Store.open(db_url(db), create=False)
+        return Store.open(db_url(db), create=False, readonly=readonly)
     except StoreError as exc:
         raise UserInputError(f"--db {_shown(db)}: {exc}") from None
 
@@ -70,9 +70,9 @@ def _shown(db: str) -> str:
 
 
 @contextmanager
-def campaign_in(name: str, db: str) -> Iterator[tuple[Any, Any]]:
+def campaign_in(name: str, db: str, *, readonly: bool = True) -> Iterator[tuple[Any, Any]]:
     """The store (closed afterwards) and the named campaign's record; user errors exit 2."""
-    store = open_store(db)
+    store = open_store(db, readonly=readonly)
     try:
         yield store, find_campaign(store, name, db)
     finally:
@@ -153,8 +153,14 @@ def _quick_list(db: str) -> list[dict[str, Any]] | None:
         import sqlite3
 
         if path.is_file():
-            with sqlite3.connect(path) as con:
+            from urllib.parse import quote
+
+            uri = f"file:{quote(str(path.resolve()))}?mode=ro"  # look, never write
+            con = sqlite3.connect(uri, uri=True)
+            try:
                 rev = con.execute("SELECT version_num FROM alembic_version").fetchall()
+            finally:
+                con.close()
             if rev != [(HEAD_REVISION,)]:
                 return None  # older (to upgrade) or newer (to refuse): the Store decides
         return list_campaigns(path)
@@ -173,7 +179,10 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
 
         store = open_store(db)
         try:
-            rows = [campaign_json(s["campaign"], s["counts"]) for s in store.campaign_summaries()]
+            rows = [
+                campaign_json(s["campaign"], s["counts"], s["lease"])
+                for s in store.campaign_summaries()
+            ]
         finally:
             store.close()
     if as_json:
@@ -431,7 +440,7 @@ def rescore(
     """Re-estimate every stored recording with another estimator; originals are kept."""
     from orchestrator import api
 
-    with campaign_in(name, db) as (store, record):
+    with campaign_in(name, db, readonly=False) as (store, record):
         summary = api.rescore_campaign(store, record, estimator)
     if as_json:
         emit_json(summary)
