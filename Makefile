@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test lint format bench clean estimators system-deps
+.PHONY: demo test lint format bench clean estimators system-deps firmware harness flash
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -25,7 +25,19 @@ system-deps:
 		DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $$missing >/dev/null; \
 	fi
 
-test: $(STAMP) system-deps
+# The rig's reference firmware (docs/firmware.md): firmware/build/tentacle-rig.elf and .hex,
+# the libsimavr co-simulation harness beside it, and flashing an Arduino Uno / Nano.
+firmware: system-deps
+	$(MAKE) -C firmware all
+
+harness: system-deps
+	$(MAKE) -C firmware harness
+
+PORT ?= /dev/ttyACM0
+flash: firmware
+	$(MAKE) -C firmware flash PORT=$(PORT)
+
+test: $(STAMP) system-deps firmware harness
 	$(PY) -m pytest -q
 
 demo: $(STAMP)

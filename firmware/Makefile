@@ -1,0 +1,51 @@
+# The rig's firmware (docs/firmware.md): `make` builds build/tentacle-rig.elf and .hex,
+# `make flash PORT=/dev/ttyACM0` writes it with avrdude (Arduino Uno / Nano bootloader).
+MCU ?= atmega328p
+F_CPU ?= 16000000UL
+BOARD ?= atmega328p
+SRAM_BYTES ?= 2048
+PORT ?= /dev/ttyACM0
+PROGRAMMER ?= arduino
+FLASH_BAUD ?= 115200
+CC = avr-gcc
+OBJCOPY = avr-objcopy
+SIZE = avr-size
+BUILD = build
+SRC = src/main.c src/frame.c src/hal_$(BOARD).c
+CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu11 -Wall -Wextra -Werror \
+         -ffunction-sections -fdata-sections -g
+LDFLAGS = -mmcu=$(MCU) -Wl,--gc-sections -lm
+
+.PHONY: all flash clean size
+all: $(BUILD)/tentacle-rig.hex size
+
+$(BUILD)/tentacle-rig.elf: $(SRC) src/*.h Makefile
+	@mkdir -p $(BUILD)
+	$(CC) $(CFLAGS) -o $@ $(SRC) $(LDFLAGS)
+
+$(BUILD)/tentacle-rig.hex: $(BUILD)/tentacle-rig.elf
+	$(OBJCOPY) -O ihex -R .eeprom $< $@
+
+# Flash and RAM use; the build fails when data + bss leave less than a quarter of the SRAM
+# for the stack (interrupts nest on it).
+size: $(BUILD)/tentacle-rig.elf
+	$(SIZE) --format=avr --mcu=$(MCU) $<
+	@ram=$$($(SIZE) -A $< | awk '$$1==".data"||$$1==".bss"||$$1==".noinit"{s+=$$2} END{print s+0}'); \
+	limit=$$(( $(SRAM_BYTES) * 3 / 4 )); \
+	echo "static RAM $$ram of $(SRAM_BYTES) bytes (limit $$limit: 25% kept for the stack)"; \
+	if [ $$ram -gt $$limit ]; then echo "error: static RAM $$ram > $$limit bytes" >&2; rm -f $<; exit 1; fi
+
+flash: $(BUILD)/tentacle-rig.hex
+	avrdude -p $(MCU) -c $(PROGRAMMER) -P $(PORT) -b $(FLASH_BAUD) -D -U flash:w:$<:i
+
+clean:
+	rm -rf $(BUILD)
+
+# The co-simulation harness (libsimavr, Debian packages simavr libsimavr-dev libelf-dev).
+HOST_CC ?= cc
+SIMAVR_CFLAGS = $(shell pkg-config --cflags simavr 2>/dev/null || echo -I/usr/include/simavr)
+.PHONY: harness
+harness: $(BUILD)/libtentacle-simavr.so
+$(BUILD)/libtentacle-simavr.so: sim/harness.c Makefile
+	@mkdir -p $(BUILD)
+	$(HOST_CC) -O2 -Wall -Wextra -Werror -shared -fPIC $(SIMAVR_CFLAGS) -o $@ $< -lsimavr -lelf -lutil

@@ -1,0 +1,282 @@
+/* Co-simulation harness: the unmodified firmware ELF on libsimavr, its UART on a pty.
+ *
+ * Built as a shared library (firmware/build/libtentacle-simavr.so) that the Python plant
+ * process (drivers.sim.cosim) drives through ctypes, one millisecond of device time per
+ * call: the plant sets the analogue inputs and the load, runs the device, reads the
+ * servo pulse back and steps the twin. The harness itself does the parts' electrical side:
+ *   - UART0 <-> a pseudo-terminal (the host opens its slave like any serial device);
+ *     bytes are never dropped: when the host does not read, the device is not advanced;
+ *   - servo: the width of each pulse on PB1 (D9), timed in cycles;
+ *   - ADC: the plant's voltage of a channel is latched when its conversion starts;
+ *   - HX711: conversions at 80 Hz (the mean of the load since the last one), shifted out
+ *     on DOUT (PD4) on the rising edges of PD_SCK (PD5), as the datasheet's timing says;
+ *   - measurements in cycles: each interrupt's duration, the sampling instants (the start
+ *     of channel 0's conversion), the cycles the CPU slept.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <pty.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <termios.h>
+#include <unistd.h>
+
+#include <avr_adc.h>
+#include <avr_ioport.h>
+#include <avr_uart.h>
+#include <sim_avr.h>
+#include <sim_elf.h>
+#include <sim_interrupts.h>
+#include <sim_irq.h>
+
+#define F_CPU 16000000UL
+#define BUF 65536
+#define TX_HIGH 16384     /* device bytes the host has not read: above this the device waits */
+#define N_VECTORS 27
+#define TRIGGER_LOG 8192  /* channel-0 conversion starts kept for the jitter measurement */
+
+typedef struct {
+    uint64_t cycles, slept_cycles, uart_out, uart_in;
+    uint64_t isr_count[N_VECTORS], isr_cycles[N_VECTORS];
+    uint32_t isr_max[N_VECTORS];
+    uint32_t pulses, hx_conversions;
+} tsim_stats_t;
+
+static avr_t *avr;
+static char pty_name[128];
+static int master_fd = -1, slave_fd = -1;
+static uint8_t to_host[BUF];
+static size_t to_host_len;
+static uint8_t from_host[BUF];
+static size_t from_host_len, from_host_pos;
+static int uart_xon = 1;
+static uint32_t analog_mv[8];
+static tsim_stats_t stats;
+static uint64_t isr_entry[N_VECTORS];
+static uint64_t pulse_rise;
+static double pulse_us;
+static uint64_t triggers[TRIGGER_LOG];
+static uint32_t trigger_count;
+/* snooped traffic for the plant (which waves were played, and when) */
+static uint8_t snoop[2][BUF];
+static size_t snoop_len[2];
+/* HX711 */
+static int64_t load_sum;
+static uint32_t load_n;
+static int32_t load_last;
+static uint32_t hx_shift;
+static int hx_bit = -1; /* -1: no data ready; 0..24: bits clocked so far */
+static int hx_pending;
+static avr_irq_t *hx_dout;
+static avr_irq_t *uart_in_irq;
+static avr_irq_t *adc_in[8];
+
+static void snoop_add(int dir, uint8_t b) {
+    if (snoop_len[dir] < BUF) snoop[dir][snoop_len[dir]++] = b;
+}
+
+static void on_uart_out(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    if (to_host_len < BUF) to_host[to_host_len++] = (uint8_t)value;
+    snoop_add(1, (uint8_t)value);
+    stats.uart_out++;
+}
+static void on_xon(avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)value; (void)param; uart_xon = 1; }
+static void on_xoff(avr_irq_t *irq, uint32_t value, void *param) { (void)irq; (void)value; (void)param; uart_xon = 0; }
+
+static void feed_uart(void) {
+    while (uart_xon && from_host_pos < from_host_len) {
+        uint8_t b = from_host[from_host_pos++];
+        snoop_add(0, b);
+        stats.uart_in++;
+        avr_raise_irq(uart_in_irq, b);
+    }
+    if (from_host_pos == from_host_len) from_host_pos = from_host_len = 0;
+}
+
+static void on_servo_pin(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    if (value) {
+        pulse_rise = avr->cycle;
+    } else if (pulse_rise) {
+        pulse_us = (double)(avr->cycle - pulse_rise) * 1e6 / F_CPU;
+        stats.pulses++;
+    }
+}
+
+static void on_adc_trigger(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    union { avr_adc_mux_t mux; uint32_t v; } e = { .v = value };
+    unsigned src = e.mux.src & 7;
+    avr_raise_irq(adc_in[src], analog_mv[src]);
+    if (src == 0) triggers[trigger_count++ % TRIGGER_LOG] = avr->cycle;
+}
+
+static void hx_convert(void) {
+    if (hx_bit > 0) { hx_pending = 1; return; } /* mid-read: the new result waits */
+    if (load_n) load_last = (int32_t)(load_sum / (int64_t)load_n);
+    load_sum = 0;
+    load_n = 0;
+    hx_shift = (uint32_t)load_last & 0xFFFFFF;
+    hx_bit = 0;
+    stats.hx_conversions++;
+    avr_raise_irq(hx_dout, 0); /* DOUT low: data ready */
+}
+
+static avr_cycle_count_t hx_timer(avr_t *a, avr_cycle_count_t when, void *param) {
+    (void)a; (void)param;
+    hx_convert();
+    return when + F_CPU / 80; /* 80 samples/s */
+}
+
+static void on_hx_sck(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    if (!value || hx_bit < 0) return;
+    if (hx_bit < 24) {
+        avr_raise_irq(hx_dout, (hx_shift >> (23 - hx_bit)) & 1);
+        hx_bit++;
+    } else { /* the 25th pulse: channel A, gain 128 next; DOUT high until the next result */
+        avr_raise_irq(hx_dout, 1);
+        hx_bit = -1;
+        if (hx_pending) { hx_pending = 0; hx_convert(); }
+    }
+}
+
+static void on_vector(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    unsigned v = (unsigned)(uintptr_t)param;
+    if (v >= N_VECTORS) return;
+    if (value) {
+        isr_entry[v] = avr->cycle;
+    } else if (isr_entry[v]) {
+        uint64_t d = avr->cycle - isr_entry[v];
+        stats.isr_count[v]++;
+        stats.isr_cycles[v] += d;
+        if (d > stats.isr_max[v]) stats.isr_max[v] = (uint32_t)d;
+        isr_entry[v] = 0;
+    }
+}
+
+static void no_sleep(avr_t *a, avr_cycle_count_t howlong) { (void)a; (void)howlong; } /* paced by the caller */
+
+static int open_pty(void) {
+    struct termios tio;
+    if (openpty(&master_fd, &slave_fd, pty_name, NULL, NULL) < 0) return -1;
+    cfmakeraw(&tio);
+    tcgetattr(slave_fd, &tio);
+    cfmakeraw(&tio);
+    tcsetattr(slave_fd, TCSANOW, &tio);
+    fcntl(master_fd, F_SETFL, fcntl(master_fd, F_GETFL) | O_NONBLOCK);
+    return 0;
+}
+
+int tsim_init(const char *elf_path) {
+    elf_firmware_t fw;
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(elf_path, &fw) != 0) {
+        fprintf(stderr, "harness: cannot read firmware %s\n", elf_path);
+        return -1;
+    }
+    avr = avr_make_mcu_by_name("atmega328p");
+    if (!avr) return -2;
+    avr_init(avr);
+    avr->frequency = F_CPU;
+    avr->vcc = avr->avcc = avr->aref = 5000;
+    avr->sleep = no_sleep;
+    avr->log = LOG_ERROR;
+    avr_load_firmware(avr, &fw);
+    avr->frequency = F_CPU;
+
+    uart_in_irq = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), on_xon, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF), on_xoff, NULL);
+    uint32_t flags = 0;
+    avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~AVR_UART_FLAG_STDIO;
+    avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 1), on_servo_pin, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER), on_adc_trigger, NULL);
+    hx_dout = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 4);
+    avr_raise_irq(hx_dout, 1);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 5), on_hx_sck, NULL);
+    avr_cycle_timer_register(avr, F_CPU / 80, hx_timer, NULL);
+
+    for (int i = 0; i < avr->interrupts.vector_count; i++) {
+        avr_int_vector_t *vec = avr->interrupts.vector[i];
+        if (vec && vec->vector < N_VECTORS)
+            avr_irq_register_notify(vec->irq + AVR_INT_IRQ_RUNNING, on_vector, (void *)(uintptr_t)vec->vector);
+    }
+    for (int i = 0; i < 8; i++) {
+        analog_mv[i] = 2500;
+        adc_in[i] = avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + i);
+    }
+    return open_pty();
+}
+
+const char *tsim_pty(void) { return pty_name; }
+void tsim_set_analog_mv(int ch, uint32_t mv) { if (ch >= 0 && ch < 8) analog_mv[ch] = mv; }
+void tsim_add_load(int32_t counts) { load_sum += counts; load_n++; }
+double tsim_pulse_us(void) { return pulse_us; }
+uint64_t tsim_cycles(void) { return avr->cycle; }
+int tsim_state(void) { return avr->state; }
+void tsim_stats(tsim_stats_t *out) { *out = stats; out->cycles = avr->cycle; }
+
+/* Conversion starts of channel 0 (cycles), oldest first; returns how many were copied. */
+uint32_t tsim_triggers(uint64_t *out, uint32_t max) {
+    uint32_t n = trigger_count < TRIGGER_LOG ? trigger_count : TRIGGER_LOG;
+    if (n > max) n = max;
+    for (uint32_t i = 0; i < n; i++) out[i] = triggers[(trigger_count - n + i) % TRIGGER_LOG];
+    return n;
+}
+
+/* The bytes seen on the wire since the last call: dir 0 host->device, 1 device->host. */
+size_t tsim_snoop(int dir, uint8_t *out, size_t max) {
+    size_t n = snoop_len[dir] < max ? snoop_len[dir] : max;
+    memcpy(out, snoop[dir], n);
+    memmove(snoop[dir], snoop[dir] + n, snoop_len[dir] - n);
+    snoop_len[dir] -= n;
+    return n;
+}
+
+static void pty_io(void) {
+    while (to_host_len) {
+        ssize_t w = write(master_fd, to_host, to_host_len);
+        if (w <= 0) break;
+        memmove(to_host, to_host + w, to_host_len - (size_t)w);
+        to_host_len -= (size_t)w;
+    }
+    if (from_host_len < BUF) {
+        ssize_t r = read(master_fd, from_host + from_host_len, BUF - from_host_len);
+        if (r > 0) from_host_len += (size_t)r;
+    }
+}
+
+/* Advance the device by `us` microseconds (less if the host is not reading: no byte is
+ * ever dropped). Returns the cycles actually run. */
+uint64_t tsim_run_us(uint32_t us) {
+    pty_io();
+    if (to_host_len > TX_HIGH) return 0;
+    uint64_t start = avr->cycle, end = start + (uint64_t)us * (F_CPU / 1000000UL);
+    uint64_t next_feed = start;
+    while (avr->cycle < end) {
+        if (avr->cycle >= next_feed) {
+            feed_uart();
+            next_feed = avr->cycle + 160; /* every 10 us: one byte time at 1 Mbaud */
+        }
+        int sleeping = avr->state == cpu_Sleeping;
+        uint64_t c0 = avr->cycle;
+        int st = avr_run(avr);
+        if (sleeping) stats.slept_cycles += avr->cycle - c0;
+        if (st == cpu_Done || st == cpu_Crashed) {
+            fprintf(stderr, "harness: the device stopped (state %d)\n", st);
+            return avr->cycle - start;
+        }
+    }
+    pty_io();
+    return avr->cycle - start;
+}

@@ -1,0 +1,372 @@
+/* The rig's firmware: docs/protocol.md version 1 on the HAL (hal.h).
+ *
+ * Interrupts do the timing (the sampling clock, the ADC chain, the servo pulses, the
+ * serial rings); this main loop does the rest, one sample or one received byte at a
+ * time: the state machine, the commands, the wave from a fixed-point phase accumulator,
+ * the DATA frames and the watchdog. Nothing here blocks for longer than a frame.
+ */
+#include <avr/pgmspace.h>
+#include <math.h>
+#include <string.h>
+
+#include "config.h"
+#include "frame.h"
+#include "hal.h"
+
+enum { IDENTIFY = 0x01, TARE, SET_RATE, START_WAVE, STOP, PARK, STATUS, HEARTBEAT };
+enum { ACK = 0x80, NAK, DATA, WAVE_DONE, ERROR };
+enum { PARKED = 0, IDLE, TARING, WAVE, FAULT };
+enum { UNKNOWN_COMMAND = 1, BAD_LENGTH, BAD_ARGUMENT, BUSY, NOT_RUNNING,
+       E_WATCHDOG = 16, SERVO_FAULT, SENSOR_FAULT, OVERRUN, INTERNAL = 21 };
+enum { COMPLETED = 0, STOPPED, PARKED_END, WATCHDOG_END, FAULT_END };
+
+#define COUNTS_CENTER 2048
+#define Q4_PER_RAD 10430.378350470453f /* 4096 * 16 / (2 pi) */
+#define MAX_EXCURSION_RAD 1.5707964f    /* the device's own end stops: 90 degrees */
+#define MAX_FREQUENCY_HZ 20.0f
+
+static uint8_t state = PARKED, last_error;
+static uint16_t dev_seq, rate_hz = BOOT_RATE_HZ;
+static uint32_t frames_sent, last_host_us;
+static int32_t servo_q4;     /* the servo's goal, 1/16 counts from neutral */
+static int32_t load_counts;  /* the HX711's latest reading, held between conversions */
+static uint8_t overrun_pending;
+
+/* The reply to the last command executed, re-sent for a retry (same type and seq). */
+static uint8_t last_type = 0xFF, reply_pending;
+static uint16_t last_seq;
+static uint8_t reply[64];
+static uint8_t reply_len;
+
+static uint8_t out[FRAME_OVERHEAD + 64]; /* frame under construction */
+
+static struct {
+    uint32_t tag, n, k, t0, phase, inc;
+    int32_t amp_q4, off_q4;
+    uint16_t fault_ms;
+} wave;
+
+static struct {
+    uint8_t cmd_type;
+    uint16_t cmd_seq, left, total;
+    int64_t load_sum;
+    uint32_t p_sum[3];
+} tare;
+
+/* ---- output -------------------------------------------------------------------------- */
+
+static void put(const uint8_t *p, uint16_t n) {
+    while (hal_uart_room() < n) hal_kick_watchdog(); /* replies wait; the ring drains at 1 Mbaud */
+    hal_uart_write(p, n);
+}
+
+static uint16_t emit(uint8_t type, uint8_t len) {
+    uint16_t n = frame_encode(out, type, dev_seq++, len);
+    frames_sent++;
+    put(out, n);
+    return n;
+}
+
+/* Keep the reply for a retry, if it answers the last command received. */
+static void store_reply(uint8_t cmd_type, uint16_t cmd_seq, uint16_t n) {
+    if (cmd_type != last_type || cmd_seq != last_seq) return;
+    if (n <= sizeof reply) {
+        memcpy(reply, out, n);
+        reply_len = (uint8_t)n;
+    } else {
+        reply_len = 0;
+    }
+    reply_pending = 0;
+}
+
+static uint8_t *ack_head(uint8_t type, uint8_t cmd_type, uint16_t cmd_seq) {
+    (void)type;
+    out[6] = cmd_type;
+    out[7] = (uint8_t)cmd_seq;
+    out[8] = (uint8_t)(cmd_seq >> 8);
+    return out + 9;
+}
+
+static void ack(uint8_t cmd_type, uint16_t cmd_seq, const void *data, uint8_t len) {
+    memcpy(ack_head(ACK, cmd_type, cmd_seq), data, len);
+    store_reply(cmd_type, cmd_seq, emit(ACK, 3 + len));
+}
+
+/* Texts live in flash (PSTR): SRAM is for buffers. */
+static void nak_P(uint8_t cmd_type, uint16_t cmd_seq, uint8_t code, PGM_P text) {
+    uint8_t *p = ack_head(NAK, cmd_type, cmd_seq);
+    uint8_t n = (uint8_t)strlen_P(text);
+    p[0] = code;
+    p[1] = n;
+    memcpy_P(p + 2, text, n);
+    store_reply(cmd_type, cmd_seq, emit(NAK, 5 + n));
+}
+
+static void error_P(uint8_t code, PGM_P text) {
+    uint8_t n = (uint8_t)strlen_P(text);
+    last_error = code;
+    out[6] = code;
+    out[7] = n;
+    memcpy_P(out + 8, text, n);
+    emit(ERROR, 2 + n);
+}
+
+static void put_u16(uint8_t *p, uint16_t v) { p[0] = (uint8_t)v; p[1] = (uint8_t)(v >> 8); }
+static void put_u32(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); } /* AVR is little-endian */
+
+/* ---- state changes ---------------------------------------------------------------------- */
+
+static void end_wave(uint8_t reason, uint32_t t_end) {
+    uint8_t *p = out + 6;
+    put_u32(p, wave.tag);
+    put_u32(p + 4, wave.k);
+    put_u32(p + 8, t_end);
+    p[12] = reason;
+    emit(WAVE_DONE, 13);
+    state = IDLE;
+}
+
+static void park(void) {
+    if (state == WAVE) end_wave(PARKED_END, hal_micros());
+    servo_q4 = 0;
+    hal_servo_set(0);
+    state = PARKED;
+}
+
+static uint16_t counts_of(int32_t q4) { return (uint16_t)(COUNTS_CENTER + ((q4 + 8) >> 4)); }
+
+/* The measured angle from the servo's potentiometer, or MEAS_NOT_AVAILABLE. */
+static uint16_t measured_counts(uint16_t pot) {
+    if (pot < POT_VALID_MIN || pot > POT_VALID_MAX) return MEAS_NOT_AVAILABLE;
+    int32_t span = POT_COUNTS_PLUS90 - POT_COUNTS_MINUS90;
+    int32_t c = 1024 + ((int32_t)(pot - POT_COUNTS_MINUS90) * 2048 + span / 2) / span;
+    return (uint16_t)(COUNTS_CENTER - 1024 + c);
+}
+
+/* ---- the wave ------------------------------------------------------------------------------ */
+
+/* tri(phase): 0 at 0, +1 at 1/4, 0 at 1/2, -1 at 3/4; Q14 from the phase's top 16 bits. */
+static int16_t tri_q14(uint32_t phase) {
+    uint16_t ph = (uint16_t)(phase >> 16);
+    if (ph < 0x4000) return (int16_t)ph;
+    if (ph < 0xC000) return (int16_t)(0x8000 - (int32_t)ph);
+    return (int16_t)((int32_t)ph - 0x10000);
+}
+
+static void wave_sample(const hal_sample_t *s) {
+    if ((int32_t)(s->t_us - wave.t0) < 0) return; /* converted before the wave began */
+    int32_t q4 = wave.off_q4 + (int32_t)(((int64_t)wave.amp_q4 * tri_q14(wave.phase) + 8192) >> 14);
+    uint16_t cmd = counts_of(q4);
+    uint16_t meas = measured_counts(s->adc[0]);
+    servo_q4 = q4;
+    hal_servo_set(q4);
+    uint8_t *p = out + 6;
+    put_u32(p, s->t_us);
+    put_u16(p + 4, cmd);
+    put_u16(p + 6, meas);
+    put_u16(p + 8, s->adc[1]);
+    put_u16(p + 10, s->adc[2]);
+    put_u16(p + 12, s->adc[3]);
+    put_u32(p + 14, (uint32_t)load_counts);
+    uint16_t n = frame_encode(out, DATA, dev_seq++, 18);
+    frames_sent++;
+    if (hal_uart_room() >= n) {
+        hal_uart_write(out, n);
+    } else {
+        overrun_pending = 1; /* the frame is lost; its seq is spent, so the host sees the gap */
+    }
+    wave.k++;
+    wave.phase += wave.inc;
+    int16_t err = (int16_t)(meas - cmd);
+    if (meas != MEAS_NOT_AVAILABLE && (err > SERVO_FAULT_COUNTS || err < -SERVO_FAULT_COUNTS)) {
+        if (++wave.fault_ms >= (uint32_t)SERVO_FAULT_SAMPLES_MS * rate_hz / 1000) {
+            end_wave(FAULT_END, s->t_us);
+            hal_servo_set(0);
+            servo_q4 = 0;
+            state = FAULT;
+            error_P(SERVO_FAULT, PSTR("servo far from its goal: stalled or unpowered"));
+            return;
+        }
+    } else {
+        wave.fault_ms = 0;
+    }
+    if (wave.k >= wave.n) {
+        end_wave(COMPLETED, s->t_us);
+        servo_q4 = wave.off_q4; /* the wave's end: its offset */
+        hal_servo_set(servo_q4);
+    }
+}
+
+static float get_f32(const uint8_t *p) { float f; memcpy(&f, p, 4); return f; }
+static uint16_t get_u16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+static uint32_t get_u32(const uint8_t *p) { uint32_t v; memcpy(&v, p, 4); return v; }
+
+static void start_wave(uint16_t seq, const uint8_t *pl) {
+    float f = get_f32(pl), a = get_f32(pl + 4), off = get_f32(pl + 8);
+    uint16_t warmup = get_u16(pl + 12), measured = get_u16(pl + 14);
+    if (!isfinite(f) || !isfinite(a) || !isfinite(off))
+        return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("non-finite wave parameter"));
+    if (!(f > 0 && f <= MAX_FREQUENCY_HZ) || a < 0)
+        return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("frequency or amplitude out of range"));
+    if (fabsf(off) + a > MAX_EXCURSION_RAD)
+        return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("excursion beyond the end stops"));
+    if (measured < 1) return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("measured_cycles must be >= 1"));
+    float n = roundf(((float)warmup + (float)measured) / f * (float)rate_hz);
+    if (!(n < 4.0e9f)) return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("wave too long"));
+    wave.tag = get_u32(pl + 16);
+    wave.n = (uint32_t)n;
+    wave.k = 0;
+    wave.phase = 0;
+    wave.inc = (uint32_t)lroundf(f / (float)rate_hz * 4294967296.0f);
+    wave.amp_q4 = lroundf(a * Q4_PER_RAD);
+    wave.off_q4 = lroundf(off * Q4_PER_RAD);
+    wave.fault_ms = 0;
+    /* Sample 0 is the next sampling tick: later than anything already converted. */
+    uint32_t t0 = hal_next_sample_us();
+    wave.t0 = t0;
+    state = WAVE;
+    uint8_t data[8];
+    put_u32(data, t0);
+    put_u32(data + 4, wave.n);
+    ack(START_WAVE, seq, data, 8);
+    if (wave.n == 0) end_wave(COMPLETED, t0);
+}
+
+/* ---- tare: averaged over the next samples at rest; answered when done ----------------- */
+
+static void tare_sample(const hal_sample_t *s) {
+    tare.load_sum += load_counts;
+    for (uint8_t i = 0; i < 3; i++) tare.p_sum[i] += s->adc[1 + i];
+    if (--tare.left) return;
+    float means[4];
+    means[0] = (float)tare.load_sum / tare.total;
+    for (uint8_t i = 0; i < 3; i++) means[1 + i] = (float)tare.p_sum[i] / tare.total;
+    state = servo_q4 == 0 ? PARKED : IDLE;
+    ack(TARE, tare.cmd_seq, means, 16);
+}
+
+static void start_tare(uint16_t seq, const uint8_t *pl) {
+    uint16_t samples = get_u16(pl + 4);
+    if (samples < 1) return nak_P(TARE, seq, BAD_ARGUMENT, PSTR("tare needs at least one sample"));
+    memset(&tare, 0, sizeof tare);
+    tare.cmd_type = TARE;
+    tare.cmd_seq = seq;
+    tare.left = tare.total = samples;
+    state = TARING;
+    reply_pending = 1; /* a retry meanwhile waits for this reply */
+}
+
+/* ---- commands --------------------------------------------------------------------------- */
+
+static const uint8_t payload_size[9] = {0xFF, 0, 6, 2, 20, 0, 0, 0, 0};
+
+static void status_block(uint8_t *p) {
+    p[0] = state;
+    p[1] = last_error;
+    put_u32(p + 2, hal_micros());
+    put_u16(p + 6, counts_of(servo_q4));
+    put_u32(p + 8, frames_sent + 1); /* counting the reply that carries it */
+    put_u32(p + 12, frame_rejected());
+    put_u16(p + 16, rate_hz);
+    put_u16(p + 18, (uint16_t)(WATCHDOG_US / 1000));
+}
+
+static void identify(uint16_t seq) {
+    static const char names[] PROGMEM = "\x02p1\x02p2\x02p3";
+    static const char id[] PROGMEM = FIRMWARE_ID;
+    uint8_t *p = ack_head(ACK, IDENTIFY, seq);
+    uint8_t n = (uint8_t)strlen_P(id);
+    p[0] = PROTOCOL_VERSION;
+    p[1] = ADC_BITS;
+    put_u16(p + 2, MAX_RATE_HZ);
+    p[4] = 3;
+    memcpy_P(p + 5, names, 9);
+    p[14] = n;
+    memcpy_P(p + 15, id, n);
+    store_reply(IDENTIFY, seq, emit(ACK, 3 + 15 + n));
+}
+
+static void execute(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) {
+    if (type < IDENTIFY || type > HEARTBEAT)
+        return nak_P(type, seq, UNKNOWN_COMMAND, PSTR("unknown command type"));
+    if (len != payload_size[type]) return nak_P(type, seq, BAD_LENGTH, PSTR("payload size wrong"));
+    uint8_t busy = state == WAVE || state == TARING;
+    if (state == FAULT && type != PARK && type != STATUS && type != IDENTIFY)
+        return nak_P(type, seq, BUSY, PSTR("in FAULT: only PARK, STATUS, IDENTIFY"));
+    uint8_t block[20];
+    switch (type) {
+    case IDENTIFY: identify(seq); break;
+    case STATUS:
+    case HEARTBEAT: status_block(block); ack(type, seq, block, 20); break;
+    case SET_RATE: {
+        uint16_t r = get_u16(pl);
+        if (busy) return nak_P(type, seq, BUSY, PSTR("cannot change the rate during a wave"));
+        if (r < 1 || r > MAX_RATE_HZ) return nak_P(type, seq, BAD_ARGUMENT, PSTR("rate not in 1..2000"));
+        rate_hz = r;
+        hal_sampling_start(r);
+        ack(type, seq, 0, 0);
+        break;
+    }
+    case TARE:
+        if (busy) return nak_P(type, seq, BUSY, PSTR("cannot tare during a wave"));
+        start_tare(seq, pl);
+        break;
+    case START_WAVE:
+        if (busy) return nak_P(type, seq, BUSY, PSTR("a wave is already playing"));
+        start_wave(seq, pl);
+        break;
+    case STOP:
+        if (state == WAVE) end_wave(STOPPED, hal_micros());
+        ack(type, seq, 0, 0);
+        break;
+    case PARK:
+        if (state == TARING) nak_P(TARE, tare.cmd_seq, INTERNAL, PSTR("tare cut short by PARK"));
+        park();
+        ack(type, seq, 0, 0);
+        break;
+    }
+}
+
+static void on_frame(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) {
+    last_host_us = hal_micros(); /* any valid frame feeds the watchdog */
+    if (type == last_type && seq == last_seq) { /* a retry: the reply was lost */
+        if (!reply_pending && reply_len) put(reply, reply_len);
+        return;
+    }
+    last_type = type;
+    last_seq = seq;
+    reply_len = 0;
+    reply_pending = 0;
+    execute(type, seq, pl, len);
+}
+
+/* ---- the loop ------------------------------------------------------------------------------ */
+
+int main(void) {
+    hal_init();
+    hal_servo_set(0);
+    hal_sampling_start(rate_hz);
+    last_host_us = hal_micros();
+    for (;;) {
+        hal_kick_watchdog();
+        int16_t b;
+        while ((b = hal_uart_read()) >= 0) frame_feed((uint8_t)b, on_frame);
+        int32_t load;
+        if (hal_load_poll(&load)) load_counts = load;
+        hal_sample_t s;
+        while (hal_sample_get(&s)) {
+            if (state == WAVE) wave_sample(&s);
+            else if (state == TARING) tare_sample(&s);
+        }
+        if (overrun_pending && hal_uart_room() > 64) {
+            overrun_pending = 0;
+            error_P(OVERRUN, PSTR("transmit buffer full: samples lost"));
+        }
+        if (state == WAVE && hal_micros() - last_host_us > WATCHDOG_US) {
+            end_wave(WATCHDOG_END, hal_micros());
+            error_P(E_WATCHDOG, PSTR("host silent: wave aborted, servo parked"));
+            park();
+        }
+        hal_idle();
+    }
+}
