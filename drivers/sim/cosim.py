@@ -79,6 +79,7 @@ class Harness:
         lib.tsim_pty.restype = ctypes.c_char_p
         lib.tsim_set_analog_mv.argtypes = [ctypes.c_int, ctypes.c_uint32]
         lib.tsim_add_load.argtypes = [ctypes.c_int32]
+        lib.tsim_set_inputs.argtypes = [ctypes.POINTER(ctypes.c_uint32), ctypes.c_int32]
         lib.tsim_pulse_us.restype = ctypes.c_double
         lib.tsim_cycles.restype = ctypes.c_uint64
         lib.tsim_run_us.argtypes = [ctypes.c_uint32]
@@ -94,6 +95,7 @@ class Harness:
         self._lib = lib
         self.pty: str = lib.tsim_pty().decode()
         self._snoop = ctypes.create_string_buffer(1 << 16)
+        self._mv = (ctypes.c_uint32 * 4)()
 
     @property
     def cycles(self) -> int:
@@ -109,6 +111,11 @@ class Harness:
 
     def add_load(self, counts: int) -> None:
         self._lib.tsim_add_load(int(counts))
+
+    def set_inputs(self, millivolts: list[int], load_counts: int) -> None:
+        """Channels 0..3 (servo wiper, p1..p3) in millivolts and the load cell's counts."""
+        self._mv[:] = millivolts
+        self._lib.tsim_set_inputs(self._mv, load_counts)
 
     def run_us(self, us: int) -> int:
         """Run ``us`` of device time; 0 means the host is not reading (nothing was run)."""

@@ -15,12 +15,12 @@ from numpy.typing import NDArray
 
 
 @njit(cache=True)
-def _servo_kernel(goal, theta0, dt, gain, vmax, amax):
+def _servo_kernel(goal, theta0, dt, gain, vmax, amax, v0):
     steps = goal.shape[0]
     theta = np.empty(steps)
     rate = np.empty(steps)
     th = theta0
-    v = 0.0
+    v = v0
     dv_max = amax * dt
     for s in range(steps):
         v_des = gain * (goal[s] - th)
@@ -41,12 +41,15 @@ def servo_track(
     max_speed_rad_s: float,
     max_accel_rad_s2: float,
     theta0_rad: float | None = None,
+    rate0_rad_s: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Servo angle at the start of each step and its (constant) rate over the step.
 
-    ``goal_rad[s]`` is the goal during step s of length ``dt_s``. The servo starts at rest at
-    ``theta0_rad`` (default: the first goal). The angle is piecewise linear in time, so a
-    caller integrating the tentacle inside a step knows the base angle exactly.
+    ``goal_rad[s]`` is the goal during step s of length ``dt_s``. The servo starts at
+    ``theta0_rad`` (default: the first goal) moving at ``rate0_rad_s`` (default: at rest;
+    a stepped caller passes the last rate to continue a motion). The angle is piecewise
+    linear in time, so a caller integrating the tentacle inside a step knows the base angle
+    exactly.
     """
     goal = np.ascontiguousarray(goal_rad, dtype=np.float64)
     if goal.ndim != 1 or goal.size == 0:
@@ -65,5 +68,11 @@ def servo_track(
         raise ValueError(f"servo loop unstable: gain_per_s * dt_s = {gain_per_s * dt_s} >= 1")
     start = float(goal[0]) if theta0_rad is None else float(theta0_rad)
     return _servo_kernel(
-        goal, start, float(dt_s), float(gain_per_s), float(max_speed_rad_s), float(max_accel_rad_s2)
+        goal,
+        start,
+        float(dt_s),
+        float(gain_per_s),
+        float(max_speed_rad_s),
+        float(max_accel_rad_s2),
+        float(rate0_rad_s),
     )

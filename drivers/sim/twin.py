@@ -319,6 +319,19 @@ class Twin:
         c = fit_polynomial(pts, self.params.length_m)
         return t_cam, q, c, base_cam
 
+    def ground_truth(
+        self,
+        t: NDArray[np.float64],
+        servo: NDArray[np.float64],
+        phi: NDArray[np.float64],
+        thrust: NDArray[np.float64],
+        waveform: Waveform | None,
+    ) -> GroundTruth:
+        """The truth of a motion played elsewhere (the co-simulation's stepped plant):
+        samples at ``t`` (device time from the wave's start) of the servo angle, the
+        chain's state and the thrust."""
+        return self._ground_truth(t, servo, phi, thrust, waveform)
+
     def _ground_truth(
         self,
         t: NDArray[np.float64],

@@ -132,8 +132,11 @@ static avr_cycle_count_t hx_timer(avr_t *a, avr_cycle_count_t when, void *param)
     return when + F_CPU / 80; /* 80 samples/s */
 }
 
+static uint64_t sck_edges;
+uint64_t tsim_sck_edges(void) { return sck_edges; }
 static void on_hx_sck(avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq; (void)param;
+    if (value) sck_edges++;
     if (!value || hx_bit < 0) return;
     if (hx_bit < 24) {
         avr_raise_irq(hx_dout, (hx_shift >> (23 - hx_bit)) & 1);
@@ -160,7 +163,12 @@ static void on_vector(avr_irq_t *irq, uint32_t value, void *param) {
     }
 }
 
-static void no_sleep(avr_t *a, avr_cycle_count_t howlong) { (void)a; (void)howlong; } /* paced by the caller */
+/* The core calls this when the CPU sleeps, with the cycles it skips (plus one): they are
+ * the idle time. No real sleep here: the caller paces device time to the wall clock. */
+static void on_sleep(avr_t *a, avr_cycle_count_t howlong) {
+    (void)a;
+    stats.slept_cycles += howlong + 1;
+}
 
 static int open_pty(void) {
     struct termios tio;
@@ -176,19 +184,31 @@ static int open_pty(void) {
 int tsim_init(const char *elf_path) {
     elf_firmware_t fw;
     memset(&fw, 0, sizeof fw);
-    if (elf_read_firmware(elf_path, &fw) != 0) {
+    /* libsimavr prints while loading; stdout belongs to the caller's protocol */
+    fflush(stdout);
+    int saved_stdout = dup(1);
+    dup2(2, 1);
+    int rc = elf_read_firmware(elf_path, &fw);
+    if (rc == 0) {
+        avr = avr_make_mcu_by_name("atmega328p");
+        if (avr) {
+            avr_init(avr);
+            avr->frequency = F_CPU;
+            avr->vcc = avr->avcc = avr->aref = 5000;
+            avr->sleep = on_sleep;
+            avr->log = LOG_ERROR;
+            avr_load_firmware(avr, &fw);
+            avr->frequency = F_CPU;
+        }
+    }
+    fflush(stdout);
+    dup2(saved_stdout, 1);
+    close(saved_stdout);
+    if (rc != 0) {
         fprintf(stderr, "harness: cannot read firmware %s\n", elf_path);
         return -1;
     }
-    avr = avr_make_mcu_by_name("atmega328p");
     if (!avr) return -2;
-    avr_init(avr);
-    avr->frequency = F_CPU;
-    avr->vcc = avr->avcc = avr->aref = 5000;
-    avr->sleep = no_sleep;
-    avr->log = LOG_ERROR;
-    avr_load_firmware(avr, &fw);
-    avr->frequency = F_CPU;
 
     uart_in_irq = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), on_uart_out, NULL);
@@ -221,6 +241,11 @@ int tsim_init(const char *elf_path) {
 const char *tsim_pty(void) { return pty_name; }
 void tsim_set_analog_mv(int ch, uint32_t mv) { if (ch >= 0 && ch < 8) analog_mv[ch] = mv; }
 void tsim_add_load(int32_t counts) { load_sum += counts; load_n++; }
+/* One call per tick: channels 0..3 in millivolts and the load cell's counts. */
+void tsim_set_inputs(const uint32_t *mv, int32_t load) {
+    for (int i = 0; i < 4; i++) analog_mv[i] = mv[i] > 5000 ? 5000 : mv[i];
+    tsim_add_load(load);
+}
 double tsim_pulse_us(void) { return pulse_us; }
 uint64_t tsim_cycles(void) { return avr->cycle; }
 int tsim_state(void) { return avr->state; }
@@ -268,10 +293,7 @@ uint64_t tsim_run_us(uint32_t us) {
             feed_uart();
             next_feed = avr->cycle + 160; /* every 10 us: one byte time at 1 Mbaud */
         }
-        int sleeping = avr->state == cpu_Sleeping;
-        uint64_t c0 = avr->cycle;
         int st = avr_run(avr);
-        if (sleeping) stats.slept_cycles += avr->cycle - c0;
         if (st == cpu_Done || st == cpu_Crashed) {
             fprintf(stderr, "harness: the device stopped (state %d)\n", st);
             return avr->cycle - start;
@@ -280,3 +302,6 @@ uint64_t tsim_run_us(uint32_t us) {
     pty_io();
     return avr->cycle - start;
 }
+
+/* The program counter (a byte address), for a profile by sampling. */
+uint32_t tsim_pc(void) { return avr->pc; }

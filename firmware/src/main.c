@@ -139,7 +139,7 @@ static uint16_t counts_of(int32_t q4) { return (uint16_t)(COUNTS_CENTER + ((q4 +
 static uint16_t measured_counts(uint16_t pot) {
     if (pot < POT_VALID_MIN || pot > POT_VALID_MAX) return MEAS_NOT_AVAILABLE;
     int32_t span = POT_COUNTS_PLUS90 - POT_COUNTS_MINUS90;
-    int32_t c = 1024 + ((int32_t)(pot - POT_COUNTS_MINUS90) * 2048 + span / 2) / span;
+    int32_t c = ((int32_t)(pot - POT_COUNTS_MINUS90) * 2048 + span / 2) / span; /* from -90 */
     return (uint16_t)(COUNTS_CENTER - 1024 + c);
 }
 

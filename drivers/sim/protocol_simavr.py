@@ -1,0 +1,209 @@
+"""pyserial URL handler for ``simavr://``: the compiled firmware, co-simulated on the twin.
+
+``serial.serial_for_url("simavr://dragonskin?seed=1")`` starts ``drivers.sim.simavr_process``
+(the firmware ELF on libsimavr, the plant on the twin preset named by the host part, in a
+process of its own) and opens the pseudo-terminal its UART is wired to with pyserial's
+POSIX backend: the bytes the driver reads are the machine code's. pyserial finds this
+module through ``serial.protocol_handler_packages``, as it finds ``sim://``.
+
+Query options: ``seed`` (twin seed, default 0) and ``elf`` (the firmware, default
+``firmware/build/tentacle-rig.elf``; build it with ``make firmware harness``).
+
+Beyond pyserial's API the port offers ``tentacle_truth(tag)`` (the twin's ground truth of
+the wave started with that tag, from the motion the plant actually played), ``probe()``
+(the device's cycle counters, servo pulse and sampling instants) and ``shutdown()``.
+Closing and reopening keeps the simulated board running, as a real one would.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import select
+import subprocess
+import sys
+import threading
+import time
+import urllib.parse
+import weakref
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from serial.serialposix import Serial as PosixSerial
+from serial.serialutil import SerialException
+
+from drivers.recording import GroundTruth
+from drivers.sim.cosim import DEFAULT_ELF, LIBRARY, ROOT
+from drivers.waveform import Waveform
+
+START_TIMEOUT_S = 120.0  # first start imports numpy/scipy/numba and loads the JIT cache
+REPLY_TIMEOUT_S = 30.0
+
+
+def parse_simavr_url(url: str) -> tuple[str, int, Path]:
+    """(preset, seed, elf) from a ``simavr://`` URL; ValueError names a bad option."""
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme.lower() != "simavr":
+        raise ValueError(f"expected a simavr:// URL, got {url!r}")
+    preset = (parts.netloc or parts.path.strip("/")).lower()
+    if not preset:
+        raise ValueError(f"simavr URL {url!r} names no twin preset (e.g. simavr://dragonskin)")
+    seed, elf = 0, DEFAULT_ELF
+    for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
+        value = values[-1]
+        if key == "seed":
+            try:
+                seed = int(value)
+            except ValueError:
+                raise ValueError(f"simavr URL option seed={value!r}: not an integer") from None
+            if seed < 0:
+                raise ValueError(f"simavr URL option seed={value!r}: must be >= 0")
+        elif key == "elf":
+            elf = Path(value)
+        else:
+            known = "known: seed, elf"
+            raise ValueError(f"simavr URL option {key}={value!r}: unknown option ({known})")
+    return preset, seed, elf
+
+
+class _Process:
+    """The co-simulation process and its control pipe (stdin requests, stdout replies)."""
+
+    def __init__(self, preset: str, seed: int, elf: Path) -> None:
+        for path, make in ((elf, "make firmware"), (LIBRARY, "make harness")):
+            if not path.is_file():
+                raise SerialException(f"simavr: {path} is missing (run `{make}`)")
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
+        cmd = [sys.executable, "-m", "drivers.sim.simavr_process"]
+        cmd += ["--preset", preset, "--seed", str(seed), "--elf", str(elf)]
+        self.proc = subprocess.Popen(
+            cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, bufsize=0
+        )
+        self.lock = threading.Lock()
+        line = self._line(START_TIMEOUT_S)
+        if not line.startswith("/"):
+            self.stop()
+            raise SerialException(f"simavr: the co-simulation did not start: {line or 'no reply'}")
+        self.pty = line
+
+    def _line(self, timeout: float) -> str:
+        out = self.proc.stdout
+        assert out is not None
+        deadline = time.monotonic() + timeout
+        buf = b""
+        while not buf.endswith(b"\n"):
+            left = deadline - time.monotonic()
+            ready, _, _ = select.select([out], [], [], max(left, 0))
+            if not ready:
+                raise SerialException("simavr: the co-simulation stopped answering")
+            byte = out.read(1)
+            if not byte:
+                raise SerialException("simavr: the co-simulation process ended")
+            buf += byte
+        return buf.decode().strip()
+
+    def _exactly(self, n: int) -> bytes:
+        out = self.proc.stdout
+        assert out is not None
+        chunks, got = [], 0
+        while got < n:
+            chunk = out.read(n - got)
+            if not chunk:
+                raise SerialException("simavr: the co-simulation process ended mid-reply")
+            chunks.append(chunk)
+            got += len(chunk)
+        return b"".join(chunks)
+
+    def request(self, line: str) -> tuple[str, bytes]:
+        with self.lock:
+            assert self.proc.stdin is not None and self.proc.stdout is not None
+            self.proc.stdin.write(line.encode() + b"\n")
+            self.proc.stdin.flush()
+            head = self._line(REPLY_TIMEOUT_S)
+            if head.startswith("TRUTH "):
+                return head, self._exactly(int(head.split()[1]))
+            if head == "PROBE":
+                return head, self._line(REPLY_TIMEOUT_S).encode()
+            raise SerialException(f"simavr: unexpected reply {head!r}")
+
+    def stop(self) -> None:
+        _stop(self.proc)
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is not None:
+        return
+    try:
+        if proc.stdin is not None:
+            proc.stdin.close()  # end of stdin ends the loop
+        proc.wait(timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        proc.kill()
+        proc.wait(timeout=5)
+
+
+class Serial(PosixSerial):
+    """A POSIX serial port on the co-simulated board's pty."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self._sim: _Process | None = None
+        self._url: str | None = None
+        self._preset = ""
+        self._seed = 0
+        self._twin: Any = None
+        super().__init__(*args, **kwargs)
+
+    def open(self) -> None:
+        if self._port is None:
+            raise SerialException("Port must be configured before it can be used.")
+        if self._sim is None:
+            self._url = str(self._port)
+            try:
+                self._preset, self._seed, elf = parse_simavr_url(self._url)
+            except ValueError as exc:
+                raise SerialException(str(exc)) from None
+            self._sim = _Process(self._preset, self._seed, elf)
+            weakref.finalize(self, _stop, self._sim.proc)
+        elif self._sim.proc.poll() is not None:
+            raise SerialException("simavr: the co-simulation process has ended")
+        url_name = self.portstr
+        self.portstr = self._sim.pty
+        try:
+            super().open()
+        finally:
+            self.portstr = url_name
+
+    def shutdown(self) -> None:
+        """Close the port and end the co-simulation."""
+        self.close()
+        if self._sim is not None:
+            self._sim.stop()
+
+    def probe(self) -> dict[str, Any]:
+        """The harness's counters: cycles, sleep, interrupts, servo pulse, sampling instants."""
+        if self._sim is None:
+            raise SerialException("simavr: not started")
+        _, data = self._sim.request("probe")
+        return dict(json.loads(data))
+
+    def tentacle_truth(self, tag: int) -> GroundTruth | None:
+        """The twin's ground truth of the wave started with ``tag`` (None if there was none)."""
+        if self._sim is None:
+            return None
+        _, blob = self._sim.request(f"truth {int(tag)}")
+        if not blob:
+            return None
+        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+            t, servo, phi, thrust, wave = (z[k] for k in ("t_s", "servo", "phi", "thrust", "wave"))
+        if t.size < 4:
+            return None
+        if self._twin is None:
+            from drivers.sim.twin import Twin
+
+            self._twin = Twin.from_preset(self._preset, seed=self._seed)
+        f, a, offset, warmup, measured = wave.tolist()
+        waveform = Waveform(f, a, offset, int(warmup), int(measured))
+        return self._twin.ground_truth(t, servo, phi, thrust, waveform)
