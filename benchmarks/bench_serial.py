@@ -136,7 +136,7 @@ def bench_pty(twin: Twin, plant: ReplayPlant, seconds: float) -> list[object]:
     fw = SimFirmware(plant, twin.calibration)
     device = PtyDevice(fw, master)
     device.start()
-    port = serial.Serial(os.ttyname(slave), baudrate=921_600, timeout=0.05)
+    port = serial.Serial(os.ttyname(slave), baudrate=1_000_000, timeout=0.05)
     rig = SerialRig(port, _calibration(twin), settings=RigSettings(park_after_run=False))
     cpu0, wall0 = time.process_time(), time.perf_counter()
     rec = rig.run(_wave(seconds))

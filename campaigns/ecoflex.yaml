@@ -9,7 +9,7 @@ tentacle:
   root_diameter_mm: 24
 rig:
   port: "sim://ecoflex?seed=1"
-  baud: 115200
+  baud: 1000000
   sample_rate_hz: 1000
   limits:
     max_amplitude_deg: 35

@@ -30,6 +30,7 @@ CRC_INIT = 0xFFFF
 WATCHDOG_S = 1.0  # the device parks the servo after this long without a valid host frame
 TARE_SAMPLES_DEFAULT = 500
 MAX_TEXT = 200  # ERROR/NAK text bytes; keeps every frame under MAX_PAYLOAD
+MEAS_NOT_AVAILABLE = 0xFFFF  # DATA meas_counts when the device measures no servo angle
 
 
 class Msg(IntEnum):

@@ -94,7 +94,7 @@ class RigSettings:
     """Timing and fault thresholds of the driver (wall-clock seconds unless named)."""
 
     sample_rate_hz: int = 1000
-    baudrate: int = 921_600
+    baudrate: int = 1_000_000  # an exact divisor of a 16 MHz crystal (docs/protocol.md)
     command_timeout_s: float = 0.3
     command_retries: int = 3
     heartbeat_interval_s: float = 0.2  # well inside the device's 1 s watchdog
@@ -479,7 +479,13 @@ class SerialRig:
             reasons.append("load cell never tared: thrust has no zero")
         t_s = rel_us / 1e6
         commanded = cal.servo.to_rad(arr["cmd"])
-        measured = cal.servo.to_rad(arr["meas"])
+        unmeasured = arr["meas"] == p.MEAS_NOT_AVAILABLE
+        measured = np.where(unmeasured, commanded, cal.servo.to_rad(arr["meas"]))
+        if unmeasured.any():
+            reasons.append(
+                f"{int(unmeasured.sum())} samples without a measured servo angle (no "
+                "potentiometer: meas_counts 0xFFFF); the commanded angle stands in"
+            )
         steady = t_s >= waveform.warmup_cycles / waveform.frequency_hz
         tracking = float(np.max(np.abs(commanded - measured)[steady])) if steady.any() else 0.0
         truth = None

@@ -133,7 +133,7 @@ class TimeoutsConfig(_Model):
 
 class RigConfig(_Model):
     port: str = Field(min_length=1)  # `sim://dragonskin?seed=1`, `/dev/ttyACM0`, `COM3`
-    baud: int = Field(115200, gt=0)
+    baud: int = Field(1_000_000, gt=0)  # 16 MHz / 16 exactly: docs/firmware.md
     sample_rate_hz: float = Field(1000.0, gt=0, le=100_000)
     calibration: CalibrationConfig = CalibrationConfig()
     limits: LimitsConfig = LimitsConfig()

@@ -39,7 +39,7 @@ def test_trial_over_a_pty_is_the_twin_sample_for_sample() -> None:
     device.start()
     cal = RigCalibration(load=LoadCellCalibration(offset_counts=twin.load_offset_counts))
     try:
-        port = serial.Serial(os.ttyname(slave), baudrate=921_600, timeout=0.05)
+        port = serial.Serial(os.ttyname(slave), baudrate=1_000_000, timeout=0.05)
         with SerialRig(port, cal) as rig:
             rec = rig.run(wave, trial_index=3)
             assert device.fw.state.name == "PARKED"
@@ -61,7 +61,7 @@ def test_a_pty_that_goes_away_is_a_lost_port() -> None:
     os.set_blocking(master, False)
     device = PtyDevice(SimFirmware(twin, twin.calibration), master)
     device.start()
-    port = serial.Serial(os.ttyname(slave), baudrate=921_600, timeout=0.05)
+    port = serial.Serial(os.ttyname(slave), baudrate=1_000_000, timeout=0.05)
     rig = SerialRig(port, settings=RigSettings(reconnect_budget_s=0.3, command_timeout_s=0.1))
     device.stop.set()
     device.join()
