@@ -48,7 +48,8 @@ MAX_LAG_S = 0.05  # behind the wall clock by more than this, the rest is not mad
 SERVO_CENTER_US = 1500.0
 SERVO_US_PER_RAD = 1000.0 / (math.pi / 2)
 KEEP_WAVES = 8
-SNOOP_TICKS = 20  # the wire is parsed every 20 ms: a truth is ready 20 ms after WAVE_DONE
+BOOT_TICKS = 20  # device time run before the pty is announced (bytes before RXEN are lost)
+SNOOP_TICKS = 20  # the wire is parsed every 20 ms, and before a truth is answered
 
 
 @dataclass
@@ -170,9 +171,13 @@ class CoSimulation:
         self.history.add(t_us, theta, phi, thrust)
         self.ticks += 1
         if self.ticks % SNOOP_TICKS == 0:
-            self.watch.feed(h.snoop(0), h.snoop(1))
-            self._keep_truths()
+            self.sync()
         return True
+
+    def sync(self) -> None:
+        """Read the wire's bytes so far: waves started and ended, their truths cut."""
+        self.watch.feed(self.harness.snoop(0), self.harness.snoop(1))
+        self._keep_truths()
 
     def _keep_truths(self) -> None:
         w = self.watch
@@ -208,6 +213,7 @@ class CoSimulation:
 def _answer(sim: CoSimulation, line: str, out: io.BufferedWriter) -> None:
     words = line.split()
     if words[:1] == ["truth"] and len(words) == 2:
+        sim.sync()  # the host saw WAVE_DONE: so has the wire
         blob = sim.truths.get(int(words[1]), b"")
         out.write(f"TRUTH {len(blob)}\n".encode() + blob)
     elif words[:1] == ["probe"]:
@@ -218,6 +224,8 @@ def _answer(sim: CoSimulation, line: str, out: io.BufferedWriter) -> None:
 
 
 def run(sim: CoSimulation) -> None:
+    for _ in range(BOOT_TICKS):  # past the reset and hal_init: the UART now receives
+        sim.tick()
     out = sys.stdout.buffer
     out.write(f"{sim.harness.pty}\n".encode())
     out.flush()

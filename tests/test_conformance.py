@@ -1,0 +1,374 @@
+"""One protocol conformance suite, run on every device: the Python simulated firmware behind
+``sim://`` (in real time) and the compiled firmware behind ``simavr://`` (the ELF on
+libsimavr, fed by the twin).
+
+Each test speaks docs/protocol.md byte for byte through a pyserial port and checks the
+device's answers against the spec and against closed forms: replies echo the command's
+type and seq, refusals carry the documented codes, samples sit exactly on the ``k / rate``
+grid, the commanded angle is the triangle ``offset + A tri(f t)``, the watchdog ends a wave
+after 1 s of host silence measured on the device's own clock. The last tests drive the
+unchanged host driver (``SerialRig``) end to end, including a 10-bit device.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import struct
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import serial
+
+import drivers.rig  # noqa: F401  (registers the sim:// and simavr:// handlers)
+from drivers import protocol as p
+from drivers.calibration import PressureCalibration, RigCalibration
+from drivers.errors import ProtocolError
+from drivers.rig import RigSettings, SerialRig
+from drivers.sim.twin import Twin
+from drivers.waveform import Waveform, triangle
+from tests.cosim_support import require_simavr
+
+SEED = 1
+DEVICES = {
+    "sim": "sim://dragonskin?seed=1&realtime=1",
+    "simavr": "simavr://dragonskin?seed=1",
+}
+WAIT_S = 60.0  # wall-clock patience: a starved co-simulation runs slower than real time
+ADC_BITS = {"sim": 12, "simavr": 10}
+
+
+@dataclass
+class Device:
+    kind: str
+    port: serial.SerialBase
+    adc_bits: int
+
+
+class Wire:
+    """The host's side of the link, frame by frame (no driver in between)."""
+
+    def __init__(self, port: serial.SerialBase) -> None:
+        self.port = port
+        self.parser = p.FrameParser()
+        self.pending: list[p.Frame] = []
+        self.seq = 1000
+        self.device_seqs: list[int] = []
+
+    def send(self, msg: int, payload: bytes = b"", seq: int | None = None) -> int:
+        if seq is None:
+            seq = self.seq
+            self.seq = (self.seq + 1) & 0xFFFF
+        self.port.write(p.encode_frame(msg, seq, payload))
+        return seq
+
+    def read_until(self, done: Callable[[p.Frame], bool], timeout: float = WAIT_S) -> list[p.Frame]:
+        """Frames up to and including the first for which ``done`` is true."""
+        out: list[p.Frame] = []
+        deadline = time.monotonic() + timeout
+        while True:
+            while self.pending:
+                f = self.pending.pop(0)
+                out.append(f)
+                if done(f):
+                    return out
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no awaited frame within {timeout} s; got {out[-5:]}")
+            for f in self.parser.feed(self.port.read(self.port.in_waiting or 1)):
+                self.device_seqs.append(f.seq)
+                self.pending.append(f)
+
+    def quiet(self, seconds: float) -> list[p.Frame]:
+        """Whatever arrives within ``seconds`` of wall time."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            for f in self.parser.feed(self.port.read(self.port.in_waiting or 1)):
+                self.device_seqs.append(f.seq)
+                self.pending.append(f)
+        got, self.pending = self.pending, []
+        return got
+
+    def command(
+        self, msg: int, payload: bytes = b"", seq: int | None = None
+    ) -> tuple[p.Frame, list[p.Frame]]:
+        """(the reply to this command, every frame before it)."""
+        seq = self.send(msg, payload, seq)
+        frames = self.read_until(
+            lambda f: f.type in (p.Msg.ACK, p.Msg.NAK) and p.unpack_ack(f.payload)[:2] == (msg, seq)
+        )
+        return frames[-1], frames[:-1]
+
+    def ack(self, msg: int, payload: bytes = b"", seq: int | None = None) -> bytes:
+        reply, _ = self.command(msg, payload, seq)
+        assert reply.type == p.Msg.ACK, (msg, p.unpack_error(p.unpack_ack(reply.payload)[2]))
+        return p.unpack_ack(reply.payload)[2]
+
+    def nak_code(self, msg: int, payload: bytes = b"") -> int:
+        reply, _ = self.command(msg, payload)
+        assert reply.type == p.Msg.NAK, reply
+        return p.unpack_error(p.unpack_ack(reply.payload)[2])[0]
+
+    def status(self) -> p.DeviceStatus:
+        return p.unpack_status(self.ack(p.Msg.STATUS))
+
+
+@pytest.fixture(scope="module", params=sorted(DEVICES))
+def device(request: pytest.FixtureRequest) -> Iterator[Device]:
+    kind = request.param
+    if kind == "simavr":
+        require_simavr()
+    port = serial.serial_for_url(DEVICES[kind], baudrate=1_000_000, timeout=0.02)
+    yield Device(kind, port, ADC_BITS[kind])
+    port.close()
+    if hasattr(port, "shutdown"):
+        port.shutdown()
+
+
+@pytest.fixture
+def wire(device: Device) -> Wire:
+    if not device.port.is_open:
+        device.port.open()  # a SerialRig test closed it; the board kept running
+    w = Wire(device.port)
+    w.ack(p.Msg.PARK)
+    w.ack(p.Msg.SET_RATE, p.RATE_STRUCT.pack(1000))
+    w.quiet(0.05)
+    return w
+
+
+def start(wire: Wire, wave: p.WaveStart) -> tuple[int, int]:
+    """START_WAVE; (t0_us, samples) from its ACK."""
+    t0, n = p.START_ACK_STRUCT.unpack(wire.ack(p.Msg.START_WAVE, p.pack_wave_start(wave)))
+    return t0, n
+
+
+def play(wire: Wire, wave: p.WaveStart) -> tuple[int, int, list[p.Frame], p.WaveDone]:
+    """A whole wave, heartbeats every 0.2 s of wall time: (t0, n, DATA frames, WAVE_DONE)."""
+    t0, n = start(wire, wave)
+    frames: list[p.Frame] = []
+    while True:
+        got = wire.quiet(0.2)
+        frames += got
+        if any(f.type == p.Msg.WAVE_DONE for f in got):
+            break
+        wire.send(p.Msg.HEARTBEAT)
+    data = [f for f in frames if f.type == p.Msg.DATA]
+    (done,) = [p.unpack_wave_done(f.payload) for f in frames if f.type == p.Msg.WAVE_DONE]
+    return t0, n, data, done
+
+
+def counts_of(rad: np.ndarray) -> np.ndarray:
+    return 2048 + np.rint(rad * 4096 / (2 * math.pi))
+
+
+# ---------------------------------------------------------------------------- identify
+
+
+def test_identify_names_version_layout_and_bits(device: Device, wire: Wire) -> None:
+    ident = p.unpack_identity(wire.ack(p.Msg.IDENTIFY))
+    assert ident.protocol_version == 1
+    assert ident.channels == ("p1", "p2", "p3")
+    assert ident.adc_bits == device.adc_bits
+    assert ident.max_rate_hz >= 1000
+    assert ident.firmware
+    status = wire.status()
+    assert (status.state, status.rate_hz, status.watchdog_ms) == (p.DeviceState.PARKED, 1000, 1000)
+    assert status.servo_counts == 2048
+
+
+# ---------------------------------------------------------------------------- refusals
+
+
+@pytest.mark.parametrize(
+    "msg,payload,code",
+    [
+        (0x42, b"", p.ErrorCode.UNKNOWN_COMMAND),
+        (p.Msg.IDENTIFY, b"\x00", p.ErrorCode.BAD_LENGTH),
+        (p.Msg.START_WAVE, b"\x00" * 19, p.ErrorCode.BAD_LENGTH),
+        (p.Msg.SET_RATE, struct.pack("<H", 0), p.ErrorCode.BAD_ARGUMENT),
+        (p.Msg.SET_RATE, struct.pack("<H", 5000), p.ErrorCode.BAD_ARGUMENT),
+        (p.Msg.TARE, p.TARE_STRUCT.pack(0, 0), p.ErrorCode.BAD_ARGUMENT),
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(1.0, 2.0, 0.0, 0, 1, 0)), 3),
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(math.nan, 0.1, 0, 0, 1, 0)), 3),
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(1.0, 0.1, 0, 0, 0, 0)), 3),
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(50.0, 0.1, 0, 0, 1, 0)), 3),
+    ],
+)
+def test_bad_commands_are_refused_with_the_documented_code(
+    wire: Wire, msg: int, payload: bytes, code: int
+) -> None:
+    assert wire.nak_code(msg, payload) == code
+    assert wire.status().state == p.DeviceState.PARKED  # nothing started
+
+
+def test_busy_while_a_wave_plays(wire: Wire) -> None:
+    start(wire, p.WaveStart(1.0, 0.1, 0.0, 0, 2, 7))
+    assert wire.nak_code(p.Msg.SET_RATE, p.RATE_STRUCT.pack(500)) == p.ErrorCode.BUSY
+    assert wire.nak_code(p.Msg.TARE, p.TARE_STRUCT.pack(0, 10)) == p.ErrorCode.BUSY
+    wave = p.pack_wave_start(p.WaveStart(1.0, 0.1, 0.0, 0, 1, 8))
+    assert wire.nak_code(p.Msg.START_WAVE, wave) == p.ErrorCode.BUSY
+    assert wire.status().state == p.DeviceState.WAVE
+
+
+# ---------------------------------------------------------------------------- framing
+
+
+def test_corrupt_host_frames_are_dropped_and_counted(wire: Wire) -> None:
+    before = wire.status().host_frames_rejected
+    bad = bytearray(p.encode_frame(p.Msg.PARK, 7))
+    bad[-1] ^= 0x01  # the CRC
+    wire.port.write(bytes(bad))
+    assert [f for f in wire.quiet(0.3) if f.type != p.Msg.DATA] == []  # no reply at all
+    # A corrupted length byte must not hold the next command hostage until 200 bytes came.
+    long = bytearray(p.encode_frame(p.Msg.HEARTBEAT, 8))
+    long[2] = 200
+    wire.port.write(b"\x00\x13\xa5" + bytes(long))  # noise, a stray sync byte, then the lie
+    t = time.monotonic()
+    ident = p.unpack_identity(wire.ack(p.Msg.IDENTIFY))
+    assert ident.protocol_version == 1 and time.monotonic() - t < WAIT_S
+    assert wire.status().host_frames_rejected == before + 2
+
+
+def test_a_retry_is_answered_again_not_executed_twice(wire: Wire) -> None:
+    wave = p.pack_wave_start(p.WaveStart(4.0, 0.1, 0.0, 0, 1, 11))  # 250 samples
+    first, _ = wire.command(p.Msg.START_WAVE, wave, seq=500)
+    again, between = wire.command(p.Msg.START_WAVE, wave, seq=500)  # a retry: same seq
+    assert again == first  # the very same frame, device seq included
+    frames = between + wire.read_until(lambda f: f.type == p.Msg.WAVE_DONE)
+    done = p.unpack_wave_done(frames[-1].payload)
+    assert (done.tag, done.samples, done.reason) == (11, 250, p.WaveEnd.COMPLETED)
+    assert len([f for f in frames if f.type == p.Msg.DATA]) == 250  # one wave, not two
+
+
+def test_host_sequence_numbers_wrap(wire: Wire) -> None:
+    for seq in (0xFFFE, 0xFFFF, 0x0000, 0x0001):
+        reply, _ = wire.command(p.Msg.STATUS, seq=seq)
+        assert reply.type == p.Msg.ACK and p.unpack_ack(reply.payload)[:2] == (p.Msg.STATUS, seq)
+    # Same seq, another type: a new command, executed (retries match type and seq).
+    reply, _ = wire.command(p.Msg.IDENTIFY, seq=0x0001)
+    assert reply.type == p.Msg.ACK
+    seqs = wire.device_seqs
+    assert all((b - a) & 0xFFFF == 1 for a, b in itertools.pairwise(seqs))
+
+
+# ---------------------------------------------------------------------------- waves
+
+
+@pytest.mark.parametrize("rate", [1000, 500])
+def test_a_wave_streams_the_triangle_on_the_sample_grid(wire: Wire, rate: int) -> None:
+    wire.ack(p.Msg.SET_RATE, p.RATE_STRUCT.pack(rate))
+    # float32-exact parameters: what the device decodes is what the closed form uses.
+    wave = p.WaveStart(4.0, 0.25, 0.125, 0, 2, 21)
+    t0, n, data, done = play(wire, wave)
+    assert n == round(2 / 4.0 * rate)
+    assert (done.tag, done.samples, done.reason) == (21, n, p.WaveEnd.COMPLETED)
+    rows = np.array([p.DATA_STRUCT.unpack(f.payload) for f in data], dtype=np.int64)
+    assert rows.shape[0] == n  # every sample, no gaps
+    k = np.arange(n)
+    np.testing.assert_array_equal(rows[:, 0], (t0 + k * (1_000_000 // rate)) & 0xFFFFFFFF)
+    expected = counts_of(0.125 + 0.25 * triangle(4.0 * k / rate))
+    assert np.max(np.abs(rows[:, 1] - expected)) <= 1  # commanded: the closed form, +-1 count
+    status = wire.status()
+    assert status.state == p.DeviceState.IDLE
+    # Holding the wave's end, its offset (the simulated firmware: its last sample, one step
+    # of 4 A f / rate short of it).
+    step = 4 * 0.25 * 4.0 / rate * 4096 / (2 * math.pi)
+    assert abs(status.servo_counts - counts_of(np.array(0.125))) <= step + 1
+
+
+@pytest.mark.parametrize("how", ["stop", "park"])
+def test_stop_holds_and_park_centres(device: Device, wire: Wire, how: str) -> None:
+    t0, n = start(wire, p.WaveStart(1.0, 0.25, 0.0, 0, 3, 31))
+    wire.read_until(
+        lambda f: f.type == p.Msg.DATA and p.DATA_STRUCT.unpack(f.payload)[0] > t0 + 300_000
+    )
+    msg = p.Msg.STOP if how == "stop" else p.Msg.PARK
+    _, before = wire.command(msg)
+    (done,) = [p.unpack_wave_done(f.payload) for f in before if f.type == p.Msg.WAVE_DONE]
+    assert done.reason == (p.WaveEnd.STOPPED if how == "stop" else p.WaveEnd.PARKED)
+    assert 300 <= done.samples < n
+    status = wire.status()
+    if how == "stop":
+        assert status.state == p.DeviceState.IDLE and status.servo_counts != 2048
+    else:
+        assert status.state == p.DeviceState.PARKED and status.servo_counts == 2048
+        if hasattr(device.port, "probe"):  # the pulse on the pin, not only the firmware's word
+            wire.quiet(0.05)
+            assert device.port.probe()["pulse_us"] == pytest.approx(1500.0, abs=0.5)
+
+
+def test_watchdog_parks_after_one_second_of_host_silence(device: Device, wire: Wire) -> None:
+    t0, _n = start(wire, p.WaveStart(1.0, 0.25, 0.0, 0, 5, 41))  # 5 s: far longer than 1 s
+    frames = wire.read_until(lambda f: f.type == p.Msg.ERROR)  # the host says nothing
+    (done,) = [p.unpack_wave_done(f.payload) for f in frames if f.type == p.Msg.WAVE_DONE]
+    assert done.reason == p.WaveEnd.WATCHDOG
+    assert p.unpack_error(frames[-1].payload)[0] == p.ErrorCode.WATCHDOG
+    # Measured on the device's clock: from the last host frame (START_WAVE, answered just
+    # before sample 0 at t0) to the end of the wave.
+    silence_s = ((done.t_end_us - t0) & 0xFFFFFFFF) / 1e6
+    limit = 1.01 if device.kind == "simavr" else 1.1  # sim:// checks its clock when polled
+    assert 1.0 - 0.002 <= silence_s <= limit
+    status = wire.status()
+    assert (status.state, status.servo_counts, status.last_error) == (
+        p.DeviceState.PARKED,
+        2048,
+        p.ErrorCode.WATCHDOG,
+    )
+    if hasattr(device.port, "probe"):
+        assert device.port.probe()["pulse_us"] == pytest.approx(1500.0, abs=0.5)
+
+
+# ---------------------------------------------------------------------------- tare
+
+
+def test_tare_averages_the_rest_signal(device: Device, wire: Wire) -> None:
+    twin = Twin.from_preset("dragonskin", seed=SEED)
+    load, *pressure = p.TARE_ACK_STRUCT.unpack(wire.ack(p.Msg.TARE, p.TARE_STRUCT.pack(3, 200)))
+    # The twin's load-cell zero, with 200 samples of 0.02 N noise (855 counts) averaged.
+    assert load == pytest.approx(twin.load_offset_counts, abs=500)
+    # At rest the voids hold atmospheric pressure plus each seal's offset; the drift
+    # (0.15 kPa) and an LSB of a 10-bit ADC (0.11 kPa) are the tolerance.
+    cal = PressureCalibration(adc_bits=device.adc_bits)
+    at_rest = twin.params.atmospheric_kpa + twin.seal_offsets_kpa
+    np.testing.assert_allclose(cal.to_kpa(np.array(pressure)), at_rest, atol=0.7)
+    assert wire.status().state == p.DeviceState.PARKED
+
+
+# ---------------------------------------------------------------------------- the driver
+
+
+def rig_for(device: Device, bits: int | None = None) -> SerialRig:
+    cal = RigCalibration(pressure=PressureCalibration(adc_bits=bits or device.adc_bits))
+    # Wall-clock patience for a co-simulation slower than real time on a busy machine.
+    settings = RigSettings(stall_timeout_s=2.0, stall_abort_s=10.0, command_timeout_s=1.0)
+    return SerialRig(device.port, cal, settings=settings)
+
+
+def test_the_driver_records_a_trial_end_to_end(device: Device, wire: Wire) -> None:
+    wave = Waveform(2.0, 0.25, 0.0, warmup_cycles=1, measured_cycles=2)
+    with rig_for(device) as rig:
+        assert rig.identity is not None and rig.identity.adc_bits == device.adc_bits
+        rig.tare(trial_index=5)
+        rec = rig.run(wave, trial_index=5)
+    q = rec.quality
+    assert q.valid, q.reasons
+    assert (q.frames_expected, q.frames_received, q.frames_dropped) == (1500, 1500, 0)
+    np.testing.assert_allclose(rec.t_s, np.arange(1500) / 1000.0, atol=1e-9)
+    np.testing.assert_allclose(
+        rec.commanded_angle_rad, wave.angle(rec.t_s), atol=2 * math.pi / 4096
+    )
+    # The servo follows its goal (2 Hz, 0.25 rad: within its speed) closely once started.
+    steady = rec.t_s >= 0.5
+    assert np.max(np.abs(rec.measured_angle_rad - rec.commanded_angle_rad)[steady]) < 0.1
+    # Pressures at about atmospheric, through the device's own ADC width.
+    assert np.all((rec.pressure_kpa > 97.0) & (rec.pressure_kpa < 106.0))
+    assert np.ptp(rec.pressure_kpa[steady], axis=0).max() > 0.3  # the bending shows
+    assert rec.truth is not None and 0.0 <= rec.truth.twi <= 1.0
+
+
+def test_a_calibration_for_another_adc_width_is_refused(device: Device, wire: Wire) -> None:
+    other = 12 if device.adc_bits == 10 else 10
+    with pytest.raises(ProtocolError, match=f"{device.adc_bits} bits"):
+        rig_for(device, bits=other)
