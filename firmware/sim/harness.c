@@ -181,8 +181,29 @@ static int open_pty(void) {
     return 0;
 }
 
+/* One simulated board per process: a second init starts afresh. */
+static void reset_state(void) {
+    memset(&stats, 0, sizeof stats);
+    memset(isr_entry, 0, sizeof isr_entry);
+    to_host_len = from_host_len = from_host_pos = 0;
+    snoop_len[0] = snoop_len[1] = 0;
+    trigger_count = 0;
+    pulse_rise = 0;
+    pulse_us = 0;
+    load_sum = 0;
+    load_n = 0;
+    load_last = 0;
+    hx_bit = -1;
+    hx_pending = 0;
+    uart_xon = 1;
+    if (master_fd >= 0) close(master_fd);
+    if (slave_fd >= 0) close(slave_fd);
+    master_fd = slave_fd = -1;
+}
+
 int tsim_init(const char *elf_path) {
     elf_firmware_t fw;
+    reset_state();
     memset(&fw, 0, sizeof fw);
     /* libsimavr prints while loading; stdout belongs to the caller's protocol */
     fflush(stdout);

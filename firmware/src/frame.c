@@ -2,8 +2,10 @@
  * it drops one byte (the 0xA5) and searches again, and it does not wait for a frame whose
  * length runs past a complete valid frame found further on, so a corrupted length byte
  * can never swallow the commands behind it. */
+#include <stdint.h>
 #include <string.h>
-#include <util/crc16.h>
+
+#include "crc_table.h"
 
 #include "frame.h"
 
@@ -14,8 +16,8 @@ static uint16_t fill;
 static uint32_t rejected;
 
 uint16_t frame_crc(const uint8_t *p, uint16_t n) {
-    uint16_t crc = 0xFFFF; /* CCITT-FALSE is the XMODEM polynomial from 0xFFFF */
-    while (n--) crc = _crc_xmodem_update(crc, *p++);
+    uint16_t crc = 0xFFFF; /* a table per byte: a quarter of the bitwise loop's cycles */
+    while (n--) crc = (uint16_t)(crc << 8) ^ pgm_read_word(&crc_table[(uint8_t)(crc >> 8) ^ *p++]);
     return crc;
 }
 

@@ -17,6 +17,8 @@
 #include <util/atomic.h>
 #include <util/delay.h>
 
+#include <string.h>
+
 #include "config.h"
 #include "hal.h"
 
@@ -61,10 +63,10 @@ uint16_t hal_uart_room(void) {
 
 void hal_uart_write(const uint8_t *p, uint16_t n) {
     uint16_t h = tx_head;
-    while (n--) {
-        tx_buf[h] = *p++;
-        h = (h + 1) & (TX_SIZE - 1);
-    }
+    uint16_t first = TX_SIZE - h < n ? TX_SIZE - h : n; /* up to the ring's end, then the rest */
+    memcpy(tx_buf + h, p, first);
+    memcpy(tx_buf, p + first, n - first);
+    h = (h + n) & (TX_SIZE - 1);
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { tx_head = h; }
     UCSR0B |= _BV(UDRIE0);
 }
@@ -112,9 +114,9 @@ ISR(TIMER1_COMPA_vect) {
 
 void hal_servo_set(int32_t angle_q4) {
     /* 1/16 counts -> ticks: 1000 us (2000 ticks) per 1024 counts (90 degrees). */
+    /* x * 2000 / 16384, rounded: a shift, not a 32-bit division (hundreds of cycles) */
     int32_t ticks = (int32_t)US_TO_TICKS(SERVO_CENTER_US) +
-                    (angle_q4 * (2L * SERVO_US_PER_90DEG) + (angle_q4 >= 0 ? 8192 : -8192)) /
-                        16384;
+                    ((angle_q4 * (2L * SERVO_US_PER_90DEG) + 8192) >> 14);
     if (ticks < (int32_t)US_TO_TICKS(SERVO_MIN_US)) ticks = US_TO_TICKS(SERVO_MIN_US);
     if (ticks > (int32_t)US_TO_TICKS(SERVO_MAX_US)) ticks = US_TO_TICKS(SERVO_MAX_US);
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { pulse_next = (uint16_t)ticks; }
@@ -131,8 +133,17 @@ static uint32_t wait_ticks, period_ticks, next_us;
 static uint16_t rem_ticks, acc, rate;
 static uint8_t half_tick;
 
+/* Compare B fires LEAD_TICKS before each sampling instant; the interrupt then waits for
+ * the instant itself with interrupts still off and starts the conversion on it, so the
+ * sampling instant does not move with the latency of whatever interrupt or sleep was in
+ * progress (worst case 174 cycles, the ADC's own interrupt): only with the 8-cycle timer
+ * tick and the polling loop. */
+#define LEAD_TICKS 32 /* 16 us */
+
 ISR(TIMER1_COMPB_vect) {
-    if (wait_ticks == 0) { /* a sampling instant */
+    if (wait_ticks == 0) { /* LEAD_TICKS before a sampling instant */
+        uint16_t at = OCR1B + LEAD_TICKS;
+        while ((int16_t)(TCNT1 - at) < 0) {}
         if (adc_busy) {
             lost++; /* the last chain has not finished: this tick is skipped */
         } else {
@@ -142,10 +153,12 @@ ISR(TIMER1_COMPB_vect) {
             current.t_us = next_us;
         }
         uint32_t p = period_ticks;
-        acc += rem_ticks;
-        if (acc >= rate) {
-            acc -= rate;
-            p++;
+        if (rem_ticks) { /* rates that do not divide 2 MHz: exact on average */
+            acc += rem_ticks;
+            if (acc >= rate) {
+                acc -= rate;
+                p++;
+            }
         }
         uint32_t twice = p + half_tick; /* microseconds advance by ticks / 2, carrying the half */
         next_us += twice >> 1;
@@ -186,7 +199,7 @@ void hal_sampling_start(uint16_t rate_hz) {
         uint32_t ovf = ovf_count;
         if ((TIFR1 & _BV(TOV1)) && t < 0x8000) ovf++;
         uint16_t even = (uint16_t)(t & 1); /* start on an even tick: whole microseconds */
-        OCR1B = (uint16_t)(t + even + 200);  /* the first sample 100 us from now */
+        OCR1B = (uint16_t)(t + even + 200 - LEAD_TICKS); /* the first sample 100 us from now */
         next_us = (ovf << 15) + (((uint32_t)t + even) >> 1) + 100;
         wait_ticks = 0;
         TIFR1 = _BV(OCF1B);

@@ -138,8 +138,10 @@ static uint16_t counts_of(int32_t q4) { return (uint16_t)(COUNTS_CENTER + ((q4 +
 /* The measured angle from the servo's potentiometer, or MEAS_NOT_AVAILABLE. */
 static uint16_t measured_counts(uint16_t pot) {
     if (pot < POT_VALID_MIN || pot > POT_VALID_MAX) return MEAS_NOT_AVAILABLE;
-    int32_t span = POT_COUNTS_PLUS90 - POT_COUNTS_MINUS90;
-    int32_t c = ((int32_t)(pot - POT_COUNTS_MINUS90) * 2048 + span / 2) / span; /* from -90 */
+    /* 2048 counts per 180 degrees; a fixed-point scale, not a division, per sample */
+    const int32_t scale = (2048L * 65536L + (POT_COUNTS_PLUS90 - POT_COUNTS_MINUS90) / 2) /
+                          (POT_COUNTS_PLUS90 - POT_COUNTS_MINUS90);
+    int32_t c = ((int32_t)(pot - POT_COUNTS_MINUS90) * scale + 32768) >> 16; /* from -90 */
     return (uint16_t)(COUNTS_CENTER - 1024 + c);
 }
 
@@ -155,7 +157,8 @@ static int16_t tri_q14(uint32_t phase) {
 
 static void wave_sample(const hal_sample_t *s) {
     if ((int32_t)(s->t_us - wave.t0) < 0) return; /* converted before the wave began */
-    int32_t q4 = wave.off_q4 + (int32_t)(((int64_t)wave.amp_q4 * tri_q14(wave.phase) + 8192) >> 14);
+    /* |A| <= 90 deg = 2^14 in 1/16 counts and |tri| <= 2^14: the product fits 32 bits */
+    int32_t q4 = wave.off_q4 + ((wave.amp_q4 * tri_q14(wave.phase) + 8192) >> 14);
     uint16_t cmd = counts_of(q4);
     uint16_t meas = measured_counts(s->adc[0]);
     servo_q4 = q4;
@@ -348,24 +351,26 @@ int main(void) {
     hal_sampling_start(rate_hz);
     last_host_us = hal_micros();
     for (;;) {
+        /* Woken by every interrupt (a UART byte sent is one): each pass stays short. */
         hal_kick_watchdog();
         int16_t b;
         while ((b = hal_uart_read()) >= 0) frame_feed((uint8_t)b, on_frame);
-        int32_t load;
-        if (hal_load_poll(&load)) load_counts = load;
         hal_sample_t s;
         while (hal_sample_get(&s)) {
+            int32_t load;
+            if (hal_load_poll(&load)) load_counts = load;
             if (state == WAVE) wave_sample(&s);
             else if (state == TARING) tare_sample(&s);
-        }
-        if (overrun_pending && hal_uart_room() > 64) {
-            overrun_pending = 0;
-            error_P(OVERRUN, PSTR("transmit buffer full: samples lost"));
-        }
-        if (state == WAVE && hal_micros() - last_host_us > WATCHDOG_US) {
-            end_wave(WATCHDOG_END, hal_micros());
-            error_P(E_WATCHDOG, PSTR("host silent: wave aborted, servo parked"));
-            park();
+            if (overrun_pending && hal_uart_room() > 64) {
+                overrun_pending = 0;
+                error_P(OVERRUN, PSTR("transmit buffer full: samples lost"));
+            }
+            /* the watchdog, checked at every sample (a frame may postdate queued samples) */
+            if (state == WAVE && (int32_t)(s.t_us - last_host_us) > (int32_t)WATCHDOG_US) {
+                end_wave(WATCHDOG_END, hal_micros());
+                error_P(E_WATCHDOG, PSTR("host silent: wave aborted, servo parked"));
+                park();
+            }
         }
         hal_idle();
     }
