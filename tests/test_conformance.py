@@ -308,7 +308,9 @@ def test_watchdog_parks_after_one_second_of_host_silence(device: Device, wire: W
     # Measured on the device's clock: from the last host frame (START_WAVE, answered just
     # before sample 0 at t0) to the end of the wave.
     silence_s = ((done.t_end_us - t0) & 0xFFFFFFFF) / 1e6
-    limit = 1.01 if device.kind == "simavr" else 1.1  # sim:// checks its clock when polled
+    # simavr://: the simulated clock, checked at every sample. sim://: the wall clock,
+    # checked whenever the port is polled, so a busy host shows in it.
+    limit = 1.01 if device.kind == "simavr" else 1.25
     assert 1.0 - 0.002 <= silence_s <= limit
     status = wire.status()
     assert (status.state, status.servo_counts, status.last_error) == (

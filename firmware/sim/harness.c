@@ -205,10 +205,15 @@ int tsim_init(const char *elf_path) {
     elf_firmware_t fw;
     reset_state();
     memset(&fw, 0, sizeof fw);
-    /* libsimavr prints while loading; stdout belongs to the caller's protocol */
+    /* libsimavr prints while loading ("Loaded N .text"); stdout belongs to the caller's
+     * protocol and stderr to its user: both are silenced meanwhile (failures return codes) */
     fflush(stdout);
-    int saved_stdout = dup(1);
-    dup2(2, 1);
+    fflush(stderr);
+    int saved_stdout = dup(1), saved_stderr = dup(2);
+    int devnull = open("/dev/null", O_WRONLY);
+    dup2(devnull, 1);
+    dup2(devnull, 2);
+    close(devnull);
     int rc = elf_read_firmware(elf_path, &fw);
     if (rc == 0) {
         avr = avr_make_mcu_by_name("atmega328p");
@@ -223,8 +228,11 @@ int tsim_init(const char *elf_path) {
         }
     }
     fflush(stdout);
+    fflush(stderr);
     dup2(saved_stdout, 1);
+    dup2(saved_stderr, 2);
     close(saved_stdout);
+    close(saved_stderr);
     if (rc != 0) {
         fprintf(stderr, "harness: cannot read firmware %s\n", elf_path);
         return -1;
