@@ -374,3 +374,19 @@ def test_a_calibration_for_another_adc_width_is_refused(device: Device, wire: Wi
     other = 12 if device.adc_bits == 10 else 10
     with pytest.raises(ProtocolError, match=f"{device.adc_bits} bits"):
         rig_for(device, bits=other)
+
+
+def test_a_servo_without_its_wiper_reads_not_available() -> None:
+    # The compiled firmware with A0 pulled to 0 V (no potentiometer modification): DATA
+    # says "not measured" (0xFFFF) and the host neither invents an angle nor scores it.
+    require_simavr()
+    port = serial.serial_for_url("simavr://dragonskin?seed=1&wiper=0", timeout=0.02)
+    try:
+        with rig_for(Device("simavr", port, 10)) as rig:
+            rec = rig.run(Waveform(4.0, 0.2, 0.0, warmup_cycles=0, measured_cycles=1))
+    finally:
+        port.shutdown()
+    assert rec.quality.frames_received == 250
+    np.testing.assert_array_equal(rec.measured_angle_rad, rec.commanded_angle_rad)
+    assert not rec.quality.valid
+    assert any("no potentiometer" in r for r in rec.quality.reasons)

@@ -6,8 +6,9 @@ process of its own) and opens the pseudo-terminal its UART is wired to with pyse
 POSIX backend: the bytes the driver reads are the machine code's. pyserial finds this
 module through ``serial.protocol_handler_packages``, as it finds ``sim://``.
 
-Query options: ``seed`` (twin seed, default 0) and ``elf`` (the firmware, default
-``firmware/build/tentacle-rig.elf``; build it with ``make firmware harness``).
+Query options: ``seed`` (twin seed, default 0), ``elf`` (the firmware, default
+``firmware/build/tentacle-rig.elf``; build it with ``make firmware harness``) and
+``wiper=0`` (a servo without the potentiometer modification: the wiper input reads 0 V).
 
 Beyond pyserial's API the port offers ``tentacle_truth(tag)`` (the twin's ground truth of
 the wave started with that tag, from the motion the plant actually played), ``probe()``
@@ -42,15 +43,15 @@ START_TIMEOUT_S = 120.0  # first start imports numpy/scipy/numba and loads the J
 REPLY_TIMEOUT_S = 30.0
 
 
-def parse_simavr_url(url: str) -> tuple[str, int, Path]:
-    """(preset, seed, elf) from a ``simavr://`` URL; ValueError names a bad option."""
+def parse_simavr_url(url: str) -> tuple[str, int, Path, bool]:
+    """(preset, seed, elf, wiper) from a ``simavr://`` URL; ValueError names a bad option."""
     parts = urllib.parse.urlsplit(url)
     if parts.scheme.lower() != "simavr":
         raise ValueError(f"expected a simavr:// URL, got {url!r}")
     preset = (parts.netloc or parts.path.strip("/")).lower()
     if not preset:
         raise ValueError(f"simavr URL {url!r} names no twin preset (e.g. simavr://dragonskin)")
-    seed, elf = 0, DEFAULT_ELF
+    seed, elf, wiper = 0, DEFAULT_ELF, True
     for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
         value = values[-1]
         if key == "seed":
@@ -62,16 +63,20 @@ def parse_simavr_url(url: str) -> tuple[str, int, Path]:
                 raise ValueError(f"simavr URL option seed={value!r}: must be >= 0")
         elif key == "elf":
             elf = Path(value)
+        elif key == "wiper":
+            if value not in ("0", "1"):
+                raise ValueError(f"simavr URL option wiper={value!r}: must be 0 or 1")
+            wiper = value == "1"
         else:
-            known = "known: seed, elf"
+            known = "known: seed, elf, wiper"
             raise ValueError(f"simavr URL option {key}={value!r}: unknown option ({known})")
-    return preset, seed, elf
+    return preset, seed, elf, wiper
 
 
 class _Process:
     """The co-simulation process and its control pipe (stdin requests, stdout replies)."""
 
-    def __init__(self, preset: str, seed: int, elf: Path) -> None:
+    def __init__(self, preset: str, seed: int, elf: Path, wiper: bool) -> None:
         for path, make in ((elf, "make firmware"), (LIBRARY, "make harness")):
             if not path.is_file():
                 raise SerialException(f"simavr: {path} is missing (run `{make}`)")
@@ -79,6 +84,7 @@ class _Process:
         env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
         cmd = [sys.executable, "-m", "drivers.sim.simavr_process"]
         cmd += ["--preset", preset, "--seed", str(seed), "--elf", str(elf)]
+        cmd += [] if wiper else ["--no-wiper"]
         self.proc = subprocess.Popen(
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, bufsize=0
         )
@@ -162,10 +168,10 @@ class Serial(PosixSerial):
         if self._sim is None:
             self._url = str(self._port)
             try:
-                self._preset, self._seed, elf = parse_simavr_url(self._url)
+                self._preset, self._seed, elf, wiper = parse_simavr_url(self._url)
             except ValueError as exc:
                 raise SerialException(str(exc)) from None
-            self._sim = _Process(self._preset, self._seed, elf)
+            self._sim = _Process(self._preset, self._seed, elf, wiper)
             weakref.finalize(self, _stop, self._sim.proc)
         elif self._sim.proc.poll() is not None:
             raise SerialException("simavr: the co-simulation process has ended")

@@ -141,7 +141,8 @@ class History:
 
 
 class CoSimulation:
-    def __init__(self, preset: str, seed: int, elf: str) -> None:
+    def __init__(self, preset: str, seed: int, elf: str, wiper: bool = True) -> None:
+        self.wiper = wiper  # False: no potentiometer wired, the pull-down holds A0 at 0 V
         self.harness = Harness(elf)
         self.twin = Twin.from_preset(preset, seed=seed)
         SteppedPlant(self.twin).step(0.0)  # compile the kernels before the clock starts
@@ -164,6 +165,8 @@ class CoSimulation:
         pins, thrust = self.plant.step(self.goal_rad())
         volts = adc_volts(np.concatenate(([pins.pot_v], pins.pressure_v)))
         millivolts = np.rint(np.clip(volts, 0.0, 5.0) * 1000).astype(int).tolist()
+        if not self.wiper:
+            millivolts[0] = 0
         h.set_inputs(millivolts, pins.load_counts)
         while h.run_us(TICK_US) == 0:
             time.sleep(0.001)  # the host has not read what was sent: wait, lose nothing
@@ -261,9 +264,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", required=True)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--elf", default=str(DEFAULT_ELF))
+    ap.add_argument("--no-wiper", action="store_true", help="no potentiometer on A0")
     args = ap.parse_args(argv)
     try:
-        sim = CoSimulation(args.preset, args.seed, args.elf)
+        sim = CoSimulation(args.preset, args.seed, args.elf, wiper=not args.no_wiper)
     except (OSError, RuntimeError, ValueError) as exc:
         print(f"ERROR {exc}", flush=True)
         return 2
