@@ -80,6 +80,7 @@ def errors(rows: list[dict[str, object]]) -> tuple[list[float], list[float]]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # two campaigns; the co-simulation is real time (or slower, if starved)
 def test_a_campaign_on_the_compiled_firmware_scores_like_the_simulated_one(
     tmp_path: Path,
 ) -> None:
