@@ -390,3 +390,20 @@ def test_a_servo_without_its_wiper_reads_not_available() -> None:
     np.testing.assert_array_equal(rec.measured_angle_rad, rec.commanded_angle_rad)
     assert not rec.quality.valid
     assert any("no potentiometer" in r for r in rec.quality.reasons)
+
+
+@pytest.mark.parametrize(
+    "url,word",
+    [
+        ("simavr://dragonskin?seed=x", "seed"),
+        ("simavr://dragonskin?seed=-1", "seed"),
+        ("simavr://dragonskin?wiper=2", "wiper"),
+        ("simavr://dragonskin?bogus=1", "bogus"),
+        ("simavr://?seed=1", "preset"),
+    ],
+)
+def test_bad_simavr_urls_name_the_option(url: str, word: str) -> None:
+    from drivers.sim.protocol_simavr import parse_simavr_url
+
+    with pytest.raises(ValueError, match=word):
+        parse_simavr_url(url)
