@@ -42,8 +42,8 @@ database: "sqlite:///{db}"
 """
 SEED = 3
 # Measured on 2026-12-16 (docs/firmware.md, section 9), largest of the three trials: TWI
-# error 0.017 on sim://, 0.029 on simavr://; tip deflection 1.0 % and 1.2 %. Both devices
-# are held to the estimator's documented accuracy.
+# error 0.017 on sim://, 0.016 and 0.029 on simavr:// (two runs); tip deflection 1.0 % and
+# 1.2 %. Both devices are held to the estimator's documented accuracy.
 TWI_TOL = 0.04  # the estimator's own TWI bound (docs/estimator.md: 0.038)
 TIP_REL_TOL = 0.05  # and its tip-deflection bound, 5 %
 
