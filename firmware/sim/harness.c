@@ -132,11 +132,8 @@ static avr_cycle_count_t hx_timer(avr_t *a, avr_cycle_count_t when, void *param)
     return when + F_CPU / 80; /* 80 samples/s */
 }
 
-static uint64_t sck_edges;
-uint64_t tsim_sck_edges(void) { return sck_edges; }
 static void on_hx_sck(avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq; (void)param;
-    if (value) sck_edges++;
     if (!value || hx_bit < 0) return;
     if (hx_bit < 24) {
         avr_raise_irq(hx_dout, (hx_shift >> (23 - hx_bit)) & 1);

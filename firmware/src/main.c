@@ -47,7 +47,6 @@ static struct {
 } wave;
 
 static struct {
-    uint8_t cmd_type;
     uint16_t cmd_seq, left, total;
     int64_t load_sum;
     uint32_t p_sum[3];
@@ -79,8 +78,8 @@ static void store_reply(uint8_t cmd_type, uint16_t cmd_seq, uint16_t n) {
     reply_pending = 0;
 }
 
-static uint8_t *ack_head(uint8_t type, uint8_t cmd_type, uint16_t cmd_seq) {
-    (void)type;
+/* ACK and NAK payloads start with the command's type and seq. */
+static uint8_t *ack_head(uint8_t cmd_type, uint16_t cmd_seq) {
     out[6] = cmd_type;
     out[7] = (uint8_t)cmd_seq;
     out[8] = (uint8_t)(cmd_seq >> 8);
@@ -88,13 +87,13 @@ static uint8_t *ack_head(uint8_t type, uint8_t cmd_type, uint16_t cmd_seq) {
 }
 
 static void ack(uint8_t cmd_type, uint16_t cmd_seq, const void *data, uint8_t len) {
-    memcpy(ack_head(ACK, cmd_type, cmd_seq), data, len);
+    memcpy(ack_head(cmd_type, cmd_seq), data, len);
     store_reply(cmd_type, cmd_seq, emit(ACK, 3 + len));
 }
 
 /* Texts live in flash (PSTR): SRAM is for buffers. */
 static void nak_P(uint8_t cmd_type, uint16_t cmd_seq, uint8_t code, PGM_P text) {
-    uint8_t *p = ack_head(NAK, cmd_type, cmd_seq);
+    uint8_t *p = ack_head(cmd_type, cmd_seq);
     uint8_t n = (uint8_t)strlen_P(text);
     p[0] = code;
     p[1] = n;
@@ -252,7 +251,6 @@ static void start_tare(uint16_t seq, const uint8_t *pl) {
     uint16_t samples = get_u16(pl + 4);
     if (samples < 1) return nak_P(TARE, seq, BAD_ARGUMENT, PSTR("tare needs at least one sample"));
     memset(&tare, 0, sizeof tare);
-    tare.cmd_type = TARE;
     tare.cmd_seq = seq;
     tare.left = tare.total = samples;
     state = TARING;
@@ -277,7 +275,7 @@ static void status_block(uint8_t *p) {
 static void identify(uint16_t seq) {
     static const char names[] PROGMEM = "\x02p1\x02p2\x02p3";
     static const char id[] PROGMEM = FIRMWARE_ID;
-    uint8_t *p = ack_head(ACK, IDENTIFY, seq);
+    uint8_t *p = ack_head(IDENTIFY, seq);
     uint8_t n = (uint8_t)strlen_P(id);
     p[0] = PROTOCOL_VERSION;
     p[1] = ADC_BITS;
