@@ -18,8 +18,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import hilbert
 
+from estimators.fields import metric_field
 from estimators.shape import as_finite, check_length, lateral_displacement, tip_range
-from estimators.types import MetricFrame, Scores, ShapeSeries, ShapeSource
+from estimators.types import (
+    METRIC_FIELDS,
+    MetricField,
+    MetricFrame,
+    Scores,
+    ShapeSeries,
+    ShapeSource,
+)
 
 # The project's one metric definition. The paper does not say in which frame or from which
 # shape its TWI and tip range were taken; the twin's calibration study
@@ -32,6 +40,7 @@ from estimators.types import MetricFrame, Scores, ShapeSeries, ShapeSource
 DEFAULT_FRAME: MetricFrame = "lab"  # the TWI's frame
 DEFAULT_TIP_FRAME: MetricFrame = "root"  # the tip deflection's (and tip range's) frame
 DEFAULT_SHAPE_SOURCE: ShapeSource = "affine"
+DEFAULT_FIELD: MetricField = "displacement"  # the field the TWI decomposes (estimators.fields)
 
 
 # --------------------------------------------------------------------------------------
@@ -286,22 +295,30 @@ def score_displacement(
     tip_x: ArrayLike | None = None,
     tip_frame: MetricFrame | None = None,
     phase0_s: float = 0.0,
+    field: MetricField = "displacement",
 ) -> Scores:
-    """Scores from a displacement field ``(len(t_s), n_points)`` and the thrust trace.
+    """Scores from a field ``(len(t_s), n_points)`` of the body and the thrust trace.
 
     The general entry: the twin passes its full body field (``shape_source="body"``),
-    ``score_trial`` the estimator's. ``tip_x`` defaults to the field's last column (the
-    last point along the body is the tip); ``tip_frame`` records the frame ``tip_x`` was
-    taken in (default: the field's ``frame``). Shape and thrust have their own clocks; both
-    are cut to the same whole cycles (as many as both cover).
+    ``score_trial`` the estimator's. ``field`` names what ``displacement`` holds (the
+    centerline's x, its tangent angle or its curvature: ``estimators.fields``); the TWI is
+    taken on it. ``tip_x`` defaults to the field's last column when the field is the
+    displacement (the last point along the body is the tip) and is required otherwise;
+    ``tip_frame`` records the frame ``tip_x`` was taken in (default: the field's
+    ``frame``). Shape and thrust have their own clocks; both are cut to the same whole
+    cycles (as many as both cover).
     """
     t = _check_times("t_s", t_s)
-    field = as_finite("displacement", displacement)
-    if field.ndim != 2 or field.shape[0] != t.size:
+    values = as_finite("displacement", displacement)
+    if values.ndim != 2 or values.shape[0] != t.size:
         raise ValueError(
-            f"displacement must be (len(t_s)={t.size}, n_points), got shape {field.shape}"
+            f"displacement must be (len(t_s)={t.size}, n_points), got shape {values.shape}"
         )
-    tip = field[:, -1] if tip_x is None else as_finite("tip_x", tip_x, ndim=1)
+    if field not in METRIC_FIELDS:
+        raise ValueError(f"field must be one of {', '.join(METRIC_FIELDS)}, got {field!r}")
+    if tip_x is None and field != "displacement":
+        raise ValueError(f"tip_x is needed when the field is {field!r}, not the displacement")
+    tip = values[:, -1] if tip_x is None else as_finite("tip_x", tip_x, ndim=1)
     if tip.shape != t.shape:
         raise ValueError(f"tip_x must be (len(t_s)={t.size},), got shape {tip.shape}")
     tt = _check_times("thrust_t_s", thrust_t_s)
@@ -330,7 +347,7 @@ def score_displacement(
     # (docs/shape-and-metrics.md, "Tip deflection on the average cycle").
     tip_cycle = cycle_average(t, tip, frequency_hz, window)
     return Scores(
-        twi=traveling_wave_index(field[m_shape]),
+        twi=traveling_wave_index(values[m_shape]),
         tip_deflection_rad=tip_deflection(tip_cycle, length),
         tip_range_m=tip_range(tip_cycle),
         thrust_mean_n=mean,
@@ -339,6 +356,7 @@ def score_displacement(
         frame=frame,
         shape_source=shape_source,
         tip_frame=tip_frame,
+        field=field,
     )
 
 
@@ -353,29 +371,31 @@ def score_trial(
     n_points: int = 50,
     phase0_s: float = 0.0,
     tip_frame: MetricFrame = DEFAULT_TIP_FRAME,
+    field: MetricField = DEFAULT_FIELD,
 ) -> Scores:
     """Score one trial from the estimator's shape and the load cell (the campaign's call).
 
-    The displacement field is the body's x at ``n_points`` equally spaced arc lengths in
-    ``frame`` ("root": relative to the pitching root; "lab": rotated by the servo angle),
-    the tip's x in ``tip_frame``; TWI, tip deflection and thrust are taken over the same
-    whole steady-state cycles.
+    The TWI is taken on ``field`` of the shape (``estimators.fields``: the body's x, its
+    tangent angle or its curvature) at ``n_points`` equally spaced arc lengths in ``frame``
+    ("root": relative to the pitching root; "lab": rotated by the servo angle), the tip's x
+    in ``tip_frame``; TWI, tip deflection and thrust are taken over the same whole
+    steady-state cycles.
     """
     if not isinstance(shape, ShapeSeries):
         raise ValueError(f"shape must be an estimators.types.ShapeSeries, got {type(shape)!r}")
-    field = lateral_displacement(
-        shape.coords, shape.length_m, shape.model, n_points, frame, shape.base_angle_rad
+    values = metric_field(
+        shape.coords, shape.length_m, shape.model, field, n_points, frame, shape.base_angle_rad
     )
     tip_x = (
-        field[:, -1]
-        if tip_frame == frame
+        values[:, -1]
+        if tip_frame == frame and field == "displacement"
         else lateral_displacement(
             shape.coords, shape.length_m, shape.model, 2, tip_frame, shape.base_angle_rad
         )[:, -1]
     )
     return score_displacement(
         shape.t_s,
-        field,
+        values,
         shape.length_m,
         thrust_t_s,
         thrust_n,
@@ -387,4 +407,5 @@ def score_trial(
         tip_x=tip_x,
         tip_frame=tip_frame,
         phase0_s=phase0_s,
+        field=field,
     )

@@ -17,6 +17,10 @@ from numpy.typing import NDArray
 ShapeModel = Literal["affine", "polynomial"]
 MetricFrame = Literal["root", "lab"]
 ShapeSource = Literal["affine", "polynomial", "body"]
+# Which field of the body the TWI decomposes: the centerline's x ("displacement"), its
+# tangent angle alpha(s, t) ("angle") or its curvature ("curvature", the same in every frame).
+MetricField = Literal["displacement", "angle", "curvature"]
+METRIC_FIELDS: tuple[MetricField, ...] = ("displacement", "angle", "curvature")
 
 _COORD_WIDTH = {"affine": 2, "polynomial": 3}
 
@@ -109,10 +113,12 @@ class ShapeSeries:
 class Scores:
     """A trial's scores over whole steady-state cycles.
 
-    ``frame`` (the TWI's: "root" or "lab"), ``tip_frame`` (the tip range's and deflection's)
-    and ``shape_source`` ("affine", "polynomial" or "body": the estimator's model
-    coordinates, or the twin's full body centerline) say how the scores were taken, so
-    scores from different definitions are never mixed silently.
+    ``frame`` (the TWI's: "root" or "lab"), ``field`` (the TWI's: "displacement",
+    "angle" or "curvature"), ``tip_frame`` (the tip range's and deflection's) and
+    ``shape_source`` ("affine", "polynomial" or "body": the estimator's model coordinates,
+    or the twin's full body centerline) say how the scores were taken, so scores from
+    different definitions are never mixed silently. ``field`` defaults to "displacement",
+    the only field before it was recorded: a stored score without it is a displacement TWI.
     """
 
     twi: float
@@ -124,6 +130,7 @@ class Scores:
     frame: MetricFrame
     shape_source: ShapeSource
     tip_frame: MetricFrame
+    field: MetricField = "displacement"
 
     def as_dict(self) -> dict[str, float | int | str]:
         """Plain JSON-ready values (for the store and ``--json`` output)."""

@@ -73,6 +73,22 @@ def parse_amplitudes(first: str, extra: list[str]) -> list[float]:
     return values
 
 
+def twi_definition(field: str | None, frame: str | None) -> tuple[str, str]:
+    """The TWI's field and frame: the options given, else the project's definition."""
+    from estimators.metrics import DEFAULT_FIELD, DEFAULT_FRAME
+    from estimators.types import METRIC_FIELDS
+
+    field = DEFAULT_FIELD if field is None else field
+    frame = DEFAULT_FRAME if frame is None else frame
+    if field not in METRIC_FIELDS:
+        raise UserInputError(
+            f"--twi-field: must be one of {', '.join(METRIC_FIELDS)}, got {field!r}"
+        )
+    if frame not in ("lab", "root"):
+        raise UserInputError(f"--twi-frame: must be lab or root, got {frame!r}")
+    return field, frame
+
+
 @app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": False})
 def sweep(
     ctx: typer.Context,
@@ -91,9 +107,17 @@ def sweep(
     plot: Annotated[
         Path | None, typer.Option(help="Draw Fig. 5 (thrust, tip, TWI) to a PNG.")
     ] = None,
+    twi_field: Annotated[
+        str | None,
+        typer.Option(help="TWI of: displacement, angle or curvature (default: the project's)."),
+    ] = None,
+    twi_frame: Annotated[
+        str | None, typer.Option(help="TWI in the lab or root frame (default: the project's).")
+    ] = None,
 ) -> None:
     """True (noise-free) TWI, tip deflection and thrust of the twin on an (f/f0, A) grid."""
     _check_material(material)
+    field, frame = twi_definition(twi_field, twi_frame)
     amps = parse_amplitudes(amplitudes, list(ctx.args))
     grid = parse_ratios(ratios)
     if plot is not None and plot.suffix.lower() != ".png":
@@ -104,8 +128,9 @@ def sweep(
     import numpy as np
     from rich.progress import Progress
 
-    from drivers.sim.twin import Twin
+    from drivers.sim.twin import Twin, twi_key
 
+    key = twi_key(field, frame, "affine")
     twin = Twin.from_preset(material)
     f0 = twin.params.f0_hz
     rows: list[dict[str, Any]] = []
@@ -125,7 +150,7 @@ def sweep(
                         "frequency_hz": ratio * f0,
                         "ratio": ratio,
                         "amplitude_deg": amp,
-                        "twi": m["twi"],
+                        "twi": m[key],
                         "tip_deflection": m["tip_deflection"],
                         "thrust_mean": m["thrust_mean"],
                         "servo_amplitude_deg": float(np.rad2deg(m["servo_amplitude_rad"])),
@@ -133,14 +158,20 @@ def sweep(
                 )
                 progress.advance(task)
     if plot is not None:
-        plot_fig5(rows, material, f0, plot)
+        plot_fig5(rows, material, f0, plot, twi_label=f"TWI ({frame}-frame {field})")
     if json_out:
-        doc = {"material": material, "f0_hz": f0, "rows": rows}
+        doc = {
+            "material": material,
+            "f0_hz": f0,
+            "twi_field": field,
+            "twi_frame": frame,
+            "rows": rows,
+        }
         typer.echo(json.dumps(doc))
         return
     from rich.table import Table
 
-    table = Table(title=f"twin sweep: {material} (f0 = {f0:g} Hz)")
+    table = Table(title=f"twin sweep: {material} (f0 = {f0:g} Hz; TWI of the {frame} {field})")
     for col in ("f (Hz)", "f/f0", "A (deg)", "TWI", "tip defl. (rad)", "thrust (N)", "servo A"):
         table.add_column(col, justify="right")
     for r in rows:
@@ -156,7 +187,9 @@ def sweep(
     Console().print(table)
 
 
-def plot_fig5(rows: list[dict[str, Any]], material: str, f0_hz: float, path: Path) -> None:
+def plot_fig5(
+    rows: list[dict[str, Any]], material: str, f0_hz: float, path: Path, twi_label: str = "TWI"
+) -> None:
     """The paper's Fig. 5 a-c: thrust, tip deflection and TWI against f/f0, per amplitude."""
     import matplotlib
 
@@ -169,7 +202,7 @@ def plot_fig5(rows: list[dict[str, Any]], material: str, f0_hz: float, path: Pat
         x = [r["ratio"] for r in sel]
         for ax, key in zip(axes, ("thrust_mean", "tip_deflection", "twi"), strict=True):
             ax.plot(x, [r[key] for r in sel], marker="o", ms=3, label=f"A = {amp:g} deg")
-    for ax, label in zip(axes, ("thrust (N)", "tip deflection (rad)", "TWI"), strict=True):
+    for ax, label in zip(axes, ("thrust (N)", "tip deflection (rad)", twi_label), strict=True):
         ax.set_xlabel("f / f0")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
