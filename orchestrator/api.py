@@ -153,23 +153,52 @@ def export_trials(name: str, out: str | Path, fmt: str, db: str = DEFAULT_DB) ->
     return len(df)
 
 
-def rescore_campaign(store: Store, record: CampaignRecord, estimator: str) -> dict[str, Any]:
-    """Re-estimate every stored recording of a campaign with another estimator and re-score.
+def _with_twi(config: Any, field: str | None, frame: str | None) -> Any:
+    """``config`` with its TWI definition replaced by the options given (checked)."""
+    from orchestrator.config import TwiConfig
 
-    The new scores go to the ``rescores`` table beside the originals, never over them. The
-    scoring is the loop's own (``orchestrator.runner.score``), so a rescore differs from the
-    original only by the estimator.
+    if field is None and frame is None:
+        return config
+    try:
+        twi = TwiConfig(field=field or config.twi.field, frame=frame or config.twi.frame)
+    except ValueError:
+        raise UserInputError(
+            f"--twi-field/--twi-frame: expected displacement, angle or curvature and lab or "
+            f"root, got {field!r} and {frame!r}"
+        ) from None
+    return config.model_copy(update={"twi": twi})
+
+
+def rescore_campaign(
+    store: Store,
+    record: CampaignRecord,
+    estimator: str | None,
+    *,
+    twi_field: str | None = None,
+    twi_frame: str | None = None,
+) -> dict[str, Any]:
+    """Re-estimate every stored recording of a campaign and re-score it.
+
+    ``estimator`` is another checkpoint, or None for the campaign's own. The TWI is taken
+    under the campaign file's ``twi`` definition (today's defaults when the stored file did
+    not name one: an older campaign is so recomputed under the project's current
+    definition), or under ``twi_field``/``twi_frame`` when given. The new scores go to the
+    ``rescores`` table beside the originals, never over them, and name their definition.
+    The scoring is the loop's own (``orchestrator.runner.score``).
     """
     from estimators.estimator import FrozenEstimator
     from orchestrator.config import config_from_stored
     from orchestrator.runner import objective_of, score
     from orchestrator.store.views import rescore_json
 
+    config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
+    config = _with_twi(config, twi_field, twi_frame)
+    if estimator is None:
+        estimator = config.estimator.checkpoint
     try:
         est = FrozenEstimator.load(estimator)
     except (ValueError, OSError) as exc:
         raise UserInputError(f"--estimator {estimator}: {exc}") from None
-    config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
     done: list[dict[str, Any]] = []
     skipped: list[int] = []
     for t in store.trials(record.id):
@@ -209,6 +238,8 @@ def rescore_campaign(store: Store, record: CampaignRecord, estimator: str) -> di
         "campaign": record.name,
         "estimator": str(estimator),
         "estimator_hash": est.content_hash,
+        "twi_field": config.twi.field,
+        "twi_frame": config.twi.frame,
         "trials": done,
         "skipped": skipped,
     }

@@ -217,6 +217,18 @@ class ObjectiveConfig(_Model):
     direction: Literal["maximize", "minimize"] = "maximize"
 
 
+class TwiConfig(_Model):
+    """Which field of the estimated shape the TWI decomposes, and in which frame.
+
+    The defaults are the project's definition (``estimators.metrics.DEFAULT_FIELD`` and
+    ``DEFAULT_FRAME``, settled in docs/twin-calibration.md; a test keeps them equal); a lab
+    whose paper used another can name it here.
+    """
+
+    field: Literal["displacement", "angle", "curvature"] = "displacement"
+    frame: Literal["lab", "root"] = "lab"
+
+
 class GridPoint(_Model):
     frequency: float = Field(gt=0)  # in the search space's frequency unit
     amplitude_deg: float = Field(gt=0)
@@ -344,6 +356,7 @@ class CampaignConfig(_Model):
     rig: RigConfig
     search_space: SearchSpaceConfig
     objective: ObjectiveConfig = ObjectiveConfig()
+    twi: TwiConfig = TwiConfig()
     optimiser: OptimiserConfig = OptimiserConfig()
     protocol: ProtocolConfig = ProtocolConfig()
     estimator: EstimatorConfig = EstimatorConfig()

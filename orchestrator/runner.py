@@ -51,6 +51,7 @@ from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.plan import StepTimes, TrialPlan, execute, plan_trial
 from orchestrator.store.store import CampaignRecord, Store, StoreError, TrialRecord
+from orchestrator.twi_definition import pin_stored_twi, twi_hint
 
 log = logging.getLogger("tentacle.campaign")
 
@@ -363,6 +364,8 @@ def score(config: CampaignConfig, recording: Any, shape: Any) -> Any:
         w.frequency_hz,
         w.warmup_cycles,
         w.measured_cycles,
+        frame=config.twi.frame,
+        field=config.twi.field,
     )
 
 
@@ -425,9 +428,10 @@ def open_campaign(
             "--resume to continue it, or give the new campaign another name"
         )
     old = config_from_stored(record.yaml_text, f"{config.name} (stored)")
+    old = pin_stored_twi(store, record, old)
     diff = compare_configs(old, config)
     if diff.refused:
-        raise UserInputError(f"{where}: {diff.explain()}")
+        raise UserInputError(f"{where}: {diff.explain()}{twi_hint(diff, old)}")
     if diff.allowed:
         if not extend:
             raise UserInputError(

@@ -394,22 +394,42 @@ def plot(
 def rescore(
     name: NameArg,
     estimator: Annotated[
-        str, typer.Option("--estimator", help="Checkpoint file, or a shipped estimator name.")
-    ],
+        str | None,
+        typer.Option(
+            "--estimator",
+            help="Checkpoint file, or a shipped estimator name (default: the campaign's own).",
+        ),
+    ] = None,
+    twi_field: Annotated[
+        str | None,
+        typer.Option(help="TWI of: displacement, angle or curvature (default: the campaign's)."),
+    ] = None,
+    twi_frame: Annotated[
+        str | None, typer.Option(help="TWI in the lab or root frame (default: the campaign's).")
+    ] = None,
     db: DbOption = DEFAULT_DB,
     as_json: JsonOption = False,
 ) -> None:
-    """Re-estimate every stored recording with another estimator; originals are kept."""
+    """Re-estimate every stored recording and re-score it; originals are kept.
+
+    The TWI is taken under the campaign's definition (a campaign stored before files named
+    one: the project's current definition), or under --twi-field/--twi-frame.
+    """
     from orchestrator import api
 
     with campaign_in(name, db) as (store, record):
-        summary = api.rescore_campaign(store, record, estimator)
+        summary = api.rescore_campaign(
+            store, record, estimator, twi_field=twi_field, twi_frame=twi_frame
+        )
     if as_json:
         emit_json(summary)
         return
     from rich.table import Table
 
-    table = Table(title=f"{name} re-scored with {summary['estimator']}")
+    table = Table(
+        title=f"{name} re-scored with {summary['estimator']} "
+        f"(TWI of the {summary['twi_frame']}-frame {summary['twi_field']})"
+    )
     for col in ("#", "TWI (orig)", "TWI (new)", "tip deg (orig)", "tip deg (new)"):
         table.add_column(col, justify="right")
     for r in summary["trials"]:
