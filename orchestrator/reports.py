@@ -2,6 +2,8 @@
 
 - ``fig5.png``: thrust (points and a moving average of k = 3, as the paper smooths the noisy
   load cell), tip deflection and TWI against f/f0, one series per amplitude.
+- ``fig5d.png``: the first standing and traveling COD modes of the lowest- and the
+  highest-TWI trial (``orchestrator.report_modes``).
 - ``posterior.png``: the GP posterior mean and standard deviation of the objective over
   (f, A), refitted on the completed trials with the optimiser's own model
   (``orchestrator.optimiser.model.fit``), with the trials drawn on it.
@@ -302,6 +304,11 @@ def write_all(
     trials = store.trials(record.id)
     out.mkdir(parents=True, exist_ok=True)
     written = [plot_fig5(trials, config.f0_hz, out / "fig5.png", f"{record.name}: Fig. 5")]
+    from orchestrator.report_modes import plot_modes
+
+    modes = plot_modes(store, trials, config, out / "fig5d.png")
+    if modes is not None:
+        written.append(modes)
     post = plot_posterior(trials, config, out / "posterior.png")
     if post is not None:
         written.append(post)

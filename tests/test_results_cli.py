@@ -337,7 +337,8 @@ def test_plot_writes_the_figures(
     code, _, err = run(capsys, "results", "plot", "twin-run", "--out", str(out), "--db", str(db))
     assert code == 0, err
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["fig5.png", "posterior.png", "trial-3.png"]  # trial 3: the best TWI
+    # trial 3: the best TWI; fig5d: the modes of the lowest (4) and highest (3) TWI trials
+    assert names == ["fig5.png", "fig5d.png", "posterior.png", "trial-3.png"]
     for p in out.iterdir():
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -1,0 +1,109 @@
+"""The paper's Fig. 5d: the first standing and traveling COD modes of a low- and a high-TWI trial.
+
+For the completed trials with the lowest and the highest TWI, the stored estimated shape is
+turned into the campaign's TWI field (``twi:`` of the campaign file: the tangent angle, the
+displacement or the curvature, in its frame) over the trial's measured cycles, and
+decomposed (``estimators.metrics.complex_modes``). The first complex mode splits into a
+standing part ``(a - b) u1`` and a traveling part ``b (u1 + i u2)``; each is drawn as
+snapshots ``Re(part * e^{-i theta})`` over half a cycle along the body, as the paper's
+Fig. 5d draws them: where the traveling part is large, the wave travels there.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from orchestrator.config import CampaignConfig
+    from orchestrator.store import Store, TrialRecord
+
+UNITS = {"angle": "rad", "displacement": "mm", "curvature": "rad per body length"}
+N_SNAPSHOTS = 8
+
+
+def trial_modes(store: Store, trial: TrialRecord, config: CampaignConfig) -> Any | None:
+    """The first complex mode of the trial's TWI field (None without a stored shape)."""
+    from estimators.fields import metric_field
+    from estimators.metrics import complex_modes, cycle_window
+
+    blobs = store.blobs(trial.id, "shape.")
+    coords = blobs.get("shape.coords")
+    if coords is None or coords.shape[0] < 4 or "shape.t_s" not in blobs:
+        return None
+    meta: dict[str, Any] = {}
+    if "shape.meta" in blobs:
+        meta = json.loads(blobs["shape.meta"].tobytes().decode())
+    t = blobs["shape.t_s"]
+    base = blobs.get("shape.base_angle_rad", np.zeros(t.size))
+    model = str(meta.get("model", "affine"))
+    length = float(meta.get("length_m", config.length_m))
+    values = metric_field(coords, length, model, config.twi.field, 50, config.twi.frame, base)  # type: ignore[arg-type]
+    if config.twi.field == "displacement":
+        values = values * 1000.0  # mm on the plot
+    # The trial's own protocol (its recording's wave), else the campaign file's.
+    recording = store.load_recording(trial.id)
+    wave = getattr(recording, "waveform", None) or config.protocol
+    try:
+        window = cycle_window(t, trial.frequency_hz, wave.warmup_cycles, wave.measured_cycles)
+        return complex_modes(values[window.mask(t)])
+    except ValueError:
+        return None  # a truncated or motionless trial has no mode to draw
+
+
+def pick_low_high(trials: Sequence[TrialRecord]) -> list[TrialRecord]:
+    """The completed trials with the lowest and the highest TWI (one if they coincide)."""
+    scored = [t for t in trials if t.status == "completed" and t.twi is not None]
+    if not scored:
+        return []
+    low = min(scored, key=lambda t: (t.twi, t.index))
+    high = max(scored, key=lambda t: (t.twi, -t.index))
+    return [low] if low.id == high.id else [low, high]
+
+
+def plot_modes(
+    store: Store, trials: Sequence[TrialRecord], config: CampaignConfig, path: Path
+) -> Path | None:
+    """Fig. 5d to ``path``; None when no trial has a stored shape to decompose."""
+    picked = [(t, trial_modes(store, t, config)) for t in pick_low_high(trials)]
+    picked = [(t, m) for t, m in picked if m is not None]
+    if not picked:
+        return None
+    from orchestrator.reports import _pyplot
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(
+        len(picked), 2, figsize=(11, 3.4 * len(picked)), constrained_layout=True, squeeze=False
+    )
+    s = np.linspace(0.0, 1.0, 50)
+    theta = np.linspace(0.0, np.pi, N_SNAPSHOTS, endpoint=False)
+    cmap = plt.get_cmap("viridis")
+    unit = UNITS[config.twi.field]
+    for row, (trial, modes) in zip(axes, picked, strict=True):
+        b_u1, b_u2 = modes.traveling
+        parts = (
+            ("standing", modes.standing[None, :] * np.cos(theta)[:, None]),
+            ("traveling", b_u1[None, :] * np.cos(theta)[:, None] + b_u2 * np.sin(theta)[:, None]),
+        )
+        # Both parts of one trial share the scale of its mode (unit norm, times sqrt energy).
+        scale = float(np.sqrt(modes.eigenvalues[0]))
+        for ax, (name, snaps) in zip(row, parts, strict=True):
+            for k, snap in enumerate(snaps):
+                ax.plot(s, scale * snap, color=cmap(k / N_SNAPSHOTS), lw=1.1)
+            ax.axhline(0.0, color="grey", lw=0.5)
+            ax.set_title(
+                f"trial {trial.index} ({trial.frequency_hz:.3g} Hz, {trial.amplitude_deg:.3g} deg,"
+                f" TWI {modes.twi:.2f}): 1st {name} mode",
+                fontsize=9,
+            )
+            ax.set_xlabel("s (base 0, tip 1)")
+            ax.set_ylabel(f"{config.twi.frame}-frame {config.twi.field} ({unit})")
+            ax.grid(alpha=0.3)
+    fig.suptitle("First standing and traveling COD modes, lowest and highest TWI (paper Fig. 5d)")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
