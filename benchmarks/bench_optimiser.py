@@ -94,10 +94,12 @@ def _twin_key() -> str:
     import drivers.sim.physics
     import drivers.sim.presets
     import drivers.sim.twin
+    import estimators.fields
     import estimators.metrics
 
     h = hashlib.sha256()
-    for mod in (drivers.sim.twin, drivers.sim.physics, drivers.sim.presets, estimators.metrics):
+    mods = (drivers.sim.twin, drivers.sim.physics, drivers.sim.presets, estimators.metrics)
+    for mod in (*mods, estimators.fields):
         h.update(inspect.getsource(mod).encode())
     return h.hexdigest()[:16]
 

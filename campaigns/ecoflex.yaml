@@ -19,6 +19,7 @@ search_space:
   frequency: {min: 0.1, max: 1.5, unit: ratio}
   amplitude_deg: {values: [10, 20, 30]}
 objective: {metric: twi, direction: maximize}
+twi: {field: angle, frame: lab}   # the TWI of the tangent angle in the lab frame (the project's definition)
 optimiser:
   acquisition: ei_plus
   exploration_ratio: 0.8

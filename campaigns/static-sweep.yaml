@@ -15,6 +15,7 @@ search_space:
   frequency: {min: 1, max: 7, unit: hz}
   amplitude_deg: {values: [20]}
 objective: {metric: tip_deflection, direction: maximize}
+twi: {field: angle, frame: lab}   # the TWI of the tangent angle in the lab frame (the project's definition)
 optimiser:
   acquisition: grid
   seed: 0

@@ -29,18 +29,21 @@ from estimators.types import (
     ShapeSource,
 )
 
-# The project's one metric definition. The paper does not say in which frame or from which
-# shape its TWI and tip range were taken; the twin's calibration study
-# (docs/twin-calibration.md) settled it, metric by metric:
-# - TWI in the lab frame: only the lab-frame TWI has an interior peak whose position barely
-#   moves with amplitude (the root-frame TWI rises monotonically in every plausible variant);
+# The project's one metric definition. The paper does not say in which frame, from which
+# shape or of which field (the centerline's x or its tangent angle) its TWI and tip range
+# were taken; the twin's calibration study (docs/twin-calibration.md) settled it, metric by
+# metric:
+# - TWI of the tangent angle alpha(s, t), in the lab frame: the field the paper's
+#   affine-curvature reconstruction works in, and the only candidate whose peak sits near the
+#   paper's f/f0 = 0.4 and barely moves with amplitude (the lab-frame displacement peaks at
+#   0.9-1.1 f0, the root-frame fields rise monotonically, the curvature peaks above 1 f0);
 # - tip deflection in the root frame: only there does it grow with f and A and plateau past
 #   the first mode in water, as the paper's Fig. 5b (in the lab frame it falls with f);
 # - both from the affine reconstruction, as the paper's final results are.
+DEFAULT_FIELD: MetricField = "angle"  # the field the TWI decomposes (estimators.fields)
 DEFAULT_FRAME: MetricFrame = "lab"  # the TWI's frame
 DEFAULT_TIP_FRAME: MetricFrame = "root"  # the tip deflection's (and tip range's) frame
 DEFAULT_SHAPE_SOURCE: ShapeSource = "affine"
-DEFAULT_FIELD: MetricField = "displacement"  # the field the TWI decomposes (estimators.fields)
 
 
 # --------------------------------------------------------------------------------------

@@ -225,7 +225,7 @@ class TwiConfig(_Model):
     whose paper used another can name it here.
     """
 
-    field: Literal["displacement", "angle", "curvature"] = "displacement"
+    field: Literal["displacement", "angle", "curvature"] = "angle"
     frame: Literal["lab", "root"] = "lab"
 
 

@@ -316,7 +316,11 @@ def sweep_check(
     ]
     twi_err = [r["twi_error"] for r in rows]
     tip_err = [r["tip_deflection_rel_error"] for r in rows]
+    from estimators.metrics import DEFAULT_FIELD, DEFAULT_FRAME
+
     return {
+        "twi_field": DEFAULT_FIELD,
+        "twi_frame": DEFAULT_FRAME,
         "twin_seed": seed,
         "twin_drift_smoothing_s": twin.params.pressure_drift_smoothing_s,
         "sample_rate_hz": sample_rate_hz,
@@ -461,6 +465,19 @@ def reproduce(
     }
 
 
+def refresh_sweep(material: str, model: str, frozen_dir: Path | None = None) -> dict[str, Any]:
+    """Re-run the stored sweep of a shipped checkpoint on today's code and metric definition
+    and store it in place (the weights, Table I and provenance stay as they are; the content
+    hash changes with the metadata). Used when the metric definition changes."""
+    from estimators.estimator import FROZEN_DIR, FrozenEstimator
+
+    path = (frozen_dir or FROZEN_DIR) / f"{material}-{model}.safetensors"
+    est = FrozenEstimator.load(path)
+    sweep = sweep_check(est, material)
+    est.with_training_info({"sweep_check": sweep}).save(path)
+    return {k: v for k, v in sweep.items() if k != "rows"}
+
+
 def report_markdown(frozen_dir: Path | None = None) -> str:
     """Table I and the sweep check of the shipped checkpoints, as markdown for docs/."""
     from estimators.estimator import FROZEN_DIR, FrozenEstimator
@@ -535,8 +552,12 @@ def report_markdown(frozen_dir: Path | None = None) -> str:
             sweep = FrozenEstimator.load(path).metadata["training"].get("sweep_check")
             if not sweep:
                 continue
+            # Sweeps stored before the TWI's field was recorded are of the lab displacement.
+            field = sweep.get("twi_field", "displacement")
+            frame = sweep.get("twi_frame", "lab")
             lines += [
-                f"**{material}-{model}**: {sweep['within_tolerance']} of "
+                f"**{material}-{model}** (TWI of the {frame}-frame {field}): "
+                f"{sweep['within_tolerance']} of "
                 f"{sweep['n_settings']} settings within both tolerances; TWI error mean "
                 f"{sweep['twi_error_mean']:.3f}, max {sweep['twi_error_max']:.3f}; tip "
                 f"deflection relative error mean "
@@ -564,9 +585,15 @@ if __name__ == "__main__":
     import sys
 
     # python -m orchestrator.estimator_reproduce [--noise-floor MATERIAL]
+    #                                            [--refresh-sweep MATERIAL MODEL]
     if sys.argv[1:2] == ["--noise-floor"] and len(sys.argv) == 3:
         print(noise_floor_markdown(sys.argv[2]))
+    elif sys.argv[1:2] == ["--refresh-sweep"] and len(sys.argv) == 4:
+        print(refresh_sweep(sys.argv[2], sys.argv[3]))
     elif len(sys.argv) == 1:
         print(report_markdown())
     else:
-        sys.exit("usage: python -m orchestrator.estimator_reproduce [--noise-floor MATERIAL]")
+        sys.exit(
+            "usage: python -m orchestrator.estimator_reproduce "
+            "[--noise-floor MATERIAL | --refresh-sweep MATERIAL MODEL]"
+        )

@@ -77,7 +77,12 @@ def plot_modes(
 
     plt = _pyplot()
     fig, axes = plt.subplots(
-        len(picked), 2, figsize=(11, 3.4 * len(picked)), constrained_layout=True, squeeze=False
+        len(picked),
+        2,
+        figsize=(11, 3.4 * len(picked)),
+        constrained_layout=True,
+        squeeze=False,
+        sharey="row",  # both parts of a trial on one scale: their sizes compare directly
     )
     s = np.linspace(0.0, 1.0, 50)
     theta = np.linspace(0.0, np.pi, N_SNAPSHOTS, endpoint=False)

@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 
 from drivers.waveform import Waveform
 from estimators.metrics import (
+    DEFAULT_FIELD,
     DEFAULT_FRAME,
     DEFAULT_SHAPE_SOURCE,
     complex_modes,
@@ -345,11 +346,16 @@ def test_score_trial_small_traveling_shape_matches_linear_theory() -> None:
     f, fs, e = 1.0, 100.0, 1e-5
     t = np.arange(500) / fs
     q = np.stack((e * np.sin(2 * np.pi * f * t), 3 * e * np.cos(2 * np.pi * f * t)), axis=-1)
-    scores = score_trial(_shape(q, np.zeros_like(t), t), t, np.zeros_like(t), f, 1, None)
+    shape = _shape(q, np.zeros_like(t), t)
+    scores = score_trial(shape, t, np.zeros_like(t), f, 1, None, field="displacement")
     s = np.linspace(0, 1, 50)
     sv = np.linalg.svd(np.stack((s**2 / 2, s**3 / 2), axis=1), compute_uv=False)
     assert scores.n_cycles == 4
     assert scores.twi == pytest.approx(sv[1] / sv[0], abs=1e-6)
+    # Its tangent angle q1 s + q2 s^2/2 is exactly linear in q: the shapes [s/2, 3 s^2/4].
+    angle = score_trial(shape, t, np.zeros_like(t), f, 1, None, field="angle")
+    sv = np.linalg.svd(np.stack((s / 2, 3 * s**2 / 4), axis=1), compute_uv=False)
+    assert (angle.field, angle.twi) == ("angle", pytest.approx(sv[1] / sv[0], abs=1e-9))
 
 
 def test_score_displacement_body_source_and_separate_thrust_clock() -> None:
@@ -367,6 +373,7 @@ def test_score_displacement_body_source_and_separate_thrust_clock() -> None:
 def test_default_definitions_are_valid_choices() -> None:
     assert DEFAULT_FRAME in ("root", "lab")
     assert DEFAULT_SHAPE_SOURCE in ("affine", "body")
+    assert DEFAULT_FIELD in ("displacement", "angle", "curvature")
 
 
 # --------------------------------------------------------------------------------------
