@@ -160,17 +160,21 @@ def test_the_servo_angle_drives_a_rigid_rotation_when_very_stiff() -> None:
 def test_calibrated_twin_shows_the_documented_fig5_behaviours() -> None:
     """The calibration's claims (docs/twin-calibration.md) on a coarse grid."""
     twin = Twin.from_preset("dragonskin")
-    ratios = [0.2, 0.6, 1.0, 1.4]
+    ratios = [0.1, 0.4, 0.6, 1.0, 1.4]
     grid = {
         a: [twin.true_metrics(r * twin.params.f0_hz, math.radians(a)) for r in ratios]
         for a in (10.0, 30.0)
     }
     for rows in grid.values():
-        twi = [m["twi"] for m in rows]  # the project's definition: lab frame, affine
-        assert max(twi[1:3]) > max(twi[0], twi[3]) + 0.1  # an interior maximum in f
+        # The project's definition (the lab-frame tangent angle, affine) peaks near 0.4 f0 ...
+        twi = [m["twi"] for m in rows]
+        assert twi[1] > twi[2] and twi[1] > max(twi[0], twi[3], twi[4]) + 0.1
+        # ... the lab-frame displacement's (the definition before issue 16) near 1 f0.
+        disp = [m["twi_lab_affine"] for m in rows]
+        assert disp[3] > max(disp[:3]) and disp[3] > disp[4] + 0.02
         tip = [m["tip_deflection_root_affine"] for m in rows]
-        assert tip[0] < tip[1] < tip[2]  # grows with f ...
-        assert abs(tip[3] - tip[2]) < 0.1 * tip[2]  # ... and has levelled off by 1.4 f0
+        assert tip[0] < tip[2] < tip[3]  # grows with f ...
+        assert abs(tip[4] - tip[3]) < 0.1 * tip[3]  # ... and has levelled off by 1.4 f0
         thrust = [m["thrust_mean"] for m in rows]
         assert all(b > a > 0 for a, b in itertools.pairwise(thrust))
     for lo, hi in zip(grid[10.0], grid[30.0], strict=True):
