@@ -54,6 +54,7 @@ from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.plan import StepTimes, TrialPlan, execute, plan_trial
 from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, LeaseHeld, new_owner
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError, TrialRecord
+from orchestrator.twi_definition import pin_stored_twi, twi_hint
 
 log = logging.getLogger("tentacle.campaign")
 
@@ -433,6 +434,8 @@ def score(config: CampaignConfig, recording: Any, shape: Any) -> Any:
         w.frequency_hz,
         w.warmup_cycles,
         w.measured_cycles,
+        frame=config.twi.frame,
+        field=config.twi.field,
     )
 
 
@@ -526,9 +529,10 @@ def open_campaign(
                 f"process: {exc}. Wait for it to end, or stop it (Ctrl-C) first"
             ) from None
     old = config_from_stored(record.yaml_text, f"{config.name} (stored)")
+    old = pin_stored_twi(store, record, old)
     diff = compare_configs(old, config)
     if diff.refused:
-        raise UserInputError(f"{where}: {diff.explain()}")
+        raise UserInputError(f"{where}: {diff.explain()}{twi_hint(diff, old)}")
     if diff.allowed and not extend:
         raise UserInputError(
             f"{where}: the campaign file changed since {config.name!r} started "
