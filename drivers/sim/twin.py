@@ -262,7 +262,7 @@ class Twin:
         p_kpa, pressure_counts, load_counts, theta = self.sensor_streams(
             servo, phi, thrust, sample_rate_hz, trial_index
         )
-        truth = self._ground_truth(t, servo, phi, thrust, waveform)
+        truth = self.ground_truth(t, servo, phi, thrust, waveform)
         return TwinRun(
             t_s=t,
             commanded_angle_rad=np.asarray(commanded_rad, dtype=np.float64),
@@ -339,19 +339,9 @@ class Twin:
         thrust: NDArray[np.float64],
         waveform: Waveform | None,
     ) -> GroundTruth:
-        """The truth of a motion played elsewhere (the co-simulation's stepped plant):
-        samples at ``t`` (device time from the wave's start) of the servo angle, the
-        chain's state and the thrust."""
-        return self._ground_truth(t, servo, phi, thrust, waveform)
-
-    def _ground_truth(
-        self,
-        t: NDArray[np.float64],
-        servo: NDArray[np.float64],
-        phi: NDArray[np.float64],
-        thrust: NDArray[np.float64],
-        waveform: Waveform | None,
-    ) -> GroundTruth:
+        """The truth of a motion: samples at ``t`` (device time from the wave's start) of the
+        servo angle, the chain's state and the thrust (from run_waveform, or from the
+        co-simulation's stepped plant)."""
         from estimators.metrics import cycle_window
 
         t_cam, q, c, base_cam = self.camera_labels(t, servo, phi)
