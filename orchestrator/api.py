@@ -70,7 +70,7 @@ def campaigns_dataframe(db: str = DEFAULT_DB) -> pd.DataFrame:
     with open_results(db) as store:
         rows = []
         for s in store.campaign_summaries():
-            row = campaign_json(s["campaign"], s["counts"])
+            row = campaign_json(s["campaign"], s["counts"], s["lease"])
             by = row.pop("trials_by_status")
             row.update({f"n_{k}": v for k, v in by.items()})
             rows.append(row)

@@ -568,7 +568,7 @@ def test_an_overlong_name_is_told_its_limit_and_why(tmp_path: Path) -> None:
     msg = load_error(path)  # before the fix: "expected non-empty text"
     assert msg.startswith(f"{path}:1: name: expected at most 200 characters")
     assert "file names" in msg and "got 5000 characters" in msg
-    assert len(msg) < 300  # the 5000 characters are not echoed back
+    assert "n" * 201 not in msg  # the 5000 characters are not echoed back
 
 
 def test_absurdly_deep_nesting_is_refused_not_a_recursion_error(tmp_path: Path) -> None:

@@ -18,6 +18,7 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.parse
 from collections.abc import Iterator
@@ -45,11 +46,15 @@ def _require_browser() -> None:
 
 
 @pytest.fixture
-def browser(tmp_path: Path) -> Iterator[Any]:
+def browser() -> Iterator[Any]:
     _require_browser()
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
+    # Chromium keeps unix sockets in its profile and under TMPDIR: a deep temp path would pass
+    # the 108-byte socket-path limit and the browser would not start, so both stay short.
+    short_tmp = tempfile.mkdtemp(prefix="tentacle-chromium-", dir="/tmp")
+    profile = Path(short_tmp) / "profile"
     options = webdriver.ChromeOptions()
     options.binary_location = str(CHROMIUM)
     for flag in (
@@ -62,17 +67,19 @@ def browser(tmp_path: Path) -> Iterator[Any]:
         "--disable-component-update",
         "--disable-sync",
         "--disable-dev-shm-usage",
-        f"--user-data-dir={tmp_path / 'chromium-profile'}",
+        f"--user-data-dir={profile}",
         "--window-size=1400,2400",
     ):
         options.add_argument(flag)
     options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(options=options, service=Service(str(CHROMEDRIVER)))
+    service = Service(str(CHROMEDRIVER), env={**os.environ, "TMPDIR": short_tmp})
+    driver = webdriver.Chrome(options=options, service=service)
     driver.set_page_load_timeout(60)
     try:
         yield driver
     finally:
         driver.quit()
+        shutil.rmtree(short_tmp, ignore_errors=True)
 
 
 def screenshots(tmp_path: Path) -> Path:

@@ -116,7 +116,7 @@ def campaigns_document(db: Any, now: dt.datetime) -> dict[str, Any]:
     rows = []
     for summary in store.campaign_summaries():
         record = summary["campaign"]
-        row = campaign_json(record, summary["counts"])
+        row = campaign_json(record, summary["counts"], summary["lease"])
         trials = db.trials(record.id)
         row["progress"] = progress_json(record, trials, stored_config(record), now)
         rows.append(row)

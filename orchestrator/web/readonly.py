@@ -89,7 +89,8 @@ class ReadOnlyDatabase:
         else:
             self.engine = create_engine(self.url, execution_options={"postgresql_readonly": True})
         self._check_schema()
-        self.store = Store(self.url, self.engine, self.engine)
+        self.store = Store(self.url, self.engine, self.engine, readonly=True)
+        self.store.revision = schema.HEAD_REVISION  # checked above: the lease tables exist
         self._lock = threading.Lock()
         self._trials: dict[int, tuple[dict[str, Any], list[TrialRecord]]] = {}
 
@@ -110,7 +111,7 @@ class ReadOnlyDatabase:
         if revision != schema.HEAD_REVISION:
             raise StoreError(
                 f"{self.shown} is at schema revision {revision!r}; the dashboard only reads "
-                f"{schema.HEAD_REVISION!r} (any `tentacle results list --db ...` upgrades it)"
+                f"{schema.HEAD_REVISION!r} (a `tentacle run` or `resume` on it upgrades it)"
             )
 
     def fingerprint(self, campaign_id: int | None = None) -> dict[str, Any]:
