@@ -19,9 +19,9 @@ import pytest
 
 from drivers.recording import GroundTruth, Recording, RecordingQuality
 from drivers.waveform import Waveform
-from orchestrator.cli import main
 from orchestrator.reports import fig5_series, moving_average
 from orchestrator.store import Store
+from tests.cli_support import run
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -132,16 +132,6 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
                 objective=tip,
             )
     return path
-
-
-def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    try:
-        main(list(argv))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def run_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict:
