@@ -1,6 +1,6 @@
 /* CRC-16/CCITT-FALSE (poly 0x1021) per-byte table, generated from the polynomial:
  * table[i] is the CRC register after shifting the byte i through 8 steps from 0.
- * tests/test_firmware_build.py checks it against the bitwise definition. */
+ * tests/drivers/test_firmware_build.py checks it against the bitwise definition. */
 #ifndef TENTACLE_CRC_TABLE_H
 #define TENTACLE_CRC_TABLE_H
 #include <avr/pgmspace.h>

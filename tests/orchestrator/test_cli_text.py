@@ -16,7 +16,7 @@ import pytest
 from orchestrator.store import Store
 from tests.cli_support import run
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def deep(base: Path, depth: int) -> Path:

@@ -3,7 +3,7 @@ build that leaves the stack less than a quarter of the SRAM; the CRC table compi
 is the polynomial's.
 
 Independent truths: avr-size's own section sizes, the ATmega328P's 2048 bytes of SRAM, and
-the CRC-16/CCITT-FALSE definition computed bit by bit (tests/test_protocol.py's reference).
+the CRC-16/CCITT-FALSE definition computed bit by bit (tests/drivers/test_protocol.py's reference).
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import subprocess
 from pathlib import Path
 
 from tests.cosim_support import require_simavr
-from tests.test_protocol import crc_reference
+from tests.drivers.test_protocol import crc_reference
 
-FIRMWARE = Path(__file__).resolve().parents[1] / "firmware"
+FIRMWARE = Path(__file__).resolve().parents[2] / "firmware"
 
 
 def test_the_build_reports_its_size_and_keeps_a_quarter_of_sram(tmp_path: Path) -> None:

@@ -25,9 +25,9 @@ import pytest
 from estimators.checkpoint import load_checkpoint, save_checkpoint
 from estimators.estimator import FROZEN_DIR
 from orchestrator.store import Store
-from tests.test_results_cli import TWIN_TRIALS, TWIN_YAML, Shape, recording, run
+from tests.orchestrator.test_results_cli import TWIN_TRIALS, TWIN_YAML, Shape, recording, run
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[3]
 DRAGONSKIN = FROZEN_DIR / "dragonskin-affine.safetensors"
 ECOFLEX = FROZEN_DIR / "ecoflex-affine.safetensors"
 

@@ -19,7 +19,14 @@ from pathlib import Path
 
 import pytest
 
-from tests.test_campaign_e2e import REPO, finished, rows, tentacle, wait_for, write_campaign
+from tests.orchestrator.test_campaign_e2e import (
+    REPO,
+    finished,
+    rows,
+    tentacle,
+    wait_for,
+    write_campaign,
+)
 
 
 def completed_per_slot(db: Path) -> Counter[object]:

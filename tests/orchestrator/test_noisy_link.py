@@ -20,10 +20,10 @@ from orchestrator.config import parse_campaign
 from orchestrator.display import CampaignDisplay
 from orchestrator.errors import UserInputError
 from orchestrator.runner import open_rig, run_file
-from tests.test_campaign_e2e import final_attempts, rows
-from tests.test_rig_sim import SEED, TRIAL, WAVE, assert_samples_are_the_twins, calibration
+from tests.drivers.test_rig_sim import SEED, TRIAL, WAVE, assert_samples_are_the_twins, calibration
+from tests.orchestrator.test_campaign_e2e import final_attempts, rows
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 NOISY = "sim://dragonskin?seed=1&garbage=0.001&drop=0.002"
 # The estimator's own goal on the twin (docs/estimator.md, "TWI and tip deflection from the
 # estimated shape"): within 0.05 of the true TWI and 5% of the true tip deflection. The dry

@@ -435,7 +435,7 @@ WRITER = """
 import sys
 import numpy as np
 from orchestrator.store import Store
-from tests.test_store import Shape, make_recording
+from tests.orchestrator.store.test_store import Shape, make_recording
 
 store = Store.open(sys.argv[1])
 c = store.create_campaign("crash", "name: crash\\n", "h", "0.1.0")
@@ -450,7 +450,7 @@ while True:
 
 
 def test_kill_9_mid_write_leaves_whole_trials_only(db: Path) -> None:
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[3]
     proc = subprocess.Popen(
         [sys.executable, "-c", WRITER, f"sqlite:///{db}"],
         cwd=root,

@@ -12,7 +12,7 @@ import pytest
 
 from tests.cli_support import run
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 COMMANDS = [
     [],
     ["run"],

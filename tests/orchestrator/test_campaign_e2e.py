@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 # Short trials: device time is virtual on the simulator, so a trial costs milliseconds of
 # physics plus the host's own work; realtime=1 (signal tests) paces it to the wall clock.
 CAMPAIGN = """\

@@ -23,7 +23,7 @@ from orchestrator.reports import fig5_series, moving_average
 from orchestrator.store import Store
 from tests.cli_support import run
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 TWIN_YAML = """\
 name: twin-run

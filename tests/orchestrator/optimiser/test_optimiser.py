@@ -24,7 +24,7 @@ from orchestrator.optimiser import (
     Setting,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 
 # A smooth bump with a known maximum of 1.0 at (2.0 Hz, 20 deg) on 1..5 Hz x 5..30 deg.
 F_OPT, A_OPT = 2.0, 20.0
@@ -255,7 +255,7 @@ _SCRIPT = textwrap.dedent(
     import json, sys, torch
     torch.set_num_threads(int(sys.argv[1]))
     torch.manual_seed(int(sys.argv[2]))  # the caller's RNG state must not matter
-    sys.path.insert(0, "tests")
+    sys.path.insert(0, "tests/orchestrator/optimiser")
     from test_optimiser import decisions
     print(json.dumps(decisions(json.loads(sys.argv[3]))))
     """

@@ -173,7 +173,7 @@ def test_interrupt_mid_wave_parks_the_servo(twin: Twin, how: str) -> None:
     #   (A real SIGINT from a timer thread failed 2 of 3 full-suite runs on 2026-12-12, never
     #   alone, and not in 35 later tries: the run returned normally. The likely cause, a
     #   handler run inside a finaliser, where Python drops the exception, is real:
-    #   tests/test_interrupts.py shows it. Hence the second way.)
+    #   tests/orchestrator/test_interrupts.py shows it. Hence the second way.)
     # - the caller's abort check (the campaign's InterruptGuard.check_abort), which the rig
     #   polls on every pass of that wait.
     # Either way the wave is cut short and the servo is at neutral.
