@@ -13,10 +13,13 @@ ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("torch", "botorch", "gpytorch", "cv2", "matplotlib")
 
 
-def _imported_top_packages(package: str) -> set[str]:
-    """Every top-level package named in an import statement anywhere under ``package``."""
+def _imported_top_packages(package: str, *, outside: str | None = None) -> set[str]:
+    """Every top-level package named in an import statement anywhere under ``package``
+    (a module-level or a lazy one), leaving out the subpackage ``outside`` if given."""
     names: set[str] = set()
     for path in (ROOT / package).rglob("*.py"):
+        if outside is not None and path.is_relative_to(ROOT / package / outside):
+            continue
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Import):
                 names.update(alias.name.split(".")[0] for alias in node.names)
@@ -33,6 +36,12 @@ def test_estimators_import_neither_orchestrator_nor_drivers() -> None:
     imported = _imported_top_packages("estimators")
     assert "orchestrator" not in imported
     assert "drivers" not in imported
+
+
+def test_only_drivers_sim_imports_estimators() -> None:
+    # The simulator scores its own ground truth with the estimators' shape fits and metrics;
+    # the driver of a real rig (rig, protocol, recording, calibration, ...) needs none of it.
+    assert "estimators" not in _imported_top_packages("drivers", outside="sim")
 
 
 def _heavy_modules_after(argv: list[str], cwd: Path) -> tuple[int, list[str]]:
