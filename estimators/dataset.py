@@ -127,7 +127,8 @@ def save_dataset(dataset: ShapeDataset, path: str | Path) -> Path:
     arrays["metadata_json"] = np.array(json.dumps(dataset.metadata(), sort_keys=True))
     tmp = path.with_name(path.name + ".partial")
     with open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+        # numpy's stub reads **arrays as possibly holding its allow_pickle flag; it does not.
+        np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
     tmp.replace(path)
     return path
 

@@ -23,7 +23,7 @@ from estimators.resampling import resample_to_rate
 
 if TYPE_CHECKING:
     from estimators.lstm import ShapeLSTM
-    from estimators.types import RecordingLike, ShapeSeries
+    from estimators.types import RecordingLike, ShapeModel, ShapeSeries
 
 FROZEN_DIR = Path(__file__).resolve().parent / "frozen"
 OUTPUT_MODELS: dict[str, tuple[str, ...]] = {
@@ -68,7 +68,7 @@ class FrozenEstimator:
     def __init__(self, checkpoint: Checkpoint) -> None:
         meta = checkpoint.metadata
         try:
-            self.output_model: str = meta["output_model"]
+            self.output_model: ShapeModel = meta["output_model"]  # checked below
             self.outputs: tuple[str, ...] = tuple(meta["outputs"])
             self.channels: tuple[str, ...] = tuple(meta["channels"])
             self.sample_rate_hz: float = float(meta["estimator_rate_hz"])
@@ -263,7 +263,7 @@ class FrozenEstimator:
         )
         return ShapeSeries(
             t_s=pred.t_s,
-            model=self.output_model,  # type: ignore[arg-type]
+            model=self.output_model,
             coords=pred.values,
             length_m=float(recording.length_m),
             base_angle_rad=base,

@@ -25,6 +25,7 @@ from scipy.interpolate import CubicSpline
 from estimators.dataset import ShapeDataset
 from estimators.estimator import FrozenEstimator
 from estimators.shape import tip_positions
+from estimators.types import ShapeModel
 
 SEGMENT_COLUMNS = {"affine": (0, 1), "polynomial": (1, 2)}
 SEGMENT_NAMES = {"affine": ("q1", "q2"), "polynomial": ("c2", "c3")}
@@ -86,7 +87,7 @@ def table_one(estimator: FrozenEstimator, datasets: Sequence[ShapeDataset]) -> T
 
 
 def table_from_frames(
-    model: str,
+    model: ShapeModel,
     estimate: NDArray[np.float64],
     truth: NDArray[np.float64],
     length_m: float,

@@ -510,7 +510,7 @@ def _tangent_guess(pts: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[
     mid = 0.5 * (grid[1:] + grid[:-1])
     design = np.stack((mid, 0.5 * mid * mid), axis=-1)  # (k, 2), the same for every frame
     coef, *_ = np.linalg.lstsq(design, ang.T, rcond=None)
-    return coef.T
+    return np.asarray(coef.T, dtype=np.float64)  # float64 already; numpy's stubs lose it
 
 
 def fit_affine(

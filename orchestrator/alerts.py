@@ -18,6 +18,7 @@ never raises into the campaign, and a slow target costs at most ``timeout_s`` pe
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import json
 import logging
 import os
@@ -132,7 +133,7 @@ def send(config: AlertsConfig, alert: Alert) -> list[str]:
         return []
     problems: list[str] = []
     targets: list[tuple[str, Callable[[], None]]] = [
-        (f"webhook {url}", lambda url=url: _post_webhook(url, alert, config.timeout_s))
+        (f"webhook {url}", functools.partial(_post_webhook, url, alert, config.timeout_s))
         for url in config.webhook
     ]
     if config.email is not None:

@@ -38,7 +38,9 @@ def pin_stored_twi(store: Any, record: Any, old: CampaignConfig) -> CampaignConf
             field, frame = recorded_twi_definition(trial.scores)
             if (field, frame) == (old.twi.field, old.twi.frame):
                 return old
-            return old.model_copy(update={"twi": TwiConfig(field=field, frame=frame)})  # type: ignore[arg-type]
+            # Validated like the file's own key: stored strings, not the config's literals.
+            twi = TwiConfig.model_validate({"field": field, "frame": frame})
+            return old.model_copy(update={"twi": twi})
     return old
 
 

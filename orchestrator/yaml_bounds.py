@@ -34,7 +34,7 @@ class BoundedSafeLoader(yaml.SafeLoader):
         self._expanded: dict[int, int] = {}  # id(node) -> its expanded size, once composed
         self._depth = 0
 
-    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node | None:
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
             target = self.anchors.get(event.anchor)
@@ -47,7 +47,7 @@ class BoundedSafeLoader(yaml.SafeLoader):
                     "(a recursive alias)",
                     event.start_mark,
                 )
-            return super().compose_node(parent, index)  # type: ignore[no-any-return]
+            return super().compose_node(parent, index)
         if self._depth >= MAX_DEPTH:
             raise ComposerError(
                 None,
@@ -60,6 +60,8 @@ class BoundedSafeLoader(yaml.SafeLoader):
             node = super().compose_node(parent, index)
         finally:
             self._depth -= 1
+        # PyYAML composes a node for every event here; only its stub says "or None".
+        assert node is not None
         size = 1 + sum(self._expanded[id(child)] for child in _children(node))
         if size > MAX_EXPANDED_NODES:
             raise ComposerError(
@@ -70,7 +72,7 @@ class BoundedSafeLoader(yaml.SafeLoader):
                 node.start_mark,
             )
         self._expanded[id(node)] = size
-        return node  # type: ignore[no-any-return]
+        return node
 
 
 def _children(node: yaml.Node) -> list[yaml.Node]:
@@ -83,4 +85,4 @@ def _children(node: yaml.Node) -> list[yaml.Node]:
 
 def compose(text: str) -> yaml.Node | None:
     """``yaml.compose`` with the bounds above (raises yaml.MarkedYAMLError like it)."""
-    return yaml.compose(text, Loader=BoundedSafeLoader)  # type: ignore[no-any-return]
+    return yaml.compose(text, Loader=BoundedSafeLoader)

@@ -114,7 +114,7 @@ class Harness:
 
     def set_inputs(self, millivolts: list[int], load_counts: int) -> None:
         """Channels 0..3 (servo wiper, p1..p3) in millivolts and the load cell's counts."""
-        self._mv[:] = millivolts
+        self._mv[:] = list(millivolts)  # ctypes' stubs type the slice as a list of c_uint32 | int
         self._lib.tsim_set_inputs(self._mv, load_counts)
 
     def run_us(self, us: int) -> int:

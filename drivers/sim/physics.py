@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 from numba import njit
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 
 @dataclass(frozen=True)
@@ -117,7 +117,7 @@ def _damping_matrix(
     return 0.5 * (c + c.T)
 
 
-def diameter(s_m: NDArray[np.float64], length_m: float, root_m: float, tip_m: float):
+def diameter(s_m: ArrayLike, length_m: float, root_m: float, tip_m: float) -> NDArray[np.float64]:
     """Linear taper from the root diameter to the tip diameter."""
     return root_m + (tip_m - root_m) * np.asarray(s_m) / length_m
 

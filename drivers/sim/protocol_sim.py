@@ -133,6 +133,8 @@ def _suggest(word: str, known: Any) -> str:
 class Serial(SerialBase):
     """A pyserial port whose other end is the simulated firmware."""
 
+    is_open: bool  # set by pyserial, which has no type hints
+
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self.firmware: SimFirmware | None = None
         self._cond = threading.Condition()

@@ -154,6 +154,8 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
 class Serial(PosixSerial):
     """A POSIX serial port on the co-simulated board's pty."""
 
+    portstr: str | None  # set by pyserial, which has no type hints
+
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self._sim: _Process | None = None
         self._url: str | None = None

@@ -35,6 +35,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
+from typing import BinaryIO
 
 import numpy as np
 
@@ -213,7 +214,7 @@ class CoSimulation:
         }
 
 
-def _answer(sim: CoSimulation, line: str, out: io.BufferedWriter) -> None:
+def _answer(sim: CoSimulation, line: str, out: BinaryIO) -> None:
     words = line.split()
     if words[:1] == ["truth"] and len(words) == 2:
         sim.sync()  # the host saw WAVE_DONE: so has the wire
@@ -232,7 +233,8 @@ def run(sim: CoSimulation) -> None:
     out = sys.stdout.buffer
     out.write(f"{sim.harness.pty}\n".encode())
     out.flush()
-    stdin = sys.stdin.buffer.raw
+    # Read the descriptor itself (select, then os.read): no Python buffer may hold lines back.
+    stdin = sys.stdin.fileno()
     pending = b""
     wall0 = time.monotonic()
     dev0 = sim.harness.device_us
@@ -243,7 +245,7 @@ def run(sim: CoSimulation) -> None:
         if n % 10 == 0:
             ready, _, _ = select.select([stdin], [], [], 0)
             if ready:
-                chunk = os.read(stdin.fileno(), 4096)
+                chunk = os.read(stdin, 4096)
                 if not chunk:
                     return  # the host went away
                 pending += chunk

@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg
@@ -28,12 +29,15 @@ from drivers.sim.presets import AIR_DENSITY_KG_M3, PRESETS, TwinParams
 from drivers.sim.servo import servo_track
 from drivers.waveform import Waveform
 
+if TYPE_CHECKING:
+    from estimators.shape import Frame
+
 __all__ = ["PRESETS", "Twin", "TwinParams", "TwinRun"]
 
 CAMERA_FPS = 60.0
 METRIC_RATE_HZ = 200.0  # truth metrics are taken on the state decimated to about this rate
 _RK4_STABILITY = 2.0  # |lambda| dt bound (RK4's stability limit is ~2.8 on both axes)
-FRAMES = ("lab", "root")
+FRAMES: tuple[Frame, ...] = ("lab", "root")
 SHAPE_SOURCES = ("body", "affine")
 FIELDS = ("displacement", "angle", "curvature")  # estimators.types.METRIC_FIELDS
 
@@ -136,8 +140,12 @@ class Twin:
         self.load_offset_counts = float(params.load_offset_counts + rng.normal(0.0, 2000.0))
 
     @classmethod
-    def from_preset(cls, material: str, seed: int = 0, **overrides: object) -> Twin:
-        """A twin of a named preset (``PRESETS``), with optional TwinParams overrides."""
+    def from_preset(cls, material: str, seed: int = 0, **overrides: Any) -> Twin:
+        """A twin of a named preset (``PRESETS``), with optional TwinParams overrides.
+
+        The overrides are TwinParams fields of mixed types; ``dataclasses.replace`` refuses
+        an unknown name.
+        """
         if material not in PRESETS:
             raise ValueError(f"material must be one of {sorted(PRESETS)}, got {material!r}")
         params = replace(PRESETS[material], **overrides) if overrides else PRESETS[material]

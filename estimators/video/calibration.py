@@ -31,6 +31,8 @@ import yaml
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from estimators.video.images import uint8_image
+
 _HANGS = {"down": 0.0, "right": 90.0, "up": 180.0, "left": -90.0}
 
 
@@ -155,9 +157,10 @@ def calibration_from_dict(data: Any, base_dir: Path | None = None) -> CameraCali
         bg_path = Path(spec.background)
         if not bg_path.is_absolute() and base_dir is not None:
             bg_path = base_dir / bg_path
-        background = cv2.imread(str(bg_path), cv2.IMREAD_GRAYSCALE)
-        if background is None:
+        read = cv2.imread(str(bg_path), cv2.IMREAD_GRAYSCALE)
+        if read is None:
             raise ValueError(f"background: cannot read image {bg_path}")
+        background = uint8_image(read)
     return CameraCalibration(
         root_px=spec.root_px,
         m_per_px=m_per_px,

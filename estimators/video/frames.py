@@ -10,6 +10,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from estimators.video.images import uint8_image
+
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 
@@ -31,7 +33,7 @@ class FrameSource:
                 image = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
                 if image is None:
                     raise ValueError(f"{f}: cannot read image")
-                yield image
+                yield uint8_image(image)
             return
         cap = cv2.VideoCapture(str(self.path))
         try:
@@ -39,7 +41,7 @@ class FrameSource:
                 ok, frame = cap.read()
                 if not ok:
                     return
-                yield frame
+                yield uint8_image(frame)
         finally:
             cap.release()
 

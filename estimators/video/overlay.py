@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from estimators import shape
 from estimators.video.calibration import CameraCalibration
+from estimators.video.images import uint8_image
 from estimators.video.pipeline import Labels
 
 GREEN, RED, BLUE = (0, 200, 0), (0, 0, 230), (230, 90, 0)
@@ -26,7 +27,7 @@ def draw_overlay(
     frame: NDArray[np.uint8], calibration: CameraCalibration, labels: Labels, i: int
 ) -> NDArray[np.uint8]:
     """A BGR copy of ``frame`` with row ``i`` of ``labels`` drawn on it."""
-    img = frame if frame.ndim == 3 else cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR)
+    img = frame if frame.ndim == 3 else uint8_image(cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR))
     img = img.copy()
     thick = max(1, img.shape[1] // 640)
 
@@ -93,7 +94,7 @@ def write_strip(
 def write_video(images: Iterable[NDArray[np.uint8]], path: str | Path, fps: float) -> Path:
     """Write overlay images as a video (codec mp4v for .mp4, MJPG otherwise)."""
     path = Path(path)
-    fourcc = cv2.VideoWriter_fourcc(*("mp4v" if path.suffix.lower() == ".mp4" else "MJPG"))
+    fourcc = cv2.VideoWriter.fourcc(*("mp4v" if path.suffix.lower() == ".mp4" else "MJPG"))
     writer: cv2.VideoWriter | None = None
     try:
         for im in images:

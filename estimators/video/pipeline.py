@@ -176,9 +176,9 @@ def extraction_from_outlines(
         centerline[ok] = cl.resample_arclength(lab, n)
         angle[ok] = cl.base_angle(centerline[ok], opt.root_fraction)
     rel = np.abs(length / calibration.length_m - 1.0)
-    for i in ok:
-        if rel[i] > opt.length_tolerance:
-            reasons[i] = LENGTH_MISMATCH
+    for j in ok:
+        if rel[j] > opt.length_tolerance:
+            reasons[j] = LENGTH_MISMATCH
     reasons = _consistency_flags(reasons, area, width, opt)
     return Extraction(
         frame_index=np.arange(first_index, first_index + m, dtype=np.int64),

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from estimators.video.calibration import CameraCalibration
+from estimators.video.images import uint8_image
 
 _SHIFT = 4  # fillPoly sub-pixel bits: vertices on a 1/16 pixel grid
 
@@ -126,11 +127,11 @@ def render_frame(
         reflect = reflect * (1.0 - hm) + 1.05 * opt.background_level * hm
     image = reflect * _lighting(opt)
     if opt.blur_sigma_px > 0:
-        image = cv2.GaussianBlur(image, (0, 0), opt.blur_sigma_px)
+        image = np.asarray(cv2.GaussianBlur(image, (0, 0), opt.blur_sigma_px), np.float32)
     if opt.noise_sigma > 0:
         image += opt.noise_sigma * rng.standard_normal(image.shape, dtype=np.float32)
     gray = np.clip(np.rint(image), 0, 255).astype(np.uint8)
-    return cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+    return uint8_image(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR))
 
 
 def render_affine_frames(

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from estimators.video.calibration import CameraCalibration
+from estimators.video.images import uint8_image
 
 # Reasons a frame is not labelled (the pipeline adds those that need neighbouring frames).
 NO_TENTACLE = "no_tentacle"  # nothing at the root: out of view, or the root is hidden
@@ -112,7 +113,7 @@ class Segmenter:
 
     def _prepare(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
         """Grayscale, ROI crop, downscale."""
-        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        gray = image if image.ndim == 2 else uint8_image(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
         if self._roi is not None:
             u0, v0, w, h = self._roi
             if u0 < 0 or v0 < 0 or u0 + w > gray.shape[1] or v0 + h > gray.shape[0]:
@@ -124,7 +125,7 @@ class Segmenter:
         d = self.opt.downscale
         if d > 1:
             h, w = gray.shape
-            gray = cv2.resize(gray, (w // d, h // d), interpolation=cv2.INTER_AREA)
+            gray = uint8_image(cv2.resize(gray, (w // d, h // d), interpolation=cv2.INTER_AREA))
         return gray
 
     def _flatten(self, gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
@@ -140,13 +141,13 @@ class Segmenter:
         dark = self.cal.polarity == "dark"
         if c == 1:
             op = cv2.MORPH_BLACKHAT if dark else cv2.MORPH_TOPHAT
-            return cv2.morphologyEx(gray, op, self._kernel)
+            return uint8_image(cv2.morphologyEx(gray, op, self._kernel))
         small = cv2.resize(gray, (max(1, w // c), max(1, h // c)), interpolation=cv2.INTER_AREA)
         op = cv2.MORPH_CLOSE if dark else cv2.MORPH_OPEN
         light = cv2.resize(
             cv2.morphologyEx(small, op, self._coarse_kernel), (w, h), interpolation=cv2.INTER_LINEAR
         )
-        return cv2.subtract(light, gray) if dark else cv2.subtract(gray, light)
+        return uint8_image(cv2.subtract(light, gray) if dark else cv2.subtract(gray, light))
 
     def binarise(self, image: NDArray[np.uint8]) -> tuple[NDArray[np.uint8], float]:
         """Contrast and threshold: a 0/255 mask of tentacle pixels in work coordinates."""
@@ -171,7 +172,7 @@ class Segmenter:
             if t < self.opt.min_contrast:
                 # Otsu always splits something: on an empty frame it splits the noise.
                 t, mask = cv2.threshold(contrast, self.opt.min_contrast, 255, cv2.THRESH_BINARY)
-        return mask, float(t)
+        return uint8_image(mask), float(t)
 
     def outline(self, image: NDArray[np.uint8]) -> Outline:
         """Segment one frame (BGR or grayscale, full resolution)."""

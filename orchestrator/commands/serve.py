@@ -9,11 +9,15 @@ stop_at or stalls.
 from __future__ import annotations
 
 import os
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from orchestrator.errors import UserInputError
+
+if TYPE_CHECKING:
+    from orchestrator.alerts import DatabaseWatcher
+    from orchestrator.web.readonly import ReadOnlyDatabase
 
 
 def serve(
@@ -81,12 +85,12 @@ def serve(
 
 
 def _alert_watcher(
-    database: object,
+    database: ReadOnlyDatabase,
     webhooks: list[str] | None,
     emails: list[str] | None,
     smtp: str,
     stalled_minutes: float,
-) -> object | None:
+) -> DatabaseWatcher | None:
     if not webhooks and not emails:
         return None
     from orchestrator.alerts import AlertsConfig, DatabaseWatcher, parse_smtp

@@ -12,9 +12,9 @@ import math
 
 import torch
 from botorch.acquisition import AcquisitionFunction, LogExpectedImprovement, UpperConfidenceBound
-from botorch.models import SingleTaskGP
 from torch import Tensor
 
+from orchestrator.optimiser.predictive import CachedPosterior
 from orchestrator.optimiser.space import Choice, SearchSpace
 
 ACQUISITIONS = ("ei_plus", "ei_per_second_plus", "log_ei", "ucb", "random", "grid")
@@ -26,7 +26,7 @@ MODEL_ACQUISITIONS = ("ei_plus", "ei_per_second_plus", "log_ei", "ucb")
 INCUMBENT_CANDIDATES = 64
 
 
-def incumbent(model: SingleTaskGP) -> Tensor:
+def incumbent(model: CachedPosterior) -> Tensor:
     """Best posterior mean at the observed settings (outcome units)."""
     import gpytorch
 
@@ -42,7 +42,9 @@ def incumbent(model: SingleTaskGP) -> Tensor:
 class LogEIPerSecond(AcquisitionFunction):
     """log(EI(x) / T(x)) with ``T = exp(mean of a GP on log duration)`` (bayesopt's EI/s)."""
 
-    def __init__(self, model: SingleTaskGP, best_f: Tensor, duration_model: SingleTaskGP) -> None:
+    def __init__(
+        self, model: CachedPosterior, best_f: Tensor, duration_model: CachedPosterior
+    ) -> None:
         super().__init__(model)
         self.log_ei = LogExpectedImprovement(model, best_f=best_f)
         self.duration_model = duration_model
@@ -54,8 +56,8 @@ class LogEIPerSecond(AcquisitionFunction):
 
 def make(
     name: str,
-    model: SingleTaskGP,
-    duration_model: SingleTaskGP | None = None,
+    model: CachedPosterior,
+    duration_model: CachedPosterior | None = None,
     ucb_beta: float = 2.0,
 ) -> AcquisitionFunction:
     """The acquisition to *maximise* for ``name`` on the (unit-box) model."""

@@ -113,7 +113,15 @@ def fit(
     return model, time.perf_counter() - t0
 
 
+def outcome_standardize(model: SingleTaskGP) -> Standardize:
+    """The GP's outcome transform (:func:`build_gp` always gives it a ``Standardize``)."""
+    tf = model.outcome_transform
+    if not isinstance(tf, Standardize):
+        raise TypeError(f"the GP's outcome transform must be Standardize, got {type(tf).__name__}")
+    return tf
+
+
 def noise_std(model: SingleTaskGP) -> float:
     """The fitted observation-noise standard deviation in outcome units."""
-    stdv = float(model.outcome_transform.stdvs.reshape(-1)[0])
+    stdv = float(outcome_standardize(model).stdvs.reshape(-1)[0])
     return float(model.likelihood.noise.detach().reshape(-1)[0]) ** 0.5 * stdv

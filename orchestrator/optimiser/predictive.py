@@ -29,6 +29,8 @@ from linear_operator.utils.cholesky import psd_safe_cholesky
 from torch import Tensor
 from torch.distributions import Normal
 
+from orchestrator.optimiser.model import outcome_standardize
+
 # Floor on the predictive variance (standardised units): rounding can make the subtraction a
 # hair negative at a training input, and a zero would give an infinite gradient of the std.
 MIN_VARIANCE = 1e-12
@@ -63,7 +65,7 @@ class CachedPosterior(Model):
             self.alpha = torch.cholesky_solve(resid, chol)  # (n, 1)
             self.chol = chol
             self.outputscale = self.kernel.outputscale.detach().reshape(())
-            tf = gp.outcome_transform
+            tf = outcome_standardize(gp)
             self.y_mean = tf.means.detach().reshape(())
             self.y_std = tf.stdvs.detach().reshape(())
         self.train_x = x

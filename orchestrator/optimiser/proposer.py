@@ -18,7 +18,7 @@ import time
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Literal
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 import torch
@@ -76,6 +76,14 @@ class Observation:
     @property
     def setting(self) -> Setting:
         return Setting(self.frequency_hz, self.amplitude_deg)
+
+
+class _ProposalBase(TypedDict):
+    """The fields every proposal of one call shares (passed on as keyword arguments)."""
+
+    acquisition: str
+    n_observations: int
+    seed: int
 
 
 @dataclass(frozen=True)
@@ -227,7 +235,11 @@ class Proposer:
         # Seeds follow the completed trials only: a failed or interrupted trial leaves the
         # proposal unchanged (the setting is retried), as if it had never been attempted.
         n = len(completed)
-        base = {"acquisition": self.acquisition, "n_observations": n, "seed": self.seed}
+        base: _ProposalBase = {
+            "acquisition": self.acquisition,
+            "n_observations": n,
+            "seed": self.seed,
+        }
 
         if self.acquisition == "grid":
             assert self.grid is not None
@@ -315,7 +327,7 @@ class Proposer:
         warm_start: dict[str, Any] | None,
         n: int,
         t0: float,
-        base: dict[str, Any],
+        base: _ProposalBase,
     ) -> Proposal:
         x_unit, y = self._xy(completed)
         warm = warm_start or {}
@@ -323,10 +335,10 @@ class Proposer:
         hp: dict[str, Any] = {"objective": gp.hyperparameters(model)}
         duration_model = None
         if self.acquisition == "ei_per_second_plus":
-            timed = [o for o in completed if o.duration_s is not None]
+            timed = [(o, o.duration_s) for o in completed if o.duration_s is not None]
             if len(timed) >= 2:
-                xt = self.space.to_unit([[o.frequency_hz, o.amplitude_deg] for o in timed])
-                yt = np.log([o.duration_s for o in timed])
+                xt = self.space.to_unit([[o.frequency_hz, o.amplitude_deg] for o, _ in timed])
+                yt = np.log([duration_s for _, duration_s in timed])
                 duration_model, fit_t = gp.fit(xt, yt, warm.get("duration"), self.fit_subset)
                 fit_s += fit_t
                 hp["duration"] = gp.hyperparameters(duration_model)

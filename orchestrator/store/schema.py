@@ -13,6 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     from sqlalchemy import Connection
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
@@ -40,7 +42,9 @@ def current_revision(conn: Connection) -> str | None:
 
     if not inspect(conn).has_table("alembic_version"):
         return None
-    rows = conn.execute(text("SELECT version_num FROM alembic_version")).scalars().all()
+    rows: Sequence[str] = (
+        conn.execute(text("SELECT version_num FROM alembic_version")).scalars().all()
+    )
     if len(rows) > 1:
         raise SchemaTooNew(f"database has several schema heads {rows}; this code knows one")
     return rows[0] if rows else None
