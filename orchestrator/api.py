@@ -202,14 +202,14 @@ def rescore_campaign(
     not name one: an older campaign is so recomputed under the project's current
     definition), or under ``twi_field``/``twi_frame`` when given. The new scores go to the
     ``rescores`` table beside the originals, never over them, and name their definition.
-    The scoring is the loop's own (``orchestrator.runner.score``).
+    The scoring is the loop's own (``orchestrator.trial_measure.score``).
     """
     import numpy as np
 
     from estimators.estimator import FrozenEstimator
     from orchestrator.config import config_from_stored
-    from orchestrator.runner import objective_of, score
     from orchestrator.store.views import rescore_json
+    from orchestrator.trial_measure import objective_of, score
 
     config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
     config = _with_twi(config, twi_field, twi_frame)
@@ -235,7 +235,7 @@ def rescore_campaign(
             shape = est.estimate(recording)
             if not np.all(np.isfinite(shape.coords)):
                 raise ValueError("its output is not finite (NaN or inf)")
-            scores = score(config, recording, shape)
+            scores = score(recording, shape, config.twi)
         except ValueError as exc:
             raise UserInputError(
                 f"--estimator {estimator}: cannot re-score trial {t.index} of "

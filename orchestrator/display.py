@@ -16,19 +16,22 @@ within a quarter of a second.
 
 from __future__ import annotations
 
+import math
 import queue
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import TextIO
+from typing import Any, TextIO
 
 from rich.console import Console, Group
 from rich.live import Live
 from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
+
+from orchestrator.metric_registry import OBJECTIVE_METRICS, metric
 
 
 @dataclass
@@ -239,3 +242,31 @@ class CampaignDisplay:
             )
             table.add_row("this trial", line)
         return Group(table)
+
+
+# ---------------------------------------------------------------------------- text
+
+
+def setting_text(frequency_hz: float, amplitude_deg: float, f0_hz: float | None = None) -> str:
+    """A setting as the user reads it: ``1.280 Hz (f/f0 0.400), 20.00 deg``."""
+    ratio = f" (f/f0 {frequency_hz / f0_hz:.3f})" if f0_hz else ""
+    return f"{frequency_hz:.3f} Hz{ratio}, {amplitude_deg:.2f} deg"
+
+
+def objective_text(name: str, value: float | None) -> str:
+    """The objective as the user reads it: degrees for the tip, newtons for thrust."""
+    if value is None:
+        return f"{name}=-"
+    m = metric(name)
+    unit = f" {m.display_unit}" if m.display_unit else ""
+    return f"{m.name}={m.to_display(value):.4g}{unit}"
+
+
+def score_summary(scores: Any) -> dict[str, float]:
+    """The last scores for the display, in the user's units (degrees at the edge)."""
+    out = {}
+    for m in OBJECTIVE_METRICS:
+        v = getattr(scores, m.score_attribute, None)
+        if isinstance(v, int | float) and math.isfinite(v):
+            out[m.short] = float(v) * m.display_scale
+    return out

@@ -30,6 +30,7 @@ class Metric:
         display_unit: the unit people read it in.
         display_scale: multiply the SI value by this for ``display_unit``.
         objective: True when a campaign may optimise it.
+        panel_key: the compact name in the live panel's lines (``tip_deg``); the name if "".
     """
 
     name: str
@@ -41,6 +42,7 @@ class Metric:
     display_unit: str
     display_scale: float
     objective: bool = True
+    panel_key: str = ""
 
     def to_display(self, value: float | None) -> float | None:
         """The SI value in the display unit (None stays None)."""
@@ -50,6 +52,11 @@ class Metric:
     def header(self) -> str:
         """A column header or axis label with the display unit, e.g. ``tip deflection (deg)``."""
         return f"{self.label} ({self.display_unit})" if self.display_unit else self.label
+
+    @property
+    def short(self) -> str:
+        """The live panel's compact name, e.g. ``tip_deg``, ``thrust_N``, ``twi``."""
+        return self.panel_key or self.name
 
 
 TWI = Metric("twi", "twi", "twi", "twi", "TWI", "", "", 1.0)
@@ -62,9 +69,18 @@ TIP_DEFLECTION = Metric(
     "rad",
     "deg",
     180.0 / math.pi,
+    panel_key="tip_deg",
 )
 THRUST = Metric(
-    "thrust", "thrust_mean_n", "thrust_mean_n", "thrust_mean_n", "thrust", "N", "N", 1.0
+    "thrust",
+    "thrust_mean_n",
+    "thrust_mean_n",
+    "thrust_mean_n",
+    "thrust",
+    "N",
+    "N",
+    1.0,
+    panel_key="thrust_N",
 )
 THRUST_STD = Metric(
     "thrust_std",

@@ -283,23 +283,23 @@ def test_live_panel_shows_what_the_issue_lists() -> None:
 
 def test_only_estimator_and_metric_refusals_fail_a_trial() -> None:
     from drivers.errors import PortLostError, SafetyLimitError, StallError
-    from orchestrator.runner import CampaignRunner, TrialRefused, _refusing
+    from orchestrator.runner import TrialRefused, _refusing, classify
 
     def refuse(_: object) -> None:
         raise ValueError("recording too short")
 
     with pytest.raises(TrialRefused, match="estimator: recording too short"):
         _refusing("estimator", refuse, None)
-    classify = CampaignRunner._classify
     refused = TrialRefused("metrics: no whole cycle")
-    assert classify(None, refused) == ("failed", "refused: metrics: no whole cycle")
+    assert classify(refused).status == "failed"
+    assert classify(refused).reason == "refused: metrics: no whole cycle"
     # A stall after data arrived is the trial's failure; a rig that answers nothing at all
     # (a command unanswered, no sample of the wave) is lost, not the setting's fault.
-    assert classify(None, StallError("no frame for 2 s", samples_received=120))[0] == "failed"
-    assert classify(None, StallError("STATUS unanswered"))[0] == "rig-lost"
-    assert classify(None, PortLostError("port gone"))[0] == "rig-lost"
-    assert classify(None, SafetyLimitError("speed", 20.0, 10.0, "rad/s"))[0] == "abandoned"
+    assert classify(StallError("no frame for 2 s", samples_received=120)).status == "failed"
+    assert classify(StallError("STATUS unanswered")).rig_lost
+    assert classify(PortLostError("port gone")).rig_lost
+    assert classify(SafetyLimitError("speed", 20.0, 10.0, "rad/s")).status == "abandoned"
     # A ValueError from anywhere else is a fault of the program: it is raised, not counted
     # against the failure budget as if the tentacle had misbehaved.
     with pytest.raises(ValueError, match="bug"):
-        classify(None, ValueError("bug"))
+        classify(ValueError("bug"))

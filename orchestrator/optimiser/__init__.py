@@ -1,8 +1,8 @@
 """The Bayesian optimiser: search space, designs and the GP proposer.
 
-``SearchSpace``, ``Setting`` and the designs import without torch; ``Proposer``,
-``Observation``, ``Proposal`` and ``SearchExhausted`` load torch and BoTorch on first use, so
-a CLI command can import this package at module level cheaply.
+``SearchSpace``, ``Setting``, the designs and the value types (``Observation``, ``Proposal``,
+``SearchExhausted``, in ``types.py``) import without torch; ``Proposer`` loads torch and
+BoTorch on first use, so a CLI command can import this package at module level cheaply.
 """
 
 from __future__ import annotations
@@ -18,16 +18,12 @@ from orchestrator.optimiser.space import (
     SearchSpace,
     Setting,
 )
+from orchestrator.optimiser.types import Observation, Proposal, SearchExhausted
 
 if TYPE_CHECKING:
-    from orchestrator.optimiser.proposer import (
-        Observation,
-        Proposal,
-        Proposer,
-        SearchExhausted,
-    )
+    from orchestrator.optimiser.proposer import Proposer
 
-_LAZY = ("Observation", "Proposal", "Proposer", "SearchExhausted")
+_LAZY = ("Proposer",)
 
 __all__ = [
     "ABANDON_RADIUS",

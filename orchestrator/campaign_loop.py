@@ -1,0 +1,431 @@
+"""The campaign loop: slots, budgets and store writes, one trial after another, to a stop.
+
+One loop, one writer. Each turn reads the stored attempts back (``slots.slot_state``),
+checks the failure budget and the stops, takes the next setting (a slot to re-run, or the
+proposer's), measures it (``trial_measure.measure_trial``) and writes the settled result.
+The rig's life (connect, reconnect after a loss, park) is ``rig_session.RigSession``'s; the
+parts are built by ``campaign_setup``; the entry points are in ``runner``.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from orchestrator import alerts
+from orchestrator.campaign_setup import build_proposer, load_estimator, plan_for
+from orchestrator.config import CampaignConfig
+from orchestrator.display import (
+    CampaignDisplay,
+    Progress,
+    objective_text,
+    score_summary,
+    setting_text,
+)
+from orchestrator.errors import RunFailed
+from orchestrator.faults import LINK_FAULTS
+from orchestrator.interrupts import InterruptGuard, TrialAborted
+from orchestrator.metric_registry import metric
+from orchestrator.optimiser.types import Proposal, SearchExhausted
+from orchestrator.plan import TrialPlan, execute
+from orchestrator.protocols import Estimator, Proposer
+from orchestrator.rig_session import RigSession
+from orchestrator.slots import SlotState, slot_state
+from orchestrator.store.store import CampaignRecord, Store
+from orchestrator.trial_measure import TrialResult, classify, measure_trial, settle
+from orchestrator.trial_state import CampaignStatus, TrialStatus
+
+if TYPE_CHECKING:
+    from drivers.recording import Recording
+    from orchestrator.protocols import Rig
+
+log = logging.getLogger("tentacle.campaign")
+
+
+@dataclass(frozen=True)
+class TrialTiming:
+    """Wall seconds of one attempt by phase; ``host_s`` is everything but the tank's time."""
+
+    index: int
+    attempt: int
+    propose_s: float
+    rig_s: float  # tare, settle, run, park: the trial's own physical time on hardware
+    estimate_s: float
+    score_s: float
+    store_s: float
+    total_s: float
+
+    @property
+    def host_s(self) -> float:
+        return self.total_s - self.rig_s
+
+
+@dataclass
+class RunOutcome:
+    """How a run ended; ``exit_code`` is what the CLI exits with."""
+
+    campaign: str
+    stop_reason: str
+    exit_code: int = 0
+    counts: dict[str, int] = field(default_factory=dict)
+    trials_run: int = 0
+    timings: list[TrialTiming] = field(default_factory=list)
+    log_path: Path | None = None
+    database: str = ""
+
+
+@dataclass(frozen=True)
+class _Next:
+    """The setting the loop runs next, and why."""
+
+    index: int
+    proposal: Proposal
+    propose_s: float
+
+
+class CampaignRunner:
+    """Runs one campaign to a stop. Build with :func:`run_campaign` unless testing parts."""
+
+    def __init__(
+        self,
+        config: CampaignConfig,
+        store: Store,
+        campaign: CampaignRecord,
+        *,
+        guard: InterruptGuard,
+        display: CampaignDisplay,
+        estimator: Estimator | None = None,
+        clock: Callable[[], dt.datetime] = dt.datetime.now,
+    ) -> None:
+        self.config = config
+        self.store = store
+        self.campaign = campaign
+        self.guard = guard
+        self.display = display
+        self.clock = clock
+        self.timings: list[TrialTiming] = []
+        self.estimator: Estimator | None = estimator
+        self.proposer: Proposer | None = None
+        self.started = clock()
+        self.stop_at = config.budget.stop_at_datetime(self.started)
+        self.progress = Progress(
+            campaign=config.name,
+            objective=metric(config.objective.metric).short,
+            total_trials=config.budget.max_trials,
+        )
+        self._faults: dict[str, int] = dict.fromkeys(LINK_FAULTS, 0)
+        self.rigs = RigSession(config, self.progress, self._event, self._resume_hint)
+        # Device time is virtual on the simulator: waiting would only waste the host's time.
+        self._wait: Callable[[float], None] = (
+            (lambda _s: None) if config.rig.simulated else time.sleep
+        )
+
+    @property
+    def rig(self) -> Rig | None:
+        return self.rigs.rig
+
+    @rig.setter
+    def rig(self, rig: Rig | None) -> None:
+        self.rigs.attach(rig)
+
+    # -- events ---------------------------------------------------------------------
+    def _event(self, message: str, level: int = logging.INFO) -> None:
+        log.log(level, "%s: %s", self.config.name, message)
+        self.display.event(message, self.progress)
+
+    def _resume_hint(self) -> str:
+        db = self.store.url.render_as_string(hide_password=True)
+        name = self.config.name
+        return f"reconnect the rig, then: tentacle resume {name} --db {db} (its trial is re-run)"
+
+    def _refresh(self, state: SlotState) -> None:
+        p = self.progress
+        p.finished = state.finished_slots
+        p.completed = state.counts.get(TrialStatus.COMPLETED, 0)
+        p.consecutive_failures = state.consecutive_failures
+        p.total_failures = state.total_failures
+        if state.best is not None:
+            p.best_index = state.best.index
+            p.best_value = metric(self.config.objective.metric).to_display(state.best.objective)
+            p.best_setting = setting_text(state.best.frequency_hz, state.best.amplitude_deg)
+        p.faults = dict(self._faults)
+
+    # -- the run --------------------------------------------------------------------
+    def run(self) -> RunOutcome:
+        name = self.config.name
+        settled = self.store.settle_running(self.campaign.id)
+        if settled:
+            self._event(f"settled {len(settled)} trial(s) left running: marked interrupted")
+        self.store.set_campaign_status(self.campaign.id, CampaignStatus.RUNNING)
+        outcome = RunOutcome(campaign=name, stop_reason="")
+        status, reason = CampaignStatus.STOPPED, ""
+        stall = alerts.start_stall_watch(self.config.alerts, name, lambda: len(self.timings))
+        try:
+            self.proposer = build_proposer(self.config)
+            if self.estimator is None:
+                self.estimator = load_estimator(self.config)
+            self._event(f"estimator {self.estimator.content_hash[:12]} loaded")
+            status, reason = self._loop(outcome)
+        except TrialAborted:
+            status, reason = CampaignStatus.INTERRUPTED, "aborted by a second Ctrl-C"
+            outcome.exit_code = self.guard.exit_code or 130
+        except RunFailed as exc:
+            status, reason = CampaignStatus.FAILED, str(exc)
+            raise
+        except BaseException as exc:
+            status, reason = CampaignStatus.FAILED, f"{type(exc).__name__}: {exc}"
+            raise
+        finally:
+            self.guard.closing()  # a Ctrl-C from here on must not cut the clean-up short
+            try:
+                self._wrap_up(outcome, status, reason, failing=status is CampaignStatus.FAILED)
+            finally:
+                if stall is not None:
+                    stall.stop()
+                alerts.notify_end(self.config.alerts, name, status, reason)
+        return outcome
+
+    def _wrap_up(
+        self, outcome: RunOutcome, status: CampaignStatus, reason: str, *, failing: bool
+    ) -> None:
+        """Park, record how the run ended, count. While an error is on its way out, a second
+        one here (the disk that failed the trial fails this write too) must not hide it."""
+        self.rigs.shutdown()
+        outcome.stop_reason = reason
+        outcome.timings = self.timings
+        try:
+            try:
+                with self.guard.critical():
+                    self.store.set_campaign_status(self.campaign.id, status, reason)
+            except TrialAborted:
+                pass  # already shutting down: the status was written (the block was not cut)
+            state = slot_state(self.config, self.store.trials(self.campaign.id))
+            outcome.counts = state.counts
+            self._refresh(state)
+        except Exception as exc:
+            if not failing:
+                raise
+            log.error(
+                "%s: could not record the end of the run (%s: %s)",
+                self.config.name,
+                type(exc).__name__,
+                exc,
+            )
+        finally:
+            self.progress.current_index = None
+            self._event(f"campaign {status}: {reason}")
+
+    # -- the loop -------------------------------------------------------------------
+    def _loop(self, outcome: RunOutcome) -> tuple[CampaignStatus, str]:
+        while True:
+            # The loop's own bookkeeping (reading the history back) is host overhead too.
+            t_start = time.perf_counter()
+            if self.rigs.loss.pending is not None:
+                self.rigs.recover(self.guard.stop_requested)
+            state = slot_state(self.config, self.store.trials(self.campaign.id))
+            self._refresh(state)
+            self._check_failure_budget(state)
+            stop = self._stop_before_proposing(outcome, state)
+            if stop is not None:
+                return stop
+            try:
+                chosen = self._next(state)
+            except SearchExhausted as exc:
+                return CampaignStatus.COMPLETED, f"search exhausted: {exc}"
+            plan = plan_for(
+                self.config,
+                chosen.index,
+                chosen.proposal.setting.frequency_hz,
+                chosen.proposal.setting.amplitude_deg,
+            )
+            if self.stop_at is not None:
+                ends = self.clock() + dt.timedelta(seconds=plan.physical_seconds)
+                if ends > self.stop_at:
+                    why = f"stop_at {self.stop_at:%Y-%m-%d %H:%M}: no time for a trial"
+                    return CampaignStatus.COMPLETED, why
+            if self.guard.stop_requested:
+                outcome.exit_code = self.guard.exit_code
+                why = f"stopped by {self.guard.signal_name} before trial {chosen.index}"
+                return CampaignStatus.STOPPED, why
+            self._run_trial(chosen, plan, t_start)
+            outcome.trials_run += 1
+
+    def _check_failure_budget(self, state: SlotState) -> None:
+        fb = self.config.failure_budget
+        if state.consecutive_failures >= fb.max_consecutive:
+            raise RunFailed(
+                f"{state.consecutive_failures} trials failed in a row "
+                f"(failure_budget.max_consecutive = {fb.max_consecutive}); last reason: "
+                f"{self._last_failure_reason()}"
+            )
+        if state.total_failures >= fb.max_total:
+            raise RunFailed(
+                f"{state.total_failures} trials failed in all (failure_budget.max_total = "
+                f"{fb.max_total}); last reason: {self._last_failure_reason()}"
+            )
+
+    def _stop_before_proposing(
+        self, outcome: RunOutcome, state: SlotState
+    ) -> tuple[CampaignStatus, str] | None:
+        """A requested stop or a spent budget, checked before the next setting is chosen."""
+        if self.guard.stop_requested:
+            outcome.exit_code = self.guard.exit_code
+            why = f"stopped by {self.guard.signal_name} after the current trial"
+            return CampaignStatus.STOPPED, why
+        budget = self.config.budget
+        if budget.max_trials is not None and state.finished_slots >= budget.max_trials:
+            return CampaignStatus.COMPLETED, f"budget reached: {budget.max_trials} trials"
+        if budget.max_hours is not None and (state.wall_seconds >= budget.max_hours * 3600.0):
+            return CampaignStatus.COMPLETED, f"budget reached: {budget.max_hours:g} hours of trials"
+        return None
+
+    def _next(self, state: SlotState) -> _Next:
+        """The slot to re-run (same setting, same proposal), else the proposer's next one."""
+        if state.retry is not None:
+            retry = state.retry
+            self._event(f"re-running trial {retry.index} ({retry.status}: {retry.reason})")
+            return _Next(retry.index, Proposal.from_dict(retry.proposal or {}), 0.0)
+        assert self.proposer is not None
+        t0 = time.perf_counter()
+        proposal = self.proposer.propose(state.observations, state.warm_start)
+        return _Next(state.next_index, proposal, time.perf_counter() - t0)
+
+    # -- one trial ------------------------------------------------------------------
+    def _run_trial(self, chosen: _Next, plan: TrialPlan, t_start: float) -> None:
+        cfg = self.config
+        s = chosen.proposal.setting
+        text = setting_text(s.frequency_hz, s.amplitude_deg, cfg.f0_hz)
+        self.progress.current_index = chosen.index
+        self.progress.current_setting = text
+        self.progress.start_trial(plan.physical_seconds)
+        trial_id: int | None = None
+        try:
+            with self.guard.critical():
+                trial_id = self.store.begin_trial(
+                    self.campaign.id,
+                    chosen.index,
+                    s.frequency_hz,
+                    s.amplitude_deg,
+                    s.frequency_hz / cfg.f0_hz,
+                    chosen.proposal.to_dict(),
+                    offset_deg=cfg.protocol.offset_deg,
+                )
+            self._acquire_and_store(trial_id, chosen, plan, t_start, text)
+        except TrialAborted:
+            self.progress.end_trial()
+            servo = self.rigs.servo_after_abort(self.rigs.park_now())
+            if trial_id is not None:
+                self._close_aborted(trial_id)
+            self._event(f"trial {chosen.index} interrupted ({servo})", logging.WARNING)
+            raise
+        if not self.guard.stop_requested and plan.recover and self.rig is not None:
+            execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
+
+    def _close_aborted(self, trial_id: int) -> None:
+        record = self.store.trial(trial_id)
+        if record is not None and not TrialStatus(record.status).is_final():
+            with self.guard.critical():
+                self.store.mark_trial(
+                    trial_id, TrialStatus.INTERRUPTED, "aborted by a second Ctrl-C"
+                )
+
+    def _measure(self, trial_id: int, plan: TrialPlan) -> TrialResult:
+        """The attempt measured; a fault of this program closes its row, then is raised."""
+        assert self.estimator is not None
+        try:
+            try:
+                rig = self.rigs.ensure()
+            except Exception as exc:  # a rig that cannot be (re)opened fails the trial
+                return TrialResult(settle(classify(exc), None))
+            return measure_trial(
+                self.config,
+                plan,
+                rig,
+                self.estimator,
+                wait=self._wait,
+                should_stop=lambda: self.guard.abort_requested,
+                abort_check=self.guard.check_abort,
+                on_recording=self._count_faults,
+            )
+        except Exception as exc:
+            with self.guard.critical():
+                self.store.finish_trial(
+                    trial_id,
+                    TrialStatus.FAILED,
+                    reason=f"internal error: {type(exc).__name__}: {exc}",
+                )
+            raise
+
+    def _acquire_and_store(
+        self, trial_id: int, chosen: _Next, plan: TrialPlan, t_start: float, text: str
+    ) -> None:
+        attempt = self._attempt_of(trial_id)
+        phase = chosen.proposal.phase
+        self._event(f"trial {chosen.index} (attempt {attempt}) started: {text} [{phase}]")
+        result = self._measure(trial_id, plan)
+        self.rigs.loss.note(result.verdict)
+        assert self.estimator is not None
+        t0 = time.perf_counter()
+        with self.guard.critical():
+            self.store.finish_trial(
+                trial_id,
+                result.status,
+                reason=result.reason,
+                recording=result.recording,
+                shape=result.shape,
+                scores=result.scores,
+                objective=result.objective,
+                estimator_hash=self.estimator.content_hash if result.shape is not None else None,
+                duration_seconds=plan.physical_seconds,
+                wall_seconds=time.perf_counter() - t_start,
+            )
+        store_s = time.perf_counter() - t0
+        self.timings.append(
+            TrialTiming(
+                index=chosen.index,
+                attempt=attempt,
+                propose_s=chosen.propose_s,
+                rig_s=result.rig_s,
+                estimate_s=result.estimate_s,
+                score_s=result.score_s,
+                store_s=store_s,
+                total_s=time.perf_counter() - t_start,
+            )
+        )
+        self._show_result(chosen.index, result)
+
+    def _show_result(self, index: int, result: TrialResult) -> None:
+        p = self.progress
+        p.finished_this_run += 1
+        p.end_trial()
+        p.last_status = result.status
+        p.last_scores = {} if result.scores is None else score_summary(result.scores)
+        reason = result.reason
+        shown = objective_text(self.config.objective.metric, result.objective)
+        self._event(f"trial {index} {result.status}: {reason if reason else shown}")
+
+    # -- helpers --------------------------------------------------------------------
+    def _stopping(self) -> bool:
+        return self.guard.stop_requested
+
+    def _attempt_of(self, trial_id: int) -> int:
+        record = self.store.trial(trial_id)
+        return 1 if record is None else record.attempt
+
+    def _last_failure_reason(self) -> str:
+        trials = self.store.trials(self.campaign.id)
+        failed = [t for t in trials if t.status == TrialStatus.FAILED]
+        if not failed:
+            return "-"
+        last = max(failed, key=lambda t: (t.finished_at or dt.datetime.min, t.id))
+        return last.reason or "-"
+
+    def _count_faults(self, recording: Recording) -> None:
+        quality = recording.quality
+        for name in LINK_FAULTS:
+            self._faults[name] += int(getattr(quality, name, 0) or 0)

@@ -1,0 +1,211 @@
+"""Campaign set-up: the parts a run is built from, each checked before anything is stored.
+
+The search space and the proposer (the optimiser), the rig (opened and handshaken), the
+frozen estimator, the trial plan of a setting, and the log file beside the database. Each
+``check_*``/``connect_*`` refuses bad input with a :class:`UserInputError` naming the
+campaign file's line, so a campaign that cannot run stores nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from orchestrator.config import CampaignConfig
+from orchestrator.errors import UserInputError
+from orchestrator.plan import TrialPlan, plan_trial
+
+if TYPE_CHECKING:
+    from drivers.rig import SerialRig
+    from estimators.estimator import FrozenEstimator
+    from orchestrator.optimiser import Proposer, SearchSpace
+    from orchestrator.protocols import Estimator
+
+log = logging.getLogger("tentacle.campaign")
+
+
+def build_search_space(config: CampaignConfig) -> SearchSpace:
+    """The optimiser's search space (no torch); ValueError when nothing in it is feasible."""
+    from orchestrator.optimiser import SearchSpace
+
+    ss = config.search_space
+    big = 1e6  # an open side of an abandoned region spans everything
+    abandoned = []
+    for region in ss.abandoned:
+        f_lo = config.frequency_to_hz(region.frequency.min) if region.frequency.min else 0.0
+        f_hi = config.frequency_to_hz(region.frequency.max) if region.frequency.max else big
+        a_lo = region.amplitude_deg.min if region.amplitude_deg.min is not None else 0.0
+        a_hi = region.amplitude_deg.max if region.amplitude_deg.max is not None else big
+        abandoned.append({"frequency_hz": [f_lo, f_hi], "amplitude_deg": [a_lo, a_hi]})
+    return SearchSpace.from_config(
+        ss.frequency.model_dump(exclude_none=True),
+        ss.amplitude_deg.model_dump(exclude_none=True),
+        f0_hz=config.f0_hz,
+        max_speed_deg_s=config.rig.limits.max_speed_deg_s,
+        abandoned=abandoned,
+    )
+
+
+def check_search_space(config: CampaignConfig, where: str) -> None:
+    """Refuse a space the optimiser could not search (all of it abandoned): nothing run."""
+    try:
+        build_search_space(config)
+    except ValueError as exc:
+        path = ("search_space", "abandoned") if config.search_space.abandoned else ("search_space",)
+        line = line_of(config, path)
+        raise UserInputError(f"{where}{line}: {'.'.join(path)}: {exc}") from None
+
+
+def build_proposer(config: CampaignConfig) -> Proposer:
+    """The optimiser for this campaign (imports torch/BoTorch)."""
+    from orchestrator.optimiser import Proposer, Setting
+
+    space = build_search_space(config)
+    opt = config.optimiser
+    grid = None
+    if opt.acquisition == "grid":
+        grid = [Setting(config.frequency_to_hz(f), a) for f, a in opt.grid_points()]
+    return Proposer(
+        space,
+        acquisition=opt.acquisition,
+        exploration_ratio=opt.exploration_ratio,
+        initial_design=opt.initial_design,
+        seed=opt.seed,
+        maximize=config.objective.direction == "maximize",
+        grid=grid,
+        ucb_beta=opt.ucb_beta,
+    )
+
+
+def open_rig(config: CampaignConfig) -> SerialRig:
+    """The rig driver from the campaign's rig section (a real or a ``sim://`` port).
+
+    The constructor opens the port and does the handshake (identify, version, rate).
+    """
+    from drivers.limits import SafetyLimits
+    from drivers.rig import RigSettings, SerialRig
+
+    lim = config.rig.limits
+    limits = SafetyLimits.from_degrees(
+        max_amplitude_deg=lim.max_amplitude_deg,
+        max_frequency_hz=lim.max_frequency_hz,
+        max_speed_deg_s=lim.max_speed_deg_s,
+        min_offset_deg=lim.min_offset_deg,
+        max_offset_deg=lim.max_offset_deg,
+    )
+    t = config.rig.timeouts
+    settings = RigSettings(
+        sample_rate_hz=round(config.rig.sample_rate_hz),
+        baudrate=config.rig.baud,
+        stall_timeout_s=t.read_s,
+        stall_abort_s=max(4 * t.read_s, 2.0),
+        reconnect_max_backoff_s=max(t.reconnect_backoff_s, 0.05),
+        reconnect_budget_s=max(t.reconnect_attempts * t.reconnect_backoff_s, 0.1),
+        max_dropped_fraction=config.rig.recording.max_dropped_fraction,
+        max_gap_s=config.rig.recording.max_gap_s,
+    )
+    return SerialRig(
+        config.rig.port,
+        calibration=config.rig.calibration.to_rig_calibration(),
+        limits=limits,
+        settings=settings,
+        length_m=config.length_m,
+    )
+
+
+def connect_rig(config: CampaignConfig, where: str) -> SerialRig:
+    """Open the rig before anything is stored: a rig that cannot be opened is bad input.
+
+    A wrong port, a device that does not answer, or another firmware would fail every
+    trial; refusing the campaign here (exit 2) stores nothing, so fixing the port and
+    running again starts it cleanly.
+    """
+    from drivers.errors import RigError
+
+    try:
+        return open_rig(config)
+    except RigError as exc:
+        line = line_of(config, ("rig", "port"))
+        raise UserInputError(
+            f"{where}{line}: rig.port: cannot open the rig at {config.rig.port!r}: {exc} "
+            "(check the cable and the port name; `tentacle check FILE --rig` tests it)"
+        ) from None
+
+
+def load_estimator(config: CampaignConfig) -> FrozenEstimator:
+    from estimators.estimator import FrozenEstimator
+
+    try:
+        return FrozenEstimator.load(config.estimator_checkpoint_path())
+    except (ValueError, OSError) as exc:
+        raise UserInputError(f"estimator.checkpoint: {exc}") from None
+
+
+def check_trial_length(config: CampaignConfig, estimator: Estimator, where: str) -> None:
+    """Refuse a protocol whose shortest trial is too short for the estimator (nothing run).
+
+    The shortest trial is at the highest frequency: (warm-up + measured cycles) / f_max.
+    """
+    p = config.protocol
+    f_max = config.frequency_bounds_hz[1]
+    shortest_s = (p.warmup_cycles + p.measured_cycles) / f_max
+    needed_s = estimator.min_steps / estimator.sample_rate_hz
+    if shortest_s < needed_s:
+        line = line_of(config, ("protocol", "measured_cycles"))
+        raise UserInputError(
+            f"{where}{line}: protocol.measured_cycles: {p.warmup_cycles} + {p.measured_cycles} "
+            "cycles "
+            f"at the highest frequency, {f_max:.4g} Hz, last {shortest_s:.3g} s, but the "
+            f"estimator needs recordings of at least {needed_s:.3g} s: add cycles or lower "
+            "search_space.frequency.max"
+        )
+
+
+def line_of(config: CampaignConfig, path: tuple[str, ...]) -> str:
+    """``:LINE`` of a field in the campaign's file, or "" when there is no file to point at."""
+    from orchestrator.config import _marks_of
+
+    if config.source is None or not config.source.is_file():
+        return ""
+    line = _marks_of(config.source.read_text(encoding="utf-8")).line_for(path)
+    return f":{line}" if line else ""
+
+
+def plan_for(
+    config: CampaignConfig, index: int, frequency_hz: float, amplitude_deg: float
+) -> TrialPlan:
+    """The trial plan of one setting under the campaign's protocol (the one place it is made)."""
+    p = config.protocol
+    return plan_trial(
+        index,
+        frequency_hz,
+        math.radians(amplitude_deg),
+        offset_rad=math.radians(p.offset_deg),
+        warmup_cycles=p.warmup_cycles,
+        measured_cycles=p.measured_cycles,
+        tare=p.tare,
+        settle_s=p.settle_s,
+        rest_s=p.rest_s,
+    )
+
+
+def log_path_for(db_url: str, campaign: str) -> Path:
+    """The log file beside the database (``results.db`` -> ``results.log``)."""
+    from sqlalchemy.engine import make_url
+
+    url = make_url(db_url)
+    db = url.database if url.get_backend_name() == "sqlite" else None
+    if db and db != ":memory:" and not db.startswith("file:"):
+        return Path(db).with_suffix(".log")
+    return Path(f"tentacle-{campaign}.log")
+
+
+def attach_log(path: Path) -> logging.Handler:
+    handler = logging.FileHandler(path, encoding="utf-8")
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    log.propagate = False
+    return handler

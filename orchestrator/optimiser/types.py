@@ -1,0 +1,103 @@
+"""The optimiser's value types: what goes in (:class:`Observation`), what comes out
+(:class:`Proposal`) and the end of a finite plan (:class:`SearchExhausted`).
+
+Torch-free on purpose, so the runner, the store and type annotations can use them without
+loading BoTorch; ``orchestrator.optimiser.proposer`` re-exports them as before.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any, Literal
+
+from orchestrator.optimiser.space import Setting
+from orchestrator.trial_state import FINAL_STATUSES
+
+Status = Literal["completed", "failed", "abandoned", "interrupted"]
+STATUSES: tuple[str, ...] = FINAL_STATUSES  # the final TrialStatus values
+Phase = Literal["initial", "model", "grid", "random"]
+
+
+class SearchExhausted(Exception):
+    """Every setting of a finite plan (a grid) has been tried: there is nothing to propose."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One trial as the optimiser sees it (Hz, degrees, the objective value, its status)."""
+
+    frequency_hz: float
+    amplitude_deg: float
+    value: float | None = None
+    status: Status = "completed"
+    duration_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.status not in STATUSES:
+            raise ValueError(f"Observation.status must be one of {STATUSES}, got {self.status!r}")
+        for name in ("frequency_hz", "amplitude_deg"):
+            v = getattr(self, name)
+            if not isinstance(v, numbers.Real) or not math.isfinite(v):
+                raise ValueError(f"Observation.{name} must be a finite number, got {v!r}")
+        if self.status == "completed" and (self.value is None or not math.isfinite(self.value)):
+            raise ValueError(
+                f"Observation.value must be a finite number for a completed trial, "
+                f"got {self.value!r} (record the trial as failed instead)"
+            )
+        if self.duration_s is not None and not (
+            math.isfinite(self.duration_s) and self.duration_s > 0
+        ):
+            raise ValueError(f"Observation.duration_s must be > 0 s, got {self.duration_s!r}")
+
+    @property
+    def setting(self) -> Setting:
+        return Setting(self.frequency_hz, self.amplitude_deg)
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """The next setting and how it was chosen (everything JSON-able for the store)."""
+
+    setting: Setting
+    phase: Phase
+    acquisition: str
+    acquisition_value: float | None = None
+    posterior_mean: float | None = None
+    posterior_std: float | None = None
+    overexploit_retries: int = 0
+    fit_seconds: float = 0.0
+    generation_seconds: float = 0.0
+    hyperparameters: dict[str, Any] = field(default_factory=dict)
+    n_observations: int = 0  # completed trials the proposal was based on
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["setting"] = {
+            "frequency_hz": self.setting.frequency_hz,
+            "amplitude_deg": self.setting.amplitude_deg,
+        }
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Proposal:
+        """Rebuild a stored proposal; keys this version does not know are ignored."""
+        s = d.get("setting")
+        if not isinstance(s, dict) or "frequency_hz" not in s or "amplitude_deg" not in s:
+            raise ValueError(
+                f"proposal.setting must hold frequency_hz and amplitude_deg, got {s!r}"
+            )
+        if "phase" not in d or "acquisition" not in d:
+            raise ValueError("a stored proposal needs 'phase' and 'acquisition'")
+        known = {f.name for f in fields(cls)} - {"setting"}
+        rest = {k: v for k, v in d.items() if k in known}
+        return cls(setting=Setting(s["frequency_hz"], s["amplitude_deg"]), **rest)
+
+    def decision(self) -> dict[str, Any]:
+        """The part that must be identical on resume (everything but the timings)."""
+        d = self.to_dict()
+        d.pop("fit_seconds")
+        d.pop("generation_seconds")
+        return d

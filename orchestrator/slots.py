@@ -1,0 +1,120 @@
+"""What the stored attempts say about a campaign, slot by slot (read by the loop).
+
+Trials are *slots* ``index = 0, 1, 2, ...``; each slot has one or more *attempts*. Every
+decision of the loop is taken from this reduction of what the database holds, never from
+what the running process remembers, so a resumed campaign continues exactly as the
+uninterrupted one would have.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from orchestrator.config import CampaignConfig
+from orchestrator.errors import RunFailed
+from orchestrator.metric_registry import metric
+from orchestrator.optimiser.types import Observation
+from orchestrator.store.store import TrialRecord
+from orchestrator.store.views import best_trial
+from orchestrator.trial_state import TrialStatus
+
+
+@dataclass(frozen=True)
+class SlotState:
+    """What the stored attempts say about the campaign, slot by slot."""
+
+    observations: list[Observation]  # index order
+    finished_slots: int  # slots that ended completed, abandoned or failed past its retries
+    next_index: int
+    retry: TrialRecord | None  # the slot to re-run (interrupted, or failed within retries)
+    warm_start: dict[str, Any] | None
+    consecutive_failures: int
+    total_failures: int
+    counts: dict[str, int]
+    best: TrialRecord | None
+    wall_seconds: float
+
+
+def objective_value(config: CampaignConfig, trial: TrialRecord) -> float | None:
+    """The trial's stored objective metric (its registry column), as the optimiser sees it."""
+    value = getattr(trial, metric(config.objective.metric).column)
+    return None if value is None else float(value)
+
+
+def _avoided(last: TrialRecord) -> Observation:
+    return Observation(last.frequency_hz, last.amplitude_deg, None, "abandoned")
+
+
+def _consecutive_failures(trials: Sequence[TrialRecord]) -> int:
+    """Failed attempts in a row, in the order they ran."""
+    ordered = sorted(trials, key=lambda t: (t.started_at or dt.datetime.min, t.id))
+    consecutive = 0
+    for t in ordered:
+        if t.status == TrialStatus.FAILED:
+            consecutive += 1
+        elif t.status in (TrialStatus.COMPLETED, TrialStatus.ABANDONED):
+            consecutive = 0
+    return consecutive
+
+
+def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SlotState:
+    """Reduce the stored attempts (ordered by index, attempt) to what the loop needs next."""
+    by_index: dict[int, list[TrialRecord]] = {}
+    for t in trials:
+        by_index.setdefault(t.index, []).append(t)
+    observations: list[Observation] = []
+    finished = 0
+    retry: TrialRecord | None = None
+    warm: dict[str, Any] | None = None
+    counts: dict[str, int] = {}
+    retries_allowed = config.failure_budget.retries
+    for index in sorted(by_index):
+        attempts = by_index[index]
+        for a in attempts:
+            counts[a.status] = counts.get(a.status, 0) + 1
+        last = attempts[-1]
+        if last.proposal and last.proposal.get("hyperparameters") is not None:
+            warm = last.proposal["hyperparameters"]
+        status = TrialStatus(last.status)
+        if status is TrialStatus.COMPLETED:
+            value = objective_value(config, last)
+            if value is None or not math.isfinite(value):
+                raise RunFailed(f"trial {index} is stored completed without an objective value")
+            duration = last.duration_seconds if last.duration_seconds else None
+            observations.append(
+                Observation(last.frequency_hz, last.amplitude_deg, value, "completed", duration)
+            )
+            finished += 1
+        elif status is TrialStatus.ABANDONED:
+            observations.append(_avoided(last))
+            finished += 1
+        elif status is TrialStatus.FAILED:
+            failed = sum(1 for a in attempts if a.status == TrialStatus.FAILED)
+            if failed > retries_allowed:
+                # Given up: avoided from now on, like an abandoned setting (the row stays failed).
+                observations.append(_avoided(last))
+                finished += 1
+            elif retry is None:
+                retry = last
+        elif status is TrialStatus.INTERRUPTED:
+            if retry is None:
+                retry = last
+        else:  # running or proposed: settle_running() runs first, so this is a bug
+            raise RunFailed(f"trial {index} attempt {last.attempt} is still {last.status!r}")
+    ordered = sorted(trials, key=lambda t: (t.index, t.attempt))
+    return SlotState(
+        observations=observations,
+        finished_slots=finished,
+        next_index=(max(by_index) + 1) if by_index else 0,
+        retry=retry,
+        warm_start=warm,
+        consecutive_failures=_consecutive_failures(trials),
+        total_failures=counts.get(TrialStatus.FAILED, 0),
+        counts=counts,
+        best=best_trial(ordered, config.objective.direction),
+        wall_seconds=sum(t.wall_seconds or 0.0 for t in trials),
+    )
