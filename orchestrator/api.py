@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from orchestrator.errors import UserInputError
+from orchestrator.trial_state import TrialStatus
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -178,7 +179,9 @@ def _with_twi(config: Any, field: str | None, frame: str | None) -> Any:
     if field is None and frame is None:
         return config
     try:
-        twi = TwiConfig(field=field or config.twi.field, frame=frame or config.twi.frame)
+        twi = TwiConfig.model_validate(
+            {"field": field or config.twi.field, "frame": frame or config.twi.frame}
+        )
     except ValueError:
         raise UserInputError(
             f"--twi-field/--twi-frame: expected displacement, angle or curvature and lab or "
@@ -208,8 +211,7 @@ def rescore_campaign(
 
     from estimators.estimator import FrozenEstimator
     from orchestrator.config import config_from_stored
-    from orchestrator.store.views import rescore_json
-    from orchestrator.trial_measure import objective_of, score
+    from orchestrator.trial_measure import score
 
     config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
     config = _with_twi(config, twi_field, twi_frame)
@@ -225,7 +227,7 @@ def rescore_campaign(
     # Every trial is re-scored before anything is written: an estimator that fails on one
     # recording is refused without leaving half a rescore behind.
     for t in store.trials(record.id):
-        if t.status != "completed":
+        if t.status != TrialStatus.COMPLETED:
             continue
         recording = store.load_recording(t.id)
         if recording is None:
@@ -243,30 +245,7 @@ def rescore_campaign(
             ) from None
         results.append((t, shape, scores))
     for t, shape, scores in results:
-        objective = objective_of(config, scores)
-        rid = store.add_rescore(
-            t.id,
-            est.content_hash,
-            str(estimator),
-            scores=scores,
-            objective=None if objective is None or not math.isfinite(objective) else objective,
-            shape=shape,
-        )
-        (new,) = [r for r in store.rescores(record.id, [t.id]) if r.id == rid]
-        done.append(
-            {
-                "index": t.index,
-                "attempt": t.attempt,
-                "original": {
-                    "estimator_hash": t.estimator_hash,
-                    "objective": t.objective,
-                    "twi": t.twi,
-                    "tip_deflection": t.tip_deflection_rad,
-                    "thrust_mean": t.thrust_mean_n,
-                },
-                "rescored": rescore_json(new),
-            }
-        )
+        done.append(_store_rescore(store, record, config, est, str(estimator), t, shape, scores))
     return {
         "campaign": record.name,
         "estimator": str(estimator),
@@ -275,4 +254,42 @@ def rescore_campaign(
         "twi_frame": config.twi.frame,
         "trials": done,
         "skipped": skipped,
+    }
+
+
+def _store_rescore(
+    store: Store,
+    record: CampaignRecord,
+    config: Any,
+    est: Any,
+    estimator_name: str,
+    t: Any,
+    shape: Any,
+    scores: Any,
+) -> dict[str, Any]:
+    """Write one trial's rescore; the original and the new scores side by side."""
+    from orchestrator.store.views import rescore_json
+    from orchestrator.trial_measure import objective_of
+
+    objective = objective_of(config, scores)
+    rid = store.add_rescore(
+        t.id,
+        est.content_hash,
+        estimator_name,
+        scores=scores,
+        objective=None if objective is None or not math.isfinite(objective) else objective,
+        shape=shape,
+    )
+    (new,) = [r for r in store.rescores(record.id, [t.id]) if r.id == rid]
+    return {
+        "index": t.index,
+        "attempt": t.attempt,
+        "original": {
+            "estimator_hash": t.estimator_hash,
+            "objective": t.objective,
+            "twi": t.twi,
+            "tip_deflection": t.tip_deflection_rad,
+            "thrust_mean": t.thrust_mean_n,
+        },
+        "rescored": rescore_json(new),
     }

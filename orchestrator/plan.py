@@ -69,13 +69,6 @@ class TrialPlan:
         return self.acquire + self.recover
 
     @property
-    def waveform(self) -> Waveform:
-        for step in self.acquire:
-            if isinstance(step, RunWaveform):
-                return step.waveform
-        raise ValueError("TrialPlan.acquire has no RunWaveform step")
-
-    @property
     def physical_seconds(self) -> float:
         """Time the trial spends in the tank: waits plus the wave itself."""
         total = 0.0

@@ -134,23 +134,7 @@ def run_campaign(
             heartbeat = Heartbeat(store, store.lease).start()
         path = log_path_for(url, config.name)
         handler = attach_log(path)
-        if store.lease is not None and store.lease.taken_over:
-            log.warning("%s: took over the stale lease of %s", config.name, store.lease.taken_over)
-        log.info(
-            "%s: %s (config %s, software %s, database %s)",
-            config.name,
-            "resumed" if resume else "started",
-            config_hash(config)[:12],
-            __version__,
-            url,
-        )
-        from orchestrator.space_coverage import describe
-
-        log.info(
-            "%s: %s",
-            config.name,
-            describe(config.speed_limit_removes(), config.rig.limits.max_speed_deg_s),
-        )
+        _log_start(store, config, url, resume)
         display = display or CampaignDisplay()
         notice = getattr(display, "stop_requested", None)  # says on screen what Ctrl-C does
         with InterruptGuard(on_first=notice) as guard, display:
@@ -169,6 +153,27 @@ def run_campaign(
             log.removeHandler(handler)
             handler.close()
         store.close()
+
+
+def _log_start(store: Store, config: CampaignConfig, url: str, resume: bool) -> None:
+    """The run's first lines in the campaign's log: the lease, the versions, the space."""
+    from orchestrator.space_coverage import describe
+
+    if store.lease is not None and store.lease.taken_over:
+        log.warning("%s: took over the stale lease of %s", config.name, store.lease.taken_over)
+    log.info(
+        "%s: %s (config %s, software %s, database %s)",
+        config.name,
+        "resumed" if resume else "started",
+        config_hash(config)[:12],
+        __version__,
+        url,
+    )
+    log.info(
+        "%s: %s",
+        config.name,
+        describe(config.speed_limit_removes(), config.rig.limits.max_speed_deg_s),
+    )
 
 
 def _let_go(store: Store, heartbeat: Heartbeat | None) -> None:

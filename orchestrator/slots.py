@@ -18,7 +18,7 @@ from orchestrator.config import CampaignConfig
 from orchestrator.errors import RunFailed
 from orchestrator.metric_registry import metric
 from orchestrator.optimiser.types import Observation
-from orchestrator.store.store import TrialRecord
+from orchestrator.store.records import TrialRecord
 from orchestrator.store.views import best_trial
 from orchestrator.trial_state import TrialStatus
 

@@ -362,7 +362,7 @@ def test_non_finite_scores_are_stored_as_null_not_nan(store: Store) -> None:
     tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
     store.finish_trial(tid, "failed", reason="scoring failed", scores={"twi": float("nan")})
     assert store.trials(c.id)[0].twi is None
-    with pytest.raises(ValueError, match="setting_hz"):
+    with pytest.raises(ValueError, match="frequency_hz"):
         store.begin_trial(c.id, 1, float("nan"), 10.0, None, {})
 
 

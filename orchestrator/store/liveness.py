@@ -13,6 +13,8 @@ import datetime as dt
 import os
 import socket
 
+from orchestrator.trial_state import CampaignStatus
+
 HELD, STALE, RELEASED = "held", "stale", "released"
 
 
@@ -53,6 +55,6 @@ def lease_state(
 def shown_status(status: str, lease: str | None) -> str:
     """A campaign's status as listings show it: ``running`` whose lease nobody renews any
     more (the process died without recording its end) is ``stale``, not running forever."""
-    if status == "running" and lease in (STALE, RELEASED):
+    if status == CampaignStatus.RUNNING and lease in (STALE, RELEASED):
         return STALE
     return status

@@ -23,24 +23,11 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
-# Trial states (Ax/Optuna): failed may be retried, abandoned is never proposed again.
-TRIAL_STATUSES: tuple[str, ...] = (
-    "proposed",
-    "running",
-    "completed",
-    "failed",
-    "abandoned",
-    "interrupted",
-)
-FINAL_STATUSES: tuple[str, ...] = ("completed", "failed", "abandoned", "interrupted")
-CAMPAIGN_STATUSES: tuple[str, ...] = (
-    "created",
-    "running",
-    "completed",
-    "stopped",
-    "failed",
-    "interrupted",
-)
+# Trial and campaign states (Ax/Optuna) as their stored strings, re-exported from
+# trial_state.py (their one home; they were spelled here before).
+from orchestrator.trial_state import CAMPAIGN_STATUSES as CAMPAIGN_STATUSES
+from orchestrator.trial_state import FINAL_STATUSES as FINAL_STATUSES
+from orchestrator.trial_state import TRIAL_STATUSES as TRIAL_STATUSES
 
 
 class Base(DeclarativeBase):

@@ -1,0 +1,33 @@
+"""The store's errors, by name, so callers catch what they mean.
+
+``StoreError`` is bad input at the user's edge (the CLI exits 2 with its message); the
+others are ValueErrors a caller's program made, each named after what went wrong.
+"""
+
+from __future__ import annotations
+
+from orchestrator.errors import UserInputError
+
+
+class StoreError(UserInputError):
+    """The database cannot be opened or used (bad path, not a database, schema too new,
+    damaged, read-only, locked, disk full). The CLI exits with 2 and this message."""
+
+
+class DuplicateCampaign(ValueError):
+    """A campaign of this name is in the database already (perhaps created a moment ago)."""
+
+
+CampaignExists = DuplicateCampaign  # its name before the store's errors had a module
+
+
+class TrialClosed(ValueError):
+    """The trial is closed already (a final status): begin a new attempt instead."""
+
+
+class NotFound(ValueError):
+    """No campaign or trial with the id given."""
+
+
+class BadStatus(ValueError):
+    """A status that is not one of ``TrialStatus``/``CampaignStatus``, or not allowed here."""

@@ -1,0 +1,99 @@
+"""The Store's reads of trials: rows as records, blobs decoded, recordings rebuilt."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+from numpy.typing import NDArray
+from sqlalchemy import select
+
+from orchestrator.faults import FAULT_FIELDS
+from orchestrator.store.blobs import decode_npy
+from orchestrator.store.models import Blob, Rescore, Trial
+from orchestrator.store.records import RescoreRecord, TrialRecord, _rescore_record, _trial_record
+from orchestrator.store.sessions import StoreBase
+
+
+class TrialReads(StoreBase):
+    """Reading trials back (any number of readers beside the one writer)."""
+
+    def trials(self, campaign_id: int) -> list[TrialRecord]:
+        """All trials of a campaign, ordered by index then attempt."""
+        with self._reading() as s:
+            rows = s.scalars(
+                select(Trial)
+                .where(Trial.campaign_id == campaign_id)
+                .order_by(Trial.index, Trial.attempt)
+            )
+            return [_trial_record(r) for r in rows]
+
+    def trial(self, trial_id: int) -> TrialRecord | None:
+        with self._reading() as s:
+            row = s.get(Trial, trial_id)
+            return None if row is None else _trial_record(row)
+
+    def trial_by_index(
+        self, campaign_id: int, index: int, attempt: int | None = None
+    ) -> TrialRecord | None:
+        """The trial at ``index`` (its last attempt unless ``attempt`` is given)."""
+        with self._reading() as s:
+            stmt = select(Trial).where(Trial.campaign_id == campaign_id, Trial.index == index)
+            if attempt is not None:
+                stmt = stmt.where(Trial.attempt == attempt)
+            row = s.scalars(stmt.order_by(Trial.attempt.desc())).first()
+            return None if row is None else _trial_record(row)
+
+    # ------------------------------------------------------------------ blobs
+
+    def blobs(self, trial_id: int, prefix: str = "") -> dict[str, NDArray[Any]]:
+        """The trial's arrays whose names start with ``prefix``, decoded (never unpickled)."""
+        with self._reading() as s:
+            stmt = select(Blob).where(Blob.trial_id == trial_id)
+            if prefix:
+                stmt = stmt.where(Blob.name.startswith(prefix, autoescape=True))
+            return {b.name: decode_npy(b.data) for b in s.scalars(stmt.order_by(Blob.name))}
+
+    def load_recording(self, trial_id: int) -> Any:
+        """Rebuild the trial's drivers.recording.Recording from its blobs (None if absent)."""
+        from drivers.recording import Recording, RecordingQuality
+        from drivers.waveform import Waveform
+
+        record = self.trial(trial_id)
+        arrays = self.blobs(trial_id, "recording.")
+        if record is None or not arrays:
+            return None
+        meta = dict(record.recording_meta or {})
+        wave = meta.pop("waveform", None) or {}
+        fields: dict[str, Any] = {k.removeprefix("recording."): v for k, v in arrays.items()}
+        known = {f.name for f in dataclasses.fields(Recording)}
+        extra = {k: v for k, v in meta.items() if k in known}
+        if "channels" in extra:
+            extra["channels"] = tuple(extra["channels"])
+        quality = RecordingQuality(
+            **{
+                name: getattr(record, name)
+                for name in FAULT_FIELDS
+                if getattr(record, name) is not None
+            },
+            servo_tracking_error_rad=record.servo_tracking_error_rad or 0.0,
+            valid=True if record.quality_valid is None else record.quality_valid,
+            reasons=tuple(record.quality_reasons or ()),
+        )
+        return Recording(
+            **{k: v for k, v in fields.items() if k in known},
+            waveform=Waveform(**wave),
+            quality=quality,
+            **extra,
+        )
+
+    def rescores(
+        self, campaign_id: int, trial_ids: Sequence[int] | None = None
+    ) -> list[RescoreRecord]:
+        with self._reading() as s:
+            stmt = select(Rescore).join(Trial).where(Trial.campaign_id == campaign_id)
+            if trial_ids is not None:
+                stmt = stmt.where(Rescore.trial_id.in_(list(trial_ids)))
+            rows = s.scalars(stmt.order_by(Rescore.trial_id, Rescore.id))
+            return [_rescore_record(r) for r in rows]

@@ -1,0 +1,274 @@
+"""The Store's trial writes: begin an attempt, close it with its results, mark, settle.
+
+A trial's row, its scores and its raw blobs are written in one transaction: either all of
+it is there, or none. Statuses are :class:`~orchestrator.trial_state.TrialStatus` values
+(stored as their strings).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from numpy.typing import NDArray
+from sqlalchemy import func, select
+
+from orchestrator.store.blobs import dumps, split_arrays
+from orchestrator.store.errors import BadStatus, TrialClosed
+from orchestrator.store.models import Blob, Rescore, Trial
+from orchestrator.store.records import _as_dict, _attr, _float, utcnow
+from orchestrator.store.sessions import StoreBase
+from orchestrator.store.trial_columns import (
+    TrialColumns,
+    add_quality,
+    add_recording,
+    add_scores,
+    add_shape,
+    add_truth,
+    encode_blobs,
+    scalars_json,
+    score_columns,
+    write_blobs,
+)
+from orchestrator.trial_state import TrialStatus
+
+_OPEN = (TrialStatus.RUNNING.value, TrialStatus.PROPOSED.value)
+
+
+def _final(status: str) -> TrialStatus:
+    """``status`` as a final TrialStatus, else BadStatus naming the allowed ones."""
+    try:
+        parsed = TrialStatus(status)
+    except ValueError:
+        parsed = None
+    if parsed is None or not parsed.is_final():
+        finals = tuple(s.value for s in TrialStatus if s.is_final())
+        raise BadStatus(f"status: expected one of {finals}, got {status!r}")
+    return parsed
+
+
+def _results(
+    recording: Any, shape: Any, scores: Any, truth: Any, quality: Any
+) -> tuple[TrialColumns, float | None]:
+    """Every column and blob of a trial's results; the recording's own duration."""
+    cols = TrialColumns()
+    duration = None
+    if recording is not None:
+        rec_quality, rec_truth, duration = add_recording(cols, recording)
+        quality = quality if quality is not None else rec_quality
+        truth = truth if truth is not None else rec_truth
+    if shape is not None:
+        add_shape(cols, shape)
+    if truth is not None:
+        add_truth(cols, truth)
+    if scores is not None:
+        add_scores(cols, scores)
+    if quality is not None:
+        add_quality(cols, quality)
+    return cols, duration
+
+
+class TrialStore(StoreBase):
+    """The writer's side of trials (one writer: the running campaign)."""
+
+    def begin_trial(
+        self,
+        campaign_id: int,
+        index: int,
+        frequency_hz: float,
+        amplitude_deg: float,
+        ratio: float | None,
+        proposal: Any = None,
+        *,
+        offset_deg: float = 0.0,
+        attempt: int | None = None,
+        status: str = "running",
+    ) -> int:
+        """Insert a trial (status 'running' by default) and return its id.
+
+        ``attempt`` defaults to one more than the attempts already stored for this index,
+        so re-running an interrupted or failed trial keeps its index. ``proposal`` is the
+        optimiser's details (a mapping or a dataclass): its phase, acquisition value,
+        posterior mean/std, over-exploitation retries, fit and generation seconds go to
+        columns, the whole of it to ``proposal_json``.
+        """
+        if status not in (TrialStatus.PROPOSED, TrialStatus.RUNNING):
+            raise BadStatus(f"status: a new trial is 'proposed' or 'running', got {status!r}")
+        for name, value in (("frequency_hz", frequency_hz), ("amplitude_deg", amplitude_deg)):
+            if not math.isfinite(float(value)):
+                raise ValueError(f"{name}: must be finite, got {value!r}")
+        details = _as_dict(proposal)
+        with self._writing() as s:
+            self._campaign_row(s, campaign_id)
+            if attempt is None:
+                last = s.scalar(
+                    select(func.max(Trial.attempt)).where(
+                        Trial.campaign_id == campaign_id, Trial.index == index
+                    )
+                )
+                attempt = (last or 0) + 1
+            retries = _attr(details, "overexploit_retries")
+            row = Trial(
+                campaign_id=campaign_id,
+                index=int(index),
+                attempt=int(attempt),
+                status=TrialStatus(status).value,
+                frequency_hz=float(frequency_hz),
+                amplitude_deg=float(amplitude_deg),
+                ratio=_float(ratio),
+                offset_deg=float(offset_deg),
+                started_at=utcnow() if status == TrialStatus.RUNNING else None,
+                proposal_phase=_attr(details, "phase", "proposal_phase"),
+                acquisition_value=_float(_attr(details, "acquisition_value")),
+                posterior_mean=_float(_attr(details, "posterior_mean")),
+                posterior_std=_float(_attr(details, "posterior_std")),
+                overexploit_retries=None if retries is None else int(retries),
+                fit_seconds=_float(_attr(details, "fit_seconds")),
+                generation_seconds=_float(_attr(details, "generation_seconds")),
+                proposal_json=dumps(details) if details else None,
+            )
+            s.add(row)
+            s.flush()
+            return row.id
+
+    def finish_trial(
+        self,
+        trial_id: int,
+        status: str,
+        *,
+        reason: str | None = None,
+        recording: Any = None,
+        shape: Any = None,
+        scores: Any = None,
+        truth: Any = None,
+        objective: float | None = None,
+        quality: Any = None,
+        estimator_hash: str | None = None,
+        duration_seconds: float | None = None,
+        wall_seconds: float | None = None,
+    ) -> None:
+        """Close a trial: status, scores, truth, fault counts and all blobs in ONE transaction.
+
+        ``recording`` (drivers.recording.Recording) is stored as ``recording.<field>`` blobs
+        plus its metadata; its ``quality`` and ``truth`` are used when those arguments are
+        None. ``shape`` (estimators.types.ShapeSeries) becomes ``shape.<field>`` blobs.
+        ``truth`` may be a GroundTruth or a mapping with twi, tip_deflection_rad,
+        thrust_mean_n. If anything fails, nothing of it is written.
+
+        Raises:
+            BadStatus: ``status`` is not final. TrialClosed: the trial is closed already.
+            ValueError: a completed trial's objective is not finite.
+        """
+        final = _final(status)
+        completed = final is TrialStatus.COMPLETED
+        if completed and objective is not None and not math.isfinite(objective):
+            # Stored as NULL it would make a "completed" trial the campaign cannot resume from.
+            raise ValueError(
+                f"objective: a completed trial needs a finite value, got {objective!r}"
+            )
+        # Build everything before touching the session, then write it in one go.
+        cols, recorded_s = _results(recording, shape, scores, truth, quality)
+        if duration_seconds is None:
+            duration_seconds = recorded_s
+        encoded = encode_blobs(cols.blobs)
+        with self._writing() as s:
+            row = self._trial_row(s, trial_id)
+            if TrialStatus(row.status).is_final():
+                raise TrialClosed(
+                    f"trial_id: trial {trial_id} is already closed ({row.status}); "
+                    "begin a new attempt instead"
+                )
+            row.status = final.value
+            row.reason = reason
+            row.objective = _float(objective)
+            row.estimator_hash = estimator_hash
+            row.duration_seconds = _float(duration_seconds)
+            row.finished_at = utcnow()
+            if wall_seconds is None and row.started_at is not None:
+                wall_seconds = (row.finished_at - row.started_at).total_seconds()
+            row.wall_seconds = _float(wall_seconds)
+            for name, value in cols.values.items():
+                setattr(row, name, value)
+            write_blobs(s, trial_id, encoded)
+
+    def mark_trial(self, trial_id: int, status: str, reason: str) -> None:
+        """Set a trial's status and reason (e.g. 'interrupted'), without results."""
+        try:
+            parsed = TrialStatus(status)
+        except ValueError:
+            statuses = tuple(s.value for s in TrialStatus)
+            raise BadStatus(f"status: expected one of {statuses}, got {status!r}") from None
+        with self._writing() as s:
+            row = self._trial_row(s, trial_id)
+            row.status = parsed.value
+            row.reason = reason
+            if parsed.is_final() and row.finished_at is None:
+                row.finished_at = utcnow()
+
+    def settle_running(
+        self, campaign_id: int, reason: str = "found running at start-up"
+    ) -> list[int]:
+        """Mark every 'running' or 'proposed' trial of a campaign interrupted; their ids."""
+        with self._writing() as s:
+            rows = s.scalars(
+                select(Trial)
+                .where(Trial.campaign_id == campaign_id, Trial.status.in_(_OPEN))
+                .order_by(Trial.index, Trial.attempt)
+            ).all()
+            now = utcnow()
+            for row in rows:
+                row.status = TrialStatus.INTERRUPTED.value
+                row.reason = reason
+                row.finished_at = now
+            return [row.id for row in rows]
+
+    def add_rescore(
+        self,
+        trial_id: int,
+        estimator_hash: str,
+        estimator_name: str,
+        *,
+        scores: Any,
+        objective: float | None = None,
+        shape: Any = None,
+    ) -> int:
+        """Store scores from another estimator beside the trial's originals (never over them).
+
+        Re-scoring with the same estimator replaces that estimator's earlier rescore only.
+        """
+        blobs: dict[str, NDArray[Any]] = {}
+        prefix = f"rescore.{estimator_hash[:16]}"
+        if shape is not None:
+            arrays, _meta = split_arrays(shape, f"{prefix}.shape")
+            blobs.update(arrays)
+        encoded = encode_blobs(blobs)
+        cols = score_columns(scores)
+        with self._writing() as s:
+            self._trial_row(s, trial_id)
+            old = s.scalar(
+                select(Rescore).where(
+                    Rescore.trial_id == trial_id, Rescore.estimator_hash == estimator_hash
+                )
+            )
+            if old is not None:
+                s.delete(old)
+                for b in s.scalars(
+                    select(Blob).where(
+                        Blob.trial_id == trial_id, Blob.name.startswith(prefix + ".")
+                    )
+                ):
+                    s.delete(b)
+                s.flush()
+            row = Rescore(
+                trial_id=trial_id,
+                estimator_hash=estimator_hash,
+                estimator_name=estimator_name,
+                objective=_float(objective),
+                scores_json=scalars_json(scores),
+                created_at=utcnow(),
+                **cols,
+            )
+            s.add(row)
+            write_blobs(s, trial_id, encoded)
+            s.flush()
+            return row.id
