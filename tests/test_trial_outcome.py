@@ -152,3 +152,20 @@ def test_fault_fields_are_the_integer_counters_of_a_recording() -> None:
     assert LINK_FAULTS == ("frames_dropped", "crc_errors", "resyncs", "stalls", "reconnects")
     for name in FAULT_FIELDS:  # each one a column of the trials table
         assert name in Trial.__table__.columns
+
+
+def test_the_real_parts_satisfy_the_loops_protocols() -> None:
+    """The seams in protocols.py describe the real rig, estimator and optimiser."""
+    from orchestrator import protocols
+    from orchestrator.campaign_setup import build_proposer, load_estimator, open_rig
+    from orchestrator.config import load_campaign
+
+    config = load_campaign(Path(__file__).parents[1] / "campaigns" / "dry-run.yaml")
+    assert isinstance(load_estimator(config), protocols.Estimator)
+    assert isinstance(build_proposer(config), protocols.Proposer)
+    rig = open_rig(config)  # the simulated rig of the dry run (sim://)
+    try:
+        assert isinstance(rig, protocols.Rig)
+    finally:
+        rig.close()
+    assert not isinstance(object(), protocols.Rig)
