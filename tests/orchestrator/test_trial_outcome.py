@@ -160,7 +160,7 @@ def test_the_real_parts_satisfy_the_loops_protocols() -> None:
     from orchestrator.campaign_setup import build_proposer, load_estimator, open_rig
     from orchestrator.config import load_campaign
 
-    config = load_campaign(Path(__file__).parents[1] / "campaigns" / "dry-run.yaml")
+    config = load_campaign(Path(__file__).parents[2] / "campaigns" / "dry-run.yaml")
     assert isinstance(load_estimator(config), protocols.Estimator)
     assert isinstance(build_proposer(config), protocols.Proposer)
     rig = open_rig(config)  # the simulated rig of the dry run (sim://)
