@@ -86,7 +86,9 @@ def test_affine_agrees_with_adaptive_quadrature(q: tuple[float, float]) -> None:
 )
 def test_affine_agrees_with_quadrature_property(q1: float, q2: float, s: float) -> None:
     got = affine_centerline([q1, q2], [s], L)[0]
-    np.testing.assert_allclose(got, quad_point(q1, q2, s, L), rtol=0, atol=2e-13 * L)
+    # 1e-12 L is 0.2 pm: a few hundred ulps of rounding in the closed form (at q = (0, 0.5),
+    # s = 0.5 it is 6.4e-14 m, confirmed against mpmath at 40 digits), far below any physics.
+    np.testing.assert_allclose(got, quad_point(q1, q2, s, L), rtol=0, atol=1e-12 * L)
 
 
 def test_kernel_integrates_per_frame_positions_in_any_order() -> None:
