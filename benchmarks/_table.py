@@ -6,6 +6,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from rich.console import Console
+from rich.measure import Measurement
 from rich.table import Table
 
 
@@ -15,7 +16,13 @@ def print_table(title: str, columns: Sequence[str], rows: Sequence[Sequence[obje
         table.add_column(col)
     for row in rows:
         table.add_row(*(f"{v:.4g}" if isinstance(v, float) else str(v) for v in row))
-    Console().print(table)
+    console = Console()
+    # A benchmark's numbers are the point: on a narrow terminal (or a CI log at COLUMNS=40)
+    # print the table wider than the screen rather than cut a number to "0.0088…".
+    natural = Measurement.get(console, console.options, table).maximum
+    if natural > console.width:
+        console = Console(width=natural)
+    console.print(table)
 
 
 def best_of(fn: Callable[[], object], repeat: int = 5) -> float:
