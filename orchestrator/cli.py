@@ -46,29 +46,17 @@ app = typer.Typer(
 )
 
 # Command groups live in orchestrator/commands/<name>.py, each exposing `app` (a sub-group)
-# or `register(app)` (top-level commands). A missing module is skipped so the CLI works
-# while the project grows.
+# or `register(app)` (top-level commands). Every one is part of the program: a missing or
+# broken module is a broken install, so its ImportError stops the CLI at start-up.
 _GROUPS = ("twin", "estimator", "results", "label")
 _TOP_LEVEL = ("campaign", "demo", "serve")
 
 
 def _load_commands() -> None:
     for name in _GROUPS:
-        try:
-            module = importlib.import_module(f"orchestrator.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"orchestrator.commands.{name}":
-                continue
-            raise
-        app.add_typer(module.app, name=name)
+        app.add_typer(importlib.import_module(f"orchestrator.commands.{name}").app, name=name)
     for name in _TOP_LEVEL:
-        try:
-            module = importlib.import_module(f"orchestrator.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"orchestrator.commands.{name}":
-                continue
-            raise
-        module.register(app)
+        importlib.import_module(f"orchestrator.commands.{name}").register(app)
 
 
 def _print_version(value: bool) -> None:
