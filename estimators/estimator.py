@@ -20,35 +20,18 @@ from numpy.typing import NDArray
 from estimators.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from estimators.checkpoint import content_hash as _hash
 from estimators.resampling import resample_to_rate
+from estimators.shipped import FROZEN_DIR, find_checkpoint, shipped_names
+
+__all__ = ["FROZEN_DIR", "FrozenEstimator", "Prediction", "find_checkpoint", "shipped_names"]
 
 if TYPE_CHECKING:
     from estimators.lstm import ShapeLSTM
     from estimators.types import RecordingLike, ShapeSeries
 
-FROZEN_DIR = Path(__file__).resolve().parent / "frozen"
 OUTPUT_MODELS: dict[str, tuple[str, ...]] = {
     "affine": ("q1", "q2"),
     "polynomial": ("c1", "c2", "c3"),
 }
-
-
-def shipped_names() -> list[str]:
-    """Names of the checkpoints shipped in estimators/frozen/ (e.g. 'dragonskin-affine')."""
-    return sorted(p.stem for p in FROZEN_DIR.glob("*.safetensors"))
-
-
-def resolve(path_or_name: str | Path) -> Path:
-    """A file path, or the name of a shipped checkpoint."""
-    p = Path(path_or_name)
-    if p.is_file():
-        return p
-    shipped = FROZEN_DIR / f"{path_or_name}.safetensors"
-    if isinstance(path_or_name, str) and "/" not in path_or_name and shipped.is_file():
-        return shipped
-    raise ValueError(
-        f"{path_or_name}: no such checkpoint file, nor a shipped estimator "
-        f"(shipped: {', '.join(shipped_names()) or 'none'})"
-    )
 
 
 @dataclass(frozen=True)
@@ -118,7 +101,7 @@ class FrozenEstimator:
     @classmethod
     def load(cls, path_or_name: str | Path) -> FrozenEstimator:
         """Load a checkpoint file or a shipped estimator by name; verifies its hash."""
-        path = resolve(path_or_name)
+        path = find_checkpoint(path_or_name)
         est = cls(load_checkpoint(path))
         est.model  # noqa: B018 - build now so a mismatched file fails at load, not mid-run
         est.check_finite(str(path))

@@ -29,15 +29,13 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
 from pydantic.fields import FieldInfo
 
+from estimators.shipped import CHECKPOINT_SUFFIX, FROZEN_DIR, checkpoint_path
 from orchestrator import yaml_bounds
 from orchestrator.alerts import AlertsConfig
 from orchestrator.errors import UserInputError
 
 # The natural bending frequency in air the paper measured for each material (Hz).
 DEFAULT_F0_HZ: dict[str, float] = {"dragonskin": 3.2, "ecoflex": 2.7}
-# Where shipped estimator checkpoints live: a bare name like `dragonskin-affine` resolves here.
-FROZEN_DIR = Path(__file__).resolve().parent.parent / "estimators" / "frozen"
-CHECKPOINT_SUFFIX = ".safetensors"
 # A campaign file is a few kB; a long grid some tens. Beyond this it is not a campaign file.
 MAX_CAMPAIGN_BYTES = 1_000_000
 
@@ -508,13 +506,9 @@ class CampaignConfig(_Model):
 
 
 def resolve_checkpoint(checkpoint: str, campaign_file: Path | None) -> Path:
-    """A bare name (no folder, no suffix) is a shipped checkpoint in estimators/frozen/."""
-    if "/" not in checkpoint and "\\" not in checkpoint and "." not in checkpoint:
-        return FROZEN_DIR / f"{checkpoint}{CHECKPOINT_SUFFIX}"
-    path = Path(checkpoint).expanduser()
-    if not path.is_absolute() and campaign_file is not None:
-        path = campaign_file.resolve().parent / path
-    return path
+    """A shipped name, or a path relative to the campaign file (estimators.shipped's rule)."""
+    folder = campaign_file.resolve().parent if campaign_file is not None else None
+    return checkpoint_path(checkpoint, folder)
 
 
 # ---------------------------------------------------------------------------- loading

@@ -176,10 +176,10 @@ def info(
 ) -> None:
     """What a checkpoint is: model, clock, architecture, training data and metrics."""
     from estimators.checkpoint import load_checkpoint
-    from estimators.estimator import resolve
+    from estimators.shipped import find_checkpoint
 
     try:
-        ckpt = load_checkpoint(resolve(file))
+        ckpt = load_checkpoint(find_checkpoint(file))
     except ValueError as exc:
         raise UserInputError(f"FILE {exc}") from exc
     meta = ckpt.metadata
