@@ -1,0 +1,135 @@
+"""``CampaignConfig``: the whole campaign file, its SI views and its checkpoint path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field, PrivateAttr, field_validator
+
+from estimators.shipped import checkpoint_path
+from orchestrator.alerts import AlertsConfig
+from orchestrator.config.schema import (
+    BudgetConfig,
+    ConfigModel,
+    EstimatorConfig,
+    FailureBudgetConfig,
+    ObjectiveConfig,
+    OptimiserConfig,
+    ProtocolConfig,
+    RigConfig,
+    SearchSpaceConfig,
+    TentacleConfig,
+    TwiConfig,
+)
+
+
+class CampaignConfig(ConfigModel):
+    name: str = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+    tentacle: TentacleConfig
+    rig: RigConfig
+    search_space: SearchSpaceConfig
+    objective: ObjectiveConfig = ObjectiveConfig()
+    twi: TwiConfig = TwiConfig()
+    optimiser: OptimiserConfig = OptimiserConfig()
+    protocol: ProtocolConfig = ProtocolConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
+    budget: BudgetConfig = BudgetConfig()
+    failure_budget: FailureBudgetConfig = FailureBudgetConfig()
+    database: str = "sqlite:///results.db"
+    # Who to tell when the campaign ends or stalls (docs/dashboard.md). Excluded from the
+    # dump, so from the config hash: alerts change nothing a trial means.
+    alerts: AlertsConfig | None = Field(default=None, exclude=True)
+
+    # Where the file was read from (not part of the hash: moving a file changes no meaning).
+    _source: Path | None = PrivateAttr(default=None)
+
+    @field_validator("database")
+    @classmethod
+    def _database_url(cls, value: str) -> str:
+        from sqlalchemy.engine import make_url
+        from sqlalchemy.exc import ArgumentError
+
+        try:
+            make_url(value)
+        except ArgumentError:
+            raise ValueError(
+                f"expected an SQLAlchemy URL like 'sqlite:///results.db', got {value!r}"
+            ) from None
+        from orchestrator.database_url import in_memory_reason
+
+        memory = in_memory_reason(value)
+        if memory is not None:
+            raise ValueError(memory)
+        return value
+
+    @property
+    def source(self) -> Path | None:
+        return self._source
+
+    @property
+    def f0_hz(self) -> float:
+        return self.tentacle.resolved_f0_hz
+
+    @property
+    def length_m(self) -> float:
+        return self.tentacle.length_m
+
+    def frequency_to_hz(self, value: float) -> float:
+        """A frequency in the search space's unit, in Hz."""
+        return value * self.f0_hz if self.search_space.frequency.unit == "ratio" else value
+
+    @property
+    def frequency_bounds_hz(self) -> tuple[float, float]:
+        axis = self.search_space.frequency
+        vals: list[float | None] = (
+            [*axis.values] if axis.values is not None else [axis.min, axis.max]
+        )
+        hz = [self.frequency_to_hz(float(v)) for v in vals if v is not None]
+        return min(hz), max(hz)
+
+    @property
+    def amplitude_bounds_deg(self) -> tuple[float, float]:
+        axis = self.search_space.amplitude_deg
+        vals: list[float | None] = (
+            [*axis.values] if axis.values is not None else [axis.min, axis.max]
+        )
+        return min(v for v in vals if v is not None), max(v for v in vals if v is not None)
+
+    def speed_limit_removes(self) -> float:
+        """Fraction of the search space above the servo speed limit (see space_coverage)."""
+        from orchestrator.space_coverage import Axis, speed_limit_removed_fraction
+
+        fa, aa = self.search_space.frequency, self.search_space.amplitude_deg
+        f_values = None if fa.values is None else [self.frequency_to_hz(v) for v in fa.values]
+        return speed_limit_removed_fraction(
+            Axis.of(*self.frequency_bounds_hz, f_values),
+            Axis.of(*self.amplitude_bounds_deg, aa.values),
+            self.rig.limits.max_speed_deg_s,
+        )
+
+    def is_abandoned(self, frequency_hz: float, amplitude_deg: float) -> bool:
+        """Whether a setting lies in one of the campaign's abandoned regions."""
+        for region in self.search_space.abandoned:
+            f_lo, f_hi = region.frequency.min, region.frequency.max
+            a_lo, a_hi = region.amplitude_deg.min, region.amplitude_deg.max
+            tol = 1e-9
+            if f_lo is not None and frequency_hz < self.frequency_to_hz(f_lo) - tol:
+                continue
+            if f_hi is not None and frequency_hz > self.frequency_to_hz(f_hi) + tol:
+                continue
+            if a_lo is not None and amplitude_deg < a_lo - tol:
+                continue
+            if a_hi is not None and amplitude_deg > a_hi + tol:
+                continue
+            return True
+        return False
+
+    def estimator_checkpoint_path(self) -> Path:
+        """The checkpoint file: a shipped name, or a path relative to the campaign file."""
+        return resolve_checkpoint(self.estimator.checkpoint, self._source)
+
+
+def resolve_checkpoint(checkpoint: str, campaign_file: Path | None) -> Path:
+    """A shipped name, or a path relative to the campaign file (estimators.shipped's rule)."""
+    folder = campaign_file.resolve().parent if campaign_file is not None else None
+    return checkpoint_path(checkpoint, folder)
