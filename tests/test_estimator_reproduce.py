@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from orchestrator.estimator_reproduce import (
+from drivers.sim.estimator_data import steady_command
+from estimators.recipes import (
     MAX_SPEED_DEG_S,
     STEADY_RECIPES,
     STEADY_SEGMENT_MIN_S,
     SteadyRecipe,
-    steady_command,
 )
 
 
@@ -55,8 +55,8 @@ def test_noise_floor_study_scores_trials_against_the_twins_truth() -> None:
     # the plain statistics of the listed errors, and the variant is another sensor stream.
     import numpy as np
 
+    from drivers.sim.estimator_sweep import noise_floor_study
     from estimators.estimator import FrozenEstimator
-    from orchestrator.estimator_reproduce import noise_floor_study
 
     rows = noise_floor_study(
         FrozenEstimator.load("dragonskin-affine"),

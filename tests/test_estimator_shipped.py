@@ -6,16 +6,10 @@ import math
 
 import pytest
 
+from drivers.sim.estimator_data import shipped_recipe
+from drivers.sim.estimator_sweep import TIP_DEFLECTION_TOLERANCE, TWI_TOLERANCE, sweep_check
 from estimators.estimator import FROZEN_DIR, FrozenEstimator
-from orchestrator.estimator_reproduce import (
-    ESTIMATOR_DATA_TWIN,
-    STEADY_RECIPES,
-    TIP_DEFLECTION_TOLERANCE,
-    TRAIN_SEEDS,
-    TWI_TOLERANCE,
-    shipped_recipe,
-    sweep_check,
-)
+from estimators.recipes import ESTIMATOR_DATA_TWIN, STEADY_RECIPES, TRAIN_SEEDS
 
 SHIPPED = ("dragonskin-affine", "ecoflex-affine", "dragonskin-polynomial", "ecoflex-polynomial")
 

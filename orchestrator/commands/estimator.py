@@ -64,8 +64,8 @@ def train(
     json_out: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
 ) -> None:
     """Train an estimator on DATASET... (the paper's recipe by default) and freeze it to --out."""
+    from estimators.recipes import SHIPPED_RECIPE
     from estimators.training import TrainingConfig, train_estimator
-    from orchestrator.estimator_reproduce import SHIPPED_RECIPE
 
     if model not in ("affine", "polynomial"):
         raise UserInputError(f"--model must be 'affine' or 'polynomial', got {model!r}")
@@ -227,15 +227,29 @@ def reproduce(
     json_out: Annotated[bool, typer.Option("--json", help="print one JSON document")] = False,
 ) -> None:
     """Rebuild a shipped estimator from seeded twin data (datasets, training, Table I)."""
-    from orchestrator.estimator_reproduce import reproduce as run
-
     if material not in MATERIAL_PRESETS:
         raise UserInputError(f"--material must be one of {MATERIAL_PRESETS}, got {material!r}")
     if model not in ("affine", "polynomial"):
         raise UserInputError(f"--model must be 'affine' or 'polynomial', got {model!r}")
+    # The twin makes the data and checks the result; estimators train and freeze: the
+    # command joins them (estimators never import drivers).
+    from drivers.sim.estimator_data import make_datasets, shipped_recipe, twin_commit
+    from drivers.sim.estimator_sweep import sweep_check
     from estimators.estimator import FROZEN_DIR
+    from estimators.reproduce import reproduce_provenance, train_and_freeze
 
-    doc = run(material, model, out_dir or FROZEN_DIR, data_dir, progress=not json_out)
+    train, test = make_datasets(material, data_dir)
+    doc = train_and_freeze(
+        material,
+        model,
+        train,
+        test,
+        out_dir or FROZEN_DIR,
+        recipe=shipped_recipe(material),
+        provenance=reproduce_provenance(material, model, twin_commit()),
+        sweep=lambda estimator: sweep_check(estimator, material),
+        progress=not json_out,
+    )
     if json_out:
         print(json.dumps(doc))
     else:
