@@ -46,6 +46,18 @@ class PortLostError(RigError):
     """The serial port vanished and did not come back within the reconnect budget."""
 
 
+class PortBusyError(PortLostError):
+    """The serial port is held by another process (it is opened exclusively, so two programs
+    never drive one servo); raised on opening, before a byte is sent."""
+
+    def __init__(self, port: str) -> None:
+        super().__init__(
+            f"cannot open rig port {port!r}: held by another process (another process has "
+            "it open; stop that program or choose another port)"
+        )
+        self.port = port
+
+
 class DeviceError(RigError):
     """The device reported an error (an ERROR frame, or a NAK refusing a command)."""
 

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import NamedTuple
 
+import numpy as np
+
 PROTOCOL_VERSION = 1
 SYNC = b"\xa5\x5a"
 HEADER_SIZE = 6  # sync(2) len(1) type(1) seq(2)
@@ -188,6 +190,22 @@ class FrameParser:
 # ---- payloads -------------------------------------------------------------------------
 
 DATA_STRUCT = struct.Struct("<IHH3Hi")  # t_us, cmd counts, meas counts, p1..p3, load
+# The same DATA payload as a numpy record, to read (the host) or write (the simulated
+# firmware) a whole wave's samples at once; the one definition of the sample's layout.
+DATA_FIELDS: list[tuple[str, str] | tuple[str, str, tuple[int, ...]]] = [
+    ("t_us", "<u4"),
+    ("cmd", "<u2"),
+    ("meas", "<u2"),
+    ("p", "<u2", (3,)),
+    ("load", "<i4"),
+]
+DATA_DTYPE = np.dtype(DATA_FIELDS)
+# A whole DATA frame: the header (sync, len, type, seq), the payload, the CRC.
+DATA_FRAME_DTYPE = np.dtype(
+    [("sync", "<u2"), ("len", "u1"), ("type", "u1"), ("seq", "<u2"), *DATA_FIELDS, ("crc", "<u2")]
+)
+assert DATA_DTYPE.itemsize == DATA_STRUCT.size
+assert DATA_FRAME_DTYPE.itemsize == OVERHEAD + DATA_STRUCT.size
 START_WAVE_STRUCT = struct.Struct("<fffHHI")  # f Hz, A rad, offset rad, warmup, measured, tag
 START_ACK_STRUCT = struct.Struct("<II")  # t0_us of sample 0, number of samples
 TARE_STRUCT = struct.Struct("<IH")  # tag, samples

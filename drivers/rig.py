@@ -40,6 +40,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import serial
+from numpy.typing import NDArray
 from serial import threaded
 from serial.serialutil import SerialException
 
@@ -47,6 +48,7 @@ from drivers import protocol as p
 from drivers.calibration import RigCalibration
 from drivers.errors import (
     DeviceError,
+    PortBusyError,
     PortLostError,
     ProtocolError,
     RigError,
@@ -55,6 +57,7 @@ from drivers.errors import (
 )
 from drivers.limits import SafetyLimits
 from drivers.recording import PRESSURE_CHANNELS, Recording, RecordingQuality
+from drivers.rig_link import Capture, RigLink
 from drivers.waveform import Waveform
 
 log = logging.getLogger(__name__)
@@ -63,16 +66,7 @@ log = logging.getLogger(__name__)
 if "drivers.sim" not in serial.protocol_handler_packages:
     serial.protocol_handler_packages.append("drivers.sim")
 
-DATA_DTYPE = np.dtype(
-    [
-        ("t_us", "<u4"),
-        ("cmd", "<u2"),
-        ("meas", "<u2"),
-        ("p", "<u2", (3,)),
-        ("load", "<i4"),
-    ]
-)
-assert DATA_DTYPE.itemsize == p.DATA_STRUCT.size
+DATA_DTYPE = p.DATA_DTYPE  # one DATA sample as a numpy record (drivers.protocol)
 READ_TIMEOUT_S = 0.05  # the reader thread's read timeout: how fast it notices a stop
 
 
@@ -139,35 +133,6 @@ class TareResult:
     pressure_kpa: tuple[float, ...]
 
 
-class _Capture:
-    """The samples of the wave being played, filled by the reader thread."""
-
-    def __init__(self, tag: int) -> None:
-        self.tag = tag
-        self.data = bytearray()
-        self.received = 0
-        self.done: p.WaveDone | None = None
-        self.last_data_wall = time.monotonic()
-
-
-class _Link(threaded.Protocol):
-    """pyserial ``serial.threaded`` protocol: bytes from the reader thread into the parser."""
-
-    def __init__(self, rig: SerialRig) -> None:
-        self.rig = rig
-        self._cpu0 = 0.0
-
-    def connection_made(self, transport: threaded.ReaderThread) -> None:
-        self._cpu0 = time.thread_time()
-
-    def data_received(self, data: bytes) -> None:
-        self.rig._dispatch(self.rig._parser.feed(data))
-
-    def connection_lost(self, exc: BaseException | None) -> None:
-        self.rig.reader_cpu_s += time.thread_time() - self._cpu0
-        self.rig._link_lost(exc)
-
-
 def longest_gap(sample_index: np.ndarray, n_expected: int) -> int:
     """The longest run of missing samples, counting lost ones at either end.
 
@@ -221,9 +186,9 @@ class SerialRig:
                     port, baudrate=self.settings.baudrate, timeout=READ_TIMEOUT_S, **lock
                 )
             except (SerialException, ValueError) as exc:
-                held = "exclusively lock" in str(exc)
-                why = "another process has it open" if held else str(exc)
-                raise PortLostError(f"cannot open rig port {port!r}: {why}") from exc
+                if "exclusively lock" in str(exc):  # pyserial's flock(LOCK_EX | LOCK_NB) failed
+                    raise PortBusyError(port) from exc
+                raise PortLostError(f"cannot open rig port {port!r}: {exc}") from exc
         else:
             self.source = str(getattr(port, "port", None) or type(port).__name__)
             self._port = port
@@ -233,17 +198,12 @@ class SerialRig:
                     port.open()
                 except (SerialException, OSError) as exc:
                     raise PortLostError(f"cannot open rig port {self.source!r}: {exc}") from exc
-        self._parser = p.FrameParser()
-        self._cv = threading.Condition()
-        self._replies: dict[tuple[int, int], p.Frame] = {}  # (command type, seq) -> reply
-        self._device_errors: list[tuple[int, str]] = []
-        self._capture: _Capture | None = None
+        # The frame parser and dispatch (pyserial's Packetizer pattern): the reader thread
+        # feeds it bytes; it files replies, samples and device errors under its lock.
+        self._link = RigLink(self._link_lost)
+        self._cv = self._link.cv
         self._seq = 0
-        self._last_device_seq: int | None = None
-        self.frames_lost = 0  # device sequence gaps over the session (any frame type)
-        self.protocol_errors = 0  # CRC-valid frames of unknown type or bad size
         self.reconnects = 0
-        self.reader_cpu_s = 0.0
         self._lost = threading.Event()
         self._stop = threading.Event()
         self._reader: threaded.ReaderThread | None = None
@@ -256,6 +216,23 @@ class SerialRig:
         except BaseException:
             self._shutdown_port()
             raise
+
+    # ---- counters over the session (kept by the link) ---------------------------------
+
+    @property
+    def frames_lost(self) -> int:
+        """Device sequence gaps over the session (any frame type)."""
+        return self._link.frames_lost
+
+    @property
+    def protocol_errors(self) -> int:
+        """CRC-valid frames of unknown type or bad size."""
+        return self._link.protocol_errors
+
+    @property
+    def reader_cpu_s(self) -> float:
+        """CPU time the reader thread spent (summed over its restarts)."""
+        return self._link.reader_cpu_s
 
     # ---- context manager --------------------------------------------------------------
 
@@ -384,87 +361,30 @@ class SerialRig:
     def _run(
         self, waveform: Waveform, trial_index: int, abort_check: Callable[[], None] | None
     ) -> Recording:
-        s = self.settings
-        tag = int(trial_index)
         start = p.WaveStart(
             waveform.frequency_hz,
             waveform.amplitude_rad,
             waveform.offset_rad,
             waveform.warmup_cycles,
             waveform.measured_cycles,
-            tag,
+            int(trial_index),
         )
-        crc0, resync0, reconnect0 = self._parser.crc_errors, self._parser.resyncs, self.reconnects
-        capture = _Capture(tag)
+        parser = self._link.parser
+        crc0, resync0, reconnect0 = parser.crc_errors, parser.resyncs, self.reconnects
+        capture = Capture(start.tag)
         with self._cv:
-            self._capture = capture
-            self._device_errors.clear()
-        reasons: list[str] = []
-        stalls = 0
+            self._link.capture = capture
+            self._link.device_errors.clear()
         try:
             ack = self._command(p.Msg.START_WAVE, p.pack_wave_start(start))
             if len(ack) != p.START_ACK_STRUCT.size:
                 raise ProtocolError(f"START_WAVE reply of {len(ack)} bytes")
             t0_us, n_expected = p.START_ACK_STRUCT.unpack(ack)
-            capture.last_data_wall = time.monotonic()
-            next_beat = time.monotonic() + s.heartbeat_interval_s
-            in_stall = False
-            while True:
-                with self._cv:
-                    self._cv.wait(min(s.heartbeat_interval_s, s.stall_timeout_s) / 2)
-                    done = capture.done
-                    errors = list(self._device_errors)
-                if abort_check is not None:
-                    abort_check()
-                if done is not None:
-                    break
-                if self._lost.is_set():
-                    self._reconnect()
-                    reasons.append("the port vanished mid-trial and came back: wave aborted")
-                    break
-                fatal = [e for e in errors if e[0] not in (p.ErrorCode.OVERRUN,)]
-                if fatal and capture.done is None:
-                    code, text = fatal[0]
-                    raise DeviceError(code, p.error_name(code), text)
-                now = time.monotonic()
-                if now >= next_beat:
-                    self._send(p.Msg.HEARTBEAT)
-                    next_beat = now + s.heartbeat_interval_s
-                silence = now - capture.last_data_wall
-                if silence > s.stall_timeout_s and self._bytes_waiting():
-                    continue  # the reader is behind (a busy host), the device is not silent
-                if silence > s.stall_timeout_s and not in_stall:
-                    stalls += 1
-                    in_stall = True
-                elif silence <= s.stall_timeout_s:
-                    in_stall = False
-                if silence > s.stall_abort_s:
-                    # Ask the device: if it answers that no wave plays, only WAVE_DONE was lost.
-                    try:
-                        state: p.DeviceState | None = self.status().state
-                    except StallError:
-                        state = None
-                    if capture.done is None and state not in (None, p.DeviceState.WAVE):
-                        reasons.append("WAVE_DONE never arrived; the device had ended the wave")
-                        break
-                    raise StallError(
-                        f"no data from the rig for {silence:.2f} s during a wave "
-                        f"(stall_abort_s={s.stall_abort_s}); {capture.received} of "
-                        f"{n_expected} samples received",
-                        samples_received=capture.received,
-                    )
+            reasons, stalls = self._watch(capture, n_expected, abort_check)
         finally:
             with self._cv:
-                self._capture = None
-        errors = list(self._device_errors)
-        if capture.done is not None and capture.done.reason != p.WaveEnd.COMPLETED:
-            reason = capture.done.reason
-            name = p.WaveEnd(reason).name if reason in set(p.WaveEnd) else f"reason code {reason}"
-            reasons.append(f"wave ended early: {name}")
-        for code, text in errors:
-            reasons.append(f"device reported {p.error_name(code)}: {text}")
-        if stalls:
-            reasons.append(f"{stalls} stall(s): no frame for more than {s.stall_timeout_s} s")
+                self._link.capture = None
+        reasons += self._end_reasons(capture, list(self._link.device_errors), stalls)
         return self._build(
             waveform,
             capture,
@@ -472,15 +392,92 @@ class SerialRig:
             n_expected,
             reasons,
             stalls=stalls,
-            crc_errors=self._parser.crc_errors - crc0,
-            resyncs=self._parser.resyncs - resync0,
+            crc_errors=parser.crc_errors - crc0,
+            resyncs=parser.resyncs - resync0,
             reconnects=self.reconnects - reconnect0,
         )
+
+    def _watch(
+        self, capture: Capture, n_expected: int, abort_check: Callable[[], None] | None
+    ) -> tuple[list[str], int]:
+        """Wait for the wave's end, sending heartbeats and counting stalls.
+
+        Returns the reasons the trial is already invalid for, and the number of stalls;
+        raises for a device error, a silence past ``stall_abort_s`` or a caller's abort.
+        """
+        s = self.settings
+        capture.last_data_wall = time.monotonic()
+        next_beat = time.monotonic() + s.heartbeat_interval_s
+        stalls, in_stall = 0, False
+        while True:
+            with self._cv:
+                self._cv.wait(min(s.heartbeat_interval_s, s.stall_timeout_s) / 2)
+                done = capture.done
+                errors = list(self._link.device_errors)
+            if abort_check is not None:
+                abort_check()
+            if done is not None:
+                return [], stalls
+            if self._lost.is_set():
+                self._reconnect()
+                return ["the port vanished mid-trial and came back: wave aborted"], stalls
+            fatal = [e for e in errors if e[0] not in (p.ErrorCode.OVERRUN,)]
+            if fatal and capture.done is None:
+                code, text = fatal[0]
+                raise DeviceError(code, p.error_name(code), text)
+            now = time.monotonic()
+            if now >= next_beat:
+                self._send(p.Msg.HEARTBEAT)
+                next_beat = now + s.heartbeat_interval_s
+            silence = now - capture.last_data_wall
+            if silence > s.stall_timeout_s and self._bytes_waiting():
+                continue  # the reader is behind (a busy host), the device is not silent
+            if silence > s.stall_timeout_s and not in_stall:
+                stalls += 1
+                in_stall = True
+            elif silence <= s.stall_timeout_s:
+                in_stall = False
+            if silence > s.stall_abort_s:
+                self._silent_device(capture, silence, n_expected)
+                return ["WAVE_DONE never arrived; the device had ended the wave"], stalls
+
+    def _silent_device(self, capture: Capture, silence: float, n_expected: int) -> None:
+        """Past ``stall_abort_s``: ask the device; if no wave plays, only WAVE_DONE was lost
+        (this returns), else raise StallError."""
+        try:
+            state: p.DeviceState | None = self.status().state
+        except StallError:
+            state = None
+        if capture.done is None and state not in (None, p.DeviceState.WAVE):
+            return
+        raise StallError(
+            f"no data from the rig for {silence:.2f} s during a wave "
+            f"(stall_abort_s={self.settings.stall_abort_s}); {capture.received} of "
+            f"{n_expected} samples received",
+            samples_received=capture.received,
+        )
+
+    def _end_reasons(
+        self, capture: Capture, errors: list[tuple[int, str]], stalls: int
+    ) -> list[str]:
+        """Why a wave that ended is invalid: an early end, device errors, stalls."""
+        reasons: list[str] = []
+        if capture.done is not None and capture.done.reason != p.WaveEnd.COMPLETED:
+            reason = capture.done.reason
+            name = p.WaveEnd(reason).name if reason in set(p.WaveEnd) else f"reason code {reason}"
+            reasons.append(f"wave ended early: {name}")
+        for code, text in errors:
+            reasons.append(f"device reported {p.error_name(code)}: {text}")
+        if stalls:
+            reasons.append(
+                f"{stalls} stall(s): no frame for more than {self.settings.stall_timeout_s} s"
+            )
+        return reasons
 
     def _build(
         self,
         waveform: Waveform,
-        capture: _Capture,
+        capture: Capture,
         t0_us: int,
         n_expected: int,
         reasons: list[str],
@@ -488,31 +485,9 @@ class SerialRig:
     ) -> Recording:
         cal, rate = self.calibration, float(self.settings.sample_rate_hz)
         arr = np.frombuffer(bytes(capture.data), dtype=DATA_DTYPE)
-        stamps = arr["t_us"].astype(np.int64)
-        # uint32 microsecond stamps: each step is the forward distance mod 2**32.
-        steps = np.diff(np.concatenate(([t0_us], stamps))) & 0xFFFFFFFF
-        rel_us = np.cumsum(steps)
-        index = rel_us * rate / 1e6
-        if arr.size and not np.all(np.diff(rel_us) > 0):
-            reasons.append("device timestamps do not increase: samples out of order")
-        if arr.size and np.max(np.abs(index - np.rint(index))) > 0.05:
-            reasons.append("device timestamps off the sample grid")
+        rel_us = self._sample_times_us(arr, t0_us, n_expected, reasons)
         received = int(arr.size)
         dropped = max(n_expected - received, 0)
-        fraction = dropped / n_expected if n_expected else 0.0
-        if n_expected == 0:
-            reasons.append("the device played no samples")
-        if fraction > self.settings.max_dropped_fraction:
-            reasons.append(
-                f"{dropped} of {n_expected} samples lost ({fraction:.2%} > "
-                f"max_dropped_fraction {self.settings.max_dropped_fraction:.2%})"
-            )
-        gap = longest_gap(np.rint(index).astype(np.int64), n_expected)
-        if gap / rate > self.settings.max_gap_s + 1e-9:
-            reasons.append(
-                f"{gap} samples in a row lost ({gap / rate * 1e3:.4g} ms > max_gap_s "
-                f"{self.settings.max_gap_s * 1e3:.4g} ms)"
-            )
         pressure_counts = arr["p"].astype(np.int32).reshape(-1, 3)
         if received and pressure_counts.max() > cal.pressure.full_scale_counts:
             reasons.append("pressure counts beyond the ADC's full scale")
@@ -559,6 +534,38 @@ class SerialRig:
             source=self.source,
         )
 
+    def _sample_times_us(
+        self, arr: NDArray[np.void], t0_us: int, n_expected: int, reasons: list[str]
+    ) -> NDArray[np.int64]:
+        """Each sample's time after sample 0 (us, from the device's stamps); the reasons the
+        timing or the losses make the recording invalid are appended to ``reasons``."""
+        rate = float(self.settings.sample_rate_hz)
+        stamps = arr["t_us"].astype(np.int64)
+        # uint32 microsecond stamps: each step is the forward distance mod 2**32.
+        steps = np.diff(np.concatenate(([t0_us], stamps))) & 0xFFFFFFFF
+        rel_us: NDArray[np.int64] = np.cumsum(steps)
+        index = rel_us * rate / 1e6
+        if arr.size and not np.all(np.diff(rel_us) > 0):
+            reasons.append("device timestamps do not increase: samples out of order")
+        if arr.size and np.max(np.abs(index - np.rint(index))) > 0.05:
+            reasons.append("device timestamps off the sample grid")
+        dropped = max(n_expected - int(arr.size), 0)
+        fraction = dropped / n_expected if n_expected else 0.0
+        if n_expected == 0:
+            reasons.append("the device played no samples")
+        if fraction > self.settings.max_dropped_fraction:
+            reasons.append(
+                f"{dropped} of {n_expected} samples lost ({fraction:.2%} > "
+                f"max_dropped_fraction {self.settings.max_dropped_fraction:.2%})"
+            )
+        gap = longest_gap(np.rint(index).astype(np.int64), n_expected)
+        if gap / rate > self.settings.max_gap_s + 1e-9:
+            reasons.append(
+                f"{gap} samples in a row lost ({gap / rate * 1e3:.4g} ms > max_gap_s "
+                f"{self.settings.max_gap_s * 1e3:.4g} ms)"
+            )
+        return rel_us
+
     # ---- commands ---------------------------------------------------------------------
 
     def _handshake(self) -> None:
@@ -584,19 +591,12 @@ class SerialRig:
         self._seq = (self._seq + 1) & 0xFFFF
         key = (int(msg), seq)
         with self._cv:
-            self._replies.pop(key, None)  # a stale reply from 65536 commands ago is not ours
+            self._link.replies.pop(key, None)  # a stale reply from 65536 commands ago is not ours
         for _ in range(s.command_retries):
             if self._lost.is_set():
                 self._reconnect()
             self._send(msg, payload, seq)
-            deadline = time.monotonic() + wait
-            with self._cv:
-                while key not in self._replies and not self._lost.is_set():
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        break
-                    self._cv.wait(left)
-                reply = self._replies.pop(key, None)
+            reply = self._link.await_reply(key, wait, self._lost)
             if reply is None:
                 continue
             data = p.unpack_ack(reply.payload)[2]
@@ -633,7 +633,7 @@ class SerialRig:
     def _start_reader(self) -> None:
         self._stop.clear()
         self._lost.clear()
-        self._reader = threaded.ReaderThread(self._port, lambda: _Link(self))
+        self._reader = threaded.ReaderThread(self._port, lambda: self._link)
         self._reader.name = "rig-reader"
         self._reader.start()
 
@@ -661,49 +661,6 @@ class SerialRig:
             log.warning("rig port lost: %s", exc or "port closed")
         self._lost.set()
         with self._cv:
-            self._cv.notify_all()
-
-    def _dispatch(self, frames: list[p.Frame]) -> None:
-        if not frames:
-            return
-        now = time.monotonic()
-        with self._cv:
-            cap = self._capture
-            for f in frames:
-                if self._last_device_seq is not None:
-                    self.frames_lost += (f.seq - self._last_device_seq - 1) & 0xFFFF
-                self._last_device_seq = f.seq
-                t = f.type
-                if t == p.Msg.DATA:
-                    if len(f.payload) != DATA_DTYPE.itemsize:
-                        self.protocol_errors += 1
-                    elif cap is not None and cap.done is None:
-                        cap.data += f.payload
-                        cap.received += 1
-                        cap.last_data_wall = now
-                elif t in (p.Msg.ACK, p.Msg.NAK):
-                    try:
-                        cmd_type, cmd_seq, _ = p.unpack_ack(f.payload)
-                    except ValueError:
-                        self.protocol_errors += 1
-                        continue
-                    if cmd_type != p.Msg.HEARTBEAT:  # nobody waits for those
-                        self._replies[(cmd_type, cmd_seq)] = f
-                elif t == p.Msg.WAVE_DONE:
-                    try:
-                        done = p.unpack_wave_done(f.payload)
-                    except ValueError:
-                        self.protocol_errors += 1
-                        continue
-                    if cap is not None and done.tag == cap.tag:
-                        cap.done = done
-                elif t == p.Msg.ERROR:
-                    try:
-                        self._device_errors.append(p.unpack_error(f.payload))
-                    except ValueError:
-                        self.protocol_errors += 1
-                else:
-                    self.protocol_errors += 1
             self._cv.notify_all()
 
     # ---- reconnect --------------------------------------------------------------------
@@ -735,10 +692,7 @@ class SerialRig:
                 time.sleep(delay)
                 delay = min(delay * 2, s.reconnect_max_backoff_s)
             self.reconnects += 1
-            self._parser.reset()
-            self._last_device_seq = None
-            with self._cv:
-                self._replies.clear()
+            self._link.reset()
             self._start_reader()
         finally:
             self._in_reconnect = False

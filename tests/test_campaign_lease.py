@@ -139,7 +139,7 @@ def test_a_serial_port_held_by_another_process_is_refused_before_a_byte_is_sent(
     )
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
-        with pytest.raises(PortLostError, match="another process has it open"):
+        with pytest.raises(PortLostError, match="held by another process"):
             SerialRig(os.ttyname(slave))
         with pytest.raises(BlockingIOError):
             os.read(master, 1024)  # nothing reached the device

@@ -43,22 +43,7 @@ HARD_MAX_EXCURSION_RAD = math.radians(90.0)
 HARD_MAX_FREQUENCY_HZ = 20.0
 CHUNK_SAMPLES = 256  # samples generated per refill in virtual time
 
-DATA_FRAME_DTYPE = np.dtype(
-    [
-        ("sync", "<u2"),
-        ("len", "u1"),
-        ("type", "u1"),
-        ("seq", "<u2"),
-        ("t_us", "<u4"),
-        ("cmd", "<u2"),
-        ("meas", "<u2"),
-        ("p", "<u2", (3,)),
-        ("load", "<i4"),
-        ("crc", "<u2"),
-    ]
-)
-DATA_FRAME_SIZE = DATA_FRAME_DTYPE.itemsize
-assert p.OVERHEAD + p.DATA_STRUCT.size == DATA_FRAME_SIZE
+DATA_FRAME_SIZE = p.DATA_FRAME_DTYPE.itemsize  # the layout is drivers.protocol's
 
 
 class PlantRun(Protocol):
@@ -127,7 +112,8 @@ class _Wave:
         self.next = 0  # next sample index to produce
         self.drop = rng.random(self.n) < faults.drop if faults.drop > 0 else None
         self.garbage_pos = _fault_positions(rng, self.n * DATA_FRAME_SIZE, faults.garbage)
-        self.garbage_xor = rng.integers(1, 256, size=self.garbage_pos.shape[0], dtype=np.uint8)
+        n_garbage = self.garbage_pos.shape[0]
+        self.garbage_xor = np.asarray(rng.integers(1, 256, size=n_garbage, dtype=np.uint8))
 
     def last_counts(self) -> int:
         return int(self.cmd[max(self.next - 1, 0)]) if self.n else 0
@@ -356,7 +342,7 @@ class SimFirmware:
 
     def _frames(self, w: _Wave, k0: int, k1: int) -> None:
         m = k1 - k0
-        arr = np.zeros(m, dtype=DATA_FRAME_DTYPE)
+        arr = np.zeros(m, dtype=p.DATA_FRAME_DTYPE)
         arr["sync"] = 0x5AA5
         arr["len"] = p.DATA_STRUCT.size
         arr["type"] = p.Msg.DATA
@@ -455,7 +441,7 @@ class SimFirmware:
 
     def _execute(self, frame: p.Frame, now: float) -> None:
         t, pl = frame.type, frame.payload
-        expected = {
+        expected: dict[int, int] = {
             p.Msg.IDENTIFY: 0,
             p.Msg.TARE: p.TARE_STRUCT.size,
             p.Msg.SET_RATE: p.RATE_STRUCT.size,
