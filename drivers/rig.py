@@ -30,17 +30,12 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import numbers
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields
 from types import TracebackType
-from typing import Any, Protocol
 
-import numpy as np
 import serial
-from numpy.typing import NDArray
 from serial import threaded
 from serial.serialutil import SerialException
 
@@ -48,16 +43,16 @@ from drivers import protocol as p
 from drivers.calibration import RigCalibration
 from drivers.errors import (
     DeviceError,
-    PortBusyError,
-    PortLostError,
     ProtocolError,
     RigError,
     StallError,
-    VersionMismatchError,
 )
 from drivers.limits import SafetyLimits
-from drivers.recording import PRESSURE_CHANNELS, Recording, RecordingQuality
+from drivers.recording import PRESSURE_CHANNELS, Recording
 from drivers.rig_link import Capture, RigLink
+from drivers.rig_port import check_identity, open_port, reopen
+from drivers.rig_recording import build_recording, longest_gap
+from drivers.rig_settings import RigSettings, SerialLike, TareResult, check_trial_index
 from drivers.waveform import Waveform
 
 log = logging.getLogger(__name__)
@@ -67,89 +62,7 @@ if "drivers.sim" not in serial.protocol_handler_packages:
     serial.protocol_handler_packages.append("drivers.sim")
 
 DATA_DTYPE = p.DATA_DTYPE  # one DATA sample as a numpy record (drivers.protocol)
-READ_TIMEOUT_S = 0.05  # the reader thread's read timeout: how fast it notices a stop
-
-
-class SerialLike(Protocol):
-    """What the driver needs of a port: pyserial's Serial, or a scripted test port."""
-
-    timeout: float | None
-    is_open: bool
-
-    def read(self, size: int = 1) -> bytes: ...
-    def write(self, data: bytes) -> int | None: ...
-    def open(self) -> None: ...
-    def close(self) -> None: ...
-
-    @property
-    def in_waiting(self) -> int: ...
-
-
-@dataclass(frozen=True)
-class RigSettings:
-    """Timing and fault thresholds of the driver (wall-clock seconds unless named)."""
-
-    sample_rate_hz: int = 1000
-    baudrate: int = 1_000_000  # an exact divisor of a 16 MHz crystal (docs/protocol.md)
-    command_timeout_s: float = 0.3
-    command_retries: int = 3
-    heartbeat_interval_s: float = 0.2  # well inside the device's 1 s watchdog
-    stall_timeout_s: float = 0.25
-    stall_abort_s: float = 2.0
-    reconnect_backoff_s: float = 0.05  # first wait; doubles up to reconnect_max_backoff_s
-    reconnect_max_backoff_s: float = 1.0
-    reconnect_budget_s: float = 5.0
-    # What a recording may lose and still be scored (measured: docs/protocol.md, section
-    # "What counts as a valid recording"): scattered losses barely move the estimate, a
-    # long gap does.
-    max_dropped_fraction: float = 0.10
-    max_gap_s: float = 0.02
-    tare_samples: int = p.TARE_SAMPLES_DEFAULT
-    park_after_run: bool = True
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool):
-                continue
-            zero_ok = f.name in ("max_dropped_fraction", "max_gap_s") and v == 0
-            if not zero_ok and not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"RigSettings.{f.name} must be a finite number > 0, got {v!r}")
-        if not 1 <= self.sample_rate_hz <= 0xFFFF:
-            raise ValueError(
-                f"RigSettings.sample_rate_hz must be in 1..65535, got {self.sample_rate_hz}"
-            )
-        if self.max_dropped_fraction >= 1:
-            raise ValueError(
-                f"RigSettings.max_dropped_fraction must be < 1, got {self.max_dropped_fraction}"
-            )
-        if self.stall_abort_s < self.stall_timeout_s:
-            raise ValueError("RigSettings.stall_abort_s must be >= stall_timeout_s")
-
-
-@dataclass(frozen=True)
-class TareResult:
-    load_offset_counts: float
-    pressure_kpa: tuple[float, ...]
-
-
-def longest_gap(sample_index: np.ndarray, n_expected: int) -> int:
-    """The longest run of missing samples, counting lost ones at either end.
-
-    ``sample_index`` holds the received samples' indices k (t = k / rate) in order; the
-    device announced samples 0 .. n_expected - 1.
-    """
-    if n_expected <= 0:
-        return 0
-    bounds = np.concatenate(([-1], sample_index, [n_expected]))
-    return int(max(np.max(np.diff(bounds)) - 1, 0))
-
-
-def _check_trial_index(trial_index: int) -> None:
-    # The tag is a uint32 on the wire; the simulator keeps 2**31 and above for its tares.
-    integral = isinstance(trial_index, numbers.Integral) and not isinstance(trial_index, bool)
-    if not integral or not 0 <= trial_index < 1 << 31:
-        raise ValueError(f"trial_index must be an integer in [0, 2**31), got {trial_index!r}")
+__all__ = ["DATA_DTYPE", "RigSettings", "SerialLike", "SerialRig", "TareResult", "longest_gap"]
 
 
 class SerialRig:
@@ -176,28 +89,7 @@ class SerialRig:
         self.channels = channels
         self._load_cal = self.calibration.load
         self._tared = self.calibration.load.offset_counts != 0.0
-        if isinstance(port, str):
-            self.source = port
-            # A device path is locked exclusively (flock), so a second process cannot drive
-            # the same servo; URL handlers (sim://, socket://) have no such lock to take.
-            lock = {} if "://" in port else {"exclusive": True}
-            try:
-                self._port: Any = serial.serial_for_url(
-                    port, baudrate=self.settings.baudrate, timeout=READ_TIMEOUT_S, **lock
-                )
-            except (SerialException, ValueError) as exc:
-                if "exclusively lock" in str(exc):  # pyserial's flock(LOCK_EX | LOCK_NB) failed
-                    raise PortBusyError(port) from exc
-                raise PortLostError(f"cannot open rig port {port!r}: {exc}") from exc
-        else:
-            self.source = str(getattr(port, "port", None) or type(port).__name__)
-            self._port = port
-            self._port.timeout = READ_TIMEOUT_S
-            if not getattr(port, "is_open", True):
-                try:
-                    port.open()
-                except (SerialException, OSError) as exc:
-                    raise PortLostError(f"cannot open rig port {self.source!r}: {exc}") from exc
+        self._port, self.source = open_port(port, self.settings.baudrate)
         # The frame parser and dispatch (pyserial's Packetizer pattern): the reader thread
         # feeds it bytes; it files replies, samples and device errors under its lock.
         self._link = RigLink(self._link_lost)
@@ -256,23 +148,7 @@ class SerialRig:
             ident = p.unpack_identity(data)
         except ValueError as exc:
             raise ProtocolError(f"malformed IDENTIFY reply: {exc}") from exc
-        if ident.protocol_version != p.PROTOCOL_VERSION:
-            raise VersionMismatchError(ident.protocol_version, p.PROTOCOL_VERSION)
-        if len(ident.channels) != len(self.channels):
-            raise ProtocolError(
-                f"device streams {len(ident.channels)} pressure channels {ident.channels}, "
-                f"this rig is configured for {len(self.channels)} {self.channels}"
-            )
-        if ident.adc_bits != self.calibration.pressure.adc_bits:
-            raise ProtocolError(
-                f"device ADC has {ident.adc_bits} bits but the pressure calibration assumes "
-                f"{self.calibration.pressure.adc_bits}: counts would convert to wrong kPa"
-            )
-        if self.settings.sample_rate_hz > ident.max_rate_hz:
-            raise ProtocolError(
-                f"sample_rate_hz {self.settings.sample_rate_hz} exceeds the device's maximum "
-                f"{ident.max_rate_hz} Hz"
-            )
+        check_identity(ident, self.channels, self.calibration, self.settings)
         self.identity = ident
         return ident
 
@@ -285,7 +161,7 @@ class SerialRig:
 
     def tare(self, trial_index: int = 0) -> TareResult:
         """Zero the load cell at rest: the mean of ``tare_samples`` becomes its offset."""
-        _check_trial_index(trial_index)
+        check_trial_index(trial_index)
         n = self.settings.tare_samples
         wait = self.settings.command_timeout_s + n / self.settings.sample_rate_hz
         data = self._command(p.Msg.TARE, p.TARE_STRUCT.pack(int(trial_index), n), wait)
@@ -322,7 +198,7 @@ class SerialRig:
         heartbeat interval) and stops the wave by raising: the caller's own abort flag is
         honoured mid-wave even where the exception its signal handler raised was lost.
         """
-        _check_trial_index(trial_index)
+        check_trial_index(trial_index)
         self.check_waveform(waveform)  # before anything goes on the wire
         if self._closed:
             raise RigError("run() on a closed rig")
@@ -483,88 +359,23 @@ class SerialRig:
         reasons: list[str],
         **counts: int,
     ) -> Recording:
-        cal, rate = self.calibration, float(self.settings.sample_rate_hz)
-        arr = np.frombuffer(bytes(capture.data), dtype=DATA_DTYPE)
-        rel_us = self._sample_times_us(arr, t0_us, n_expected, reasons)
-        received = int(arr.size)
-        dropped = max(n_expected - received, 0)
-        pressure_counts = arr["p"].astype(np.int32).reshape(-1, 3)
-        if received and pressure_counts.max() > cal.pressure.full_scale_counts:
-            reasons.append("pressure counts beyond the ADC's full scale")
-        if not self._tared:
-            reasons.append("load cell never tared: thrust has no zero")
-        t_s = rel_us / 1e6
-        commanded = cal.servo.to_rad(arr["cmd"])
-        unmeasured = arr["meas"] == p.MEAS_NOT_AVAILABLE
-        measured = np.where(unmeasured, commanded, cal.servo.to_rad(arr["meas"]))
-        if unmeasured.any():
-            reasons.append(
-                f"{int(unmeasured.sum())} samples without a measured servo angle (no "
-                "potentiometer: meas_counts 0xFFFF); the commanded angle stands in"
-            )
-        steady = t_s >= waveform.warmup_cycles / waveform.frequency_hz
-        tracking = float(np.max(np.abs(commanded - measured)[steady])) if steady.any() else 0.0
-        truth = None
         truth_of = getattr(self._port, "tentacle_truth", None)
-        if callable(truth_of):
-            truth = truth_of(capture.tag)
-        quality = RecordingQuality(
-            frames_expected=int(n_expected),
-            frames_received=received,
-            frames_dropped=dropped,
-            servo_tracking_error_rad=tracking,
-            valid=not reasons,
-            reasons=tuple(reasons),
-            **counts,
-        )
-        return Recording(
-            t_s=t_s.astype(np.float64),
-            commanded_angle_rad=commanded,
-            measured_angle_rad=measured,
-            pressure_kpa=cal.pressure.to_kpa(pressure_counts),
-            thrust_n=self._load_cal.to_newton(arr["load"]),
-            pressure_counts=pressure_counts,
-            load_counts=arr["load"].astype(np.int32),
-            sample_rate_hz=rate,
-            waveform=waveform,
+        return build_recording(
+            bytes(capture.data),
+            waveform,
+            t0_us,
+            n_expected,
+            reasons,
+            settings=self.settings,
+            calibration=self.calibration,
+            load_calibration=self._load_cal,
+            tared=self._tared,
+            truth=truth_of(capture.tag) if callable(truth_of) else None,
             length_m=self.length_m,
             channels=self.channels,
-            quality=quality,
-            truth=truth,
             source=self.source,
+            counts=counts,
         )
-
-    def _sample_times_us(
-        self, arr: NDArray[np.void], t0_us: int, n_expected: int, reasons: list[str]
-    ) -> NDArray[np.int64]:
-        """Each sample's time after sample 0 (us, from the device's stamps); the reasons the
-        timing or the losses make the recording invalid are appended to ``reasons``."""
-        rate = float(self.settings.sample_rate_hz)
-        stamps = arr["t_us"].astype(np.int64)
-        # uint32 microsecond stamps: each step is the forward distance mod 2**32.
-        steps = np.diff(np.concatenate(([t0_us], stamps))) & 0xFFFFFFFF
-        rel_us: NDArray[np.int64] = np.cumsum(steps)
-        index = rel_us * rate / 1e6
-        if arr.size and not np.all(np.diff(rel_us) > 0):
-            reasons.append("device timestamps do not increase: samples out of order")
-        if arr.size and np.max(np.abs(index - np.rint(index))) > 0.05:
-            reasons.append("device timestamps off the sample grid")
-        dropped = max(n_expected - int(arr.size), 0)
-        fraction = dropped / n_expected if n_expected else 0.0
-        if n_expected == 0:
-            reasons.append("the device played no samples")
-        if fraction > self.settings.max_dropped_fraction:
-            reasons.append(
-                f"{dropped} of {n_expected} samples lost ({fraction:.2%} > "
-                f"max_dropped_fraction {self.settings.max_dropped_fraction:.2%})"
-            )
-        gap = longest_gap(np.rint(index).astype(np.int64), n_expected)
-        if gap / rate > self.settings.max_gap_s + 1e-9:
-            reasons.append(
-                f"{gap} samples in a row lost ({gap / rate * 1e3:.4g} ms > max_gap_s "
-                f"{self.settings.max_gap_s * 1e3:.4g} ms)"
-            )
-        return rel_us
 
     # ---- commands ---------------------------------------------------------------------
 
@@ -673,24 +484,7 @@ class SerialRig:
         try:
             s = self.settings
             self._stop_reader()
-            deadline = time.monotonic() + s.reconnect_budget_s
-            delay = s.reconnect_backoff_s
-            last: Exception | None = None
-            while True:
-                with contextlib.suppress(SerialException, OSError):
-                    self._port.close()
-                try:
-                    self._port.open()
-                    break
-                except (SerialException, OSError) as exc:
-                    last = exc
-                if time.monotonic() + delay > deadline:
-                    raise PortLostError(
-                        f"rig port {self.source!r} vanished and did not come back within "
-                        f"reconnect_budget_s={s.reconnect_budget_s} s (last error: {last})"
-                    )
-                time.sleep(delay)
-                delay = min(delay * 2, s.reconnect_max_backoff_s)
+            reopen(self._port, s, self.source)
             self.reconnects += 1
             self._link.reset()
             self._start_reader()
