@@ -79,24 +79,50 @@ def label(
     json_out: Annotated[bool, typer.Option("--json", help="Print the summary as JSON.")] = False,
 ) -> None:
     """Label VIDEO and write the dataset (or, with --preview N, overlays of N frames)."""
-    from estimators.dataset import MATERIALS, save_dataset
-    from estimators.video import overlay as ov
-    from estimators.video.assemble import label_recording
-    from estimators.video.calibration import load_calibration
-    from estimators.video.frames import open_frames
-    from estimators.video.pipeline import LabelOptions, extract, fit
+    from estimators.video.pipeline import LabelOptions
     from estimators.video.segmentation import SegmentationOptions
-    from estimators.video.sensors import load_sensor_recording
-    from orchestrator.terminal import stderr_console
 
-    err = stderr_console()
+    _check_choices(material, base_angle)
+    event = _parse_event(sync_event)
+    if preview is None and (recording is None or out is None):
+        raise UserInputError("--recording and --out are required (unless --preview N is given)")
+    cal, source, rate = _open_video(video, calibration, fps)
+    opt = LabelOptions(segmentation=SegmentationOptions(downscale=downscale))
+    if preview is not None:
+        summary = _preview(source, cal, rate, opt, preview, overlay, video)
+    else:
+        assert recording is not None and out is not None
+        summary = _label_recording(
+            source,
+            cal,
+            rate,
+            opt,
+            recording=recording,
+            out=out,
+            overlay=overlay,
+            provenance={"video": str(video), "calibration": str(calibration)},
+            sync_event=event,
+            max_offset_s=max_offset,
+            base_angle=base_angle,
+            material=material,
+        )
+    _report(summary, json_out)
+
+
+def _check_choices(material: str, base_angle: str) -> None:
+    from estimators.dataset import MATERIALS
+
     if material not in MATERIALS:
         raise UserInputError(f"--material {material!r}: expected one of {', '.join(MATERIALS)}")
     if base_angle not in ("recording", "video"):
         raise UserInputError(f"--base-angle {base_angle!r}: expected 'recording' or 'video'")
-    event = _parse_event(sync_event)
-    if preview is None and (recording is None or out is None):
-        raise UserInputError("--recording and --out are required (unless --preview N is given)")
+
+
+def _open_video(video: Path, calibration: Path, fps: float | None) -> tuple[Any, Any, float]:
+    """The camera calibration, the frame source and the frame rate (--fps, file, calibration)."""
+    from estimators.video.calibration import load_calibration
+    from estimators.video.frames import open_frames
+
     try:
         cal = load_calibration(calibration)
         source = open_frames(video)
@@ -108,74 +134,113 @@ def label(
             f"{video}: the frame rate is unknown (an image folder): give --fps or 'fps' in "
             f"{calibration}"
         )
-    opt = LabelOptions(segmentation=SegmentationOptions(downscale=downscale))
-    summary: dict[str, Any]
-    if preview is not None:
-        try:
-            frames = list(source.frames(stop=preview))
-            labels = fit(extract(frames, cal, opt), cal.length_m, rate, opt)
-        except ValueError as exc:
-            raise UserInputError(f"{video}: {exc}") from None
-        images = [ov.draw_overlay(f, cal, labels, i) for i, f in enumerate(frames)]
-        target = overlay or Path(f"{Path(video).stem}_preview.png")
-        try:
-            if target.suffix.lower() == ".png":
-                ov.write_strip(images, target)
-            else:
-                ov.write_video(images, target, rate)
-        except ValueError as exc:
-            raise UserInputError(str(exc)) from None
-        summary = {"preview": str(target), **labels.summary()}
-    else:
-        assert recording is not None and out is not None
-        try:
-            rec = load_sensor_recording(recording)
-        except ValueError as exc:
-            raise UserInputError(str(exc)) from None
-        if rec.length_m is not None and abs(rec.length_m - cal.length_m) > 1e-3:
-            err.print(
-                f"warning: recording says length {rec.length_m * 1e3:.0f} mm, calibration "
-                f"{cal.length_m * 1e3:.0f} mm; using the calibration's"
-            )
-        try:
-            run = label_recording(
-                source.frames(),
-                cal,
-                rec,
-                rate,
-                opt,
-                sync_event=event,
-                max_offset_s=max_offset,
-                base_angle_source=base_angle,  # type: ignore[arg-type]
-                material=material,
-                provenance={"video": str(video), "calibration": str(calibration)},
-            )
-        except ValueError as exc:
-            raise UserInputError(f"{video}: {exc}") from None
-        path = save_dataset(run.dataset, out)
-        summary = {
-            "dataset": str(path),
-            "sync": {
-                "method": run.sync.method,
-                "offset_s": run.sync.offset_s,
-                "correlation": run.sync.correlation if run.sync.method != "event" else None,
-            },
-            "labels_in_recording": int(run.dataset.label_t_s.size),
-            **run.labels.summary(),
-        }
-        if overlay is not None:
-            _write_full_overlay(source, cal, run.labels, overlay, rate)
-            summary["overlay"] = str(overlay)
+    return cal, source, float(rate)
+
+
+def _label_recording(
+    source: Any,
+    cal: Any,
+    rate: float,
+    opt: Any,
+    *,
+    recording: Path,
+    out: Path,
+    overlay: Path | None,
+    provenance: dict[str, str],
+    sync_event: tuple[int, float] | None,
+    max_offset_s: float | None,
+    base_angle: str,
+    material: str,
+) -> dict[str, Any]:
+    """Label the whole video against the sensor recording and write the dataset."""
+    from estimators.dataset import save_dataset
+    from estimators.video.assemble import label_recording
+    from estimators.video.sensors import load_sensor_recording
+    from orchestrator.terminal import stderr_console
+
+    try:
+        rec = load_sensor_recording(recording)
+    except ValueError as exc:
+        raise UserInputError(str(exc)) from None
+    if rec.length_m is not None and abs(rec.length_m - cal.length_m) > 1e-3:
+        stderr_console().print(
+            f"warning: recording says length {rec.length_m * 1e3:.0f} mm, calibration "
+            f"{cal.length_m * 1e3:.0f} mm; using the calibration's"
+        )
+    try:
+        run = label_recording(
+            source.frames(),
+            cal,
+            rec,
+            rate,
+            opt,
+            sync_event=sync_event,
+            max_offset_s=max_offset_s,
+            base_angle_source=base_angle,  # type: ignore[arg-type]
+            material=material,
+            provenance=provenance,
+        )
+    except ValueError as exc:
+        raise UserInputError(f"{provenance['video']}: {exc}") from None
+    summary = _dataset_summary(run, save_dataset(run.dataset, out))
+    if overlay is not None:
+        _write_full_overlay(source, cal, run.labels, overlay, rate)
+        summary["overlay"] = str(overlay)
+    return summary
+
+
+def _preview(
+    source: Any, cal: Any, rate: float, opt: Any, n: int, overlay: Path | None, video: Path
+) -> dict[str, Any]:
+    """Label the first ``n`` frames and write their overlays (a .png strip or a video)."""
+    from estimators.video import overlay as ov
+    from estimators.video.pipeline import extract, fit
+
+    try:
+        frames = list(source.frames(stop=n))
+        labels = fit(extract(frames, cal, opt), cal.length_m, rate, opt)
+    except ValueError as exc:
+        raise UserInputError(f"{video}: {exc}") from None
+    images = [ov.draw_overlay(f, cal, labels, i) for i, f in enumerate(frames)]
+    target = overlay or Path(f"{Path(video).stem}_preview.png")
+    try:
+        if target.suffix.lower() == ".png":
+            ov.write_strip(images, target)
+        else:
+            ov.write_video(images, target, rate)
+    except ValueError as exc:
+        raise UserInputError(str(exc)) from None
+    return {"preview": str(target), **labels.summary()}
+
+
+def _dataset_summary(run: Any, path: Path) -> dict[str, Any]:
+    """What a labelled recording became: the file, the clock sync, the labels."""
+    return {
+        "dataset": str(path),
+        "sync": {
+            "method": run.sync.method,
+            "offset_s": run.sync.offset_s,
+            "correlation": run.sync.correlation if run.sync.method != "event" else None,
+        },
+        "labels_in_recording": int(run.dataset.label_t_s.size),
+        **run.labels.summary(),
+    }
+
+
+def _report(summary: dict[str, Any], json_out: bool) -> None:
+    from orchestrator.terminal import stderr_console
+
     if json_out:
         print(json.dumps(summary))
-    else:
-        err.print(
-            f"{summary['frames']} frames: {summary['valid']} labelled, "
-            f"{summary['flagged']} flagged {summary['by_reason']}"
-        )
-        for key in ("dataset", "preview", "overlay"):
-            if key in summary:
-                err.print(f"wrote {summary[key]}")
+        return
+    err = stderr_console()
+    err.print(
+        f"{summary['frames']} frames: {summary['valid']} labelled, "
+        f"{summary['flagged']} flagged {summary['by_reason']}"
+    )
+    for key in ("dataset", "preview", "overlay"):
+        if key in summary:
+            err.print(f"wrote {summary[key]}")
 
 
 def _write_full_overlay(source: Any, cal: Any, labels: Any, target: Path, rate: float) -> None:
