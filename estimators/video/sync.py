@@ -71,7 +71,6 @@ def offset_from_angles(
     (None: any offset leaving at least ``min_overlap`` of the frames on the recording).
     """
     from scipy.optimize import minimize_scalar
-    from scipy.signal import correlate
 
     tc = np.asarray(camera_t_s, dtype=np.float64)
     va = np.asarray(video_angle_rad, dtype=np.float64)
@@ -89,24 +88,7 @@ def offset_from_angles(
     if not 0 < min_overlap <= 1:
         raise ValueError(f"min_overlap must be in (0, 1], got {min_overlap!r}")
     dt = float(np.median(np.diff(tc)))
-    # Coarse: both series on the camera's grid, gaps filled, means removed, FFT correlation.
-    v = np.interp(tc, tc[good], va[good])
-    v = v - v.mean()
-    grid = np.arange(td[0], td[-1], dt)
-    g = np.interp(grid, td, da)
-    g = g - g.mean()
-    full = correlate(g, v, mode="full", method="fft")
-    ones = correlate(np.ones_like(g), np.ones_like(v), mode="full", method="fft")
-    lags = np.arange(-(v.size - 1), g.size)  # g[k + lag] ~ v[k]
-    offsets = grid[0] + lags * dt - tc[0]
-    overlap = np.rint(ones).astype(int)
-    allowed = overlap >= max(10, int(min_overlap * v.size))
-    if max_offset_s is not None:
-        allowed &= np.abs(offsets) <= max_offset_s
-    if not np.any(allowed):
-        raise ValueError("no offset leaves enough frames on the recording to synchronise")
-    score = np.where(allowed, full / np.maximum(overlap, 1), -np.inf)
-    coarse = float(offsets[int(np.argmax(score))])
+    coarse = _coarse_offset(tc, va, good, td, da, dt, max_offset_s, min_overlap)
 
     tg, vg = tc[good], va[good]
 
@@ -140,3 +122,36 @@ def offset_from_angles(
         rms_rad=float(np.sqrt(np.mean((r - bias) ** 2))),
         frames_used=int(inside.sum()),
     )
+
+
+def _coarse_offset(
+    tc: NDArray[np.float64],
+    va: NDArray[np.float64],
+    good: NDArray[np.bool_],
+    td: NDArray[np.float64],
+    da: NDArray[np.float64],
+    dt: float,
+    max_offset_s: float | None,
+    min_overlap: float,
+) -> float:
+    """The offset to within one frame: the best of all allowed lags of an FFT correlation."""
+    from scipy.signal import correlate
+
+    # Coarse: both series on the camera's grid, gaps filled, means removed, FFT correlation.
+    v = np.interp(tc, tc[good], va[good])
+    v = v - v.mean()
+    grid = np.arange(td[0], td[-1], dt)
+    g = np.interp(grid, td, da)
+    g = g - g.mean()
+    full = correlate(g, v, mode="full", method="fft")
+    ones = correlate(np.ones_like(g), np.ones_like(v), mode="full", method="fft")
+    lags = np.arange(-(v.size - 1), g.size)  # g[k + lag] ~ v[k]
+    offsets = grid[0] + lags * dt - tc[0]
+    overlap = np.rint(ones).astype(int)
+    allowed = overlap >= max(10, int(min_overlap * v.size))
+    if max_offset_s is not None:
+        allowed &= np.abs(offsets) <= max_offset_s
+    if not np.any(allowed):
+        raise ValueError("no offset leaves enough frames on the recording to synchronise")
+    score = np.where(allowed, full / np.maximum(overlap, 1), -np.inf)
+    return float(offsets[int(np.argmax(score))])
