@@ -168,17 +168,7 @@ def train_estimator(
     provenance: dict[str, Any] | None = None,
 ) -> TrainingResult:
     """Train one estimator on the datasets (all of one tentacle); returns it frozen."""
-    if not datasets:
-        raise ValueError("datasets: need at least one training dataset")
-    channels = tuple(datasets[0].channels)
-    materials = {d.material for d in datasets}
-    lengths = {round(d.length_m, 6) for d in datasets}
-    for i, d in enumerate(datasets):
-        if tuple(d.channels) != channels:
-            raise ValueError(f"dataset {i} has channels {d.channels}, dataset 0 has {channels}")
-    if len(lengths) != 1:
-        raise ValueError(f"datasets describe tentacles of different lengths {sorted(lengths)}")
-    material = materials.pop() if len(materials) == 1 else "other"
+    channels, material = _check_datasets(datasets)
     epochs = config.epochs_for(material)
 
     seqs = [prepare(d, config) for d in datasets]
@@ -212,7 +202,63 @@ def train_estimator(
         torch.use_deterministic_algorithms(deterministic)
 
     tensors = state_to_numpy(model)
-    meta: dict[str, Any] = {
+    meta = _metadata(
+        config,
+        datasets,
+        channels,
+        material,
+        arch,
+        (in_mean, in_std, out_mean, out_std),
+        all_p,
+        seqs,
+        n_windows=len(windows),
+        losses=losses,
+        epochs=epochs,
+        provenance=provenance,
+    )
+    from estimators.checkpoint import FORMAT_NAME, FORMAT_VERSION
+
+    meta = {**meta, "format": FORMAT_NAME, "version": FORMAT_VERSION}
+    ckpt = Checkpoint(tensors=tensors, metadata=meta, content_hash=content_hash(tensors, meta))
+    return TrainingResult(FrozenEstimator(ckpt), losses)
+
+
+def _check_datasets(datasets: Sequence[ShapeDataset]) -> tuple[tuple[str, ...], str]:
+    """The datasets' common channels and material ("other" for a mix); one tentacle only."""
+    if not datasets:
+        raise ValueError("datasets: need at least one training dataset")
+    channels = tuple(datasets[0].channels)
+    materials = {d.material for d in datasets}
+    lengths = {round(d.length_m, 6) for d in datasets}
+    for i, d in enumerate(datasets):
+        if tuple(d.channels) != channels:
+            raise ValueError(f"dataset {i} has channels {d.channels}, dataset 0 has {channels}")
+    if len(lengths) != 1:
+        raise ValueError(f"datasets describe tentacles of different lengths {sorted(lengths)}")
+    return channels, materials.pop() if len(materials) == 1 else "other"
+
+
+def _metadata(
+    config: TrainingConfig,
+    datasets: Sequence[ShapeDataset],
+    channels: tuple[str, ...],
+    material: str,
+    arch: Architecture,
+    norm: tuple[NDArray[np.float64], ...],
+    all_p: NDArray[np.float64],
+    seqs: Sequence[PreparedSequence],
+    *,
+    n_windows: int,
+    losses: list[float],
+    epochs: int,
+    provenance: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """The checkpoint's metadata: all the estimator needs to run, and how it was trained.
+
+    ``norm`` is (input mean, input std, output mean, output std).
+    """
+    in_mean, in_std, out_mean, out_std = norm
+    return {
         "output_model": config.model,
         "outputs": list(OUTPUT_MODELS[config.model]),
         "channels": list(channels),
@@ -251,7 +297,7 @@ def train_estimator(
                 }
                 for d in datasets
             ],
-            "n_windows": len(windows),
+            "n_windows": n_windows,
             "epoch_losses": [round(v, 8) for v in losses],
             "final_loss": round(losses[-1], 8),
             "torch_version": torch.__version__,
@@ -259,11 +305,6 @@ def train_estimator(
         },
         "software_version": _software_version(),
     }
-    from estimators.checkpoint import FORMAT_NAME, FORMAT_VERSION
-
-    meta = {**meta, "format": FORMAT_NAME, "version": FORMAT_VERSION}
-    ckpt = Checkpoint(tensors=tensors, metadata=meta, content_hash=content_hash(tensors, meta))
-    return TrainingResult(FrozenEstimator(ckpt), losses)
 
 
 def _optimizer(
