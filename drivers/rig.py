@@ -30,15 +30,11 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import numbers
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields
 from types import TracebackType
-from typing import Any, Protocol
 
-import numpy as np
 import serial
 from serial import threaded
 from serial.serialutil import SerialException
@@ -47,14 +43,16 @@ from drivers import protocol as p
 from drivers.calibration import RigCalibration
 from drivers.errors import (
     DeviceError,
-    PortLostError,
     ProtocolError,
     RigError,
     StallError,
-    VersionMismatchError,
 )
 from drivers.limits import SafetyLimits
-from drivers.recording import PRESSURE_CHANNELS, Recording, RecordingQuality
+from drivers.recording import PRESSURE_CHANNELS, Recording
+from drivers.rig_link import Capture, RigLink
+from drivers.rig_port import check_identity, open_port, reopen
+from drivers.rig_recording import build_recording, longest_gap
+from drivers.rig_settings import RigSettings, SerialLike, TareResult, check_trial_index
 from drivers.waveform import Waveform
 
 log = logging.getLogger(__name__)
@@ -63,128 +61,8 @@ log = logging.getLogger(__name__)
 if "drivers.sim" not in serial.protocol_handler_packages:
     serial.protocol_handler_packages.append("drivers.sim")
 
-DATA_DTYPE = np.dtype(
-    [
-        ("t_us", "<u4"),
-        ("cmd", "<u2"),
-        ("meas", "<u2"),
-        ("p", "<u2", (3,)),
-        ("load", "<i4"),
-    ]
-)
-assert DATA_DTYPE.itemsize == p.DATA_STRUCT.size
-READ_TIMEOUT_S = 0.05  # the reader thread's read timeout: how fast it notices a stop
-
-
-class SerialLike(Protocol):
-    """What the driver needs of a port: pyserial's Serial, or a scripted test port."""
-
-    timeout: float | None
-    is_open: bool
-
-    def read(self, size: int = 1) -> bytes: ...
-    def write(self, data: bytes) -> int | None: ...
-    def open(self) -> None: ...
-    def close(self) -> None: ...
-
-    @property
-    def in_waiting(self) -> int: ...
-
-
-@dataclass(frozen=True)
-class RigSettings:
-    """Timing and fault thresholds of the driver (wall-clock seconds unless named)."""
-
-    sample_rate_hz: int = 1000
-    baudrate: int = 1_000_000  # an exact divisor of a 16 MHz crystal (docs/protocol.md)
-    command_timeout_s: float = 0.3
-    command_retries: int = 3
-    heartbeat_interval_s: float = 0.2  # well inside the device's 1 s watchdog
-    stall_timeout_s: float = 0.25
-    stall_abort_s: float = 2.0
-    reconnect_backoff_s: float = 0.05  # first wait; doubles up to reconnect_max_backoff_s
-    reconnect_max_backoff_s: float = 1.0
-    reconnect_budget_s: float = 5.0
-    # What a recording may lose and still be scored (measured: docs/protocol.md, section
-    # "What counts as a valid recording"): scattered losses barely move the estimate, a
-    # long gap does.
-    max_dropped_fraction: float = 0.10
-    max_gap_s: float = 0.02
-    tare_samples: int = p.TARE_SAMPLES_DEFAULT
-    park_after_run: bool = True
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool):
-                continue
-            zero_ok = f.name in ("max_dropped_fraction", "max_gap_s") and v == 0
-            if not zero_ok and not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"RigSettings.{f.name} must be a finite number > 0, got {v!r}")
-        if not 1 <= self.sample_rate_hz <= 0xFFFF:
-            raise ValueError(
-                f"RigSettings.sample_rate_hz must be in 1..65535, got {self.sample_rate_hz}"
-            )
-        if self.max_dropped_fraction >= 1:
-            raise ValueError(
-                f"RigSettings.max_dropped_fraction must be < 1, got {self.max_dropped_fraction}"
-            )
-        if self.stall_abort_s < self.stall_timeout_s:
-            raise ValueError("RigSettings.stall_abort_s must be >= stall_timeout_s")
-
-
-@dataclass(frozen=True)
-class TareResult:
-    load_offset_counts: float
-    pressure_kpa: tuple[float, ...]
-
-
-class _Capture:
-    """The samples of the wave being played, filled by the reader thread."""
-
-    def __init__(self, tag: int) -> None:
-        self.tag = tag
-        self.data = bytearray()
-        self.received = 0
-        self.done: p.WaveDone | None = None
-        self.last_data_wall = time.monotonic()
-
-
-class _Link(threaded.Protocol):
-    """pyserial ``serial.threaded`` protocol: bytes from the reader thread into the parser."""
-
-    def __init__(self, rig: SerialRig) -> None:
-        self.rig = rig
-        self._cpu0 = 0.0
-
-    def connection_made(self, transport: threaded.ReaderThread) -> None:
-        self._cpu0 = time.thread_time()
-
-    def data_received(self, data: bytes) -> None:
-        self.rig._dispatch(self.rig._parser.feed(data))
-
-    def connection_lost(self, exc: BaseException | None) -> None:
-        self.rig.reader_cpu_s += time.thread_time() - self._cpu0
-        self.rig._link_lost(exc)
-
-
-def longest_gap(sample_index: np.ndarray, n_expected: int) -> int:
-    """The longest run of missing samples, counting lost ones at either end.
-
-    ``sample_index`` holds the received samples' indices k (t = k / rate) in order; the
-    device announced samples 0 .. n_expected - 1.
-    """
-    if n_expected <= 0:
-        return 0
-    bounds = np.concatenate(([-1], sample_index, [n_expected]))
-    return int(max(np.max(np.diff(bounds)) - 1, 0))
-
-
-def _check_trial_index(trial_index: int) -> None:
-    # The tag is a uint32 on the wire; the simulator keeps 2**31 and above for its tares.
-    integral = isinstance(trial_index, numbers.Integral) and not isinstance(trial_index, bool)
-    if not integral or not 0 <= trial_index < 1 << 31:
-        raise ValueError(f"trial_index must be an integer in [0, 2**31), got {trial_index!r}")
+DATA_DTYPE = p.DATA_DTYPE  # one DATA sample as a numpy record (drivers.protocol)
+__all__ = ["DATA_DTYPE", "RigSettings", "SerialLike", "SerialRig", "TareResult", "longest_gap"]
 
 
 class SerialRig:
@@ -211,39 +89,13 @@ class SerialRig:
         self.channels = channels
         self._load_cal = self.calibration.load
         self._tared = self.calibration.load.offset_counts != 0.0
-        if isinstance(port, str):
-            self.source = port
-            # A device path is locked exclusively (flock), so a second process cannot drive
-            # the same servo; URL handlers (sim://, socket://) have no such lock to take.
-            lock = {} if "://" in port else {"exclusive": True}
-            try:
-                self._port: Any = serial.serial_for_url(
-                    port, baudrate=self.settings.baudrate, timeout=READ_TIMEOUT_S, **lock
-                )
-            except (SerialException, ValueError) as exc:
-                held = "exclusively lock" in str(exc)
-                why = "another process has it open" if held else str(exc)
-                raise PortLostError(f"cannot open rig port {port!r}: {why}") from exc
-        else:
-            self.source = str(getattr(port, "port", None) or type(port).__name__)
-            self._port = port
-            self._port.timeout = READ_TIMEOUT_S
-            if not getattr(port, "is_open", True):
-                try:
-                    port.open()
-                except (SerialException, OSError) as exc:
-                    raise PortLostError(f"cannot open rig port {self.source!r}: {exc}") from exc
-        self._parser = p.FrameParser()
-        self._cv = threading.Condition()
-        self._replies: dict[tuple[int, int], p.Frame] = {}  # (command type, seq) -> reply
-        self._device_errors: list[tuple[int, str]] = []
-        self._capture: _Capture | None = None
+        self._port, self.source = open_port(port, self.settings.baudrate)
+        # The frame parser and dispatch (pyserial's Packetizer pattern): the reader thread
+        # feeds it bytes; it files replies, samples and device errors under its lock.
+        self._link = RigLink(self._link_lost)
+        self._cv = self._link.cv
         self._seq = 0
-        self._last_device_seq: int | None = None
-        self.frames_lost = 0  # device sequence gaps over the session (any frame type)
-        self.protocol_errors = 0  # CRC-valid frames of unknown type or bad size
         self.reconnects = 0
-        self.reader_cpu_s = 0.0
         self._lost = threading.Event()
         self._stop = threading.Event()
         self._reader: threaded.ReaderThread | None = None
@@ -256,6 +108,23 @@ class SerialRig:
         except BaseException:
             self._shutdown_port()
             raise
+
+    # ---- counters over the session (kept by the link) ---------------------------------
+
+    @property
+    def frames_lost(self) -> int:
+        """Device sequence gaps over the session (any frame type)."""
+        return self._link.frames_lost
+
+    @property
+    def protocol_errors(self) -> int:
+        """CRC-valid frames of unknown type or bad size."""
+        return self._link.protocol_errors
+
+    @property
+    def reader_cpu_s(self) -> float:
+        """CPU time the reader thread spent (summed over its restarts)."""
+        return self._link.reader_cpu_s
 
     # ---- context manager --------------------------------------------------------------
 
@@ -279,23 +148,7 @@ class SerialRig:
             ident = p.unpack_identity(data)
         except ValueError as exc:
             raise ProtocolError(f"malformed IDENTIFY reply: {exc}") from exc
-        if ident.protocol_version != p.PROTOCOL_VERSION:
-            raise VersionMismatchError(ident.protocol_version, p.PROTOCOL_VERSION)
-        if len(ident.channels) != len(self.channels):
-            raise ProtocolError(
-                f"device streams {len(ident.channels)} pressure channels {ident.channels}, "
-                f"this rig is configured for {len(self.channels)} {self.channels}"
-            )
-        if ident.adc_bits != self.calibration.pressure.adc_bits:
-            raise ProtocolError(
-                f"device ADC has {ident.adc_bits} bits but the pressure calibration assumes "
-                f"{self.calibration.pressure.adc_bits}: counts would convert to wrong kPa"
-            )
-        if self.settings.sample_rate_hz > ident.max_rate_hz:
-            raise ProtocolError(
-                f"sample_rate_hz {self.settings.sample_rate_hz} exceeds the device's maximum "
-                f"{ident.max_rate_hz} Hz"
-            )
+        check_identity(ident, self.channels, self.calibration, self.settings)
         self.identity = ident
         return ident
 
@@ -308,7 +161,7 @@ class SerialRig:
 
     def tare(self, trial_index: int = 0) -> TareResult:
         """Zero the load cell at rest: the mean of ``tare_samples`` becomes its offset."""
-        _check_trial_index(trial_index)
+        check_trial_index(trial_index)
         n = self.settings.tare_samples
         wait = self.settings.command_timeout_s + n / self.settings.sample_rate_hz
         data = self._command(p.Msg.TARE, p.TARE_STRUCT.pack(int(trial_index), n), wait)
@@ -345,7 +198,7 @@ class SerialRig:
         heartbeat interval) and stops the wave by raising: the caller's own abort flag is
         honoured mid-wave even where the exception its signal handler raised was lost.
         """
-        _check_trial_index(trial_index)
+        check_trial_index(trial_index)
         self.check_waveform(waveform)  # before anything goes on the wire
         if self._closed:
             raise RigError("run() on a closed rig")
@@ -384,87 +237,30 @@ class SerialRig:
     def _run(
         self, waveform: Waveform, trial_index: int, abort_check: Callable[[], None] | None
     ) -> Recording:
-        s = self.settings
-        tag = int(trial_index)
         start = p.WaveStart(
             waveform.frequency_hz,
             waveform.amplitude_rad,
             waveform.offset_rad,
             waveform.warmup_cycles,
             waveform.measured_cycles,
-            tag,
+            int(trial_index),
         )
-        crc0, resync0, reconnect0 = self._parser.crc_errors, self._parser.resyncs, self.reconnects
-        capture = _Capture(tag)
+        parser = self._link.parser
+        crc0, resync0, reconnect0 = parser.crc_errors, parser.resyncs, self.reconnects
+        capture = Capture(start.tag)
         with self._cv:
-            self._capture = capture
-            self._device_errors.clear()
-        reasons: list[str] = []
-        stalls = 0
+            self._link.capture = capture
+            self._link.device_errors.clear()
         try:
             ack = self._command(p.Msg.START_WAVE, p.pack_wave_start(start))
             if len(ack) != p.START_ACK_STRUCT.size:
                 raise ProtocolError(f"START_WAVE reply of {len(ack)} bytes")
             t0_us, n_expected = p.START_ACK_STRUCT.unpack(ack)
-            capture.last_data_wall = time.monotonic()
-            next_beat = time.monotonic() + s.heartbeat_interval_s
-            in_stall = False
-            while True:
-                with self._cv:
-                    self._cv.wait(min(s.heartbeat_interval_s, s.stall_timeout_s) / 2)
-                    done = capture.done
-                    errors = list(self._device_errors)
-                if abort_check is not None:
-                    abort_check()
-                if done is not None:
-                    break
-                if self._lost.is_set():
-                    self._reconnect()
-                    reasons.append("the port vanished mid-trial and came back: wave aborted")
-                    break
-                fatal = [e for e in errors if e[0] not in (p.ErrorCode.OVERRUN,)]
-                if fatal and capture.done is None:
-                    code, text = fatal[0]
-                    raise DeviceError(code, p.error_name(code), text)
-                now = time.monotonic()
-                if now >= next_beat:
-                    self._send(p.Msg.HEARTBEAT)
-                    next_beat = now + s.heartbeat_interval_s
-                silence = now - capture.last_data_wall
-                if silence > s.stall_timeout_s and self._bytes_waiting():
-                    continue  # the reader is behind (a busy host), the device is not silent
-                if silence > s.stall_timeout_s and not in_stall:
-                    stalls += 1
-                    in_stall = True
-                elif silence <= s.stall_timeout_s:
-                    in_stall = False
-                if silence > s.stall_abort_s:
-                    # Ask the device: if it answers that no wave plays, only WAVE_DONE was lost.
-                    try:
-                        state: p.DeviceState | None = self.status().state
-                    except StallError:
-                        state = None
-                    if capture.done is None and state not in (None, p.DeviceState.WAVE):
-                        reasons.append("WAVE_DONE never arrived; the device had ended the wave")
-                        break
-                    raise StallError(
-                        f"no data from the rig for {silence:.2f} s during a wave "
-                        f"(stall_abort_s={s.stall_abort_s}); {capture.received} of "
-                        f"{n_expected} samples received",
-                        samples_received=capture.received,
-                    )
+            reasons, stalls = self._watch(capture, n_expected, abort_check)
         finally:
             with self._cv:
-                self._capture = None
-        errors = list(self._device_errors)
-        if capture.done is not None and capture.done.reason != p.WaveEnd.COMPLETED:
-            reason = capture.done.reason
-            name = p.WaveEnd(reason).name if reason in set(p.WaveEnd) else f"reason code {reason}"
-            reasons.append(f"wave ended early: {name}")
-        for code, text in errors:
-            reasons.append(f"device reported {p.error_name(code)}: {text}")
-        if stalls:
-            reasons.append(f"{stalls} stall(s): no frame for more than {s.stall_timeout_s} s")
+                self._link.capture = None
+        reasons += self._end_reasons(capture, list(self._link.device_errors), stalls)
         return self._build(
             waveform,
             capture,
@@ -472,91 +268,113 @@ class SerialRig:
             n_expected,
             reasons,
             stalls=stalls,
-            crc_errors=self._parser.crc_errors - crc0,
-            resyncs=self._parser.resyncs - resync0,
+            crc_errors=parser.crc_errors - crc0,
+            resyncs=parser.resyncs - resync0,
             reconnects=self.reconnects - reconnect0,
         )
+
+    def _watch(
+        self, capture: Capture, n_expected: int, abort_check: Callable[[], None] | None
+    ) -> tuple[list[str], int]:
+        """Wait for the wave's end, sending heartbeats and counting stalls.
+
+        Returns the reasons the trial is already invalid for, and the number of stalls;
+        raises for a device error, a silence past ``stall_abort_s`` or a caller's abort.
+        """
+        s = self.settings
+        capture.last_data_wall = time.monotonic()
+        next_beat = time.monotonic() + s.heartbeat_interval_s
+        stalls, in_stall = 0, False
+        while True:
+            with self._cv:
+                self._cv.wait(min(s.heartbeat_interval_s, s.stall_timeout_s) / 2)
+                done = capture.done
+                errors = list(self._link.device_errors)
+            if abort_check is not None:
+                abort_check()
+            if done is not None:
+                return [], stalls
+            if self._lost.is_set():
+                self._reconnect()
+                return ["the port vanished mid-trial and came back: wave aborted"], stalls
+            fatal = [e for e in errors if e[0] not in (p.ErrorCode.OVERRUN,)]
+            if fatal and capture.done is None:
+                code, text = fatal[0]
+                raise DeviceError(code, p.error_name(code), text)
+            now = time.monotonic()
+            if now >= next_beat:
+                self._send(p.Msg.HEARTBEAT)
+                next_beat = now + s.heartbeat_interval_s
+            silence = now - capture.last_data_wall
+            if silence > s.stall_timeout_s and self._bytes_waiting():
+                continue  # the reader is behind (a busy host), the device is not silent
+            if silence > s.stall_timeout_s and not in_stall:
+                stalls += 1
+                in_stall = True
+            elif silence <= s.stall_timeout_s:
+                in_stall = False
+            if silence > s.stall_abort_s:
+                self._silent_device(capture, silence, n_expected)
+                return ["WAVE_DONE never arrived; the device had ended the wave"], stalls
+
+    def _silent_device(self, capture: Capture, silence: float, n_expected: int) -> None:
+        """Past ``stall_abort_s``: ask the device; if no wave plays, only WAVE_DONE was lost
+        (this returns), else raise StallError."""
+        try:
+            state: p.DeviceState | None = self.status().state
+        except StallError:
+            state = None
+        if capture.done is None and state not in (None, p.DeviceState.WAVE):
+            return
+        raise StallError(
+            f"no data from the rig for {silence:.2f} s during a wave "
+            f"(stall_abort_s={self.settings.stall_abort_s}); {capture.received} of "
+            f"{n_expected} samples received",
+            samples_received=capture.received,
+        )
+
+    def _end_reasons(
+        self, capture: Capture, errors: list[tuple[int, str]], stalls: int
+    ) -> list[str]:
+        """Why a wave that ended is invalid: an early end, device errors, stalls."""
+        reasons: list[str] = []
+        if capture.done is not None and capture.done.reason != p.WaveEnd.COMPLETED:
+            reason = capture.done.reason
+            name = p.WaveEnd(reason).name if reason in set(p.WaveEnd) else f"reason code {reason}"
+            reasons.append(f"wave ended early: {name}")
+        for code, text in errors:
+            reasons.append(f"device reported {p.error_name(code)}: {text}")
+        if stalls:
+            reasons.append(
+                f"{stalls} stall(s): no frame for more than {self.settings.stall_timeout_s} s"
+            )
+        return reasons
 
     def _build(
         self,
         waveform: Waveform,
-        capture: _Capture,
+        capture: Capture,
         t0_us: int,
         n_expected: int,
         reasons: list[str],
         **counts: int,
     ) -> Recording:
-        cal, rate = self.calibration, float(self.settings.sample_rate_hz)
-        arr = np.frombuffer(bytes(capture.data), dtype=DATA_DTYPE)
-        stamps = arr["t_us"].astype(np.int64)
-        # uint32 microsecond stamps: each step is the forward distance mod 2**32.
-        steps = np.diff(np.concatenate(([t0_us], stamps))) & 0xFFFFFFFF
-        rel_us = np.cumsum(steps)
-        index = rel_us * rate / 1e6
-        if arr.size and not np.all(np.diff(rel_us) > 0):
-            reasons.append("device timestamps do not increase: samples out of order")
-        if arr.size and np.max(np.abs(index - np.rint(index))) > 0.05:
-            reasons.append("device timestamps off the sample grid")
-        received = int(arr.size)
-        dropped = max(n_expected - received, 0)
-        fraction = dropped / n_expected if n_expected else 0.0
-        if n_expected == 0:
-            reasons.append("the device played no samples")
-        if fraction > self.settings.max_dropped_fraction:
-            reasons.append(
-                f"{dropped} of {n_expected} samples lost ({fraction:.2%} > "
-                f"max_dropped_fraction {self.settings.max_dropped_fraction:.2%})"
-            )
-        gap = longest_gap(np.rint(index).astype(np.int64), n_expected)
-        if gap / rate > self.settings.max_gap_s + 1e-9:
-            reasons.append(
-                f"{gap} samples in a row lost ({gap / rate * 1e3:.4g} ms > max_gap_s "
-                f"{self.settings.max_gap_s * 1e3:.4g} ms)"
-            )
-        pressure_counts = arr["p"].astype(np.int32).reshape(-1, 3)
-        if received and pressure_counts.max() > cal.pressure.full_scale_counts:
-            reasons.append("pressure counts beyond the ADC's full scale")
-        if not self._tared:
-            reasons.append("load cell never tared: thrust has no zero")
-        t_s = rel_us / 1e6
-        commanded = cal.servo.to_rad(arr["cmd"])
-        unmeasured = arr["meas"] == p.MEAS_NOT_AVAILABLE
-        measured = np.where(unmeasured, commanded, cal.servo.to_rad(arr["meas"]))
-        if unmeasured.any():
-            reasons.append(
-                f"{int(unmeasured.sum())} samples without a measured servo angle (no "
-                "potentiometer: meas_counts 0xFFFF); the commanded angle stands in"
-            )
-        steady = t_s >= waveform.warmup_cycles / waveform.frequency_hz
-        tracking = float(np.max(np.abs(commanded - measured)[steady])) if steady.any() else 0.0
-        truth = None
         truth_of = getattr(self._port, "tentacle_truth", None)
-        if callable(truth_of):
-            truth = truth_of(capture.tag)
-        quality = RecordingQuality(
-            frames_expected=int(n_expected),
-            frames_received=received,
-            frames_dropped=dropped,
-            servo_tracking_error_rad=tracking,
-            valid=not reasons,
-            reasons=tuple(reasons),
-            **counts,
-        )
-        return Recording(
-            t_s=t_s.astype(np.float64),
-            commanded_angle_rad=commanded,
-            measured_angle_rad=measured,
-            pressure_kpa=cal.pressure.to_kpa(pressure_counts),
-            thrust_n=self._load_cal.to_newton(arr["load"]),
-            pressure_counts=pressure_counts,
-            load_counts=arr["load"].astype(np.int32),
-            sample_rate_hz=rate,
-            waveform=waveform,
+        return build_recording(
+            bytes(capture.data),
+            waveform,
+            t0_us,
+            n_expected,
+            reasons,
+            settings=self.settings,
+            calibration=self.calibration,
+            load_calibration=self._load_cal,
+            tared=self._tared,
+            truth=truth_of(capture.tag) if callable(truth_of) else None,
             length_m=self.length_m,
             channels=self.channels,
-            quality=quality,
-            truth=truth,
             source=self.source,
+            counts=counts,
         )
 
     # ---- commands ---------------------------------------------------------------------
@@ -584,19 +402,12 @@ class SerialRig:
         self._seq = (self._seq + 1) & 0xFFFF
         key = (int(msg), seq)
         with self._cv:
-            self._replies.pop(key, None)  # a stale reply from 65536 commands ago is not ours
+            self._link.replies.pop(key, None)  # a stale reply from 65536 commands ago is not ours
         for _ in range(s.command_retries):
             if self._lost.is_set():
                 self._reconnect()
             self._send(msg, payload, seq)
-            deadline = time.monotonic() + wait
-            with self._cv:
-                while key not in self._replies and not self._lost.is_set():
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        break
-                    self._cv.wait(left)
-                reply = self._replies.pop(key, None)
+            reply = self._link.await_reply(key, wait, self._lost)
             if reply is None:
                 continue
             data = p.unpack_ack(reply.payload)[2]
@@ -633,7 +444,7 @@ class SerialRig:
     def _start_reader(self) -> None:
         self._stop.clear()
         self._lost.clear()
-        self._reader = threaded.ReaderThread(self._port, lambda: _Link(self))
+        self._reader = threaded.ReaderThread(self._port, lambda: self._link)
         self._reader.name = "rig-reader"
         self._reader.start()
 
@@ -663,49 +474,6 @@ class SerialRig:
         with self._cv:
             self._cv.notify_all()
 
-    def _dispatch(self, frames: list[p.Frame]) -> None:
-        if not frames:
-            return
-        now = time.monotonic()
-        with self._cv:
-            cap = self._capture
-            for f in frames:
-                if self._last_device_seq is not None:
-                    self.frames_lost += (f.seq - self._last_device_seq - 1) & 0xFFFF
-                self._last_device_seq = f.seq
-                t = f.type
-                if t == p.Msg.DATA:
-                    if len(f.payload) != DATA_DTYPE.itemsize:
-                        self.protocol_errors += 1
-                    elif cap is not None and cap.done is None:
-                        cap.data += f.payload
-                        cap.received += 1
-                        cap.last_data_wall = now
-                elif t in (p.Msg.ACK, p.Msg.NAK):
-                    try:
-                        cmd_type, cmd_seq, _ = p.unpack_ack(f.payload)
-                    except ValueError:
-                        self.protocol_errors += 1
-                        continue
-                    if cmd_type != p.Msg.HEARTBEAT:  # nobody waits for those
-                        self._replies[(cmd_type, cmd_seq)] = f
-                elif t == p.Msg.WAVE_DONE:
-                    try:
-                        done = p.unpack_wave_done(f.payload)
-                    except ValueError:
-                        self.protocol_errors += 1
-                        continue
-                    if cap is not None and done.tag == cap.tag:
-                        cap.done = done
-                elif t == p.Msg.ERROR:
-                    try:
-                        self._device_errors.append(p.unpack_error(f.payload))
-                    except ValueError:
-                        self.protocol_errors += 1
-                else:
-                    self.protocol_errors += 1
-            self._cv.notify_all()
-
     # ---- reconnect --------------------------------------------------------------------
 
     def _reconnect(self) -> None:
@@ -716,29 +484,9 @@ class SerialRig:
         try:
             s = self.settings
             self._stop_reader()
-            deadline = time.monotonic() + s.reconnect_budget_s
-            delay = s.reconnect_backoff_s
-            last: Exception | None = None
-            while True:
-                with contextlib.suppress(SerialException, OSError):
-                    self._port.close()
-                try:
-                    self._port.open()
-                    break
-                except (SerialException, OSError) as exc:
-                    last = exc
-                if time.monotonic() + delay > deadline:
-                    raise PortLostError(
-                        f"rig port {self.source!r} vanished and did not come back within "
-                        f"reconnect_budget_s={s.reconnect_budget_s} s (last error: {last})"
-                    )
-                time.sleep(delay)
-                delay = min(delay * 2, s.reconnect_max_backoff_s)
+            reopen(self._port, s, self.source)
             self.reconnects += 1
-            self._parser.reset()
-            self._last_device_seq = None
-            with self._cv:
-                self._replies.clear()
+            self._link.reset()
             self._start_reader()
         finally:
             self._in_reconnect = False
