@@ -165,11 +165,11 @@ def check_trial_length(config: CampaignConfig, estimator: Estimator, where: str)
 
 def line_of(config: CampaignConfig, path: tuple[str, ...]) -> str:
     """``:LINE`` of a field in the campaign's file, or "" when there is no file to point at."""
-    from orchestrator.config import _marks_of
+    from orchestrator.config import marks_of
 
     if config.source is None or not config.source.is_file():
         return ""
-    line = _marks_of(config.source.read_text(encoding="utf-8")).line_for(path)
+    line = marks_of(config.source.read_text(encoding="utf-8")).line_for(path)
     return f":{line}" if line else ""
 
 

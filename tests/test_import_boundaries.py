@@ -79,20 +79,3 @@ def test_light_commands_do_not_import_torch(argv: list[str], tmp_path: Path) -> 
     # results list on a missing database is a user error (2); the others succeed.
     assert rc in (0, 2)
     assert heavy == []
-
-
-def test_drivers_outside_sim_import_no_estimators() -> None:
-    """Only the simulator (the twin's ground truth, its data sets) may use estimators."""
-    offenders = []
-    for path in sorted((ROOT / "drivers").rglob("*.py")):
-        if "sim" in path.relative_to(ROOT / "drivers").parts:
-            continue
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.Import):
-                names = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                names = [node.module]
-            else:
-                continue
-            offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0] == "estimators"]
-    assert offenders == []

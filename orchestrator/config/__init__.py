@@ -67,9 +67,6 @@ from orchestrator.config.schema import (
 )
 from orchestrator.config.yaml_errors import Marks, marks_of
 
-# The runner's old spelling; the integrator switches it to marks_of.
-_marks_of = marks_of
-
 __all__ = [
     "CHECKPOINT_SUFFIX",
     "DEFAULT_F0_HZ",

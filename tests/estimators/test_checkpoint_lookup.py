@@ -9,7 +9,7 @@ import pytest
 from estimators.shipped import checkpoint_path, find_checkpoint, shipped_names
 from orchestrator.config import resolve_checkpoint
 
-SHIPPED = Path(__file__).resolve().parents[1] / "estimators" / "frozen"
+SHIPPED = Path(__file__).resolve().parents[2] / "estimators" / "frozen"
 
 
 def test_the_four_shipped_names() -> None:

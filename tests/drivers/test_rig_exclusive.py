@@ -21,7 +21,7 @@ from drivers.sim.firmware import SimFirmware
 from drivers.sim.twin import Twin
 from drivers.waveform import Waveform
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SECOND_RIG = """\
 import sys
 from drivers.errors import PortBusyError
