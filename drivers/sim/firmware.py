@@ -47,12 +47,20 @@ DATA_FRAME_SIZE = p.DATA_FRAME_DTYPE.itemsize  # the layout is drivers.protocol'
 
 
 class PlantRun(Protocol):
-    t_s: NDArray[np.float64]
-    commanded_angle_rad: NDArray[np.float64]
-    servo_angle_rad: NDArray[np.float64]
-    pressure_counts: NDArray[np.int32]
-    load_counts: NDArray[np.int32]
-    truth: GroundTruth | None
+    """One run of the plant as the firmware reads it (read-only: the twin's run is frozen)."""
+
+    @property
+    def t_s(self) -> NDArray[np.float64]: ...
+    @property
+    def commanded_angle_rad(self) -> NDArray[np.float64]: ...
+    @property
+    def servo_angle_rad(self) -> NDArray[np.float64]: ...
+    @property
+    def pressure_counts(self) -> NDArray[np.int32]: ...
+    @property
+    def load_counts(self) -> NDArray[np.int32]: ...
+    @property
+    def truth(self) -> GroundTruth | None: ...
 
 
 class Plant(Protocol):
