@@ -562,6 +562,59 @@ def _affine_residual(
     return _affine_points(q[:, 0], q[:, 1], zero, s, 1.0, jacobian=jac)
 
 
+def _reduced_normal_equations(
+    u: NDArray[np.float64],
+    du1: NDArray[np.float64],
+    du2: NDArray[np.float64],
+    r: NDArray[np.float64],
+    qa: NDArray[np.float64],
+    sa: NDArray[np.float64],
+    la: NDArray[np.float64],
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    list[NDArray[np.float64]],
+    NDArray[np.float64],
+    NDArray[np.float64],
+]:
+    """The 3x3 normal equations of (q1, q2, scale) with the free s_i eliminated.
+
+    Args:
+        u, du1, du2: the unit-length shape and its q-derivatives at the points, (t, n, 2).
+        r: the residuals scale * u - p, (t, n, 2).
+        qa: (t, 2) curvature coordinates; sa: (t, n) arc positions; la: (t,) scales.
+
+    Returns:
+        jtj (t, 3, 3), jtr (t, 3), the tangential Jacobian parts j_t (3 arrays (t, n)), the
+        tangential residuals r_t (t, n), and ``fixed`` (t, n): 1 where a point's arc position
+        is held (the tip, a base point pushed below s = 0).
+    """
+    alpha = sa * (qa[:, :1] + 0.5 * qa[:, 1:] * sa)
+    cos_a, sin_a = np.cos(alpha), np.sin(alpha)
+    # Unit tangent (-sin, cos) and normal (cos, sin) at each point; J's columns are
+    # scale*du1, scale*du2, u. Free points enter by their normal parts only; the tip
+    # by both.
+    cols = (la[:, None, None] * du1, la[:, None, None] * du2, u)
+    j_n = [c[..., 0] * cos_a + c[..., 1] * sin_a for c in cols]  # (t, n) each
+    j_t = [c[..., 1] * cos_a - c[..., 0] * sin_a for c in cols]
+    r_n = r[..., 0] * cos_a + r[..., 1] * sin_a
+    r_t = r[..., 1] * cos_a - r[..., 0] * sin_a
+    # Fixed points: the tip, and any point held at the base (s = 0) that would move
+    # below it (noise on a base point); their tangential parts count too.
+    fixed = np.zeros(sa.shape)
+    fixed[:, -1] = 1.0
+    fixed[(sa <= 0.0) & (r_t > 0.0)] = 1.0
+    jtj = np.empty((qa.shape[0], 3, 3))
+    jtr = np.empty((qa.shape[0], 3))
+    for k in range(3):
+        jt_fixed = j_t[k] * fixed
+        jtr[:, k] = np.einsum("tn,tn->t", j_n[k], r_n) + np.einsum("tn,tn->t", jt_fixed, r_t)
+        for m in range(k, 3):
+            v = np.einsum("tn,tn->t", j_n[k], j_n[m]) + np.einsum("tn,tn->t", jt_fixed, j_t[m])
+            jtj[:, k, m] = jtj[:, m, k] = v
+    return jtj, jtr, j_t, r_t, fixed
+
+
 def _levenberg_marquardt(
     pts: NDArray[np.float64],
     s: NDArray[np.float64],
@@ -599,29 +652,7 @@ def _levenberg_marquardt(
         r = la[:, None, None] * u - p  # formed directly: no cancellation near the optimum
         c_old = np.einsum("tni,tni->t", r, r)
         cost[idx] = c_old
-        alpha = sa * (qa[:, :1] + 0.5 * qa[:, 1:] * sa)
-        cos_a, sin_a = np.cos(alpha), np.sin(alpha)
-        # Unit tangent (-sin, cos) and normal (cos, sin) at each point; J's columns are
-        # scale*du1, scale*du2, u. Free points enter by their normal parts only; the tip
-        # by both.
-        cols = (la[:, None, None] * du1, la[:, None, None] * du2, u)
-        j_n = [c[..., 0] * cos_a + c[..., 1] * sin_a for c in cols]  # (t, n) each
-        j_t = [c[..., 1] * cos_a - c[..., 0] * sin_a for c in cols]
-        r_n = r[..., 0] * cos_a + r[..., 1] * sin_a
-        r_t = r[..., 1] * cos_a - r[..., 0] * sin_a
-        # Fixed points: the tip, and any point held at the base (s = 0) that would move
-        # below it (noise on a base point); their tangential parts count too.
-        fixed = np.zeros(sa.shape)
-        fixed[:, -1] = 1.0
-        fixed[(sa <= 0.0) & (r_t > 0.0)] = 1.0
-        jtj = np.empty((idx.size, 3, 3))
-        jtr = np.empty((idx.size, 3))
-        for k in range(3):
-            jt_fixed = j_t[k] * fixed
-            jtr[:, k] = np.einsum("tn,tn->t", j_n[k], r_n) + np.einsum("tn,tn->t", jt_fixed, r_t)
-            for m in range(k, 3):
-                v = np.einsum("tn,tn->t", j_n[k], j_n[m]) + np.einsum("tn,tn->t", jt_fixed, j_t[m])
-                jtj[:, k, m] = jtj[:, m, k] = v
+        jtj, jtr, j_t, r_t, fixed = _reduced_normal_equations(u, du1, du2, r, qa, sa, la)
         diag = np.einsum("tii->ti", jtj)
         damped = jtj + (lam[idx, None] * diag)[..., None] * eye
         step = np.linalg.solve(damped, -jtr[..., None])[..., 0]
