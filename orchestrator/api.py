@@ -261,8 +261,8 @@ def rescore_campaign(
                     "estimator_hash": t.estimator_hash,
                     "objective": t.objective,
                     "twi": t.twi,
-                    "tip_deflection": t.tip_deflection_rad,
-                    "thrust_mean": t.thrust_mean_n,
+                    "tip_deflection_rad": t.tip_deflection_rad,
+                    "thrust_mean_n": t.thrust_mean_n,
                 },
                 "rescored": rescore_json(new),
             }

@@ -99,3 +99,54 @@ def metric(name: str) -> Metric:
 def objective_names() -> tuple[str, ...]:
     """The names a campaign's ``objective.metric`` may take."""
     return tuple(m.name for m in OBJECTIVE_METRICS)
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One field of a trial's setting (what the optimiser chooses), in the same unit rule.
+
+    Attributes:
+        column: the ``trials`` table column (unit in the name; the campaign file's unit).
+        json_name: the name in ``--json``, exports and the API (SI, unit in the name).
+        label: the human name in tables and plot axes.
+        unit: the SI unit of the JSON value ("" for a ratio).
+        display_unit: the unit people read it in.
+        column_to_si: multiply the column's value by this for the SI (JSON) value.
+        display_scale: multiply the SI value by this for ``display_unit``.
+    """
+
+    column: str
+    json_name: str
+    label: str
+    unit: str
+    display_unit: str
+    column_to_si: float = 1.0
+    display_scale: float = 1.0
+
+    def si(self, column_value: float | None) -> float | None:
+        """The stored column's value in SI (None stays None)."""
+        return None if column_value is None else column_value * self.column_to_si
+
+    def to_display(self, value: float | None) -> float | None:
+        """The SI value in the display unit (None stays None)."""
+        return None if value is None else value * self.display_scale
+
+    @property
+    def header(self) -> str:
+        """A column header or axis label with the display unit, e.g. ``A (deg)``."""
+        return f"{self.label} ({self.display_unit})" if self.display_unit else self.label
+
+
+_DEG = math.pi / 180.0
+FREQUENCY = Setting("frequency_hz", "frequency_hz", "f", "Hz", "Hz")
+RATIO = Setting("ratio", "ratio", "f/f0", "", "")
+AMPLITUDE = Setting("amplitude_deg", "amplitude_rad", "A", "rad", "deg", _DEG, 1.0 / _DEG)
+OFFSET = Setting("offset_deg", "offset_rad", "offset", "rad", "deg", _DEG, 1.0 / _DEG)
+SETTINGS: tuple[Setting, ...] = (FREQUENCY, AMPLITUDE, RATIO, OFFSET)
+
+
+def units() -> dict[str, str]:
+    """JSON name -> SI unit of every setting and metric (the ``units`` map of ``--json``)."""
+    out = {s.json_name: s.unit or "f/f0" for s in SETTINGS}
+    out.update({m.json_name: m.unit or "1 (dimensionless)" for m in METRICS})
+    return out

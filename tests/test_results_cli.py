@@ -157,11 +157,11 @@ def test_show_json_has_the_documented_fields(db: Path, capsys: pytest.CaptureFix
         "index",
         "status",
         "frequency_hz",
-        "amplitude_deg",
+        "amplitude_rad",
         "ratio",
         "twi",
-        "tip_deflection",
-        "thrust_mean",
+        "tip_deflection_rad",
+        "thrust_mean_n",
         "proposal_seconds",
         "duration_seconds",
         "truth",
@@ -169,13 +169,14 @@ def test_show_json_has_the_documented_fields(db: Path, capsys: pytest.CaptureFix
     for t in trials:
         assert required <= set(t)
     for t, (f, a, twi, tip, thrust) in zip(trials, TWIN_TRIALS, strict=False):
-        assert (t["status"], t["frequency_hz"], t["amplitude_deg"]) == ("completed", f, a)
+        assert (t["status"], t["frequency_hz"]) == ("completed", f)
+        assert t["amplitude_rad"] == pytest.approx(a * math.pi / 180.0, rel=1e-12)  # SI
         assert t["ratio"] == pytest.approx(f / F0)
-        assert (t["twi"], t["tip_deflection"], t["thrust_mean"]) == (twi, tip, thrust)
+        assert (t["twi"], t["tip_deflection_rad"], t["thrust_mean_n"]) == (twi, tip, thrust)
         assert t["truth"] == {
             "twi": pytest.approx(twi + 0.01),
-            "tip_deflection": pytest.approx(tip + 0.02),
-            "thrust_mean": thrust,
+            "tip_deflection_rad": pytest.approx(tip + 0.02),
+            "thrust_mean_n": thrust,
         }
         # Device duration: the recording's last sample time, (n - 1) / 200 Hz.
         n = int(3 / f * 200)
@@ -184,7 +185,8 @@ def test_show_json_has_the_documented_fields(db: Path, capsys: pytest.CaptureFix
     assert trials[6]["status"] == "failed" and trials[6]["twi"] is None
     assert trials[6]["reason"] == "stall: no frame for 0.5 s"
     assert trials[7]["status"] == "running"
-    assert doc["units"]["tip_deflection"] == "rad"
+    assert doc["units"]["tip_deflection_rad"] == "rad"
+    assert doc["units"]["amplitude_rad"] == "rad" and doc["units"]["thrust_mean_n"] == "N"
     assert doc["campaign"]["objective"] == {"metric": "twi", "direction": "maximize"}
     hw = run_json(capsys, "results", "show", "bench", "--db", str(db))
     assert all(t["truth"] is None for t in hw["trials"])  # null on hardware
@@ -216,7 +218,7 @@ def test_best_follows_the_campaign_direction(db: Path, capsys: pytest.CaptureFix
     assert doc["completed_trials"] == 6
     doc = run_json(capsys, "results", "best", "bench", "--db", str(db))
     assert doc["objective"] == {"metric": "tip_deflection", "direction": "minimize"}
-    assert doc["best"]["index"] == 1 and doc["best"]["tip_deflection"] == 0.05  # the smallest
+    assert doc["best"]["index"] == 1 and doc["best"]["tip_deflection_rad"] == 0.05  # the smallest
 
 
 @pytest.mark.parametrize("fmt", ["csv", "json", "parquet"])

@@ -239,6 +239,8 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
         return
     from orchestrator.terminal import stderr_console, styled
 
+    from orchestrator.number_format import plain
+
     out = stderr_console()
     out.print(styled("ok", "green", f": {file} is a valid campaign {config.name!r}"))
     for key, value in report.items():
@@ -250,7 +252,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
             "speed_limit_removes_fraction",
         ):
             continue
-        out.print(f"  {key}: {value}")
+        out.print(f"  {key}: {plain(value)}")
     out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
     from orchestrator.space_coverage import describe
 

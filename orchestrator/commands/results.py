@@ -105,26 +105,31 @@ def _console() -> Any:
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.{digits}g}"
-    return str(value)
+    from orchestrator.number_format import num
+
+    return num(value, digits)
 
 
 def _deg(rad: float | None) -> str:
-    import math
+    from orchestrator.metric_registry import TIP_DEFLECTION
 
-    return "-" if rad is None else f"{math.degrees(rad):.2f}"
+    return _fmt(TIP_DEFLECTION.to_display(rad), 4)
+
+
+def _stored_config(record: Any) -> Any:
+    """The stored campaign's config (None if its YAML no longer validates)."""
+    from orchestrator.config import config_from_stored
+
+    try:
+        return config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
+    except UserInputError:
+        return None
 
 
 def _direction(record: Any) -> tuple[str, str]:
     """(metric, direction) of a stored campaign; its YAML was valid when it was stored."""
-    from orchestrator.config import config_from_stored
-
-    try:
-        cfg = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
-    except UserInputError:
+    cfg = _stored_config(record)
+    if cfg is None:
         return "objective", "maximize"
     return cfg.objective.metric, cfg.objective.direction
 
@@ -189,23 +194,30 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         # Plain JSON types only: no need for the numpy-aware encoder (keeps start-up light).
         sys.stdout.write(json.dumps({"database": db, "campaigns": rows}, indent=2) + "\n")
         return
-    from rich.table import Table
+    from orchestrator.table_fit import Column, print_table
 
-    table = Table(title=f"Campaigns in {db}")
-    for col in ("name", "status", "trials", "completed", "failed", "created (UTC)", "updated"):
-        table.add_column(col)
-    for r in rows:
-        by = r["trials_by_status"]
-        table.add_row(
+    columns = [
+        Column("name", 0, "left"),
+        Column("status", 0, "left"),
+        Column("trials", 0),
+        Column("completed", 1),
+        Column("failed", 1),
+        Column("created (UTC)", 2, "left"),
+        Column("updated (UTC)", 3, "left"),
+    ]
+    cells = [
+        [
             r["name"],
             r["status"],
             str(r["trials"]),
-            str(by.get("completed", 0)),
-            str(by.get("failed", 0)),
+            str(r["trials_by_status"].get("completed", 0)),
+            str(r["trials_by_status"].get("failed", 0)),
             (r["created_at"] or "")[:19],
             (r["updated_at"] or "")[:19],
-        )
-    _console().print(table)
+        ]
+        for r in rows
+    ]
+    print_table(_console(), f"Campaigns in {db}", columns, cells, min_columns=3)
 
 
 # ------------------------------------------------------------------------------ show
@@ -233,33 +245,9 @@ def show(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
         doc["objective"] = {"metric": metric, "direction": direction}
         emit_json({"campaign": doc, "units": UNITS, "trials": [trial_json(t) for t in trials]})
         return
-    from rich.table import Table
+    from orchestrator.results_tables import print_trials
 
-    with_truth = any(t.has_truth for t in trials)
-    table = Table(title=f"{record.name}: {len(trials)} trials ({record.status})")
-    cols = ["#", "try", "status", "f (Hz)", "f/f0", "A (deg)", "TWI", "tip (deg)", "thrust (N)"]
-    if with_truth:
-        cols += ["true TWI", "true tip (deg)"]
-    cols += ["phase", "prop. (s)", "trial (s)"]
-    for col in cols:
-        table.add_column(col, justify="right" if col not in ("status", "phase") else "left")
-    for t in trials:
-        row = [
-            str(t.index),
-            str(t.attempt),
-            t.status,
-            _fmt(t.frequency_hz),
-            _fmt(t.ratio, 3),
-            _fmt(t.amplitude_deg, 3),
-            _fmt(t.twi, 3),
-            _deg(t.tip_deflection_rad),
-            _fmt(t.thrust_mean_n, 3),
-        ]
-        if with_truth:
-            row += [_fmt(t.truth_twi, 3), _deg(t.truth_tip_deflection_rad)]
-        row += [t.proposal_phase or "-", _fmt(t.proposal_seconds, 2), _fmt(t.duration_seconds, 3)]
-        table.add_row(*row)
-    _console().print(table)
+    print_trials(_console(), record, trials, _stored_config(record))
 
 
 # ------------------------------------------------------------------------------ trial
@@ -296,16 +284,11 @@ def trial(
     table = Table(title=f"{name}: trial {t.index} (attempt {t.attempt})", show_header=False)
     table.add_column("field")
     table.add_column("value")
-    skip = {"arrays", "rescores", "proposal", "scores", "recording", "faults", "truth"}
-    for key, value in doc.items():
-        if key not in skip:
-            unit = UNITS.get(key)
-            label = (
-                f"{key} ({unit})" if unit and not key.endswith(("_hz", "_deg", "_seconds")) else key
-            )
-            table.add_row(label, _fmt(value, 6))
-    for key, value in (doc["truth"] or {}).items():
-        table.add_row(f"truth.{key}", _fmt(value, 6))
+    from orchestrator.results_tables import objective_metric, trial_fields
+
+    objective = objective_metric(_stored_config(record))
+    for label, value in trial_fields(doc, UNITS, objective):
+        table.add_row(label, value)
     for key, value in doc["faults"].items():
         table.add_row(f"faults.{key}", _fmt(value))
     for key, spec in doc["arrays"].items():
@@ -345,14 +328,9 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
     if top is None:
         console.print(f"{name}: no completed trial yet", soft_wrap=True)
         return
-    console.print(
-        f"{name}: best {metric} ({direction}) = {_fmt(top.objective, 5)} at trial {top.index}: "
-        f"f = {_fmt(top.frequency_hz)} Hz (f/f0 = {_fmt(top.ratio, 3)}), "
-        f"A = {_fmt(top.amplitude_deg, 3)} deg; TWI {_fmt(top.twi, 3)}, "
-        f"tip {_deg(top.tip_deflection_rad)} deg, thrust {_fmt(top.thrust_mean_n, 3)} N "
-        f"(of {completed} completed trials)",
-        soft_wrap=True,
-    )
+    from orchestrator.results_tables import best_line
+
+    console.print(best_line(name, top, _stored_config(record), completed), soft_wrap=True)
 
 
 # ------------------------------------------------------------------------------ export
@@ -468,15 +446,15 @@ def rescore(
         title=f"{name} re-scored with {summary['estimator']} "
         f"(TWI of the {summary['twi_frame']}-frame {summary['twi_field']})"
     )
-    for col in ("#", "TWI (orig)", "TWI (new)", "tip deg (orig)", "tip deg (new)"):
+    for col in ("#", "TWI (orig)", "TWI (new)", "tip (deg, orig)", "tip (deg, new)"):
         table.add_column(col, justify="right")
     for r in summary["trials"]:
         table.add_row(
             str(r["index"]),
             _fmt(r["original"]["twi"], 3),
             _fmt(r["rescored"]["twi"], 3),
-            _deg(r["original"]["tip_deflection"]),
-            _deg(r["rescored"]["tip_deflection"]),
+            _deg(r["original"]["tip_deflection_rad"]),
+            _deg(r["rescored"]["tip_deflection_rad"]),
         )
     _console().print(table)
     if summary["skipped"]:

@@ -1,8 +1,9 @@
 """Plain-JSON views of stored records: one definition for `results ... --json` and exports.
 
-Values stay SI (tip deflection in rad, thrust in N, times in s); ``UNITS`` says so in every
-document. The JSON names are the short ones users query (``tip_deflection``,
-``thrust_mean``); the database columns carry the unit in their name.
+The unit rule (docs/interfaces.md, "Units"): values are SI and every name carries its unit
+(``tip_deflection_rad``, ``thrust_mean_n``, ``amplitude_rad``, ``duration_seconds``); the
+names and units come from ``orchestrator.metric_registry``, and ``UNITS`` repeats them in
+every document. The same names are the CSV/parquet columns and the API's DataFrame columns.
 """
 
 from __future__ import annotations
@@ -10,16 +11,18 @@ from __future__ import annotations
 import datetime as dt
 from typing import Any
 
+from orchestrator.metric_registry import METRICS, SETTINGS, units
 from orchestrator.store.store import FAULT_FIELDS, CampaignRecord, RescoreRecord, TrialRecord
 
+# The three metrics the twin's truth holds (no spread: the truth is noise-free).
+TRUTH_METRICS = tuple(m for m in METRICS if m.name != "thrust_std")
+
 UNITS: dict[str, str] = {
-    "frequency_hz": "Hz",
-    "amplitude_deg": "deg",
-    "ratio": "f/f0",
-    "offset_deg": "deg",
-    "tip_deflection": "rad",
-    "thrust_mean": "N",
-    "thrust_std": "N",
+    **units(),
+    "objective": "the objective metric's unit",
+    "posterior_mean": "the objective metric's unit",
+    "posterior_std": "the objective metric's unit",
+    "servo_tracking_error_rad": "rad",
     "duration_seconds": "s (device clock)",
     "wall_seconds": "s (host clock)",
     "proposal_seconds": "s (host clock)",
@@ -58,11 +61,7 @@ def truth_json(t: TrialRecord) -> dict[str, float | None] | None:
     """The twin's true metrics, or None on hardware."""
     if not t.has_truth and t.truth_thrust_mean_n is None:
         return None
-    return {
-        "twi": t.truth_twi,
-        "tip_deflection": t.truth_tip_deflection_rad,
-        "thrust_mean": t.truth_thrust_mean_n,
-    }
+    return {m.json_name: getattr(t, f"truth_{m.column}") for m in TRUTH_METRICS}
 
 
 def trial_json(t: TrialRecord) -> dict[str, Any]:
@@ -72,15 +71,9 @@ def trial_json(t: TrialRecord) -> dict[str, Any]:
         "attempt": t.attempt,
         "status": t.status,
         "reason": t.reason,
-        "frequency_hz": t.frequency_hz,
-        "amplitude_deg": t.amplitude_deg,
-        "ratio": t.ratio,
-        "offset_deg": t.offset_deg,
+        **{s.json_name: s.si(getattr(t, s.column)) for s in SETTINGS},
         "objective": t.objective,
-        "twi": t.twi,
-        "tip_deflection": t.tip_deflection_rad,
-        "thrust_mean": t.thrust_mean_n,
-        "thrust_std": t.thrust_std_n,
+        **{m.json_name: getattr(t, m.column) for m in METRICS},
         "truth": truth_json(t),
         "proposal_phase": t.proposal_phase,
         "acquisition_value": t.acquisition_value,
@@ -120,10 +113,7 @@ def rescore_json(r: RescoreRecord) -> dict[str, Any]:
         "estimator_hash": r.estimator_hash,
         "estimator": r.estimator_name,
         "objective": r.objective,
-        "twi": r.twi,
-        "tip_deflection": r.tip_deflection_rad,
-        "thrust_mean": r.thrust_mean_n,
-        "thrust_std": r.thrust_std_n,
+        **{m.json_name: getattr(r, m.column) for m in METRICS},
         "created_at": iso(r.created_at),
     }
 
@@ -132,8 +122,8 @@ def flat_trial_row(t: TrialRecord) -> dict[str, Any]:
     """One flat row per trial for CSV/parquet/DataFrames: truth and faults as columns."""
     row = trial_json(t)
     truth = row.pop("truth") or {}
-    for key in ("twi", "tip_deflection", "thrust_mean"):
-        row[f"truth_{key}"] = truth.get(key)
+    for m in TRUTH_METRICS:
+        row[f"truth_{m.json_name}"] = truth.get(m.json_name)
     row.update(row.pop("faults"))
     return row
 
@@ -146,3 +136,20 @@ def best_trial(trials: list[TrialRecord], direction: str = "maximize") -> TrialR
     sign = 1.0 if direction == "maximize" else -1.0
     # max() keeps the first of equal keys: the earliest trial wins a tie.
     return max(scored, key=lambda t: sign * float(t.objective))  # type: ignore[arg-type]
+
+
+def finished_slots(trials: list[TrialRecord] | tuple[TrialRecord, ...], retries: int) -> int:
+    """Slots that count toward ``max_trials``, as the runner counts them: the last attempt
+    completed or abandoned, or failed more often than the retries allow."""
+    by_index: dict[int, list[TrialRecord]] = {}
+    for t in trials:
+        by_index.setdefault(t.index, []).append(t)
+    done = 0
+    for attempts in by_index.values():
+        last = attempts[-1]
+        failed = sum(a.status == "failed" for a in attempts)
+        if last.status in ("completed", "abandoned") or (
+            last.status == "failed" and failed > retries
+        ):
+            done += 1
+    return done

@@ -22,6 +22,7 @@ from orchestrator.store.views import (
     UNITS,
     best_trial,
     campaign_json,
+    finished_slots,
     iso,
     rescore_json,
     trial_detail_json,
@@ -59,23 +60,6 @@ def counts_of(trials: Sequence[TrialRecord]) -> dict[str, int]:
     for t in trials:
         counts[t.status] = counts.get(t.status, 0) + 1
     return counts
-
-
-def finished_slots(trials: Sequence[TrialRecord], retries: int) -> int:
-    """Slots that count toward ``max_trials``, as the runner counts them: the last attempt
-    completed or abandoned, or failed more often than the retries allow."""
-    by_index: dict[int, list[TrialRecord]] = {}
-    for t in trials:
-        by_index.setdefault(t.index, []).append(t)
-    done = 0
-    for attempts in by_index.values():
-        last = attempts[-1]
-        failed = sum(a.status == "failed" for a in attempts)
-        if last.status in ("completed", "abandoned") or (
-            last.status == "failed" and failed > retries
-        ):
-            done += 1
-    return done
 
 
 def progress_json(

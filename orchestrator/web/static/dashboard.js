@@ -143,11 +143,11 @@ function renderTrialRows() {
     cell(row, t.reason || "");
     cell(row, fmt(t.frequency_hz));
     cell(row, fmt(t.ratio, 3));
-    cell(row, fmt(t.amplitude_deg, 3));
+    cell(row, t.amplitude_rad === null ? "–" : fmt(t.amplitude_rad * DEG, 3));
     cell(row, fmt(t.objective));
     cell(row, fmt(t.twi, 3));
-    cell(row, t.tip_deflection === null ? "–" : fmt((t.tip_deflection * 180) / Math.PI, 3));
-    cell(row, fmt(t.thrust_mean, 3));
+    cell(row, t.tip_deflection_rad === null ? "–" : fmt(t.tip_deflection_rad * DEG, 3));
+    cell(row, fmt(t.thrust_mean_n, 3));
     cell(row, t.proposal_phase || "–");
     cell(row, (t.finished_at || "").slice(0, 19).replace("T", " "));
   }

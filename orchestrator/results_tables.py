@@ -1,0 +1,152 @@
+"""The human tables and lines of ``tentacle results``: display units, fitting the terminal.
+
+Angles are shown in degrees and every header names its unit (docs/interfaces.md, "Units");
+the labels, units and conversions are the metric registry's. Numbers have four significant
+digits (``orchestrator.number_format``) and are never cut: ``orchestrator.table_fit`` leaves
+whole columns out, by priority, when the terminal is too narrow.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from orchestrator.metric_registry import (
+    AMPLITUDE,
+    FREQUENCY,
+    METRICS,
+    OFFSET,
+    RATIO,
+    THRUST,
+    TIP_DEFLECTION,
+    TWI,
+    Metric,
+    metric,
+)
+from orchestrator.number_format import num
+from orchestrator.table_fit import Column, print_table
+
+_SHOWN_METRICS = (TWI, TIP_DEFLECTION, THRUST)
+
+
+def objective_metric(config: Any) -> Metric | None:
+    """The registry's entry for the campaign's objective (None without a readable config)."""
+    if config is None:
+        return None
+    try:
+        return metric(config.objective.metric)
+    except KeyError:
+        return None
+
+
+def shown(m: Metric, value: float | None, digits: int = 4) -> str:
+    """A metric's SI value in its display unit, as text."""
+    return num(m.to_display(value), digits)
+
+
+def trials_title(record: Any, trials: Sequence[Any], config: Any) -> str:
+    """``NAME: k of N trials (status; m attempts)``: slots as the budget counts them."""
+    from orchestrator.store.views import finished_slots
+
+    retries = config.failure_budget.retries if config is not None else 0
+    done = finished_slots(list(trials), retries)
+    budget = config.budget.max_trials if config is not None else None
+    of = f" of {budget}" if budget is not None else ""
+    attempts = f"; {len(trials)} attempts" if len(trials) != done else ""
+    return f"{record.name}: {done}{of} trials ({record.status}{attempts})"
+
+
+def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) -> None:
+    """``results show``: one row per attempt, the objective's columns kept first."""
+    objective = objective_metric(config)
+    with_truth = any(t.has_truth for t in trials)
+    columns = [
+        Column("#", 0),
+        Column("try", 3),
+        Column("status", 0, "left"),
+        Column(FREQUENCY.header, 0),
+        Column(RATIO.header, 2),
+        Column(AMPLITUDE.header, 0),
+    ]
+    for m in _SHOWN_METRICS:
+        columns.append(Column(m.header, 0 if m is objective else 1))
+    if with_truth:
+        for m in _SHOWN_METRICS:
+            columns.append(Column(f"true {m.header}", 2 if m is objective else 5))
+    columns += [Column("phase", 4, "left"), Column("prop. (s)", 6), Column("trial (s)", 5)]
+    rows = []
+    for t in trials:
+        row = [
+            str(t.index),
+            str(t.attempt),
+            t.status,
+            num(t.frequency_hz),
+            num(t.ratio, 3),
+            num(t.amplitude_deg, 3),
+        ]
+        row += [shown(m, getattr(t, m.column)) for m in _SHOWN_METRICS]
+        if with_truth:
+            row += [shown(m, getattr(t, f"truth_{m.column}")) for m in _SHOWN_METRICS]
+        row += [t.proposal_phase or "-", num(t.proposal_seconds, 2), num(t.duration_seconds, 3)]
+        rows.append(row)
+    print_table(console, trials_title(record, trials, config), columns, rows)
+
+
+def best_line(name: str, top: Any, config: Any, completed: int) -> str:
+    """``results best``: the best trial in one line, every angle in degrees."""
+    objective = objective_metric(config)
+    direction = config.objective.direction if config is not None else "maximize"
+    if objective is None:
+        value = f"objective = {num(top.objective, 5)}"
+    else:
+        unit = f" {objective.display_unit}" if objective.display_unit else ""
+        value = f"{objective.label} = {shown(objective, top.objective, 5)}{unit}"
+    return (
+        f"{name}: best ({direction}) {value} at trial {top.index}: "
+        f"f = {num(top.frequency_hz)} Hz (f/f0 = {num(top.ratio, 3)}), "
+        f"A = {num(top.amplitude_deg, 3)} deg; TWI {shown(TWI, top.twi, 3)}, "
+        f"tip deflection {shown(TIP_DEFLECTION, top.tip_deflection_rad)} deg, "
+        f"thrust {shown(THRUST, top.thrust_mean_n, 3)} N (of {completed} completed trials)"
+    )
+
+
+def _display_of(json_name: str, objective: Metric | None) -> tuple[str, float] | None:
+    """(header, SI->display scale) of a JSON name: a registry quantity, the objective's
+    values in the objective's unit, any other ``*_rad`` in degrees."""
+    for s in (FREQUENCY, RATIO, AMPLITUDE, OFFSET):
+        if s.json_name == json_name:
+            return s.header, s.display_scale
+    for m in METRICS:
+        if m.json_name == json_name:
+            return m.header, m.display_scale
+    if objective is not None and json_name in ("objective", "posterior_mean", "posterior_std"):
+        unit = f" ({objective.display_unit})" if objective.display_unit else ""
+        return f"{json_name.replace('_', ' ')}: {objective.label}{unit}", objective.display_scale
+    if json_name.endswith("_rad"):
+        return f"{json_name[:-4].replace('_', ' ')} (deg)", 180.0 / math.pi
+    return None
+
+
+def trial_fields(
+    doc: dict[str, Any], units: dict[str, str], objective: Metric | None = None
+) -> list[tuple[str, str]]:
+    """``results trial``: (label, value) rows; SI quantities in their display unit."""
+    skip = {"arrays", "rescores", "proposal", "scores", "recording", "faults", "truth"}
+    rows: list[tuple[str, str]] = []
+    for key, value in doc.items():
+        if key in skip:
+            continue
+        display = _display_of(key, objective)
+        if display is not None:
+            header, scale = display
+            rows.append((header, num(None if value is None else value * scale, 6)))
+            continue
+        unit = units.get(key)
+        plain_unit = unit and not key.endswith(("_hz", "_seconds"))
+        rows.append((f"{key} ({unit})" if plain_unit else key, num(value, 6)))
+    for key, value in (doc["truth"] or {}).items():
+        display = _display_of(key, None)
+        header, scale = display if display is not None else (key, 1.0)
+        rows.append((f"true {header}", num(None if value is None else value * scale, 6)))
+    return rows
