@@ -20,9 +20,16 @@ import numpy as np
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
+    from orchestrator.figure_style import FigureOptions
     from orchestrator.store import Store, TrialRecord
 
 UNITS = {"angle": "rad", "displacement": "mm", "curvature": "rad per body length"}
+# On the plot angles are in degrees (docs/interfaces.md, "Units"): (unit, factor).
+DISPLAY = {
+    "angle": ("deg", 180.0 / np.pi),
+    "displacement": ("mm", 1.0),
+    "curvature": ("deg per body length", 180.0 / np.pi),
+}
 N_SNAPSHOTS = 8
 
 
@@ -66,28 +73,35 @@ def pick_low_high(trials: Sequence[TrialRecord]) -> list[TrialRecord]:
 
 
 def plot_modes(
-    store: Store, trials: Sequence[TrialRecord], config: CampaignConfig, path: Path
+    store: Store,
+    trials: Sequence[TrialRecord],
+    config: CampaignConfig,
+    path: Path,
+    options: FigureOptions | None = None,
 ) -> Path | None:
     """Fig. 5d to ``path``; None when no trial has a stored shape to decompose."""
     picked = [(t, trial_modes(store, t, config)) for t in pick_low_high(trials)]
     picked = [(t, m) for t, m in picked if m is not None]
     if not picked:
         return None
-    from orchestrator.reports import _pyplot
+    from orchestrator.figure_style import FigureOptions, panel_letter, pyplot, save
+    from orchestrator.number_format import num
 
-    plt = _pyplot()
+    opts = options or FigureOptions()
+    plt = pyplot()
     fig, axes = plt.subplots(
         len(picked),
         2,
-        figsize=(11, 3.4 * len(picked)),
-        constrained_layout=True,
+        figsize=(opts.width_in, 0.36 * opts.width_in * len(picked) + 0.3),
+        layout="constrained",
         squeeze=False,
         sharey="row",  # both parts of a trial on one scale: their sizes compare directly
     )
+    letters = iter("abcdefgh")
     s = np.linspace(0.0, 1.0, 50)
     theta = np.linspace(0.0, np.pi, N_SNAPSHOTS, endpoint=False)
     cmap = plt.get_cmap("viridis")
-    unit = UNITS[config.twi.field]
+    unit, factor = DISPLAY[config.twi.field]
     for row, (trial, modes) in zip(axes, picked, strict=True):
         b_u1, b_u2 = modes.traveling
         parts = (
@@ -95,20 +109,24 @@ def plot_modes(
             ("traveling", b_u1[None, :] * np.cos(theta)[:, None] + b_u2 * np.sin(theta)[:, None]),
         )
         # Both parts of one trial share the scale of its mode (unit norm, times sqrt energy).
-        scale = float(np.sqrt(modes.eigenvalues[0]))
+        scale = float(np.sqrt(modes.eigenvalues[0])) * factor
         for ax, (name, snaps) in zip(row, parts, strict=True):
             for k, snap in enumerate(snaps):
                 ax.plot(s, scale * snap, color=cmap(k / N_SNAPSHOTS), lw=1.1)
             ax.axhline(0.0, color="grey", lw=0.5)
-            ax.set_title(
-                f"trial {trial.index} ({trial.frequency_hz:.3g} Hz, {trial.amplitude_deg:.3g} deg,"
-                f" TWI {modes.twi:.2f}): 1st {name} mode",
-                fontsize=9,
+            panel_letter(
+                ax,
+                next(letters),
+                f"trial {trial.index} ({num(trial.frequency_hz, 3)} Hz, "
+                f"{num(trial.amplitude_deg, 3)} deg, TWI {modes.twi:.2f}): {name}",
             )
             ax.set_xlabel("s (base 0, tip 1)")
             ax.set_ylabel(f"{config.twi.frame}-frame {config.twi.field} ({unit})")
-            ax.grid(alpha=0.3)
-    fig.suptitle("First standing and traveling COD modes, lowest and highest TWI (paper Fig. 5d)")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    snapshots = ScalarMappable(Normalize(0.0, 180.0), cmap)
+    bar = fig.colorbar(snapshots, ax=axes, ticks=[0, 45, 90, 135, 180], shrink=0.6)
+    bar.set_label("snapshot phase θ (deg)")
+    fig.suptitle("First standing and traveling COD modes, lowest and highest TWI")
+    return save(fig, path, opts)

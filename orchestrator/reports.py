@@ -1,7 +1,8 @@
 """Figures of a campaign: the paper's Fig. 5, the GP posterior, one trial's traces and shapes.
 
-- ``fig5.png``: thrust (points and a moving average of k = 3, as the paper smooths the noisy
-  load cell), tip deflection and TWI against f/f0, one series per amplitude.
+- ``fig5.png``: thrust (points with +-1 s.d. error bars; the paper's moving average of
+  k = 3 only on a regular sweep), tip deflection and TWI against f/f0, one series per
+  amplitude.
 - ``fig5d.png``: the first standing and traveling COD modes of the lowest- and the
   highest-TWI trial (``orchestrator.report_modes``).
 - ``posterior.png``: the GP posterior mean and standard deviation of the objective over
@@ -11,13 +12,15 @@
   and the reconstructed centerlines (``estimators.shape``) over one steady-state cycle, with
   the twin's true shapes dashed when they were stored.
 
-matplotlib (Agg) and torch are imported inside the functions: importing this module is cheap.
+This module prepares the data (shared with the dashboard, ``orchestrator.web.figures``);
+``orchestrator.report_figures`` draws them in the shared style (``orchestrator.figure_style``),
+as PNG, PDF or SVG. matplotlib (Agg) and torch are imported inside the functions: importing
+this module is cheap.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,6 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
+    from orchestrator.figure_style import FigureOptions
     from orchestrator.store import CampaignRecord, Store, TrialRecord
 
 # How many amplitude series Fig. 5 draws before it bins amplitudes into groups.
@@ -71,8 +75,32 @@ def amplitude_groups(amplitudes: ArrayLike, max_series: int = MAX_SERIES) -> NDA
     return np.round(np.array([bin_mean[b] for b in which]), 1)
 
 
+def is_regular(ratio: ArrayLike, rtol: float = 0.02) -> bool:
+    """Whether settings form a regular sweep: 3+ distinct points, equally spaced.
+
+    Only a regular sweep's neighbours are neighbours in the sense of a moving average (the
+    paper's k = 3 on its sweep); an optimiser's irregular samples are drawn as points.
+    """
+    x = np.asarray(ratio, dtype=np.float64)
+    if x.size < 3:
+        return False
+    step = np.diff(x)
+    return bool(np.all(step > 0) and np.allclose(step, step.mean(), rtol=rtol, atol=0.0))
+
+
+def near_duplicates(ratio: ArrayLike, tol: float = 0.005) -> NDArray[np.int64]:
+    """A cluster id per sorted point: consecutive points closer than ``tol`` (in f/f0) share
+    one, so a figure can say "x n" where markers would hide each other."""
+    x = np.asarray(ratio, dtype=np.float64)
+    if x.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.concatenate([[0], np.cumsum(np.diff(x) > tol)]).astype(np.int64)
+
+
 def fig5_series(trials: Sequence[TrialRecord], f0_hz: float) -> list[dict[str, Any]]:
-    """Per amplitude group, sorted by f/f0: ratio, thrust, its k=3 average, tip, TWI."""
+    """Per amplitude group, sorted by f/f0: ratio, thrust (mean, s.d., its k=3 average),
+    tip deflection (deg, for the figure), TWI, trial indices, and whether it is a regular
+    sweep (``regular``: only then is the moving average drawn)."""
     done = _completed(trials)
     if not done:
         return []
@@ -81,10 +109,10 @@ def fig5_series(trials: Sequence[TrialRecord], f0_hz: float) -> list[dict[str, A
     for g in np.unique(groups):
         members = sorted(
             (t for t, gi in zip(done, groups, strict=True) if gi == g),
-            key=lambda t: t.frequency_hz,
+            key=lambda t: (t.frequency_hz, t.index),
         )
         ratio = np.array([t.frequency_hz / f0_hz for t in members])
-        thrust = np.array([np.nan if t.thrust_mean_n is None else t.thrust_mean_n for t in members])
+        thrust = _values(members, "thrust_mean_n")
         finite = np.isfinite(thrust)
         smooth = np.full_like(thrust, np.nan)
         if finite.any():
@@ -93,56 +121,27 @@ def fig5_series(trials: Sequence[TrialRecord], f0_hz: float) -> list[dict[str, A
             {
                 "amplitude_deg": float(g),
                 "ratio": ratio,
+                "index": np.array([t.index for t in members]),
+                "regular": is_regular(ratio),
                 "thrust_n": thrust,
+                "thrust_std_n": _values(members, "thrust_std_n"),
                 "thrust_smooth_n": smooth,
-                "tip_deflection_deg": np.array(
-                    [
-                        np.nan
-                        if t.tip_deflection_rad is None
-                        else math.degrees(t.tip_deflection_rad)
-                        for t in members
-                    ]
-                ),
-                "twi": np.array([np.nan if t.twi is None else t.twi for t in members]),
+                "tip_deflection_deg": np.degrees(_values(members, "tip_deflection_rad")),
+                "twi": _values(members, "twi"),
             }
         )
     return out
 
 
+def _values(trials: Sequence[TrialRecord], column: str) -> NDArray[np.float64]:
+    """A column of the trials as floats, NaN where missing."""
+    return np.array([np.nan if getattr(t, column) is None else getattr(t, column) for t in trials])
+
+
 def _pyplot() -> Any:
-    import matplotlib
+    from orchestrator.figure_style import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def plot_fig5(trials: Sequence[TrialRecord], f0_hz: float, path: Path, title: str = "") -> Path:
-    plt = _pyplot()
-    series = fig5_series(trials, f0_hz)
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
-    for s in series:
-        label = f"A = {s['amplitude_deg']:g} deg"
-        (line,) = axes[0].plot(s["ratio"], s["thrust_smooth_n"], "-", label=label)
-        axes[0].plot(s["ratio"], s["thrust_n"], "o", color=line.get_color(), alpha=0.4)
-        axes[1].plot(s["ratio"], s["tip_deflection_deg"], "o-", color=line.get_color())
-        axes[2].plot(s["ratio"], s["twi"], "o-", color=line.get_color(), label=label)
-    labels = ("thrust (N), moving average k = 3", "tip deflection (deg)", "TWI")
-    for ax, ylabel, letter in zip(axes, labels, "abc", strict=True):
-        ax.set_xlabel("f / f0")
-        ax.set_ylabel(ylabel)
-        ax.set_title(f"({letter})")
-        ax.grid(alpha=0.3)
-    if series:
-        axes[2].legend()
-    else:
-        for ax in axes:
-            ax.text(0.5, 0.5, "no completed trials", ha="center", transform=ax.transAxes)
-    fig.suptitle(title or "Thrust, tip deflection and TWI against f/f0 (paper Fig. 5)")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return pyplot()
 
 
 def posterior_grid(
@@ -187,37 +186,6 @@ def posterior_grid(
     }
 
 
-def plot_posterior(
-    trials: Sequence[TrialRecord], config: CampaignConfig, path: Path
-) -> Path | None:
-    post = posterior_grid(trials, config)
-    if post is None:
-        return None
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
-    metric = config.objective.metric
-    for ax, key, title in (
-        (axes[0], "mean", f"posterior mean of {metric}"),
-        (axes[1], "std", "posterior standard deviation"),
-    ):
-        if post["frequency_hz"].shape[0] > 1:
-            cs = ax.contourf(post["frequency_hz"], post["amplitude_deg"], post[key], levels=20)
-            fig.colorbar(cs, ax=ax)
-        else:
-            ax.plot(post["frequency_hz"][0], post[key][0])
-        ax.scatter(post["trials_f"], post["trials_a"], c="white", edgecolors="black", s=30)
-        marks = zip(post["trials_index"], post["trials_f"], post["trials_a"], strict=True)
-        for k, fx, ay in marks:
-            ax.annotate(str(k), (fx, ay), textcoords="offset points", xytext=(3, 3), fontsize=7)
-        ax.set_xlabel("f (Hz)")
-        ax.set_ylabel("A (deg)")
-        ax.set_title(title)
-    fig.suptitle(f"GP of the objective over (f, A), refitted on {len(post['trials_y'])} trials")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def _centerlines(coords: NDArray[np.float64], model: str, length_m: float, base: Any) -> Any:
     from estimators.shape import affine_centerline, polynomial_centerline
 
@@ -225,51 +193,6 @@ def _centerlines(coords: NDArray[np.float64], model: str, length_m: float, base:
     if model == "polynomial":
         return polynomial_centerline(coords, s, length_m, base)
     return affine_centerline(coords, s, length_m, base)
-
-
-def plot_trial(store: Store, trial: TrialRecord, path: Path, length_m: float) -> Path | None:
-    """Pressure traces, servo angle and reconstructed shapes of one trial (needs its blobs)."""
-    blobs = store.blobs(trial.id)
-    if "recording.t_s" not in blobs:
-        return None
-    plt = _pyplot()
-    t = blobs["recording.t_s"]
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), constrained_layout=True)
-    ax = axes[0]
-    pressure = blobs.get("recording.pressure_kpa")
-    if pressure is not None:
-        for j in range(pressure.shape[1]):
-            ax.plot(t, pressure[:, j] - np.median(pressure[:, j]), lw=0.8, label=f"p{j + 1}")
-    ax.set_xlabel("device time (s)")
-    ax.set_ylabel("pressure - median (kPa)")
-    ax.legend(loc="upper left")
-    if "recording.measured_angle_rad" in blobs:
-        twin = ax.twinx()
-        twin.plot(t, np.degrees(blobs["recording.measured_angle_rad"]), "k-", lw=0.6, alpha=0.5)
-        twin.set_ylabel("servo angle (deg)")
-    ax.set_title(f"trial {trial.index}: {trial.frequency_hz:.3g} Hz, {trial.amplitude_deg:.3g} deg")
-    ax = axes[1]
-    shapes = cycle_centerlines(blobs, trial.frequency_hz, length_m)
-    if shapes is not None:
-        cmap = plt.get_cmap("viridis")
-        pts = shapes["estimated_mm"]
-        for i, line in enumerate(pts):
-            ax.plot(line[:, 0], line[:, 1], color=cmap(i / max(len(pts) - 1, 1)), lw=1.2)
-        if shapes["truth_mm"] is not None:
-            for line in shapes["truth_mm"]:
-                ax.plot(line[:, 0], line[:, 1], "k--", lw=0.6, alpha=0.6)
-            ax.plot([], [], "k--", lw=0.6, label="twin's true shape")
-            ax.legend(loc="lower left")
-        ax.set_title(f"reconstructed centerlines over one cycle ({shapes['model']})")
-    else:
-        ax.text(0.5, 0.5, "no stored shape", ha="center", transform=ax.transAxes)
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
 
 
 def cycle_centerlines(
@@ -307,33 +230,35 @@ def _one_cycle(t_s: NDArray[np.float64], frequency_hz: float, n: int) -> NDArray
 
 
 def write_all(
-    store: Store, record: CampaignRecord, out: Path, trial_index: int | None = None
+    store: Store,
+    record: CampaignRecord,
+    out: Path,
+    trial_index: int | None = None,
+    options: FigureOptions | None = None,
 ) -> list[Path]:
-    """All figures of a campaign into ``out`` (created); the paths written."""
+    """All figures of a campaign into ``out`` (created), in ``options``' format; the paths."""
     from orchestrator.config import config_from_stored
     from orchestrator.errors import UserInputError
+    from orchestrator.figure_style import FigureOptions
+    from orchestrator.report_figures import plot_fig5, plot_posterior, plot_trial
+    from orchestrator.report_modes import plot_modes
     from orchestrator.store.views import best_trial
 
+    opts = options or FigureOptions()
     config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
     trials = store.trials(record.id)
-    out.mkdir(parents=True, exist_ok=True)
-    written = [plot_fig5(trials, config.f0_hz, out / "fig5.png", f"{record.name}: Fig. 5")]
-    from orchestrator.report_modes import plot_modes
-
-    modes = plot_modes(store, trials, config, out / "fig5d.png")
-    if modes is not None:
-        written.append(modes)
-    post = plot_posterior(trials, config, out / "posterior.png")
-    if post is not None:
-        written.append(post)
     if trial_index is not None:
         chosen = store.trial_by_index(record.id, trial_index)
         if chosen is None:
             raise UserInputError(f"--trial: campaign {record.name!r} has no trial {trial_index}")
     else:
         chosen = best_trial(trials, config.objective.direction)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [plot_fig5(trials, config.f0_hz, opts.path(out, "fig5"), opts)]
+    modes = plot_modes(store, trials, config, opts.path(out, "fig5d"), opts)
+    post = plot_posterior(trials, config, opts.path(out, "posterior"), opts)
+    shown = None
     if chosen is not None:
-        path = plot_trial(store, chosen, out / f"trial-{chosen.index}.png", config.length_m)
-        if path is not None:
-            written.append(path)
-    return written
+        path = opts.path(out, f"trial-{chosen.index}")
+        shown = plot_trial(store, chosen, path, config.length_m, opts)
+    return [*written, *(p for p in (modes, post, shown) if p is not None)]

@@ -263,15 +263,16 @@ def test_cli_sweep_prints_one_json_document() -> None:
     assert result.exit_code == 0, result.output
     doc = json.loads(result.stdout)
     rows = doc["rows"]
-    assert [(r["amplitude_deg"], r["ratio"]) for r in rows] == [
-        (10.0, 0.4),
-        (10.0, 0.6),
-        (20.0, 0.4),
-        (20.0, 0.6),
+    assert [(r["amplitude_rad"], r["ratio"]) for r in rows] == [
+        (pytest.approx(10.0 * math.pi / 180), 0.4),
+        (pytest.approx(10.0 * math.pi / 180), 0.6),
+        (pytest.approx(20.0 * math.pi / 180), 0.4),
+        (pytest.approx(20.0 * math.pi / 180), 0.6),
     ]
     for r in rows:
         assert r["frequency_hz"] == pytest.approx(r["ratio"] * 3.2)
-        assert set(r) >= {"twi", "tip_deflection", "thrust_mean"}
+        assert set(r) >= {"twi", "tip_deflection_rad", "thrust_mean_n", "servo_amplitude_rad"}
+    assert doc["units"]["tip_deflection_rad"] == "rad"
 
 
 @pytest.mark.parametrize(

@@ -17,6 +17,7 @@ from typing import Annotated, Any
 
 import typer
 
+from orchestrator.commands.figure_options import DpiOption, FormatOption, WidthOption
 from orchestrator.errors import UserInputError
 
 app = typer.Typer(
@@ -390,15 +391,26 @@ def plot(
         int | None,
         typer.Option("--trial", help="Trial for the pressure/shape figure (default: the best)."),
     ] = None,
+    fmt: FormatOption = None,
+    dpi: DpiOption = None,
+    width: WidthOption = None,
     db: DbOption = DEFAULT_DB,
 ) -> None:
-    """Fig. 5 of the paper, the GP posterior with the trials, and one trial's traces/shapes."""
-    from orchestrator import reports
+    """Fig. 5 of the paper, the GP posterior with the trials, and one trial's traces/shapes.
 
+    Examples:
+
+      tentacle results plot dry-run --out figs
+      tentacle results plot dry-run --out figs --format pdf --width single
+    """
+    from orchestrator import reports
+    from orchestrator.figure_style import figure_options
+
+    options = figure_options(fmt, dpi, width)
     if out.exists() and not out.is_dir():
         raise UserInputError(f"--out {out}: exists and is not a folder")
     with campaign_in(name, db) as (store, record):
-        written = reports.write_all(store, record, out, trial_index=trial_index)
+        written = reports.write_all(store, record, out, trial_index=trial_index, options=options)
     for path in written:
         print(f"wrote {path}", file=sys.stderr)
 

@@ -15,6 +15,7 @@ from typing import Annotated, Any
 
 import typer
 
+from orchestrator.commands.figure_options import DpiOption, FormatOption, WidthOption
 from orchestrator.errors import UserInputError
 from orchestrator.terminal import stderr_console, table_console
 
@@ -105,8 +106,12 @@ def sweep(
     measured_cycles: Annotated[int, typer.Option(min=1, help="Cycles measured.")] = 6,
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
     plot: Annotated[
-        Path | None, typer.Option(help="Draw Fig. 5 (thrust, tip, TWI) to a PNG.")
+        Path | None,
+        typer.Option(help="Draw Fig. 5 (thrust, tip, TWI) to a .png, .pdf or .svg file."),
     ] = None,
+    fmt: FormatOption = None,
+    dpi: DpiOption = None,
+    width: WidthOption = None,
     twi_field: Annotated[
         str | None,
         typer.Option(help="TWI of: displacement, angle or curvature (default: the project's)."),
@@ -115,17 +120,53 @@ def sweep(
         str | None, typer.Option(help="TWI in the lab or root frame (default: the project's).")
     ] = None,
 ) -> None:
-    """True (noise-free) TWI, tip deflection and thrust of the twin on an (f/f0, A) grid."""
+    """True (noise-free) TWI, tip deflection and thrust of the twin on an (f/f0, A) grid.
+
+    Values in --json are SI (``tip_deflection_rad``, ``amplitude_rad``); the table and the
+    plot show angles in degrees.
+    """
     _check_material(material)
     field, frame = twi_definition(twi_field, twi_frame)
     amps = parse_amplitudes(amplitudes, list(ctx.args))
     grid = parse_ratios(ratios)
-    if plot is not None and plot.suffix.lower() != ".png":
-        raise UserInputError(f"--plot {plot}: the plot is written as PNG; name a .png file")
-    if plot is not None and not plot.parent.exists():
-        raise UserInputError(f"--plot {plot}: folder {plot.parent} does not exist")
+    options = None
+    if plot is not None:
+        from orchestrator.figure_style import figure_options, format_of_path
 
-    import numpy as np
+        options = figure_options(format_of_path(plot, fmt), dpi, width)
+        if not plot.parent.exists():
+            raise UserInputError(f"--plot {plot}: folder {plot.parent} does not exist")
+    f0, rows = _sweep_rows(material, field, frame, amps, grid, warmup_cycles, measured_cycles)
+    if plot is not None and options is not None:
+        plot_fig5(rows, material, f0, plot, options, twi_label=f"TWI ({frame}-frame {field})")
+    if json_out:
+        doc = {"material": material, "f0_hz": f0, "twi_field": field, "twi_frame": frame}
+        typer.echo(json.dumps({**doc, "units": _SWEEP_UNITS, "rows": rows}))
+        return
+    _print_sweep(material, f0, field, frame, rows)
+
+
+_SWEEP_UNITS = {
+    "frequency_hz": "Hz",
+    "ratio": "f/f0",
+    "amplitude_rad": "rad",
+    "twi": "1 (dimensionless)",
+    "tip_deflection_rad": "rad",
+    "thrust_mean_n": "N",
+    "servo_amplitude_rad": "rad",
+}
+
+
+def _sweep_rows(
+    material: str,
+    field: str,
+    frame: str,
+    amps: list[float],
+    grid: list[float],
+    warmup_cycles: int,
+    measured_cycles: int,
+) -> tuple[float, list[dict[str, Any]]]:
+    """(f0, one SI row per (A, f/f0)) of the twin's noise-free truth, with a progress bar."""
     from rich.progress import Progress
 
     from drivers.sim.twin import Twin, twi_key
@@ -134,14 +175,13 @@ def sweep(
     twin = Twin.from_preset(material)
     f0 = twin.params.f0_hz
     rows: list[dict[str, Any]] = []
-    err = stderr_console()
-    with Progress(console=err, transient=True) as progress:
+    with Progress(console=stderr_console(), transient=True) as progress:
         task = progress.add_task(f"sweeping {material}", total=len(amps) * len(grid))
         for amp in amps:
             for ratio in grid:
                 m = twin.true_metrics(
                     ratio * f0,
-                    float(np.deg2rad(amp)),
+                    math.radians(amp),
                     warmup_cycles=warmup_cycles,
                     measured_cycles=measured_cycles,
                 )
@@ -149,67 +189,82 @@ def sweep(
                     {
                         "frequency_hz": ratio * f0,
                         "ratio": ratio,
-                        "amplitude_deg": amp,
+                        "amplitude_rad": math.radians(amp),
                         "twi": m[key],
-                        "tip_deflection": m["tip_deflection"],
-                        "thrust_mean": m["thrust_mean"],
-                        "servo_amplitude_deg": float(np.rad2deg(m["servo_amplitude_rad"])),
+                        "tip_deflection_rad": m["tip_deflection"],
+                        "thrust_mean_n": m["thrust_mean"],
+                        "servo_amplitude_rad": m["servo_amplitude_rad"],
                     }
                 )
                 progress.advance(task)
-    if plot is not None:
-        plot_fig5(rows, material, f0, plot, twi_label=f"TWI ({frame}-frame {field})")
-    if json_out:
-        doc = {
-            "material": material,
-            "f0_hz": f0,
-            "twi_field": field,
-            "twi_frame": frame,
-            "rows": rows,
-        }
-        typer.echo(json.dumps(doc))
-        return
-    from rich.table import Table
+    return f0, rows
 
-    table = Table(title=f"twin sweep: {material} (f0 = {f0:g} Hz; TWI of the {frame} {field})")
-    for col in ("f (Hz)", "f/f0", "A (deg)", "TWI", "tip defl. (rad)", "thrust (N)", "servo A"):
-        table.add_column(col, justify="right")
-    for r in rows:
-        table.add_row(
-            f"{r['frequency_hz']:.3f}",
-            f"{r['ratio']:.3g}",
-            f"{r['amplitude_deg']:g}",
-            f"{r['twi']:.3f}",
-            f"{r['tip_deflection']:.3f}",
-            f"{r['thrust_mean']:.4f}",
-            f"{r['servo_amplitude_deg']:.1f}",
-        )
-    table_console().print(table)
+
+def _print_sweep(
+    material: str, f0: float, field: str, frame: str, rows: list[dict[str, Any]]
+) -> None:
+    """The sweep as a table that fits the terminal, angles in degrees."""
+    from orchestrator.metric_registry import AMPLITUDE, FREQUENCY, RATIO, THRUST, TIP_DEFLECTION
+    from orchestrator.number_format import num
+    from orchestrator.table_fit import Column, print_table
+
+    columns = [
+        Column(FREQUENCY.header, 0),
+        Column(RATIO.header, 1),
+        Column(AMPLITUDE.header, 0),
+        Column("TWI", 0),
+        Column(TIP_DEFLECTION.header, 0),
+        Column(THRUST.header, 0),
+        Column("servo A (deg)", 2),
+    ]
+    cells = [
+        [
+            num(r["frequency_hz"]),
+            num(r["ratio"], 3),
+            num(math.degrees(r["amplitude_rad"]), 3),
+            num(r["twi"], 3),
+            num(TIP_DEFLECTION.to_display(r["tip_deflection_rad"])),
+            num(r["thrust_mean_n"], 3),
+            num(math.degrees(r["servo_amplitude_rad"]), 3),
+        ]
+        for r in rows
+    ]
+    title = f"twin sweep: {material} (f0 = {num(f0)} Hz; TWI of the {frame} {field})"
+    print_table(table_console(), title, columns, cells)
 
 
 def plot_fig5(
-    rows: list[dict[str, Any]], material: str, f0_hz: float, path: Path, twi_label: str = "TWI"
+    rows: list[dict[str, Any]],
+    material: str,
+    f0_hz: float,
+    path: Path,
+    options: Any = None,
+    twi_label: str = "TWI",
 ) -> None:
-    """The paper's Fig. 5 a-c: thrust, tip deflection and TWI against f/f0, per amplitude."""
-    import matplotlib
+    """The paper's Fig. 5 a-c from the twin's truth: a line per amplitude (noise-free, so
+    nothing to smooth), angles in degrees, f/f0 with f0 on the axis, panel letters."""
+    from orchestrator.figure_style import FigureOptions, pyplot, save
+    from orchestrator.report_figures import draw_fig5, label_fig5, panels, shared_legend
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), constrained_layout=True)
-    for amp in sorted({r["amplitude_deg"] for r in rows}):
-        sel = [r for r in rows if r["amplitude_deg"] == amp]
-        x = [r["ratio"] for r in sel]
-        for ax, key in zip(axes, ("thrust_mean", "tip_deflection", "twi"), strict=True):
-            ax.plot(x, [r[key] for r in sel], marker="o", ms=3, label=f"A = {amp:g} deg")
-    for ax, label in zip(axes, ("thrust (N)", "tip deflection (rad)", twi_label), strict=True):
-        ax.set_xlabel("f / f0")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[0].legend()
-    fig.suptitle(f"twin {material}, f0 = {f0_hz:g} Hz")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    opts = options or FigureOptions()
+    series = []
+    for amp in sorted({r["amplitude_rad"] for r in rows}):
+        sel = [r for r in rows if r["amplitude_rad"] == amp]
+        series.append(
+            {
+                "label": f"A = {math.degrees(amp):.3g} deg",
+                "style": "line",
+                "ratio": [r["ratio"] for r in sel],
+                "thrust_n": [r["thrust_mean_n"] for r in sel],
+                "tip_deflection_deg": [math.degrees(r["tip_deflection_rad"]) for r in sel],
+                "twi": [r["twi"] for r in sel],
+            }
+        )
+    fig, axes = panels(pyplot(), opts, 3)
+    shared_legend(fig, draw_fig5(axes, series))
+    label_fig5(axes, f0_hz, twi_label)
+    fig.suptitle(f"the {material} twin's noise-free truth")
+    save(fig, path, opts)
 
 
 @app.command()
