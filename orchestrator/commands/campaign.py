@@ -237,9 +237,8 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     if as_json:
         print(json.dumps(report))
         return
-    from orchestrator.terminal import stderr_console, styled
-
     from orchestrator.number_format import plain
+    from orchestrator.terminal import stderr_console, styled
 
     out = stderr_console()
     out.print(styled("ok", "green", f": {file} is a valid campaign {config.name!r}"))
