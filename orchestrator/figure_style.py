@@ -123,7 +123,8 @@ def pyplot() -> Any:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    plt.rcParams.update(_rc())
+    style: Any = _rc()  # keys checked by matplotlib itself when set
+    plt.rcParams.update(style)
     return plt
 
 

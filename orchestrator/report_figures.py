@@ -211,7 +211,7 @@ def label_clusters(x: Any, y: Any, char_width: float = 0.0, gap: float = 0.04) -
     rows = np.round((y - (y.min() if y.size else 0.0)) / (0.02 * sy)).astype(int)
     clusters: list[list[int]] = []
     for row in np.unique(rows):
-        members = sorted(np.flatnonzero(rows == row), key=lambda i: x[i])
+        members = sorted((int(i) for i in np.flatnonzero(rows == row)), key=lambda i: x[i])
         current = [members[0]]
         for i in members[1:]:
             centre = float(np.mean(x[current]))

@@ -80,8 +80,8 @@ def plot_modes(
     options: FigureOptions | None = None,
 ) -> Path | None:
     """Fig. 5d to ``path``; None when no trial has a stored shape to decompose."""
-    picked = [(t, trial_modes(store, t, config)) for t in pick_low_high(trials)]
-    picked = [(t, m) for t, m in picked if m is not None]
+    found = [(t, trial_modes(store, t, config)) for t in pick_low_high(trials)]
+    picked: list[tuple[TrialRecord, Any]] = [(t, m) for t, m in found if m is not None]
     if not picked:
         return None
     from orchestrator.figure_style import FigureOptions, panel_letter, pyplot, save

@@ -471,3 +471,10 @@ def rescore(
     _console().print(table)
     if summary["skipped"]:
         print(f"skipped {len(summary['skipped'])} trials without a recording", file=sys.stderr)
+
+
+# ------------------------------------------------------------------------------ compare
+
+from orchestrator.commands.results_compare import compare  # noqa: E402  (its own module)
+
+app.command("compare")(compare)

@@ -9,6 +9,7 @@ every document. The same names are the CSV/parquet columns and the API's DataFra
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Sequence
 from typing import Any
 
 from orchestrator.metric_registry import METRICS, SETTINGS, units
@@ -138,7 +139,7 @@ def best_trial(trials: list[TrialRecord], direction: str = "maximize") -> TrialR
     return max(scored, key=lambda t: sign * float(t.objective))  # type: ignore[arg-type]
 
 
-def finished_slots(trials: list[TrialRecord] | tuple[TrialRecord, ...], retries: int) -> int:
+def finished_slots(trials: Sequence[TrialRecord], retries: int) -> int:
     """Slots that count toward ``max_trials``, as the runner counts them: the last attempt
     completed or abandoned, or failed more often than the retries allow."""
     by_index: dict[int, list[TrialRecord]] = {}

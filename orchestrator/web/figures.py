@@ -3,8 +3,9 @@
 The preparation is ``orchestrator.reports``'s, shared with ``tentacle results plot``: Fig. 5's
 per-amplitude series (``fig5_series``), the GP posterior grid (``posterior_grid``, the
 optimiser's own model refitted on the completed trials) and one trial's centerlines over a
-cycle (``cycle_centerlines``). Values stay SI except where the paper's figures use degrees
-(tip deflection and shapes are labelled with their unit).
+cycle (``cycle_centerlines``). These plot documents are display-ready (docs/interfaces.md,
+"Units"): angles in degrees and the posterior in the objective's display unit, each name
+or ``label`` saying which.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from orchestrator import reports
+from orchestrator.metric_registry import metric
 from orchestrator.store.blobs import jsonable
 from orchestrator.store.store import Store, TrialRecord
 
@@ -63,23 +65,27 @@ def posterior_document(done: Sequence[TrialRecord], config: Any) -> dict[str, An
         picks = np.linspace(0, len(used) - 1, POSTERIOR_MAX_TRIALS).round().astype(int)
         used = [used[i] for i in picks]
     post = reports.posterior_grid(used, config, n=POSTERIOR_GRID)
+    objective = metric(config.objective.metric)
     doc: dict[str, Any] = {
         "metric": config.objective.metric,
+        "label": objective.header,  # mean/std/objective below are in its display unit
+        "f0_hz": config.f0_hz,
         "completed": len(done),
         "fitted_on": len(used),
     }
     if post is None:
         return doc | {"grid": None}
+    scale = objective.display_scale
     doc["grid"] = {
         "frequency_hz": post["frequency_hz"][0],
         "amplitude_deg": post["amplitude_deg"][:, 0],
-        "mean": post["mean"],
-        "std": post["std"],
+        "mean": post["mean"] * scale,
+        "std": post["std"] * scale,
     }
     doc["trials"] = {
         "frequency_hz": post["trials_f"],
         "amplitude_deg": post["trials_a"],
-        "objective": post["trials_y"],
+        "objective": post["trials_y"] * scale,
         "index": post["trials_index"],
     }
     return jsonable(doc)

@@ -191,21 +191,27 @@ function drawBest(doc) {
 
 function drawFig5(doc) {
   const traces = [];
+  const ratioTitle = doc.fig5 ? `f / f0 (f0 = ${fmt(doc.fig5.f0_hz, 3)} Hz)` : "f / f0";
   (doc.fig5 ? doc.fig5.series : []).forEach((s, i) => {
     const colour = COLOURS[i % COLOURS.length], name = `A = ${s.amplitude_deg} deg`;
     const common = { x: s.ratio, legendgroup: name, line: { color: colour }, marker: { color: colour } };
     const n = s.ratio.length;
-    if (n <= MAX_MARKERS) {
-      traces.push({ ...common, y: s.thrust_n, mode: "markers", opacity: 0.4, showlegend: false, xaxis: "x", yaxis: "y" });
+    // Irregular optimiser samples are points with +-1 s.d. bars; only a regular sweep gets
+    // the paper's k = 3 moving average (orchestrator.reports.is_regular).
+    const spread = { type: "data", array: s.thrust_std_n, visible: true, thickness: 1, width: 2 };
+    traces.push({ ...common, y: s.thrust_n, mode: n <= MAX_MARKERS ? "markers" : "lines", name,
+      error_y: spread, marker: { color: colour, symbol: "circle-open" }, xaxis: "x", yaxis: "y" });
+    if (s.regular) {
+      traces.push({ ...common, y: s.thrust_smooth_n, mode: "lines", showlegend: false, xaxis: "x", yaxis: "y" });
     }
-    traces.push({ ...common, y: s.thrust_smooth_n, mode: "lines", name, xaxis: "x", yaxis: "y" });
-    traces.push({ ...common, y: s.tip_deflection_deg, mode: markers(n, true), showlegend: false, xaxis: "x2", yaxis: "y2" });
-    traces.push({ ...common, y: s.twi, mode: markers(n, true), showlegend: false, xaxis: "x3", yaxis: "y3" });
+    const open = { color: colour, symbol: "circle-open" };
+    traces.push({ ...common, y: s.tip_deflection_deg, mode: markers(n, s.regular), marker: open, showlegend: false, xaxis: "x2", yaxis: "y2" });
+    traces.push({ ...common, y: s.twi, mode: markers(n, s.regular), marker: open, showlegend: false, xaxis: "x3", yaxis: "y3" });
   });
   Plotly.react("plot-fig5", traces, {
     grid: { rows: 1, columns: 3, pattern: "independent" }, height: 360, margin: { t: 30 }, legend: LEGEND,
-    xaxis: { title: { text: "f / f0" } }, xaxis2: { title: { text: "f / f0" } }, xaxis3: { title: { text: "f / f0" } },
-    yaxis: { title: { text: "thrust (N), k = 3 average" } }, yaxis2: { title: { text: "tip deflection (deg)" } },
+    xaxis: { title: { text: ratioTitle } }, xaxis2: { title: { text: ratioTitle } }, xaxis3: { title: { text: ratioTitle } },
+    yaxis: { title: { text: "thrust (N)" } }, yaxis2: { title: { text: "tip deflection (deg)" } },
     yaxis3: { title: { text: "TWI" } },
   }, PLOT_CONFIG);
 }
@@ -219,20 +225,22 @@ async function drawPosterior() {
   const g = doc.grid, t = doc.trials;
   const subset = doc.fitted_on < doc.completed ? ` (an evenly spaced ${doc.fitted_on} of them)` : "";
   setText("posterior-note", `refitted on ${doc.completed} completed trials${subset}`);
+  const ratio = (hz) => hz.map((f) => f / doc.f0_hz);
   const marks = (axes) => ({
-    x: t.frequency_hz, y: t.amplitude_deg, text: t.index.map((k) => `trial ${k}`), mode: "markers",
+    x: ratio(t.frequency_hz), y: t.amplitude_deg, text: t.index.map((k) => `trial ${k}`), mode: "markers",
     marker: { color: "white", line: { color: "black", width: 1 }, size: 7 }, showlegend: false, ...axes,
   });
   Plotly.react("plot-posterior", [
-    { type: "contour", x: g.frequency_hz, y: g.amplitude_deg, z: g.mean, colorscale: "Viridis",
-      colorbar: { x: 0.45, title: { text: "mean" } }, xaxis: "x", yaxis: "y" },
+    { type: "contour", x: ratio(g.frequency_hz), y: g.amplitude_deg, z: g.mean, colorscale: "Viridis",
+      colorbar: { x: 0.45, title: { text: `mean of ${doc.label}`, side: "right" } }, xaxis: "x", yaxis: "y" },
     marks({ xaxis: "x", yaxis: "y" }),
-    { type: "contour", x: g.frequency_hz, y: g.amplitude_deg, z: g.std, colorscale: "Cividis",
-      colorbar: { title: { text: "sd" } }, xaxis: "x2", yaxis: "y2" },
+    { type: "contour", x: ratio(g.frequency_hz), y: g.amplitude_deg, z: g.std, colorscale: "Cividis",
+      colorbar: { title: { text: `s.d. of ${doc.label}`, side: "right" } }, xaxis: "x2", yaxis: "y2" },
     marks({ xaxis: "x2", yaxis: "y2" }),
   ], {
     grid: { rows: 1, columns: 2, pattern: "independent", xgap: 0.15 }, height: 380, margin: { t: 10 },
-    xaxis: { title: { text: "f (Hz)" } }, xaxis2: { title: { text: "f (Hz)" } },
+    xaxis: { title: { text: `f / f0 (f0 = ${fmt(doc.f0_hz, 3)} Hz)` } },
+    xaxis2: { title: { text: `f / f0 (f0 = ${fmt(doc.f0_hz, 3)} Hz)` } },
     yaxis: { title: { text: "A (deg)" } }, yaxis2: { title: { text: "A (deg)" } },
   }, PLOT_CONFIG);
 }

@@ -1,0 +1,185 @@
+"""``tentacle results compare A B ...``: campaigns side by side (orchestrator.compare)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from orchestrator.commands.figure_options import DpiOption, FormatOption, WidthOption
+from orchestrator.errors import UserInputError
+
+
+def compare(
+    campaigns: Annotated[
+        list[str],
+        typer.Argument(
+            help="Campaigns: NAME (in --db) or DB:NAME (a file or URL, then the name).",
+            metavar="CAMPAIGN...",
+        ),
+    ],
+    db: Annotated[
+        str,
+        typer.Option(
+            "--db",
+            help="Database of the campaigns named without DB: (default ./results.db).",
+            metavar="URL",
+        ),
+    ] = "sqlite:///results.db",
+    tolerance: Annotated[
+        float, typer.Option(help="'Within' means within this fraction of the reference.")
+    ] = 0.02,
+    optimum: Annotated[
+        float | None,
+        typer.Option(
+            help="The true optimum, in the objective's display unit (deg for a tip "
+            "deflection), instead of computing the twin's.",
+        ),
+    ] = None,
+    twin: Annotated[
+        bool,
+        typer.Option(
+            "--twin/--no-twin",
+            help="Compute the twin's true optimum for the regret (a minute or two).",
+        ),
+    ] = True,
+    plot: Annotated[
+        Path | None, typer.Option(help="Draw the comparison to a .png, .pdf or .svg file.")
+    ] = None,
+    fmt: FormatOption = None,
+    dpi: DpiOption = None,
+    width: WidthOption = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON document on stdout.")
+    ] = False,
+) -> None:
+    """Compare campaigns: best so far, regret on the twin, best settings, trials to within 2%.
+
+    Examples:
+
+      tentacle results compare dry-ei dry-ucb
+      tentacle results compare a.db:tank b.db:tank --plot compare.pdf --width single
+    """
+    from orchestrator import compare as cmp
+
+    if len(campaigns) < 2:
+        raise UserInputError("compare: name at least two campaigns")
+    if not (0.0 < tolerance < 1.0):
+        raise UserInputError(f"--tolerance: expected a fraction in (0, 1), got {tolerance:g}")
+    options = None
+    if plot is not None:
+        from orchestrator.figure_style import figure_options, format_of_path
+
+        options = figure_options(format_of_path(plot, fmt), dpi, width)
+        if not plot.parent.exists():
+            raise UserInputError(f"--plot {plot}: folder {plot.parent} does not exist")
+    runs = [_load(spec, db) for spec in campaigns]
+    metric, _direction = cmp.objective_of(runs)
+    given = None
+    if optimum is not None:
+        from orchestrator.metric_registry import metric as registry_metric
+
+        given = optimum / registry_metric(metric).display_scale  # display unit -> SI
+    elif twin and all(r.trials and any(t.has_truth for t in r.trials) for r in runs):
+        _twin_optima(runs)
+    doc = cmp.comparison(runs, tolerance, given)
+    if plot is not None and options is not None:
+        from orchestrator.compare_figure import plot_comparison
+
+        plot_comparison(doc, runs, plot, options)
+        print(f"wrote {plot}", file=sys.stderr)
+    if as_json:
+        from orchestrator.commands.results import emit_json
+
+        emit_json(doc)
+        return
+    _print(doc)
+
+
+def _load(spec: str, default_db: str) -> Any:
+    """One campaign of the comparison, read whole (the store is closed afterwards)."""
+    from orchestrator.commands.results import _stored_config, campaign_in
+    from orchestrator.compare import Compared, parse_spec
+
+    where, name = parse_spec(spec, default_db)
+    with campaign_in(name, where) as (store, record):
+        trials = store.trials(record.id)
+    config = _stored_config(record)
+    if config is None:
+        raise UserInputError(f"{spec}: the stored campaign file no longer validates")
+    return Compared(spec, where, record, trials, config)
+
+
+def _twin_optima(runs: list[Any]) -> None:
+    """Each campaign's twin optimum (one computation per distinct search space)."""
+    from rich.progress import Progress
+
+    from orchestrator.compare import twin_optimum
+    from orchestrator.terminal import stderr_console
+
+    done: dict[str, Any] = {}
+    with Progress(console=stderr_console(), transient=True) as progress:
+        task = progress.add_task("the twin's true optimum", total=None)
+        for r in runs:
+            key = repr(
+                (
+                    r.config.rig.port,
+                    r.config.search_space,
+                    r.config.objective,
+                    r.config.twi,
+                    r.config.protocol.warmup_cycles,
+                    r.config.protocol.measured_cycles,
+                )
+            )
+            if key not in done:
+                done[key] = twin_optimum(r.config, lambda: progress.advance(task))
+            r.optimum = done[key]
+
+
+def _print(doc: dict[str, Any]) -> None:
+    """The comparison as a table that fits the terminal, in display units."""
+    from orchestrator.commands.results import _console
+    from orchestrator.metric_registry import AMPLITUDE
+    from orchestrator.metric_registry import metric as registry_metric
+    from orchestrator.number_format import num
+    from orchestrator.table_fit import Column, print_table
+
+    m = registry_metric(doc["objective"]["metric"])
+    pct = f"{num(doc['tolerance'] * 100, 2)}%"
+    columns = [
+        Column("campaign", 0, "left"),
+        Column("acq.", 3, "left"),
+        Column("trials", 2),
+        Column(f"best {m.header}", 0),
+        Column("at #", 1),
+        Column("f (Hz)", 0),
+        Column("f/f0", 2),
+        Column("A (deg)", 0),
+        Column(f"trials to within {pct}", 0),
+        Column(f"optimum {m.header}", 4),
+        Column(f"final regret{' (' + m.display_unit + ')' if m.display_unit else ''}", 3),
+    ]
+    rows = []
+    for c in doc["campaigns"]:
+        b = c["best"] or {}
+        last = c["trials"][-1]["regret"] if c["trials"] else None
+        amp = b.get("amplitude_rad")
+        rows.append(
+            [
+                c["label"],
+                c["acquisition"],
+                str(c["completed_trials"]),
+                num(m.to_display(b.get("objective"))),
+                str(b.get("index", "-")),
+                num(b.get("frequency_hz")),
+                num(b.get("ratio"), 3),
+                num(AMPLITUDE.to_display(amp), 3),
+                "-" if c["trials_to_within"] is None else str(c["trials_to_within"]),
+                num(m.to_display((c["optimum"] or {}).get("objective"))),
+                num(m.to_display(last), 3),
+            ]
+        )
+    title = f"{doc['objective']['direction']} {m.label}: within {pct} of {doc['reference']}"
+    print_table(_console(), title, columns, rows)
