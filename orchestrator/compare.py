@@ -230,7 +230,9 @@ def comparison(
     on_twin = all(r.optimum is not None for r in runs)
     sign = 1.0 if direction == "maximize" else -1.0
     observed = [v for r in runs for v in r.series["objective"]]
-    if on_twin:
+    if optimum is not None:
+        kind = "the given optimum (--optimum)"
+    elif on_twin:
         kind = "the twin's true optimum (each campaign's own)"
     else:
         kind = "the best measured objective of the compared campaigns"

@@ -182,6 +182,7 @@ def plot_posterior(
         values = post[key] * objective.display_scale
         if x.shape[0] > 1:
             cs = ax.contourf(x, post["amplitude_deg"], values, levels=20, cmap=cmap)
+            cs.set_edgecolor("face")  # no hairline seams between the levels in a PDF
             bar = fig.colorbar(cs, ax=ax)
             bar.set_label(f"{what} of {objective.label}{unit}")
         else:

@@ -41,6 +41,9 @@ budget: {{max_trials: 5}}
 failure_budget: {{max_consecutive: 3, max_total: 5, retries: 1}}
 """
 DEG_PER_RAD = 180.0 / math.pi  # the conversion, written out: no helper of the code under test
+# The first test also runs the two campaigns (the module's fixture): on a loaded machine
+# that alone can take minutes.
+pytestmark = pytest.mark.timeout(900)
 
 
 def tentacle(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -299,7 +302,7 @@ def in_terminal(columns: int, *args: str, cwd: Path) -> str:
     leader, follower = pty.openpty()
     fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 50, columns, 0, 0))
     env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
-    env.update(PYTHONPATH=str(REPO), TERM="dumb", NO_COLOR="1")
+    env.update(PYTHONPATH=str(REPO), TERM="xterm", NO_COLOR="1")  # rich takes "dumb" as 80 wide
     proc = subprocess.Popen(
         [sys.executable, "-m", "orchestrator", *args],
         cwd=cwd,
