@@ -79,6 +79,12 @@ def show_json(db: Path, name: str) -> dict:
     return json.loads(done.stdout)
 
 
+def found(pattern: str, text: str) -> str:
+    match = re.search(pattern, text)
+    assert match is not None, (pattern, text)
+    return match.group(1)
+
+
 # ------------------------------------------------------------------ units
 
 
@@ -142,12 +148,12 @@ def test_tip_deflection_agrees_across_show_export_api_and_best(
     assert best.returncode == 0, best.stderr
     line = " ".join(best.stdout.split())
     assert " rad" not in line  # one unit for angles on a human line: degrees
-    index = int(re.search(r"at trial (\d+)", line).group(1))
+    index = int(found(r"at trial (\d+)", line))
     top = max(by_index.values(), key=lambda t: (t["tip_deflection_rad"], -t["index"]))
     assert index == top["index"]
-    shown = float(re.search(r"tip deflection = ([0-9.]+) deg", line).group(1))
+    shown = float(found(r"tip deflection = ([0-9.]+) deg", line))
     assert shown == pytest.approx(top["tip_deflection_rad"] * DEG_PER_RAD, rel=5e-5)
-    also = float(re.search(r"; TWI [0-9.]+, tip deflection ([0-9.]+) deg", line).group(1))
+    also = float(found(r"; TWI [0-9.]+, tip deflection ([0-9.]+) deg", line))
     assert also == pytest.approx(top["tip_deflection_rad"] * DEG_PER_RAD, rel=5e-4)
 
 

@@ -41,7 +41,9 @@ COLUMNS = [
     Column("true tip deflection (deg)", 2),
     Column("phase", 3, "left"),
 ]
-VALUES = [(0, "completed", 1.00123, 20.1437, 0.0329912, 20.12, "model")]
+VALUES: list[tuple[int, str, float, float, float, float | None, str]] = [
+    (0, "completed", 1.00123, 20.1437, 0.0329912, 20.12, "model")
+]
 VALUES += [(k, "failed", 3.2 * 0.1 * k, 12.5 * k, 0.0009776, None, "initial") for k in range(1, 9)]
 ROWS = [[str(i), s, num(f), num(t), num(th), num(tt), ph] for i, s, f, t, th, tt, ph in VALUES]
 
