@@ -22,7 +22,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 RATIOS = (0.8, 1.0, 1.2)
 AMPLITUDES = (20.0, 30.0)
 CAMPAIGN = """\

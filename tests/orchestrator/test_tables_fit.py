@@ -81,7 +81,7 @@ def test_check_prints_short_floats(capsys: pytest.CaptureFixture[str]) -> None:
 
     from tests.cli_support import run
 
-    campaign = Path(__file__).resolve().parents[1] / "campaigns" / "dry-run.yaml"
+    campaign = Path(__file__).resolve().parents[2] / "campaigns" / "dry-run.yaml"
     code, _, err = run(capsys, "check", str(campaign))
     assert code == 0, err
     # f/f0 0.1 and 1.5 at f0 = 3.2 Hz: 0.32 and 4.8 Hz, not 0.32000000000000006.
