@@ -237,6 +237,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     if as_json:
         print(json.dumps(report))
         return
+    from orchestrator.number_format import plain
     from orchestrator.terminal import stderr_console, styled
 
     out = stderr_console()
@@ -250,7 +251,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
             "speed_limit_removes_fraction",
         ):
             continue
-        out.print(f"  {key}: {value}")
+        out.print(f"  {key}: {plain(value)}")
     out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
     from orchestrator.space_coverage import describe
 
