@@ -115,7 +115,7 @@ class CampaignRunner:
         self.stop_at = config.budget.stop_at_datetime(self.started)
         self.progress = Progress(
             campaign=config.name,
-            objective=metric(config.objective.metric).short,
+            objective=metric(config.objective.metric).name,
             total_trials=config.budget.max_trials,
         )
         self._faults: dict[str, int] = dict.fromkeys(LINK_FAULTS, 0)

@@ -101,7 +101,8 @@ def _clock(seconds: float | None) -> str:
 
 
 def _scores(scores: dict[str, float]) -> str:
-    return "  ".join(f"{k}={v:.4g}" for k, v in scores.items()) or "-"
+    """Scores already in display units, each with its unit (``tip_deflection=32.8 deg``)."""
+    return "  ".join(metric(k).display_text(v) for k, v in scores.items()) or "-"
 
 
 class CampaignDisplay:
@@ -214,7 +215,8 @@ class CampaignDisplay:
         best = (
             "-"
             if p.best_index is None or p.best_value is None
-            else f"{p.objective}={p.best_value:.4g} at #{p.best_index}  {p.best_setting}"
+            else f"{metric(p.objective).display_text(p.best_value)} at #{p.best_index}  "
+            f"{p.best_setting}"
         )
         faults = "  ".join(f"{k}={v}" for k, v in sorted(p.faults.items()) if v) or "none"
         rows: list[tuple[str, str]] = [
@@ -268,5 +270,5 @@ def score_summary(scores: Any) -> dict[str, float]:
     for m in OBJECTIVE_METRICS:
         v = getattr(scores, m.score_attribute, None)
         if isinstance(v, int | float) and math.isfinite(v):
-            out[m.short] = float(v) * m.display_scale
+            out[m.name] = float(v) * m.display_scale
     return out

@@ -30,7 +30,6 @@ class Metric:
         display_unit: the unit people read it in.
         display_scale: multiply the SI value by this for ``display_unit``.
         objective: True when a campaign may optimise it.
-        panel_key: the compact name in the live panel's lines (``tip_deg``); the name if "".
     """
 
     name: str
@@ -42,7 +41,6 @@ class Metric:
     display_unit: str
     display_scale: float
     objective: bool = True
-    panel_key: str = ""
 
     def to_display(self, value: float | None) -> float | None:
         """The SI value in the display unit (None stays None)."""
@@ -53,10 +51,11 @@ class Metric:
         """A column header or axis label with the display unit, e.g. ``tip deflection (deg)``."""
         return f"{self.label} ({self.display_unit})" if self.display_unit else self.label
 
-    @property
-    def short(self) -> str:
-        """The live panel's compact name, e.g. ``tip_deg``, ``thrust_N``, ``twi``."""
-        return self.panel_key or self.name
+    def display_text(self, display_value: float) -> str:
+        """``name=value unit`` for the live panel and logs, e.g. ``tip_deflection=32.82 deg``
+        (the campaign file's name, so the panel and the file say the same thing)."""
+        unit = f" {self.display_unit}" if self.display_unit else ""
+        return f"{self.name}={display_value:.4g}{unit}"
 
 
 TWI = Metric("twi", "twi", "twi", "twi", "TWI", "", "", 1.0)
@@ -69,7 +68,6 @@ TIP_DEFLECTION = Metric(
     "rad",
     "deg",
     180.0 / math.pi,
-    panel_key="tip_deg",
 )
 THRUST = Metric(
     "thrust",
@@ -80,7 +78,6 @@ THRUST = Metric(
     "N",
     "N",
     1.0,
-    panel_key="thrust_N",
 )
 THRUST_STD = Metric(
     "thrust_std",

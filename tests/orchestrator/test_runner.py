@@ -271,6 +271,7 @@ def test_live_panel_shows_what_the_issue_lists() -> None:
         "ETA",
         "#5  1.280 Hz",
         "twi=0.41",
+        "tip_deflection=0.2 deg",  # the campaign file's name, with its display unit
         "twi=0.55 at #2",
         "tentacle-sim-fw",
         "crc_errors=3",
