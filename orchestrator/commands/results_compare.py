@@ -68,23 +68,10 @@ def compare(
         raise UserInputError("compare: name at least two campaigns")
     if not (0.0 < tolerance < 1.0):
         raise UserInputError(f"--tolerance: expected a fraction in (0, 1), got {tolerance:g}")
-    options = None
-    if plot is not None:
-        from orchestrator.figure_style import figure_options, format_of_path
-
-        options = figure_options(format_of_path(plot, fmt), dpi, width)
-        if not plot.parent.exists():
-            raise UserInputError(f"--plot {plot}: folder {plot.parent} does not exist")
+    options = _plot_options(plot, fmt, dpi, width)
     runs = [_load(spec, db) for spec in campaigns]
-    metric, _direction = cmp.objective_of(runs)
-    given = None
-    if optimum is not None:
-        from orchestrator.metric_registry import metric as registry_metric
-
-        given = optimum / registry_metric(metric).display_scale  # display unit -> SI
-    elif twin and all(r.trials and any(t.has_truth for t in r.trials) for r in runs):
-        _twin_optima(runs)
-    doc = cmp.comparison(runs, tolerance, given)
+    cmp.objective_of(runs)  # refuses mixed objectives before minutes of twin runs
+    doc = cmp.comparison(runs, tolerance, _reference_optimum(runs, optimum, twin))
     if plot is not None and options is not None:
         from orchestrator.compare_figure import plot_comparison
 
@@ -96,6 +83,32 @@ def compare(
         emit_json(doc)
         return
     _print(doc)
+
+
+def _plot_options(plot: Path | None, fmt: str | None, dpi: float | None, width: str | None) -> Any:
+    """The figure options of ``--plot``, checked before any campaign is read (None: no plot)."""
+    if plot is None:
+        return None
+    from orchestrator.figure_style import figure_options, format_of_path
+
+    options = figure_options(format_of_path(plot, fmt), dpi, width)
+    if not plot.parent.exists():
+        raise UserInputError(f"--plot {plot}: folder {plot.parent} does not exist")
+    return options
+
+
+def _reference_optimum(runs: list[Any], optimum: float | None, twin: bool) -> float | None:
+    """The given optimum in SI, or None; with --twin the runs get the twin's own optima."""
+    from orchestrator import compare as cmp
+
+    if optimum is not None:
+        from orchestrator.metric_registry import metric as registry_metric
+
+        metric, _direction = cmp.objective_of(runs)
+        return optimum / registry_metric(metric).display_scale  # display unit -> SI
+    if twin and all(r.trials and any(t.has_truth for t in r.trials) for r in runs):
+        _twin_optima(runs)
+    return None
 
 
 def _load(spec: str, default_db: str) -> Any:
