@@ -1,12 +1,18 @@
 """The results database: schema versions, WAL concurrency, atomic trials, pickle-free blobs.
 
-Independent truths: the database file is inspected with Python's own ``sqlite3`` module
-(not through the Store), failures are real ones raised by SQLite itself (a trigger), and
-blob round trips are compared byte for byte with the arrays that went in.
+One suite over both backends (as Optuna's storage tests run over every backend): tests that
+take ``store`` or ``store_url`` run on an SQLite file and on a real PostgreSQL server
+(tests/postgres_support.py); the SQLite-only ones (WAL, file damage, kill -9 of a writer)
+take ``sqlite_store`` or ``db``.
+
+Independent truths: the database is inspected with the driver itself (Python's ``sqlite3``,
+psycopg), not through the Store; failures are real ones raised by the database itself (a
+trigger), and blob round trips are compared byte for byte with the arrays that went in.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import pickle  # only to build a hostile blob: the store must refuse it
@@ -15,7 +21,9 @@ import sqlite3
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -83,8 +91,15 @@ def db(tmp_path: Path) -> Path:
 
 
 @pytest.fixture
-def store(db: Path) -> Store:
+def sqlite_store(db: Path) -> Iterator[Store]:
     s = Store.open(f"sqlite:///{db}")
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def store(store_url: str) -> Iterator[Store]:
+    s = Store.open(store_url)
     yield s
     s.close()
 
@@ -93,7 +108,39 @@ def raw(db: Path) -> sqlite3.Connection:
     return sqlite3.connect(db, timeout=0.1)
 
 
-def test_new_database_is_at_head_in_wal_mode(store: Store, db: Path) -> None:
+class Raw:
+    """SQL straight through the driver (sqlite3 or psycopg), bypassing the Store."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.sqlite = url.startswith("sqlite")
+
+    def __call__(self, query: str, params: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+        if self.sqlite:
+            path = self.url.removeprefix("sqlite:///")
+            with contextlib.closing(sqlite3.connect(path)) as con, con:
+                cur = con.execute(query, params)
+                return [tuple(r) for r in cur.fetchall()] if cur.description else []
+        import psycopg
+
+        with psycopg.connect(self.url.replace("postgresql+psycopg", "postgresql")) as con:
+            cur = con.execute(query.replace("?", "%s"), params)  # type: ignore[arg-type]
+            return [tuple(r) for r in cur.fetchall()] if cur.description else []
+
+
+@pytest.fixture
+def sql(store_url: str) -> Raw:
+    return Raw(store_url)
+
+
+def test_new_database_is_at_head(store: Store, sql: Raw) -> None:
+    assert sql("SELECT version_num FROM alembic_version") == [(HEAD_REVISION,)]
+    assert sql("SELECT count(*) FROM campaigns") == [(0,)]
+    assert store.revision == HEAD_REVISION
+
+
+def test_new_database_is_at_head_in_wal_mode(sqlite_store: Store, db: Path) -> None:
+    store = sqlite_store
     with raw(db) as con:
         assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         assert con.execute("SELECT version_num FROM alembic_version").fetchall() == [
@@ -119,16 +166,13 @@ def test_models_and_migrations_agree(store: Store) -> None:
         assert compare_metadata(ctx, Base.metadata) == []
 
 
-def test_newer_schema_is_refused(db: Path) -> None:
-    Store.open(f"sqlite:///{db}").close()
-    with raw(db) as con:
-        con.execute("UPDATE alembic_version SET version_num = '0099_from_the_future'")
+def test_newer_schema_is_refused(store_url: str, sql: Raw) -> None:
+    Store.open(store_url).close()
+    sql("UPDATE alembic_version SET version_num = '0099_from_the_future'")
     with pytest.raises(StoreError, match="newer than this software"):
-        Store.open(f"sqlite:///{db}")
-    with raw(db) as con:  # refused, not "upgraded" or altered
-        assert con.execute("SELECT version_num FROM alembic_version").fetchone() == (
-            "0099_from_the_future",
-        )
+        Store.open(store_url)
+    # refused, not "upgraded" or altered
+    assert sql("SELECT version_num FROM alembic_version") == [("0099_from_the_future",)]
 
 
 def test_bad_paths_and_foreign_files_are_refused(tmp_path: Path) -> None:
@@ -226,21 +270,20 @@ def test_object_arrays_and_pickles_are_refused() -> None:
         decode_npy(pickle.dumps([1, 2, 3]))
 
 
-def test_stored_pickle_is_refused_on_read(store: Store, db: Path) -> None:
+def test_stored_pickle_is_refused_on_read(store: Store, sql: Raw) -> None:
     c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
     tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
     buf = io.BytesIO()
     np.save(buf, np.array([object()], dtype=object), allow_pickle=True)
-    with raw(db) as con:
-        con.execute(
-            "INSERT INTO blobs (trial_id, name, dtype, shape, data) VALUES (?, ?, ?, ?, ?)",
-            (tid, "recording.evil", "|O", "[1]", buf.getvalue()),
-        )
+    sql(
+        "INSERT INTO blobs (trial_id, name, dtype, shape, data) VALUES (?, ?, ?, ?, ?)",
+        (tid, "recording.evil", "|O", "[1]", buf.getvalue()),
+    )
     with pytest.raises(ValueError, match="refused"):
         store.blobs(tid)
 
 
-def test_trial_round_trip(store: Store, db: Path) -> None:
+def test_trial_round_trip(store: Store, sql: Raw) -> None:
     c = store.create_campaign("c", "name: c\n", "h" * 64, "0.1.0")
     proposal = {
         "phase": "model",
@@ -286,8 +329,8 @@ def test_trial_round_trip(store: Store, db: Path) -> None:
     blobs = store.blobs(tid, "shape.")
     assert blobs["shape.q"].tobytes() == shape.q.tobytes()
     assert np.array_equal(store.blobs(tid, "truth.")["truth.q"], rec.truth.q)
-    with raw(db) as con:  # typed columns, queryable without the Store
-        assert con.execute("SELECT twi, status FROM trials").fetchall() == [(0.58, "completed")]
+    # typed columns, queryable without the Store
+    assert sql("SELECT twi, status FROM trials") == [(0.58, "completed")]
 
 
 def test_hardware_trial_has_no_truth(store: Store) -> None:
@@ -299,33 +342,45 @@ def test_hardware_trial_has_no_truth(store: Store) -> None:
     assert store.blobs(tid, "truth.") == {}
 
 
-def test_finish_trial_is_atomic(store: Store, db: Path) -> None:
+# The database itself fails the write half-way: recording blobs are inserted before shape.q.
+FAILING_TRIGGER = {
+    "sqlite": [
+        "CREATE TRIGGER fail_shape BEFORE INSERT ON blobs WHEN NEW.name = 'shape.q' "
+        "BEGIN SELECT RAISE(ABORT, 'disk says no'); END"
+    ],
+    "postgresql": [
+        "CREATE FUNCTION fail_shape() RETURNS trigger LANGUAGE plpgsql AS $$ BEGIN "
+        "IF NEW.name = 'shape.q' THEN RAISE EXCEPTION 'disk says no'; END IF; "
+        "RETURN NEW; END $$",
+        "CREATE TRIGGER fail_shape BEFORE INSERT ON blobs FOR EACH ROW "
+        "EXECUTE FUNCTION fail_shape()",
+    ],
+}
+DROP_TRIGGER = {
+    "sqlite": "DROP TRIGGER fail_shape",
+    "postgresql": "DROP FUNCTION fail_shape CASCADE",
+}
+
+
+def test_finish_trial_is_atomic(store: Store, sql: Raw, backend: str) -> None:
     c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
     tid = store.begin_trial(c.id, 0, 1.0, 10.0, None, {})
-    # SQLite itself fails the write half-way: recording blobs are inserted before shape.q.
-    with raw(db) as con:
-        con.execute(
-            "CREATE TRIGGER fail_shape BEFORE INSERT ON blobs WHEN NEW.name = 'shape.q' "
-            "BEGIN SELECT RAISE(ABORT, 'disk says no'); END"
-        )
+    for statement in FAILING_TRIGGER[backend]:
+        sql(statement)
     with pytest.raises(Exception, match="disk says no"):
         store.finish_trial(
             tid, "completed", recording=make_recording(), shape=Shape(), scores={"twi": 0.5}
         )
-    with raw(db) as con:
-        assert con.execute("SELECT status, twi, finished_at FROM trials").fetchall() == [
-            ("running", None, None)
-        ]
-        assert con.execute("SELECT count(*) FROM blobs").fetchone() == (0,)
-        con.execute("DROP TRIGGER fail_shape")
+    assert sql("SELECT status, twi, finished_at FROM trials") == [("running", None, None)]
+    assert sql("SELECT count(*) FROM blobs") == [(0,)]
+    sql(DROP_TRIGGER[backend])
     # An array that cannot be stored without pickle fails before anything is written.
     bad = Shape()
     bad.q = np.array([None, 1], dtype=object)
     with pytest.raises(ValueError, match="no pickle"):
         store.finish_trial(tid, "completed", recording=make_recording(), shape=bad)
-    with raw(db) as con:
-        assert con.execute("SELECT status FROM trials").fetchall() == [("running",)]
-        assert con.execute("SELECT count(*) FROM blobs").fetchone() == (0,)
+    assert sql("SELECT status FROM trials") == [("running",)]
+    assert sql("SELECT count(*) FROM blobs") == [(0,)]
     store.finish_trial(tid, "completed", recording=make_recording(), shape=Shape())
     assert store.trials(c.id)[0].status == "completed"
     with pytest.raises(ValueError, match="already closed"):
@@ -366,7 +421,8 @@ def test_non_finite_scores_are_stored_as_null_not_nan(store: Store) -> None:
         store.begin_trial(c.id, 1, float("nan"), 10.0, None, {})
 
 
-def test_a_reader_never_blocks_the_writer(store: Store, db: Path) -> None:
+def test_a_reader_never_blocks_the_writer(sqlite_store: Store, db: Path) -> None:
+    store = sqlite_store
     c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
     reader = raw(db)
     reader.isolation_level = None
@@ -383,7 +439,8 @@ def test_a_reader_never_blocks_the_writer(store: Store, db: Path) -> None:
     reader.close()
 
 
-def test_a_writer_mid_transaction_does_not_block_readers(store: Store, db: Path) -> None:
+def test_a_writer_mid_transaction_does_not_block_readers(sqlite_store: Store, db: Path) -> None:
+    store = sqlite_store
     c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
     writer = raw(db)
     writer.isolation_level = None

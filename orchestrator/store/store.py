@@ -302,8 +302,12 @@ class Store:
         ``create``) or unreadable, or the schema is newer than this code's.
         """
         create = create and not readonly
+        from orchestrator.database_url import driver_url, postgres_reason
+
+        if (bad := postgres_reason(url)) is not None:
+            raise StoreError(f"database {bad}")
         try:
-            parsed = make_url(url)
+            parsed = make_url(driver_url(url))
         except ArgumentError:
             raise StoreError(
                 f"--db {url!r}: not an SQLAlchemy URL (expected e.g. 'sqlite:///results.db')"
@@ -325,10 +329,23 @@ class Store:
                 raise StoreError(readonly_message(str(path), culprit))
         ro_path = path if readonly and path is not None else None
         try:
-            write_engine = cls._engine(parsed, immediate=not readonly, ro_path=ro_path)
+            write_engine = cls._engine(
+                parsed, immediate=not readonly, ro_path=ro_path, readonly=readonly
+            )
             shared = readonly or parsed.database in (None, "", ":memory:")
             read_engine = write_engine if shared else cls._engine(parsed, immediate=False)
-        except (ArgumentError, ImportError) as exc:
+        except ImportError as exc:
+            if parsed.get_backend_name() == "postgresql":
+                raise StoreError(
+                    f"database {parsed.render_as_string(hide_password=True)!r}: PostgreSQL "
+                    f"needs the psycopg driver ({exc}); install it with "
+                    "`pip install 'psycopg>=3.2'` (the tentacle[postgres] extra)"
+                ) from None
+            raise StoreError(
+                f"database {parsed.render_as_string(hide_password=True)!r}: cannot use this "
+                f"URL ({type(exc).__name__}: {exc})"
+            ) from None
+        except ArgumentError as exc:
             # An unknown dialect, or one whose driver is not installed: the URL is at fault.
             raise StoreError(
                 f"database {parsed.render_as_string(hide_password=True)!r}: cannot use this "
@@ -343,9 +360,13 @@ class Store:
         return store
 
     @staticmethod
-    def _engine(url: URL, *, immediate: bool, ro_path: Path | None = None) -> Engine:
+    def _engine(
+        url: URL, *, immediate: bool, ro_path: Path | None = None, readonly: bool = False
+    ) -> Engine:
         if not _is_sqlite(url):
-            return create_engine(url)
+            from orchestrator.store.server import server_engine
+
+            return server_engine(url, readonly=readonly)
         memory = url.database in (None, "", ":memory:")
         if ro_path is not None:
             engine = _readonly_engine(ro_path)
@@ -415,7 +436,11 @@ class Store:
 
     def _database_error(self, doing: str, exc: DatabaseError) -> StoreError:
         """A StoreError that names the file, the original cause and what to do about it."""
-        path = _sqlite_path(self.url) if _is_sqlite(self.url) else None
+        if not _is_sqlite(self.url):
+            from orchestrator.store.server import explain_server_error
+
+            return StoreError(explain_server_error(doing, self._shown(), exc.orig))
+        path = _sqlite_path(self.url)
         return StoreError(explain_database_error(doing, self._shown(), path, exc.orig))
 
     @staticmethod
