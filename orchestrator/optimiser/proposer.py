@@ -209,9 +209,16 @@ class Proposer:
 
     # ------------------------------------------------------------------ public
     def propose(
-        self, history: Sequence[Observation], warm_start: dict[str, Any] | None = None
+        self,
+        history: Sequence[Observation],
+        warm_start: dict[str, Any] | None = None,
+        pending: Sequence[Setting] = (),
     ) -> Proposal:
-        """The next setting; raises :class:`SearchExhausted` when a grid is used up."""
+        """The next setting; raises :class:`SearchExhausted` when a grid is used up.
+
+        ``pending``: settings other workers are running now (orchestrator/optimiser/pending.py
+        says how they enter); none for a single rig.
+        """
         t0 = time.perf_counter()
         if warm_start is not None and not isinstance(warm_start, dict):
             raise ValueError(
@@ -223,6 +230,7 @@ class Proposer:
                 raise ValueError(f"history[{i}] must be an Observation, got {type(obs).__name__}")
         abandoned = [o.setting for o in history if o.status == "abandoned"]
         done = [o.setting for o in history if o.status in ("completed", "abandoned")]
+        done += list(pending)  # running elsewhere: not proposed again while there is more
         completed = [o for o in history if o.status == "completed"]
         # Seeds follow the completed trials only: a failed or interrupted trial leaves the
         # proposal unchanged (the setting is retried), as if it had never been attempted.
@@ -242,6 +250,10 @@ class Proposer:
 
         if self.acquisition == "random":
             x = self._random(derive_seed(self.seed, n, 1), abandoned)
+            for k in range(1, 100 if pending else 1):  # another draw while x is running already
+                if not any(same_setting(self.space, x, p) for p in pending):
+                    break
+                x = self._random(derive_seed(self.seed, n, 1 + 1000 * k), abandoned)
             return Proposal(
                 setting=x, phase="random", generation_seconds=time.perf_counter() - t0, **base
             )
@@ -259,7 +271,7 @@ class Proposer:
             raise SearchExhausted("every feasible setting of the space was tried")
 
         with _deterministic(derive_seed(self.seed, n, 2)):
-            return self._model_proposal(completed, abandoned, warm_start, n, t0, base)
+            return self._model_proposal(completed, abandoned, warm_start, n, t0, base, pending)
 
     # ------------------------------------------------------------------ internals
     def _random(self, seed: int, abandoned: Sequence[Setting]) -> Setting:
@@ -316,11 +328,15 @@ class Proposer:
         n: int,
         t0: float,
         base: dict[str, Any],
+        pending: Sequence[Setting] = (),
     ) -> Proposal:
+        from orchestrator.optimiser import pending as believer
+
         x_unit, y = self._xy(completed)
         warm = warm_start or {}
         model, fit_s = gp.fit(x_unit, y, warm.get("objective"), self.fit_subset)
         hp: dict[str, Any] = {"objective": gp.hyperparameters(model)}
+        model = believer.believe(model, believer.unit(self.space, pending))
         duration_model = None
         if self.acquisition == "ei_per_second_plus":
             timed = [o for o in completed if o.duration_s is not None]
@@ -336,6 +352,7 @@ class Proposer:
         fitted = CachedPosterior(model)
         duration = CachedPosterior(duration_model) if duration_model is not None else None
         acqf = acq.make(self.acquisition, fitted, duration, self.ucb_beta)
+        acqf = believer.excluding(acqf, self.space, pending)
         x, value = self._maximise(acqf, abandoned, raw_seed)
         retries = 0
         first_posterior = self._posterior(fitted, x)
@@ -352,6 +369,7 @@ class Proposer:
                 # The same fit with its signal variance scaled (noise, mean, data unchanged).
                 current = CachedPosterior(model, signal_variance_factor=factor)
                 acqf = acq.make(self.acquisition, current, duration, self.ucb_beta)
+                acqf = believer.excluding(acqf, self.space, pending)
                 x, value = self._maximise(acqf, abandoned, raw_seed)
                 std = self._posterior(current, x)[1]
             hp["overexploit_factor"] = len(completed) * 10.0 ** (retries - 1) if retries else 1.0
