@@ -226,3 +226,65 @@ class CampaignProvenance(Base):
     )
     source_dir: Mapped[str | None] = mapped_column(Text)  # the campaign file's folder, absolute
     estimator_hash: Mapped[str | None] = mapped_column(String(64))
+
+
+class CampaignWorker(Base):
+    """One worker (a process driving one rig) that has joined a campaign (docs/multi-rig.md).
+
+    Its heartbeat keeps ``expires_at`` ahead while it runs; ``results list`` shows it. The
+    rig's identity (IDENTIFY), calibration and estimator are recorded as the worker found them;
+    each trial's own copy is in :class:`TrialLease`.
+    """
+
+    __tablename__ = "campaign_workers"
+    __table_args__ = (UniqueConstraint("campaign_id", "name", name="uq_worker_name"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    name: Mapped[str] = mapped_column(String(200), nullable=False)  # default host:port
+    host: Mapped[str] = mapped_column(String(255), nullable=False)
+    pid: Mapped[int] = mapped_column(Integer, nullable=False)
+    token: Mapped[int] = mapped_column(Integer, nullable=False)
+    rig: Mapped[str | None] = mapped_column(Text)  # the port it drives
+    rig_identity: Mapped[str | None] = mapped_column(Text)
+    calibration_json: Mapped[str | None] = mapped_column(Text)
+    estimator_hash: Mapped[str | None] = mapped_column(String(64))
+    grace_seconds: Mapped[float] = mapped_column(Float, nullable=False)
+    started_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    heartbeat_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    expires_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    stopped_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+
+
+class TrialLease(Base):
+    """Who runs a trial now, and with what: the per-trial lease of several workers.
+
+    Created with the trial row, in the claim's transaction (store/claims.py). The worker
+    renews ``expires_at``; every write it makes to the trial checks ``token`` (fencing). A
+    worker that stops renewing loses the trial: another settles it as interrupted (bumping the
+    token, setting ``released_at``) and re-runs the slot.
+    """
+
+    __tablename__ = "trial_leases"
+
+    trial_id: Mapped[int] = mapped_column(
+        ForeignKey("trials.id", ondelete="CASCADE"), primary_key=True
+    )
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    worker: Mapped[str] = mapped_column(String(200), nullable=False)
+    host: Mapped[str] = mapped_column(String(255), nullable=False)
+    pid: Mapped[int] = mapped_column(Integer, nullable=False)
+    token: Mapped[int] = mapped_column(Integer, nullable=False)
+    grace_seconds: Mapped[float] = mapped_column(Float, nullable=False)
+    acquired_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    heartbeat_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    expires_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    released_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    rig: Mapped[str | None] = mapped_column(Text)
+    rig_identity: Mapped[str | None] = mapped_column(Text)
+    calibration_json: Mapped[str | None] = mapped_column(Text)
+    estimator_hash: Mapped[str | None] = mapped_column(String(64))

@@ -18,9 +18,14 @@ if TYPE_CHECKING:
 MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
 # Every revision this code knows, oldest first; the last is the head. A test checks this
 # list against the alembic scripts so the two cannot drift apart.
-KNOWN_REVISIONS: tuple[str, ...] = ("0001_initial", "0002_campaign_lease")
+KNOWN_REVISIONS: tuple[str, ...] = (
+    "0001_initial",
+    "0002_campaign_lease",
+    "0003_trial_leases_multi_worker",
+)
 HEAD_REVISION = KNOWN_REVISIONS[-1]
 LEASE_REVISION = "0002_campaign_lease"  # campaign_leases and campaign_provenance from here on
+WORKERS_REVISION = "0003_trial_leases_multi_worker"  # campaign_workers and trial_leases
 
 
 def reached(revision: str | None, target: str) -> bool:

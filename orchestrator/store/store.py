@@ -16,7 +16,7 @@ import dataclasses
 import datetime as dt
 import json
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -289,6 +289,8 @@ class Store:
         self._read = sessionmaker(read_engine, expire_on_commit=False)
         self._engines = (write_engine, read_engine)
         self._fence: leases.Lease | None = None  # every write checks it (see leases.py)
+        # More checks every fenced write runs (a worker's trial lease: store/claims.py).
+        self.fences: list[Callable[[Session], None]] = []
 
     # ------------------------------------------------------------------ opening
 
@@ -468,6 +470,8 @@ class Store:
             with self._write() as session, session.begin():
                 if fenced and self._fence is not None:
                     leases.check(session, self._fence)
+                for fence in self.fences if fenced else ():
+                    fence(session)
                 yield session
         except IntegrityError:
             raise

@@ -1,0 +1,305 @@
+"""Claiming work when several workers run one campaign: one lock, one trial, one lease.
+
+A worker asks for its next trial with :func:`claim_trial`. Inside ONE write transaction:
+
+1. the campaign row is locked (``SELECT ... FOR UPDATE`` on PostgreSQL; SQLite's
+   ``BEGIN IMMEDIATE``, which the Store always uses for writes, already lets one writer in
+   at a time), so claims of all workers on the campaign are serialised;
+2. every running trial whose lease went stale (no heartbeat for its grace period, or its
+   process gone from this host) is settled as ``interrupted`` and its lease revoked;
+3. the caller's ``choose`` looks at the trials and the settings still running and says what
+   to run (a slot to re-run, or a new slot with its proposal) or why nothing can start
+   (budget reached, as many running as allowed, nothing left to propose);
+4. the trial row and its lease are inserted.
+
+Because the proposal is made under the lock from what the lock protects, two workers never
+get the same slot, the budget is never overrun, and each proposal sees every trial claimed
+before it as pending. The lease's ``token`` fences the trial: :class:`TrialFence` is checked
+in every write the worker's Store makes, so a worker that lost its lease (stopped, cut off,
+taken for dead) cannot write over the re-run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+from sqlalchemy import select, update
+
+from orchestrator.store.leases import LeaseHeld, LeaseLost
+from orchestrator.store.liveness import HELD, STALE, lease_state, this_host
+from orchestrator.store.models import Campaign, CampaignLease, Trial, TrialLease
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
+
+    from orchestrator.store.store import Store, TrialRecord
+
+DEFAULT_TRIAL_GRACE_S = 60.0
+
+
+def _now() -> dt.datetime:
+    return dt.datetime.now(dt.UTC).replace(tzinfo=None)
+
+
+@dataclasses.dataclass(frozen=True)
+class WorkerInfo:
+    """A worker as it records itself: its name and what its rig is."""
+
+    name: str
+    rig: str | None = None
+    rig_identity: str | None = None
+    calibration: dict[str, Any] | None = None
+    estimator_hash: str | None = None
+    grace_seconds: float = DEFAULT_TRIAL_GRACE_S
+
+
+@dataclasses.dataclass(frozen=True)
+class NewTrial:
+    """What ``choose`` asks to start: a slot, its setting and the proposal (a JSON dict)."""
+
+    index: int
+    frequency_hz: float
+    amplitude_deg: float
+    ratio: float | None
+    offset_deg: float
+    proposal: dict[str, Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class NoTrial:
+    """Why nothing starts now; ``final`` when nothing ever will (the campaign is done)."""
+
+    reason: str
+    final: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """A trial this worker now runs, and the lease token that fences its writes."""
+
+    trial_id: int
+    campaign_id: int
+    index: int
+    attempt: int
+    token: int
+    worker: str
+    grace_seconds: float
+    proposal: dict[str, Any]
+    settled: tuple[int, ...] = ()  # stale trials this claim settled as interrupted
+
+
+Choose = Callable[["Sequence[TrialRecord]", "Sequence[TrialRecord]"], "NewTrial | NoTrial"]
+
+
+# ------------------------------------------------------------------------ the claim
+
+
+def claim_trial(
+    store: Store, campaign_id: int, worker: WorkerInfo, choose: Choose
+) -> Claim | NoTrial:
+    """Settle stale trials, then start what ``choose(trials, running)`` picks, atomically.
+
+    ``trials`` are all attempts (index, attempt order) with the stale ones already settled;
+    ``running`` the attempts still running (the pending settings a proposal must know).
+    """
+    from orchestrator.store.store import _trial_record
+
+    with store._writing() as s:
+        s.execute(select(Campaign.id).where(Campaign.id == campaign_id).with_for_update())
+        _refuse_single_runner(s, campaign_id)
+        settled = settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
+        rows = s.scalars(
+            select(Trial)
+            .where(Trial.campaign_id == campaign_id)
+            .order_by(Trial.index, Trial.attempt)
+        ).all()
+        trials = [_trial_record(r) for r in rows]
+        running = [t for t in trials if t.status in ("running", "proposed")]
+        decision = choose(trials, running)
+        if isinstance(decision, NoTrial):
+            return decision
+        attempt = 1 + max((t.attempt for t in trials if t.index == decision.index), default=0)
+        row = _trial_row(campaign_id, decision, attempt)
+        s.add(row)
+        s.flush()
+        now = _now()
+        s.add(
+            TrialLease(
+                trial_id=row.id,
+                campaign_id=campaign_id,
+                worker=worker.name,
+                host=this_host(),
+                pid=os.getpid(),
+                token=1,
+                grace_seconds=worker.grace_seconds,
+                acquired_at=now,
+                heartbeat_at=now,
+                expires_at=now + dt.timedelta(seconds=worker.grace_seconds),
+                rig=worker.rig,
+                rig_identity=worker.rig_identity,
+                calibration_json=None
+                if worker.calibration is None
+                else json.dumps(worker.calibration),
+                estimator_hash=worker.estimator_hash,
+            )
+        )
+        s.flush()
+        return Claim(
+            row.id,
+            campaign_id,
+            decision.index,
+            attempt,
+            1,
+            worker.name,
+            worker.grace_seconds,
+            decision.proposal,
+            tuple(settled),
+        )
+
+
+def _refuse_single_runner(s: Session, campaign_id: int) -> None:
+    """Workers do not share a campaign with a live single-process run (its lease)."""
+    row = s.scalar(
+        select(CampaignLease).where(
+            CampaignLease.campaign_id == campaign_id, CampaignLease.scope == "campaign"
+        )
+    )
+    if row is None:
+        return
+    if lease_state(row.host, row.pid, row.expires_at, row.released_at, _now()) == HELD:
+        raise LeaseHeld(
+            f"it is being run by process {row.pid} on {row.host} as a single-worker run; "
+            "stop it (Ctrl-C), then start the workers"
+        )
+
+
+def _finite(value: Any) -> float | None:
+    if value is None:
+        return None
+    out = float(value)
+    return out if math.isfinite(out) else None
+
+
+def _trial_row(campaign_id: int, new: NewTrial, attempt: int) -> Trial:
+    """The trial row as ``Store.begin_trial`` writes it (status running)."""
+    p = new.proposal
+    retries = p.get("overexploit_retries")
+    return Trial(
+        campaign_id=campaign_id,
+        index=int(new.index),
+        attempt=int(attempt),
+        status="running",
+        frequency_hz=float(new.frequency_hz),
+        amplitude_deg=float(new.amplitude_deg),
+        ratio=_finite(new.ratio),
+        offset_deg=float(new.offset_deg),
+        started_at=_now(),
+        proposal_phase=p.get("phase"),
+        acquisition_value=_finite(p.get("acquisition_value")),
+        posterior_mean=_finite(p.get("posterior_mean")),
+        posterior_std=_finite(p.get("posterior_std")),
+        overexploit_retries=None if retries is None else int(retries),
+        fit_seconds=_finite(p.get("fit_seconds")),
+        generation_seconds=_finite(p.get("generation_seconds")),
+        proposal_json=json.dumps(p, allow_nan=False, default=_json_default) if p else None,
+    )
+
+
+def _json_default(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"not JSON-able: {type(value).__name__}")
+
+
+# ------------------------------------------------------------------------ stale trials
+
+
+def settle_stale(s: Session, campaign_id: int, reason: str) -> list[int]:
+    """Mark running trials whose lease is stale (or that have none) interrupted; revoke the
+    leases (token + 1, so the old holder's fenced writes fail). Their trial ids."""
+    now = _now()
+    stmt = (
+        select(Trial, TrialLease)
+        .outerjoin(TrialLease, TrialLease.trial_id == Trial.id)
+        .where(Trial.campaign_id == campaign_id, Trial.status.in_(("running", "proposed")))
+        .order_by(Trial.index, Trial.attempt)
+    )
+    settled = []
+    for trial, lease in s.execute(stmt).all():
+        if lease is not None:
+            state = lease_state(lease.host, lease.pid, lease.expires_at, lease.released_at, now)
+            if state != STALE:
+                continue
+            age = (now - lease.heartbeat_at).total_seconds()
+            why = f"{reason}: worker {lease.worker} sent no heartbeat for {age:.0f} s"
+            s.execute(
+                update(TrialLease)
+                .where(TrialLease.trial_id == trial.id, TrialLease.token == lease.token)
+                .values(token=lease.token + 1, released_at=now, expires_at=now)
+                .execution_options(synchronize_session=False)
+            )
+        else:
+            why = f"{reason}: left running by a run that ended without closing it"
+        trial.status = "interrupted"
+        trial.reason = why
+        trial.finished_at = now
+        settled.append(trial.id)
+    s.flush()
+    return settled
+
+
+# ------------------------------------------------------------------------ fencing
+
+
+class TrialFence:
+    """Checked in every write of the worker's Store while it runs ``claim``'s trial."""
+
+    def __init__(self, claim: Claim) -> None:
+        self.claim = claim
+
+    def __call__(self, s: Session) -> None:
+        row = s.execute(
+            select(TrialLease.token, TrialLease.released_at).where(
+                TrialLease.trial_id == self.claim.trial_id
+            )
+        ).first()
+        if row is None or row[0] != self.claim.token or row[1] is not None:
+            raise LeaseLost(
+                f"worker {self.claim.worker} lost the lease of trial {self.claim.index} "
+                f"(attempt {self.claim.attempt}): it sent no heartbeat for "
+                f"{self.claim.grace_seconds:g} s and another worker settled the trial; "
+                "nothing of it is written"
+            )
+
+
+def renew_trial(s: Session, claim: Claim) -> bool:
+    """Push the trial's lease on; False when it is no longer this worker's."""
+    now = _now()
+    done = s.execute(
+        update(TrialLease)
+        .where(
+            TrialLease.trial_id == claim.trial_id,
+            TrialLease.token == claim.token,
+            TrialLease.released_at.is_(None),
+        )
+        .values(heartbeat_at=now, expires_at=now + dt.timedelta(seconds=claim.grace_seconds))
+        .execution_options(synchronize_session=False)
+    )
+    return bool(done.rowcount == 1)  # type: ignore[attr-defined]
+
+
+def release_trial(s: Session, claim: Claim) -> None:
+    """The trial is closed: its lease ends (no longer renewed, never taken over)."""
+    now = _now()
+    s.execute(
+        update(TrialLease)
+        .where(TrialLease.trial_id == claim.trial_id, TrialLease.token == claim.token)
+        .values(released_at=now, expires_at=now)
+        .execution_options(synchronize_session=False)
+    )
