@@ -335,6 +335,8 @@ class BudgetConfig(_Model):
     max_hours: float | None = Field(None, gt=0, le=24 * 365)
     # A clock time ("07:30", the next one after the campaign starts) or an ISO date-time.
     stop_at: str | None = None
+    # How many trials may run at once on the campaign's workers (docs/multi-rig.md).
+    max_concurrent: int = Field(1, ge=1, le=1000)
 
     @field_validator("stop_at", mode="before")
     @classmethod
