@@ -93,6 +93,19 @@ def run(
     db: DbOpt = None,
     allow_estimator_change: AllowEstimatorOpt = False,
     lease_grace: LeaseGraceOpt = 60.0,
+    worker: Annotated[
+        str | None,
+        typer.Option(
+            "--worker",
+            help="join the campaign as one of several workers under this name (default "
+            "host:port; docs/multi-rig.md)",
+            metavar="NAME",
+        ),
+    ] = None,
+    rig: Annotated[
+        str | None,
+        typer.Option("--rig", help="this worker's rig port (overrides rig.port)", metavar="PORT"),
+    ] = None,
 ) -> None:
     """Run a campaign: propose, run the trial, estimate, score, store, until the budget.
 
@@ -111,6 +124,19 @@ def run(
 
     if extend and not resume:
         raise UserInputError("--extend only applies with --resume (to continue a campaign)")
+    from orchestrator.worker import run_worker_file, worker_mode
+
+    if worker_mode(file, worker, rig):
+        if resume or extend or allow_estimator_change:
+            raise UserInputError(
+                "--resume, --extend and --allow-estimator-change are for a single-rig run; "
+                "a worker joins its campaign as it is (docs/multi-rig.md)"
+            )
+        outcome = _guarded(
+            run_worker_file, file, worker=worker, rig_port=rig, db_url=_url(db), grace_s=lease_grace
+        )
+        _finish(outcome)
+        return
     outcome = _guarded(
         run_file,
         file,

@@ -1,0 +1,333 @@
+"""A worker: one rig's process on a campaign that several rigs run at once (docs/multi-rig.md).
+
+``tentacle run FILE --worker NAME [--rig PORT] [--db URL]``, the same command on each rig's
+computer. The first worker creates the campaign; the others join it. Each loop turn claims
+a trial atomically (store/claims.py: the proposal sees what the other rigs are running),
+runs it on this worker's rig exactly as the single-rig runner does, and closes it under the
+trial's lease (fenced: a worker that lost the lease writes nothing). A heartbeat thread
+renews the worker's row and the trial's lease; a worker that dies loses them after the
+grace period (at once on the same host: its pid is gone) and another worker settles its
+trial as interrupted and re-runs the slot. A restarted worker joins again under its name.
+
+Without ``--worker`` (and ``budget.max_concurrent: 1``) ``tentacle run`` is the single-rig
+runner, unchanged, with its exact resume.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from orchestrator.config import CampaignConfig, compare_configs, config_from_stored, config_hash
+from orchestrator.display import CampaignDisplay
+from orchestrator.errors import UserInputError
+from orchestrator.interrupts import InterruptGuard, TrialAborted
+from orchestrator.runner import (
+    CampaignRunner,
+    RunOutcome,
+    _attach_log,
+    _setting_text,
+    build_proposer,
+    check_search_space,
+    check_trial_length,
+    connect_rig,
+    load_estimator,
+    log_path_for,
+)
+from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
+from orchestrator.store.coordination import Beat, Coordinator
+from orchestrator.store.leases import LeaseHeld, LeaseLost
+from orchestrator.store.liveness import this_host
+from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
+from orchestrator.worker_choice import Chooser, shared_state
+
+log = logging.getLogger("tentacle.campaign")
+
+POLL_S = 0.2  # how often a worker with nothing to start asks again
+PER_RIG = ("rig.port",)  # fields each worker may set for its own rig (--rig)
+
+
+def default_name(port: str) -> str:
+    return f"{this_host()}:{port}"
+
+
+def with_port(config: CampaignConfig, port: str | None) -> CampaignConfig:
+    """The campaign with this worker's rig port (``--rig`` overrides the file's)."""
+    if port is None:
+        return config
+    rig = config.rig.model_copy(update={"port": port})
+    out = config.model_copy(update={"rig": rig})
+    out._source = config.source
+    return out
+
+
+def join_campaign(
+    store: Store, config: CampaignConfig, yaml_text: str, where: str
+) -> CampaignRecord:
+    """The campaign of this name: created by the first worker, the same for the others."""
+    from orchestrator import __version__
+
+    for _ in range(2):
+        record = store.get_campaign(config.name)
+        if record is not None:
+            break
+        source = config.source.resolve().parent if config.source is not None else None
+        try:
+            return store.create_campaign(
+                config.name,
+                yaml_text,
+                config_hash(config),
+                __version__,
+                source_dir=None if source is None else str(source),
+            )
+        except CampaignExists:
+            continue  # another worker created it this moment: join that one
+    assert record is not None
+    stored = config_from_stored(record.yaml_text, f"{config.name} (stored)")
+    diff = compare_configs(stored, config)
+    differs = [p for p in diff.allowed + diff.refused if p not in PER_RIG]
+    if differs:
+        raise UserInputError(
+            f"{where}: campaign {config.name!r} was started from another file: "
+            f"{', '.join(differs)} differ; every worker must run the same campaign file "
+            "(only the rig port may differ, with --rig)"
+        )
+    return record
+
+
+class WorkerRunner(CampaignRunner):
+    """The single-rig runner's trial, rig and display handling, with claimed trials."""
+
+    def __init__(self, *args: Any, coordinator: Coordinator, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.coordinator = coordinator
+        self.chooser: Chooser | None = None
+
+    def run(self) -> RunOutcome:
+        outcome = RunOutcome(campaign=self.config.name, stop_reason="")
+        status, reason = "stopped", ""
+        try:
+            self.proposer = build_proposer(self.config)
+            self.chooser = Chooser(self.config, self.proposer)
+            self._event(f"worker {self.coordinator.info.name} joined; estimator loaded")
+            self.store.set_campaign_status(self.campaign.id, "running")
+            status, reason = self._loop(outcome)
+        except TrialAborted:
+            status, reason = "interrupted", "aborted by a second Ctrl-C"
+            outcome.exit_code = self.guard.exit_code or 130
+        except BaseException as exc:
+            status, reason = "failed", f"{type(exc).__name__}: {exc}"
+            raise
+        finally:
+            self.guard.closing()
+            self._wrap_up(outcome, status, reason, failing=status == "failed")
+        return outcome
+
+    def _wrap_up(self, outcome: RunOutcome, status: str, reason: str, *, failing: bool) -> None:
+        self._shutdown_rig()
+        outcome.stop_reason = reason
+        outcome.timings = self.timings
+        try:
+            others = [w for w in self._live_workers() if w != self.coordinator.info.name]
+            if status == "completed" or not others:  # the campaign's state, not just ours
+                self.store.set_campaign_status(self.campaign.id, status, reason)
+            state = shared_state(self.config, self.store.trials(self.campaign.id))
+            outcome.counts = state.slots.counts
+            self._refresh(state.slots)
+        except Exception as exc:
+            if not failing:
+                raise
+            log.error("%s: could not record the end of the run (%s)", self.config.name, exc)
+        finally:
+            self.progress.current_index = None
+            self._event(f"worker {self.coordinator.info.name} {status}: {reason}")
+
+    def _live_workers(self) -> list[str]:
+        from orchestrator.store import workers
+
+        with self.store._reading() as s:
+            return workers.live_workers(s, self.campaign.id)
+
+    def _loop(self, outcome: RunOutcome) -> tuple[str, str]:
+        assert self.chooser is not None
+        waiting = ""
+        while True:
+            if self._rig_loss.pending is not None:
+                self._recover_rig()
+            if self.guard.stop_requested:
+                outcome.exit_code = self.guard.exit_code
+                return "stopped", f"stopped by {self.guard.signal_name} after the current trial"
+            t_start = time.perf_counter()
+            got = self.coordinator.claim(self.chooser)
+            if self.chooser.last_state is not None:
+                self._refresh(self.chooser.last_state.slots)
+            if isinstance(got, NoTrial):
+                if got.final:
+                    return "completed", got.reason
+                if got.reason != waiting:
+                    self._event(f"waiting: {got.reason}")
+                    waiting = got.reason
+                time.sleep(POLL_S)
+                continue
+            waiting = ""
+            for trial_id in got.settled:
+                self._event(f"settled trial id {trial_id} of a stale worker: interrupted")
+            self._run_claimed(got, time.perf_counter() - t_start, t_start)
+            outcome.trials_run += 1
+
+    def _run_claimed(self, claim: Claim, propose_s: float, t_start: float) -> None:
+        from orchestrator.optimiser import Proposal
+
+        proposal = Proposal.from_dict(claim.proposal)
+        s = proposal.setting
+        plan = self._plan(claim.index, s.frequency_hz, s.amplitude_deg)
+        text = _setting_text(s.frequency_hz, s.amplitude_deg, self.config.f0_hz)
+        self.progress.current_index = claim.index
+        self.progress.current_setting = text
+        self.progress.start_trial(plan.physical_seconds)
+        try:
+            self._acquire_and_store(
+                claim.trial_id, claim.index, proposal, plan, propose_s, t_start, text
+            )
+        except LeaseLost as exc:
+            self.progress.end_trial()
+            self._event(f"trial {claim.index}: {exc}", logging.WARNING)
+        except TrialAborted:
+            self.progress.end_trial()
+            servo = self._servo_after_abort(self._park_now())
+            self._close_aborted(claim.trial_id)
+            self._event(f"trial {claim.index} interrupted ({servo})", logging.WARNING)
+            raise
+        finally:
+            self.coordinator.finished()
+        if not self.guard.stop_requested and plan.recover:
+            from orchestrator.plan import execute
+
+            execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
+
+
+def rig_info(
+    rig: Any, config: CampaignConfig, name: str, estimator_hash: str, grace_s: float
+) -> WorkerInfo:
+    identity = getattr(rig, "identity", None)
+    calibration = config.rig.calibration.model_dump(mode="json")
+    return WorkerInfo(
+        name=name,
+        rig=config.rig.port,
+        rig_identity=None if identity is None else _identity_text(identity),
+        calibration=calibration,
+        estimator_hash=estimator_hash,
+        grace_seconds=grace_s,
+    )
+
+
+def _identity_text(identity: Any) -> str:
+    if dataclasses.is_dataclass(identity) and not isinstance(identity, type):
+        fields = dataclasses.asdict(identity)
+        return ", ".join(f"{k}={v}" for k, v in fields.items())
+    return str(identity)
+
+
+def run_worker(
+    config: CampaignConfig,
+    yaml_text: str,
+    *,
+    worker: str | None,
+    rig_port: str | None = None,
+    db_url: str | None = None,
+    display: CampaignDisplay | None = None,
+    grace_s: float = 60.0,
+) -> RunOutcome:
+    """Join (or start) the campaign as one worker and run trials until it is done."""
+    config = with_port(config, rig_port)
+    url = db_url or config.database
+    where = str(config.source) if config.source else config.name
+    name = worker or default_name(config.rig.port)
+    estimator = load_estimator(config)
+    check_trial_length(config, estimator, where)
+    check_search_space(config, where)
+    rig = connect_rig(config, where)  # an exclusive open: a port another worker has is refused
+    try:
+        store = Store.open(url)
+    except StoreError as exc:
+        rig.close()
+        raise UserInputError(f"{where}: {exc}") from None
+    beat: Beat | None = None
+    handler: logging.Handler | None = None
+    coordinator: Coordinator | None = None
+    try:
+        record = join_campaign(store, config, yaml_text, where)
+        info = rig_info(rig, config, name, estimator.content_hash, grace_s)
+        coordinator = Coordinator(store, record.id, info)
+        try:
+            coordinator.join()
+        except LeaseHeld as exc:
+            raise UserInputError(f"{where}: campaign {config.name!r}: {exc}") from None
+        beat = Beat(coordinator).start()
+        path = log_path_for(url, config.name)
+        handler = _attach_log(path)
+        log.info("%s: worker %s joined (rig %s)", config.name, name, config.rig.port)
+        display = display or CampaignDisplay()
+        notice = getattr(display, "stop_requested", None)
+        with InterruptGuard(on_first=notice) as guard, display:
+            runner = WorkerRunner(
+                config,
+                store,
+                record,
+                guard=guard,
+                display=display,
+                estimator=estimator,
+                coordinator=coordinator,
+            )
+            runner.rig = rig
+            try:
+                outcome = runner.run()
+            except LeaseHeld as exc:
+                raise UserInputError(f"{where}: campaign {config.name!r}: {exc}") from None
+        outcome.log_path = Path(path)
+        outcome.database = url
+        return outcome
+    finally:
+        rig.close()
+        if beat is not None:
+            beat.stop()
+        if coordinator is not None:
+            try:
+                coordinator.leave()
+            except Exception as exc:
+                log.warning("leaving the campaign failed (the worker expires by itself): %s", exc)
+        if handler is not None:
+            log.removeHandler(handler)
+            handler.close()
+        store.close()
+
+
+def worker_mode(path: str | Path, worker: str | None, rig_port: str | None) -> bool:
+    """Whether ``tentacle run`` runs as a worker: ``--worker``/``--rig`` given, or a file
+    that lets several trials run at once (``budget.max_concurrent`` > 1)."""
+    if worker is not None or rig_port is not None:
+        return True
+    from orchestrator.config import load_campaign
+
+    return load_campaign(path).budget.max_concurrent > 1
+
+
+def run_worker_file(
+    path: str | Path,
+    *,
+    worker: str | None,
+    rig_port: str | None = None,
+    db_url: str | None = None,
+    grace_s: float = 60.0,
+) -> RunOutcome:
+    """``tentacle run FILE --worker NAME``: validate the file completely, then work."""
+    from orchestrator.config import load_campaign
+
+    config = load_campaign(path)
+    text = Path(path).read_text(encoding="utf-8")
+    return run_worker(
+        config, text, worker=worker, rig_port=rig_port, db_url=db_url, grace_s=grace_s
+    )
