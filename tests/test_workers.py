@@ -1,0 +1,190 @@
+"""Several workers on one campaign, as real processes: kill -9, re-run, rejoin, one port each.
+
+Independent truths: the workers are real ``tentacle run --worker`` subprocesses on
+real-time simulated rigs, sharing a real PostgreSQL server (tests/postgres_support.py) or an
+SQLite file; one is killed with SIGKILL at a moment drawn at random while it runs a trial
+(no handler runs, nothing is closed); what they all left is read back with psycopg or
+sqlite3 directly. The serial port is a real pty with the simulated firmware on its far end.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+import tty
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.postgres_support import PostgresServer
+from tests.test_campaign_e2e import finished, tentacle
+
+CAMPAIGN = """\
+name: shared
+tentacle: {{material: dragonskin}}
+rig:
+  port: "{port}"
+  sample_rate_hz: 500
+  timeouts: {{read_s: {read_s}}}
+search_space:
+  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
+  amplitude_deg: {{values: [10, 20, 30]}}
+objective: {{metric: twi, direction: maximize}}
+optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 3, seed: 5}}
+protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: {cycles}, rest_s: 0}}
+budget: {{max_trials: {trials}, max_concurrent: 3}}
+failure_budget: {{max_consecutive: 4, max_total: 12, retries: 2}}
+database: "sqlite:///{folder}/r.db"
+"""
+SIM = "sim://dragonskin?seed=3&realtime=1"
+
+QUERY = (
+    'SELECT t.id, t."index", t.attempt, t.status, l.worker FROM trials t '
+    'LEFT JOIN trial_leases l ON l.trial_id = t.id ORDER BY t."index", t.attempt'
+)
+
+
+def write(folder: Path, *, trials: int, cycles: int, port: str = SIM, read_s: float = 0.5) -> Path:
+    path = folder / "shared.yaml"
+    text = CAMPAIGN.format(port=port, trials=trials, cycles=cycles, folder=folder, read_s=read_s)
+    path.write_text(text)
+    return path
+
+
+class Rows:
+    """The trials as the database itself returns them (psycopg or sqlite3, no Store)."""
+
+    def __init__(self, server: PostgresServer | None, url: str, folder: Path) -> None:
+        self.server, self.url, self.folder = server, url, folder
+
+    def __call__(self, sql: str = QUERY) -> list[tuple[Any, ...]]:
+        if self.server is None:
+            try:
+                con = sqlite3.connect(f"file:{self.folder / 'r.db'}?mode=ro", uri=True, timeout=30)
+                try:
+                    return [tuple(r) for r in con.execute(sql)]
+                finally:
+                    con.close()
+            except sqlite3.OperationalError:
+                return []  # not created yet
+        with self.server.connect(self.url.rsplit("/", 1)[1]) as con:  # type: ignore[attr-defined]
+            try:
+                return [tuple(r) for r in con.execute(sql).fetchall()]
+            except Exception:
+                return []  # the tables are not created yet
+
+
+def wait_until(check: Any, procs: list[subprocess.Popen[str]], timeout: float = 150) -> Any:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        got = check()
+        if got:
+            return got
+        for p in procs:
+            if p.poll() is not None and p.returncode != 0:
+                raise AssertionError(
+                    f"a worker ended early ({p.returncode}): {p.stderr.read()[-3000:]}"
+                )  # type: ignore[union-attr]
+        time.sleep(0.05)
+    raise AssertionError("timed out")
+
+
+def worker(path: Path, name: str, db: str, cwd: Path) -> subprocess.Popen[str]:
+    return tentacle("run", str(path), "--worker", name, "--db", db, cwd=cwd)
+
+
+@pytest.mark.slow
+def test_kill9_of_one_worker_of_three_loses_no_trial_and_runs_no_slot_twice(
+    postgres_server: PostgresServer, postgres_url: str, tmp_path: Path
+) -> None:
+    budget = 6
+    path = write(tmp_path, trials=budget, cycles=3)
+    rows = Rows(postgres_server, postgres_url, tmp_path)
+    rng = random.Random(int(os.environ.get("TENTACLE_KILL_SEED", time.time_ns() % 10_000)))
+    procs = {n: worker(path, n, postgres_url, tmp_path) for n in ("a", "b", "c")}
+    victim = "b"
+    wait_until(
+        lambda: [r for r in rows() if r[3] == "running" and r[4] == victim], list(procs.values())
+    )
+    time.sleep(rng.uniform(0.0, 1.5))  # a random moment of its trial (or just after it)
+    procs[victim].kill()  # SIGKILL: no clean-up, its leases are never released
+    procs[victim].wait()  # reaped: its pid is gone, so its leases are stale at once
+    killed_rows = [r for r in rows() if r[4] == victim and r[3] == "running"]
+    # Another worker settles the dead worker's trial as interrupted and re-runs the slot.
+    if killed_rows:
+        killed = killed_rows[0]
+        wait_until(
+            lambda: [r for r in rows() if r[1] == killed[1] and r[2] > killed[2]],
+            [procs["a"], procs["c"]],
+        )
+    else:
+        killed = None  # it was killed between two trials: nothing of it was running
+    procs["b2"] = worker(path, victim, postgres_url, tmp_path)  # the same worker, restarted
+    results = {n: finished(p) for n, p in procs.items() if n != victim}
+    for name, (rc, _, err) in results.items():
+        assert rc == 0, f"{name}: {err[-3000:]}"
+        assert "Traceback" not in err
+    final = rows()
+    completed = Counter(r[1] for r in final if r[3] == "completed")
+    assert completed == dict.fromkeys(range(budget), 1)  # every slot once, none lost or twice
+    assert all(r[3] in ("completed", "interrupted") for r in final), final
+    if killed is not None:
+        (settled,) = [r for r in final if r[0] == killed[0]]
+        assert settled[3] == "interrupted"
+        rerun = [r for r in final if r[1] == killed[1] and r[3] == "completed"]
+        assert rerun and rerun[0][2] > killed[2]
+    workers = rows("SELECT name, token, stopped_at FROM campaign_workers ORDER BY name")
+    assert [(w[0], w[1]) for w in workers] == [("a", 1), ("b", 2), ("c", 1)]  # b rejoined
+    assert all(w[2] is not None for w in workers)  # every live worker left cleanly
+    status = rows("SELECT status FROM campaigns")
+    assert status == [("completed",)]
+
+
+def test_two_workers_on_one_serial_port_the_second_is_refused(tmp_path: Path) -> None:
+    from benchmarks.bench_serial import PtyDevice
+    from drivers.sim.firmware import SimFirmware
+    from drivers.sim.twin import Twin
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("needs a Linux pty")
+    twin = Twin.from_preset("dragonskin", seed=3)
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    device = PtyDevice(SimFirmware(twin, twin.calibration), master)
+    device.start()
+    port = os.ttyname(slave)
+    path = write(tmp_path, trials=2, cycles=2)
+    db = str(tmp_path / "r.db")
+    rows = Rows(None, db, tmp_path)
+    first = tentacle("run", str(path), "--worker", "one", "--rig", port, "--db", db, cwd=tmp_path)
+    try:
+        # Joined: it opened (and locked) the port before it touched the database. Stopped
+        # there, it keeps the port held whatever the far end does (the pty firmware is slow
+        # on a loaded machine, and a stalled rig is closed and reopened).
+        wait_until(lambda: rows("SELECT name FROM campaign_workers"), [first])
+        first.send_signal(signal.SIGSTOP)
+        rc, _, err = finished(
+            tentacle("run", str(path), "--worker", "two", "--rig", port, "--db", db, cwd=tmp_path)
+        )
+        assert rc == 2, err[-3000:]
+        text = " ".join(err.split())
+        assert "another process has it open" in text and "Traceback" not in err
+        # Refused before it touched anything: no worker row, no trial of its own.
+        assert rows("SELECT name FROM campaign_workers") == [("one",)]
+        assert [r for r in rows() if r[4] == "two"] == []
+    finally:
+        first.send_signal(signal.SIGCONT)
+        first.kill()
+        first.wait()
+        device.stop.set()
+        device.join()
+        os.close(master)
+        os.close(slave)
