@@ -9,6 +9,7 @@ sqlite3 directly. The serial port is a real pty with the simulated firmware on i
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -117,6 +118,14 @@ def test_kill9_of_one_worker_of_three_loses_no_trial_and_runs_no_slot_twice(
     procs[victim].kill()  # SIGKILL: no clean-up, its leases are never released
     procs[victim].wait()  # reaped: its pid is gone, so its leases are stale at once
     killed_rows = [r for r in rows() if r[4] == victim and r[3] == "running"]
+    rc, out, err = finished(
+        tentacle("results", "list", "--db", postgres_url, "--json", cwd=tmp_path)
+    )
+    assert rc == 0, err
+    (listed,) = json.loads(out)["campaigns"]
+    states = {w["name"]: w["state"] for w in listed["workers"]}
+    assert states["b"] == "stale"  # its process is gone: shown stale, not running
+    assert listed["status"] == "running"  # a and c still renew their heartbeats
     # Another worker settles the dead worker's trial as interrupted and re-runs the slot.
     if killed_rows:
         killed = killed_rows[0]

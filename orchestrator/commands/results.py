@@ -181,6 +181,7 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         try:
             rows = [
                 campaign_json(s["campaign"], s["counts"], s["lease"])
+                | ({"workers": s["workers"]} if s["workers"] else {})
                 for s in store.campaign_summaries()
             ]
         finally:
@@ -206,6 +207,9 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
             (r["updated_at"] or "")[:19],
         )
     _console().print(table)
+    from orchestrator.store.worker_views import print_workers
+
+    print_workers(_console(), rows)  # several rigs on one campaign (docs/multi-rig.md)
 
 
 # ------------------------------------------------------------------------------ show

@@ -74,7 +74,12 @@ def _summaries(con: sqlite3.Connection) -> list[dict[str, Any]]:
         "SELECT campaign_id, status, count(*) FROM trials GROUP BY campaign_id, status"
     ):
         counts.setdefault(cid, {})[status] = n
+    from orchestrator.store.worker_views import campaign_liveness, quick_workers
+
     leases = _lease_states(con)
+    workers = quick_workers(con)
+    for cid, found in workers.items():
+        leases[cid] = campaign_liveness(leases.get(cid), found)  # type: ignore[assignment]
     out = []
     for row in con.execute(
         "SELECT id, name, status, status_reason, config_hash, software_version, "
@@ -94,6 +99,7 @@ def _summaries(con: sqlite3.Connection) -> list[dict[str, Any]]:
                 "trials_by_status": dict(sorted(by.items())),
                 "lease": leases.get(row[0]),
             }
+            | ({"workers": workers[row[0]]} if row[0] in workers else {})
         )
     return out
 

@@ -599,7 +599,18 @@ class Store:
                 if self._has_leases:
                     lease = leases.info(s, summary["campaign"].id)
                 summary["lease"] = None if lease is None else lease.state
+                self._add_workers(s, summary)
             return out
+
+    def _add_workers(self, s: Session, summary: dict[str, Any]) -> None:
+        """The campaign's workers (revision 0003 on; store/worker_views.py)."""
+        from orchestrator.store import worker_views, workers
+
+        found = []
+        if schema.reached(self.revision, schema.WORKERS_REVISION):
+            found = [worker_views.worker_json(w) for w in workers.states(s, summary["campaign"].id)]
+        summary["workers"] = found
+        summary["lease"] = worker_views.campaign_liveness(summary["lease"], found)
 
     def set_campaign_status(self, campaign_id: int, status: str, reason: str | None = None) -> None:
         if status not in CAMPAIGN_STATUSES:

@@ -1,0 +1,102 @@
+"""The workers of shared campaigns as ``tentacle results list`` shows them (JSON and a table).
+
+Read two ways, like the rest of the listing: through the Store (any database), or with plain
+``sqlite3`` for the fast path of an SQLite file (store/quick.py). A campaign run by workers
+has no campaign-wide lease; its liveness is its workers': ``held`` while any of them renews
+its heartbeat, else ``stale`` (so a campaign whose workers all died shows as stale, not
+running for ever).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import sqlite3
+from typing import TYPE_CHECKING, Any
+
+from orchestrator.store.liveness import HELD, RELEASED, STALE, lease_state
+
+if TYPE_CHECKING:
+    from orchestrator.store.workers import WorkerState
+
+
+def _iso(value: dt.datetime) -> str:
+    return value.replace(tzinfo=dt.UTC).isoformat()
+
+
+def worker_json(w: WorkerState) -> dict[str, Any]:
+    return {
+        "name": w.name,
+        "host": w.host,
+        "rig": w.rig,
+        "state": w.state,
+        "last_heartbeat": _iso(w.heartbeat_at),
+        "running_trial": w.running_index,
+    }
+
+
+def campaign_liveness(lease: str | None, workers: list[dict[str, Any]]) -> str | None:
+    """The campaign's lease state, or its workers' when it is run by workers."""
+    if lease is not None or not workers:
+        return lease
+    states = {w["state"] for w in workers}
+    if HELD in states:
+        return HELD
+    return STALE if STALE in states else RELEASED
+
+
+def quick_workers(con: sqlite3.Connection) -> dict[int, list[dict[str, Any]]]:
+    """campaign id -> its workers, straight from an SQLite file (none before revision 0003)."""
+    has = con.execute(
+        "SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = 'campaign_workers'"
+    ).fetchone()
+    if not has:
+        return {}
+    now = dt.datetime.now(dt.UTC).replace(tzinfo=None)
+    running = {
+        (cid, worker): index
+        for cid, worker, index in con.execute(
+            'SELECT l.campaign_id, l.worker, t."index" FROM trial_leases l JOIN trials t '
+            "ON t.id = l.trial_id WHERE l.released_at IS NULL AND t.status = 'running'"
+        )
+    }
+    out: dict[int, list[dict[str, Any]]] = {}
+    for cid, name, host, pid, rig, beat, expires, stopped in con.execute(
+        "SELECT campaign_id, name, host, pid, rig, heartbeat_at, expires_at, stopped_at "
+        "FROM campaign_workers ORDER BY campaign_id, name"
+    ):
+        gone = None if stopped is None else dt.datetime.fromisoformat(stopped)
+        state = lease_state(host, pid, dt.datetime.fromisoformat(expires), gone, now)
+        out.setdefault(cid, []).append(
+            {
+                "name": name,
+                "host": host,
+                "rig": rig,
+                "state": state,
+                "last_heartbeat": _iso(dt.datetime.fromisoformat(beat)),
+                "running_trial": None if state == RELEASED else running.get((cid, name)),
+            }
+        )
+    return out
+
+
+def print_workers(console: Any, campaigns: list[dict[str, Any]]) -> None:
+    """A table of the workers (only when some campaign has any), under the campaign list."""
+    from rich.table import Table
+    from rich.text import Text
+
+    rows = [(c["name"], w) for c in campaigns for w in c.get("workers") or ()]
+    if not rows:
+        return
+    table = Table(title="Workers")
+    for col in ("campaign", "worker", "rig", "state", "last heartbeat (UTC)", "running"):
+        table.add_column(col)
+    for campaign, w in rows:
+        table.add_row(
+            Text(campaign),  # user text, never parsed as markup
+            Text(w["name"]),
+            Text(w["rig"] or "-"),
+            w["state"],
+            w["last_heartbeat"][:19],
+            "-" if w["running_trial"] is None else str(w["running_trial"]),
+        )
+    console.print(table)
