@@ -24,8 +24,8 @@ from typing import Any
 
 import pytest
 
+from tests.orchestrator.test_campaign_e2e import finished, tentacle
 from tests.postgres_support import PostgresServer
-from tests.test_campaign_e2e import finished, tentacle
 
 CAMPAIGN = """\
 name: shared

@@ -16,8 +16,8 @@ import pytest
 from orchestrator.database_url import cli_db_url
 from orchestrator.errors import UserInputError
 from orchestrator.store import Store, StoreError
+from tests.orchestrator.test_campaign_e2e import finished, tentacle, write_campaign
 from tests.postgres_support import PASSWORD, SUPERUSER, PostgresServer, free_port
-from tests.test_campaign_e2e import finished, tentacle, write_campaign
 
 
 def flat(text: str) -> str:
