@@ -35,6 +35,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -42,7 +43,7 @@ from benchmarks._table import print_table
 
 REPO = Path(__file__).resolve().parents[1]
 CAMPAIGN = """\
-name: bench-multi
+name: bench-multi-{workers}
 tentacle: {{material: dragonskin}}
 rig:
   port: "sim://dragonskin?seed=3&realtime=1"
@@ -64,15 +65,16 @@ CYCLES = (1, 4)  # warm-up, measured: the trial's duration in the efficiency sim
 # ----------------------------------------------------------------------------- throughput
 
 
-def _run_workers(folder: Path, n: int, trials: int, cycles: int) -> float:
+def _run_workers(folder: Path, n: int, trials: int, cycles: int, url: str | None) -> float:
     db = folder / f"w{n}.db"
     path = folder / f"w{n}.yaml"
-    path.write_text(CAMPAIGN.format(trials=trials, cycles=cycles, db=db))
+    path.write_text(CAMPAIGN.format(workers=n, trials=trials, cycles=cycles, db=db))
     env = dict(os.environ, PYTHONPATH=str(REPO))
+    where = ["--db", url] if url is not None else []
     t0 = time.perf_counter()
     procs = [
         subprocess.Popen(
-            [sys.executable, "-m", "orchestrator", "run", str(path), "--worker", f"rig{i}"],
+            [sys.executable, "-m", "orchestrator", "run", str(path), "--worker", f"rig{i}", *where],
             cwd=folder,
             env=env,
             stdout=subprocess.DEVNULL,
@@ -88,12 +90,17 @@ def _run_workers(folder: Path, n: int, trials: int, cycles: int) -> float:
     return time.perf_counter() - t0
 
 
-def throughput(trials: int, cycles: int) -> None:
+def throughput(trials: int, cycles: int, backend: str, url: str | None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        one = _run_workers(Path(tmp), 1, trials, cycles)
-        three = _run_workers(Path(tmp), 3, trials, cycles)
+        if backend == "sqlite":
+            one = _run_workers(Path(tmp), 1, trials, cycles, None)
+            three = _run_workers(Path(tmp), 3, trials, cycles, None)
+        else:
+            with _postgres(url, fresh=True) as new_db:
+                one = _run_workers(Path(tmp), 1, trials, cycles, new_db())
+                three = _run_workers(Path(tmp), 3, trials, cycles, new_db())
     print_table(
-        f"Throughput: {trials} real-time trials on one campaign (SQLite, one computer)",
+        f"Throughput: {trials} real-time trials on one campaign ({backend}, one computer)",
         ["workers", "wall s", "s per trial", "vs 1 worker", "goal"],
         [
             [1, one, one / trials, 1.0, ""],
@@ -171,21 +178,22 @@ def efficiency(seeds: int, budget: int) -> None:
 
 
 @contextlib.contextmanager
-def _postgres(url: str | None) -> Iterator[str]:
+def _postgres(url: str | None, fresh: bool = False) -> Iterator[Any]:
+    """A database URL (``fresh``: a function giving a new empty database each call)."""
     if url is not None:
-        yield url
+        yield (lambda: url) if fresh else url
         return
     sys.path.insert(0, str(REPO))
     from tests.postgres_support import running_server
 
     with running_server() as server:
-        yield server.new_database("bench")
+        yield (lambda: server.new_database("bench")) if fresh else server.new_database("bench")
 
 
 def _campaign_config(trials: int) -> object:
     from orchestrator.config import parse_campaign
 
-    text = CAMPAIGN.format(trials=trials + 100, cycles=4, db="unused.db")
+    text = CAMPAIGN.format(workers=1, trials=trials + 100, cycles=4, db="unused.db")
     return parse_campaign(text, "bench")
 
 
@@ -259,11 +267,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--budget", type=int, default=30)
     ap.add_argument("--sizes", default="100,1000")
     ap.add_argument("--postgres", help="a PostgreSQL URL (default: a throwaway server)")
+    ap.add_argument("--backend", choices=("sqlite", "postgresql"), default="sqlite")
     args = ap.parse_args(
         argv if argv is not None else sys.argv[1:] if __name__ == "__main__" else []
     )
     if args.only in (None, "throughput"):
-        throughput(args.trials, args.cycles)
+        throughput(args.trials, args.cycles, args.backend, args.postgres)
     if args.only in (None, "efficiency"):
         efficiency(args.seeds, args.budget)
     if args.only in (None, "overhead"):
