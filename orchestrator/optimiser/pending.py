@@ -81,15 +81,39 @@ class ExcludingPending(AcquisitionFunction):
 
 
 def excluding(
-    acqf: AcquisitionFunction, space: SearchSpace, pending: Sequence[Setting]
+    acqf: AcquisitionFunction,
+    space: SearchSpace,
+    pending: Sequence[Setting],
+    observed_model: SingleTaskGP | None = None,
 ) -> AcquisitionFunction:
-    """``acqf`` unchanged without pending trials, else wrapped in :class:`ExcludingPending`."""
+    """``acqf`` unchanged without pending trials, else wrapped in :class:`ExcludingPending`.
+
+    With ``observed_model`` (the GP before it believed anything) the EI incumbent is the
+    best posterior mean at the *observed* settings only: a believed value is a guess, and
+    letting it raise the bar made the parallel campaign explore more than it gains
+    (benchmarks/bench_multi_rig.py: 1.50x the sequential trials with, 1.33x without).
+    """
     if not pending:
         return acqf
     from orchestrator.optimiser.design import SAME_SETTING_RTOL
 
+    if observed_model is not None:
+        _observed_incumbent(acqf, observed_model)
     x = torch.as_tensor(unit(space, pending))
     return ExcludingPending(acqf, x, SAME_SETTING_RTOL)
+
+
+def _observed_incumbent(acqf: AcquisitionFunction, observed_model: SingleTaskGP) -> None:
+    from orchestrator.optimiser.acquisition import incumbent
+    from orchestrator.optimiser.predictive import CachedPosterior
+
+    best: Tensor | None = None
+    for part in (acqf, getattr(acqf, "log_ei", None)):  # LogEI, or EI per second's LogEI
+        current = getattr(part, "best_f", None)
+        if part is not None and isinstance(current, Tensor):
+            if best is None:
+                best = incumbent(CachedPosterior(observed_model))
+            part.best_f = best.to(current)
 
 
 def unit(space: SearchSpace, settings: Sequence[Setting]) -> NDArray[np.float64]:

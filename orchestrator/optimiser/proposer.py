@@ -348,6 +348,7 @@ class Proposer:
         warm = warm_start or {}
         model, fit_s = gp.fit(x_unit, y, warm.get("objective"), self.fit_subset)
         hp: dict[str, Any] = {"objective": gp.hyperparameters(model)}
+        observed = model
         model = believer.believe(model, believer.unit(self.space, pending))
         duration_model = None
         if self.acquisition == "ei_per_second_plus":
@@ -364,7 +365,7 @@ class Proposer:
         fitted = CachedPosterior(model)
         duration = CachedPosterior(duration_model) if duration_model is not None else None
         acqf = acq.make(self.acquisition, fitted, duration, self.ucb_beta)
-        acqf = believer.excluding(acqf, self.space, pending)
+        acqf = believer.excluding(acqf, self.space, pending, observed)
         x, value = self._maximise(acqf, abandoned, raw_seed)
         retries = 0
         first_posterior = self._posterior(fitted, x)
@@ -381,7 +382,7 @@ class Proposer:
                 # The same fit with its signal variance scaled (noise, mean, data unchanged).
                 current = CachedPosterior(model, signal_variance_factor=factor)
                 acqf = acq.make(self.acquisition, current, duration, self.ucb_beta)
-                acqf = believer.excluding(acqf, self.space, pending)
+                acqf = believer.excluding(acqf, self.space, pending, observed)
                 x, value = self._maximise(acqf, abandoned, raw_seed)
                 std = self._posterior(current, x)[1]
             hp["overexploit_factor"] = len(completed) * 10.0 ** (retries - 1) if retries else 1.0

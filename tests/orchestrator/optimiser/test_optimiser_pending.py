@@ -113,3 +113,23 @@ def test_random_search_draws_again_for_a_pending_setting() -> None:
     assert not same_setting(space, again.setting, first.setting)
     last = proposer.propose([], pending=[first.setting, again.setting])
     assert not any(same_setting(space, last.setting, s) for s in (first.setting, again.setting))
+
+
+def test_the_ei_incumbent_comes_from_observed_settings_only() -> None:
+    from orchestrator.optimiser import acquisition as acq
+    from orchestrator.optimiser.pending import believe, excluding
+    from orchestrator.optimiser.predictive import CachedPosterior
+
+    space = box_space()
+    seen = history(SPREAD)
+    x = space.to_unit([[o.frequency_hz, o.amplitude_deg] for o in seen])
+    model, _ = gp.fit(x, np.array([o.value for o in seen]))
+    with torch.no_grad():  # the truth: best posterior mean at the observed inputs
+        expected = float(model.posterior(torch.as_tensor(x)).mean.max())
+    pending = [Setting(2.0, 20.0)]  # at the optimum: its believed mean beats every observation
+    believer = believe(model, space.to_unit([[2.0, 20.0]]))
+    raw = acq.make("ei_plus", CachedPosterior(believer))
+    assert float(raw.best_f) > expected  # the believed point would raise the bar
+    wrapped = excluding(raw, space, pending, model)
+    assert float(raw.best_f) == pytest.approx(expected, rel=1e-9)
+    assert wrapped is not raw
