@@ -21,27 +21,27 @@ import time
 from pathlib import Path
 from typing import Any
 
-from orchestrator.config import CampaignConfig, compare_configs, config_from_stored, config_hash
-from orchestrator.display import CampaignDisplay
-from orchestrator.errors import UserInputError
-from orchestrator.interrupts import InterruptGuard, TrialAborted
-from orchestrator.runner import (
-    CampaignRunner,
-    RunOutcome,
-    _attach_log,
-    _setting_text,
+from orchestrator.campaign_loop import CampaignRunner, RunOutcome, _Next
+from orchestrator.campaign_setup import (
+    attach_log,
     build_proposer,
     check_search_space,
     check_trial_length,
     connect_rig,
     load_estimator,
     log_path_for,
+    plan_for,
 )
+from orchestrator.config import CampaignConfig, compare_configs, config_from_stored, config_hash
+from orchestrator.display import CampaignDisplay, setting_text
+from orchestrator.errors import UserInputError
+from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
 from orchestrator.store.leases import LeaseHeld, LeaseLost
 from orchestrator.store.liveness import this_host
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
+from orchestrator.trial_state import CampaignStatus
 from orchestrator.worker_choice import Chooser, shared_state
 
 log = logging.getLogger("tentacle.campaign")
@@ -108,31 +108,35 @@ class WorkerRunner(CampaignRunner):
 
     def run(self) -> RunOutcome:
         outcome = RunOutcome(campaign=self.config.name, stop_reason="")
-        status, reason = "stopped", ""
+        status, reason = CampaignStatus.STOPPED, ""
         try:
             self.proposer = build_proposer(self.config)
             self.chooser = Chooser(self.config, self.proposer)
             self._event(f"worker {self.coordinator.info.name} joined; estimator loaded")
-            self.store.set_campaign_status(self.campaign.id, "running")
+            self.store.set_campaign_status(self.campaign.id, CampaignStatus.RUNNING)
             status, reason = self._loop(outcome)
         except TrialAborted:
-            status, reason = "interrupted", "aborted by a second Ctrl-C"
+            status, reason = CampaignStatus.INTERRUPTED, "aborted by a second Ctrl-C"
             outcome.exit_code = self.guard.exit_code or 130
         except BaseException as exc:
-            status, reason = "failed", f"{type(exc).__name__}: {exc}"
+            status, reason = CampaignStatus.FAILED, f"{type(exc).__name__}: {exc}"
             raise
         finally:
             self.guard.closing()
-            self._wrap_up(outcome, status, reason, failing=status == "failed")
+            self._wrap_up(outcome, status, reason, failing=status is CampaignStatus.FAILED)
         return outcome
 
-    def _wrap_up(self, outcome: RunOutcome, status: str, reason: str, *, failing: bool) -> None:
-        self._shutdown_rig()
+    def _wrap_up(
+        self, outcome: RunOutcome, status: CampaignStatus, reason: str, *, failing: bool
+    ) -> None:
+        self.rigs.shutdown()
         outcome.stop_reason = reason
         outcome.timings = self.timings
         try:
             others = [w for w in self._live_workers() if w != self.coordinator.info.name]
-            if status == "completed" or not others:  # the campaign's state, not just ours
+            if (
+                status is CampaignStatus.COMPLETED or not others
+            ):  # the campaign's state, not just ours
                 self.store.set_campaign_status(self.campaign.id, status, reason)
             state = shared_state(self.config, self.store.trials(self.campaign.id))
             outcome.counts = state.slots.counts
@@ -151,22 +155,23 @@ class WorkerRunner(CampaignRunner):
         with self.store._reading() as s:
             return workers.live_workers(s, self.campaign.id)
 
-    def _loop(self, outcome: RunOutcome) -> tuple[str, str]:
+    def _loop(self, outcome: RunOutcome) -> tuple[CampaignStatus, str]:
         assert self.chooser is not None
         waiting = ""
         while True:
-            if self._rig_loss.pending is not None:
-                self._recover_rig()
+            if self.rigs.loss.pending is not None:
+                self.rigs.recover(self.guard.stop_requested)
             if self.guard.stop_requested:
                 outcome.exit_code = self.guard.exit_code
-                return "stopped", f"stopped by {self.guard.signal_name} after the current trial"
+                why = f"stopped by {self.guard.signal_name} after the current trial"
+                return CampaignStatus.STOPPED, why
             t_start = time.perf_counter()
             got = self.coordinator.claim(self.chooser)
             if self.chooser.last_state is not None:
                 self._refresh(self.chooser.last_state.slots)
             if isinstance(got, NoTrial):
                 if got.final:
-                    return "completed", got.reason
+                    return CampaignStatus.COMPLETED, got.reason
                 if got.reason != waiting:
                     self._event(f"waiting: {got.reason}")
                     waiting = got.reason
@@ -179,31 +184,30 @@ class WorkerRunner(CampaignRunner):
             outcome.trials_run += 1
 
     def _run_claimed(self, claim: Claim, propose_s: float, t_start: float) -> None:
-        from orchestrator.optimiser import Proposal
+        from orchestrator.optimiser.types import Proposal
 
         proposal = Proposal.from_dict(claim.proposal)
         s = proposal.setting
-        plan = self._plan(claim.index, s.frequency_hz, s.amplitude_deg)
-        text = _setting_text(s.frequency_hz, s.amplitude_deg, self.config.f0_hz)
+        plan = plan_for(self.config, claim.index, s.frequency_hz, s.amplitude_deg)
+        text = setting_text(s.frequency_hz, s.amplitude_deg, self.config.f0_hz)
         self.progress.current_index = claim.index
         self.progress.current_setting = text
         self.progress.start_trial(plan.physical_seconds)
         try:
-            self._acquire_and_store(
-                claim.trial_id, claim.index, proposal, plan, propose_s, t_start, text
-            )
+            chosen = _Next(claim.index, proposal, propose_s)
+            self._acquire_and_store(claim.trial_id, chosen, plan, t_start, text)
         except LeaseLost as exc:
             self.progress.end_trial()
             self._event(f"trial {claim.index}: {exc}", logging.WARNING)
         except TrialAborted:
             self.progress.end_trial()
-            servo = self._servo_after_abort(self._park_now())
+            servo = self.rigs.servo_after_abort(self.rigs.park_now())
             self._close_aborted(claim.trial_id)
             self._event(f"trial {claim.index} interrupted ({servo})", logging.WARNING)
             raise
         finally:
             self.coordinator.finished()
-        if not self.guard.stop_requested and plan.recover:
+        if not self.guard.stop_requested and plan.recover and self.rig is not None:
             from orchestrator.plan import execute
 
             execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
@@ -268,7 +272,7 @@ def run_worker(
             raise UserInputError(f"{where}: campaign {config.name!r}: {exc}") from None
         beat = Beat(coordinator).start()
         path = log_path_for(url, config.name)
-        handler = _attach_log(path)
+        handler = attach_log(path)
         log.info("%s: worker %s joined (rig %s)", config.name, name, config.rig.port)
         display = display or CampaignDisplay()
         notice = getattr(display, "stop_requested", None)

@@ -2,7 +2,7 @@
 
 Called by ``store.claims.claim_trial`` with every attempt of the campaign (stale ones
 already settled) and the attempts still running elsewhere. The rules are the single-rig
-runner's (runner.slot_state), with the running slots counted:
+runner's (slots.slot_state), with the running slots counted:
 
 - a slot whose last attempt is running is *pending*: not finished, not an observation, its
   setting handed to the proposer as pending (orchestrator/optimiser/pending.py);
@@ -27,7 +27,7 @@ from orchestrator.store.claims import NewTrial, NoTrial
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
-    from orchestrator.store.store import TrialRecord
+    from orchestrator.store.records import TrialRecord
 
 RUNNING = ("running", "proposed")
 
@@ -36,13 +36,13 @@ RUNNING = ("running", "proposed")
 class SharedState:
     """The campaign as a claim sees it: the single-rig slot state plus what runs now."""
 
-    slots: Any  # runner._SlotState of the slots that are not running
+    slots: Any  # slots.SlotState of the slots that are not running
     running: list[TrialRecord]  # the last attempt of each running slot
     next_index: int
 
 
 def shared_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SharedState:
-    from orchestrator.runner import slot_state
+    from orchestrator.slots import slot_state
 
     last: dict[int, TrialRecord] = {}
     for t in trials:

@@ -38,7 +38,8 @@ from orchestrator.store.models import Campaign, CampaignLease, Trial, TrialLease
 if TYPE_CHECKING:
     from sqlalchemy.orm import Session
 
-    from orchestrator.store.store import Store, TrialRecord
+    from orchestrator.store.records import TrialRecord
+    from orchestrator.store.store import Store
 
 DEFAULT_TRIAL_GRACE_S = 60.0
 
@@ -108,7 +109,7 @@ def claim_trial(
     ``trials`` are all attempts (index, attempt order) with the stale ones already settled;
     ``running`` the attempts still running (the pending settings a proposal must know).
     """
-    from orchestrator.store.store import _trial_record
+    from orchestrator.store.records import _trial_record
 
     with store._writing() as s:
         s.execute(select(Campaign.id).where(Campaign.id == campaign_id).with_for_update())
