@@ -74,9 +74,24 @@ def _alembic_config(conn: Connection) -> object:
     return cfg
 
 
+# Any fixed 64-bit number: the advisory lock all tentacle processes take to change a schema.
+PG_SCHEMA_LOCK = 7_264_117_018
+
+
 def upgrade_to_head(conn: Connection) -> None:
-    """Create or upgrade the schema on ``conn`` (alembic upgrade head), in its transaction."""
+    """Create or upgrade the schema on ``conn`` (alembic upgrade head), in its transaction.
+
+    On PostgreSQL several workers may open a new database at the same moment: a transaction
+    advisory lock lets one create the tables while the others wait, then find them at head
+    (SQLite's ``BEGIN IMMEDIATE`` already serialises the writers).
+    """
     from alembic import command
+    from sqlalchemy import text
+
+    if conn.dialect.name == "postgresql":
+        conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": PG_SCHEMA_LOCK})
+        if current_revision(conn) == HEAD_REVISION:
+            return
 
     command.upgrade(_alembic_config(conn), "head")  # type: ignore[arg-type]
 

@@ -154,3 +154,23 @@ def test_worker_names_and_single_runs_exclude_each_other(store_url: str) -> None
 
 def new_campaign_named(store: Store, name: str) -> int:
     return store.create_campaign(name, f"name: {name}\n", "h", "0.1.0").id
+
+
+def test_workers_opening_a_new_database_at_once_create_its_schema_once(store_url: str) -> None:
+    # The first thing every worker does: several at the same moment on an empty database.
+    errors: list[str] = []
+
+    def open_it() -> None:
+        try:
+            Store.open(store_url).close()
+        except Exception as exc:
+            errors.append(f"{type(exc).__name__}: {exc}")
+
+    threads = [threading.Thread(target=open_it) for _ in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(timeout=60)
+    assert errors == []
+    with Store.open(store_url, readonly=True) as store:
+        assert store.list_campaigns() == []
