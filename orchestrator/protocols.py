@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from drivers.recording import Recording
     from drivers.waveform import Waveform
     from estimators.types import RecordingLike, ShapeSeries
+    from orchestrator.optimiser.space import Setting
     from orchestrator.optimiser.types import Observation, Proposal
 
 
@@ -74,7 +75,10 @@ class Proposer(Protocol):
     plan has nothing left."""
 
     def propose(
-        self, history: Sequence[Observation], warm_start: dict[str, Any] | None = None
+        self,
+        history: Sequence[Observation],
+        warm_start: dict[str, Any] | None = None,
+        pending: Sequence[Setting] = (),
     ) -> Proposal: ...
 
 

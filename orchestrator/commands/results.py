@@ -187,6 +187,7 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         try:
             rows = [
                 campaign_json(s["campaign"], s["counts"], s["lease"])
+                | ({"workers": s["workers"]} if s["workers"] else {})
                 for s in store.campaign_summaries()
             ]
         finally:
@@ -219,6 +220,9 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         for r in rows
     ]
     print_table(_console(), f"Campaigns in {db}", columns, cells, min_columns=3)
+    from orchestrator.store.worker_views import print_workers
+
+    print_workers(_console(), rows)  # several rigs on one campaign (docs/multi-rig.md)
 
 
 # ------------------------------------------------------------------------------ show

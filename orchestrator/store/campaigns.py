@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 
-from orchestrator.store import leases
+from orchestrator.store import leases, schema
 from orchestrator.store.errors import BadStatus, DuplicateCampaign
 from orchestrator.store.models import (
     CAMPAIGN_STATUSES,
@@ -19,6 +19,9 @@ from orchestrator.store.models import (
 from orchestrator.store.records import CampaignRecord, _campaign_record, utcnow
 from orchestrator.store.sessions import StoreBase
 from orchestrator.trial_state import CampaignStatus
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
 
 
 class CampaignStore(StoreBase):
@@ -131,7 +134,18 @@ class CampaignStore(StoreBase):
                 if self._has_leases:
                     lease = leases.info(s, summary["campaign"].id)
                 summary["lease"] = None if lease is None else lease.state
+                self._add_workers(s, summary)
             return out
+
+    def _add_workers(self, s: Session, summary: dict[str, Any]) -> None:
+        """The campaign's workers (revision 0003 on; store/worker_views.py)."""
+        from orchestrator.store import worker_views, workers
+
+        found = []
+        if schema.reached(self.revision, schema.WORKERS_REVISION):
+            found = [worker_views.worker_json(w) for w in workers.states(s, summary["campaign"].id)]
+        summary["workers"] = found
+        summary["lease"] = worker_views.campaign_liveness(summary["lease"], found)
 
     def set_campaign_status(self, campaign_id: int, status: str, reason: str | None = None) -> None:
         if status not in CAMPAIGN_STATUSES:

@@ -20,9 +20,14 @@ if TYPE_CHECKING:
 MIGRATIONS_DIR = Path(__file__).resolve().parent.parent / "migrations"
 # Every revision this code knows, oldest first; the last is the head. A test checks this
 # list against the alembic scripts so the two cannot drift apart.
-KNOWN_REVISIONS: tuple[str, ...] = ("0001_initial", "0002_campaign_lease")
+KNOWN_REVISIONS: tuple[str, ...] = (
+    "0001_initial",
+    "0002_campaign_lease",
+    "0003_trial_leases_multi_worker",
+)
 HEAD_REVISION = KNOWN_REVISIONS[-1]
 LEASE_REVISION = "0002_campaign_lease"  # campaign_leases and campaign_provenance from here on
+WORKERS_REVISION = "0003_trial_leases_multi_worker"  # campaign_workers and trial_leases
 
 
 def reached(revision: str | None, target: str) -> bool:
@@ -69,9 +74,24 @@ def _alembic_config(conn: Connection) -> object:
     return cfg
 
 
+# Any fixed 64-bit number: the advisory lock all tentacle processes take to change a schema.
+PG_SCHEMA_LOCK = 7_264_117_018
+
+
 def upgrade_to_head(conn: Connection) -> None:
-    """Create or upgrade the schema on ``conn`` (alembic upgrade head), in its transaction."""
+    """Create or upgrade the schema on ``conn`` (alembic upgrade head), in its transaction.
+
+    On PostgreSQL several workers may open a new database at the same moment: a transaction
+    advisory lock lets one create the tables while the others wait, then find them at head
+    (SQLite's ``BEGIN IMMEDIATE`` already serialises the writers).
+    """
     from alembic import command
+    from sqlalchemy import text
+
+    if conn.dialect.name == "postgresql":
+        conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": PG_SCHEMA_LOCK})
+        if current_revision(conn) == HEAD_REVISION:
+            return
 
     command.upgrade(_alembic_config(conn), "head")  # type: ignore[arg-type]
 

@@ -7,7 +7,7 @@ plus opening a database.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -64,10 +64,16 @@ class StoreBase:
         self._read = sessionmaker(read_engine, expire_on_commit=False)
         self._engines = (write_engine, read_engine)
         self._fence: leases.Lease | None = None  # every write checks it (see leases.py)
+        # More checks every fenced write runs (a worker's trial lease: store/claims.py).
+        self.fences: list[Callable[[Session], None]] = []
 
     def _database_error(self, doing: str, exc: DatabaseError) -> StoreError:
         """A StoreError that names the file, the original cause and what to do about it."""
-        path = _sqlite_path(self.url) if _is_sqlite(self.url) else None
+        if not _is_sqlite(self.url):
+            from orchestrator.store.server import explain_server_error
+
+            return StoreError(explain_server_error(doing, self._shown(), exc.orig))
+        path = _sqlite_path(self.url)
         return StoreError(explain_database_error(doing, self._shown(), path, exc.orig))
 
     def _shown(self) -> str:
@@ -83,6 +89,8 @@ class StoreBase:
             with self._write() as session, session.begin():
                 if fenced and self._fence is not None:
                     leases.check(session, self._fence)
+                for fence in self.fences if fenced else ():
+                    fence(session)
                 yield session
         except IntegrityError:
             raise
