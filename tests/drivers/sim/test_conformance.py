@@ -325,8 +325,21 @@ def test_watchdog_parks_after_one_second_of_host_silence(device: Device, wire: W
 # ---------------------------------------------------------------------------- tare
 
 
+def rest(wire: Wire, seconds: float) -> None:
+    """Stay parked for ``seconds`` of the device's own clock (a co-simulation may run slower
+    than the wall clock), so a tentacle still ringing after the previous test comes to rest."""
+    start_us = wire.status().uptime_us
+    deadline = time.monotonic() + 20 * seconds
+    while ((wire.status().uptime_us - start_us) & 0xFFFFFFFF) < seconds * 1e6:
+        assert time.monotonic() < deadline, "the device's clock stopped"
+        wire.quiet(0.1)
+
+
 def test_tare_averages_the_rest_signal(device: Device, wire: Wire) -> None:
     twin = Twin.from_preset("dragonskin", seed=SEED)
+    # A tare is of the rest signal: after the previous test's wave (the watchdog's, cut at
+    # 1 s) the tentacle rings on in the water, and its thrust would bias the load zero.
+    rest(wire, 3.0)
     load, *pressure = p.TARE_ACK_STRUCT.unpack(wire.ack(p.Msg.TARE, p.TARE_STRUCT.pack(3, 200)))
     # The twin's load-cell zero, with 200 samples of 0.02 N noise (855 counts) averaged.
     assert load == pytest.approx(twin.load_offset_counts, abs=500)
