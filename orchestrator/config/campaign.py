@@ -8,6 +8,7 @@ from pydantic import Field, PrivateAttr, field_validator
 
 from estimators.shipped import checkpoint_path
 from orchestrator.alerts import AlertsConfig
+from orchestrator.config.rigs import RigsConfig
 from orchestrator.config.schema import (
     BudgetConfig,
     ConfigModel,
@@ -35,6 +36,8 @@ class CampaignConfig(ConfigModel):
     estimator: EstimatorConfig = EstimatorConfig()
     budget: BudgetConfig = BudgetConfig()
     failure_budget: FailureBudgetConfig = FailureBudgetConfig()
+    # How several rigs on this campaign differ, per worker (orchestrator/config/rigs.py).
+    rigs: RigsConfig = RigsConfig()
     database: str = "sqlite:///results.db"
     # Who to tell when the campaign ends or stalls (docs/dashboard.md). Excluded from the
     # dump, so from the config hash: alerts change nothing a trial means.
