@@ -141,11 +141,16 @@ class Proposer:
         history: Sequence[Observation],
         warm_start: dict[str, Any] | None = None,
         pending: Sequence[Setting] = (),
+        *,
+        pending_rigs: Sequence[str | None] | None = None,
+        rig: str | None = None,
     ) -> Proposal:
         """The next setting; raises :class:`SearchExhausted` when a grid is used up.
 
         ``pending``: settings other workers are running now (orchestrator/optimiser/pending.py
-        says how they enter); none for a single rig.
+        says how they enter); none for a single rig. ``pending_rigs`` (one per pending
+        setting) and ``rig`` (the rig the proposal is for) are read only when the model
+        takes the rig as an input (campaign ``rigs.differ``); otherwise they are ignored.
         """
         t0 = time.perf_counter()
         if warm_start is not None and not isinstance(warm_start, dict):

@@ -33,6 +33,9 @@ class Observation:
     value: float | None = None
     status: Status = "completed"
     duration_s: float | None = None
+    # The rig (its worker's name) that measured it; read only by a proposer whose model
+    # takes the rig as an input (``Proposer(rig_input=True)``, campaign ``rigs.differ``).
+    rig: str | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
