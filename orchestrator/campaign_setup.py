@@ -76,6 +76,8 @@ def build_proposer(config: CampaignConfig) -> Proposer:
         maximize=config.objective.direction == "maximize",
         grid=grid,
         ucb_beta=opt.ucb_beta,
+        # Rigs that differ: the rig is a categorical input of the model (docs/multi-rig.md).
+        rig_input=config.rigs.differ,
     )
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from botorch.models.utils.gpytorch_modules import (
     get_gaussian_likelihood_with_gamma_prior,
     get_matern_kernel_with_gamma_prior,
 )
+from gpytorch.kernels import Kernel, ScaleKernel
 from gpytorch.mlls import ExactMarginalLogLikelihood
 from numpy.typing import NDArray
 
@@ -51,15 +53,37 @@ def build_gp(x_unit: NDArray[np.float64], y: NDArray[np.float64]) -> SingleTaskG
 
 
 def hyperparameters(model: SingleTaskGP) -> dict[str, Any]:
-    """JSON-able hyperparameters: ``raw`` (exact, for warm starts) and readable values."""
+    """JSON-able hyperparameters: ``raw`` (exact, for warm starts) and readable values.
+
+    The single-rig GP (a ``ScaleKernel`` around Matern 5/2) reports ``lengthscale_unit`` and
+    ``outputscale``; any other kernel (the rig model's sums and products) reports ``kernel``:
+    each sub-kernel's path in the kernel tree with its lengthscales or outputscale.
+    """
     raw = {name: p.detach().reshape(-1).tolist() for name, p in model.named_parameters()}
-    base = model.covar_module.base_kernel
-    return {
-        "raw": raw,
-        "lengthscale_unit": base.lengthscale.detach().reshape(-1).tolist(),
-        "outputscale": float(model.covar_module.outputscale.detach()),
-        "noise": float(model.likelihood.noise.detach().reshape(-1)[0]),
-    }
+    kernel = model.covar_module
+    noise = float(model.likelihood.noise.detach().reshape(-1)[0])
+    if isinstance(kernel, ScaleKernel):
+        return {
+            "raw": raw,
+            "lengthscale_unit": kernel.base_kernel.lengthscale.detach().reshape(-1).tolist(),
+            "outputscale": float(kernel.outputscale.detach()),
+            "noise": noise,
+        }
+    return {"raw": raw, "kernel": readable_kernel(kernel), "noise": noise}
+
+
+def readable_kernel(kernel: Kernel) -> dict[str, dict[str, Any]]:
+    """Every sub-kernel with a lengthscale or an outputscale, keyed by its path in the tree."""
+    out: dict[str, dict[str, Any]] = {}
+    for path, module in kernel.named_modules():
+        entry: dict[str, Any] = {}
+        if isinstance(module, ScaleKernel):
+            entry["outputscale"] = float(module.outputscale.detach())
+        elif isinstance(module, Kernel) and module.has_lengthscale:
+            entry["lengthscale"] = module.lengthscale.detach().reshape(-1).tolist()
+        if entry:
+            out[path or "kernel"] = {"type": type(module).__name__, **entry}
+    return out
 
 
 def load_hyperparameters(model: SingleTaskGP, hp: dict[str, Any] | None) -> bool:
@@ -85,18 +109,20 @@ def fit(
     y: NDArray[np.float64],
     warm_start: dict[str, Any] | None = None,
     fit_subset: int = FIT_SUBSET,
+    build: Callable[[NDArray[np.float64], NDArray[np.float64]], SingleTaskGP] = build_gp,
 ) -> tuple[SingleTaskGP, float]:
     """Fit the GP's hyperparameters (warm-started when given) and condition on all data.
 
-    Returns the model in eval mode and the seconds spent fitting.
+    ``build`` makes the unfitted GP (:func:`build_gp`; the rig model's builder when the rig
+    is an input). Returns the model in eval mode and the seconds spent fitting.
     """
     t0 = time.perf_counter()
     n = len(y)
     if n > fit_subset:
         idx = np.unique(np.linspace(0, n - 1, fit_subset).round().astype(np.int64))
-        sub = build_gp(x_unit[idx], y[idx])
+        sub = build(x_unit[idx], y[idx])
     else:
-        sub = build_gp(x_unit, y)
+        sub = build(x_unit, y)
     warm = load_hyperparameters(sub, warm_start)
     mll = ExactMarginalLogLikelihood(sub.likelihood, sub)
     maxiter = WARM_MAXITER if warm else COLD_MAXITER
@@ -105,7 +131,7 @@ def fit(
     with contextlib.suppress(ModelFittingError):
         fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"maxiter": maxiter}})
     if n > fit_subset:
-        model = build_gp(x_unit, y)
+        model = build(x_unit, y)
         load_hyperparameters(model, hyperparameters(sub))
     else:
         model = sub

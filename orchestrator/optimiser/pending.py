@@ -23,6 +23,11 @@ measuring the same thing twice (docs/multi-rig.md):
 
 With no pending trials nothing here changes a proposal: the single-rig campaign, and its
 exact resume, are as before.
+
+When the rig is an input of the model (campaign ``rigs.differ``, orchestrator/optimiser/
+rigs_model.py) each pending setting is believed at its own rig (the third column of
+``x_pending_unit`` is that rig's code), a pending setting is excluded whatever rig runs it,
+and the EI incumbent is the best posterior mean at the observed settings on the target rig.
 """
 
 from __future__ import annotations
@@ -47,10 +52,15 @@ EXCLUDED_VALUE = -1e12
 
 
 def believe(model: SingleTaskGP, x_pending_unit: NDArray[np.float64]) -> SingleTaskGP:
-    """The GP conditioned on the pending settings at its own posterior mean (eval mode)."""
+    """The GP conditioned on the pending settings at its own posterior mean (eval mode).
+
+    ``x_pending_unit`` has the GP's inputs: ``(p, 2)`` unit-box settings, or ``(p, 3)`` with
+    each pending trial's rig code for the rig model.
+    """
     if len(x_pending_unit) == 0:
         return model
-    x = torch.as_tensor(np.asarray(x_pending_unit, dtype=np.float64).reshape(-1, 2))
+    d = model.train_inputs[0].shape[-1]
+    x = torch.as_tensor(np.asarray(x_pending_unit, dtype=np.float64).reshape(-1, d))
     with torch.no_grad():
         mean = model.posterior(x).mean  # outcome units, (p, 1)
         # The fantasy model keeps the fitted hyperparameters and the outcome transform; the
@@ -85,6 +95,7 @@ def excluding(
     space: SearchSpace,
     pending: Sequence[Setting],
     observed_model: SingleTaskGP | None = None,
+    rig_code: float | None = None,
 ) -> AcquisitionFunction:
     """``acqf`` unchanged without pending trials, else wrapped in :class:`ExcludingPending`.
 
@@ -92,18 +103,21 @@ def excluding(
     best posterior mean at the *observed* settings only: a believed value is a guess, and
     letting it raise the bar made the parallel campaign explore more than it gains
     (benchmarks/bench_multi_rig.py: 1.50x the sequential trials with, 1.33x without).
+    ``rig_code``: for the rig model, the rig the proposal is for (the incumbent's rig).
     """
     if not pending:
         return acqf
     from orchestrator.optimiser.design import SAME_SETTING_RTOL
 
     if observed_model is not None:
-        _observed_incumbent(acqf, observed_model)
+        _observed_incumbent(acqf, observed_model, rig_code)
     x = torch.as_tensor(unit(space, pending))
     return ExcludingPending(acqf, x, SAME_SETTING_RTOL)
 
 
-def _observed_incumbent(acqf: AcquisitionFunction, observed_model: SingleTaskGP) -> None:
+def _observed_incumbent(
+    acqf: AcquisitionFunction, observed_model: SingleTaskGP, rig_code: float | None
+) -> None:
     from orchestrator.optimiser.acquisition import incumbent
     from orchestrator.optimiser.predictive import CachedPosterior
 
@@ -112,7 +126,7 @@ def _observed_incumbent(acqf: AcquisitionFunction, observed_model: SingleTaskGP)
         current = getattr(part, "best_f", None)
         if part is not None and isinstance(current, Tensor):
             if best is None:
-                best = incumbent(CachedPosterior(observed_model))
+                best = incumbent(CachedPosterior(observed_model, rig_code=rig_code))
             part.best_f = best.to(current)
 
 

@@ -15,8 +15,8 @@ import contextlib
 import math
 import time
 import warnings
-from collections.abc import Iterator, Sequence
-from typing import Any, TypedDict
+from collections.abc import Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 import torch
@@ -40,6 +40,11 @@ from orchestrator.optimiser.types import (  # re-exported: their home before typ
     SearchExhausted,
     Status,
 )
+
+if TYPE_CHECKING:
+    from botorch.models import SingleTaskGP
+
+    from orchestrator.optimiser.rigs_model import RigCodes
 
 # bayesopt's expected-improvement-plus retries at most five times.
 MAX_OVEREXPLOIT_RETRIES = 5
@@ -82,6 +87,11 @@ class Proposer:
     ``acquisition``: ``ei_plus`` (default, bayesopt's expected-improvement-plus),
     ``ei_per_second_plus``, ``log_ei``, ``ucb``, ``random`` or ``grid`` (``grid`` is a list of
     settings tried in order; without one, a 7 x 3 sweep of the space).
+
+    ``rig_input`` (campaign ``rigs.differ``): the model takes the rig as a categorical input
+    and each proposal is for the rig ``propose`` is given (orchestrator/optimiser/
+    rigs_model.py). False: one model for all rigs, ``Observation.rig`` and the rig keywords
+    of ``propose`` ignored, proposals exactly as without them.
     """
 
     def __init__(
@@ -97,6 +107,7 @@ class Proposer:
         raw_samples: int = 512,
         num_restarts: int = 4,
         fit_subset: int = gp.FIT_SUBSET,
+        rig_input: bool = False,
     ) -> None:
         if acquisition not in acq.ACQUISITIONS:
             raise ValueError(f"acquisition must be one of {acq.ACQUISITIONS}, got {acquisition!r}")
@@ -118,6 +129,7 @@ class Proposer:
         self.raw_samples = int(raw_samples)
         self.num_restarts = int(num_restarts)
         self.fit_subset = int(fit_subset)
+        self.rig_input = bool(rig_input)
         self.grid: tuple[Setting, ...] | None = None
         if acquisition == "grid":
             from orchestrator.optimiser.design import grid_design
@@ -149,8 +161,9 @@ class Proposer:
 
         ``pending``: settings other workers are running now (orchestrator/optimiser/pending.py
         says how they enter); none for a single rig. ``pending_rigs`` (one per pending
-        setting) and ``rig`` (the rig the proposal is for) are read only when the model
-        takes the rig as an input (campaign ``rigs.differ``); otherwise they are ignored.
+        setting; None for a rig not recorded) and ``rig`` (the worker name the proposal is
+        for; required) are read only when the model takes the rig as an input
+        (``rig_input``, campaign ``rigs.differ``); otherwise they are ignored.
         """
         t0 = time.perf_counter()
         if warm_start is not None and not isinstance(warm_start, dict):
@@ -161,6 +174,11 @@ class Proposer:
         for i, obs in enumerate(history):
             if not isinstance(obs, Observation):
                 raise ValueError(f"history[{i}] must be an Observation, got {type(obs).__name__}")
+        rigs: RigCodes | None = None
+        if self.rig_input:
+            from orchestrator.optimiser.rigs_model import rig_codes
+
+            rigs = rig_codes(history, pending, pending_rigs, rig)
         abandoned = [o.setting for o in history if o.status == "abandoned"]
         done = [o.setting for o in history if o.status in ("completed", "abandoned")]
         done += list(pending)  # running elsewhere: not proposed again while there is more
@@ -208,7 +226,9 @@ class Proposer:
             raise SearchExhausted("every feasible setting of the space was tried")
 
         with _deterministic(derive_seed(self.seed, n, 2)):
-            return self._model_proposal(completed, abandoned, warm_start, n, t0, base, pending)
+            return self._model_proposal(
+                completed, abandoned, warm_start, n, t0, base, pending, rigs
+            )
 
     # ------------------------------------------------------------------ internals
     def _random(self, seed: int, abandoned: Sequence[Setting]) -> Setting:
@@ -266,15 +286,13 @@ class Proposer:
         t0: float,
         base: _ProposalBase,
         pending: Sequence[Setting] = (),
+        rigs: RigCodes | None = None,
     ) -> Proposal:
         from orchestrator.optimiser import pending as believer
 
-        x_unit, y = self._xy(completed)
         warm = warm_start or {}
-        model, fit_s = gp.fit(x_unit, y, warm.get("objective"), self.fit_subset)
-        hp: dict[str, Any] = {"objective": gp.hyperparameters(model)}
-        observed = model
-        model = believer.believe(model, believer.unit(self.space, pending))
+        observed, model, fit_s, hp = self._objective(completed, warm, pending, rigs)
+        code = None if rigs is None else rigs.rig_code  # the model seen at the target rig
         duration_model = None
         if self.acquisition == "ei_per_second_plus":
             timed = [(o, o.duration_s) for o in completed if o.duration_s is not None]
@@ -287,10 +305,10 @@ class Proposer:
 
         raw_seed = derive_seed(self.seed, n, 3)
         # The search evaluates the posterior hundreds of times: do the training solves once.
-        fitted = CachedPosterior(model)
+        fitted = CachedPosterior(model, rig_code=code)
         duration = CachedPosterior(duration_model) if duration_model is not None else None
         acqf = acq.make(self.acquisition, fitted, duration, self.ucb_beta)
-        acqf = believer.excluding(acqf, self.space, pending, observed)
+        acqf = believer.excluding(acqf, self.space, pending, observed, code)
         x, value = self._maximise(acqf, abandoned, raw_seed)
         retries = 0
         first_posterior = self._posterior(fitted, x)
@@ -305,9 +323,9 @@ class Proposer:
                 factor = len(completed) * 10.0**retries
                 retries += 1
                 # The same fit with its signal variance scaled (noise, mean, data unchanged).
-                current = CachedPosterior(model, signal_variance_factor=factor)
+                current = CachedPosterior(model, signal_variance_factor=factor, rig_code=code)
                 acqf = acq.make(self.acquisition, current, duration, self.ucb_beta)
-                acqf = believer.excluding(acqf, self.space, pending, observed)
+                acqf = believer.excluding(acqf, self.space, pending, observed, code)
                 x, value = self._maximise(acqf, abandoned, raw_seed)
                 std = self._posterior(current, x)[1]
             hp["overexploit_factor"] = len(completed) * 10.0 ** (retries - 1) if retries else 1.0
@@ -325,6 +343,32 @@ class Proposer:
             hyperparameters=hp,
             **base,
         )
+
+    def _objective(
+        self,
+        completed: Sequence[Observation],
+        warm: dict[str, Any],
+        pending: Sequence[Setting],
+        rigs: RigCodes | None,
+    ) -> tuple[SingleTaskGP, SingleTaskGP, float, dict[str, Any]]:
+        """The objective GP on the completed trials, it believing the pending ones, the fit's
+        seconds and the hyperparameters to store (with the rig model, the rigs' codes)."""
+        from orchestrator.optimiser import pending as believer
+
+        x_unit, y = self._xy(completed)
+        x_pending = believer.unit(self.space, pending)
+        build: Callable[[NDArray[np.float64], NDArray[np.float64]], SingleTaskGP] = gp.build_gp
+        if rigs is not None:
+            from orchestrator.optimiser.rigs_model import build_rig_gp
+
+            x_unit = rigs.inputs(x_unit, [o.rig for o in completed])
+            x_pending = rigs.inputs(x_pending, rigs.pending)  # each believed at its own rig
+            build = build_rig_gp
+        model, fit_s = gp.fit(x_unit, y, warm.get("objective"), self.fit_subset, build)
+        hp: dict[str, Any] = {"objective": gp.hyperparameters(model)}
+        if rigs is not None:
+            hp["rigs"] = rigs.to_json()
+        return model, believer.believe(model, x_pending), fit_s, hp
 
     def _posterior(self, model: CachedPosterior, x: NDArray[np.float64]) -> tuple[float, float]:
         xu = torch.as_tensor(self.space.to_unit(x), dtype=gp.DTYPE).reshape(1, 2)
