@@ -174,11 +174,7 @@ class Proposer:
         for i, obs in enumerate(history):
             if not isinstance(obs, Observation):
                 raise ValueError(f"history[{i}] must be an Observation, got {type(obs).__name__}")
-        rigs: RigCodes | None = None
-        if self.rig_input:
-            from orchestrator.optimiser.rigs_model import rig_codes
-
-            rigs = rig_codes(history, pending, pending_rigs, rig)
+        rigs = self._rigs(history, pending, pending_rigs, rig)  # checked in every phase
         abandoned = [o.setting for o in history if o.status == "abandoned"]
         done = [o.setting for o in history if o.status in ("completed", "abandoned")]
         done += list(pending)  # running elsewhere: not proposed again while there is more
@@ -231,6 +227,20 @@ class Proposer:
             )
 
     # ------------------------------------------------------------------ internals
+    def _rigs(
+        self,
+        history: Sequence[Observation],
+        pending: Sequence[Setting],
+        pending_rigs: Sequence[str | None] | None,
+        rig: str | None,
+    ) -> RigCodes | None:
+        """The rigs' codes with the rig model (bad rig arguments refused), else None."""
+        if not self.rig_input:
+            return None
+        from orchestrator.optimiser.rigs_model import rig_codes
+
+        return rig_codes(history, pending, pending_rigs, rig)
+
     def _random(self, seed: int, abandoned: Sequence[Setting]) -> Setting:
         if self.space.is_discrete:
             cells = enumerate_feasible(self.space, abandoned)
