@@ -46,7 +46,7 @@ def objective_value(config: CampaignConfig, trial: TrialRecord) -> float | None:
 
 
 def _avoided(last: TrialRecord) -> Observation:
-    return Observation(last.frequency_hz, last.amplitude_deg, None, "abandoned")
+    return Observation(last.frequency_hz, last.amplitude_deg, None, "abandoned", rig=last.worker)
 
 
 def _consecutive_failures(trials: Sequence[TrialRecord]) -> int:
@@ -86,7 +86,14 @@ def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SlotSta
                 raise RunFailed(f"trial {index} is stored completed without an objective value")
             duration = last.duration_seconds if last.duration_seconds else None
             observations.append(
-                Observation(last.frequency_hz, last.amplitude_deg, value, "completed", duration)
+                Observation(
+                    last.frequency_hz,
+                    last.amplitude_deg,
+                    value,
+                    "completed",
+                    duration,
+                    rig=last.worker,  # None on a single-rig run
+                )
             )
             finished += 1
         elif status is TrialStatus.ABANDONED:

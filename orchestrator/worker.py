@@ -47,7 +47,9 @@ from orchestrator.worker_choice import Chooser, shared_state
 log = logging.getLogger("tentacle.campaign")
 
 POLL_S = 0.2  # how often a worker with nothing to start asks again
-PER_RIG = ("rig.port",)  # fields each worker may set for its own rig (--rig)
+# Fields each worker may set for its own rig: the port (--rig, or its own override's port).
+# Everything else, the rigs section included, is the campaign's: the same file everywhere.
+PER_RIG = ("rig.port",)
 
 
 def default_name(port: str) -> str:
@@ -65,9 +67,12 @@ def with_port(config: CampaignConfig, port: str | None) -> CampaignConfig:
 
 
 def join_campaign(
-    store: Store, config: CampaignConfig, yaml_text: str, where: str
+    store: Store, config: CampaignConfig, yaml_text: str, where: str, worker: str | None = None
 ) -> CampaignRecord:
-    """The campaign of this name: created by the first worker, the same for the others."""
+    """The campaign of this name: created by the first worker, the same for the others.
+
+    ``config`` is the campaign file's (with ``--rig``), not the worker's overridden one.
+    """
     from orchestrator import __version__
 
     for _ in range(2):
@@ -88,7 +93,8 @@ def join_campaign(
     assert record is not None
     stored = config_from_stored(record.yaml_text, f"{config.name} (stored)")
     diff = compare_configs(stored, config)
-    differs = [p for p in diff.allowed + diff.refused if p not in PER_RIG]
+    own = (*PER_RIG, f"rigs.overrides.{worker}.port") if worker is not None else PER_RIG
+    differs = [p for p in diff.allowed + diff.refused if p not in own]
     if differs:
         raise UserInputError(
             f"{where}: campaign {config.name!r} was started from another file: "
@@ -111,7 +117,7 @@ class WorkerRunner(CampaignRunner):
         status, reason = CampaignStatus.STOPPED, ""
         try:
             self.proposer = build_proposer(self.config)
-            self.chooser = Chooser(self.config, self.proposer)
+            self.chooser = Chooser(self.config, self.proposer, self.coordinator.info.name)
             self._event(f"worker {self.coordinator.info.name} joined; estimator loaded")
             self.store.set_campaign_status(self.campaign.id, CampaignStatus.RUNNING)
             status, reason = self._loop(outcome)
@@ -245,12 +251,19 @@ def run_worker(
     display: CampaignDisplay | None = None,
     grace_s: float = 60.0,
 ) -> RunOutcome:
-    """Join (or start) the campaign as one worker and run trials until it is done."""
-    config = with_port(config, rig_port)
+    """Join (or start) the campaign as one worker and run trials until it is done.
+
+    The worker runs with its own ``rigs.overrides`` entry applied (orchestrator/worker_rig.py);
+    the campaign it creates or joins is the file's.
+    """
+    from orchestrator.worker_rig import worker_config
+
+    campaign_file = with_port(config, rig_port)
     url = db_url or config.database
     where = str(config.source) if config.source else config.name
-    name = worker or default_name(config.rig.port)
-    estimator = load_estimator(config)
+    name = worker or default_name(campaign_file.rig.port)
+    config = worker_config(config, name, rig_port)
+    estimator = _worker_estimator(config, name, where)
     check_trial_length(config, estimator, where)
     check_search_space(config, where)
     rig = connect_rig(config, where)  # an exclusive open: a port another worker has is refused
@@ -263,7 +276,7 @@ def run_worker(
     handler: logging.Handler | None = None
     coordinator: Coordinator | None = None
     try:
-        record = join_campaign(store, config, yaml_text, where)
+        record = join_campaign(store, campaign_file, yaml_text, where, name)
         info = rig_info(rig, config, name, estimator.content_hash, grace_s)
         coordinator = Coordinator(store, record.id, info)
         try:
@@ -273,7 +286,8 @@ def run_worker(
         beat = Beat(coordinator).start()
         path = log_path_for(url, config.name)
         handler = attach_log(path)
-        log.info("%s: worker %s joined (rig %s)", config.name, name, config.rig.port)
+        own = " with its own rigs.overrides entry" if name in config.rigs.overrides else ""
+        log.info("%s: worker %s joined (rig %s)%s", config.name, name, config.rig.port, own)
         display = display or CampaignDisplay()
         notice = getattr(display, "stop_requested", None)
         with InterruptGuard(on_first=notice) as guard, display:
@@ -307,6 +321,19 @@ def run_worker(
             log.removeHandler(handler)
             handler.close()
         store.close()
+
+
+def _worker_estimator(config: CampaignConfig, name: str, where: str) -> Any:
+    """The estimator this worker scores with; an override's bad checkpoint is named as such."""
+    from orchestrator.worker_rig import override_path
+
+    try:
+        return load_estimator(config)
+    except UserInputError as exc:
+        path = override_path(config, name, "estimator")
+        if path is None:
+            raise
+        raise UserInputError(f"{where}: {path}: {exc}") from None
 
 
 def worker_mode(path: str | Path, worker: str | None, rig_port: str | None) -> bool:

@@ -11,9 +11,12 @@ runner's (slots.slot_state), with the running slots counted:
 - an interrupted slot (a worker died, a rig was lost) is re-run first, with the same setting
   and proposal details, exactly as a single rig re-runs it on resume;
 - every new proposal stores what it was computed from (``computed_from``: the trial ids of
-  the observations it saw, the pending settings and their trial ids, the warm start), so it
-  can be re-derived afterwards: ``Proposer.propose(observations, warm_start, pending)`` on
-  those rows gives it again (the proposer is a pure function of its arguments).
+  the observations it saw, the pending settings with their trial ids and workers, the warm
+  start, the rig it is for), so it can be re-derived afterwards:
+  ``Proposer.propose(observations, warm_start, pending, pending_rigs=..., rig=...)`` on those
+  rows gives it again (the proposer is a pure function of its arguments);
+- with ``rigs.cross_check_every`` a worker's due slot re-measures another rig's best setting
+  instead (orchestrator/cross_check.py), when there is one.
 """
 
 from __future__ import annotations
@@ -59,9 +62,13 @@ def shared_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> Share
 class Chooser:
     """``choose(trials, running)`` for ``claim_trial``; keeps the proposer between claims."""
 
-    def __init__(self, config: CampaignConfig, proposer: Any) -> None:
+    def __init__(self, config: CampaignConfig, proposer: Any, worker: str | None = None) -> None:
+        from orchestrator.campaign_setup import build_search_space
+
         self.config = config
         self.proposer = proposer
+        self.worker = worker  # this worker's name: the rig a proposal is for
+        self.space = build_search_space(config)
         self.last_state: SharedState | None = None
 
     def __call__(
@@ -108,27 +115,52 @@ class Chooser:
         return self._new(retry.index, retry.frequency_hz, retry.amplitude_deg, proposal)
 
     def _propose(self, state: SharedState, trials: Sequence[TrialRecord]) -> NewTrial | NoTrial:
+        from orchestrator import cross_check
         from orchestrator.optimiser import SearchExhausted, Setting
 
         slots = state.slots
+        if self.worker is not None and cross_check.due(self.config, trials, self.worker):
+            checked = cross_check.target(self.config, self.space, trials, self.worker)
+            if checked is not None:
+                done = sum(1 for o in slots.observations if o.status == "completed")
+                details = cross_check.proposal(self.config, checked, done)
+                details["computed_from"] = self._computed_from(state, trials)
+                f, a = checked.frequency_hz, checked.amplitude_deg
+                return self._new(state.next_index, f, a, details)
         pending = [Setting(t.frequency_hz, t.amplitude_deg) for t in state.running]
         try:
-            proposal = self.proposer.propose(slots.observations, slots.warm_start, pending)
+            proposal = self.proposer.propose(
+                slots.observations,
+                slots.warm_start,
+                pending,
+                pending_rigs=[t.worker for t in state.running],
+                rig=self.worker,
+            )
         except SearchExhausted as exc:
             if pending:  # a running trial may fail and free its setting: wait for them
                 return NoTrial(f"nothing new to propose while {len(pending)} run", final=False)
             return NoTrial(f"search exhausted: {exc}", final=True)
         details = proposal.to_dict()
-        details["computed_from"] = {
-            "observed_trial_ids": _observed_ids(trials),
-            "pending": [
-                {"trial_id": t.id, "frequency_hz": t.frequency_hz, "amplitude_deg": t.amplitude_deg}
-                for t in state.running
-            ],
-            "warm_start": slots.warm_start,
-        }
+        details["computed_from"] = self._computed_from(state, trials)
         s = proposal.setting
         return self._new(state.next_index, s.frequency_hz, s.amplitude_deg, details)
+
+    def _computed_from(self, state: SharedState, trials: Sequence[TrialRecord]) -> dict[str, Any]:
+        """What the proposal saw: enough to compute it again (module docstring)."""
+        return {
+            "observed_trial_ids": _observed_ids(trials),
+            "pending": [
+                {
+                    "trial_id": t.id,
+                    "frequency_hz": t.frequency_hz,
+                    "amplitude_deg": t.amplitude_deg,
+                    "worker": t.worker,
+                }
+                for t in state.running
+            ],
+            "warm_start": state.slots.warm_start,
+            "rig": self.worker,  # the rig the proposal is for (propose's ``rig``)
+        }
 
     def _new(self, index: int, f_hz: float, a_deg: float, proposal: dict[str, Any]) -> NewTrial:
         cfg = self.config

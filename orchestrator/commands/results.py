@@ -482,3 +482,9 @@ def rescore(
 from orchestrator.commands.results_compare import compare  # noqa: E402  (its own module)
 
 app.command("compare")(compare)
+
+# ------------------------------------------------------------------------------ rigs
+
+from orchestrator.commands.results_rigs import rigs  # noqa: E402  (its own module)
+
+app.command("rigs")(rigs)

@@ -17,7 +17,7 @@ from orchestrator.trial_state import FINAL_STATUSES
 
 Status = Literal["completed", "failed", "abandoned", "interrupted"]
 STATUSES: tuple[str, ...] = FINAL_STATUSES  # the final TrialStatus values
-Phase = Literal["initial", "model", "grid", "random"]
+Phase = Literal["initial", "model", "grid", "random", "cross_check"]
 
 
 class SearchExhausted(Exception):

@@ -109,18 +109,13 @@ def claim_trial(
     ``trials`` are all attempts (index, attempt order) with the stale ones already settled;
     ``running`` the attempts still running (the pending settings a proposal must know).
     """
-    from orchestrator.store.records import _trial_record
+    from orchestrator.store.reads import campaign_trials
 
     with store._writing() as s:
         s.execute(select(Campaign.id).where(Campaign.id == campaign_id).with_for_update())
         _refuse_single_runner(s, campaign_id)
         settled = settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
-        rows = s.scalars(
-            select(Trial)
-            .where(Trial.campaign_id == campaign_id)
-            .order_by(Trial.index, Trial.attempt)
-        ).all()
-        trials = [_trial_record(r) for r in rows]
+        trials = campaign_trials(s, campaign_id)  # each with its worker (cross-checks)
         running = [t for t in trials if t.status in ("running", "proposed")]
         decision = choose(trials, running)
         if isinstance(decision, NoTrial):

@@ -8,26 +8,43 @@ from typing import Any
 
 from numpy.typing import NDArray
 from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from orchestrator.faults import FAULT_FIELDS
+from orchestrator.store import schema
 from orchestrator.store.blobs import decode_npy
-from orchestrator.store.models import Blob, Rescore, Trial
+from orchestrator.store.models import Blob, Rescore, Trial, TrialLease
 from orchestrator.store.records import RescoreRecord, TrialRecord, _rescore_record, _trial_record
 from orchestrator.store.sessions import StoreBase
+
+
+def campaign_trials(s: Session, campaign_id: int, *, workers: bool = True) -> list[TrialRecord]:
+    """All trials of a campaign (index, attempt order), each with the worker of its lease
+    (``workers=False`` for a database older than the trial_leases table: worker None)."""
+    if not workers:
+        rows = s.scalars(
+            select(Trial)
+            .where(Trial.campaign_id == campaign_id)
+            .order_by(Trial.index, Trial.attempt)
+        )
+        return [_trial_record(r) for r in rows]
+    stmt = (
+        select(Trial, TrialLease.worker)
+        .outerjoin(TrialLease, TrialLease.trial_id == Trial.id)
+        .where(Trial.campaign_id == campaign_id)
+        .order_by(Trial.index, Trial.attempt)
+    )
+    return [_trial_record(row, worker) for row, worker in s.execute(stmt).all()]
 
 
 class TrialReads(StoreBase):
     """Reading trials back (any number of readers beside the one writer)."""
 
     def trials(self, campaign_id: int) -> list[TrialRecord]:
-        """All trials of a campaign, ordered by index then attempt."""
+        """All trials of a campaign, ordered by index then attempt, with their workers."""
         with self._reading() as s:
-            rows = s.scalars(
-                select(Trial)
-                .where(Trial.campaign_id == campaign_id)
-                .order_by(Trial.index, Trial.attempt)
-            )
-            return [_trial_record(r) for r in rows]
+            workers = schema.reached(self.revision, schema.WORKERS_REVISION)
+            return campaign_trials(s, campaign_id, workers=workers)
 
     def trial(self, trial_id: int) -> TrialRecord | None:
         with self._reading() as s:

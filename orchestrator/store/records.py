@@ -76,6 +76,8 @@ class TrialRecord:
     servo_tracking_error_rad: float | None
     quality_valid: bool | None
     quality_reasons: list[str] | None
+    # The worker (rig) that ran it, from its lease (trial_leases); None for a single-rig run.
+    worker: str | None = None
 
     @property
     def proposal_seconds(self) -> float | None:
@@ -124,10 +126,11 @@ def _campaign_record(row: Campaign) -> CampaignRecord:
     return _copied(CampaignRecord, row)
 
 
-def _trial_record(row: Trial) -> TrialRecord:
+def _trial_record(row: Trial, worker: str | None = None) -> TrialRecord:
     return _copied(
         TrialRecord,
         row,
+        worker=worker,
         scores=_loads(row.scores_json),
         proposal=_loads(row.proposal_json),
         recording_meta=_loads(row.recording_json),

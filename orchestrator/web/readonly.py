@@ -30,7 +30,7 @@ from sqlalchemy.exc import ArgumentError, DatabaseError
 from sqlalchemy.pool import QueuePool
 
 from orchestrator.store import schema
-from orchestrator.store.models import Campaign, Trial
+from orchestrator.store.models import Campaign, Trial, TrialLease
 from orchestrator.store.store import BUSY_TIMEOUT_MS, Store, StoreError, TrialRecord
 
 # TrialRecord fields read from a JSON column (the Store's mapping; a test checks that
@@ -142,8 +142,10 @@ class ReadOnlyDatabase:
             if cached is not None and cached[0] == key:
                 return cached[1]
         table = Trial.__table__
+        leases = TrialLease.__table__
         stmt = (
-            select(table)
+            select(table, leases.c.worker)  # the worker that ran it (Store.trials joins too)
+            .outerjoin(leases, leases.c.trial_id == table.c.id)
             .where(table.c.campaign_id == campaign_id)
             .order_by(table.c["index"], table.c.attempt)
         )
