@@ -1,0 +1,110 @@
+"""Two rigs on one campaign that differ: per-rig overrides, cross-checks, the agreement report.
+
+Independent truths: two real ``tentacle run --worker`` subprocesses on two simulated rigs;
+one worker's override sets its load cell's ``counts_per_newton`` to 4x the simulated
+firmware's true 42,760 counts/N (drivers/calibration.py), so that rig reads every thrust at
+1/4 while its pressures (hence its TWI) are untouched. What the workers stored is read back
+with sqlite3 directly, and the report is checked against that known factor.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+from tests.orchestrator.test_campaign_e2e import finished, tentacle
+
+TRUE_COUNTS_PER_NEWTON = 42_760.0  # the simulated firmware's (drivers.calibration default)
+FACTOR = 4.0
+CAMPAIGN = """\
+name: rigs
+tentacle: {{material: dragonskin}}
+rig:
+  port: "sim://dragonskin?seed=9"
+  sample_rate_hz: 500
+search_space:
+  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
+  amplitude_deg: {{values: [20, 30]}}
+objective: {{metric: twi, direction: maximize}}
+optimiser: {{acquisition: random, initial_design: 2, seed: 5}}
+protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 4, rest_s: 0}}
+budget: {{max_trials: 10, max_concurrent: 2}}
+failure_budget: {{max_consecutive: 4, max_total: 12, retries: 2}}
+rigs:
+  cross_check_every: 1
+  overrides:
+    tank-a: {{port: "sim://dragonskin?seed=1"}}
+    tank-b:
+      port: "sim://dragonskin?seed=2"
+      calibration: {{load: {{counts_per_newton: {counts}}}}}
+database: "sqlite:///{db}"
+"""
+QUERY = (
+    'SELECT t.id, t."index", t.status, t.proposal_phase, t.proposal_json, t.frequency_hz, '
+    "t.amplitude_deg, l.worker, l.rig, l.calibration_json FROM trials t "
+    'JOIN trial_leases l ON l.trial_id = t.id ORDER BY t."index", t.attempt'
+)
+
+
+def _rows(db: Path) -> list[dict[str, Any]]:
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    con.row_factory = sqlite3.Row
+    try:
+        return [dict(r) for r in con.execute(QUERY)]
+    finally:
+        con.close()
+
+
+def test_two_rigs_one_miscalibrated_the_report_finds_the_factor(tmp_path: Path) -> None:
+    db = tmp_path / "r.db"
+    path = tmp_path / "rigs.yaml"
+    path.write_text(
+        CAMPAIGN.format(db=db, counts=FACTOR * TRUE_COUNTS_PER_NEWTON), encoding="utf-8"
+    )
+    procs = [tentacle("run", str(path), "--worker", n, cwd=tmp_path) for n in ("tank-a", "tank-b")]
+    for p in procs:
+        rc, _, err = finished(p, timeout=120)
+        assert rc == 0, err[-3000:]
+        assert "Traceback" not in err
+    rows = _rows(db)
+    assert [r["status"] for r in rows] == ["completed"] * 10  # the budget, cross-checks counted
+    # Each lease records the worker's own rig: its override's port and calibration.
+    for r in rows:
+        cal = json.loads(r["calibration_json"])["load"]["counts_per_newton"]
+        if r["worker"] == "tank-b":
+            assert (r["rig"], cal) == ("sim://dragonskin?seed=2", FACTOR * TRUE_COUNTS_PER_NEWTON)
+        else:
+            assert (r["worker"], r["rig"], cal) == ("tank-a", "sim://dragonskin?seed=1", None)
+    # A cross-check re-measures, on its own rig, a setting the other rig completed.
+    by_id = {r["id"]: r for r in rows}
+    checks = [r for r in rows if r["proposal_phase"] == "cross_check"]
+    assert len(checks) >= 3
+    for c in checks:
+        checked = by_id[json.loads(c["proposal_json"])["cross_check"]["trial_id"]]
+        assert checked["worker"] != c["worker"] and checked["id"] < c["id"]
+        assert (checked["frequency_hz"], checked["amplitude_deg"]) == (
+            c["frequency_hz"],
+            c["amplitude_deg"],
+        )
+    rc, out, err = finished(
+        tentacle("results", "rigs", "rigs", "--db", str(db), "--json", cwd=tmp_path)
+    )
+    assert rc == 0, err
+    doc = json.loads(out)
+    assert [r["worker"] for r in doc["rigs"]] == ["tank-a", "tank-b"]
+    assert sum(r["trials_completed"] for r in doc["rigs"]) == 10
+    (pair,) = doc["pairs"]
+    assert pair["rigs"] == ["tank-a", "tank-b"]
+    thrust, twi = pair["metrics"]["thrust_mean_n"], pair["metrics"]["twi"]
+    assert thrust["n_pairs"] == twi["n_pairs"] == len(doc["settings"]) >= 3
+    # tank-b reads 1/4 of each thrust: relative difference (1/4 - 1) / ((1/4 + 1) / 2) = -1.2.
+    assert abs(thrust["ratio_of_means"] - 1 / FACTOR) < 0.06
+    assert abs(thrust["mean"] - (-1.2)) < 0.15
+    assert thrust["verdict"] == "differ"
+    assert twi["verdict"] in ("agree", "offset within tolerance") and abs(twi["mean"]) < 0.02
+    assert abs(twi["ratio_of_means"] - 1.0) < 0.03
+    rc, out, err = finished(tentacle("results", "rigs", "rigs", "--db", str(db), cwd=tmp_path))
+    assert rc == 0, err
+    assert "differ" in out and "load.counts_per_newton=171040" in out
