@@ -58,6 +58,18 @@ def check_search_space(config: CampaignConfig, where: str) -> None:
         raise UserInputError(f"{where}{line}: {'.'.join(path)}: {exc}") from None
 
 
+def check_single_rig(config: CampaignConfig, where: str) -> None:
+    """Refuse ``rigs.differ`` in the single-rig runner (run and resume): with the rig an
+    input of the model every trial must name its rig, which only a worker's do."""
+    if config.rigs.differ:
+        line = line_of(config, ("rigs", "differ"))
+        raise UserInputError(
+            f"{where}{line}: rigs.differ: true makes the rig an input of the model, so every "
+            "trial must be run by a named worker: `tentacle run FILE --worker NAME` "
+            "(docs/multi-rig.md); `tentacle resume` is the single-rig runner"
+        )
+
+
 def build_proposer(config: CampaignConfig) -> Proposer:
     """The optimiser for this campaign (imports torch/BoTorch)."""
     from orchestrator.optimiser import Proposer, Setting

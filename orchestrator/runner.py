@@ -48,6 +48,7 @@ from orchestrator.campaign_setup import (
     build_proposer,
     build_search_space,
     check_search_space,
+    check_single_rig,
     check_trial_length,
     connect_rig,
     line_of,
@@ -109,6 +110,7 @@ def run_campaign(
     estimator = load_estimator(config)
     check_trial_length(config, estimator, where)
     check_search_space(config, where)
+    check_single_rig(config, where)
     rig = connect_rig(config, where)
     try:
         store = Store.open(url, create=not resume)  # a resume never creates a database
