@@ -1,20 +1,23 @@
 """Claiming work when several workers run one campaign: one lock, one trial, one lease.
 
-A worker asks for its next trial with :func:`claim_trial`. Inside ONE write transaction:
+A worker asks for its next trial with :func:`claim_trial`:
 
-1. the campaign row is locked (``SELECT ... FOR UPDATE`` on PostgreSQL; SQLite's
-   ``BEGIN IMMEDIATE``, which the Store always uses for writes, already lets one writer in
-   at a time), so claims of all workers on the campaign are serialised;
-2. every running trial whose lease went stale (no heartbeat for its grace period, or its
-   process gone from this host) is settled as ``interrupted`` and its lease revoked;
-3. the caller's ``choose`` looks at the trials and the settings still running and says what
-   to run (a slot to re-run, or a new slot with its proposal) or why nothing can start
-   (budget reached, as many running as allowed, nothing left to propose);
-4. the trial row and its lease are inserted.
+1. every running trial whose lease went stale (no heartbeat for its grace period, or its
+   process gone from this host) is settled as ``interrupted`` and its lease revoked (under
+   the lock below, and only when a read sees one);
+2. the caller's ``choose`` looks at a snapshot of the trials and the settings still running
+   and says what to run (a slot to re-run, or a new slot with its proposal) or why nothing
+   can start (budget reached, as many running as allowed, nothing left to propose). It runs
+   outside any lock: a proposal takes seconds, and the other workers must not wait for it;
+3. in ONE write transaction the campaign row is locked (``SELECT ... FOR UPDATE`` on
+   PostgreSQL; SQLite's ``BEGIN IMMEDIATE``, which the Store always uses for writes, already
+   lets one writer in at a time), the snapshot is checked to be current (no trial row added,
+   none settled since), and the trial row and its lease are inserted. A stale snapshot
+   sends the claim back to 1; after a few tries the decision is made under the lock.
 
-Because the proposal is made under the lock from what the lock protects, two workers never
-get the same slot, the budget is never overrun, and each proposal sees every trial claimed
-before it as pending. The lease's ``token`` fences the trial: :class:`TrialFence` is checked
+Because the decision is inserted only if nothing it was made from changed, two workers
+never get the same slot, the budget is never overrun, and each proposal sees every trial
+claimed before it as pending. The lease's ``token`` fences the trial: :class:`TrialFence` is checked
 in every write the worker's Store makes, so a worker that lost its lease (stopped, cut off,
 taken for dead) cannot write over the re-run.
 """
@@ -29,7 +32,7 @@ import os
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 
 from orchestrator.store.leases import LeaseHeld, LeaseLost
 from orchestrator.store.liveness import HELD, STALE, lease_state, this_host
@@ -100,6 +103,11 @@ Choose = Callable[["Sequence[TrialRecord]", "Sequence[TrialRecord]"], "NewTrial 
 
 # ------------------------------------------------------------------------ the claim
 
+# How many times a claim proposes outside the lock before it proposes under it: a proposal
+# is redone only when another worker inserted a trial (or a stale one was settled) while it
+# was being computed, which with trials minutes long and proposals seconds long is rare.
+OPTIMISTIC_TRIES = 3
+
 
 def claim_trial(
     store: Store, campaign_id: int, worker: WorkerInfo, choose: Choose
@@ -108,60 +116,129 @@ def claim_trial(
 
     ``trials`` are all attempts (index, attempt order) with the stale ones already settled;
     ``running`` the attempts still running (the pending settings a proposal must know).
-    """
-    from orchestrator.store.records import _trial_record
 
-    with store._writing() as s:
-        s.execute(select(Campaign.id).where(Campaign.id == campaign_id).with_for_update())
-        _refuse_single_runner(s, campaign_id)
-        settled = settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
-        rows = s.scalars(
-            select(Trial)
-            .where(Trial.campaign_id == campaign_id)
-            .order_by(Trial.index, Trial.attempt)
-        ).all()
-        trials = [_trial_record(r) for r in rows]
-        running = [t for t in trials if t.status in ("running", "proposed")]
-        decision = choose(trials, running)
+    ``choose`` (the proposal: a GP fit and an acquisition search, seconds) runs outside the
+    campaign lock on a snapshot of the trials; the lock is then held only to check that no
+    trial row was added and none settled since the snapshot, and to insert the new trial.
+    A changed snapshot means the decision may not be what it would be now (a slot taken,
+    a setting now pending), so it is made again; after ``OPTIMISTIC_TRIES`` it is made
+    under the lock, as a single transaction always could. Status changes of running trials
+    (one completing, one failing) add no row: the decision saw them as pending and its
+    ``computed_from`` says so, so it stays exact for the audit and within the budget.
+    """
+    settled: list[int] = []
+    for _ in range(OPTIMISTIC_TRIES):
+        settled += _settle_stale_now(store, campaign_id, worker)
+        trials, mark = _snapshot(store, campaign_id)
+        decision = choose(trials, [t for t in trials if t.status in _RUNNING])
         if isinstance(decision, NoTrial):
             return decision
-        attempt = 1 + max((t.attempt for t in trials if t.index == decision.index), default=0)
-        row = _trial_row(campaign_id, decision, attempt)
-        s.add(row)
-        s.flush()
-        now = _now()
-        s.add(
-            TrialLease(
-                trial_id=row.id,
-                campaign_id=campaign_id,
-                worker=worker.name,
-                host=this_host(),
-                pid=os.getpid(),
-                token=1,
-                grace_seconds=worker.grace_seconds,
-                acquired_at=now,
-                heartbeat_at=now,
-                expires_at=now + dt.timedelta(seconds=worker.grace_seconds),
-                rig=worker.rig,
-                rig_identity=worker.rig_identity,
-                calibration_json=None
-                if worker.calibration is None
-                else json.dumps(worker.calibration),
-                estimator_hash=worker.estimator_hash,
-            )
+        with store._writing() as s:
+            _lock_campaign(s, campaign_id)
+            now_settled = settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
+            if not now_settled and _mark(s, campaign_id) == mark:
+                return _insert(s, campaign_id, worker, decision, trials, tuple(settled))
+            settled += now_settled
+    with store._writing() as s:  # many workers racing: decide under the lock
+        _lock_campaign(s, campaign_id)
+        settled += settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
+        trials = _read_trials(s, campaign_id)
+        decision = choose(trials, [t for t in trials if t.status in _RUNNING])
+        if isinstance(decision, NoTrial):
+            return decision
+        return _insert(s, campaign_id, worker, decision, trials, tuple(settled))
+
+
+_RUNNING = ("running", "proposed")
+
+
+def _lock_campaign(s: Session, campaign_id: int) -> None:
+    """Serialise claims on the campaign (a no-op lock on SQLite: BEGIN IMMEDIATE already is)."""
+    s.execute(select(Campaign.id).where(Campaign.id == campaign_id).with_for_update())
+    _refuse_single_runner(s, campaign_id)
+
+
+def _settle_stale_now(store: Store, campaign_id: int, worker: WorkerInfo) -> list[int]:
+    """Settle stale trials under the lock, if a read sees any (most claims see none)."""
+    with store._reading() as s:
+        if not stale_trial_ids(s, campaign_id):
+            return []
+    with store._writing() as s:
+        _lock_campaign(s, campaign_id)
+        return settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
+
+
+def _mark(s: Session, campaign_id: int) -> tuple[int, int | None]:
+    """What changes whenever a trial row is inserted: the row count and the largest id."""
+    row = s.execute(
+        select(func.count(Trial.id), func.max(Trial.id)).where(Trial.campaign_id == campaign_id)
+    ).one()
+    return int(row[0]), row[1]
+
+
+def _read_trials(s: Session, campaign_id: int) -> list[TrialRecord]:
+    from orchestrator.store.records import _trial_record
+
+    rows = s.scalars(
+        select(Trial).where(Trial.campaign_id == campaign_id).order_by(Trial.index, Trial.attempt)
+    ).all()
+    return [_trial_record(r) for r in rows]
+
+
+def _snapshot(store: Store, campaign_id: int) -> tuple[list[TrialRecord], tuple[int, int | None]]:
+    """Every attempt of the campaign and their mark. The mark is taken from the rows read,
+    not by a second query: under PostgreSQL's READ COMMITTED each statement sees its own
+    snapshot, and a claim committed between two statements would slip through."""
+    with store._reading() as s:
+        _refuse_single_runner(s, campaign_id)
+        trials = _read_trials(s, campaign_id)
+    return trials, (len(trials), max((t.id for t in trials), default=None))
+
+
+def _insert(
+    s: Session,
+    campaign_id: int,
+    worker: WorkerInfo,
+    decision: NewTrial,
+    trials: Sequence[TrialRecord],
+    settled: tuple[int, ...],
+) -> Claim:
+    """The trial row and its lease, in the claim's write transaction."""
+    attempt = 1 + max((t.attempt for t in trials if t.index == decision.index), default=0)
+    row = _trial_row(campaign_id, decision, attempt)
+    s.add(row)
+    s.flush()
+    now = _now()
+    s.add(
+        TrialLease(
+            trial_id=row.id,
+            campaign_id=campaign_id,
+            worker=worker.name,
+            host=this_host(),
+            pid=os.getpid(),
+            token=1,
+            grace_seconds=worker.grace_seconds,
+            acquired_at=now,
+            heartbeat_at=now,
+            expires_at=now + dt.timedelta(seconds=worker.grace_seconds),
+            rig=worker.rig,
+            rig_identity=worker.rig_identity,
+            calibration_json=None if worker.calibration is None else json.dumps(worker.calibration),
+            estimator_hash=worker.estimator_hash,
         )
-        s.flush()
-        return Claim(
-            row.id,
-            campaign_id,
-            decision.index,
-            attempt,
-            1,
-            worker.name,
-            worker.grace_seconds,
-            decision.proposal,
-            tuple(settled),
-        )
+    )
+    s.flush()
+    return Claim(
+        row.id,
+        campaign_id,
+        decision.index,
+        attempt,
+        1,
+        worker.name,
+        worker.grace_seconds,
+        decision.proposal,
+        settled,
+    )
 
 
 def _refuse_single_runner(s: Session, campaign_id: int) -> None:
@@ -221,22 +298,35 @@ def _json_default(value: Any) -> Any:
 # ------------------------------------------------------------------------ stale trials
 
 
+def _stale(s: Session, campaign_id: int, now: dt.datetime) -> list[tuple[Trial, Any]]:
+    """Running trials whose lease is stale, or that have none, with their lease (or None)."""
+    stmt = (
+        select(Trial, TrialLease)
+        .outerjoin(TrialLease, TrialLease.trial_id == Trial.id)
+        .where(Trial.campaign_id == campaign_id, Trial.status.in_(_RUNNING))
+        .order_by(Trial.index, Trial.attempt)
+    )
+    out = []
+    for trial, lease in s.execute(stmt).all():
+        if lease is None or (
+            lease_state(lease.host, lease.pid, lease.expires_at, lease.released_at, now) == STALE
+        ):
+            out.append((trial, lease))
+    return out
+
+
+def stale_trial_ids(s: Session, campaign_id: int) -> list[int]:
+    """The ids :func:`settle_stale` would settle now (a read; nothing is changed)."""
+    return [trial.id for trial, _ in _stale(s, campaign_id, _now())]
+
+
 def settle_stale(s: Session, campaign_id: int, reason: str) -> list[int]:
     """Mark running trials whose lease is stale (or that have none) interrupted; revoke the
     leases (token + 1, so the old holder's fenced writes fail). Their trial ids."""
     now = _now()
-    stmt = (
-        select(Trial, TrialLease)
-        .outerjoin(TrialLease, TrialLease.trial_id == Trial.id)
-        .where(Trial.campaign_id == campaign_id, Trial.status.in_(("running", "proposed")))
-        .order_by(Trial.index, Trial.attempt)
-    )
     settled = []
-    for trial, lease in s.execute(stmt).all():
+    for trial, lease in _stale(s, campaign_id, now):
         if lease is not None:
-            state = lease_state(lease.host, lease.pid, lease.expires_at, lease.released_at, now)
-            if state != STALE:
-                continue
             age = (now - lease.heartbeat_at).total_seconds()
             why = f"{reason}: worker {lease.worker} sent no heartbeat for {age:.0f} s"
             s.execute(

@@ -91,6 +91,49 @@ def test_racing_workers_claim_each_slot_once_and_never_overrun_the_budget(store_
     assert [t.attempt for t in trials] == [1] * BUDGET
 
 
+def test_a_proposal_in_progress_does_not_hold_the_other_workers_back(store_url: str) -> None:
+    """Worker a's proposal (its ``choose``) waits until worker b has claimed: b must get its
+    trial meanwhile (the lock is not held while proposing), and a, whose snapshot is then
+    stale, must decide again on the new state and take the next slot, not b's."""
+    campaign_id = new_campaign(store_url)
+    b_claimed = threading.Event()
+    calls: list[int] = []
+    plain = budget_choose(BUDGET, CONCURRENT)
+
+    def slow_choose(trials: Sequence, running: Sequence) -> NewTrial | NoTrial:
+        calls.append(len(trials))
+        if len(calls) == 1:
+            assert b_claimed.wait(timeout=20), "worker b could not claim while a proposed"
+        return plain(trials, running)
+
+    results: dict[str, object] = {}
+
+    def run_a() -> None:
+        with Store.open(store_url) as store:
+            a = Coordinator(store, campaign_id, WorkerInfo("a"))
+            a.join()
+            try:
+                results["a"] = a.claim(slow_choose)
+            except BaseException as exc:  # reported below
+                results["a"] = exc
+
+    thread = threading.Thread(target=run_a)
+    thread.start()
+    while not calls:
+        time.sleep(0.01)
+    with Store.open(store_url) as store:
+        b = Coordinator(store, campaign_id, WorkerInfo("b"))
+        b.join()
+        got_b = b.claim(plain)
+        b_claimed.set()
+    thread.join(timeout=60)
+    got_a = results["a"]
+    assert isinstance(got_b, Claim) and got_b.index == 0
+    assert isinstance(got_a, Claim), got_a
+    assert got_a.index == 1  # decided again after b's claim, not on the stale snapshot
+    assert calls == [0, 1]  # the first decision saw no trial, the second saw b's
+
+
 def test_a_stale_trial_is_settled_rerun_and_its_old_worker_fenced_out(store_url: str) -> None:
     campaign_id = new_campaign(store_url)
     choose = budget_choose(2, 2)
