@@ -5,8 +5,12 @@
 
 Throughput: the same 12-trial campaign run by 1 worker, then by 3, as real
 ``tentacle run --worker`` processes on real-time simulated rigs (``sim://...&realtime=1``:
-the twin paced to the wall clock, as a tank is); the wall time from the first start to the
-last exit, process start-up included. Goal: 3 workers in at most 0.4x the time of 1.
+the twin paced to the wall clock, as a tank is). Two clocks: the wall time from the first
+process's start to the last one's exit (start-up and shut-down of every process included:
+on one computer three workers import torch and load the estimator on the same cores at
+once), and the campaign's span, from the first trial's start to the last trial's end (what
+grows with the budget; with real rigs each worker has its own computer). Goal: 3 workers in
+at most 0.4x the time of 1.
 
 Sample efficiency: trials (in the order they were claimed) until one comes within 2 % of the
 twin's best TWI, for 3 workers against the sequential campaign, median over seeds. The
@@ -25,6 +29,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
+import datetime as dt
 import heapq
 import itertools
 import math
@@ -65,13 +71,23 @@ CYCLES = (1, 4)  # warm-up, measured: the trial's duration in the efficiency sim
 # ----------------------------------------------------------------------------- throughput
 
 
-def _run_workers(folder: Path, n: int, trials: int, cycles: int, url: str | None) -> float:
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One throughput run: the processes' wall time and the campaign's own span."""
+
+    wall_s: float  # the first process started to the last one exited
+    startup_s: float  # the first process started to the first trial started
+    span_s: float  # the first trial started to the last trial finished
+    busy_s: float  # the trials' durations summed (what the rigs spent measuring)
+
+
+def _run_workers(folder: Path, n: int, trials: int, cycles: int, url: str | None) -> Run:
     db = folder / f"w{n}.db"
     path = folder / f"w{n}.yaml"
     path.write_text(CAMPAIGN.format(workers=n, trials=trials, cycles=cycles, db=db))
     env = dict(os.environ, PYTHONPATH=str(REPO))
     where = ["--db", url] if url is not None else []
-    t0 = time.perf_counter()
+    t0_epoch, t0 = time.time(), time.perf_counter()
     procs = [
         subprocess.Popen(
             [sys.executable, "-m", "orchestrator", "run", str(path), "--worker", f"rig{i}", *where],
@@ -87,7 +103,30 @@ def _run_workers(folder: Path, n: int, trials: int, cycles: int, url: str | None
         _, err = p.communicate(timeout=1800)
         if p.returncode != 0:
             raise RuntimeError(f"a worker failed ({p.returncode}): {err[-2000:]}")
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    return _spans(url or f"sqlite:///{db}", f"bench-multi-{n}", t0_epoch, wall)
+
+
+def _spans(url: str, name: str, t0_epoch: float, wall: float) -> Run:
+    """The campaign's span from its trials' stored times (UTC, naive in the store)."""
+    from orchestrator.store import Store
+
+    with Store.open(url, readonly=True) as store:
+        record = store.get_campaign(name)
+        assert record is not None
+        trials = [t for t in store.trials(record.id) if t.status == "completed"]
+
+    def epoch(t: dt.datetime) -> float:
+        return t.replace(tzinfo=dt.UTC).timestamp()
+
+    starts = [epoch(t.started_at) for t in trials if t.started_at is not None]
+    ends = [epoch(t.finished_at) for t in trials if t.finished_at is not None]
+    busy = sum(
+        epoch(t.finished_at) - epoch(t.started_at)
+        for t in trials
+        if t.started_at is not None and t.finished_at is not None
+    )
+    return Run(wall, min(starts) - t0_epoch, max(ends) - min(starts), busy)
 
 
 def throughput(trials: int, cycles: int, backend: str, url: str | None) -> None:
@@ -99,12 +138,26 @@ def throughput(trials: int, cycles: int, backend: str, url: str | None) -> None:
             with _postgres(url, fresh=True) as new_db:
                 one = _run_workers(Path(tmp), 1, trials, cycles, new_db())
                 three = _run_workers(Path(tmp), 3, trials, cycles, new_db())
+    print(
+        "wall: first process started to last exited; start: to the first trial's start; "
+        "span: first trial's start to last trial's end; busy: the trials' durations summed"
+    )
     print_table(
-        f"Throughput: {trials} real-time trials on one campaign ({backend}, one computer)",
-        ["workers", "wall s", "s per trial", "vs 1 worker", "goal"],
+        f"Throughput: {trials} real-time trials on one campaign ({backend}, one computer, "
+        f"{cycles} measured cycles a trial)",
+        ["workers", "wall s", "start s", "span s", "busy s", "wall/1", "span/1", "goal"],
         [
-            [1, one, one / trials, 1.0, ""],
-            [3, three, three / trials, three / one, "<= 0.4"],
+            [1, one.wall_s, one.startup_s, one.span_s, one.busy_s, 1.0, 1.0, ""],
+            [
+                3,
+                three.wall_s,
+                three.startup_s,
+                three.span_s,
+                three.busy_s,
+                three.wall_s / one.wall_s,
+                three.span_s / one.span_s,
+                "<= 0.4",
+            ],
         ],
     )
 
