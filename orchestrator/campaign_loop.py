@@ -77,6 +77,8 @@ class RunOutcome:
     timings: list[TrialTiming] = field(default_factory=list)
     log_path: Path | None = None
     database: str = ""
+    # How to go on after a non-zero exit; empty: `tentacle resume NAME --db DATABASE`.
+    restart_hint: str = ""
 
 
 @dataclass(frozen=True)

@@ -164,15 +164,22 @@ class CampaignDisplay:
         """Show ``message`` soon; safe from a signal handler (it only queues)."""
         self._notices.put(message)
 
+    # What the stop notice says comes next: the single-rig runner's words; a worker's are
+    # set by orchestrator/worker.py (a worker is not resumed, it joins again).
+    after_stop: tuple[str, str] = (
+        "then the campaign stops (resume it with `tentacle resume`)",
+        "it is re-run on resume",
+    )
+
     def stop_requested(self, signal_name: str) -> None:
         """The first Ctrl-C or SIGTERM (called from the signal handler): say at once what
         happens now, and what a second Ctrl-C would do, before anyone presses it again."""
-        then = "then the campaign stops (resume it with `tentacle resume`)"
+        then, rerun = self.after_stop
         if signal_name == "SIGINT":
             message = (
                 f"Ctrl-C: the trial in progress will finish and be stored, {then}. "
                 "Ctrl-C again aborts the trial now: the servo is parked and the trial marked "
-                "interrupted (it is re-run on resume)."
+                f"interrupted ({rerun})."
             )
         else:
             message = f"{signal_name}: the trial in progress will finish and be stored, {then}."

@@ -138,6 +138,7 @@ class WorkerRunner(CampaignRunner):
         self.rigs.shutdown()
         outcome.stop_reason = reason
         outcome.timings = self.timings
+        outcome.restart_hint = f"rejoin with: {self._rejoin_command()}"
         try:
             others = [w for w in self._live_workers() if w != self.coordinator.info.name]
             if (
@@ -154,6 +155,18 @@ class WorkerRunner(CampaignRunner):
         finally:
             self.progress.current_index = None
             self._event(f"worker {self.coordinator.info.name} {status}: {reason}")
+
+    def _rejoin_command(self) -> str:
+        """How to start this worker again (a worker is not resumed: it joins again)."""
+        db = self.store.url.render_as_string(hide_password=True)
+        where = self.config.source if self.config.source is not None else "FILE"
+        name = self.coordinator.info.name
+        return f"tentacle run {where} --worker {name} --db {db}"
+
+    def _resume_hint(self) -> str:
+        # The single-rig runner's hint says `tentacle resume`; a worker rejoins instead, and
+        # its trial is settled and re-run by whichever worker claims next.
+        return f"reconnect the rig, then rejoin: {self._rejoin_command()} (its trial is re-run)"
 
     def _live_workers(self) -> list[str]:
         from orchestrator.store import workers
@@ -289,6 +302,10 @@ def run_worker(
         own = " with its own rigs.overrides entry" if name in config.rigs.overrides else ""
         log.info("%s: worker %s joined (rig %s)%s", config.name, name, config.rig.port, own)
         display = display or CampaignDisplay()
+        display.after_stop = (
+            "then this worker stops (the others go on; start it again to rejoin)",
+            "the next claim of any worker re-runs it",
+        )
         notice = getattr(display, "stop_requested", None)
         with InterruptGuard(on_first=notice) as guard, display:
             runner = WorkerRunner(

@@ -64,7 +64,8 @@ def _finish(outcome: Any) -> None:
         err.print(f"log: {outcome.log_path}")
     if outcome.exit_code:
         err.print(
-            f"resume with: tentacle resume {outcome.campaign}"
+            outcome.restart_hint
+            or f"resume with: tentacle resume {outcome.campaign}"
             + (f" --db {outcome.database}" if outcome.database else "")
         )
         raise typer.Exit(outcome.exit_code)

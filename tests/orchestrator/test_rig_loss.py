@@ -142,3 +142,45 @@ def test_a_rig_that_cannot_be_opened_is_bad_input_and_nothing_is_stored(
     con = sqlite3.connect(f"file:{tmp_path / 'r.db'}?mode=ro", uri=True)
     assert con.execute("SELECT status FROM campaigns").fetchone() == ("completed",)
     con.close()
+
+
+def test_a_worker_that_loses_its_rig_says_how_to_rejoin_not_resume(tmp_path: Path) -> None:
+    """A worker is not resumed (``tentacle resume`` is the single-rig runner): its hints say
+    to start the same worker again, and its trial is left for any worker to re-run."""
+    path = write(tmp_path, f"{SIM}&disconnect_after=1.0")
+    text = path.read_text(encoding="utf-8").replace(
+        "budget: {max_trials: 5}", "budget: {max_trials: 5, max_concurrent: 2}"
+    )
+    path.write_text(text, encoding="utf-8")
+    rc, _out, err = finished(tentacle("run", str(path), "--worker", "w1", cwd=tmp_path))
+    assert rc == 1, err[-3000:]
+    flat = " ".join(err.split())
+    assert "did not come back" in flat and "Traceback" not in err
+    assert "tentacle resume" not in flat
+    assert "reconnect the rig, then rejoin: tentacle run" in flat and "--worker w1" in flat
+    attempts = rows(tmp_path / "r.db")
+    assert [r["status"] for r in attempts] == ["interrupted"]  # re-run by the next claim
+
+
+def test_a_worker_stopped_by_ctrl_c_says_how_to_rejoin(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    path = write(tmp_path, f"{SIM}&realtime=1")
+    text = path.read_text(encoding="utf-8").replace(
+        "budget: {max_trials: 5}", "budget: {max_trials: 5, max_concurrent: 2}"
+    )
+    path.write_text(text, encoding="utf-8")
+    proc = tentacle("run", str(path), "--worker", "w1", cwd=tmp_path)
+    log = tmp_path / "r.log"  # beside the database
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and "started" not in (
+        log.read_text(encoding="utf-8") if log.exists() else ""
+    ):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)  # once: the trial finishes, then the worker stops
+    rc, _out, err = finished(proc)
+    assert rc == 130, err[-3000:]
+    flat = " ".join(err.split())
+    assert "rejoin with: tentacle run" in flat and "--worker w1" in flat
+    assert "tentacle resume" not in flat
