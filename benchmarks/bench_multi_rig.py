@@ -1,7 +1,7 @@
 """Several rigs on one campaign: throughput, sample efficiency, coordination overhead.
 
 ``python -m benchmarks.bench_multi_rig [--only throughput|efficiency|overhead]
-[--trials 12] [--seeds 5] [--budget 30] [--sizes 100,1000] [--postgres URL]``
+[--trials 12] [--seeds 40] [--budget 30] [--sizes 100,1000] [--postgres URL]``
 
 Throughput: the same 12-trial campaign run by 1 worker, then by 3, as real
 ``tentacle run --worker`` processes on real-time simulated rigs (``sim://...&realtime=1``:
@@ -199,6 +199,16 @@ def trials_to_target_async(
     return budget + 1
 
 
+def _ratio_interval(one: list[int], three: list[int], draws: int = 4000) -> tuple[float, float]:
+    """A 95 % percentile-bootstrap interval of median(three) / median(one): a median over
+    a few dozen seeds moves by a trial or two, which is the size of the goal's margin."""
+    rng = np.random.default_rng(0)
+    a = rng.choice(np.asarray(one), (draws, len(one)))
+    b = rng.choice(np.asarray(three), (draws, len(three)))
+    ratio = np.median(b, axis=1) / np.median(a, axis=1)
+    return float(np.quantile(ratio, 0.025)), float(np.quantile(ratio, 0.975))
+
+
 def efficiency(seeds: int, budget: int) -> None:
     from benchmarks.bench_optimiser import best_value, paper_space, twin_landscape
 
@@ -207,7 +217,8 @@ def efficiency(seeds: int, budget: int) -> None:
     best = best_value(space, twin)
     target = best - TOLERANCE * abs(best)
     rows = []
-    medians = {}
+    medians: dict[int, float] = {}
+    all_runs: dict[int, list[int]] = {}
     for workers in (1, 3):
         t0 = time.perf_counter()
         runs = [
@@ -215,14 +226,18 @@ def efficiency(seeds: int, budget: int) -> None:
             for seed in range(seeds)
         ]
         medians[workers] = float(np.median(runs))
+        all_runs[workers] = runs
         print(f"  {workers} worker(s): {runs} ({time.perf_counter() - t0:.0f} s)", flush=True)
-        rows.append([workers, f"{medians[workers]:g}", str(runs)])
-    rows[1].append(f"{medians[3] / medians[1]:.2f}x (goal <= 1.3x)")
+        rows.append([workers, f"{medians[workers]:g}", f"{len(runs)} seeds"])
+    lo, hi = _ratio_interval(all_runs[1], all_runs[3])
+    rows[1].append(f"{medians[3] / medians[1]:.2f}x [{lo:.2f}, {hi:.2f}] (goal <= 1.3x)")
     rows[0].append("1x")
+    rows[1][2] += f", mean {np.mean(all_runs[3]):.2f}"
+    rows[0][2] += f", mean {np.mean(all_runs[1]):.2f}"
     print_table(
         f"Trials to come within {TOLERANCE:.0%} of the twin's best TWI ({best:.4g}), median of "
         f"{seeds} seeds, budget {budget}",
-        ["workers", "median trials", "runs", "vs sequential"],
+        ["workers", "median trials", "runs", "vs sequential [95 % bootstrap]"],
         rows,
     )
 
@@ -316,7 +331,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--only", choices=("throughput", "efficiency", "overhead"))
     ap.add_argument("--trials", type=int, default=12)
     ap.add_argument("--cycles", type=int, default=3, help="measured cycles per trial")
-    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seeds", type=int, default=40)
     ap.add_argument("--budget", type=int, default=30)
     ap.add_argument("--sizes", default="100,1000")
     ap.add_argument("--postgres", help="a PostgreSQL URL (default: a throwaway server)")

@@ -209,7 +209,13 @@ class Proposer:
                 setting=x, phase="random", generation_seconds=time.perf_counter() - t0, **base
             )
 
-        if len(completed) < max(self.initial_design, 2):
+        # The initial design is the first ``initial_design`` trials *started*: a setting
+        # running on another rig is one of them (its result is coming), so a parallel
+        # campaign lays out no more design points than a sequential one (without this, 3
+        # workers took 16.1 trials on average to come within 2 % of the twin's best, with
+        # it 14.75: benchmarks/bench_multi_rig.py, 40 seeds). The model needs two completed
+        # trials whatever the design's size. With nothing pending the rule is the old one.
+        if len(completed) < 2 or len(completed) + len(pending) < self.initial_design:
             for s in design_candidates(self.space, self.seed, abandoned):
                 if not any(same_setting(self.space, s, d) for d in done):
                     return Proposal(

@@ -87,6 +87,20 @@ def test_initial_design_and_grid_skip_pending_settings() -> None:
     assert sweep.propose([], pending=[grid[0]]).setting == grid[1]
 
 
+def test_the_initial_design_counts_running_trials_and_the_model_needs_two_results() -> None:
+    """``initial_design: 4`` means four design trials started, wherever they run: two
+    completed and two running end the design; one completed and three running do not (a GP
+    needs two results)."""
+    space = box_space()
+    proposer = Proposer(space, initial_design=4, seed=1)
+    done = history(SPREAD[:2])
+    running = [Setting(f, a) for f, a in SPREAD[2:4]]
+    assert proposer.propose(done, pending=running).phase == "model"
+    assert proposer.propose(done[:1], pending=[*running, Setting(*SPREAD[4])]).phase == "initial"
+    assert proposer.propose(done).phase == "initial"  # one rig: four results, as before
+    assert proposer.propose(history(SPREAD[:4])).phase == "model"
+
+
 def test_a_discrete_space_repeats_a_pending_setting_only_when_it_is_used_up() -> None:
     space = SearchSpace.from_config(frequency={"values": [1.0, 2.0]}, amplitude={"values": [10]})
     proposer = Proposer(space, acquisition="ei_plus", initial_design=2, seed=0)
