@@ -127,15 +127,26 @@ rigs:
   differ: true
   overrides:
     tank-a: {{port: "sim://dragonskin?seed=1"}}
-    tank-b: {{port: "sim://dragonskin?seed=2"}}
+    tank-b: {{port: "sim://dragonskin?seed=2", estimator: {{checkpoint: dragonskin-polynomial}}}}
 database: "sqlite:///{db}"
 """
+
+
+def _stored_hash(name: str) -> str:
+    """The content hash a shipped checkpoint carries in its own safetensors header (the
+    ``tentacle`` JSON document beside the tensors)."""
+    from safetensors import safe_open
+
+    path = Path(__file__).resolve().parents[2] / "estimators" / "frozen" / f"{name}.safetensors"
+    with safe_open(str(path), "np") as f:
+        return str(json.loads(f.metadata()["tentacle"])["content_hash"])
 
 
 def test_rigs_that_differ_each_model_proposal_is_for_the_rig_that_ran_it(tmp_path: Path) -> None:
     """With ``rigs.differ`` the model's proposals are made for the claiming rig: each stored
     model-phase proposal names the two rigs and, as its target, the worker whose lease ran
-    the trial (read from the database, not from the proposer)."""
+    the trial (read from the database, not from the proposer). tank-b scores with its own
+    estimator (an override): its leases carry that checkpoint's hash, tank-a's the file's."""
     db = tmp_path / "d.db"
     path = tmp_path / "differ.yaml"
     path.write_text(DIFFER.format(db=db), encoding="utf-8")
@@ -145,6 +156,15 @@ def test_rigs_that_differ_each_model_proposal_is_for_the_rig_that_ran_it(tmp_pat
         assert rc == 0, err[-3000:]
     rows = _rows(db)
     assert [r["status"] for r in rows] == ["completed"] * 6
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        hashes = dict(con.execute("SELECT DISTINCT worker, estimator_hash FROM trial_leases"))
+    finally:
+        con.close()
+    assert hashes == {
+        "tank-a": _stored_hash("dragonskin-affine"),
+        "tank-b": _stored_hash("dragonskin-polynomial"),
+    }
     models = [r for r in rows if r["proposal_phase"] == "model"]
     assert len(models) >= 2
     for r in models:
