@@ -1,15 +1,19 @@
 """Several rigs on one campaign: throughput, sample efficiency, coordination overhead.
 
 ``python -m benchmarks.bench_multi_rig [--only throughput|efficiency|overhead]
-[--trials 12] [--seeds 40] [--budget 30] [--sizes 100,1000] [--postgres URL]``
+[--trials 12] [--protocol lab|short] [--cycles 3] [--seeds 40] [--budget 30]
+[--sizes 100,1000] [--postgres URL]``
 
 Throughput: the same 12-trial campaign run by 1 worker, then by 3, as real
 ``tentacle run --worker`` processes on real-time simulated rigs (``sim://...&realtime=1``:
-the twin paced to the wall clock, as a tank is). Two clocks: the wall time from the first
-process's start to the last one's exit (start-up and shut-down of every process included:
-on one computer three workers import torch and load the estimator on the same cores at
-once), and the campaign's span, from the first trial's start to the last trial's end (what
-grows with the budget; with real rigs each worker has its own computer). Goal: 3 workers in
+the twin paced to the wall clock, as a tank is, and the protocol's settle and rest waited
+out). By default each trial runs the lab campaign's protocol (campaigns/dragonskin.yaml:
+settle 2 s, 2 + 10 cycles, rest 5 s); ``--protocol short --cycles N`` plays 1 + N cycles
+with no waits. Two clocks: the wall time from the first process's start to the last one's
+exit (start-up and shut-down of every process included: on one computer three workers
+import torch and load the estimator on the same cores at once), and the campaign's span,
+from the first trial's start to the last trial's end (what grows with the budget; with real
+rigs each worker has its own computer). Goal: 3 workers in
 at most 0.4x the time of 1.
 
 Sample efficiency: trials (in the order they were claimed) until one comes within 2 % of the
@@ -59,11 +63,30 @@ search_space:
   amplitude_deg: {{values: [10, 20, 30]}}
 objective: {{metric: twi, direction: maximize}}
 optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 3, seed: 5}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: {cycles}, rest_s: 0}}
+protocol: {protocol}
 budget: {{max_trials: {trials}, max_concurrent: 3}}
 failure_budget: {{max_consecutive: 4, max_total: 12, retries: 2}}
 database: "sqlite:///{db}"
 """
+# The trial's protocol: the lab campaign's own (campaigns/dragonskin.yaml: settle 2 s, 2 + 10
+# cycles, rest 5 s; 12 to 19 s a trial here), or a short one (1 + N cycles, no waits).
+LAB_CAMPAIGN = REPO / "campaigns" / "dragonskin.yaml"
+
+
+def protocol_text(kind: str, cycles: int) -> str:
+    """The campaign's ``protocol:`` block as one line of YAML flow."""
+    if kind == "short":
+        return (
+            f"{{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: {cycles}, rest_s: 0}}"
+        )
+    import json
+
+    import yaml
+
+    lab = yaml.safe_load(LAB_CAMPAIGN.read_text(encoding="utf-8"))["protocol"]
+    return json.dumps(lab)  # JSON is YAML flow
+
+
 TOLERANCE = 0.02
 CYCLES = (1, 4)  # warm-up, measured: the trial's duration in the efficiency simulation
 
@@ -81,10 +104,10 @@ class Run:
     busy_s: float  # the trials' durations summed (what the rigs spent measuring)
 
 
-def _run_workers(folder: Path, n: int, trials: int, cycles: int, url: str | None) -> Run:
+def _run_workers(folder: Path, n: int, trials: int, protocol: str, url: str | None) -> Run:
     db = folder / f"w{n}.db"
     path = folder / f"w{n}.yaml"
-    path.write_text(CAMPAIGN.format(workers=n, trials=trials, cycles=cycles, db=db))
+    path.write_text(CAMPAIGN.format(workers=n, trials=trials, protocol=protocol, db=db))
     env = dict(os.environ, PYTHONPATH=str(REPO))
     where = ["--db", url] if url is not None else []
     t0_epoch, t0 = time.time(), time.perf_counter()
@@ -129,22 +152,23 @@ def _spans(url: str, name: str, t0_epoch: float, wall: float) -> Run:
     return Run(wall, min(starts) - t0_epoch, max(ends) - min(starts), busy)
 
 
-def throughput(trials: int, cycles: int, backend: str, url: str | None) -> None:
+def throughput(trials: int, kind: str, cycles: int, backend: str, url: str | None) -> None:
+    protocol = protocol_text(kind, cycles)
     with tempfile.TemporaryDirectory() as tmp:
         if backend == "sqlite":
-            one = _run_workers(Path(tmp), 1, trials, cycles, None)
-            three = _run_workers(Path(tmp), 3, trials, cycles, None)
+            one = _run_workers(Path(tmp), 1, trials, protocol, None)
+            three = _run_workers(Path(tmp), 3, trials, protocol, None)
         else:
             with _postgres(url, fresh=True) as new_db:
-                one = _run_workers(Path(tmp), 1, trials, cycles, new_db())
-                three = _run_workers(Path(tmp), 3, trials, cycles, new_db())
+                one = _run_workers(Path(tmp), 1, trials, protocol, new_db())
+                three = _run_workers(Path(tmp), 3, trials, protocol, new_db())
     print(
         "wall: first process started to last exited; start: to the first trial's start; "
         "span: first trial's start to last trial's end; busy: the trials' durations summed"
     )
     print_table(
         f"Throughput: {trials} real-time trials on one campaign ({backend}, one computer, "
-        f"{cycles} measured cycles a trial)",
+        f"protocol {protocol})",
         ["workers", "wall s", "start s", "span s", "busy s", "wall/1", "span/1", "goal"],
         [
             [1, one.wall_s, one.startup_s, one.span_s, one.busy_s, 1.0, 1.0, ""],
@@ -261,7 +285,9 @@ def _postgres(url: str | None, fresh: bool = False) -> Iterator[Any]:
 def _campaign_config(trials: int) -> object:
     from orchestrator.config import parse_campaign
 
-    text = CAMPAIGN.format(workers=1, trials=trials + 100, cycles=4, db="unused.db")
+    text = CAMPAIGN.format(
+        workers=1, trials=trials + 100, protocol=protocol_text("short", 4), db="unused.db"
+    )
     return parse_campaign(text, "bench")
 
 
@@ -330,7 +356,13 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=("throughput", "efficiency", "overhead"))
     ap.add_argument("--trials", type=int, default=12)
-    ap.add_argument("--cycles", type=int, default=3, help="measured cycles per trial")
+    ap.add_argument(
+        "--protocol",
+        choices=("lab", "short"),
+        default="lab",
+        help="the trial protocol: the lab campaign's (campaigns/dragonskin.yaml) or short",
+    )
+    ap.add_argument("--cycles", type=int, default=3, help="measured cycles, --protocol short")
     ap.add_argument("--seeds", type=int, default=40)
     ap.add_argument("--budget", type=int, default=30)
     ap.add_argument("--sizes", default="100,1000")
@@ -340,7 +372,7 @@ def main(argv: list[str] | None = None) -> None:
         argv if argv is not None else sys.argv[1:] if __name__ == "__main__" else []
     )
     if args.only in (None, "throughput"):
-        throughput(args.trials, args.cycles, args.backend, args.postgres)
+        throughput(args.trials, args.protocol, args.cycles, args.backend, args.postgres)
     if args.only in (None, "efficiency"):
         efficiency(args.seeds, args.budget)
     if args.only in (None, "overhead"):

@@ -122,9 +122,10 @@ class CampaignRunner:
         )
         self._faults: dict[str, int] = dict.fromkeys(LINK_FAULTS, 0)
         self.rigs = RigSession(config, self.progress, self._event, self._resume_hint)
-        # Device time is virtual on the simulator: waiting would only waste the host's time.
+        # Device time is virtual on the simulator: waiting would only waste the host's time
+        # (a real-time twin, `realtime=1`, waits as a tank does).
         self._wait: Callable[[float], None] = (
-            (lambda _s: None) if config.rig.simulated else time.sleep
+            (lambda _s: None) if config.rig.virtual_time else time.sleep
         )
 
     @property

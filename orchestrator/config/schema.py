@@ -151,6 +151,17 @@ class RigConfig(ConfigModel):
     def simulated(self) -> bool:
         return self.port.startswith("sim://")
 
+    @property
+    def virtual_time(self) -> bool:
+        """Whether the rig's clock is virtual: a ``sim://`` port without ``realtime=1``. The
+        runner then skips the protocol's settle and rest waits (they would only waste the
+        host's time); a real-time twin waits them out, as a tank does."""
+        if not self.simulated:
+            return False
+        from drivers.sim.protocol_sim import parse_sim_url
+
+        return not parse_sim_url(self.port)[2]
+
 
 # ---------------------------------------------------------------------------- search space
 

@@ -9,7 +9,6 @@ from collections.abc import Iterator, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import qmc
 
 from orchestrator.optimiser.space import Choice, Range, SearchSpace, Setting, from_box, from_unit
 
@@ -21,6 +20,10 @@ SAME_SETTING_RTOL = 1e-6
 
 def sobol_points(seed: int, n: int, d: int = 2) -> NDArray[np.float64]:
     """The first ``n`` points of a scrambled Sobol sequence seeded by ``seed``."""
+    # scipy.stats costs 0.8 s to import: only a proposal needs it, not every command that
+    # imports the optimiser's types.
+    from scipy.stats import qmc
+
     engine = qmc.Sobol(d=d, scramble=True, rng=np.random.default_rng(seed))
     m = max(1, int(np.ceil(np.log2(max(n, 1)))))
     return engine.random_base2(m)[:n]

@@ -304,3 +304,43 @@ def test_only_estimator_and_metric_refusals_fail_a_trial() -> None:
     # against the failure budget as if the tentacle had misbehaved.
     with pytest.raises(ValueError, match="bug"):
         classify(ValueError("bug"))
+
+
+def test_a_real_time_twin_waits_the_protocol_out_a_virtual_one_does_not(tmp_path: Path) -> None:
+    """``realtime=1`` stands in for a tank: the settle before each wave is waited out on the
+    wall clock (the trial lasts at least settle + its cycles' duration); on the virtual twin
+    the same trial's device time is not waited for at all."""
+    import os
+
+    from orchestrator.runner import run_file
+
+    text = """\
+name: waits
+tentacle: {{material: dragonskin}}
+rig: {{port: "sim://dragonskin?seed=1{query}", sample_rate_hz: 500}}
+search_space:
+  frequency: {{min: 0.5, max: 0.6, unit: ratio}}
+  amplitude_deg: {{values: [20]}}
+optimiser: {{acquisition: random, seed: 1}}
+protocol: {{tare: true, settle_s: 1.5, warmup_cycles: 1, measured_cycles: 2, rest_s: 0}}
+budget: {{max_trials: 1}}
+database: "sqlite:///{db}"
+"""
+    seconds = {}
+    for query in ("&realtime=1", ""):
+        folder = tmp_path / (query.strip("&").replace("=", "") or "virtual")
+        folder.mkdir()
+        path = folder / "waits.yaml"
+        path.write_text(text.format(query=query, db=folder / "r.db"), encoding="utf-8")
+        with open(os.devnull, "w") as sink:
+            outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
+        assert outcome.exit_code == 0, outcome.stop_reason
+        with Store.open(f"sqlite:///{folder / 'r.db'}", readonly=True) as store:
+            (trial,) = store.trials(store.get_campaign("waits").id)
+        assert trial.started_at is not None and trial.finished_at is not None
+        seconds[query] = (trial.finished_at - trial.started_at).total_seconds()
+        cycles_s = 3 / trial.frequency_hz  # 1 warm-up + 2 measured cycles
+    assert seconds["&realtime=1"] >= 1.5 + cycles_s  # settle, then the wave, in real time
+    # Virtual: the settle is not waited for (what is left is the host's own work, which the
+    # real-time trial did too).
+    assert seconds[""] <= seconds["&realtime=1"] - 1.5
