@@ -17,7 +17,8 @@ Query options (all optional):
                      ``SerialException``; reopening fails) ...
 ``reconnect_after``  ... until this many wall seconds later it can be reopened (the board has
                      rebooted: parked, clock and sequence from zero). Absent: never.
-``realtime``         1 paces device time to the wall clock; 0 (default) runs it virtually
+``realtime``         1 paces device time to the wall clock (the runner then waits settle and
+                     rest out); 0 (default) runs it virtually
 ===================  ========================================================================
 
 Beyond pyserial's API the port offers ``firmware`` (the device object, for tests and
