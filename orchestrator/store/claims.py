@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import func, select, update
 
-from orchestrator.store.leases import LeaseHeld, LeaseLost
+from orchestrator.store.leases import LeaseHeld, LeaseLost, release_row, renew_row
 from orchestrator.store.liveness import HELD, STALE, lease_state, this_host
 from orchestrator.store.models import Campaign, CampaignLease, Trial, TrialLease
 
@@ -368,26 +368,9 @@ class TrialFence:
 
 def renew_trial(s: Session, claim: Claim) -> bool:
     """Push the trial's lease on; False when it is no longer this worker's."""
-    now = _now()
-    done = s.execute(
-        update(TrialLease)
-        .where(
-            TrialLease.trial_id == claim.trial_id,
-            TrialLease.token == claim.token,
-            TrialLease.released_at.is_(None),
-        )
-        .values(heartbeat_at=now, expires_at=now + dt.timedelta(seconds=claim.grace_seconds))
-        .execution_options(synchronize_session=False)
-    )
-    return bool(done.rowcount == 1)  # type: ignore[attr-defined]
+    return renew_row(s, TrialLease.trial_id, claim.trial_id, claim.token, claim.grace_seconds)
 
 
 def release_trial(s: Session, claim: Claim) -> None:
     """The trial is closed: its lease ends (no longer renewed, never taken over)."""
-    now = _now()
-    s.execute(
-        update(TrialLease)
-        .where(TrialLease.trial_id == claim.trial_id, TrialLease.token == claim.token)
-        .values(released_at=now, expires_at=now)
-        .execution_options(synchronize_session=False)
-    )
+    release_row(s, TrialLease.trial_id, claim.trial_id, claim.token)

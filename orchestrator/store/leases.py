@@ -148,20 +148,34 @@ def claim(s: Session, campaign_id: int, owner: str, grace_s: float) -> Lease:
     return Lease(row.id, campaign_id, owner, old_token + 1, grace_s, previous)
 
 
-def renew(s: Session, lease: Lease) -> bool:
-    """Push the expiry on; False when the lease is no longer ours."""
+def renew_row(s: Session, key: Any, value: int, token: int, grace_seconds: float) -> bool:
+    """Push a lease row's expiry on (``key == value`` at ``token``, not released); False when
+    it is no longer ours. One rule for the campaign's lease and each trial's (claims.py)."""
     now = _now()
+    model = key.class_
     done = s.execute(
-        update(CampaignLease)
-        .where(
-            CampaignLease.id == lease.id,
-            CampaignLease.token == lease.token,
-            CampaignLease.released_at.is_(None),
-        )
-        .values(heartbeat_at=now, expires_at=now + dt.timedelta(seconds=lease.grace_seconds))
+        update(model)
+        .where(key == value, model.token == token, model.released_at.is_(None))
+        .values(heartbeat_at=now, expires_at=now + dt.timedelta(seconds=grace_seconds))
         .execution_options(synchronize_session=False)
     )
     return bool(done.rowcount == 1)  # type: ignore[attr-defined]
+
+
+def release_row(s: Session, key: Any, value: int, token: int) -> None:
+    """End a lease row held at ``token``: no longer renewed, never taken over."""
+    now = _now()
+    s.execute(
+        update(key.class_)
+        .where(key == value, key.class_.token == token)
+        .values(released_at=now, expires_at=now)
+        .execution_options(synchronize_session=False)
+    )
+
+
+def renew(s: Session, lease: Lease) -> bool:
+    """Push the expiry on; False when the lease is no longer ours."""
+    return renew_row(s, CampaignLease.id, lease.id, lease.token, lease.grace_seconds)
 
 
 def check(s: Session, lease: Lease) -> None:
@@ -179,13 +193,7 @@ def check(s: Session, lease: Lease) -> None:
 
 
 def release(s: Session, lease: Lease) -> None:
-    now = _now()
-    s.execute(
-        update(CampaignLease)
-        .where(CampaignLease.id == lease.id, CampaignLease.token == lease.token)
-        .values(released_at=now, expires_at=now)
-        .execution_options(synchronize_session=False)
-    )
+    release_row(s, CampaignLease.id, lease.id, lease.token)
 
 
 def info(s: Session, campaign_id: int) -> LeaseInfo | None:
