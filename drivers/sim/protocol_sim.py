@@ -54,34 +54,53 @@ _FRACTIONS = ("garbage", "drop")  # fractions of the stream; the rest are second
 _POLL_S = 0.002  # how often a blocked read looks at the clock (realtime pacing, stall end)
 
 
+def twin_url_parts(url: str, scheme: str) -> tuple[str, dict[str, list[str]]]:
+    """(preset, query options) of a ``sim://`` or ``simavr://`` URL: the scheme checked and
+    the twin preset one the twin has (a near miss suggested); ValueError says what is wrong.
+    The part of the URL both simulated ports share; each parses its own options."""
+    from drivers.sim.presets import PRESETS  # parameters only: no physics is loaded
+
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme.lower() != scheme:
+        raise ValueError(f"expected a {scheme}:// URL, got {url!r}")
+    preset = (parts.netloc or parts.path.strip("/")).lower()
+    if not preset:
+        raise ValueError(f"{scheme} URL {url!r} names no twin preset (e.g. {scheme}://dragonskin)")
+    if preset not in PRESETS:
+        raise ValueError(
+            f"{scheme} URL {url!r}: no twin preset {preset!r}{_suggest(preset, PRESETS)} "
+            f"(presets: {', '.join(sorted(PRESETS))})"
+        )
+    return preset, urllib.parse.parse_qs(parts.query, keep_blank_values=True)
+
+
+def seed_option(text: str) -> int:
+    """A URL's ``seed=`` value: a whole number >= 0 (ValueError says so)."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise ValueError("must be a whole number >= 0") from None
+    if seed < 0:
+        raise ValueError("must be a whole number >= 0")
+    return seed
+
+
 def parse_sim_url(url: str) -> tuple[str, FaultPlan, bool]:
     """(preset, faults, realtime) from a ``sim://`` URL; ValueError names a bad option.
 
     The one parser of these URLs: the port uses it when it opens, and the campaign file's
     validation (``tentacle check``) uses it too, so a URL that passes ``check`` opens.
     """
-    from drivers.sim.presets import PRESETS  # parameters only: no physics is loaded
-
-    parts = urllib.parse.urlsplit(url)
-    if parts.scheme.lower() != "sim":
-        raise ValueError(f"expected a sim:// URL, got {url!r}")
-    preset = (parts.netloc or parts.path.strip("/")).lower()
-    if not preset:
-        raise ValueError(f"sim URL {url!r} names no twin preset (e.g. sim://dragonskin)")
-    if preset not in PRESETS:
-        raise ValueError(
-            f"sim URL {url!r}: no twin preset {preset!r}{_suggest(preset, PRESETS)} "
-            f"(presets: {', '.join(sorted(PRESETS))})"
-        )
+    preset, options = twin_url_parts(url, "sim")
     kwargs: dict[str, Any] = {}
     realtime = False
-    for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
+    for key, values in options.items():
         value = values[-1]
         try:
             if len(values) > 1:
                 raise ValueError(f"given {len(values)} times")
             if key == "seed":
-                kwargs["seed"] = _seed(value)
+                kwargs["seed"] = seed_option(value)
             elif key == "realtime":
                 if value not in ("0", "1"):
                     raise ValueError("must be 0 or 1")
@@ -100,16 +119,6 @@ def parse_sim_url(url: str) -> tuple[str, FaultPlan, bool]:
     except ValueError as exc:
         raise ValueError(f"sim URL {url!r}: {exc}") from None
     return preset, faults, realtime
-
-
-def _seed(text: str) -> int:
-    try:
-        seed = int(text)
-    except ValueError:
-        raise ValueError("must be a whole number >= 0") from None
-    if seed < 0:
-        raise ValueError("must be a whole number >= 0")
-    return seed
 
 
 def _number(key: str, text: str) -> float:

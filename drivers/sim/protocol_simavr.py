@@ -26,7 +26,6 @@ import subprocess
 import sys
 import threading
 import time
-import urllib.parse
 import weakref
 from pathlib import Path
 from typing import Any
@@ -45,31 +44,27 @@ REPLY_TIMEOUT_S = 30.0
 
 def parse_simavr_url(url: str) -> tuple[str, int, Path, bool]:
     """(preset, seed, elf, wiper) from a ``simavr://`` URL; ValueError names a bad option."""
-    parts = urllib.parse.urlsplit(url)
-    if parts.scheme.lower() != "simavr":
-        raise ValueError(f"expected a simavr:// URL, got {url!r}")
-    preset = (parts.netloc or parts.path.strip("/")).lower()
-    if not preset:
-        raise ValueError(f"simavr URL {url!r} names no twin preset (e.g. simavr://dragonskin)")
+    from drivers.sim.protocol_sim import seed_option, twin_url_parts
+
+    preset, options = twin_url_parts(url, "simavr")
     seed, elf, wiper = 0, DEFAULT_ELF, True
-    for key, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
+    for key, values in options.items():
         value = values[-1]
-        if key == "seed":
-            try:
-                seed = int(value)
-            except ValueError:
-                raise ValueError(f"simavr URL option seed={value!r}: not an integer") from None
-            if seed < 0:
-                raise ValueError(f"simavr URL option seed={value!r}: must be >= 0")
-        elif key == "elf":
-            elf = Path(value)
-        elif key == "wiper":
-            if value not in ("0", "1"):
-                raise ValueError(f"simavr URL option wiper={value!r}: must be 0 or 1")
-            wiper = value == "1"
-        else:
-            known = "known: seed, elf, wiper"
-            raise ValueError(f"simavr URL option {key}={value!r}: unknown option ({known})")
+        try:
+            if len(values) > 1:
+                raise ValueError(f"given {len(values)} times")
+            if key == "seed":
+                seed = seed_option(value)
+            elif key == "elf":
+                elf = Path(value)
+            elif key == "wiper":
+                if value not in ("0", "1"):
+                    raise ValueError("must be 0 or 1")
+                wiper = value == "1"
+            else:
+                raise ValueError("unknown option (known: seed, elf, wiper)")
+        except ValueError as exc:
+            raise ValueError(f"simavr URL option {key}={value!r}: {exc}") from None
     return preset, seed, elf, wiper
 
 

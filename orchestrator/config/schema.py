@@ -137,6 +137,10 @@ class RigConfig(ConfigModel):
             from drivers.sim.protocol_sim import parse_sim_url
 
             parse_sim_url(value)
+        elif value.startswith("simavr://"):
+            from drivers.sim.protocol_simavr import parse_simavr_url
+
+            parse_simavr_url(value)
         return value
 
     @field_validator("sample_rate_hz")

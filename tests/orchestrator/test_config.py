@@ -480,6 +480,24 @@ def test_sim_port_options_are_checked_by_the_ports_own_parser(
     assert words in msg
 
 
+@pytest.mark.parametrize(
+    ("port", "words"),
+    [
+        ("simavr://dragonskin?wiper=2", "option wiper='2': must be 0 or 1"),
+        ("simavr://dragonskn?seed=1", "no twin preset 'dragonskn'; did you mean 'dragonskin'"),
+    ],
+)
+def test_simavr_port_options_are_checked_when_the_file_loads(
+    tmp_path: Path, port: str, words: str
+) -> None:
+    # Before, a simavr:// URL was only parsed when the port opened, after `check` passed.
+    text = good_text(tmp_path).replace("sim://dragonskin?seed=1", port)
+    path = write(tmp_path, text)
+    msg = load_error(path)
+    assert msg.startswith(f"{path}:{line_of(path, 'port:')}: rig.port: simavr URL")
+    assert words in msg
+
+
 def test_every_sim_url_the_config_accepts_opens_the_simulated_port(tmp_path: Path) -> None:
     import serial
 

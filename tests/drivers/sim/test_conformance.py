@@ -413,6 +413,8 @@ def test_a_servo_without_its_wiper_reads_not_available() -> None:
         ("simavr://dragonskin?wiper=2", "wiper"),
         ("simavr://dragonskin?bogus=1", "bogus"),
         ("simavr://?seed=1", "preset"),
+        ("simavr://dragonskn?seed=1", "did you mean 'dragonskin'"),  # a known preset only
+        ("simavr://dragonskin?seed=1&seed=2", "given 2 times"),
     ],
 )
 def test_bad_simavr_urls_name_the_option(url: str, word: str) -> None:
