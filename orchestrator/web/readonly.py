@@ -10,8 +10,9 @@ users lost studies to a dashboard that held their SQLite file). So:
   :class:`~orchestrator.store.Store` method opens and closes one);
 - any other URL (PostgreSQL) is used as given, its sessions marked read-only.
 
-The schema must be at the head revision: an older database needs an upgrade, which is a
-write, and is left to the next ``tentacle run`` or ``tentacle results`` command.
+An older schema is read as it is, as the read-only ``tentacle results`` commands read it
+(upgrading it would be a write, left to the next ``tentacle run``): what it has no table
+for (the workers of a database from before several rigs) reads as absent.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import urllib.parse
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event, func, select
+from sqlalchemy import Engine, create_engine, event, func, null, select
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError, DatabaseError
 from sqlalchemy.pool import QueuePool
@@ -88,13 +89,13 @@ class ReadOnlyDatabase:
             self.engine = _sqlite_ro_engine(path)
         else:
             self.engine = create_engine(self.url, execution_options={"postgresql_readonly": True})
-        self._check_schema()
+        self.revision = self._check_schema()
         self.store = Store(self.url, self.engine, self.engine, readonly=True)
-        self.store.revision = schema.HEAD_REVISION  # checked above: the lease tables exist
+        self.store.revision = self.revision  # the Store reads what this revision has
         self._lock = threading.Lock()
         self._trials: dict[int, tuple[dict[str, Any], list[TrialRecord]]] = {}
 
-    def _check_schema(self) -> None:
+    def _check_schema(self) -> str:
         try:
             with self.engine.connect() as conn:
                 revision = schema.current_revision(conn)
@@ -108,11 +109,7 @@ class ReadOnlyDatabase:
             schema.check_revision(revision)
         except schema.SchemaTooNew as exc:
             raise StoreError(f"{self.shown}: {exc}") from None
-        if revision != schema.HEAD_REVISION:
-            raise StoreError(
-                f"{self.shown} is at schema revision {revision!r}; the dashboard only reads "
-                f"{schema.HEAD_REVISION!r} (a `tentacle run` or `resume` on it upgrades it)"
-            )
+        return revision
 
     def fingerprint(self, campaign_id: int | None = None) -> dict[str, Any]:
         """What changes whenever a trial or a campaign row is written (one small query)."""
@@ -142,13 +139,20 @@ class ReadOnlyDatabase:
             if cached is not None and cached[0] == key:
                 return cached[1]
         table = Trial.__table__
-        leases = TrialLease.__table__
-        stmt = (
-            select(table, leases.c.worker)  # the worker that ran it (Store.trials joins too)
-            .outerjoin(leases, leases.c.trial_id == table.c.id)
-            .where(table.c.campaign_id == campaign_id)
-            .order_by(table.c["index"], table.c.attempt)
-        )
+        if schema.reached(self.revision, schema.WORKERS_REVISION):
+            leases = TrialLease.__table__
+            stmt = (
+                select(table, leases.c.worker)  # the worker that ran it (as Store.trials)
+                .outerjoin(leases, leases.c.trial_id == table.c.id)
+                .where(table.c.campaign_id == campaign_id)
+                .order_by(table.c["index"], table.c.attempt)
+            )
+        else:  # no trial_leases table yet: every trial was a single rig's
+            stmt = (
+                select(table, null().label("worker"))
+                .where(table.c.campaign_id == campaign_id)
+                .order_by(table.c["index"], table.c.attempt)
+            )
         with self.engine.connect() as conn:
             rows = conn.execute(stmt).mappings().all()
         records = [_record(row) for row in rows]

@@ -227,3 +227,36 @@ def test_the_servers_trial_read_equals_the_stores_and_follows_new_commits(
             assert seen == store.trials(c.id) and seen[-1].status == "interrupted"
     finally:
         reader.close()
+
+
+@pytest.mark.parametrize("revision", ["0001_initial", "0002_campaign_lease"])
+def test_an_older_schema_is_served_as_the_cli_reads_it_and_left_as_it_is(
+    campaign_db: Path, tmp_path: Path, revision: str
+) -> None:
+    """A database from before the lease (0001) or the workers (0002) tables: the dashboard
+    reads it without upgrading it (the file's bytes unchanged) and its API equals what the
+    read-only CLI commands print for the same file."""
+    import shutil
+
+    from alembic import command
+
+    from orchestrator.store.schema import _alembic_config
+
+    db = tmp_path / "old.db"
+    shutil.copy(campaign_db, db)
+    with Store.open(f"sqlite:///{db}") as store, store._engines[0].begin() as conn:
+        command.downgrade(_alembic_config(conn), revision)  # type: ignore[arg-type]
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    with serving(db) as srv:
+        listing = srv.json("/api/campaigns")
+        trials = srv.json("/api/campaigns/web/trials")
+    cli = cli_json(db, "list")
+    assert [{k: v for k, v in c.items() if k != "progress"} for c in listing["campaigns"]] == (
+        cli["campaigns"]
+    )
+    assert trials == cli_json(db, "show", "web")
+    assert len(trials["trials"]) == 3
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    assert con.execute("SELECT version_num FROM alembic_version").fetchall() == [(revision,)]
+    con.close()
