@@ -70,6 +70,7 @@ def trial_json(t: TrialRecord) -> dict[str, Any]:
     return {
         "index": t.index,
         "attempt": t.attempt,
+        "worker": t.worker,  # the worker (rig) that ran it; None for a single-rig run
         "status": t.status,
         "reason": t.reason,
         **{s.json_name: s.si(getattr(t, s.column)) for s in SETTINGS},

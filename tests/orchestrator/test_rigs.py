@@ -89,6 +89,15 @@ def test_two_rigs_one_miscalibrated_the_report_finds_the_factor(tmp_path: Path) 
             c["amplitude_deg"],
         )
     rc, out, err = finished(
+        tentacle("results", "show", "rigs", "--db", str(db), "--json", cwd=tmp_path)
+    )
+    assert rc == 0, err
+    shown = {(t["index"], t["attempt"]): t["worker"] for t in json.loads(out)["trials"]}
+    leased = {}
+    for r in rows:
+        leased.setdefault((r["index"], 1), r["worker"])  # every slot here ran once
+    assert shown == leased  # `results show --json` names the worker each lease records
+    rc, out, err = finished(
         tentacle("results", "rigs", "rigs", "--db", str(db), "--json", cwd=tmp_path)
     )
     assert rc == 0, err
