@@ -173,36 +173,42 @@ def _print_summary(console: Any, doc: dict[str, Any]) -> None:
 
     labels = {
         "twi": "TWI",
-        "tip_deflection_rad": "tip deflection (deg)",
-        "thrust_mean_n": "thrust (% of mean)",
+        "tip_deflection_rad": "tip (deg)",
+        "thrust_mean_n": "thrust (%)",  # relative: per cent of the pair's mean thrust
     }
+    pairs = doc["pairs"]
+    one_pair = len(pairs) == 1  # then the pair is named in the title, not on every row
     rows = []
-    for p in doc["pairs"]:
+    for p in pairs:
         for key, m in p["metrics"].items():
             relative = m["statistic"] == "relative_difference"
-            rows.append(
-                [
-                    p["difference"],
-                    labels[key],
-                    str(m["n_pairs"]),
-                    _shown(key, m["mean"], relative),
-                    _interval(key, m["ci95"], relative),
-                    _shown(key, m["tolerance"], relative).lstrip("+"),
-                    _fmt(m["ratio_of_means"], 3),
-                    m["verdict"],
-                ]
-            )
+            row = [  # in the order of the columns below
+                labels[key],
+                _shown(key, m["mean"], relative),
+                _interval(key, m["ci95"], relative),
+                str(m["n_pairs"]),
+                _shown(key, m["tolerance"], relative).lstrip("+"),
+                _fmt(m["ratio_of_means"], 3),
+                m["verdict"],
+            ]
+            rows.append(row if one_pair else [p["difference"], *row])
+    # What a reader needs first: the verdict, the mean difference and its interval; the
+    # tolerance, the ratio of means and n after them (all in --json).
     columns = [
-        Column("rigs", 0, "left"),
         Column("metric", 0, "left"),
-        Column("n", 0),
-        Column("mean d", 1),
-        Column("95% CI", 2),
+        Column("mean d", 0),
+        Column("95% CI", 1),
+        Column("n", 2),
         Column("tolerance", 3),
         Column("ratio", 3),
         Column("verdict", 0, "left"),
     ]
-    print_table(console, "Agreement (second rig - first)", columns, rows, min_columns=4)
+    if one_pair:
+        title = f"Agreement, {pairs[0]['difference']} (thrust in % of the pair's mean)"
+    else:
+        columns.insert(0, Column("rigs", 0, "left"))
+        title = "Agreement (second rig - first; thrust in % of the pair's mean)"
+    print_table(console, title, columns, rows, min_columns=3)
 
 
 def _interval(key: str, ci: Sequence[float] | None, relative: bool) -> str:

@@ -150,6 +150,20 @@ def test_the_report_on_both_backends(store_url: str, capsys: pytest.CaptureFixtu
     assert "load.counts_per_newton=85520" in text and "differ" in text
     assert "-66.7 %" in text  # the thrust's mean relative difference, in per cent
     assert "5.73" in text  # the tip's 0.1 rad difference at 30 deg, shown in degrees
+    # The agreement table: each value under its own header (read back cell by cell).
+    lines = out.splitlines()
+    top = next(i for i, line in enumerate(lines) if "mean d" in line and "verdict" in line)
+    headers = [h.strip() for h in lines[top].strip("┃").split("┃")]
+    table = {}
+    for line in lines[top + 2 :]:
+        if not line.startswith("│"):
+            break
+        cells = dict(zip(headers, (c.strip() for c in line.strip("│").split("│")), strict=True))
+        table[cells["metric"]] = cells
+    assert table["thrust (%)"]["mean d"] == "-66.7 %"
+    assert table["thrust (%)"]["verdict"] == "differ"
+    assert table["TWI"]["verdict"] == "agree" and table["TWI"]["n"] == "3"
+    assert table["tip (deg)"]["mean d"] == "1.91"  # 0.1/3 rad in degrees
 
 
 def test_one_pair_of_measurements_is_too_few(
