@@ -24,15 +24,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
-from numpy.typing import NDArray
 
 from drivers import protocol as p
 from drivers.calibration import RigCalibration
 from drivers.recording import GroundTruth
+from drivers.sim.fault_plan import FaultPlan, fault_positions
+from drivers.sim.plant_types import Plant, PlantRun
 from drivers.waveform import Waveform
 
 FIRMWARE_ID = "tentacle-sim-fw 1.0"
@@ -44,54 +43,6 @@ HARD_MAX_FREQUENCY_HZ = 20.0
 CHUNK_SAMPLES = 256  # samples generated per refill in virtual time
 
 DATA_FRAME_SIZE = p.DATA_FRAME_DTYPE.itemsize  # the layout is drivers.protocol's
-
-
-class PlantRun(Protocol):
-    """One run of the plant as the firmware reads it (read-only: the twin's run is frozen)."""
-
-    @property
-    def t_s(self) -> NDArray[np.float64]: ...
-    @property
-    def commanded_angle_rad(self) -> NDArray[np.float64]: ...
-    @property
-    def servo_angle_rad(self) -> NDArray[np.float64]: ...
-    @property
-    def pressure_counts(self) -> NDArray[np.int32]: ...
-    @property
-    def load_counts(self) -> NDArray[np.int32]: ...
-    @property
-    def truth(self) -> GroundTruth | None: ...
-
-
-class Plant(Protocol):
-    """What the firmware needs of the twin (drivers.sim.twin.Twin)."""
-
-    def run_waveform(
-        self, waveform: Waveform, sample_rate_hz: float = ..., trial_index: int = ...
-    ) -> PlantRun: ...
-
-
-@dataclass(frozen=True)
-class FaultPlan:
-    """Faults to inject; times on the stream clock except the *_for/reconnect durations."""
-
-    seed: int = 0
-    garbage: float = 0.0  # fraction of DATA bytes corrupted
-    drop: float = 0.0  # fraction of DATA frames dropped
-    stall_after_s: float | None = None
-    stall_for_s: float = 1.0  # wall seconds of silence; the samples in it are lost
-    disconnect_after_s: float | None = None
-    reconnect_after_s: float | None = None  # wall seconds until the port can be reopened
-
-    def __post_init__(self) -> None:
-        for name in ("garbage", "drop"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0.0 <= v < 1.0):
-                raise ValueError(f"FaultPlan.{name} must be in [0, 1), got {v!r}")
-        for name in ("stall_after_s", "stall_for_s", "disconnect_after_s", "reconnect_after_s"):
-            v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"FaultPlan.{name} must be a finite number >= 0, got {v!r}")
 
 
 class _Wave:
@@ -119,29 +70,12 @@ class _Wave:
         self.load = np.asarray(run.load_counts).astype(np.int32)
         self.next = 0  # next sample index to produce
         self.drop = rng.random(self.n) < faults.drop if faults.drop > 0 else None
-        self.garbage_pos = _fault_positions(rng, self.n * DATA_FRAME_SIZE, faults.garbage)
+        self.garbage_pos = fault_positions(rng, self.n * DATA_FRAME_SIZE, faults.garbage)
         n_garbage = self.garbage_pos.shape[0]
         self.garbage_xor = np.asarray(rng.integers(1, 256, size=n_garbage, dtype=np.uint8))
 
     def last_counts(self) -> int:
         return int(self.cmd[max(self.next - 1, 0)]) if self.n else 0
-
-
-def _fault_positions(rng: np.random.Generator, total: int, fraction: float) -> NDArray[np.int64]:
-    """Sorted byte positions, each byte hit independently with probability ``fraction``.
-
-    A Bernoulli process drawn as geometric gaps: memory in the number of hits, not of bytes.
-    """
-    if fraction <= 0 or total == 0:
-        return np.zeros(0, dtype=np.int64)
-    chunks: list[NDArray[np.int64]] = []
-    last = -1
-    batch = int(total * fraction + 6 * math.sqrt(total * fraction) + 16)
-    while last < total:
-        pos = last + np.cumsum(rng.geometric(fraction, size=batch))
-        chunks.append(pos[pos < total])
-        last = int(pos[-1])
-    return np.concatenate(chunks).astype(np.int64)
 
 
 class SimFirmware:

@@ -40,7 +40,8 @@ from typing import Any
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from drivers.recording import GroundTruth
-from drivers.sim.firmware import FaultPlan, SimFirmware
+from drivers.sim.fault_plan import FaultPlan
+from drivers.sim.firmware import SimFirmware
 
 _FLOAT_OPTIONS = {
     "garbage": "garbage",

@@ -15,7 +15,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drivers import protocol as p
-from drivers.sim.firmware import FaultPlan, SimFirmware
+from drivers.sim.fault_plan import FaultPlan
+from drivers.sim.firmware import SimFirmware
 from drivers.sim.twin import Twin
 
 WAVE = p.WaveStart(4.0, 0.25, 0.0, 0, 2, 9)  # 0.5 s, float32-exact
