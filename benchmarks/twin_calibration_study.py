@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from drivers.sim.twin import FIELDS, FRAMES, SHAPE_SOURCES, Twin, twi_key
+from drivers.sim.twin import Twin
+from drivers.sim.twin_metrics import FIELDS, FRAMES, SHAPE_SOURCES, twi_key
 
 AMPLITUDES_DEG = (10.0, 20.0, 30.0)
 RATIOS = tuple(np.round(np.arange(0.1, 1.5001, 0.1), 3))

@@ -171,7 +171,8 @@ def twin_optimum(config: Any, progress: Any = None) -> dict[str, float] | None:
         return None
     from scipy.optimize import minimize_scalar
 
-    from drivers.sim.twin import Twin, twi_key
+    from drivers.sim.twin import Twin
+    from drivers.sim.twin_metrics import twi_key
 
     twin = Twin.from_preset(preset)
     metric, sign = (

@@ -27,30 +27,16 @@ from drivers.recording import GroundTruth, Recording
 from drivers.sim import physics, sensors
 from drivers.sim.presets import AIR_DENSITY_KG_M3, PRESETS, TwinParams
 from drivers.sim.servo import servo_track
+from drivers.sim.twin_metrics import candidate_metrics, project_metrics
 from drivers.waveform import Waveform
 
 if TYPE_CHECKING:
-    from estimators.shape import Frame
+    pass
 
 __all__ = ["PRESETS", "Twin", "TwinParams", "TwinRun"]
 
 CAMERA_FPS = 60.0
-METRIC_RATE_HZ = 200.0  # truth metrics are taken on the state decimated to about this rate
 _RK4_STABILITY = 2.0  # |lambda| dt bound (RK4's stability limit is ~2.8 on both axes)
-FRAMES: tuple[Frame, ...] = ("lab", "root")
-SHAPE_SOURCES = ("body", "affine")
-FIELDS = ("displacement", "angle", "curvature")  # estimators.types.METRIC_FIELDS
-
-
-def twi_key(field: str, frame: str, source: str) -> str:
-    """The ``truth.extra`` key of a TWI candidate: ``twi_<frame>_<source>`` for the
-    displacement (the keys before other fields existed), ``twi_angle_<frame>_<source>``,
-    and ``twi_curvature_<source>`` in every frame (a rigid rotation bends nothing)."""
-    if field == "displacement":
-        return f"twi_{frame}_{source}"
-    if field == "curvature":
-        return f"twi_curvature_{source}"
-    return f"twi_{field}_{frame}_{source}"
 
 
 @dataclass(frozen=True)
@@ -363,7 +349,7 @@ class Twin:
         cand = self.candidate_metrics(
             t, servo, phi, thrust, start, stop, waveform.frequency_hz if waveform else None
         )
-        project = _project_metrics(cand)
+        project = project_metrics(cand)
         return GroundTruth(
             t_s=t_cam,
             q=q,
@@ -385,62 +371,11 @@ class Twin:
         stop_s: float,
         frequency_hz: float | None = None,
     ) -> dict[str, float]:
-        """Every candidate metric definition over [start_s, stop_s): lab/root x body/affine.
-
-        TWI of every field (``twi_key``: the displacement ``twi_<frame>_<source>``, the
-        tangent angle ``twi_angle_<frame>_<source>``, the curvature ``twi_curvature_<source>``)
-        and ``tip_deflection_<frame>_<source>`` (rad), plus ``thrust_mean`` and
-        ``thrust_std`` (N) and ``servo_amplitude_rad`` (half range).
-        With the wave's ``frequency_hz`` (the window then holds whole cycles of it) the tip
-        deflection is taken on the average cycle, as ``estimators.metrics`` scores a trial.
-        """
-        from estimators.fields import curvature, tangent_angle
-        from estimators.metrics import (
-            CycleWindow,
-            cycle_average,
-            tip_deflection,
+        """Every candidate metric definition over [start_s, stop_s) (twin_metrics.py)."""
+        lengths, length = self.chain.lengths, self.params.length_m
+        return candidate_metrics(
+            lengths, length, t, servo, phi, thrust, start_s, stop_s, frequency_hz
         )
-        from estimators.shape import fit_affine, lateral_displacement
-
-        fs = 1.0 / (t[1] - t[0])
-        step = max(1, round(fs / METRIC_RATE_HZ))
-        sel = np.flatnonzero((t >= start_s - 1e-9) & (t < stop_s - 1e-9))
-        if sel.size < 4:
-            raise ValueError("the metric window holds fewer than 4 samples")
-        idx = sel[::step]
-        length = self.params.length_m
-        rel = phi[idx] - servo[idx, None]
-        pts_root = physics.centerline(self.chain.lengths, rel)[:, 1:, :]
-        q = fit_affine(pts_root, length)
-        cycles = None
-        if frequency_hz is not None:
-            n_cycles = round((stop_s - start_s) * frequency_hz)
-            cycles = CycleWindow(start_s, start_s + n_cycles / frequency_hz, n_cycles)
-        out: dict[str, float] = {}
-        for frame in FRAMES:
-            base = servo[idx] if frame == "lab" else np.zeros(idx.size)
-            body = physics.centerline(self.chain.lengths, rel + base[:, None])[:, 1:, 0]
-            affine = lateral_displacement(q, length, "affine", 50, frame, base)[:, 1:]
-            for source, disp in (("body", body), ("affine", affine)):
-                out[twi_key("displacement", frame, source)] = _twi_or_zero(disp, length)
-                tip = disp[:, -1]
-                if cycles is not None and frequency_hz is not None:
-                    tip = cycle_average(t[idx], tip, frequency_hz, cycles)
-                out[f"tip_deflection_{frame}_{source}"] = float(tip_deflection(tip, length))
-            # The body's tangent angle: each link's angle, along the arc (links are equal).
-            angles = {
-                "body": rel + base[:, None],
-                "affine": tangent_angle(q, length, "affine", 50, frame, base),
-            }
-            for source, alpha in angles.items():
-                out[twi_key("angle", frame, source)] = _twi_or_zero(alpha, 1.0)
-        bends = {"body": _body_curvature(servo[idx], phi[idx]), "affine": curvature(q, length)}
-        for source, kappa in bends.items():
-            out[twi_key("curvature", "lab", source)] = _twi_or_zero(kappa, 1.0)
-        out["thrust_mean"] = float(np.mean(thrust[sel]))
-        out["thrust_std"] = float(np.std(thrust[sel]))
-        out["servo_amplitude_rad"] = float(0.5 * np.ptp(servo[sel]))
-        return out
 
     def true_metrics(
         self,
@@ -468,42 +403,7 @@ class Twin:
         cand = self.candidate_metrics(
             t, servo, phi, thrust, window.start_s, window.stop_s, wave.frequency_hz
         )
-        return {**_project_metrics(cand), **cand}
-
-
-def _twi_or_zero(values: NDArray[np.float64], scale: float) -> float:
-    """TWI of a field; 0 for a body at rest (the tare's zero-amplitude wave has no wave)."""
-    from estimators.metrics import traveling_wave_index
-
-    still = float(np.ptp(values, axis=0).max()) < 1e-9 * scale
-    return 0.0 if still else float(traveling_wave_index(values))
-
-
-def _body_curvature(servo: NDArray[np.float64], phi: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The chain's curvature (rad per body length) at its joints: each joint's bending angle
-    over the joints' spacing (1/n of the body; the clamp joint's over the half link)."""
-    theta = np.diff(np.concatenate([servo[:, None], phi], axis=1), axis=1)
-    spacing = np.full(theta.shape[1], 1.0 / theta.shape[1])
-    spacing[0] *= 0.5
-    return theta / spacing
-
-
-def _project_metrics(cand: dict[str, float]) -> dict[str, float]:
-    """``twi``, ``tip_deflection``, ``thrust_mean`` under the project's metric definition
-    (estimators.metrics' defaults: TWI field and frame, tip frame, shape source), picked from the
-    candidates, so the twin's truth is scored exactly as the estimate is."""
-    from estimators.metrics import (
-        DEFAULT_FIELD,
-        DEFAULT_FRAME,
-        DEFAULT_SHAPE_SOURCE,
-        DEFAULT_TIP_FRAME,
-    )
-
-    return {
-        "twi": cand[twi_key(DEFAULT_FIELD, DEFAULT_FRAME, DEFAULT_SHAPE_SOURCE)],
-        "tip_deflection": cand[f"tip_deflection_{DEFAULT_TIP_FRAME}_{DEFAULT_SHAPE_SOURCE}"],
-        "thrust_mean": cand["thrust_mean"],
-    }
+        return {**project_metrics(cand), **cand}
 
 
 def _check_rate(sample_rate_hz: float) -> None:

@@ -169,7 +169,8 @@ def _sweep_rows(
     """(f0, one SI row per (A, f/f0)) of the twin's noise-free truth, with a progress bar."""
     from rich.progress import Progress
 
-    from drivers.sim.twin import Twin, twi_key
+    from drivers.sim.twin import Twin
+    from drivers.sim.twin_metrics import twi_key
 
     key = twi_key(field, frame, "affine")
     twin = Twin.from_preset(material)

@@ -161,7 +161,8 @@ def test_stored_scores_name_their_field() -> None:
 
 
 def test_the_twin_scores_every_field_and_a_still_body_has_no_wave() -> None:
-    from drivers.sim.twin import FIELDS, FRAMES, SHAPE_SOURCES, Twin, twi_key
+    from drivers.sim.twin import Twin
+    from drivers.sim.twin_metrics import FIELDS, FRAMES, SHAPE_SOURCES, twi_key
 
     twin = Twin.from_preset("dragonskin")
     moving = twin.true_metrics(0.4 * twin.params.f0_hz, math.radians(20), measured_cycles=2)
