@@ -346,8 +346,9 @@ class Twin:
             start, stop = window.start_s, window.stop_s
         else:
             start, stop = 0.0, float(t[-1]) + 0.5 / (t[1] - t[0])
-        cand = self.candidate_metrics(
-            t, servo, phi, thrust, start, stop, waveform.frequency_hz if waveform else None
+        f_hz = waveform.frequency_hz if waveform else None
+        cand = candidate_metrics(
+            self.chain.lengths, self.params.length_m, t, servo, phi, thrust, start, stop, f_hz
         )
         project = project_metrics(cand)
         return GroundTruth(
@@ -361,22 +362,6 @@ class Twin:
             extra=cand,
         )
 
-    def candidate_metrics(
-        self,
-        t: NDArray[np.float64],
-        servo: NDArray[np.float64],
-        phi: NDArray[np.float64],
-        thrust: NDArray[np.float64],
-        start_s: float,
-        stop_s: float,
-        frequency_hz: float | None = None,
-    ) -> dict[str, float]:
-        """Every candidate metric definition over [start_s, stop_s) (twin_metrics.py)."""
-        lengths, length = self.chain.lengths, self.params.length_m
-        return candidate_metrics(
-            lengths, length, t, servo, phi, thrust, start_s, stop_s, frequency_hz
-        )
-
     def true_metrics(
         self,
         frequency_hz: float,
@@ -387,7 +372,7 @@ class Twin:
         sample_rate_hz: float = 1000.0,
     ) -> dict[str, float]:
         """Noise-free metrics of a triangle wave: ``twi``, ``tip_deflection``, ``thrust_mean``
-        under the project's default definition, plus every candidate (see candidate_metrics)."""
+        under the project's default definition, plus every candidate (twin_metrics.py)."""
         wave = Waveform(
             float(frequency_hz),
             float(amplitude_rad),
@@ -400,8 +385,9 @@ class Twin:
         from estimators.metrics import cycle_window
 
         window = cycle_window(t, wave.frequency_hz, wave.warmup_cycles, wave.measured_cycles)
-        cand = self.candidate_metrics(
-            t, servo, phi, thrust, window.start_s, window.stop_s, wave.frequency_hz
+        lengths, length = self.chain.lengths, self.params.length_m
+        cand = candidate_metrics(
+            lengths, length, t, servo, phi, thrust, window.start_s, window.stop_s, wave.frequency_hz
         )
         return {**project_metrics(cand), **cand}
 
