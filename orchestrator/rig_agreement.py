@@ -7,12 +7,13 @@ a rig's several measurements of one setting are averaged) give paired difference
 ``d``, its 95 % confidence interval ``mean +- t(0.975, n - 1) * sd / sqrt(n)`` (Student's t,
 sd with n - 1) and a verdict against a tolerance:
 
-- ``agree``: the interval contains 0 and ``|mean|`` is below the tolerance;
+- ``agree``: the interval contains 0 and lies inside +- the tolerance (an equivalence
+  test: the data rule out any difference that matters);
 - ``differ``: the interval excludes 0 and reaches beyond the tolerance;
 - ``offset within tolerance``: the interval excludes 0 but lies inside +- the tolerance (a
   real offset too small to matter; with noise alone 1 pair of rigs in 20 shows one);
-- ``inconclusive``: the interval contains 0 but ``|mean|`` is not below the tolerance
-  (too noisy: more pairs);
+- ``inconclusive``: the interval contains 0 but reaches beyond the tolerance (too few or
+  too noisy pairs to tell: a mean near 0 with a wide interval is not an agreement);
 - ``too few pairs``: fewer than 2 (``rigs.cross_check_every`` makes them).
 
 Tolerances: TWI 0.05 (five times the 0.01 trial-to-trial sd the optimiser benchmarks assume,
@@ -66,13 +67,12 @@ def t_quantile(p: float, dof: int) -> float:
     return float(t.ppf(p, dof))
 
 
-def verdict(mean: float, low: float, high: float, tolerance: float) -> str:
+def verdict(low: float, high: float, tolerance: float) -> str:
     """The module docstring's verdict of one interval."""
+    inside = -tolerance < low and high < tolerance
     if low <= 0.0 <= high:
-        return "agree" if abs(mean) < tolerance else "inconclusive"
-    if -tolerance < low and high < tolerance:
-        return "offset within tolerance"
-    return "differ"
+        return "agree" if inside else "inconclusive"
+    return "offset within tolerance" if inside else "differ"
 
 
 def paired_stats(differences: Sequence[float], tolerance: float) -> dict[str, Any]:
@@ -89,7 +89,7 @@ def paired_stats(differences: Sequence[float], tolerance: float) -> dict[str, An
     sd = math.sqrt(math.fsum((d - mean) ** 2 for d in differences) / (n - 1))
     half = t_quantile(0.975, n - 1) * sd / math.sqrt(n)
     low, high = mean - half, mean + half
-    return out | {"sd": sd, "ci95": [low, high], "verdict": verdict(mean, low, high, tolerance)}
+    return out | {"sd": sd, "ci95": [low, high], "verdict": verdict(low, high, tolerance)}
 
 
 def _value(t: TrialRecord, m: Metric) -> float | None:

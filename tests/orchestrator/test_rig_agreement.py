@@ -55,11 +55,15 @@ def test_two_differences_use_one_degree_of_freedom() -> None:
 
 
 def test_verdicts() -> None:
-    assert verdict(-0.6, -0.7, -0.5, 0.1) == "differ"
-    assert verdict(0.02, 0.01, 0.03, 0.05) == "offset within tolerance"
-    assert verdict(0.02, 0.01, 0.06, 0.05) == "differ"  # reaches past the tolerance
-    assert verdict(0.0, -0.01, 0.01, 0.05) == "agree"
-    assert verdict(0.1, -0.2, 0.4, 0.05) == "inconclusive"
+    assert verdict(-0.7, -0.5, 0.1) == "differ"
+    assert verdict(0.01, 0.03, 0.05) == "offset within tolerance"
+    assert verdict(0.01, 0.06, 0.05) == "differ"  # reaches past the tolerance
+    assert verdict(-0.01, 0.01, 0.05) == "agree"
+    assert verdict(-0.2, 0.4, 0.05) == "inconclusive"
+    # A mean near 0 is not an agreement when the interval reaches past the tolerance (two
+    # pairs of thrusts from a walk-through: -1.7 % in [-84 %, +80 %] against 10 %).
+    assert verdict(-0.838, 0.804, 0.10) == "inconclusive"
+    assert verdict(-0.05, 0.01, 0.05) == "inconclusive"  # touches the tolerance
     assert paired_stats([0.3], 0.05) == {
         "n_pairs": 1,
         "mean": 0.3,
