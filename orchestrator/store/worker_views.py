@@ -80,23 +80,30 @@ def quick_workers(con: sqlite3.Connection) -> dict[int, list[dict[str, Any]]]:
 
 
 def print_workers(console: Any, campaigns: list[dict[str, Any]]) -> None:
-    """A table of the workers (only when some campaign has any), under the campaign list."""
-    from rich.table import Table
-    from rich.text import Text
+    """A table of the workers (only when some campaign has any), under the campaign list;
+    fitted to the terminal by whole columns (orchestrator/table_fit.py), never a cut cell."""
+    from orchestrator.table_fit import Column, print_table
 
     rows = [(c["name"], w) for c in campaigns for w in c.get("workers") or ()]
     if not rows:
         return
-    table = Table(title="Workers")
-    for col in ("campaign", "worker", "rig", "state", "last heartbeat (UTC)", "running"):
-        table.add_column(col)
-    for campaign, w in rows:
-        table.add_row(
-            Text(campaign),  # user text, never parsed as markup
-            Text(w["name"]),
-            Text(w["rig"] or "-"),
+    columns = [
+        Column("campaign", 0, "left"),
+        Column("worker", 0, "left"),
+        Column("state", 0, "left"),
+        Column("last heartbeat (UTC)", 1, "left"),
+        Column("running", 1),
+        Column("rig", 2, "left"),
+    ]
+    cells = [
+        [
+            campaign,
+            w["name"],
             w["state"],
             w["last_heartbeat"][:19],
             "-" if w["running_trial"] is None else str(w["running_trial"]),
-        )
-    console.print(table)
+            w["rig"] or "-",
+        ]
+        for campaign, w in rows
+    ]
+    print_table(console, "Workers", columns, cells, min_columns=3)

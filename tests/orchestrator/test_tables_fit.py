@@ -87,3 +87,31 @@ def test_check_prints_short_floats(capsys: pytest.CaptureFixture[str]) -> None:
     # f/f0 0.1 and 1.5 at f0 = 3.2 Hz: 0.32 and 4.8 Hz, not 0.32000000000000006.
     assert "frequency_hz: [0.32, 4.8]" in err
     assert re.search(r"\d\.\d{8,}", err) is None, err
+
+
+@pytest.mark.parametrize("width", [40, 80])
+def test_the_workers_table_fits_without_cutting_a_cell(width: int) -> None:
+    """`results list`'s workers used to be a plain rich table that cut the rig URL and the
+    heartbeat to `sim://dragonski…` and `2026-12-22T14:…` at 80 columns."""
+    from orchestrator.store.worker_views import print_workers
+
+    workers = [
+        {
+            "name": name,
+            "rig": f"sim://dragonskin?seed={seed}&realtime=1",
+            "state": state,
+            "last_heartbeat": "2026-12-22T14:10:16.123456",
+            "running_trial": trial,
+        }
+        for name, seed, state, trial in (("tank-a", 1, "live", 7), ("tank-b", 2, "stale", None))
+    ]
+    out = io.StringIO()
+    console = Console(file=out, width=width, color_system=None, highlight=False)
+    print_workers(console, [{"name": "two-tanks", "workers": workers}])
+    text = out.getvalue()
+    assert "…" not in text
+    assert max(len(line) for line in text.splitlines()) <= width
+    for needed in ("tank-a", "tank-b", "live", "stale"):
+        assert needed in text
+    if width >= 80:
+        assert "2026-12-22T14:10:16" in text
