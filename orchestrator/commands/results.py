@@ -456,23 +456,30 @@ def rescore(
     if as_json:
         emit_json(summary)
         return
-    from rich.table import Table
+    from orchestrator.table_fit import Column, print_table
 
-    table = Table(
-        title=f"{name} re-scored with {summary['estimator']} "
-        f"(TWI of the {summary['twi_frame']}-frame {summary['twi_field']})"
-    )
-    for col in ("#", "TWI (orig)", "TWI (new)", "tip (deg, orig)", "tip (deg, new)"):
-        table.add_column(col, justify="right")
-    for r in summary["trials"]:
-        table.add_row(
+    columns = [
+        Column("#", 0),
+        Column("TWI (orig)", 0),
+        Column("TWI (new)", 0),
+        Column("tip (deg, orig)", 1),
+        Column("tip (deg, new)", 1),
+    ]
+    cells = [
+        [
             str(r["index"]),
             _fmt(r["original"]["twi"], 3),
             _fmt(r["rescored"]["twi"], 3),
             _deg(r["original"]["tip_deflection_rad"]),
             _deg(r["rescored"]["tip_deflection_rad"]),
-        )
-    _console().print(table)
+        ]
+        for r in summary["trials"]
+    ]
+    title = (
+        f"{name} re-scored with {summary['estimator']} "
+        f"(TWI of the {summary['twi_frame']}-frame {summary['twi_field']})"
+    )
+    print_table(_console(), title, columns, cells, min_columns=3)
     if summary["skipped"]:
         print(f"skipped {len(summary['skipped'])} trials without a recording", file=sys.stderr)
 

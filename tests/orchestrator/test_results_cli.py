@@ -513,6 +513,14 @@ def test_rescore_keeps_the_originals(tmp_path: Path, capsys: pytest.CaptureFixtu
         assert r.twi == pytest.approx(expected.twi, rel=1e-12)
         assert r.tip_deflection_rad == pytest.approx(expected.tip_deflection_rad, rel=1e-12)
         assert r.objective == pytest.approx(expected.twi, rel=1e-12)  # the campaign's metric
+    # The table: each trial's original and new TWI, 3 significant digits, none cut.
+    code, out, err = run(
+        capsys, "results", "rescore", "twin-run", "--estimator", str(ckpt), "--db", str(path)
+    )
+    assert code == 0, err
+    assert "…" not in out
+    for r in rescores:
+        assert f"{r.twi:.3g}" in out
 
 
 @pytest.mark.slow
