@@ -467,34 +467,20 @@ def test_modest_aliases_still_load(tmp_path: Path) -> None:
         ("sim://dragonskin?garbag=0.01", "garbag='0.01': unknown option; did you mean 'garbage'"),
         ("sim://dragonskn?seed=1", "no twin preset 'dragonskn'; did you mean 'dragonskin'"),
         ("sim://dragonskin?stall_after=-3", "option stall_after='-3': must be >= 0"),
+        ("simavr://dragonskin?wiper=2", "option wiper='2': must be 0 or 1"),
+        ("simavr://dragonskn?seed=1", "no twin preset 'dragonskn'; did you mean 'dragonskin'"),
     ],
 )
 def test_sim_port_options_are_checked_by_the_ports_own_parser(
     tmp_path: Path, port: str, words: str
 ) -> None:
-    # Before the fix these passed `check` and crashed `run` when the port opened.
+    # Before the fix these passed `check` and crashed `run` when the port opened (simavr://
+    # URLs until this session's fix too).
     text = good_text(tmp_path).replace("sim://dragonskin?seed=1", port)
     path = write(tmp_path, text)
     msg = load_error(path)
-    assert msg.startswith(f"{path}:{line_of(path, 'port:')}: rig.port: sim URL")
-    assert words in msg
-
-
-@pytest.mark.parametrize(
-    ("port", "words"),
-    [
-        ("simavr://dragonskin?wiper=2", "option wiper='2': must be 0 or 1"),
-        ("simavr://dragonskn?seed=1", "no twin preset 'dragonskn'; did you mean 'dragonskin'"),
-    ],
-)
-def test_simavr_port_options_are_checked_when_the_file_loads(
-    tmp_path: Path, port: str, words: str
-) -> None:
-    # Before, a simavr:// URL was only parsed when the port opened, after `check` passed.
-    text = good_text(tmp_path).replace("sim://dragonskin?seed=1", port)
-    path = write(tmp_path, text)
-    msg = load_error(path)
-    assert msg.startswith(f"{path}:{line_of(path, 'port:')}: rig.port: simavr URL")
+    scheme = port.split(":", 1)[0]
+    assert msg.startswith(f"{path}:{line_of(path, 'port:')}: rig.port: {scheme} URL")
     assert words in msg
 
 
