@@ -18,8 +18,8 @@ from tests.orchestrator.test_campaign_e2e import finished, tentacle
 
 TRUE_COUNTS_PER_NEWTON = 42_760.0  # the simulated firmware's (drivers.calibration default)
 FACTOR = 4.0
-CAMPAIGN = """\
-name: rigs
+# What both campaigns below share: two simulated rigs' space (each worker's port is its own).
+TWO_RIGS = """\
 tentacle: {{material: dragonskin}}
 rig:
   port: "sim://dragonskin?seed=9"
@@ -28,6 +28,10 @@ search_space:
   frequency: {{min: 0.3, max: 0.8, unit: ratio}}
   amplitude_deg: {{values: [20, 30]}}
 objective: {{metric: twi, direction: maximize}}
+"""
+CAMPAIGN = (
+    f"name: rigs\n{TWO_RIGS}"
+    + """\
 optimiser: {{acquisition: random, initial_design: 2, seed: 5}}
 protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 4, rest_s: 0}}
 budget: {{max_trials: 10, max_concurrent: 2}}
@@ -41,6 +45,7 @@ rigs:
       calibration: {{load: {{counts_per_newton: {counts}}}}}
 database: "sqlite:///{db}"
 """
+)
 QUERY = (
     'SELECT t.id, t."index", t.status, t.proposal_phase, t.proposal_json, t.frequency_hz, '
     "t.amplitude_deg, l.worker, l.rig, l.calibration_json FROM trials t "
@@ -119,16 +124,9 @@ def test_two_rigs_one_miscalibrated_the_report_finds_the_factor(tmp_path: Path) 
     assert "differ" in out and "load.counts_per_newton=171040" in out
 
 
-DIFFER = """\
-name: differ
-tentacle: {{material: dragonskin}}
-rig:
-  port: "sim://dragonskin?seed=9"
-  sample_rate_hz: 500
-search_space:
-  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
-  amplitude_deg: {{values: [20, 30]}}
-objective: {{metric: twi, direction: maximize}}
+DIFFER = (
+    f"name: differ\n{TWO_RIGS}"
+    + """\
 optimiser: {{acquisition: ei_plus, initial_design: 2, seed: 5}}
 protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
 budget: {{max_trials: 6, max_concurrent: 2}}
@@ -139,6 +137,7 @@ rigs:
     tank-b: {{port: "sim://dragonskin?seed=2", estimator: {{checkpoint: dragonskin-polynomial}}}}
 database: "sqlite:///{db}"
 """
+)
 
 
 def _stored_hash(name: str) -> str:
