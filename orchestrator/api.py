@@ -7,8 +7,13 @@
 
 Every function opens the database for reading (it never creates one) and closes it again;
 a missing database or campaign raises ``orchestrator.errors.UserInputError`` naming it.
-Values are SI, as stored: tip deflection in rad, thrust in N, times in s; the setting's
-amplitude in degrees as the campaign file gave it.
+Values are SI and every column name carries its unit (docs/interfaces.md, "Units"): the
+setting as ``frequency_hz``, ``amplitude_rad`` and ``offset_rad`` (radians, although the
+campaign file gives degrees), ``ratio`` (f/f0), the scores ``twi``, ``tip_deflection_rad``,
+``thrust_mean_n`` and ``thrust_std_n``, the twin's truth ``truth_twi``,
+``truth_tip_deflection_rad`` and ``truth_thrust_mean_n`` (empty on hardware), times
+``duration_seconds`` and ``wall_seconds``, and ``started_at``/``finished_at`` as UTC
+timestamps. ``trials_dataframe``'s columns are the export's (docs/schema.md).
 """
 
 from __future__ import annotations

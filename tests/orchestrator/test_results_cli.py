@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sqlite3
 import subprocess
 import sys
@@ -350,6 +351,25 @@ def test_api_dataframe(db: Path) -> None:
     assert rec.waveform.frequency_hz == 0.64
     campaigns = api.campaigns_dataframe(str(db))
     assert set(campaigns["name"]) == {"twin-run", "bench"}
+
+
+def test_the_api_docstring_names_the_frames_real_columns(db: Path) -> None:
+    """The units paragraph of orchestrator/api.py names columns a real frame has (issue 25:
+    it promised the amplitude in degrees; the frame holds ``amplitude_rad`` only)."""
+    from orchestrator import api
+
+    doc = api.__doc__ or ""
+    paragraph = doc[doc.index("Values are") :]
+    named = set(re.findall(r"``(\w+)``", paragraph)) - {"trials_dataframe"}
+    assert {"frequency_hz", "amplitude_rad", "offset_rad", "started_at"} <= named
+    df = api.trials_dataframe("twin-run", db=str(db))
+    assert named <= set(df.columns), named - set(df.columns)
+    # The stored setting was 10, 20, 30 deg: the column holds it in radians.
+    completed = df[df["status"] == "completed"].sort_values("index")
+    assert completed["amplitude_rad"].tolist() == pytest.approx(
+        [math.radians(a) for _, a, *_ in TWIN_TRIALS]
+    )
+    assert completed["frequency_hz"].tolist() == pytest.approx([f for f, *_ in TWIN_TRIALS])
 
 
 def test_bad_database_and_names_exit_2(
