@@ -191,3 +191,11 @@ def test_the_speed_limit_example_does_what_the_docs_say(
     assert code == 0, err
     assert 4 * max(amplitudes) * f1 < 720
     assert json.loads(out)["speed_limit_removes_fraction"] == 0.0
+
+
+def test_the_readme_lists_every_shipped_campaign() -> None:
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = _section(text, "Running a campaign")
+    table = section[: section.index("\n\n", section.index("| file |"))]
+    listed = set(re.findall(r"`campaigns/([\w.-]+\.yaml)`", table))
+    assert listed == {p.name for p in (ROOT / "campaigns").glob("*.yaml")}
