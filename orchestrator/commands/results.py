@@ -197,13 +197,15 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         sys.stdout.write(json.dumps({"database": db, "campaigns": rows}, indent=2) + "\n")
         return
     from orchestrator.table_fit import Column, print_table
+    from orchestrator.trial_state import TrialStatus
 
+    # The final outcomes a reader weighs a campaign by; the rest are in --json.
+    counted = (TrialStatus.COMPLETED, TrialStatus.FAILED, TrialStatus.ABANDONED)
     columns = [
         Column("name", 0, "left"),
         Column("status", 0, "left"),
         Column("trials", 0),
-        Column("completed", 1),
-        Column("failed", 1),
+        *(Column(str(s), 1) for s in counted),
         Column("created (UTC)", 2, "left"),
         Column("updated (UTC)", 3, "left"),
     ]
@@ -212,8 +214,7 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
             r["name"],
             r["status"],
             str(r["trials"]),
-            str(r["trials_by_status"].get("completed", 0)),
-            str(r["trials_by_status"].get("failed", 0)),
+            *(str(r["trials_by_status"].get(s, 0)) for s in counted),
             (r["created_at"] or "")[:19],
             (r["updated_at"] or "")[:19],
         ]

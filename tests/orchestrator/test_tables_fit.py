@@ -6,14 +6,26 @@ rich's console rendering at a fixed width (what a terminal of that width shows).
 
 from __future__ import annotations
 
+import fcntl
 import io
+import json
+import os
+import pty
 import re
+import struct
+import subprocess
+import sys
+import termios
+from pathlib import Path
 
 import pytest
 from rich.console import Console
 
 from orchestrator.number_format import num, plain
 from orchestrator.table_fit import Column, chosen_columns, print_table
+from tests.cli_support import run
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_num_gives_significant_digits_not_float_noise() -> None:
@@ -115,3 +127,78 @@ def test_the_workers_table_fits_without_cutting_a_cell(width: int) -> None:
         assert needed in text
     if width >= 80:
         assert "2026-12-22T14:10:16" in text
+
+
+def _campaign_with_abandoned_trials(path: Path) -> None:
+    """One campaign: 2 completed, 1 failed and 3 abandoned attempts (distinct counts)."""
+    from orchestrator.store import Store
+
+    campaign = """\
+name: outcomes
+tentacle: {material: dragonskin}
+rig: {port: "sim://dragonskin?seed=1"}
+search_space:
+  frequency: {min: 1.0, max: 3.0}
+  amplitude_deg: {values: [10, 20]}
+"""
+    outcomes = ["completed", "completed", "failed", "abandoned", "abandoned", "abandoned"]
+    with Store.open(f"sqlite:///{path}") as store:
+        cid = store.create_campaign("outcomes", campaign, "c" * 64, "0.1.0").id
+        for i, status in enumerate(outcomes):
+            tid = store.begin_trial(cid, i, 1.0 + 0.1 * i, 10.0, None, None)
+            reason = None if status == "completed" else "refused by the rig's safety limits"
+            store.finish_trial(tid, status, reason=reason)
+
+
+def _on_a_terminal(width: int, *argv: str) -> str:
+    """What ``tentacle ARGV`` shows on a terminal ``width`` columns wide (a pseudo-terminal:
+    the CLI sizes its tables to a terminal, and to 200 columns when piped)."""
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, width, 0, 0))
+    env = {**os.environ, "COLUMNS": str(width), "PYTHONPATH": str(ROOT), "TERM": "xterm"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "orchestrator", *argv], stdout=slave, stderr=slave, env=env
+    )
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # the child closed its end
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    os.close(master)
+    assert proc.wait(timeout=60) == 0, b"".join(chunks).decode()
+    return re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", b"".join(chunks).decode()).replace("\r", "")
+
+
+@pytest.mark.parametrize("width", [40, 80])
+def test_results_list_counts_abandoned_trials(
+    width: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = tmp_path / "results.db"
+    _campaign_with_abandoned_trials(db)
+    code, out, err = run(capsys, "results", "list", "--db", str(db), "--json")
+    assert code == 0, err
+    (row,) = json.loads(out)["campaigns"]
+    assert row["trials_by_status"] == {"abandoned": 3, "completed": 2, "failed": 1}
+
+    text = _on_a_terminal(width, "results", "list", "--db", str(db))
+    assert max(len(line) for line in text.splitlines()) <= width
+    if width >= 80:  # room for the counts: each under its own header
+        lines = text.splitlines()
+        header = next(line for line in lines if line.startswith("┃") and "abandoned" in line)
+        cells = next(line for line in lines if line.startswith("│") and "outcomes" in line)
+        headers = [h.strip() for h in header.strip("┃").split("┃")]
+        values = [c.strip() for c in cells.strip("│").split("│")]
+        by_header = dict(zip(headers, values, strict=True))
+        assert (by_header["completed"], by_header["failed"], by_header["abandoned"]) == (
+            "2",
+            "1",
+            "3",
+        )
+    else:  # whole columns left out, and named in the caption
+        flat = " ".join(text.split())
+        assert "abandoned" in flat[flat.index("left out to fit 40 columns") :]
