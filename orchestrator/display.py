@@ -16,11 +16,13 @@ within a quarter of a second.
 
 from __future__ import annotations
 
+import datetime as dt
 import math
 import queue
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, TextIO
@@ -59,6 +61,8 @@ class Progress:
     note: str = ""
     trial_started: float | None = None  # time.monotonic() when the trial in flight began
     trial_seconds: float | None = None  # its planned tank time
+    # The wall clock the ETA is read on (the computer's local time; a test fixes it).
+    clock: Callable[[], dt.datetime] = field(default=lambda: dt.datetime.now().astimezone())
 
     @property
     def elapsed_s(self) -> float:
@@ -98,6 +102,29 @@ def _clock(seconds: float | None) -> str:
     h, rem = divmod(s, 3600)
     m, s = divmod(rem, 60)
     return f"{h}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"{round(seconds)} s"
+    hours, minutes = divmod(round(seconds / 60), 60)
+    return f"{hours} h {minutes} min" if hours else f"{minutes} min"
+
+
+def eta_text(seconds: float | None, now: dt.datetime) -> str:
+    """When the campaign should end, as a clock time and a countdown: ``02:41 (in 3 h 12 min)``
+    (the weekday first when it is a day or more away, the date when a week or more)."""
+    if seconds is None:
+        return "--:--"
+    # Whole minutes beyond the first, so the clock time and the countdown agree.
+    ahead = (
+        dt.timedelta(seconds=seconds) if seconds < 60 else dt.timedelta(minutes=round(seconds / 60))
+    )
+    at = now + ahead
+    # Within a day the countdown tells tonight from tomorrow; further out, the day is named.
+    days = ahead / dt.timedelta(days=1)
+    when = f"{at:%H:%M}" if days < 1 else f"{at:%a %H:%M}" if days < 7 else f"{at:%Y-%m-%d %H:%M}"
+    return f"{when} (in {_duration(seconds)})"
 
 
 def _scores(scores: dict[str, float]) -> str:
@@ -229,7 +256,8 @@ class CampaignDisplay:
         rows: list[tuple[str, str]] = [
             ("campaign", f"{p.campaign}  (objective {p.objective})"),
             ("trial", f"{p.finished} of {total}  ({p.completed} completed)"),
-            ("elapsed / ETA", f"{_clock(p.elapsed_s)} / {_clock(p.eta_s)}"),
+            ("elapsed", _clock(p.elapsed_s)),
+            ("ETA", eta_text(p.eta_s, p.clock())),
             ("current", current),
             ("last", f"{p.last_status} {_scores(p.last_scores)}".strip()),
             ("best so far", best),

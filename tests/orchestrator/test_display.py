@@ -7,6 +7,7 @@ the wall clock.
 
 from __future__ import annotations
 
+import datetime as dt
 import fcntl
 import io
 import os
@@ -21,11 +22,13 @@ from contextlib import contextmanager
 from typing import TextIO
 
 import pytest
+from rich.console import Console
 
-from orchestrator.display import CampaignDisplay, Progress
+from orchestrator.display import CampaignDisplay, Progress, eta_text
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")  # colours and cursor moves
-ELAPSED = re.compile(r"elapsed / ETA\s+(\d\d:\d\d) / (\d+:\d\d(?::\d\d)?|--:--)")
+ELAPSED = re.compile(r"elapsed\s+(\d\d:\d\d)\b")
+ETA = re.compile(r"ETA\s+(--:--|\d\d:\d\d \(in \d+ (?:s|min)\))")
 
 
 class Screen:
@@ -89,6 +92,28 @@ def test_eta_before_any_trial_of_this_run_ended_comes_from_the_trial_in_flight()
     assert p.eta_s == pytest.approx(4 * 40.0, abs=0.5)
 
 
+def test_the_eta_is_a_clock_time_with_a_countdown() -> None:
+    now = dt.datetime(2026, 12, 23, 23, 29, 10)
+    assert eta_text(3 * 3600 + 12 * 60, now) == "02:41 (in 3 h 12 min)"  # past midnight
+    assert eta_text(40 * 60 + 20, now) == "00:09 (in 40 min)"
+    assert eta_text(45.0, now) == "23:29 (in 45 s)"
+    assert eta_text(None, now) == "--:--"
+    later = dt.datetime(2026, 12, 23, 14, 35)  # a Wednesday
+    assert eta_text(12 * 60, later) == "14:47 (in 12 min)"
+    assert eta_text(30 * 3600, later) == "Thu 20:35 (in 30 h 0 min)"
+    assert eta_text(8 * 24 * 3600, later) == "2026-12-31 14:35 (in 192 h 0 min)"
+
+
+def test_the_panel_shows_the_eta_on_its_clock() -> None:
+    """Three trials planned at 10 min each, the first just begun: done at 10:00 + 30 min."""
+    p = Progress(campaign="c", objective="twi", total_trials=3)
+    p.clock = lambda: dt.datetime(2026, 12, 23, 10, 0, 0)
+    p.start_trial(600.0)
+    out = io.StringIO()
+    Console(file=out, width=100, color_system=None).print(CampaignDisplay(stream=out).render(p))
+    assert re.search(r"ETA\s+10:30 \(in 30 min\)", out.getvalue()), out.getvalue()
+
+
 def test_the_live_panel_ticks_between_events_with_a_bar_for_the_trial(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -102,7 +127,8 @@ def test_the_live_panel_ticks_between_events_with_a_bar_for_the_trial(
     out = screen.text
     readings = {m.group(1) for m in ELAPSED.finditer(out)}
     assert {"00:00", "00:01", "00:02"} <= readings, readings
-    etas = {m.group(2) for m in ELAPSED.finditer(out)}
+    etas = {m.group(1) for m in ETA.finditer(out)}
+    assert etas, out
     assert "--:--" not in etas  # known from the trial in flight: 10 s + 2 more of 10 s
     assert "━" in out and "of 10 s (tank time)" in out  # the trial's progress bar
 
