@@ -58,6 +58,19 @@ HINT = (
     "fewer than 2 settings measured on both rigs: set rigs.cross_check_every in the "
     "campaign file (every N-th new slot of a worker re-measures another rig's best setting)"
 )
+# Cross-checks are on but too few have been made yet: only more trials help.
+HINT_WAIT = (
+    "fewer than 2 settings measured on both rigs yet: with rigs.cross_check_every: {every}, "
+    "every {every}-th new slot of a worker re-measures another rig's best setting, so more "
+    "trials bring the pairs"
+)
+
+
+def hint(few_pairs: bool, cross_check_every: int) -> str | None:
+    """What to do about too few pairs; asks to set cross_check_every only when it is not."""
+    if not few_pairs:
+        return None
+    return HINT if cross_check_every <= 0 else HINT_WAIT.format(every=cross_check_every)
 
 
 def t_quantile(p: float, dof: int) -> float:
@@ -224,8 +237,10 @@ def agreement(
     leases: Sequence[LeaseRecord],
     *,
     twi_maximize: bool = True,
+    cross_check_every: int = 0,
 ) -> dict[str, Any]:
-    """The whole report: the rigs, the settings measured on several, the pairs' summaries."""
+    """The whole report: the rigs, the settings measured on several, the pairs' summaries;
+    ``cross_check_every`` is the campaign file's (its hint depends on it)."""
     rigs = rig_rows(trials, leases, twi_maximize)
     settings = settings_by_rig(space, trials)
     shared = [s for s in settings if len(s["rigs"]) >= 2]
@@ -239,5 +254,5 @@ def agreement(
         "tolerances": {
             c.metric.json_name: {"value": c.tolerance, "relative": c.relative} for c in COMPARED
         },
-        "hint": HINT if few or not pairs else None,
+        "hint": hint(few or not pairs, cross_check_every),
     }

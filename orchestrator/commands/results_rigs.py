@@ -43,7 +43,13 @@ def rigs(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
         leases = trial_leases(store, record.id)
     metric, direction = _direction(record)
     twi_max = direction == "maximize" if metric == "twi" else True
-    doc = agreement(build_search_space(config), trials, leases, twi_maximize=twi_max)
+    doc = agreement(
+        build_search_space(config),
+        trials,
+        leases,
+        twi_maximize=twi_max,
+        cross_check_every=config.rigs.cross_check_every,
+    )
     doc = {"campaign": name, "database": db, **doc, "units": _units()}
     if as_json:
         emit_json(doc)

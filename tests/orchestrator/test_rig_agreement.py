@@ -170,12 +170,17 @@ def test_the_report_on_both_backends(store_url: str, capsys: pytest.CaptureFixtu
     assert table["tip (deg)"]["mean d"] == "1.91"  # 0.1/3 rad in degrees
 
 
+@pytest.mark.parametrize("cross_check_every", [None, 3])
 def test_one_pair_of_measurements_is_too_few(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    cross_check_every: int | None, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    """The hint asks to set rigs.cross_check_every only when the campaign file has not."""
     url = f"sqlite:///{tmp_path / 'r.db'}"
+    campaign = CAMPAIGN
+    if cross_check_every is not None:
+        campaign += f"rigs: {{cross_check_every: {cross_check_every}}}\n"
     with Store.open(url) as store:
-        cid = store.create_campaign("pair", CAMPAIGN, "h", "0.1.0").id
+        cid = store.create_campaign("pair", campaign, "h", "0.1.0").id
     _run_rig(url, cid, WorkerInfo("a"), A)
     global SETTINGS
     saved, SETTINGS = SETTINGS, SETTINGS[:1]
@@ -187,7 +192,14 @@ def test_one_pair_of_measurements_is_too_few(
     assert code == 0, err
     doc = json.loads(out)
     assert doc["pairs"][0]["metrics"]["twi"]["verdict"] == "too few pairs"
-    assert "rigs.cross_check_every" in doc["hint"]
+    if cross_check_every is None:
+        assert "set rigs.cross_check_every" in doc["hint"]
+    else:
+        assert "set rigs.cross_check_every" not in doc["hint"]
+        assert "rigs.cross_check_every: 3" in doc["hint"] and "more trials" in doc["hint"]
+    code, out, err = run(capsys, "results", "rigs", "pair", "--db", url)  # the table's hint
+    assert code == 0, err
+    assert (" ".join(doc["hint"].split())) in " ".join(out.split())
 
 
 def test_bad_input_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
