@@ -6,7 +6,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test lint format bench clean estimators system-deps firmware harness flash
+.PHONY: demo test lint format bench clean estimators system-deps system-deps-firmware \
+	system-deps-flash firmware harness flash
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -14,27 +15,43 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install -q -c constraints.txt -e '.[dev]'
 	touch $(STAMP)
 
-# Debian packages the tests drive for real (a compiler, a simulator, a database, a browser):
-# listed in system-packages.txt, installed here only when one is missing (root, or sudo).
-system-deps:
-	@missing=$$(grep -v '^#' system-packages.txt | xargs -r -n1 sh -c 'dpkg -s "$$0" >/dev/null 2>&1 || echo "$$0"'); \
+# Debian packages the tests drive for real (a compiler, a simulator, a database, a browser),
+# listed by group in system-packages.txt; each target installs only its own groups, and only
+# the packages missing (root, or sudo). $(call packages,GROUP ...): the names in those groups.
+packages = $(shell awk -v want=" $(1) " '/^\[/ { group = substr($$1, 2, length($$1) - 2); next } \
+	/^[a-z0-9]/ && index(want, " " group " ") { print $$1 }' system-packages.txt)
+ALL_GROUPS := $(shell sed -n 's/^\[\(.*\)\]$$/\1/p' system-packages.txt)
+
+# $(call install-missing,PACKAGE ...)
+define install-missing
+	@missing=$$(for p in $(1); do dpkg -s "$$p" >/dev/null 2>&1 || echo "$$p"; done); \
 	if [ -n "$$missing" ]; then \
-		echo "installing Debian packages: $$missing"; \
+		echo "installing Debian packages:" $$missing; \
 		SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 		$$SUDO apt-get update -q >/dev/null && \
 		DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $$missing >/dev/null; \
 	fi
+endef
+
+system-deps:
+	$(call install-missing,$(call packages,$(ALL_GROUPS)))
+
+system-deps-firmware:
+	$(call install-missing,$(call packages,firmware))
+
+system-deps-flash:
+	$(call install-missing,$(call packages,firmware flash))
 
 # The rig's reference firmware (docs/firmware.md): firmware/build/tentacle-rig.elf and .hex,
 # the libsimavr co-simulation harness beside it, and flashing an Arduino Uno / Nano.
-firmware: system-deps
+firmware: system-deps-firmware
 	$(MAKE) -C firmware all
 
-harness: system-deps
+harness: system-deps-firmware
 	$(MAKE) -C firmware harness
 
 PORT ?= /dev/ttyACM0
-flash: firmware
+flash: system-deps-flash firmware
 	$(MAKE) -C firmware flash PORT=$(PORT)
 
 test: $(STAMP) system-deps firmware harness
