@@ -10,6 +10,9 @@ This is how a lab compares acquisition functions, tentacles or materials: the ca
   noise-free objective stored with it, and ``f*`` the twin's true optimum over the
   campaign's search space (``twin_optimum``: the grid of the space's values, or 15 points
   along a continuous axis, refined by a bounded scalar search on the best amplitude).
+  It can rise: a noisy measurement may make a truly worse trial the best measured one.
+- Simple regret of the true best (``true_best_regret``): ``f*`` minus the best true value
+  of the trials so far; it never rises, and is what the figure draws solid.
 - Trials to within 2 %: the first "trials run" at which the best so far is within 2 % of
   the reference (``|reference - value| <= 0.02 |reference|``). The reference is the twin's
   optimum, compared with the true objective of the best-so-far trial (its regret), when
@@ -30,6 +33,7 @@ from orchestrator.errors import UserInputError
 
 TOLERANCE = 0.02
 GRID_POINTS = 15
+REFINE_STEPS = 12  # the bounded search's most steps
 
 
 @dataclass
@@ -111,6 +115,25 @@ def regrets(run: Compared, metric: str, direction: str) -> list[float | None] | 
     return out
 
 
+def true_best_regrets(run: Compared, metric: str, direction: str) -> list[float | None] | None:
+    """The simple regret of the best trial so far by its true value, after each trial of
+    ``run.series``: never rises (``regrets`` follows the best *measured* trial, whose true
+    value can be worse than an earlier trial's). None without the twin's optimum."""
+    if run.optimum is None:
+        return None
+    sign = 1.0 if direction == "maximize" else -1.0
+    by_index = {t.index: t for t in run.trials if t.status == "completed"}
+    out: list[float | None] = []
+    best: float | None = None
+    for i in run.series["index"]:
+        truth = true_objective(by_index[i], metric)
+        if truth is not None:
+            gap = sign * (run.optimum["objective"] - truth)
+            best = gap if best is None else min(best, gap)
+        out.append(best)
+    return out
+
+
 def trials_to_within(
     trials_run: Sequence[int],
     values: Sequence[float | None],
@@ -159,37 +182,96 @@ def _axis(axis: Any, to_hz: Any) -> tuple[list[float], tuple[float, float] | Non
     return [lo + i * step for i in range(GRID_POINTS)], (lo, hi)
 
 
-def twin_optimum(config: Any, progress: Any = None) -> dict[str, float] | None:
+def optimum_key(config: Any) -> str | None:
+    """What a campaign's twin optimum depends on, as one key (None: not on the twin).
+
+    The preset, not the rig URL: the optimum is the twin's noise-free truth, the same for
+    every ``seed=`` (``Twin.true_metrics`` draws no random numbers), so two seeds of a
+    preset share one optimum.
+    """
+    preset = twin_preset(config)
+    if preset is None:
+        return None
+    cycles = (config.protocol.warmup_cycles, config.protocol.measured_cycles)
+    return repr((preset, config.search_space, config.objective, config.twi, cycles))
+
+
+def optimum_points(config: Any) -> int:
+    """At most how many twin simulations ``twin_optimum`` runs (the length of its bar)."""
+    f_grid, f_range = _axis(config.search_space.frequency, config.frequency_to_hz)
+    a_grid, _ = _axis(config.search_space.amplitude_deg, float)
+    return len(f_grid) * len(a_grid) + (REFINE_STEPS + 1 if f_range is not None else 0)
+
+
+class TwinOptima:
+    """The twins' true optima of a comparison, each computed once (``optimum_key``), and
+    each (preset, setting) simulated once: the grid's best point is met again by the
+    bounded search, and campaigns of one preset share settings."""
+
+    def __init__(self) -> None:
+        self._optima: dict[str, dict[str, float] | None] = {}
+        self._values: dict[tuple[Any, ...], dict[str, float]] = {}
+        self._twins: dict[str, Any] = {}
+
+    def optimum(self, config: Any, progress: Any = None) -> dict[str, float] | None:
+        """``twin_optimum(config)``, from the cache when its key was computed before."""
+        key = optimum_key(config)
+        if key is None:
+            return None
+        if key not in self._optima:
+            self._optima[key] = twin_optimum(config, progress, self)
+        return self._optima[key]
+
+    def known(self, config: Any) -> bool:
+        """Whether ``optimum(config)`` is already computed (or not on the twin)."""
+        key = optimum_key(config)
+        return key is None or key in self._optima
+
+    def true_metrics(self, preset: str, f_hz: float, a_deg: float, cycles: tuple[int, int]) -> Any:
+        """The twin's noise-free metrics at one setting, simulated once."""
+        point = (preset, f_hz, a_deg, cycles)
+        if point not in self._values:
+            if preset not in self._twins:
+                from drivers.sim.twin import Twin
+
+                self._twins[preset] = Twin.from_preset(preset)
+            twin = self._twins[preset]
+            self._values[point] = twin.true_metrics(
+                f_hz, math.radians(a_deg), warmup_cycles=cycles[0], measured_cycles=cycles[1]
+            )
+        return self._values[point]
+
+
+def twin_optimum(
+    config: Any, progress: Any = None, cache: TwinOptima | None = None
+) -> dict[str, float] | None:
     """The twin's true optimum of the campaign's objective over its search space.
 
     Grid of the axes (values, or 15 points along a range), then, on a continuous frequency
     axis, a bounded scalar search (scipy) between the best grid point's neighbours at its
-    amplitude. None when the campaign did not run on the twin.
+    amplitude. None when the campaign did not run on the twin. ``progress`` is called once
+    a simulation; ``cache`` shares simulated settings between campaigns.
     """
     preset = twin_preset(config)
     if preset is None:
         return None
     from scipy.optimize import minimize_scalar
 
-    from drivers.sim.twin import Twin
     from drivers.sim.twin_metrics import twi_key
 
-    twin = Twin.from_preset(preset)
+    sims = cache or TwinOptima()
     metric, sign = (
         config.objective.metric,
         (1.0 if config.objective.direction == "maximize" else -1.0),
     )
     key = {"twi": twi_key(config.twi.field, config.twi.frame, "affine")}.get(metric)
     key = key or {"tip_deflection": "tip_deflection", "thrust": "thrust_mean"}[metric]
-    cycles = {
-        "warmup_cycles": config.protocol.warmup_cycles,
-        "measured_cycles": config.protocol.measured_cycles,
-    }
+    cycles = (config.protocol.warmup_cycles, config.protocol.measured_cycles)
 
     def value(f_hz: float, a_deg: float) -> float:
         if progress is not None:
             progress()
-        return float(twin.true_metrics(f_hz, math.radians(a_deg), **cycles)[key])
+        return float(sims.true_metrics(preset, float(f_hz), float(a_deg), cycles)[key])
 
     f_grid, f_range = _axis(config.search_space.frequency, config.frequency_to_hz)
     a_grid, _ = _axis(config.search_space.amplitude_deg, float)
@@ -205,7 +287,7 @@ def twin_optimum(config: Any, progress: Any = None) -> dict[str, float] | None:
             lambda f: -sign * value(f, a_best),
             bounds=(lo, hi),
             method="bounded",
-            options={"xatol": 1e-3 * (hi - lo) + 1e-9, "maxiter": 12},
+            options={"xatol": 1e-3 * (hi - lo) + 1e-9, "maxiter": REFINE_STEPS},
         )
         refined = -sign * float(found.fun)
         if sign * refined > sign * v_best:
@@ -244,7 +326,12 @@ def comparison(
         "objective": {"metric": metric, "direction": direction, "unit": m.unit or "1"},
         "tolerance": tolerance,
         "reference": kind,
-        "units": {**UNITS, "regret": "the objective's unit", "best_so_far": "the objective's unit"},
+        "units": {
+            **UNITS,
+            "regret": "the objective's unit",
+            "true_best_regret": "the objective's unit",
+            "best_so_far": "the objective's unit",
+        },
         "campaigns": campaigns,
     }
 
@@ -261,6 +348,7 @@ def _entry(
     from orchestrator.store.views import trial_json
 
     regret = regrets(r, metric, direction)
+    true_best = true_best_regrets(r, metric, direction)
     run = r.series["trials_run"]
     reference: float | None
     if on_twin and r.optimum is not None and regret is not None:
@@ -300,6 +388,7 @@ def _entry(
                 "best_so_far": b,
                 "best_index": bi,
                 "regret": None if regret is None else regret[k],
+                "true_best_regret": None if true_best is None else true_best[k],
             }
             for k, (n, i, v, b, bi) in enumerate(rows)
         ],

@@ -1,8 +1,11 @@
 """The figure of ``tentacle results compare``: best so far, regret, Fig. 5 overlaid.
 
 (a) best measured objective so far against trials run, one step line per campaign; (b) on
-the twin, the simple regret on a log axis; (c-e) Fig. 5's panels with every campaign's
-trials, colour by campaign and marker by amplitude. Values in the objective's display unit.
+the twin, the simple regret on a log axis: solid, that of the truly best trial so far (it
+never rises); thin and dotted, that of the best *measured* trial (it rises where noise made
+a truly worse trial look best); (c-e) Fig. 5's panels with every campaign's trials, marker
+and line style by campaign, colour by amplitude on one colour scale (a colour bar in deg).
+Values in the objective's display unit.
 """
 
 from __future__ import annotations
@@ -13,87 +16,117 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.figure_style import COLOURS, MARKERS, FigureOptions, panel_letter, pyplot, save
+from orchestrator.figure_style import (
+    MARKERS,
+    FigureOptions,
+    amplitude_colourbar,
+    amplitude_scale,
+    panel_letter,
+    pyplot,
+    save,
+)
 from orchestrator.metric_registry import metric as registry_metric
 from orchestrator.number_format import num
 
 DASHES = ("-", (0, (4, 2)), (0, (1, 1.5)), (0, (6, 2, 1, 2)))
+LINE = "0.2"  # the campaigns' lines are told apart by dash and marker, not by colour
+REGRET_FLOOR = 1e-6  # a regret of 0 on a log axis
 
 
 def plot_comparison(
     doc: dict[str, Any], runs: Sequence[Any], path: Path, options: FigureOptions
 ) -> Path:
-    from matplotlib.lines import Line2D
+    return save(comparison_figure(doc, runs, options), path, options)
 
-    from orchestrator.report_figures import STACK_BELOW_IN, draw_fig5, label_fig5
-    from orchestrator.reports import fig5_series
+
+def comparison_figure(doc: dict[str, Any], runs: Sequence[Any], options: FigureOptions) -> Any:
+    """The comparison's figure (``doc``: ``compare.comparison``'s document)."""
+    from orchestrator.report_figures import STACK_BELOW_IN
 
     plt = pyplot()
-    m = registry_metric(doc["objective"]["metric"])
-    unit = f" ({m.display_unit})" if m.display_unit else ""
     with_regret = any(t["regret"] is not None for c in doc["campaigns"] for t in c["trials"])
     top = ["best"] * 6 if not with_regret else ["best"] * 3 + ["regret"] * 3
     mosaic = [top, ["c", "c", "d", "d", "e", "e"]]
-    height = 0.62 * options.width_in + 0.5
+    height = 0.62 * options.width_in + 0.9
     if options.width_in < STACK_BELOW_IN:
         mosaic = [[k] for k in ["best", *(["regret"] if with_regret else []), "c", "d", "e"]]
-        height = 0.55 * options.width_in * len(mosaic) + 0.5
+        height = 0.55 * options.width_in * len(mosaic) + 1.2
     fig, ax = plt.subplot_mosaic(mosaic, figsize=(options.width_in, height), layout="constrained")
     letters = iter("abcdefg")
+    handles = _draw_progress(ax, doc, with_regret)
+    panel_letter(ax["best"], next(letters), "best so far")
+    if with_regret:
+        panel_letter(ax["regret"], next(letters), "simple regret")
+    fig5_axes = [ax["c"], ax["d"], ax["e"]]
+    extras = _draw_fig5(fig, fig5_axes, runs)
+    for axis, letter in zip(fig5_axes, letters, strict=False):
+        panel_letter(axis, letter)
+    artists, labels = zip(*(handles + extras), strict=True)
+    fig.legend(artists, labels, loc="outside lower center", ncols=1 if len(labels) > 3 else 2)
+    return fig
+
+
+def _draw_progress(ax: Any, doc: dict[str, Any], with_regret: bool) -> list[tuple[Any, str]]:
+    """Panels best so far and (on the twin) regret; a legend entry per campaign."""
+    from matplotlib.lines import Line2D
+
+    m = registry_metric(doc["objective"]["metric"])
+    unit = f" ({m.display_unit})" if m.display_unit else ""
     handles = []
     for i, c in enumerate(doc["campaigns"]):
-        colour = COLOURS[i % len(COLOURS)]
-        dash = DASHES[i % len(DASHES)]  # equal curves stay visible on top of each other
+        dash, marker = DASHES[i % len(DASHES)], MARKERS[i % len(MARKERS)]
         x = [t["trials_run"] for t in c["trials"]]
         best = [m.to_display(t["best_so_far"]) for t in c["trials"]]
-        ax["best"].step(x, best, where="post", color=colour, lw=1.2, ls=dash)
-        ax["best"].plot(
-            x,
-            [m.to_display(t["objective"]) for t in c["trials"]],
-            ".",
-            color=colour,
-            ms=2.5,
-            alpha=0.5,
-        )
+        ax["best"].step(x, best, where="post", color=LINE, lw=1.2, ls=dash)
+        own = [m.to_display(t["objective"]) for t in c["trials"]]
+        ax["best"].scatter(x, own, s=6, marker=marker, color=LINE, alpha=0.5, zorder=3)
         if with_regret:
-            regret = np.array([np.nan if t["regret"] is None else t["regret"] for t in c["trials"]])
-            shown = np.maximum(regret * m.display_scale, 1e-6)  # 0 regret on a log axis
-            ax["regret"].step(x, shown, where="post", color=colour, lw=1.2, ls=dash)
+            _draw_regret(ax["regret"], x, c, m.display_scale, dash)
         within = c["trials_to_within"]
         note = f", within {num(doc['tolerance'] * 100, 2)}% after {within}" if within else ""
-        handles.append((Line2D([], [], color=colour, lw=1.2, ls=dash), f"{c['label']}{note}"))
+        proxy = Line2D([], [], color=LINE, lw=1.2, ls=dash, marker=marker, mfc="none")
+        handles.append((proxy, f"{c['label']}{note}"))
     ax["best"].set_xlabel("trials run")
-    ax["best"].set_ylabel(f"best {m.label} so far{unit}")
-    panel_letter(ax["best"], next(letters))
+    ax["best"].set_ylabel(f"{m.label}{unit}")
     if with_regret:
         ax["regret"].set_yscale("log")
         ax["regret"].set_xlabel("trials run")
-        ax["regret"].set_ylabel(f"simple regret{unit}")
-        panel_letter(ax["regret"], next(letters), "against the twin's true optimum")
-    amplitudes: dict[float, str] = {}
+        ax["regret"].set_ylabel(f"regret{unit}")
+        handles.append((Line2D([], [], color=LINE, lw=1.2), "regret: truly best trial so far"))
+        thin = Line2D([], [], color=LINE, lw=0.7, ls=":")
+        handles.append((thin, "regret: best measured trial (true value)"))
+    return handles
+
+
+def _draw_regret(axis: Any, x: list[int], c: dict[str, Any], scale: float, dash: Any) -> None:
+    """One campaign's two regret curves (display unit, floored for the log axis)."""
+
+    def shown(key: str) -> Any:
+        values = np.array([np.nan if t[key] is None else t[key] for t in c["trials"]])
+        return np.maximum(values * scale, REGRET_FLOOR)
+
+    axis.step(x, shown("true_best_regret"), where="post", color=LINE, lw=1.2, ls=dash)
+    axis.step(x, shown("regret"), where="post", color=LINE, lw=0.7, ls=":", alpha=0.8)
+
+
+def _draw_fig5(fig: Any, axes: list[Any], runs: Sequence[Any]) -> list[tuple[Any, str]]:
+    """Fig. 5's panels of every campaign: marker by campaign, colour by amplitude."""
+    from orchestrator.report_figures import draw_fig5, label_fig5
+    from orchestrator.reports import fig5_series
+
     series = []
     for i, r in enumerate(runs):
         for s in fig5_series(r.trials, r.config.f0_hz):
-            marker = amplitudes.setdefault(
-                s["amplitude_deg"], MARKERS[len(amplitudes) % len(MARKERS)]
-            )
-            s.update(label="", colour=COLOURS[i % len(COLOURS)], marker=marker)
+            s.update(label="", marker=MARKERS[i % len(MARKERS)])
             s["style"] = "smooth" if s["regular"] else "points"
             series.append(s)
-    fig5_axes = [ax["c"], ax["d"], ax["e"]]
-    extras = draw_fig5(fig5_axes, series)[len(series) :]
+    scale = amplitude_scale(np.concatenate([s["amplitudes_deg"] for s in series] or [[]]))
+    extras = draw_fig5(axes, series, scale)
     f0s = {r.config.f0_hz for r in runs}
-    label_fig5(fig5_axes, next(iter(f0s)))
+    label_fig5(axes, next(iter(f0s)))
     if len(f0s) > 1:
-        for axis in fig5_axes:
+        for axis in axes:
             axis.set_xlabel("f / f0 (each campaign's own f0)")
-    for axis, letter in zip(fig5_axes, letters, strict=False):
-        panel_letter(axis, letter)
-    for a, marker in amplitudes.items():
-        proxy = Line2D([], [], color="0.35", marker=marker, mfc="none", ls="none")
-        handles.append((proxy, f"A = {num(a, 3)} deg"))
-    artists, labels = zip(*(handles + extras), strict=True)
-    fig.legend(
-        artists, labels, loc="outside lower center", ncols=2 if len(labels) > 4 else len(labels)
-    )
-    return save(fig, path, options)
+    if series:
+        amplitude_colourbar(fig, scale, axes)
+    return extras

@@ -128,6 +128,54 @@ def pyplot() -> Any:
     return plt
 
 
+def sequential_cmap() -> Any:
+    """viridis without its palest yellow, which vanishes on white: a continuous setting."""
+    import numpy as np
+    from matplotlib.colors import ListedColormap
+
+    return ListedColormap(pyplot().get_cmap("viridis")(np.linspace(0.0, 0.85, 256)))
+
+
+def amplitude_scale(amplitudes_deg: Any) -> Any:
+    """The colour scale of the amplitude (deg) over the values drawn: a ScalarMappable.
+
+    A continuous setting is a colour on one scale, read off its colour bar, never a marker
+    or a colour per bin: 11 and 20.8 deg never look alike, and nearby amplitudes look near.
+    """
+    import numpy as np
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    values = np.asarray(amplitudes_deg, dtype=float)
+    values = values[np.isfinite(values)]
+    lo, hi = (float(values.min()), float(values.max())) if values.size else (0.0, 1.0)
+    if hi - lo < 1e-9:
+        lo, hi = lo - 1.0, hi + 1.0  # one amplitude: a scale around it
+    return ScalarMappable(Normalize(lo, hi), sequential_cmap())
+
+
+def amplitude_colourbar(fig: Any, scale: Any, axes: Any) -> Any:
+    """The amplitude's labelled colour bar beside ``axes`` (in degrees)."""
+    bar = fig.colorbar(scale, ax=axes, shrink=0.9, aspect=30)
+    bar.set_label("amplitude A (deg)")
+    return bar
+
+
+def wrapped(text: str, width_in: float, points: float) -> str:
+    """``text`` broken at spaces into lines that fit ``width_in`` inches at ``points`` pt
+    (a character of the sans-serif is at most about 0.6 em wide on average)."""
+    import textwrap
+
+    chars = max(int(width_in * 72.0 / (0.6 * points)), 12)
+    return "\n".join(textwrap.wrap(text, chars)) or text
+
+
+def suptitle(fig: Any, text: str) -> None:
+    """A figure's title, on as many lines as its width needs (a single column's too)."""
+    points = float(pyplot().rcParams["figure.titlesize"])
+    fig.suptitle(wrapped(text, fig.get_figwidth() - 0.2, points))
+
+
 def panel_letter(ax: Any, letter: str, title: str = "") -> None:
     """``(a) title`` at the top left of a panel, in bold letters as journals set them."""
     text = f"({letter})" + (f" {title}" if title else "")

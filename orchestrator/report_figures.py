@@ -26,7 +26,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from orchestrator.figure_style import COLOURS, MARKERS, FigureOptions, panel_letter, pyplot, save
+from orchestrator.figure_style import (
+    COLOURS,
+    MARKERS,
+    FigureOptions,
+    amplitude_colourbar,
+    amplitude_scale,
+    panel_letter,
+    pyplot,
+    save,
+    sequential_cmap,
+    suptitle,
+)
 from orchestrator.metric_registry import AMPLITUDE, THRUST, TIP_DEFLECTION, TWI, metric
 from orchestrator.number_format import num
 from orchestrator.reports import near_duplicates
@@ -58,13 +69,16 @@ def panels(plt: Any, options: FigureOptions, n: int, panel_aspect: float = 0.78)
     return fig, list(axes.ravel())
 
 
-def draw_fig5(axes: Sequence[Any], series: Sequence[dict[str, Any]]) -> list[tuple[Any, str]]:
+def draw_fig5(
+    axes: Sequence[Any], series: Sequence[dict[str, Any]], scale: Any = None
+) -> list[tuple[Any, str]]:
     """Draw Fig. 5's three panels; (handle, label) pairs for one shared legend.
 
-    Each series: ``ratio`` and the ``FIG5_KEYS`` arrays, ``label``, optional ``colour``,
-    ``marker``, ``thrust_std_n`` and ``style``: ``points`` (irregular samples),
-    ``smooth`` (a regular sweep: points and the k = 3 average of the thrust) or ``line``
-    (noise-free truth).
+    Each series: ``ratio`` and the ``FIG5_KEYS`` arrays, optional ``label`` (a legend
+    entry), ``colour``, ``marker``, ``thrust_std_n``, ``amplitudes_deg`` (one a point: with
+    ``scale``, the amplitude colour scale, each point takes its amplitude's colour) and
+    ``style``: ``points`` (irregular samples), ``smooth`` (a regular sweep: points and the
+    k = 3 average of the thrust) or ``line`` (noise-free truth).
     """
     from matplotlib.lines import Line2D
 
@@ -77,6 +91,10 @@ def draw_fig5(axes: Sequence[Any], series: Sequence[dict[str, Any]]) -> list[tup
         style = s.get("style", "points")
         styles.add(style)
         x = np.asarray(s["ratio"], dtype=float)
+        colours: Any = [colour] * x.size
+        if scale is not None and "amplitudes_deg" in s:
+            colours = scale.to_rgba(np.asarray(s["amplitudes_deg"], dtype=float))
+            colour = scale.to_rgba(float(np.mean(s["amplitudes_deg"])))
         for ax, key in zip(axes, FIG5_KEYS, strict=True):
             y = np.asarray(s[key], dtype=float)
             if style == "line":
@@ -85,11 +103,16 @@ def draw_fig5(axes: Sequence[Any], series: Sequence[dict[str, Any]]) -> list[tup
             spread = s.get("thrust_std_n") if key == "thrust_n" else None
             if spread is not None and np.isfinite(np.asarray(spread, dtype=float)).any():
                 with_spread = True
-                ax.errorbar(x, y, yerr=spread, fmt="none", ecolor=colour, alpha=0.45, lw=0.6)
-            ax.plot(x, y, ls="none", marker=marker, mfc="none", mec=colour, mew=0.8, clip_on=False)
+                half = np.asarray(spread, dtype=float)
+                ax.vlines(x, y - half, y + half, colors=colours, alpha=0.45, lw=0.6)
+            # Hollow markers: trials at (nearly) one setting stay visible through each other.
+            ax.scatter(x, y, s=16, marker=marker, facecolors="none", edgecolors=colours)
+            ax.collections[-1].set(linewidths=0.8, clip_on=False, zorder=3)
             if style == "smooth" and key == "thrust_n":
                 ax.plot(x, s["thrust_smooth_n"], "-", color=colour, lw=1.0)
-            _mark_duplicates(ax, x, y, colour)
+            _mark_duplicates(ax, x, y, "0.3" if scale is not None else colour)
+        if not s.get("label"):
+            continue
         if style == "line":
             handle = Line2D([], [], color=colour, marker=marker, ms=2.2, lw=1.0)
         else:
@@ -139,31 +162,45 @@ def shared_legend(fig: Any, handles: list[tuple[Any, str]]) -> None:
         fig.legend(artists, labels, loc="outside lower center", ncols=min(len(labels), 4))
 
 
-def plot_fig5(
-    trials: Sequence[TrialRecord], f0_hz: float, path: Path, options: FigureOptions
-) -> Path:
-    """Fig. 5 of a campaign (panels a-c) to ``path``."""
+def fig5_figure(trials: Sequence[TrialRecord], f0_hz: float, options: FigureOptions) -> Any:
+    """Fig. 5 of a campaign (panels a-c), the amplitude on a colour scale."""
     from orchestrator.reports import fig5_series
 
     plt = pyplot()
     series = fig5_series(trials, f0_hz)
-    for i, s in enumerate(series):
-        s["label"] = f"A = {num(s['amplitude_deg'], 3)} deg"
+    for s in series:
         s["style"] = "smooth" if s["regular"] else "points"
-        s["marker"] = MARKERS[i % len(MARKERS)]
+    scale = amplitude_scale(np.concatenate([s["amplitudes_deg"] for s in series] or [[]]))
     fig, axes = panels(plt, options, 3)
-    shared_legend(fig, draw_fig5(axes, series))
+    shared_legend(fig, draw_fig5(axes, series, scale))
     label_fig5(axes, f0_hz)
-    if not series:
+    if series:
+        amplitude_colourbar(fig, scale, axes)
+    else:
         for ax in axes:
             ax.text(0.5, 0.5, "no completed trials", ha="center", transform=ax.transAxes)
-    return save(fig, path, options)
+    return fig
+
+
+def plot_fig5(
+    trials: Sequence[TrialRecord], f0_hz: float, path: Path, options: FigureOptions
+) -> Path:
+    """Fig. 5 of a campaign (panels a-c) to ``path``."""
+    return save(fig5_figure(trials, f0_hz, options), path, options)
 
 
 def plot_posterior(
     trials: Sequence[TrialRecord], config: CampaignConfig, path: Path, options: FigureOptions
 ) -> Path | None:
     """The GP posterior mean and s.d. of the objective over (f/f0, A); None below 2 trials."""
+    fig = posterior_figure(trials, config, options)
+    return None if fig is None else save(fig, path, options)
+
+
+def posterior_figure(
+    trials: Sequence[TrialRecord], config: CampaignConfig, options: FigureOptions
+) -> Any:
+    """The posterior's figure (None below 2 trials)."""
     from orchestrator.reports import posterior_grid
 
     post = posterior_grid(trials, config)
@@ -184,7 +221,7 @@ def plot_posterior(
             cs = ax.contourf(x, post["amplitude_deg"], values, levels=20, cmap=cmap)
             cs.set_edgecolor("face")  # no hairline seams between the levels in a PDF
             bar = fig.colorbar(cs, ax=ax)
-            bar.set_label(f"{what} of {objective.label}{unit}")
+            bar.set_label(f"{what}{unit}")  # the suptitle names the objective
         else:
             ax.plot(x[0], values[0])
         _mark_trials(ax, post["trials_f"] / f0, post["trials_a"], post["trials_index"])
@@ -192,10 +229,11 @@ def plot_posterior(
         ax.set_ylabel(AMPLITUDE.header)
         ax.grid(False)
         panel_letter(ax, letter)
-    fig.suptitle(
-        f"GP posterior of {objective.label}, refitted on {len(post['trials_y'])} completed trials"
+    suptitle(
+        fig,
+        f"GP posterior of {objective.label}, refitted on {len(post['trials_y'])} completed trials",
     )
-    return save(fig, path, options)
+    return fig
 
 
 def label_clusters(x: Any, y: Any, char_width: float = 0.0, gap: float = 0.04) -> list[list[int]]:
@@ -257,6 +295,12 @@ def plot_trial(
     store: Store, trial: TrialRecord, path: Path, length_m: float, options: FigureOptions
 ) -> Path | None:
     """Pressure traces, servo angle and reconstructed shapes of one trial (needs its blobs)."""
+    fig = trial_figure(store, trial, length_m, options)
+    return None if fig is None else save(fig, path, options)
+
+
+def trial_figure(store: Store, trial: TrialRecord, length_m: float, options: FigureOptions) -> Any:
+    """One trial's figure (None without a stored recording)."""
     from orchestrator.reports import cycle_centerlines
 
     blobs = store.blobs(trial.id)
@@ -276,7 +320,7 @@ def plot_trial(
         panel_letter(shape_ax, "b")
     else:
         _draw_shapes(fig, shape_ax, shapes, trial.frequency_hz)
-    return save(fig, path, options)
+    return fig
 
 
 def _draw_traces(ax: Any, blobs: dict[str, Any]) -> None:
@@ -305,10 +349,9 @@ def _draw_traces(ax: Any, blobs: dict[str, Any]) -> None:
 
 def _draw_shapes(fig: Any, ax: Any, shapes: dict[str, Any], frequency_hz: float) -> None:
     from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import ListedColormap, Normalize
+    from matplotlib.colors import Normalize
 
-    # viridis without its palest yellow, which vanishes on white.
-    cmap = ListedColormap(pyplot().get_cmap("viridis")(np.linspace(0.0, 0.85, 256)))
+    cmap = sequential_cmap()
     phase = ((shapes["t_s"] - shapes["t_s"][0]) * frequency_hz % 1.0) * 360.0
     pts = shapes["estimated_mm"]
     norm = Normalize(0.0, 360.0)

@@ -80,29 +80,33 @@ def plot_modes(
     options: FigureOptions | None = None,
 ) -> Path | None:
     """Fig. 5d to ``path``; None when no trial has a stored shape to decompose."""
+    from orchestrator.figure_style import FigureOptions, save
+
+    opts = options or FigureOptions()
+    fig = modes_figure(store, trials, config, opts)
+    return None if fig is None else save(fig, path, opts)
+
+
+def modes_figure(
+    store: Store, trials: Sequence[TrialRecord], config: CampaignConfig, opts: FigureOptions
+) -> Any:
+    """Fig. 5d's figure (None when no trial has a stored shape to decompose)."""
     found = [(t, trial_modes(store, t, config)) for t in pick_low_high(trials)]
     picked: list[tuple[TrialRecord, Any]] = [(t, m) for t, m in found if m is not None]
     if not picked:
         return None
-    from orchestrator.figure_style import FigureOptions, panel_letter, pyplot, save
+    from orchestrator.figure_style import panel_letter, pyplot, suptitle
     from orchestrator.number_format import num
 
-    opts = options or FigureOptions()
     plt = pyplot()
-    fig, axes = plt.subplots(
-        len(picked),
-        2,
-        figsize=(opts.width_in, 0.36 * opts.width_in * len(picked) + 0.3),
-        layout="constrained",
-        squeeze=False,
-        sharey="row",  # both parts of a trial on one scale: their sizes compare directly
-    )
+    fig, axes = _part_axes(plt, opts, len(picked))
+    stacked = len(axes[0]) == 1
     letters = iter("abcdefgh")
     s = np.linspace(0.0, 1.0, 50)
     theta = np.linspace(0.0, np.pi, N_SNAPSHOTS, endpoint=False)
     cmap = plt.get_cmap("viridis")
     unit, factor = DISPLAY[config.twi.field]
-    for row, (trial, modes) in zip(axes, picked, strict=True):
+    for row, (trial, modes) in zip(_pairs(axes), picked, strict=True):
         b_u1, b_u2 = modes.traveling
         parts = (
             ("standing", modes.standing[None, :] * np.cos(theta)[:, None]),
@@ -114,12 +118,13 @@ def plot_modes(
             for k, snap in enumerate(snaps):
                 ax.plot(s, scale * snap, color=cmap(k / N_SNAPSHOTS), lw=1.1)
             ax.axhline(0.0, color="grey", lw=0.5)
-            panel_letter(
-                ax,
-                next(letters),
-                f"trial {trial.index} ({num(trial.frequency_hz, 3)} Hz, "
-                f"{num(trial.amplitude_deg, 3)} deg, TWI {modes.twi:.2f}): {name}",
+            setting = (
+                f"({num(trial.frequency_hz, 3)} Hz, {num(trial.amplitude_deg, 3)} deg, "
+                f"TWI {modes.twi:.2f})"
             )
+            # A column's panel has room for the setting on a line of its own only.
+            title = f"trial {trial.index}: {name}" + ("\n" if stacked else " ") + setting
+            panel_letter(ax, next(letters), title)
             ax.set_xlabel("s (base 0, tip 1)")
             ax.set_ylabel(f"{config.twi.frame}-frame {config.twi.field} ({unit})")
     from matplotlib.cm import ScalarMappable
@@ -128,5 +133,29 @@ def plot_modes(
     snapshots = ScalarMappable(Normalize(0.0, 180.0), cmap)
     bar = fig.colorbar(snapshots, ax=axes, ticks=[0, 45, 90, 135, 180], shrink=0.6)
     bar.set_label("snapshot phase θ (deg)")
-    fig.suptitle("First standing and traveling COD modes, lowest and highest TWI")
-    return save(fig, path, opts)
+    suptitle(fig, "First standing and traveling COD modes, lowest and highest TWI")
+    return fig
+
+
+def _part_axes(plt: Any, opts: FigureOptions, trials: int) -> tuple[Any, Any]:
+    """(figure, axes grid): a trial's two parts side by side, or stacked in one column
+    below ``STACK_BELOW_IN``; both parts of a trial share their y scale (sizes compare)."""
+    from orchestrator.report_figures import STACK_BELOW_IN
+
+    stacked = opts.width_in < STACK_BELOW_IN
+    rows, cols = (2 * trials, 1) if stacked else (trials, 2)
+    height = (0.45 if stacked else 0.36) * opts.width_in * trials * (2 if stacked else 1) + 0.5
+    fig, axes = plt.subplots(
+        rows, cols, figsize=(opts.width_in, height), layout="constrained", squeeze=False
+    )
+    for first, second in _pairs(axes):
+        second.sharey(first)
+    return fig, axes
+
+
+def _pairs(axes: Any) -> list[tuple[Any, Any]]:
+    """The (standing, traveling) axes of each trial, whether side by side or stacked."""
+    if axes.shape[1] == 2:
+        return [(row[0], row[1]) for row in axes]
+    column = list(axes[:, 0])
+    return list(zip(column[::2], column[1::2], strict=True))

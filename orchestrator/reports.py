@@ -99,8 +99,9 @@ def near_duplicates(ratio: ArrayLike, tol: float = 0.005) -> NDArray[np.int64]:
 
 def fig5_series(trials: Sequence[TrialRecord], f0_hz: float) -> list[dict[str, Any]]:
     """Per amplitude group, sorted by f/f0: ratio, thrust (mean, s.d., its k=3 average),
-    tip deflection (deg, for the figure), TWI, trial indices, and whether it is a regular
-    sweep (``regular``: only then is the moving average drawn)."""
+    tip deflection (deg, for the figure), TWI, trial indices, each trial's own amplitude
+    (``amplitudes_deg``: a figure colours by it, not by the group) and whether it is a
+    regular sweep (``regular``: only then is the moving average drawn)."""
     done = _completed(trials)
     if not done:
         return []
@@ -122,6 +123,7 @@ def fig5_series(trials: Sequence[TrialRecord], f0_hz: float) -> list[dict[str, A
                 "amplitude_deg": float(g),
                 "ratio": ratio,
                 "index": np.array([t.index for t in members]),
+                "amplitudes_deg": np.array([t.amplitude_deg for t in members]),
                 "regular": is_regular(ratio),
                 "thrust_n": thrust,
                 "thrust_std_n": _values(members, "thrust_std_n"),

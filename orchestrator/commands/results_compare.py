@@ -126,29 +126,24 @@ def _load(spec: str, default_db: str) -> Any:
 
 
 def _twin_optima(runs: list[Any]) -> None:
-    """Each campaign's twin optimum (one computation per distinct search space)."""
-    from rich.progress import Progress
+    """Each campaign's twin optimum, computed once per preset and space, with a progress bar
+    on stderr (minutes of simulation: one bar per distinct optimum)."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from orchestrator.compare import twin_optimum
+    from orchestrator.compare import TwinOptima, optimum_points, twin_preset
     from orchestrator.terminal import stderr_console
 
-    done: dict[str, Any] = {}
-    with Progress(console=stderr_console(), transient=True) as progress:
-        task = progress.add_task("the twin's true optimum", total=None)
+    optima = TwinOptima()
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())
+    with Progress(*columns, console=stderr_console(), transient=True) as progress:
         for r in runs:
-            key = repr(
-                (
-                    r.config.rig.port,
-                    r.config.search_space,
-                    r.config.objective,
-                    r.config.twi,
-                    r.config.protocol.warmup_cycles,
-                    r.config.protocol.measured_cycles,
-                )
-            )
-            if key not in done:
-                done[key] = twin_optimum(r.config, lambda: progress.advance(task))
-            r.optimum = done[key]
+            if optima.known(r.config):
+                r.optimum = optima.optimum(r.config)
+                continue
+            total = optimum_points(r.config)
+            task = progress.add_task(f"twin optimum ({twin_preset(r.config)})", total=total)
+            r.optimum = optima.optimum(r.config, lambda t=task: progress.advance(t))
+            progress.update(task, completed=total)  # the search may stop short of its bar
 
 
 def _print(doc: dict[str, Any]) -> None:

@@ -242,12 +242,21 @@ def plot_fig5(
     options: Any = None,
     twi_label: str = "TWI",
 ) -> None:
-    """The paper's Fig. 5 a-c from the twin's truth: a line per amplitude (noise-free, so
-    nothing to smooth), angles in degrees, f/f0 with f0 on the axis, panel letters."""
-    from orchestrator.figure_style import FigureOptions, pyplot, save
-    from orchestrator.report_figures import draw_fig5, label_fig5, panels, shared_legend
+    """The paper's Fig. 5 a-c from the twin's truth to ``path`` (``sweep_figure``)."""
+    from orchestrator.figure_style import FigureOptions, save
 
     opts = options or FigureOptions()
+    save(sweep_figure(rows, material, f0_hz, opts, twi_label), path, opts)
+
+
+def sweep_figure(
+    rows: list[dict[str, Any]], material: str, f0_hz: float, options: Any, twi_label: str = "TWI"
+) -> Any:
+    """Fig. 5 a-c from the twin's truth: a line per amplitude (noise-free, so nothing to
+    smooth), angles in degrees, f/f0 with f0 on the axis, panel letters."""
+    from orchestrator.figure_style import pyplot, suptitle
+    from orchestrator.report_figures import draw_fig5, label_fig5, panels, shared_legend
+
     series = []
     for amp in sorted({r["amplitude_rad"] for r in rows}):
         sel = [r for r in rows if r["amplitude_rad"] == amp]
@@ -261,11 +270,11 @@ def plot_fig5(
                 "twi": [r["twi"] for r in sel],
             }
         )
-    fig, axes = panels(pyplot(), opts, 3)
+    fig, axes = panels(pyplot(), options, 3)
     shared_legend(fig, draw_fig5(axes, series))
     label_fig5(axes, f0_hz, twi_label)
-    fig.suptitle(f"the {material} twin's noise-free truth")
-    save(fig, path, opts)
+    suptitle(fig, f"the {material} twin's noise-free truth")
+    return fig
 
 
 @app.command()
