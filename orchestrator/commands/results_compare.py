@@ -126,22 +126,26 @@ def _load(spec: str, default_db: str) -> Any:
 
 
 def _twin_optima(runs: list[Any]) -> None:
-    """Each campaign's twin optimum, computed once per preset and space, with a progress bar
-    on stderr (minutes of simulation: one bar per distinct optimum)."""
+    """Each campaign's twin optimum, computed once per preset and space (minutes of
+    simulation): a counting progress bar on a terminal, else one line on stderr each."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from orchestrator.compare import TwinOptima, optimum_points, twin_preset
     from orchestrator.terminal import stderr_console
 
     optima = TwinOptima()
+    console = stderr_console()
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())
-    with Progress(*columns, console=stderr_console(), transient=True) as progress:
+    with Progress(*columns, console=console, transient=True) as progress:
         for r in runs:
             if optima.known(r.config):
                 r.optimum = optima.optimum(r.config)
                 continue
             total = optimum_points(r.config)
-            task = progress.add_task(f"twin optimum ({twin_preset(r.config)})", total=total)
+            what = f"twin optimum ({twin_preset(r.config)})"
+            if not console.is_terminal:  # a log or a pipe: no bar is drawn there
+                console.print(f"computing the {what}: up to {total} twin simulations")
+            task = progress.add_task(what, total=total)
             r.optimum = optima.optimum(r.config, lambda t=task: progress.advance(t))
             progress.update(task, completed=total)  # the search may stop short of its bar
 

@@ -130,3 +130,17 @@ def test_compare_shows_a_progress_bar_on_a_terminal(two_seeds: Path) -> None:
     flat = re.sub(r"\s+", " ", shown)
     assert "twin optimum" in flat, shown  # the task's description
     assert re.search(r"\b[0-2]/2\b", flat), shown  # and how many of its simulations are done
+
+
+@pytest.mark.slow
+def test_compare_says_what_it_computes_when_stderr_is_no_terminal(
+    two_seeds: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from tests.cli_support import run
+
+    code, out, err = run(capsys, "results", "compare", "seed-1", "seed-2", "--db", str(two_seeds))
+    assert code == 0, err
+    flat = " ".join(err.split())
+    # One line for the one optimum the two seeds share: two settings to simulate.
+    assert flat.count("computing the twin optimum (dragonskin): up to 2 twin simulations") == 1
+    assert "seed-1" in out and "seed-2" in out
