@@ -81,7 +81,7 @@ def _draw_progress(ax: Any, doc: dict[str, Any], with_regret: bool) -> list[tupl
         own = [m.to_display(t["objective"]) for t in c["trials"]]
         ax["best"].scatter(x, own, s=6, marker=marker, color=LINE, alpha=0.5, zorder=3)
         if with_regret:
-            _draw_regret(ax["regret"], x, c, m.display_scale, dash)
+            _draw_regret(ax["regret"], x, c, m.display_scale, (dash, marker))
         within = c["trials_to_within"]
         note = f", within {num(doc['tolerance'] * 100, 2)}% after {within}" if within else ""
         proxy = Line2D([], [], color=LINE, lw=1.2, ls=dash, marker=marker, mfc="none")
@@ -98,15 +98,18 @@ def _draw_progress(ax: Any, doc: dict[str, Any], with_regret: bool) -> list[tupl
     return handles
 
 
-def _draw_regret(axis: Any, x: list[int], c: dict[str, Any], scale: float, dash: Any) -> None:
-    """One campaign's two regret curves (display unit, floored for the log axis)."""
+def _draw_regret(axis: Any, x: list[int], c: dict[str, Any], scale: float, look: Any) -> None:
+    """One campaign's two regret curves (display unit, floored for the log axis); ``look``:
+    the campaign's (dash, marker), the dotted curve told apart by the marker."""
+    dash, marker = look
 
     def shown(key: str) -> Any:
         values = np.array([np.nan if t[key] is None else t[key] for t in c["trials"]])
         return np.maximum(values * scale, REGRET_FLOOR)
 
     axis.step(x, shown("true_best_regret"), where="post", color=LINE, lw=1.2, ls=dash)
-    axis.step(x, shown("regret"), where="post", color=LINE, lw=0.7, ls=":", alpha=0.8)
+    dotted = {"lw": 0.7, "ls": ":", "alpha": 0.8, "marker": marker, "ms": 2.5, "mfc": "none"}
+    axis.step(x, shown("regret"), where="post", color=LINE, **dotted)
 
 
 def _draw_fig5(fig: Any, axes: list[Any], runs: Sequence[Any]) -> list[tuple[Any, str]]:

@@ -9,7 +9,9 @@ registry. What each figure shows and why is in docs/figures.md.
   stored spread (±1 s.d. of the thrust signal over the measured cycles); only a regular
   sweep gets the paper's k = 3 moving average, and the twin's noise-free truth a line.
   Markers are hollow so that near-duplicate trials stay visible, and each cluster of them
-  is marked "x n". One legend for all panels, outside the axes.
+  is marked "x n". Each marker's colour is its trial's amplitude on one colour scale (a
+  colour bar in deg): a continuous setting is never binned into marker shapes. One legend
+  for all panels, outside the axes.
 - Posterior: mean and s.d. of the objective over (f/f0, A), in the objective's display
   unit on labelled colourbars; trials marked (never clipped at the edges), numbered once per
   cluster of nearby trials, their labels turned toward the inside of the panel.

@@ -1,8 +1,8 @@
 """Figures of a campaign: the paper's Fig. 5, the GP posterior, one trial's traces and shapes.
 
 - ``fig5.png``: thrust (points with +-1 s.d. error bars; the paper's moving average of
-  k = 3 only on a regular sweep), tip deflection and TWI against f/f0, one series per
-  amplitude.
+  k = 3 only on a regular sweep), tip deflection and TWI against f/f0, each trial coloured
+  by its amplitude on one colour scale.
 - ``fig5d.png``: the first standing and traveling COD modes of the lowest- and the
   highest-TWI trial (``orchestrator.report_modes``).
 - ``posterior.png``: the GP posterior mean and standard deviation of the objective over
