@@ -1,8 +1,8 @@
 """Figures of a campaign: the paper's Fig. 5, the GP posterior, one trial's traces and shapes.
 
 - ``fig5.png``: thrust (points with +-1 s.d. error bars; the paper's moving average of
-  k = 3 only on a regular sweep), tip deflection and TWI against f/f0, one series per
-  amplitude.
+  k = 3 only on a regular sweep), tip deflection and TWI against f/f0, each trial coloured
+  by its amplitude on one colour scale.
 - ``fig5d.png``: the first standing and traveling COD modes of the lowest- and the
   highest-TWI trial (``orchestrator.report_modes``).
 - ``posterior.png``: the GP posterior mean and standard deviation of the objective over
@@ -99,8 +99,9 @@ def near_duplicates(ratio: ArrayLike, tol: float = 0.005) -> NDArray[np.int64]:
 
 def fig5_series(trials: Sequence[TrialRecord], f0_hz: float) -> list[dict[str, Any]]:
     """Per amplitude group, sorted by f/f0: ratio, thrust (mean, s.d., its k=3 average),
-    tip deflection (deg, for the figure), TWI, trial indices, and whether it is a regular
-    sweep (``regular``: only then is the moving average drawn)."""
+    tip deflection (deg, for the figure), TWI, trial indices, each trial's own amplitude
+    (``amplitudes_deg``: a figure colours by it, not by the group) and whether it is a
+    regular sweep (``regular``: only then is the moving average drawn)."""
     done = _completed(trials)
     if not done:
         return []
@@ -122,6 +123,7 @@ def fig5_series(trials: Sequence[TrialRecord], f0_hz: float) -> list[dict[str, A
                 "amplitude_deg": float(g),
                 "ratio": ratio,
                 "index": np.array([t.index for t in members]),
+                "amplitudes_deg": np.array([t.amplitude_deg for t in members]),
                 "regular": is_regular(ratio),
                 "thrust_n": thrust,
                 "thrust_std_n": _values(members, "thrust_std_n"),
