@@ -21,6 +21,7 @@ from typing import Any
 import jinja2
 from starlette.applications import Starlette
 from starlette.exceptions import HTTPException
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.requests import Request
 from starlette.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from starlette.routing import Route
@@ -29,9 +30,11 @@ from orchestrator.store.blobs import jsonable
 from orchestrator.store.store import CampaignRecord
 from orchestrator.web import documents, figures
 from orchestrator.web.readonly import ReadOnlyDatabase
-from orchestrator.web.security import AccessMiddleware
+from orchestrator.web.security import LOOPBACK_NAMES, AccessMiddleware
 
 HERE = Path(__file__).resolve().parent
+# The trial index and attempt columns are INTEGER: 32 bits on PostgreSQL.
+MAX_STORED_INT = 2**31 - 1
 
 
 def _plotly_js() -> Path:
@@ -110,7 +113,8 @@ class Dashboard:
     # -- lookups -------------------------------------------------------------------
     def _campaign(self, request: Request) -> CampaignRecord:
         name = request.path_params["name"]
-        record = self.db.store.get_campaign(name)
+        # A NUL is in no stored name, and PostgreSQL refuses it in a query (a 500).
+        record = None if "\x00" in name else self.db.store.get_campaign(name)
         if record is None:
             raise HTTPException(404, f"no campaign named {name!r}")
         return record
@@ -124,7 +128,10 @@ class Dashboard:
             raise HTTPException(
                 400, f"attempt: expected a whole number, got {attempt_text!r}"
             ) from None
-        trial = self.db.store.trial_by_index(record.id, index, attempt)
+        # Beyond the columns' range no trial can exist, and the database driver would
+        # refuse the number (an OverflowError, a 500) rather than find nothing.
+        in_range = all(abs(n) <= MAX_STORED_INT for n in (index, attempt or 0))
+        trial = self.db.store.trial_by_index(record.id, index, attempt) if in_range else None
         if trial is None:
             which = f" attempt {attempt}" if attempt is not None else ""
             raise HTTPException(404, f"campaign {record.name!r} has no trial {index}{which}")
@@ -247,8 +254,16 @@ async def _http_error(request: Request, exc: Exception) -> Response:
     return _page("error.html", status_code=exc.status_code, message=exc.detail)
 
 
-def create_app(db: ReadOnlyDatabase, token: str | None = None) -> Any:
-    """The ASGI app: the dashboard's routes behind the access rules."""
+def create_app(
+    db: ReadOnlyDatabase, token: str | None = None, hosts: list[str] | None = None
+) -> Any:
+    """The ASGI app: the dashboard's routes behind the access rules.
+
+    ``hosts`` are the Host names it answers to (``security.allowed_hosts``; default the
+    loopback names); any other Host header is 400 (DNS rebinding, see ``security``)."""
     dashboard = Dashboard(db)
     app = Starlette(routes=dashboard.routes(), exception_handlers={HTTPException: _http_error})
-    return AccessMiddleware(app, token)
+    trusted = TrustedHostMiddleware(
+        app, allowed_hosts=hosts or list(LOOPBACK_NAMES), www_redirect=False
+    )
+    return AccessMiddleware(trusted, token)

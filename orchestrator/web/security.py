@@ -6,6 +6,10 @@
   HttpOnly, SameSite=Strict cookie so links and the live polling carry it without putting it
   in every URL. Scripts may send ``Authorization: Bearer TOKEN`` instead.
 - Only GET and HEAD exist: there is no endpoint that writes.
+- Only the names it is served as are answered (the ``Host`` header; anything else is 400):
+  a web page a lab user visits could otherwise point its own domain at 127.0.0.1 (DNS
+  rebinding) and read the tokenless loopback dashboard as its own origin. The port is not
+  checked: an SSH tunnel (``ssh -L 9000:127.0.0.1:8050``) arrives as ``localhost:9000``.
 - Every answer carries a Content-Security-Policy that allows scripts from this server only,
   so even a name that slipped past escaping could not run as a script.
 """
@@ -15,6 +19,7 @@ from __future__ import annotations
 import hmac
 import ipaddress
 import secrets
+import socket
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
@@ -43,6 +48,34 @@ def is_loopback(host: str) -> bool:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
         return False
+
+
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "[::1]")
+
+
+def _host_name(address: str) -> str:
+    """How a browser writes an address in the Host header: IPv6 in brackets, lower case."""
+    return f"[{address}]" if ":" in address else address.lower()
+
+
+def allowed_hosts(bind: str, extra: list[str] | None = None) -> list[str]:
+    """The Host names the dashboard answers to, bound to ``bind`` (``--host``).
+
+    The bind address itself; for a loopback bind the loopback names; for a wildcard bind
+    (0.0.0.0, ::) this machine's name and addresses too; plus ``--allowed-host`` names (a
+    lab's DNS name for the PC, ``*.lab.example``)."""
+    names = [_host_name(bind), *(_host_name(h) for h in extra or [])]
+    if is_loopback(bind):
+        names += LOOPBACK_NAMES
+    elif bind in ("0.0.0.0", "::", ""):
+        names += LOOPBACK_NAMES
+        names += [socket.gethostname().lower(), socket.getfqdn().lower()]
+        try:
+            infos = socket.getaddrinfo(socket.gethostname(), None)
+        except OSError:  # a PC whose own name does not resolve: its name is still allowed
+            infos = []
+        names += [_host_name(str(info[4][0])) for info in infos]
+    return list(dict.fromkeys(names))
 
 
 def new_token() -> str:
