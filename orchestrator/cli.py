@@ -12,6 +12,9 @@ from typing import Annotated
 
 import typer
 
+# typer bundles its own click: its usage errors are these classes.
+from typer._click.exceptions import ClickException, NoArgsIsHelpError
+
 from orchestrator.cli_help import HELP_OPTION_NAMES, make_readable
 from orchestrator.errors import RigCheckFailed, RunFailed, UserInputError
 from orchestrator.terminal import stderr_console, styled
@@ -91,14 +94,28 @@ _load_commands()
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: typer handles usage errors (exit 2); we map our own exceptions."""
+    """Entry point: usage errors and our own exceptions become exit statuses and one line."""
     err = stderr_console()  # literal text (the message quotes the user), never hard-wrapped
     if argv is None:  # the program itself, not a caller in its own process (a test)
         from orchestrator.interrupts import install_program_handler
 
         install_program_handler()
+    command = make_readable(typer.main.get_command(app))
     try:
-        make_readable(typer.main.get_command(app))(args=argv, prog_name="tentacle")
+        # Not standalone: click's usage errors come here instead of typer's rich box, and
+        # are printed as every other error is (one ``error:`` line, exit 2).
+        code = command.main(args=argv, prog_name="tentacle", standalone_mode=False)
+    except NoArgsIsHelpError:
+        sys.exit(2)  # the help was printed: no error to add
+    except ClickException as exc:
+        err.print(styled("error:", "bold red", f" {_usage_error(exc)}"))
+        ctx = getattr(exc, "ctx", None)
+        if ctx is not None:
+            err.print(f"Try '{ctx.command_path} {HELP_OPTION_NAMES[0]}' for help.")
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        err.print(styled("error:", "bold red", " aborted"))
+        sys.exit(1)
     except UserInputError as exc:
         err.print(styled("error:", "bold red", f" {exc}"))
         sys.exit(2)
@@ -106,3 +123,12 @@ def main(argv: list[str] | None = None) -> None:
         label = "rig check failed:" if isinstance(exc, RigCheckFailed) else "run failed:"
         err.print(styled(label, "bold red", f" {exc}"))
         sys.exit(1)
+    if isinstance(code, int) and code:  # a typer.Exit(code) the commands raised
+        sys.exit(code)
+
+
+def _usage_error(exc: ClickException) -> str:
+    """``tentacle serve: No such option: --bogus`` (the command, then click's message)."""
+    ctx = getattr(exc, "ctx", None)
+    message = " ".join(exc.format_message().split())  # one line, whatever click folded
+    return f"{ctx.command_path}: {message}" if ctx is not None else message
