@@ -16,6 +16,7 @@ names no database, is refused with the reason.
 from __future__ import annotations
 
 from orchestrator.errors import UserInputError
+from orchestrator.plain_text import check_name
 
 
 def in_memory_reason(url: str) -> str | None:
@@ -87,6 +88,7 @@ def cli_db_url(db: str, option: str = "--db") -> str:
             f"{option} {db!r}: empty (an unset shell variable?); name a database file, "
             "e.g. results.db"
         )
+    check_name(db, option)
     url = db if "://" in db else f"sqlite:///{db}"
     reason = in_memory_reason(url) or postgres_reason(url)
     if reason is not None:

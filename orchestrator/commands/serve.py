@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from orchestrator.errors import UserInputError
+from orchestrator.plain_text import check_name
 
 if TYPE_CHECKING:
     from orchestrator.alerts import DatabaseWatcher
@@ -77,6 +78,7 @@ def serve(
     if token is None and not is_loopback(host):
         token = new_token()
     hosts = allowed_hosts(host, [_checked_host_name(h) for h in allowed_host or []])
+    check_name(db, "--db")
     try:
         database = ReadOnlyDatabase(db)
     except StoreError as exc:

@@ -22,10 +22,11 @@ from orchestrator.config.schema import (
     TentacleConfig,
     TwiConfig,
 )
+from orchestrator.plain_text import PlainName
 
 
 class CampaignConfig(ConfigModel):
-    name: str = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+    name: PlainName = Field(min_length=1, max_length=200, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
     tentacle: TentacleConfig
     rig: RigConfig
     search_space: SearchSpaceConfig
@@ -38,7 +39,7 @@ class CampaignConfig(ConfigModel):
     failure_budget: FailureBudgetConfig = FailureBudgetConfig()
     # How several rigs on this campaign differ, per worker (orchestrator/config/rigs.py).
     rigs: RigsConfig = RigsConfig()
-    database: str = "sqlite:///results.db"
+    database: PlainName = "sqlite:///results.db"
     # Who to tell when the campaign ends or stalls (docs/dashboard.md). Excluded from the
     # dump, so from the config hash: alerts change nothing a trial means.
     alerts: AlertsConfig | None = Field(default=None, exclude=True)

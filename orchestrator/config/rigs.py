@@ -24,12 +24,13 @@ from __future__ import annotations
 from pydantic import Field, field_validator
 
 from orchestrator.config.schema import CalibrationConfig, ConfigModel, EstimatorConfig
+from orchestrator.plain_text import PlainName
 
 
 class RigOverride(ConfigModel):
     """One worker's own rig settings; a block left out keeps the campaign file's."""
 
-    port: str | None = Field(default=None, min_length=1)
+    port: PlainName | None = Field(default=None, min_length=1)
     calibration: CalibrationConfig | None = None
     estimator: EstimatorConfig | None = None
 
@@ -43,7 +44,7 @@ class RigsConfig(ConfigModel):
     # measured and this one has not: the pairs `tentacle results rigs` compares. 0: never.
     cross_check_every: int = Field(default=0, ge=0, le=1000)
     # Per-worker settings, keyed by the worker's name (`tentacle run --worker NAME`).
-    overrides: dict[str, RigOverride] = Field(default_factory=dict)
+    overrides: dict[PlainName, RigOverride] = Field(default_factory=dict)
 
     @field_validator("overrides")
     @classmethod

@@ -13,6 +13,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from orchestrator.plain_text import PlainName
+
 # The natural bending frequency in air the paper measured for each material (Hz).
 DEFAULT_F0_HZ: dict[str, float] = {"dragonskin": 3.2, "ecoflex": 2.7}
 
@@ -121,7 +123,7 @@ class RecordingRuleConfig(ConfigModel):
 
 
 class RigConfig(ConfigModel):
-    port: str = Field(min_length=1)  # `sim://dragonskin?seed=1`, `/dev/ttyACM0`, `COM3`
+    port: PlainName = Field(min_length=1)  # `sim://dragonskin?seed=1`, `/dev/ttyACM0`, `COM3`
     baud: int = Field(default=1_000_000, gt=0)  # 16 MHz / 16 exactly: docs/firmware.md
     sample_rate_hz: float = Field(default=1000.0, gt=0, le=100_000)
     calibration: CalibrationConfig = CalibrationConfig()

@@ -19,6 +19,7 @@ from pydantic.fields import FieldInfo
 
 from orchestrator import yaml_bounds
 from orchestrator.config.campaign import CampaignConfig
+from orchestrator.plain_text import control_character
 
 # ---------------------------------------------------------------------------- line marks
 
@@ -67,6 +68,10 @@ def dotted(path: Sequence[str | int]) -> str:
     for part in path:
         if isinstance(part, int):
             out += f"[{part}]"
+        elif part == "[key]":  # pydantic's mark for "the key before, not its value"
+            continue
+        elif control_character(part) is not None:  # a key the user wrote: shown escaped
+            out += f"[{part!r}]"
         else:
             out += ("." if out else "") + str(part)
     return out or "(top level)"

@@ -1,0 +1,139 @@
+"""A name holding a control character is refused where it comes in: exit 2, one `error:`
+line naming the field or option (the character shown escaped, never raw), nothing written.
+
+Every boundary a user names something at: the campaign file's name, rig.port,
+rigs.overrides (a key and a port) and database, and the command line's --worker, --rig and
+--db. Every kind of character a terminal or a log acts on: ESC (a screen-clearing
+sequence), newline (a forged log line), NUL, DEL, a C1 control (CSI, U+009B) and the
+Unicode line and paragraph separators. Driven as a user drives it: the real program as a
+subprocess, its exit status and stderr, the folder listed before and after.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.cli_support import run as run_in_process
+
+REPO = Path(__file__).resolve().parents[2]
+
+CHARACTERS = {
+    "ESC": "\x1b[2J",
+    "newline": "\nINFO forged line",
+    "NUL": "\x00",
+    "DEL": "\x7f",
+    "C1": "\x9b",
+    "line separator": "\u2028",
+    "paragraph separator": "\u2029",
+}
+CONTROL = {chr(c) for c in [*range(0x20), *range(0x7F, 0xA0)]} | {"\u2028", "\u2029"}
+
+CAMPAIGN = """\
+name: {name}
+tentacle: {{material: dragonskin}}
+rig:
+  port: {port}
+  sample_rate_hz: 500
+search_space:
+  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
+  amplitude_deg: {{values: [10, 20, 30]}}
+protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
+budget: {{max_trials: 1}}
+database: {database}
+rigs:
+  overrides:
+    {key}: {{port: {override_port}}}
+"""
+PLAIN = {
+    "name": "cc",
+    "port": "sim://dragonskin?seed=3",
+    "database": "sqlite:///r.db",
+    "key": "tank-b",
+    "override_port": "/dev/ttyACM1",
+}
+
+
+def quoted(text: str) -> str:
+    """A YAML double-quoted scalar: every character but letters and digits as \\uXXXX."""
+    return '"' + "".join(c if c.isalnum() else f"\\u{ord(c):04x}" for c in text) + '"'
+
+
+def campaign(**bad: str) -> str:
+    return CAMPAIGN.format(**{k: quoted(v) for k, v in (PLAIN | bad).items()})
+
+
+def tentacle(*args: str, cwd: Path) -> tuple[int, str, str]:
+    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="40")
+    done = subprocess.run(
+        [sys.executable, "-m", "orchestrator", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    return done.returncode, done.stdout, done.stderr
+
+
+def assert_refused(code: int, err: str, field: str, before: set[str], folder: Path) -> None:
+    assert code == 2, err
+    lines = err.rstrip("\n").split("\n")
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert field in lines[0], err
+    assert not CONTROL & set(lines[0]), err  # shown escaped: the terminal acts on none
+    assert {p.name for p in folder.iterdir()} == before  # no database, no log
+
+
+# (field in the campaign file, what the error names)
+FILE_FIELDS = [
+    ("name", "name"),
+    ("port", "rig.port"),
+    ("key", "rigs.overrides["),
+    ("override_port", "rigs.overrides.tank-b.port"),
+    ("database", "database"),
+]
+
+
+@pytest.mark.parametrize("char", CHARACTERS.values(), ids=CHARACTERS.keys())
+@pytest.mark.parametrize(("field", "named"), FILE_FIELDS, ids=[f for f, _ in FILE_FIELDS])
+def test_the_campaign_file_refuses_it(tmp_path: Path, field: str, named: str, char: str) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text(campaign(**{field: PLAIN[field] + char + "x"}), encoding="utf-8")
+    before = {p.name for p in tmp_path.iterdir()}
+    code, _, err = tentacle("run", "c.yaml", cwd=tmp_path)
+    assert_refused(code, err, "c.yaml:", before, tmp_path)
+    assert f": {named}" in err
+    # The name's own rule (letters, digits, '_-.') is stricter still and says so.
+    assert "control character" in err or field == "name"
+
+
+# (command line, the option holding the name)
+OPTIONS = [
+    (["run", "c.yaml", "--worker"], "--worker"),
+    (["run", "c.yaml", "--rig"], "--rig"),
+    (["run", "c.yaml", "--db"], "--db"),
+    (["results", "list", "--db"], "--db"),
+    (["serve", "--db"], "--db"),
+]
+
+
+@pytest.mark.parametrize("char", CHARACTERS.values(), ids=CHARACTERS.keys())
+@pytest.mark.parametrize(("argv", "option"), OPTIONS, ids=[" ".join(a) for a, _ in OPTIONS])
+def test_the_command_line_refuses_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], option: str, char: str
+) -> None:
+    (tmp_path / "c.yaml").write_text(campaign(), encoding="utf-8")
+    before = {p.name for p in tmp_path.iterdir()}
+    value = "tank" + char + "a"
+    if char == "\x00":  # no shell can pass a NUL in an argument: the program in-process
+        os.chdir(tmp_path)
+        code, _, err = run_in_process(capsys, *argv, value)
+    else:
+        code, _, err = tentacle(*argv, value, cwd=tmp_path)
+    assert_refused(code, err, f"error: {option} ", before, tmp_path)
+    assert "control character" in err
