@@ -168,10 +168,10 @@ class Dashboard:
     def _figures(self, record: CampaignRecord) -> dict[str, Any]:
         trials = self.db.trials(record.id)
         config = documents.stored_config(record)
-        objective = documents.objective_of(config)
+        objective = documents.objective_display(config)
         return {
             "objective": objective,
-            "best_so_far": documents.best_so_far(trials, objective["direction"]),
+            "best_so_far": documents.best_so_far(trials, objective),
             "fig5": None if config is None else figures.fig5_document(trials, config.f0_hz),
             "progress": documents.progress_json(record, trials, config, _now()),
             "status": record.status,
@@ -203,7 +203,7 @@ class Dashboard:
         return _page(
             "campaign.html",
             campaign=record,
-            objective=documents.objective_of(config),
+            objective=documents.objective_display(config),
             boot=json.dumps({"campaign": record.name}),
         )
 
@@ -212,8 +212,14 @@ class Dashboard:
         trial = self._trial(request, record)
         doc = documents.trial_document(self.db.store, record.name, trial)["trial"]
         boot = {"campaign": record.name, "index": trial.index, "attempt": trial.attempt}
+        objective = documents.objective_display(documents.stored_config(record))
         return _page(
-            "trial.html", campaign=record, trial=doc, boot=json.dumps(boot), pretty=_pretty
+            "trial.html",
+            campaign=record,
+            trial=doc,
+            objective=objective,
+            boot=json.dumps(boot),
+            pretty=_pretty,
         )
 
     def static(self, request: Request) -> Response:

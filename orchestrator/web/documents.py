@@ -6,6 +6,12 @@ The three API documents are the CLI's ``--json`` documents, built from the same 
 ``/api/campaigns/NAME/trials/INDEX`` is ``results trial NAME INDEX --json`` (a test compares
 them with the CLI's output). Values are SI with a ``units`` map. The campaign list adds one
 key per campaign, ``progress``, with what the dashboard shows beyond the CLI.
+
+What the pages show follows the unit rule (docs/interfaces.md, "Units"): the objective in
+its display unit (degrees for the tip deflection), labelled with it
+(``orchestrator.metric_registry``). The CLI's documents stay SI; the display values are
+added beside them (``progress.best.display``) or live in the plot documents
+(``objective_display``, ``best_so_far``), which are display-ready.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from orchestrator.errors import UserInputError
+from orchestrator.metric_registry import metric
 from orchestrator.store.store import FAULT_FIELDS, CampaignRecord, Store, TrialRecord
 from orchestrator.store.views import (
     UNITS,
@@ -55,6 +62,16 @@ def objective_of(config: Any) -> dict[str, str]:
     return {"metric": config.objective.metric, "direction": config.objective.direction}
 
 
+def objective_display(config: Any) -> dict[str, Any]:
+    """The objective as the pages show it: ``label`` with the display unit (an axis title,
+    a column header), ``unit``, and ``scale`` from the SI value to the display unit."""
+    shown = objective_of(config)
+    if config is None:  # the stored file no longer parses: the metric is unknown
+        return shown | {"label": "objective", "unit": "", "scale": 1.0}
+    m = metric(shown["metric"])
+    return shown | {"label": m.header, "unit": m.display_unit, "scale": m.display_scale}
+
+
 def counts_of(trials: Sequence[TrialRecord]) -> dict[str, int]:
     counts: dict[str, int] = {}
     for t in trials:
@@ -79,18 +96,31 @@ def progress_json(
     eta = None
     if record.status == "running" and total is not None and walls:
         eta = max(total - done, 0) * (sum(walls) / len(walls))
-    best = best_trial(list(trials), objective_of(config)["direction"])
+    objective = objective_display(config)
+    best = best_trial(list(trials), objective["direction"])
     updated = max(filter(None, [record.updated_at, last_commit]))
     return {
         "finished_slots": done,
         "max_trials": total,
         "elapsed_seconds": elapsed,
         "eta_seconds": eta,
-        "best": None if best is None else {"index": best.index, "objective": best.objective},
+        "best": None if best is None else _best_json(best, objective),
         "faults": {f: sum(getattr(t, f) or 0 for t in trials) for f in _FAULT_COUNTERS},
         "last_update": iso(updated),
         "rigs": [config.rig.port] if config is not None else [],
         "workers": 1,
+    }
+
+
+def _best_json(best: TrialRecord, objective: dict[str, Any]) -> dict[str, Any]:
+    """The best trial: its objective in SI (as the CLI's) and as shown, with its label."""
+    shown = None if best.objective is None else best.objective * objective["scale"]
+    return {
+        "index": best.index,
+        "objective": best.objective,
+        "display": shown,
+        "unit": objective["unit"],
+        "label": objective["label"],
     }
 
 
@@ -123,9 +153,11 @@ def trial_document(store: Store, name: str, trial: TrialRecord) -> dict[str, Any
     return {"campaign": name, "units": UNITS, "trial": doc}
 
 
-def best_so_far(trials: Sequence[TrialRecord], direction: str) -> dict[str, list[Any]]:
-    """Per completed trial (by index): its objective and the best up to it."""
-    sign = 1.0 if direction == "maximize" else -1.0
+def best_so_far(trials: Sequence[TrialRecord], objective: dict[str, Any]) -> dict[str, list[Any]]:
+    """Per completed trial (by index): its objective and the best up to it, in the
+    objective's display unit (``objective_display``)."""
+    sign = 1.0 if objective["direction"] == "maximize" else -1.0
+    scale = objective["scale"]
     index, value, best = [], [], []
     current = -math.inf
     for t in sorted(trials, key=lambda t: (t.index, t.attempt)):
@@ -133,6 +165,6 @@ def best_so_far(trials: Sequence[TrialRecord], direction: str) -> dict[str, list
             continue
         current = max(current, sign * t.objective)
         index.append(t.index)
-        value.append(t.objective)
-        best.append(sign * current)
+        value.append(t.objective * scale)
+        best.append(sign * current * scale)
     return {"index": index, "objective": value, "best": best}

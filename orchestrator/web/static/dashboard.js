@@ -30,6 +30,11 @@ function fmt(value, digits = 4) {
   return String(value);
 }
 
+// The best trial's objective in its display unit (progress.best.display), with the unit.
+function bestText(best) {
+  return best.unit ? `${fmt(best.display)} ${best.unit}` : fmt(best.display);
+}
+
 function duration(seconds) {
   if (seconds === null || seconds === undefined) return "–";
   const s = Math.round(seconds);
@@ -110,7 +115,7 @@ async function renderCampaigns() {
     cell(row, `${p.finished_slots} of ${p.max_trials ?? "?"} (${c.trials} attempts)`);
     cell(row, duration(p.elapsed_seconds));
     cell(row, duration(p.eta_seconds));
-    cell(row, p.best ? `${fmt(p.best.objective)} (trial ${p.best.index})` : "–");
+    cell(row, p.best ? `${bestText(p.best)} (trial ${p.best.index})` : "–");
     cell(row, faultsText(p.faults));
     cell(row, (p.last_update || "").slice(0, 19).replace("T", " "));
     cell(row, p.rigs.join(", "));
@@ -119,7 +124,9 @@ async function renderCampaigns() {
 
 // ------------------------------------------------------------------ campaign page
 
-const table = { trials: [], key: "index", dir: 1, all: false };
+// objectiveScale: the trials document is SI; the table shows the objective in its display
+// unit (degrees for the tip deflection), as its column header says.
+const table = { trials: [], key: "index", dir: 1, all: false, objectiveScale: 1 };
 
 function renderTrialRows() {
   const body = document.querySelector("#trials tbody");
@@ -144,7 +151,7 @@ function renderTrialRows() {
     cell(row, fmt(t.frequency_hz));
     cell(row, fmt(t.ratio, 3));
     cell(row, t.amplitude_rad === null ? "–" : fmt(t.amplitude_rad * DEG, 3));
-    cell(row, fmt(t.objective));
+    cell(row, t.objective === null ? "–" : fmt(t.objective * table.objectiveScale));
     cell(row, fmt(t.twi, 3));
     cell(row, t.tip_deflection_rad === null ? "–" : fmt(t.tip_deflection_rad * DEG, 3));
     cell(row, fmt(t.thrust_mean_n, 3));
@@ -185,7 +192,7 @@ function drawBest(doc) {
     { x: b.index, y: b.best, mode: "lines", name: "best so far", line: { shape: "hv", color: COLOURS[0] } },
   ], {
     margin: { t: 30, r: 10 }, xaxis: { title: { text: "trial" } }, legend: LEGEND,
-    yaxis: { title: { text: `${doc.objective.metric}` } }, height: 300,
+    yaxis: { title: { text: doc.objective.label } }, height: 300,
   }, PLOT_CONFIG);
 }
 
@@ -251,6 +258,7 @@ async function renderCampaign() {
   const [trials, figs] = await Promise.all([getJSON(`${base}/trials`), getJSON(`${base}/figures`)]);
   const t1 = performance.now();
   table.trials = trials.trials;
+  table.objectiveScale = figs.objective.scale;
   renderTrialRows();
   const t2 = performance.now();
   const p = figs.progress;
@@ -260,7 +268,7 @@ async function renderCampaign() {
   setText("progress", `${p.finished_slots} of ${p.max_trials ?? "?"}`);
   setText("elapsed", duration(p.elapsed_seconds));
   setText("eta", duration(p.eta_seconds));
-  setText("best", p.best ? `${fmt(p.best.objective)} (trial ${p.best.index})` : "–");
+  setText("best", p.best ? `${bestText(p.best)} (trial ${p.best.index})` : "–");
   setText("faults", faultsText(p.faults));
   drawBest(figs);
   drawFig5(figs);

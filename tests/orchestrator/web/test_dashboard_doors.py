@@ -3,12 +3,17 @@ does with path numbers no trial can have, and a port another socket already hold
 
 Independent truths: plain `http.client` requests with a scripted Host header, Python's
 sqlite3 reading the database, a real socket holding the port, the exit status and stderr
-of the real `tentacle serve` process.
+of the real `tentacle serve` process; for the units, the radians stored in the database
+converted with 180/pi here and Python's HTML parser reading the served pages.
 """
 
 from __future__ import annotations
 
+import html.parser
+import math
+import re
 import socket
+import sqlite3
 from pathlib import Path
 
 import pytest
@@ -93,3 +98,67 @@ def test_a_busy_port_is_one_error_line_and_no_url(tip_db: Path, tmp_path: Path) 
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
     assert lines[0].startswith("error: ") and f"port {port} on 127.0.0.1 is in use" in lines[0]
+
+
+class Cells(html.parser.HTMLParser):
+    """The text of every element with an id, and of every <dt>, as a browser shows it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.by_id: dict[str, str] = {}
+        self.dts: list[str] = []
+        self._open: list[tuple[str, str | None]] = []
+
+    def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
+        self._open.append((tag, dict(attrs).get("id")))
+        if tag == "dt":
+            self.dts.append("")
+
+    def handle_endtag(self, tag: str) -> None:
+        if self._open:
+            self._open.pop()
+
+    def handle_data(self, data: str) -> None:
+        for _, ident in self._open:
+            if ident is not None:
+                self.by_id[ident] = self.by_id.get(ident, "") + data
+        if self._open and self._open[-1][0] == "dt":
+            self.dts[-1] += data
+
+
+def cells(body: bytes) -> Cells:
+    parser = Cells()
+    parser.feed(body.decode())
+    return parser
+
+
+def test_the_objective_is_shown_in_degrees_with_its_label(tip_db: Path) -> None:
+    con = sqlite3.connect(f"file:{tip_db}?mode=ro", uri=True)
+    rows = con.execute(
+        'SELECT "index", objective FROM trials WHERE status = \'completed\' ORDER BY "index"'
+    ).fetchall()
+    con.close()
+    degrees = [rad * 180.0 / math.pi for _, rad in rows]
+    assert max(degrees) > 5.0  # a real deflection: radians and degrees cannot be confused
+    with serving(tip_db) as srv:
+        figs = srv.json("/api/campaigns/tip/figures")
+        listing = srv.json("/api/campaigns")
+        page = cells(srv.get("/campaigns/tip")[2])
+        trial_page = srv.get(f"/campaigns/tip/trials/{rows[1][0]}")[2].decode()
+    # The best-so-far plot: values in degrees, the axis titled with the label and unit.
+    assert figs["objective"]["label"] == "tip deflection (deg)"
+    assert figs["best_so_far"]["objective"] == pytest.approx(degrees, rel=1e-12)
+    best = [max(degrees[: i + 1]) for i in range(len(degrees))]
+    assert figs["best_so_far"]["best"] == pytest.approx(best, rel=1e-12)
+    # The campaign list's best: SI as the CLI's document, and in degrees as shown.
+    shown = next(c for c in listing["campaigns"] if c["name"] == "tip")["progress"]["best"]
+    assert shown["objective"] == pytest.approx(max(rad for _, rad in rows), rel=1e-12)
+    assert shown["display"] == pytest.approx(max(degrees), rel=1e-12)
+    assert shown["unit"] == "deg"
+    # The campaign page: the table's column and the summary name the metric and unit.
+    column = " ".join(page.by_id["objective-column"].split())
+    assert column == "objective: tip deflection (deg)"
+    assert "best tip deflection (deg) (maximize)" in [" ".join(d.split()) for d in page.dts]
+    # The trial page: the objective in degrees, not the stored radians.
+    text = " ".join(re.sub(r"<[^>]+>", " ", trial_page).split())
+    assert f"objective (tip deflection (deg)) = {degrees[1]:.4g}" in text
