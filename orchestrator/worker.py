@@ -36,7 +36,6 @@ from orchestrator.config import CampaignConfig, compare_configs, config_from_sto
 from orchestrator.display import CampaignDisplay, setting_text
 from orchestrator.errors import UserInputError
 from orchestrator.interrupts import InterruptGuard, TrialAborted
-from orchestrator.plain_text import check_name
 from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
 from orchestrator.store.leases import LeaseHeld, LeaseLost
@@ -272,10 +271,6 @@ def run_worker(
     """
     from orchestrator.worker_rig import worker_config
 
-    # Before anything is opened or stored: the name is echoed in logs, panels, the dashboard.
-    for option, value in (("--worker", worker), ("--rig", rig_port)):
-        if value is not None:
-            check_name(value, option)
     campaign_file = with_port(config, rig_port)
     url = db_url or config.database
     where = str(config.source) if config.source else config.name

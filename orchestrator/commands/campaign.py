@@ -121,8 +121,13 @@ def run(
     (resumable).
     """
     from orchestrator.errors import UserInputError
+    from orchestrator.plain_text import check_name
     from orchestrator.runner import run_file
 
+    # Before anything is opened or stored: the names are echoed in logs, panels, the dashboard.
+    for option, value in (("--worker", worker), ("--rig", rig)):
+        if value is not None:
+            check_name(value, option)
     if extend and not resume:
         raise UserInputError("--extend only applies with --resume (to continue a campaign)")
     from orchestrator.worker import run_worker_file, worker_mode
