@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.dashboard_helpers import run_tentacle, serving, write_campaign
+from tests.dashboard_helpers import run_tentacle, serving, token_in, write_campaign
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +45,16 @@ def test_only_the_names_it_is_served_as_are_answered(tip_db: Path) -> None:
         allowed += [f"labpc.lab.example:{port}", f"LABPC.lab.example:{port}"]
         for host in allowed:
             assert srv.get("/api/campaigns", {"Host": host})[0] == 200, host
+
+
+def test_on_every_interface_it_answers_as_this_pc_and_refuses_other_names(tip_db: Path) -> None:
+    """Bound to 0.0.0.0 the token is required, and the Host check holds even with it."""
+    with serving(tip_db, "--host", "0.0.0.0") as srv:
+        auth = {"Authorization": f"Bearer {token_in(srv.banner)}"}
+        own = socket.gethostname()
+        for host in (f"{own}:{srv.port}", f"127.0.0.1:{srv.port}", f"localhost:{srv.port}"):
+            assert srv.get("/api/campaigns", {**auth, "Host": host})[0] == 200, host
+        assert srv.get("/api/campaigns", {**auth, "Host": "evil.example"})[0] == 400
 
 
 def test_an_allowed_host_that_is_no_host_name_is_refused(tmp_path: Path, tip_db: Path) -> None:
