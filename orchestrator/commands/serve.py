@@ -84,13 +84,13 @@ def serve(
     except StoreError as exc:
         raise UserInputError(f"--db {db}: {exc}") from None
     try:
+        watcher = _alert_watcher(database, alert_webhook, alert_email, smtp, stalled_minutes)
         # Bound before the URL is printed: a busy port is one clear error, not a URL that
         # leads nowhere followed by uvicorn's traceback.
         sock = _bound_socket(host, port)
     except UserInputError:
         database.close()
         raise
-    watcher = _alert_watcher(database, alert_webhook, alert_email, smtp, stalled_minutes)
     if hasattr(os, "nice"):
         os.nice(5)  # the campaign on the same PC comes first: the dashboard yields the CPU
     shown = f"[{host}]" if ":" in host else host
