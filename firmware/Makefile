@@ -12,9 +12,9 @@ OBJCOPY = avr-objcopy
 SIZE = avr-size
 BUILD = build
 SRC = src/main.c src/frame.c src/hal_$(BOARD).c
-CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu11 -Wall -Wextra -Werror \
+CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -flto -std=gnu11 -Wall -Wextra -Werror \
          -ffunction-sections -fdata-sections -g
-LDFLAGS = -mmcu=$(MCU) -Wl,--gc-sections -lm
+LDFLAGS = -mmcu=$(MCU) -Os -flto -Wl,--gc-sections -lm
 
 .PHONY: all flash clean size
 all: $(BUILD)/tentacle-rig.hex size

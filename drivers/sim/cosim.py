@@ -33,6 +33,8 @@ class _Stats(ctypes.Structure):
         ("isr_max", ctypes.c_uint32 * N_VECTORS),
         ("pulses", ctypes.c_uint32),
         ("hx_conversions", ctypes.c_uint32),
+        ("boots", ctypes.c_uint32),  # starts at the reset vector: 1 unless the device reset
+        ("max_kick_gap", ctypes.c_uint32),  # most cycles between two watchdog kicks (WDR)
     ]
 
 

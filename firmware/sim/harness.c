@@ -43,6 +43,8 @@ typedef struct {
     uint64_t isr_count[N_VECTORS], isr_cycles[N_VECTORS];
     uint32_t isr_max[N_VECTORS];
     uint32_t pulses, hx_conversions;
+    uint32_t boots;          /* times the CPU started at the reset vector (power-on included) */
+    uint32_t max_kick_gap;   /* most cycles between two watchdog resets (WDR), since boot */
 } tsim_stats_t;
 
 static avr_t *avr;
@@ -56,6 +58,8 @@ static int uart_xon = 1;
 static uint32_t analog_mv[8];
 static tsim_stats_t stats;
 static uint64_t isr_entry[N_VECTORS];
+static uint64_t last_kick;
+#define OPCODE_WDR 0x95A8
 static uint64_t pulse_rise;
 static double pulse_us;
 static uint64_t triggers[TRIGGER_LOG];
@@ -73,6 +77,7 @@ static int hx_pending;
 static avr_irq_t *hx_dout;
 static avr_irq_t *uart_in_irq;
 static avr_irq_t *adc_in[8];
+static avr_uart_t *uart0;
 
 static void snoop_add(int dir, uint8_t b) {
     if (snoop_len[dir] < BUF) snoop[dir][snoop_len[dir]++] = b;
@@ -187,12 +192,14 @@ static void reset_state(void) {
     trigger_count = 0;
     pulse_rise = 0;
     pulse_us = 0;
+    last_kick = 0;
     load_sum = 0;
     load_n = 0;
     load_last = 0;
     hx_bit = -1;
     hx_pending = 0;
     uart_xon = 1;
+    uart0 = NULL;
     if (master_fd >= 0) close(master_fd);
     if (slave_fd >= 0) close(slave_fd);
     master_fd = slave_fd = -1;
@@ -294,6 +301,19 @@ size_t tsim_snoop(int dir, uint8_t *out, size_t max) {
     return n;
 }
 
+/* simavr 1.6 times every UART word as 11 bits (a parity bit always counted); 8N1 is 10.
+ * Corrected once the firmware has set the rate, so the link carries what a real one does. */
+static void uart_8n1(void) {
+    if (!uart0) {
+        for (avr_io_t *io = avr->io_port; io; io = io->next)
+            if (io->kind && strcmp(io->kind, "uart") == 0 && ((avr_uart_t *)io)->name == '0')
+                uart0 = (avr_uart_t *)io;
+        if (!uart0) return;
+    }
+    if (uart0->cycles_per_byte && uart0->cycles_per_byte % 11 == 0)
+        uart0->cycles_per_byte = uart0->cycles_per_byte / 11 * 10;
+}
+
 static void pty_io(void) {
     while (to_host_len) {
         ssize_t w = write(master_fd, to_host, to_host_len);
@@ -307,6 +327,20 @@ static void pty_io(void) {
     }
 }
 
+/* Before each instruction: a start at the reset vector is a boot (a watchdog reset is one),
+ * and a WDR the main loop's kick, so the longest gap between kicks is the watchdog's margin. */
+static void watch_cpu(void) {
+    if (avr->pc == 0) { /* a reset ends a gap too: a watchdog reset is the longest */
+        uint64_t gap = avr->cycle - last_kick;
+        if (stats.boots++ && gap > stats.max_kick_gap) stats.max_kick_gap = (uint32_t)gap;
+        last_kick = avr->cycle;
+    } else if ((avr->flash[avr->pc] | (avr->flash[avr->pc + 1] << 8)) == OPCODE_WDR) {
+        uint64_t gap = avr->cycle - last_kick;
+        if (gap > stats.max_kick_gap) stats.max_kick_gap = (uint32_t)gap;
+        last_kick = avr->cycle;
+    }
+}
+
 /* Advance the device by `us` microseconds (less if the host is not reading: no byte is
  * ever dropped). Returns the cycles actually run. */
 uint64_t tsim_run_us(uint32_t us) {
@@ -314,11 +348,13 @@ uint64_t tsim_run_us(uint32_t us) {
     if (to_host_len > TX_HIGH) return 0;
     uint64_t start = avr->cycle, end = start + (uint64_t)us * (F_CPU / 1000000UL);
     uint64_t next_feed = start;
+    uart_8n1();
     while (avr->cycle < end) {
         if (avr->cycle >= next_feed) {
             feed_uart();
             next_feed = avr->cycle + 160; /* every 10 us: one byte time at 1 Mbaud */
         }
+        watch_cpu();
         int st = avr_run(avr);
         if (st == cpu_Done || st == cpu_Crashed) {
             fprintf(stderr, "harness: the device stopped (state %d)\n", st);

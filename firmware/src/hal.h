@@ -32,9 +32,13 @@ uint16_t hal_samples_lost(void);          /* queue overflows since boot (main lo
 void hal_servo_set(int32_t angle_q4);
 
 /* Serial link (a ring buffer each way, sent and received on interrupts). */
+#define HAL_UART_TX_RING 512U                  /* bytes: hal_uart_room() is at most one less */
 uint16_t hal_uart_room(void);              /* free bytes in the transmit ring */
 void hal_uart_write(const uint8_t *p, uint16_t n);  /* caller checked hal_uart_room */
 int16_t hal_uart_read(void);               /* next received byte, or -1 */
+uint8_t hal_uart_pending(void);            /* received bytes not yet read */
+uint8_t hal_uart_peek(uint8_t i);          /* the i-th of them (i < hal_uart_pending()) */
+void hal_uart_skip(uint8_t n);             /* drop n of them (n <= hal_uart_pending()) */
 
 /* Load cell amplifier (HX711): true and the 24-bit reading when a conversion was ready. */
 bool hal_load_poll(int32_t *counts);

@@ -29,8 +29,8 @@
 #define HX_SCK PD5
 
 /* ---- serial: one ring each way ------------------------------------------------------ */
-#define TX_SIZE 512U /* powers of two: the index wraps with a mask */
-#define RX_SIZE 128U
+#define TX_SIZE HAL_UART_TX_RING /* powers of two: the index wraps with a mask */
+#define RX_SIZE 256U /* 2.5 ms at 1 Mbaud: the longest pass of the main loop under a flood */
 static uint8_t tx_buf[TX_SIZE];
 static volatile uint16_t tx_head, tx_tail;
 static uint8_t rx_buf[RX_SIZE];
@@ -79,6 +79,10 @@ int16_t hal_uart_read(void) {
     return b;
 }
 
+uint8_t hal_uart_pending(void) { return (uint8_t)((rx_head - rx_tail) & (RX_SIZE - 1)); }
+uint8_t hal_uart_peek(uint8_t i) { return rx_buf[(uint8_t)(rx_tail + i) & (RX_SIZE - 1)]; }
+void hal_uart_skip(uint8_t n) { rx_tail = (uint8_t)((rx_tail + n) & (RX_SIZE - 1)); }
+
 /* ---- the clock ------------------------------------------------------------------------ */
 static volatile uint32_t ovf_count; /* Timer1 overflows: 32 768 us each */
 
@@ -88,7 +92,9 @@ static uint32_t micros_locked(void) {
     uint32_t ovf = ovf_count;
     uint16_t t = TCNT1;
     if ((TIFR1 & _BV(TOV1)) && t < 0x8000) ovf++; /* overflowed, its interrupt not yet run */
-    return (ovf << 15) + (t >> 1);
+    /* ovf * 32768 + t / 2 as (ovf * 65536 + t) / 2: byte moves, not a 15-step shift loop
+     * (this runs for every host frame); bit 16 of ovf is the result's bit 31 */
+    return ((((uint32_t)(uint16_t)ovf << 16) | t) >> 1) | ((ovf & 0x10000UL) << 15);
 }
 
 uint32_t hal_micros(void) {
@@ -261,8 +267,8 @@ void hal_init(void) {
     MCUSR = 0;
     wdt_disable();
     /* serial: 1 Mbaud, 8N1, double speed */
+    UCSR0A = _BV(U2X0); /* before the divisor: a simulator derives the baud rate from both */
     UBRR0 = (uint16_t)(F_CPU / (8UL * BAUD) - 1);
-    UCSR0A = _BV(U2X0);
     UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
     /* HX711: SCK low (high for 60 us would power it down) */

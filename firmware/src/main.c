@@ -28,17 +28,46 @@ enum { COMPLETED = 0, STOPPED, PARKED_END, WATCHDOG_END, FAULT_END };
 static uint8_t state = PARKED, last_error;
 static uint16_t dev_seq, rate_hz = BOOT_RATE_HZ;
 static uint32_t frames_sent, last_host_us;
+static uint8_t host_heard; /* a valid frame came in this pass: the watchdog is fed after it */
 static int32_t servo_q4;     /* the servo's goal, 1/16 counts from neutral */
 static int32_t load_counts;  /* the HX711's latest reading, held between conversions */
 static uint8_t overrun_pending;
 
+/* The longest frame the device sends: IDENTIFY's ACK (head, fixed fields, the id). */
+#define OUT_MAX (FRAME_OVERHEAD + 3 + 15 + sizeof FIRMWARE_ID - 1)
+/* A command runs when at most two DATA frames wait in the transmit ring: its reply then
+ * always fits with what the next samples add (DATA, WAVE_DONE, an ERROR), so neither the
+ * reply nor the sample stream waits for the other, and the interrupts sending a reply
+ * never take so much of the CPU that received bytes pile up behind them. */
+#define DATA_FRAME (FRAME_OVERHEAD + 18)
+#define TAIL_ROOM (FRAME_OVERHEAD + 13 + FRAME_OVERHEAD + 2 + 64) /* WAVE_DONE, an ERROR */
+#define COMMAND_ROOM (HAL_UART_TX_RING - 1 - 2 * DATA_FRAME)
+_Static_assert(COMMAND_ROOM >= OUT_MAX + DATA_FRAME + TAIL_ROOM, "transmit ring too small");
+/* Received bytes parsed per pass of the main loop: the samples wait for no more than these. */
+#define RX_BYTES_PER_PASS 16
+/* More received bytes than this waiting: the host sends faster than the device can answer
+ * (a reply costs it four times a command's bytes) or even parse (a byte costs about as much
+ * as its 10 us at 1 Mbaud). A command completed then is not executed, and whole frames
+ * waiting are passed over by their length byte, unchecked; both are counted as unanswered
+ * (docs/protocol.md, "Flow"). */
+#define RX_BACKLOG_MAX 16
+
 /* The reply to the last command executed, re-sent for a retry (same type and seq). */
 static uint8_t last_type = 0xFF, reply_pending;
 static uint16_t last_seq;
-static uint8_t reply[64];
+static uint8_t reply[OUT_MAX];
 static uint8_t reply_len;
 
-static uint8_t out[FRAME_OVERHEAD + 64]; /* frame under construction */
+static uint8_t out[OUT_MAX]; /* frame under construction */
+
+/* A command whose reply does not fit the transmit ring yet waits here (one deep); one that
+ * arrives meanwhile is not executed, gets no reply and is counted (the host retries it). */
+static struct {
+    uint8_t full, type, len;
+    uint16_t seq;
+    uint8_t payload[FRAME_MAX_KEPT];
+} held;
+static uint32_t unanswered;
 
 static struct {
     uint32_t tag, n, k, t0, phase, inc;
@@ -54,9 +83,11 @@ static struct {
 
 /* ---- output -------------------------------------------------------------------------- */
 
+/* Never waits: a command runs only with COMMAND_ROOM free and DATA keeps TAIL_ROOM free, so
+ * a frame that finds no room is a bug; it is lost and reported as an overrun. */
 static void put(const uint8_t *p, uint16_t n) {
-    while (hal_uart_room() < n) hal_kick_watchdog(); /* replies wait; the ring drains at 1 Mbaud */
-    hal_uart_write(p, n);
+    if (hal_uart_room() >= n) hal_uart_write(p, n);
+    else overrun_pending = 1;
 }
 
 static uint16_t emit(uint8_t type, uint8_t len) {
@@ -172,7 +203,7 @@ static void wave_sample(const hal_sample_t *s) {
     put_u32(p + 14, (uint32_t)load_counts);
     uint16_t n = frame_encode(out, DATA, dev_seq++, 18);
     frames_sent++;
-    if (hal_uart_room() >= n) {
+    if (hal_uart_room() >= n + TAIL_ROOM) {
         hal_uart_write(out, n);
     } else {
         overrun_pending = 1; /* the frame is lost; its seq is spent, so the host sees the gap */
@@ -267,7 +298,7 @@ static void status_block(uint8_t *p) {
     put_u32(p + 2, hal_micros());
     put_u16(p + 6, counts_of(servo_q4));
     put_u32(p + 8, frames_sent + 1); /* counting the reply that carries it */
-    put_u32(p + 12, frame_rejected());
+    put_u32(p + 12, frame_rejected() + unanswered);
     put_u16(p + 16, rate_hz);
     put_u16(p + 18, (uint16_t)(WATCHDOG_US / 1000));
 }
@@ -328,8 +359,7 @@ static void execute(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) 
     }
 }
 
-static void on_frame(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) {
-    last_host_us = hal_micros(); /* any valid frame feeds the watchdog */
+static void dispatch(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) {
     if (type == last_type && seq == last_seq) { /* a retry: the reply was lost */
         if (!reply_pending && reply_len) put(reply, reply_len);
         return;
@@ -339,6 +369,44 @@ static void on_frame(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len)
     reply_len = 0;
     reply_pending = 0;
     execute(type, seq, pl, len);
+}
+
+static void on_frame(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) {
+    host_heard = 1; /* any valid frame feeds the watchdog (the clock is read once a pass) */
+    if (held.full) {
+        if (type != held.type || seq != held.seq) unanswered++; /* a retry of it: it will be */
+        return;
+    }
+    if (hal_uart_pending() > RX_BACKLOG_MAX) {
+        unanswered++;
+        return;
+    }
+    if (hal_uart_room() >= COMMAND_ROOM) return dispatch(type, seq, pl, len);
+    held.full = 1;
+    held.type = type;
+    held.seq = seq;
+    held.len = len;
+    if (len <= FRAME_MAX_KEPT) memcpy(held.payload, pl, len);
+}
+
+/* Behind the input: pass over the whole frames waiting, by their length, while the backlog
+ * lasts; a frame not all received yet, or noise, is parsed as usual. */
+static void shed_backlog(void) {
+    while (frame_between() && hal_uart_pending() > RX_BACKLOG_MAX && hal_uart_peek(0) == 0xA5 &&
+           hal_uart_peek(1) == 0x5A) {
+        uint16_t n = FRAME_OVERHEAD + hal_uart_peek(2);
+        if (hal_uart_pending() < n) return;
+        hal_uart_skip((uint8_t)n);
+        frame_passed_over();
+        unanswered++;
+    }
+}
+
+/* The held command, once its reply fits. */
+static void dispatch_held(void) {
+    if (!held.full || hal_uart_room() < COMMAND_ROOM) return;
+    held.full = 0;
+    dispatch(held.type, held.seq, held.payload, held.len);
 }
 
 /* ---- the loop ------------------------------------------------------------------------------ */
@@ -351,8 +419,16 @@ int main(void) {
     for (;;) {
         /* Woken by every interrupt (a UART byte sent is one): each pass stays short. */
         hal_kick_watchdog();
+        dispatch_held();
         int16_t b;
-        while ((b = hal_uart_read()) >= 0) frame_feed((uint8_t)b, on_frame);
+        for (uint8_t i = 0; i < RX_BYTES_PER_PASS && (b = hal_uart_read()) >= 0; i++) {
+            frame_feed((uint8_t)b, on_frame);
+            shed_backlog();
+        }
+        if (host_heard) {
+            host_heard = 0;
+            last_host_us = hal_micros();
+        }
         hal_sample_t s;
         while (hal_sample_get(&s)) {
             int32_t load;
