@@ -203,6 +203,49 @@ def test_bad_commands_are_refused_with_the_documented_code(
     assert wire.status().state == p.DeviceState.PARKED  # nothing started
 
 
+# Every command's payload size (docs/protocol.md section 4), one byte short and one over.
+SIZES = {
+    p.Msg.IDENTIFY: 0,
+    p.Msg.TARE: 6,
+    p.Msg.SET_RATE: 2,
+    p.Msg.START_WAVE: 20,
+    p.Msg.STOP: 0,
+    p.Msg.PARK: 0,
+    p.Msg.STATUS: 0,
+    p.Msg.HEARTBEAT: 0,
+}
+WRONG_SIZES = [(m, n + d) for m, n in SIZES.items() for d in (-1, 1) if n + d >= 0]
+
+
+@pytest.mark.parametrize("msg,size", [*WRONG_SIZES, (p.Msg.STATUS, 40), (p.Msg.START_WAVE, 255)])
+def test_every_wrong_payload_size_is_refused_bad_length(wire: Wire, msg: int, size: int) -> None:
+    # 255 bytes is beyond the compiled firmware's receive buffer: it counts the frame to
+    # its CRC all the same, and refuses it (once, with the frame's own type and seq).
+    reply, before = wire.command(msg, bytes(range(size)))
+    assert reply.type == p.Msg.NAK
+    data = p.unpack_ack(reply.payload)[2]
+    code, text = p.unpack_error(data)
+    assert (code, len(data)) == (p.ErrorCode.BAD_LENGTH, 2 + len(text.encode()))
+    assert not [f for f in before if f.type in (p.Msg.ACK, p.Msg.NAK)]
+    assert wire.status().state == p.DeviceState.PARKED
+
+
+@pytest.mark.parametrize("msg", [0x00, 0x09, 0x7F, 0x80, 0xFF])
+def test_unknown_types_are_refused_with_their_type_and_seq(wire: Wire, msg: int) -> None:
+    reply, _ = wire.command(msg, b"\x01" * 40)  # any payload, even one too long to keep
+    assert reply.type == p.Msg.NAK
+    assert p.unpack_error(p.unpack_ack(reply.payload)[2])[0] == p.ErrorCode.UNKNOWN_COMMAND
+
+
+def test_stop_park_and_heartbeat_when_idle(wire: Wire) -> None:
+    for msg in (p.Msg.STOP, p.Msg.PARK):
+        reply, before = wire.command(msg)
+        assert reply.type == p.Msg.ACK and p.unpack_ack(reply.payload)[2] == b""
+        assert not [f for f in before if f.type == p.Msg.WAVE_DONE]  # no wave to end
+    status = p.unpack_status(wire.ack(p.Msg.HEARTBEAT))  # a status block, as STATUS's
+    assert (status.state, status.servo_counts) == (p.DeviceState.PARKED, 2048)
+
+
 def test_busy_while_a_wave_plays(wire: Wire) -> None:
     start(wire, p.WaveStart(1.0, 0.1, 0.0, 0, 2, 7))
     assert wire.nak_code(p.Msg.SET_RATE, p.RATE_STRUCT.pack(500)) == p.ErrorCode.BUSY
@@ -240,6 +283,15 @@ def test_a_retry_is_answered_again_not_executed_twice(wire: Wire) -> None:
     done = p.unpack_wave_done(frames[-1].payload)
     assert (done.tag, done.samples, done.reason) == (11, 250, p.WaveEnd.COMPLETED)
     assert len([f for f in frames if f.type == p.Msg.DATA]) == 250  # one wave, not two
+
+
+@pytest.mark.parametrize("msg", [p.Msg.IDENTIFY, p.Msg.STATUS, p.Msg.SET_RATE])
+def test_a_retry_of_any_reply_is_the_same_frame(wire: Wire, msg: int) -> None:
+    # IDENTIFY's ACK is the longest frame the device sends (its firmware id).
+    payload = p.RATE_STRUCT.pack(1000) if msg == p.Msg.SET_RATE else b""
+    first, _ = wire.command(msg, payload, seq=600)
+    again, _ = wire.command(msg, payload, seq=600)
+    assert again == first
 
 
 def test_host_sequence_numbers_wrap(wire: Wire) -> None:
