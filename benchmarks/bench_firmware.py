@@ -5,7 +5,10 @@ twin's plant (drivers.sim.simavr_process, unpaced: cycles do not depend on the w
 plays a wave at 1 and 2 kHz with every channel and heartbeats from the host, and reports:
 each interrupt's worst and mean duration, the sampling instants' deviation from the ideal
 grid (the start of channel 0's conversion, against t0 + k / rate), the share of the CPU
-not asleep, and the UART's use of its 1 000 000 baud.
+not asleep, and the UART's use of its 1 000 000 baud. Then it floods the UART with STATUS
+frames back to back for 2 s during a wave at 1 and 2 kHz (docs/firmware.md, "Under a flood")
+and reports the frames answered, counted unanswered and lost, the samples that arrived, and
+the longest pass of the main loop (the most cycles between two watchdog kicks).
 """
 
 from __future__ import annotations
@@ -78,6 +81,48 @@ def stream(rate_hz: int, seconds: float) -> dict[str, object]:
     }
 
 
+def flood(rate_hz: int, seconds: float = 2.0) -> dict[str, float]:
+    """STATUS frames back to back for ``seconds`` during a wave at ``rate_hz``."""
+    sim = CoSimulation("dragonskin", 1, str(DEFAULT_ELF))
+    for _ in range(BOOT_TICKS):
+        sim.tick()
+    port = serial.Serial(sim.harness.pty, BAUD, timeout=0)
+    parser = p.FrameParser()
+    frames: list[p.Frame] = []
+
+    def run(ms: int) -> None:
+        for _ in range(ms):
+            sim.tick()
+            frames.extend(parser.feed(port.read(1 << 16)))
+
+    port.write(p.encode_frame(p.Msg.SET_RATE, 1, p.RATE_STRUCT.pack(rate_hz)))
+    port.write(p.encode_frame(p.Msg.START_WAVE, 2, p.pack_wave_start(
+        p.WaveStart(1.0, 0.2, 0.0, 0, 4, 1))))  # fmt: skip
+    run(50)
+    written = sent = 0
+    c0 = sim.harness.cycles
+    for _ in range(round(seconds * 1000)):
+        while written - sim.harness.stats().uart_in < 400:  # the UART's input never idles
+            written += port.write(p.encode_frame(p.Msg.STATUS, 10_000 + sent))
+            sent += 1
+        run(1)
+    span_s = (sim.harness.cycles - c0) / F_CPU
+    run(1000)
+    port.write(p.encode_frame(p.Msg.STATUS, 3))
+    run(50)
+    stats = sim.harness.stats()
+    port.close()
+    acks = [p.unpack_ack(f.payload) for f in frames if f.type == p.Msg.ACK]
+    answered = sum(1 for t, s, _d in acks if t == p.Msg.STATUS and s >= 10_000)
+    counted = p.unpack_status(next(d for _t, s, d in acks if s == 3)).host_frames_rejected
+    data = sum(1 for f in frames if f.type == p.Msg.DATA)
+    return {
+        "per_s": sent / span_s, "answered": answered / sent, "counted": counted / sent,
+        "lost": (sent - answered - counted) / sent, "samples": data,
+        "expected": 4 * rate_hz, "gap_ms": stats.max_kick_gap / F_CPU * 1e3, "boots": stats.boots,
+    }  # fmt: skip
+
+
 def main() -> None:
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 2.0
     ensure_built()
@@ -103,6 +148,16 @@ def main() -> None:
         ["vector", "worst cycles", "worst us", "mean cycles", "per second"],
         isr_rows,
     )
+
+    floods = {rate: flood(rate) for rate in (1000, 2000)}
+    print_table(
+        "2 s of STATUS frames back to back during a wave (shares of the frames sent)",
+        ["rate Hz", "frames/s", "answered", "counted", "lost", "samples", "longest pass ms",
+         "boots"],
+        [[rate, f"{r['per_s']:.0f}", f"{100 * r['answered']:.1f} %", f"{100 * r['counted']:.1f} %",
+          f"{100 * r['lost']:.1f} %", f"{r['samples']:.0f} of {r['expected']:.0f}",
+          f"{r['gap_ms']:.2f}", f"{r['boots']:.0f}"] for rate, r in floods.items()],
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -45,12 +45,13 @@ static uint8_t overrun_pending;
 _Static_assert(COMMAND_ROOM >= OUT_MAX + DATA_FRAME + TAIL_ROOM, "transmit ring too small");
 /* Received bytes parsed per pass of the main loop: the samples wait for no more than these. */
 #define RX_BYTES_PER_PASS 16
-/* More received bytes than this waiting: the host sends faster than the device can answer
- * (a reply costs it four times a command's bytes) or even parse (a byte costs about as much
- * as its 10 us at 1 Mbaud). A command completed then is not executed, and whole frames
+/* More received bytes than this waiting (half the receive ring, 1.3 ms at 1 Mbaud: no host
+ * that waits for its replies gets this far ahead): the host sends faster than the device
+ * can answer (a reply costs it four times a command's bytes) or even parse (a byte costs
+ * about as much as its 10 us). A command completed then is not executed, and whole frames
  * waiting are passed over by their length byte, unchecked; both are counted as unanswered
  * (docs/protocol.md, "Flow"). */
-#define RX_BACKLOG_MAX 16
+#define RX_BACKLOG_MAX 128
 
 /* The reply to the last command executed, re-sent for a retry (same type and seq). */
 static uint8_t last_type = 0xFF, reply_pending;

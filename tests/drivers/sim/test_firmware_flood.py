@@ -90,6 +90,24 @@ def status_frame(i: int) -> bytes:
     return p.encode_frame(p.Msg.STATUS, FIRST_SEQ + i, b"")  # distinct seqs: none a retry
 
 
+def test_commands_written_back_to_back_are_all_answered() -> None:
+    # The flood's load shedding is for a host far ahead of its replies, not for a burst.
+    host = FloodHost()
+    try:
+        burst = [
+            (p.Msg.SET_RATE, 1, p.RATE_STRUCT.pack(500)),
+            (p.Msg.START_WAVE, 2, p.pack_wave_start(p.WaveStart(2.0, 0.1, 0.0, 0, 1, 5))),
+            (p.Msg.IDENTIFY, 3, b""),
+            (p.Msg.STATUS, 4, b""),
+        ]
+        host.write(b"".join(p.encode_frame(m, s, pl) for m, s, pl in burst))
+        host.drain(100)
+    finally:
+        host.close()
+    replies = [p.unpack_ack(f.payload)[:2] for f in host.frames if f.type == p.Msg.ACK]
+    assert replies == [(m, s) for m, s, _pl in burst]
+
+
 @pytest.mark.parametrize("rate", [1000, 2000])
 def test_a_flood_of_status_frames_keeps_the_device_up_sampling_and_accounting(rate: int) -> None:
     host = FloodHost()
