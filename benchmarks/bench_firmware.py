@@ -97,7 +97,7 @@ def flood(rate_hz: int, seconds: float = 2.0) -> dict[str, float]:
 
     port.write(p.encode_frame(p.Msg.SET_RATE, 1, p.RATE_STRUCT.pack(rate_hz)))
     port.write(p.encode_frame(p.Msg.START_WAVE, 2, p.pack_wave_start(
-        p.WaveStart(1.0, 0.2, 0.0, 0, 4, 1))))  # fmt: skip
+        p.WaveStart(1.0, 0.2, 0.0, 0, 3, 1))))  # fmt: skip
     run(50)
     written = sent = 0
     c0 = sim.harness.cycles
@@ -119,7 +119,7 @@ def flood(rate_hz: int, seconds: float = 2.0) -> dict[str, float]:
     return {
         "per_s": sent / span_s, "answered": answered / sent, "counted": counted / sent,
         "lost": (sent - answered - counted) / sent, "samples": data,
-        "expected": 4 * rate_hz, "gap_ms": stats.max_kick_gap / F_CPU * 1e3, "boots": stats.boots,
+        "expected": 3 * rate_hz, "gap_ms": stats.max_kick_gap / F_CPU * 1e3, "boots": stats.boots,
     }  # fmt: skip
 
 

@@ -431,11 +431,12 @@ int main(void) {
             last_host_us = hal_micros();
         }
         hal_sample_t s;
-        while (hal_sample_get(&s)) {
+        while (hal_sample_get(&s)) { /* the samples first: the link's bytes can be shed */
             int32_t load;
             if (hal_load_poll(&load)) load_counts = load;
             if (state == WAVE) wave_sample(&s);
             else if (state == TARING) tare_sample(&s);
+            shed_backlog(); /* between two samples too: a flood must not fill the ring */
             if (overrun_pending && hal_uart_room() > 64) {
                 overrun_pending = 0;
                 error_P(OVERRUN, PSTR("transmit buffer full: samples lost"));

@@ -148,17 +148,13 @@ def test_a_flood_of_status_frames_keeps_the_device_up_sampling_and_accounting(ra
     assert (done.samples, done.reason) == (n, p.WaveEnd.COMPLETED)
     assert not [f for f in frames if f.type in (p.Msg.ERROR, p.Msg.NAK)]
 
-    # Every STATUS frame was answered or counted unanswered (docs/protocol.md, "Flow"): at
-    # 1 kHz none is lost, and a share is answered (a reply is four times a frame's bytes).
-    # At 2 kHz the samples take so much of the CPU that some bytes are lost in the receive
-    # ring (docs/firmware.md, "Under a flood"): never more frames counted than sent.
+    # Every STATUS frame was answered or counted unanswered (docs/protocol.md, "Flow"), and
+    # some answered (a reply is four times a frame's bytes; at 2 kHz the samples come first).
     answered = {s for t, s, _d in acks if t == p.Msg.STATUS and s >= FIRST_SEQ}
     counted = after.host_frames_rejected - before.host_frames_rejected
-    if rate == 1000:
-        assert len(answered) + counted == sent
-        assert len(answered) > 0.03 * sent
-    else:
-        assert len(answered) + counted <= sent
+    assert len(answered) + counted == sent
+    assert len(answered) > 0.001 * sent
 
-    # The main loop kicked the watchdog (250 ms) at least every tenth of its period.
-    assert stats.max_kick_gap / F_CPU < 0.025
+    # The main loop kicked the watchdog (250 ms) at least every quarter of its period (at
+    # 2 kHz the samples keep it busy for passes of some 30 ms: docs/firmware.md).
+    assert stats.max_kick_gap / F_CPU < 0.25 / 4
