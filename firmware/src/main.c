@@ -418,7 +418,9 @@ int main(void) {
     hal_sampling_start(rate_hz);
     last_host_us = hal_micros();
     for (;;) {
-        /* Woken by every interrupt (a UART byte sent is one): each pass stays short. */
+        /* Woken by every interrupt (a UART byte sent is one). A pass parses at most
+         * RX_BYTES_PER_PASS bytes, then serves every sample waiting: under a flood at 2 kHz
+         * that is up to 32 ms, an eighth of the chip watchdog's 250 ms (docs/firmware.md). */
         hal_kick_watchdog();
         dispatch_held();
         int16_t b;
