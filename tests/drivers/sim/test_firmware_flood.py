@@ -126,13 +126,13 @@ def test_a_flood_of_status_frames_keeps_the_device_up_sampling_and_accounting(ra
     finally:
         host.close()
     frames = host.frames[mark:]
+    assert stats.boots == 1  # no reboot: one start at the reset vector (the power-on)
     # The link was full: 8-byte frames back to back at 1 000 000 baud 8N1 are 12 500 a
     # second. The simulated UART takes the next byte 10 us after the device read the last
     # (a real one would not wait), so its interrupts' latency costs a few per cent.
     assert sent / flood_s > 0.93 * BAUD / 10 / 8
 
-    # No reboot: one start at the reset vector, device seqs and uptime never restart.
-    assert stats.boots == 1
+    # Nor any sign of one: device seqs and uptime never restart.
     seqs = [f.seq for f in host.frames]
     assert all((b - a) & 0xFFFF == 1 for a, b in itertools.pairwise(seqs))
     acks = [p.unpack_ack(f.payload) for f in frames if f.type == p.Msg.ACK]
