@@ -158,3 +158,32 @@ def test_a_flood_of_status_frames_keeps_the_device_up_sampling_and_accounting(ra
     # The main loop kicked the watchdog (250 ms) at least every quarter of its period (at
     # 2 kHz the samples keep it busy for passes of some 30 ms: docs/firmware.md).
     assert stats.max_kick_gap / F_CPU < 0.25 / 4
+
+
+def test_a_flood_of_sync_pairs_neither_reboots_nor_costs_a_sample() -> None:
+    # The parser's worst input: a sync pair every two bytes, each claiming 165 bytes (0xA5),
+    # so as many candidate frames open as it keeps. Noise is no valid frame: after 1 s the
+    # wave watchdog ends the wave and parks the servo, as for a silent host.
+    host = FloodHost()
+    try:
+        wave = p.pack_wave_start(p.WaveStart(1.0, 0.2, 0.0, 0, 2, 78))  # 2 s at 1 kHz
+        t0, _n = p.START_ACK_STRUCT.unpack(host.command(p.Msg.START_WAVE, wave, 1))
+        mark = len(host.frames)
+        host.flood(lambda _i: b"\xa5\x5a" * 8, 1500)
+        host.drain(100)
+        status = p.unpack_status(host.command(p.Msg.STATUS, b"", 2))
+        stats = host.sim.harness.stats()
+    finally:
+        host.close()
+    assert stats.boots == 1
+    frames = host.frames[mark:]
+    (done,) = [p.unpack_wave_done(f.payload) for f in frames if f.type == p.Msg.WAVE_DONE]
+    assert done.reason == p.WaveEnd.WATCHDOG
+    assert 1.0 <= ((done.t_end_us - t0) & 0xFFFFFFFF) / 1e6 <= 1.01  # on the device's clock
+    data = [p.DATA_STRUCT.unpack(f.payload)[0] for f in frames if f.type == p.Msg.DATA]
+    assert data == [(t0 + k * 1000) & 0xFFFFFFFF for k in range(done.samples)]  # no gap
+    errors = [p.unpack_error(f.payload)[0] for f in frames if f.type == p.Msg.ERROR]
+    assert errors == [p.ErrorCode.WATCHDOG]
+    assert (status.state, status.servo_counts) == (p.DeviceState.PARKED, 2048)
+    assert status.host_frames_rejected > 0
+    assert stats.max_kick_gap / F_CPU < 0.25 / 4
