@@ -72,9 +72,11 @@ class SafetyLimitError(RigError):
     """A waveform outside the rig's safety limits; raised before anything is sent."""
 
     def __init__(self, limit: str, value: float, allowed: float, unit: str) -> None:
+        # Enough digits that the two numbers differ (a rounding error over reads 600.00002).
+        digits = next((d for d in range(6, 17) if f"{value:.{d}g}" != f"{allowed:.{d}g}"), 17)
         super().__init__(
-            f"waveform refused by safety limit {limit}: {value:.6g} {unit} is beyond "
-            f"the allowed {allowed:.6g} {unit}"
+            f"waveform refused by safety limit {limit}: {value:.{digits}g} {unit} is beyond "
+            f"the allowed {allowed:.{digits}g} {unit}"
         )
         self.limit = limit
         self.value = value

@@ -4,6 +4,10 @@ A triangular wave of amplitude ``A`` and frequency ``f`` sweeps at ``4*A*f`` rad
 servo, the clamp and the silicone each bound amplitude, frequency, speed and the total
 excursion ``|offset| + A``. The check runs on the values exactly as they go on the wire
 (float32), so rounding can never push a request past a limit.
+
+The speed the guard checks, :func:`peak_speed_rad_s`, is the one the optimiser keeps its
+proposals within (:func:`speed_within_limit`, used by ``orchestrator.optimiser.space``):
+the proposer and the rig decide on one and the same number, so nothing proposed is refused.
 """
 
 from __future__ import annotations
@@ -12,9 +16,34 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from drivers.errors import SafetyLimitError
 from drivers.waveform import Waveform
+
+
+def wire_image(value: ArrayLike) -> NDArray[np.float64]:
+    """A value as the wire carries it: rounded to float32 (protocol.START_WAVE_STRUCT)."""
+    return np.asarray(value, dtype=np.float64).astype(np.float32).astype(np.float64)
+
+
+def peak_speed_rad_s(frequency_hz: ArrayLike, amplitude_rad: ArrayLike) -> NDArray[np.float64]:
+    """Peak angular speed ``4*A*f`` of a triangle, as the rig is asked for it and as the wire
+    carries it (float32 frequency and amplitude), whichever is faster: the speed the guard
+    checks. Rounding each factor to float32 can add ~1e-7 of the speed, enough to lift a
+    setting on the limit over it (4.5 Hz x 33.33 deg at 600 deg/s: 600.00002 deg/s)."""
+    f = np.asarray(frequency_hz, dtype=np.float64)
+    a = np.asarray(amplitude_rad, dtype=np.float64)
+    return np.maximum(4.0 * a * f, 4.0 * wire_image(a) * wire_image(f))
+
+
+def speed_within_limit(
+    frequency_hz: ArrayLike, amplitude_deg: ArrayLike, max_speed_deg_s: float
+) -> NDArray[np.bool_]:
+    """Whether the guard of :meth:`SafetyLimits.from_degrees` (``max_speed_deg_s``) lets
+    settings in the user's units (Hz, deg) through on speed; the optimiser's speed test."""
+    speed = peak_speed_rad_s(frequency_hz, np.radians(np.asarray(amplitude_deg, np.float64)))
+    return np.asarray(speed <= math.radians(max_speed_deg_s))
 
 
 @dataclass(frozen=True)
@@ -74,6 +103,7 @@ class SafetyLimits:
         Checked on the float32 values the wire carries and on the float64 request, so
         neither the caller's value nor its rounded image can exceed a limit.
         """
+        speed = float(peak_speed_rad_s(waveform.frequency_hz, waveform.amplitude_rad))
         for f_hz, a_rad, off_rad in (
             (waveform.frequency_hz, waveform.amplitude_rad, waveform.offset_rad),
             tuple(
@@ -81,18 +111,19 @@ class SafetyLimits:
                 for v in (waveform.frequency_hz, waveform.amplitude_rad, waveform.offset_rad)
             ),
         ):
-            self._check_values(f_hz, a_rad, off_rad, waveform.cycles)
+            self._check_values(f_hz, a_rad, off_rad, waveform.cycles, speed)
 
-    def _check_values(self, f_hz: float, a_rad: float, off_rad: float, cycles: int) -> None:
+    def _check_values(
+        self, f_hz: float, a_rad: float, off_rad: float, cycles: int, speed_rad_s: float
+    ) -> None:
         deg = math.degrees
         if a_rad > self.max_amplitude_rad:
             raise SafetyLimitError("max_amplitude", deg(a_rad), deg(self.max_amplitude_rad), "deg")
         if f_hz > self.max_frequency_hz:
             raise SafetyLimitError("max_frequency", f_hz, self.max_frequency_hz, "Hz")
-        speed = 4.0 * a_rad * f_hz
-        if speed > self.max_speed_rad_s:
+        if speed_rad_s > self.max_speed_rad_s:
             raise SafetyLimitError(
-                "max_speed (4*A*f)", deg(speed), deg(self.max_speed_rad_s), "deg/s"
+                "max_speed (4*A*f)", deg(speed_rad_s), deg(self.max_speed_rad_s), "deg/s"
             )
         if off_rad > self.max_offset_rad:
             raise SafetyLimitError("max_offset", deg(off_rad), deg(self.max_offset_rad), "deg")

@@ -265,7 +265,7 @@ class Proposer:
         raise SearchExhausted("no feasible setting found outside the abandoned ones")
 
     def _finalise(self, x: NDArray[np.float64]) -> Setting:
-        """Snap to bounds and set values, and make ``4 A f <= v`` hold exactly in floats."""
+        """Snap to bounds and set values, and make ``4 A f <= v`` hold as the rig checks it."""
         (f_lo, a_lo), (f_hi, a_hi) = self.space.bounds
         f = float(np.clip(x[0], f_lo, f_hi))
         a = float(np.clip(x[1], a_lo, a_hi))
@@ -274,18 +274,10 @@ class Proposer:
                 vals = np.asarray(dim.values)
                 snapped = float(vals[np.argmin(np.abs(vals - val))])
                 f, a = (snapped, a) if i == 0 else (f, snapped)
-        v = self.space.max_speed_deg_s
-        if v is not None and 4.0 * a * f > v and not self.space.is_discrete:
-            # Pull the continuous axis onto the limit, then down by ulps until the product
-            # holds in floats (a point from the search is at most a rounding error over).
-            if isinstance(self.space.frequency_hz, Choice):
-                a = max(a_lo, v / (4.0 * f))
-                while 4.0 * a * f > v and a > a_lo:
-                    a = float(np.nextafter(a, -np.inf))
-            else:
-                f = max(f_lo, v / (4.0 * a))
-                while 4.0 * a * f > v and f > f_lo:
-                    f = float(np.nextafter(f, -np.inf))
+        if not self.space.is_discrete:
+            # A point from the search can be a rounding error over the limit: pull it inside
+            # as the rig's guard computes the speed (float32 on the wire).
+            f, a = self.space.onto_speed_limit(f, a)
         return Setting(f, a)
 
     def _xy(self, obs: Sequence[Observation]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -2,7 +2,9 @@
 
 Units are the user's edge units (Hz, degrees) because that is what a campaign file and the
 trial table speak; ``Setting.amplitude_rad`` gives SI for the rig. Feasibility is decided
-here, once: the servo's angular speed ``4 * A * f`` may not exceed ``max_speed_deg_s``, and
+here, once: the servo's angular speed ``4 * A * f`` may not exceed ``max_speed_deg_s``, as
+the rig's guard computes it on the float32 values the wire carries
+(``drivers.limits.speed_within_limit``, the very test the driver makes), and
 no setting inside an abandoned region (or within ``ABANDON_RADIUS`` of an abandoned point,
 measured in the unit box) is ever proposed.
 """
@@ -16,6 +18,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from drivers.limits import speed_within_limit
 
 # Distance, in the unit box of the search space (each axis scaled by its range), inside which a
 # setting counts as "the same place" as an abandoned point. 0.05 is 5 % of each axis: on the
@@ -261,8 +265,7 @@ class SearchSpace:
                 if isinstance(dim, Choice):
                     vals = np.asarray(dim.values)
                     ok &= np.min(np.abs(col[..., None] - vals), axis=-1) <= t
-        if self.max_speed_deg_s is not None:
-            ok &= 4.0 * a * f <= self.max_speed_deg_s
+        ok &= self.speed_allowed(f, a)
         for region in self.abandoned_regions:
             ok &= ~region.contains(f, a)
         pts = [*self.abandoned_points, *abandoned]
@@ -272,6 +275,32 @@ class SearchSpace:
             d2 = np.sum((u[..., None, :] - centres) ** 2, axis=-1)
             ok &= np.min(d2, axis=-1) > self.abandon_radius**2
         return ok
+
+    def speed_allowed(self, f: ArrayLike, a: ArrayLike) -> NDArray[np.bool_]:
+        """Which settings (Hz, deg) the rig's guard lets through on speed (all without a limit)."""
+        if self.max_speed_deg_s is None:
+            return np.ones(np.broadcast(np.asarray(f), np.asarray(a)).shape, dtype=np.bool_)
+        return speed_within_limit(f, a, self.max_speed_deg_s)
+
+    def onto_speed_limit(self, f: float, a: float) -> tuple[float, float]:
+        """``(f, a)`` with its continuous axis (amplitude when frequency is a set) lowered, not
+        below the space's bound, until the rig's guard accepts the speed: onto the limit,
+        then down a float32 step at a time (the wire's resolution; a float64 step can leave
+        the float32 image unchanged). A setting already accepted is returned unchanged."""
+        v = self.max_speed_deg_s
+        if v is None or bool(self.speed_allowed(f, a)):
+            return f, a
+        move_amplitude = isinstance(self.frequency_hz, Choice)
+        x, other = (a, f) if move_amplitude else (f, a)
+        lo = self._bounds[0, 1 if move_amplitude else 0]
+        x = max(lo, min(x, v / (4.0 * other)))
+
+        def ok(value: float) -> bool:
+            return bool(self.speed_allowed(*((other, value) if move_amplitude else (value, other))))
+
+        while not ok(x) and x > lo:
+            x = max(lo, float(np.nextafter(np.float32(x), np.float32(-np.inf))))
+        return (f, x) if move_amplitude else (x, a)
 
     def is_feasible(self, setting: Setting, abandoned: Sequence[Setting] = ()) -> bool:
         return bool(self.feasible([setting.frequency_hz, setting.amplitude_deg], abandoned))
