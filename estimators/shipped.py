@@ -21,6 +21,13 @@ def shipped_names() -> list[str]:
     return sorted(p.stem for p in FROZEN_DIR.glob(f"*{CHECKPOINT_SUFFIX}"))
 
 
+def default_for_material(material: str) -> str | None:
+    """The shipped estimator a campaign on ``material`` scores with when it names none: the
+    affine one trained on that material (``ecoflex-affine``); None if none is shipped."""
+    name = f"{material}-affine"
+    return name if name in shipped_names() else None
+
+
 def is_shipped_name(spec: str | Path) -> bool:
     """Whether ``spec`` is spelt as a shipped checkpoint's name rather than as a path."""
     return isinstance(spec, str) and not any(c in spec for c in "/\\.")

@@ -215,8 +215,10 @@ def rescore_campaign(
 
     config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
     config = _with_twi(config, twi_field, twi_frame)
-    if estimator is None:
-        estimator = config.estimator.checkpoint
+    if estimator is None:  # the campaign's own, as its trials were scored
+        from orchestrator.estimator_choice import pin_stored_estimator
+
+        estimator = pin_stored_estimator(store, record, config).estimator_name
     try:
         est = FrozenEstimator.load(estimator)
     except (ValueError, OSError) as exc:

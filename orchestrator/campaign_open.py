@@ -17,6 +17,7 @@ from orchestrator.config import (
     config_hash,
 )
 from orchestrator.errors import UserInputError
+from orchestrator.estimator_choice import pin_stored_estimator
 from orchestrator.store.leases import DEFAULT_GRACE_S, LeaseHeld
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store
 from orchestrator.twi_definition import pin_stored_twi, twi_hint
@@ -81,6 +82,7 @@ def open_campaign(
             ) from None
     old = config_from_stored(record.yaml_text, f"{config.name} (stored)")
     old = pin_stored_twi(store, record, old)
+    old = pin_stored_estimator(store, record, old)
     diff = compare_configs(old, config)
     if diff.refused:
         raise UserInputError(f"{where}: {diff.explain()}{twi_hint(diff, old)}")

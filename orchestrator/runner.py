@@ -60,12 +60,14 @@ from orchestrator.campaign_setup import (
 from orchestrator.config import CampaignConfig, config_from_stored, config_hash, load_campaign
 from orchestrator.display import CampaignDisplay
 from orchestrator.errors import UserInputError
+from orchestrator.estimator_choice import check_estimator_fits, estimator_for_resume
 from orchestrator.faults import FAULT_FIELDS
 from orchestrator.interrupts import InterruptGuard
 from orchestrator.rig_session import RigLoss
 from orchestrator.slots import SlotState, slot_state
 from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
 from orchestrator.store.store import Store, StoreError
+from orchestrator.terminal import stderr_console, styled
 from orchestrator.trial_measure import (
     TRIAL_EXCEPTIONS,
     TrialRefused,
@@ -106,8 +108,13 @@ def run_campaign(
     """
     url = db_url or config.database
     where = where or (str(config.source) if config.source else config.name)
-    # Everything that can refuse the campaign is checked before the database is touched.
+    if resume:  # a campaign from before the default estimator followed the material
+        config = estimator_for_resume(config, url)
+    # Everything that can refuse the campaign is checked before the database is written.
     estimator = load_estimator(config)
+    warning = check_estimator_fits(config, estimator, where)
+    if warning is not None:  # on the terminal before anything runs, and in the log below
+        stderr_console().print(styled("warning", "yellow", f": {where}: {warning}"))
     check_trial_length(config, estimator, where)
     check_search_space(config, where)
     check_single_rig(config, where)
@@ -137,6 +144,8 @@ def run_campaign(
         path = log_path_for(url, config.name)
         handler = attach_log(path)
         _log_start(store, config, url, resume)
+        if warning is not None:
+            log.warning("%s", warning)
         display = display or CampaignDisplay()
         notice = getattr(display, "stop_requested", None)  # says on screen what Ctrl-C does
         with InterruptGuard(on_first=notice) as guard, display:

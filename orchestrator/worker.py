@@ -35,12 +35,14 @@ from orchestrator.campaign_setup import (
 from orchestrator.config import CampaignConfig, compare_configs, config_from_stored, config_hash
 from orchestrator.display import CampaignDisplay, setting_text
 from orchestrator.errors import UserInputError
+from orchestrator.estimator_choice import check_estimator_fits, estimator_for_resume
 from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
 from orchestrator.store.leases import LeaseHeld, LeaseLost
 from orchestrator.store.liveness import this_host
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
+from orchestrator.terminal import stderr_console, styled
 from orchestrator.trial_state import CampaignStatus
 from orchestrator.worker_choice import Chooser, shared_state
 
@@ -276,7 +278,12 @@ def run_worker(
     where = str(config.source) if config.source else config.name
     name = worker or default_name(campaign_file.rig.port)
     config = worker_config(config, name, rig_port)
+    # A campaign begun before the default estimator followed the material keeps its own.
+    config = estimator_for_resume(config, url)
     estimator = _worker_estimator(config, name, where)
+    warning = check_estimator_fits(config, estimator, where)
+    if warning is not None:
+        stderr_console().print(styled("warning", "yellow", f": {where}: {warning}"))
     check_trial_length(config, estimator, where)
     check_search_space(config, where)
     rig = connect_rig(config, where)  # an exclusive open: a port another worker has is refused

@@ -253,6 +253,10 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     from orchestrator.runner import check_trial_length
 
     estimator = _estimator_without_torch(config)
+    from orchestrator.estimator_choice import check_estimator_fits
+
+    warning = check_estimator_fits(config, estimator, str(file))
+    report["warnings"] = [] if warning is None else [warning]
     check_trial_length(config, estimator, str(file))
     from orchestrator.runner import check_search_space
 
@@ -276,6 +280,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
             "trial_plan_at_lowest_setting",
             "rig",
             "speed_limit_removes_fraction",
+            "warnings",
         ):
             continue
         out.print(f"  {key}: {plain(value)}")
@@ -285,6 +290,8 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     out.print(
         "  " + describe(report["speed_limit_removes_fraction"], config.rig.limits.max_speed_deg_s)
     )
+    for warning in report["warnings"]:
+        out.print(styled("  warning", "yellow", f": {warning}"))
     if report["port_present"] is False:
         out.print(
             styled(

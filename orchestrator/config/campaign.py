@@ -6,7 +6,7 @@ from pathlib import Path
 
 from pydantic import Field, PrivateAttr, field_validator
 
-from estimators.shipped import checkpoint_path
+from estimators.shipped import checkpoint_path, default_for_material
 from orchestrator.alerts import AlertsConfig
 from orchestrator.config.rigs import RigsConfig
 from orchestrator.config.schema import (
@@ -127,9 +127,21 @@ class CampaignConfig(ConfigModel):
             return True
         return False
 
+    @property
+    def estimator_name(self) -> str:
+        """The checkpoint the campaign scores with: the file's ``estimator.checkpoint``, else
+        the shipped estimator of the tentacle's material (a cross-check refuses a material
+        with none shipped)."""
+        if self.estimator.checkpoint is not None:
+            return self.estimator.checkpoint
+        default = default_for_material(self.tentacle.material)
+        if default is None:
+            raise ValueError(f"no shipped estimator for material {self.tentacle.material!r}")
+        return default
+
     def estimator_checkpoint_path(self) -> Path:
         """The checkpoint file: a shipped name, or a path relative to the campaign file."""
-        return resolve_checkpoint(self.estimator.checkpoint, self._source)
+        return resolve_checkpoint(self.estimator_name, self._source)
 
 
 def resolve_checkpoint(checkpoint: str, campaign_file: Path | None) -> Path:

@@ -6,6 +6,7 @@ reader meets the fields, so the messages come out in that order.
 
 from __future__ import annotations
 
+from estimators.shipped import default_for_material, shipped_names
 from orchestrator.config.campaign import CampaignConfig
 
 Problem = tuple[tuple[str | int, ...], str]
@@ -128,9 +129,20 @@ def _offset(config: CampaignConfig) -> list[Problem]:
 
 
 def _tentacle(config: CampaignConfig) -> list[Problem]:
-    if config.tentacle.material == "other" and config.tentacle.f0_hz is None:
-        return [(("tentacle", "f0_hz"), "required when material is 'other'")]
-    return []
+    errors: list[Problem] = []
+    material = config.tentacle.material
+    if material == "other" and config.tentacle.f0_hz is None:
+        errors.append((("tentacle", "f0_hz"), "required when material is 'other'"))
+    if config.estimator.checkpoint is None and default_for_material(material) is None:
+        errors.append(
+            (
+                ("estimator", "checkpoint"),
+                f"required when tentacle.material is {material!r}: no shipped estimator is "
+                f"trained on it (shipped: {', '.join(shipped_names())}); train one "
+                "(docs/estimator.md)",
+            )
+        )
+    return errors
 
 
 def _grid(config: CampaignConfig) -> list[Problem]:

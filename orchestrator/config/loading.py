@@ -51,7 +51,7 @@ def load_campaign(path: str | Path, *, check_files: bool = True) -> CampaignConf
             marks = marks_of(text)
             given = ("estimator", "checkpoint") in marks.key_line
             line = marks.line_for(("estimator", "checkpoint")) or 1
-            default = "" if given else f" (not given: the default {config.estimator.checkpoint!r})"
+            default = "" if given else f" (not given: the default {config.estimator_name!r})"
             raise UserInputError(
                 f"{shown}:{line}: estimator.checkpoint{default}: no checkpoint file at {ckpt}"
             )

@@ -318,8 +318,13 @@ class ProtocolConfig(ConfigModel):
 
 
 class EstimatorConfig(ConfigModel):
-    # A path relative to the campaign file, or a shipped name resolving to estimators/frozen/.
-    checkpoint: str = Field(default="dragonskin-affine", min_length=1)
+    # A path relative to the campaign file, or a shipped name resolving to estimators/frozen/;
+    # left out, the shipped estimator of the tentacle's material (``CampaignConfig
+    # .estimator_name``; a material without one must name a checkpoint).
+    checkpoint: str | None = Field(default=None, min_length=1)
+    # An estimator trained on another material is refused unless this says the lab means it
+    # (its scores are off: docs/estimator.md, "Which estimator a campaign scores with").
+    allow_other_material: bool = False
 
 
 class BudgetConfig(ConfigModel):
