@@ -27,6 +27,18 @@ def wire_image(value: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(value, dtype=np.float64).astype(np.float32).astype(np.float64)
 
 
+def pull_within(value: float, limit: float, scale: float = 1.0) -> float:
+    """``value``, or the largest number under it whose image ``value * scale`` passes the
+    guard's test against ``limit * scale`` (the image and its float32 wire image at most
+    the limit), found in float32 steps of the image. ``scale`` is ``math.pi / 180`` for a
+    value in degrees (``math.radians`` multiplies by that very number). A search space
+    bound on a limit the wire rounds past (30 deg, 4.8 Hz) is so pulled inside it."""
+    x = min(value, limit)
+    while max(x * scale, float(wire_image(x * scale))) > limit * scale:
+        x = float(np.nextafter(np.float32(x * scale), np.float32(-np.inf))) / scale
+    return x
+
+
 def peak_speed_rad_s(frequency_hz: ArrayLike, amplitude_rad: ArrayLike) -> NDArray[np.float64]:
     """Peak angular speed ``4*A*f`` of a triangle, as the rig is asked for it and as the wire
     carries it (float32 frequency and amplitude), whichever is faster: the speed the guard

@@ -8,8 +8,10 @@ campaign file's line, so a campaign that cannot run stores nothing.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -21,6 +23,7 @@ if TYPE_CHECKING:
     from drivers.rig import SerialRig
     from estimators.estimator import FrozenEstimator
     from orchestrator.optimiser import Proposer, SearchSpace
+    from orchestrator.optimiser.space import Dimension
     from orchestrator.protocols import Estimator
 
 log = logging.getLogger("tentacle.campaign")
@@ -39,13 +42,40 @@ def build_search_space(config: CampaignConfig) -> SearchSpace:
         a_lo = region.amplitude_deg.min if region.amplitude_deg.min is not None else 0.0
         a_hi = region.amplitude_deg.max if region.amplitude_deg.max is not None else big
         abandoned.append({"frequency_hz": [f_lo, f_hi], "amplitude_deg": [a_lo, a_hi]})
-    return SearchSpace.from_config(
+    space = SearchSpace.from_config(
         ss.frequency.model_dump(exclude_none=True),
         ss.amplitude_deg.model_dump(exclude_none=True),
         f0_hz=config.f0_hz,
         max_speed_deg_s=config.rig.limits.max_speed_deg_s,
         abandoned=abandoned,
     )
+    pull_f, pull_a = _pulls(config)
+    return dataclasses.replace(
+        space,
+        frequency_hz=_pulled(space.frequency_hz, pull_f),
+        amplitude_deg=_pulled(space.amplitude_deg, pull_a),
+    )
+
+
+def _pulls(config: CampaignConfig) -> tuple[Callable[[float], float], Callable[[float], float]]:
+    """A frequency (Hz) and an amplitude (deg) on a rig limit the wire's float32 rounds past
+    (4.8 Hz, 30 deg), pulled a float32 step inside it (``drivers.limits.pull_within``), so
+    that the rig's guard plays a setting the file allows; any other value is unchanged."""
+    from drivers.limits import pull_within
+
+    lim = config.rig.limits
+    return (
+        lambda f_hz: pull_within(f_hz, lim.max_frequency_hz),
+        lambda a_deg: pull_within(a_deg, lim.max_amplitude_deg, math.pi / 180),
+    )
+
+
+def _pulled(dim: Dimension, pull: Callable[[float], float]) -> Dimension:
+    from orchestrator.optimiser.space import Choice, Range
+
+    if isinstance(dim, Choice):
+        return Choice(tuple(pull(v) for v in dim.values))
+    return Range(pull(dim.low), pull(dim.high))
 
 
 def check_search_space(config: CampaignConfig, where: str) -> None:
@@ -78,7 +108,8 @@ def build_proposer(config: CampaignConfig) -> Proposer:
     opt = config.optimiser
     grid = None
     if opt.acquisition == "grid":
-        grid = [Setting(config.frequency_to_hz(f), a) for f, a in opt.grid_points()]
+        pull_f, pull_a = _pulls(config)
+        grid = [Setting(pull_f(config.frequency_to_hz(f)), pull_a(a)) for f, a in opt.grid_points()]
     return Proposer(
         space,
         acquisition=opt.acquisition,

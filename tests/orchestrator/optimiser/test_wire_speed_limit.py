@@ -130,3 +130,66 @@ def test_whatever_the_proposer_repairs_or_designs_the_rig_accepts(case, t: float
     design = [s for s, _ in zip(design_candidates(space, seed=0), range(8), strict=False)]
     for s in [*design, *grid_design(space), proposer.propose([]).setting]:
         assert _rig_accepts(s, v, lim_a, lim_f), s
+
+
+LIMIT_CAMPAIGN = """\
+name: at-the-limits
+tentacle: {{material: dragonskin}}
+rig:
+  port: "sim://dragonskin?seed=1"
+  limits: {{max_amplitude_deg: 30, max_frequency_hz: {f_max}, max_speed_deg_s: 720}}
+search_space:
+  frequency: {frequency}
+  amplitude_deg: {amplitude}
+{optimiser}"""
+
+
+@pytest.mark.parametrize(
+    ("f_max", "frequency", "amplitude", "optimiser"),
+    [
+        (4.8, "{min: 0.5, max: 4.8}", "{min: 5, max: 30}", ""),
+        (3.7, "{values: [1.0, 3.7]}", "{values: [10, 30]}", ""),
+        (3.7, "{min: 1, max: 3.7}", "{values: [30]}", ""),
+        (3.7, "{min: 1, max: 3.7}", "{min: 5, max: 20}", ""),
+        (
+            4.8,
+            "{min: 0.5, max: 4.8}",
+            "{min: 5, max: 30}",
+            "optimiser:\n  acquisition: grid\n"
+            "  grid: [{frequency: 4.8, amplitude_deg: 5}, {frequency: 0.5, amplitude_deg: 30}]\n",
+        ),
+    ],
+    ids=["ranges", "values", "mixed", "frequency", "grid"],
+)
+def test_a_space_reaching_the_rigs_amplitude_and_frequency_limits_is_played_there(
+    f_max: float, frequency: str, amplitude: str, optimiser: str
+) -> None:
+    # 30 deg and 4.8 or 3.7 Hz round up to float32 (30.000001 deg, 4.8000002 Hz): a
+    # setting on such a limit was refused by the rig's guard, an abandoned trial each time.
+    from orchestrator.campaign_setup import build_proposer, open_rig, plan_for
+    from orchestrator.config import parse_campaign
+    from orchestrator.plan import RunWaveform
+
+    text = LIMIT_CAMPAIGN.format(
+        f_max=f_max, frequency=frequency, amplitude=amplitude, optimiser=optimiser
+    )
+    config = parse_campaign(text, "limits.yaml")
+    proposer = build_proposer(config)
+    space = proposer.space
+    (f_lo, a_lo), (f_hi, a_hi) = space.bounds
+    assert f_hi == pytest.approx(f_max, rel=1e-7)
+    corners = [proposer._finalise(np.array(c)) for c in ((f_hi, a_hi), (f_lo, a_hi), (f_hi, a_lo))]
+    settings_ = [
+        *corners,
+        *grid_design(space),
+        *(proposer.grid or ()),
+        proposer.propose([]).setting,
+    ]
+    rig = open_rig(config)  # the guard a run plays through, limits from the same file
+    try:
+        for s in settings_:
+            plan = plan_for(config, 0, s.frequency_hz, s.amplitude_deg)
+            (run_step,) = [step for step in plan.acquire if isinstance(step, RunWaveform)]
+            rig.limits.check(run_step.waveform)  # raises SafetyLimitError if refused
+    finally:
+        rig.close()
