@@ -12,7 +12,12 @@ SMTP. Two places raise them:
   and so cannot alert itself.
 
 An alert that cannot be delivered (target down, DNS, refused) is logged and dropped: it
-never raises into the campaign, and a slow target costs at most ``timeout_s`` per target.
+never raises into the campaign. Delivery is bounded in *total* time, not per read (a socket
+timeout restarts on every byte, so a target that trickles one byte a second would defeat
+it): each target gets ``timeout_s`` from connect to last byte, then it is abandoned (its
+daemon thread is left to die with the process). Alerts never wait on the campaign's path:
+they go into a small queue (:class:`Outbox`) that a daemon thread drains, and at exit the
+program waits at most ``timeout_s`` for what is still queued, after the lease is released.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import functools
 import json
 import logging
 import os
+import queue
 import threading
 import time
 from collections.abc import Callable
@@ -127,8 +133,37 @@ def _send_email(cfg: EmailConfig, alert: Alert, timeout_s: float) -> None:
         smtp.send_message(msg)
 
 
+class DeliveryTimeout(Exception):
+    """A target did not finish within its total time (``timeout_s``); it was abandoned."""
+
+
+def within(deliver: Callable[[], None], total_s: float) -> None:
+    """``deliver()`` given at most ``total_s`` in all, else :class:`DeliveryTimeout`.
+
+    It runs on a daemon thread that is abandoned past the deadline: urllib and smtplib only
+    time out per read, and a daemon thread never keeps the process alive.
+    """
+    failure: list[BaseException] = []
+
+    def attempt() -> None:
+        try:
+            deliver()
+        except BaseException as exc:  # handed to the caller's thread
+            failure.append(exc)
+
+    thread = threading.Thread(target=attempt, name="tentacle-alert-delivery", daemon=True)
+    thread.start()
+    thread.join(total_s)
+    if thread.is_alive():
+        raise DeliveryTimeout(f"no answer within timeout_s={total_s:g} s in all; abandoned")
+    if failure:
+        raise failure[0]
+
+
 def send(config: AlertsConfig, alert: Alert) -> list[str]:
-    """Deliver to every target; the failures as messages (logged, never raised)."""
+    """Deliver to every target, each within ``timeout_s`` in all; the failures as messages
+    (logged, never raised). Blocking: the campaign and the dashboard post to an
+    :class:`Outbox` instead."""
     if alert.event not in config.events:
         return []
     problems: list[str] = []
@@ -146,7 +181,7 @@ def send(config: AlertsConfig, alert: Alert) -> list[str]:
         )
     for name, deliver in targets:
         try:
-            deliver()
+            within(deliver, config.timeout_s)
             log.info("alert %s sent to %s", alert.event, name)
         except Exception as exc:  # any failure of a target: logged, the campaign goes on
             problems.append(f"{name}: {type(exc).__name__}: {exc}")
@@ -154,15 +189,79 @@ def send(config: AlertsConfig, alert: Alert) -> list[str]:
     return problems
 
 
+class Outbox:
+    """Alerts off the caller's path: a bounded queue drained by one daemon thread.
+
+    ``post`` never blocks (a full queue drops the alert, with a warning); ``drain`` waits at
+    most its bound for what is queued and returns anyway, and the daemon thread never keeps
+    the process alive.
+    """
+
+    def __init__(self, size: int = 16) -> None:
+        self._queue: queue.Queue[tuple[AlertsConfig, Alert]] = queue.Queue(maxsize=size)
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    def post(self, config: AlertsConfig, alert: Alert) -> None:
+        if alert.event not in config.events:
+            return
+        with self._lock:
+            if self._thread is None:
+                self._thread = threading.Thread(
+                    target=self._drain_forever, name="tentacle-alert-outbox", daemon=True
+                )
+                self._thread.start()
+        try:
+            self._queue.put_nowait((config, alert))
+        except queue.Full:
+            log.warning(
+                "alert %s for %s dropped: too many alerts queued", alert.event, alert.campaign
+            )
+
+    def drain(self, wait_s: float) -> bool:
+        """Wait at most ``wait_s`` for the queued alerts; whether all were handled."""
+        deadline = time.monotonic() + wait_s
+        with self._queue.all_tasks_done:
+            while self._queue.unfinished_tasks:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    log.warning(
+                        "%d alert(s) still being delivered after %g s: not waiting longer",
+                        self._queue.unfinished_tasks,
+                        wait_s,
+                    )
+                    return False
+                self._queue.all_tasks_done.wait(left)
+        return True
+
+    def _drain_forever(self) -> None:
+        while True:
+            config, alert = self._queue.get()
+            try:
+                send(config, alert)
+            except Exception:  # a bug here must not end the outbox
+                log.exception("alert %s for %s failed", alert.event, alert.campaign)
+            finally:
+                self._queue.task_done()
+
+
+# The process's outbox: the campaign's alerts (end, stall) and the dashboard's go through it.
+OUTBOX = Outbox()
+
+
 def notify_end(config: AlertsConfig | None, campaign: str, status: str, reason: str) -> None:
-    """The runner's end-of-campaign hook: alert if the campaign file asks for it."""
+    """The runner's end-of-campaign hook: queue the alert if the campaign file asks for it
+    (delivered off the campaign's path; :func:`drain_at_exit` waits for it, bounded)."""
     event = event_of(status, reason)
     if config is None or event is None:
         return
-    try:
-        send(config, Alert(event, campaign, reason))
-    except Exception:  # a bug here must not turn a finished campaign into a crash
-        log.exception("alert %s for %s failed", event, campaign)
+    OUTBOX.post(config, Alert(event, campaign, reason))
+
+
+def drain_at_exit(config: AlertsConfig | None) -> None:
+    """At the program's end: give the queued alerts at most ``timeout_s`` in all."""
+    if config is not None:
+        OUTBOX.drain(config.timeout_s)
 
 
 # ------------------------------------------------------------------ watching
@@ -195,7 +294,7 @@ class StallWatch:
                 last, since, alerted = now_count, time.monotonic(), False
             elif not alerted and time.monotonic() - since >= limit:
                 minutes = (time.monotonic() - since) / 60
-                send(self.config, Alert("stalled", self.campaign, _stall_text(minutes)))
+                OUTBOX.post(self.config, Alert("stalled", self.campaign, _stall_text(minutes)))
                 alerted = True
 
 
@@ -262,7 +361,7 @@ class DatabaseWatcher:
                         raised.append(Alert("stalled", c.name, _stall_text(minutes)))
         self._status = seen
         for alert in raised:
-            send(self.config, alert)
+            OUTBOX.post(self.config, alert)  # the next look is not held up by a slow target
         return raised
 
 

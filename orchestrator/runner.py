@@ -40,7 +40,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from orchestrator import __version__
+from orchestrator import __version__, alerts
 from orchestrator.campaign_loop import CampaignRunner, RunOutcome, TrialTiming
 from orchestrator.campaign_open import campaign_estimator_hash, check_estimator, open_campaign
 from orchestrator.campaign_setup import (
@@ -151,6 +151,9 @@ def run_campaign(
     finally:
         rig.close()  # idempotent: the runner parked and closed it on its own way out
         _let_go(store, heartbeat)
+        # After the lease is let go, so a stuck alert target cannot hold the campaign; before
+        # the log closes, so what became of each alert is in it.
+        alerts.drain_at_exit(config.alerts)
         if handler is not None:
             log.removeHandler(handler)
             handler.close()

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from orchestrator import alerts
 from orchestrator.campaign_loop import CampaignRunner, RunOutcome, _Next
 from orchestrator.campaign_setup import (
     attach_log,
@@ -334,6 +335,7 @@ def run_worker(
                 coordinator.leave()
             except Exception as exc:
                 log.warning("leaving the campaign failed (the worker expires by itself): %s", exc)
+        alerts.drain_at_exit(config.alerts)  # bounded, after the worker left the campaign
         if handler is not None:
             log.removeHandler(handler)
             handler.close()
