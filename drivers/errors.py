@@ -46,6 +46,12 @@ class PortLostError(RigError):
     """The serial port vanished and did not come back within the reconnect budget."""
 
 
+class ReaderFailedError(PortLostError):
+    """The thread reading the port died of an unexpected error (a bug in a port driver or in
+    the frame handling): nothing more will arrive, so the rig is lost, reported at once
+    rather than waited on. The original error is the ``__cause__``."""
+
+
 class PortBusyError(PortLostError):
     """The serial port is held by another process (it is opened exclusively, so two programs
     never drive one servo); raised on opening, before a byte is sent."""

@@ -41,17 +41,12 @@ from serial.serialutil import SerialException
 
 from drivers import protocol as p
 from drivers.calibration import RigCalibration
-from drivers.errors import (
-    DeviceError,
-    ProtocolError,
-    RigError,
-    StallError,
-)
+from drivers.errors import DeviceError, ProtocolError, ReaderFailedError, RigError, StallError
 from drivers.limits import SafetyLimits
 from drivers.recording import PRESSURE_CHANNELS, Recording
-from drivers.rig_link import Capture, RigLink
+from drivers.rig_link import Capture, RigLink, RigReader
 from drivers.rig_port import check_identity, open_port, reopen
-from drivers.rig_recording import build_recording, longest_gap
+from drivers.rig_recording import build_recording, end_reasons, longest_gap
 from drivers.rig_settings import RigSettings, SerialLike, TareResult, check_trial_index
 from drivers.waveform import Waveform
 
@@ -99,6 +94,7 @@ class SerialRig:
         self._lost = threading.Event()
         self._stop = threading.Event()
         self._reader: threaded.ReaderThread | None = None
+        self._reader_failure: Exception | None = None  # what killed the reader thread
         self._in_reconnect = False
         self._closed = False
         self.identity: p.Identity | None = None
@@ -260,7 +256,8 @@ class SerialRig:
         finally:
             with self._cv:
                 self._link.capture = None
-        reasons += self._end_reasons(capture, list(self._link.device_errors), stalls)
+        errors = list(self._link.device_errors)
+        reasons += end_reasons(capture.done, errors, stalls, self.settings.stall_timeout_s)
         return self._build(
             waveform,
             capture,
@@ -290,6 +287,7 @@ class SerialRig:
                 self._cv.wait(min(s.heartbeat_interval_s, s.stall_timeout_s) / 2)
                 done = capture.done
                 errors = list(self._link.device_errors)
+            self._check_reader()
             if abort_check is not None:
                 abort_check()
             if done is not None:
@@ -332,23 +330,6 @@ class SerialRig:
             f"{n_expected} samples received",
             samples_received=capture.received,
         )
-
-    def _end_reasons(
-        self, capture: Capture, errors: list[tuple[int, str]], stalls: int
-    ) -> list[str]:
-        """Why a wave that ended is invalid: an early end, device errors, stalls."""
-        reasons: list[str] = []
-        if capture.done is not None and capture.done.reason != p.WaveEnd.COMPLETED:
-            reason = capture.done.reason
-            name = p.WaveEnd(reason).name if reason in set(p.WaveEnd) else f"reason code {reason}"
-            reasons.append(f"wave ended early: {name}")
-        for code, text in errors:
-            reasons.append(f"device reported {p.error_name(code)}: {text}")
-        if stalls:
-            reasons.append(
-                f"{stalls} stall(s): no frame for more than {self.settings.stall_timeout_s} s"
-            )
-        return reasons
 
     def _build(
         self,
@@ -404,6 +385,7 @@ class SerialRig:
         with self._cv:
             self._link.replies.pop(key, None)  # a stale reply from 65536 commands ago is not ours
         for _ in range(s.command_retries):
+            self._check_reader()
             if self._lost.is_set():
                 self._reconnect()
             self._send(msg, payload, seq)
@@ -418,9 +400,18 @@ class SerialRig:
                     raise ProtocolError(f"malformed NAK to {msg.name}: {exc}") from exc
                 raise DeviceError(code, p.error_name(code), f"{msg.name} refused: {text}")
             return data
+        self._check_reader()
         raise StallError(
             f"the rig did not answer {msg.name} in {s.command_retries} tries of {wait:.2f} s"
         )
+
+    def _check_reader(self) -> None:
+        """Raise ReaderFailedError once the reader thread has died of an unexpected error."""
+        exc = self._reader_failure
+        if exc is not None:
+            raise ReaderFailedError(
+                f"the rig's reader thread failed: {type(exc).__name__}: {exc}"
+            ) from exc
 
     def _bytes_waiting(self) -> bool:
         """Whether the port holds unread bytes (so a silence is ours, not the device's)."""
@@ -431,6 +422,11 @@ class SerialRig:
 
     def _park_quietly(self) -> None:
         """Park on an exit path: never raises, so it cannot mask the error being handled."""
+        if self._reader_failure is not None and not self._closed:
+            # The port itself may still work: PARK goes out, its reply cannot be read.
+            self._send(p.Msg.PARK)
+            log.warning("PARK sent unacknowledged (the reader thread is dead)")
+            return
         if self._closed or self._lost.is_set():
             log.warning("cannot send PARK: the port is gone; the device watchdog parks the servo")
             return
@@ -444,7 +440,8 @@ class SerialRig:
     def _start_reader(self) -> None:
         self._stop.clear()
         self._lost.clear()
-        self._reader = threaded.ReaderThread(self._port, lambda: self._link)
+        self._reader_failure = None
+        self._reader = RigReader(self._port, lambda: self._link)
         self._reader.name = "rig-reader"
         self._reader.start()
 
@@ -464,10 +461,11 @@ class SerialRig:
         """The reader thread ended. Unless we stopped it, the link is gone."""
         if self._stop.is_set():
             return
-        if exc is not None and not isinstance(exc, SerialException | OSError):
-            # A reader that died quietly would look like a stall; say what killed it. The
-            # main thread treats the link as lost (it reconnects and restarts the reader).
+        if isinstance(exc, Exception) and not isinstance(exc, SerialException | OSError):
+            # Not a port that went away but a bug: waiting (or reconnecting) would only see
+            # silence, so every waiter raises ReaderFailedError at once (_check_reader).
             log.error("rig reader thread failed", exc_info=exc)
+            self._reader_failure = exc
         else:
             log.warning("rig port lost: %s", exc or "port closed")
         self._lost.set()

@@ -31,6 +31,22 @@ class Capture:
         self.last_data_wall = time.monotonic()
 
 
+class RigReader(threaded.ReaderThread):
+    """pyserial's reader thread, except that *every* exception ends it through the link's
+    ``connection_lost``: pyserial's own reports only a ``SerialException`` from ``read``
+    there; anything else raised by a port's ``read`` escapes and ends the thread silently,
+    leaving the caller to wait on a reader that is gone."""
+
+    def run(self) -> None:
+        try:
+            super().run()
+        except Exception as exc:
+            self.alive = False
+            protocol = self.protocol
+            if protocol is not None:
+                protocol.connection_lost(exc)
+
+
 class RigLink(threaded.Protocol):
     """Frame parser and dispatch for one rig; the same object across reconnects.
 

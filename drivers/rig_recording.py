@@ -18,6 +18,22 @@ from drivers.rig_settings import RigSettings
 from drivers.waveform import Waveform
 
 
+def end_reasons(
+    done: p.WaveDone | None, errors: list[tuple[int, str]], stalls: int, stall_timeout_s: float
+) -> list[str]:
+    """Why a wave that ended is invalid: an early end, device errors, stalls."""
+    reasons: list[str] = []
+    if done is not None and done.reason != p.WaveEnd.COMPLETED:
+        reason = done.reason
+        name = p.WaveEnd(reason).name if reason in set(p.WaveEnd) else f"reason code {reason}"
+        reasons.append(f"wave ended early: {name}")
+    for code, text in errors:
+        reasons.append(f"device reported {p.error_name(code)}: {text}")
+    if stalls:
+        reasons.append(f"{stalls} stall(s): no frame for more than {stall_timeout_s} s")
+    return reasons
+
+
 def longest_gap(sample_index: NDArray[np.int64], n_expected: int) -> int:
     """The longest run of missing samples, counting lost ones at either end.
 

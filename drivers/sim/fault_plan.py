@@ -14,6 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+# The longest fault time a simulated port takes (about 11.6 days, far beyond any trial):
+# beyond it the stream arithmetic (seconds x sample rate, as a whole count) overflows.
+MAX_FAULT_S = 1e6
+
 
 @dataclass(frozen=True)
 class FaultPlan:
@@ -34,8 +38,8 @@ class FaultPlan:
                 raise ValueError(f"FaultPlan.{name} must be in [0, 1), got {v!r}")
         for name in ("stall_after_s", "stall_for_s", "disconnect_after_s", "reconnect_after_s"):
             v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"FaultPlan.{name} must be a finite number >= 0, got {v!r}")
+            if v is not None and not (math.isfinite(v) and 0.0 <= v <= MAX_FAULT_S):
+                raise ValueError(f"FaultPlan.{name} must be in [0, {MAX_FAULT_S:g}] s, got {v!r}")
 
 
 def fault_positions(rng: np.random.Generator, total: int, fraction: float) -> NDArray[np.int64]:

@@ -11,7 +11,8 @@ Query options (all optional):
 ``seed``             twin and fault seed (int, default 0)
 ``garbage``          fraction of the sample stream's bytes corrupted, in [0, 1)
 ``drop``             fraction of DATA frames dropped, in [0, 1)
-``stall_after``      stream seconds until the device falls silent ...
+``stall_after``      stream seconds until the device falls silent (every time here at most
+                     ``1e6`` s) ...
 ``stall_for``        ... for this many seconds (default 1); the samples in it are lost
 ``disconnect_after`` stream seconds until the port vanishes (reads and writes raise
                      ``SerialException``; reopening fails) ...
@@ -40,7 +41,7 @@ from typing import Any
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from drivers.recording import GroundTruth
-from drivers.sim.fault_plan import FaultPlan
+from drivers.sim.fault_plan import MAX_FAULT_S, FaultPlan
 from drivers.sim.firmware import SimFirmware
 
 _FLOAT_OPTIONS = {
@@ -133,6 +134,8 @@ def _number(key: str, text: str) -> float:
         raise ValueError("must be a fraction in [0, 1)")
     if number < 0:
         raise ValueError("must be >= 0 (seconds)")
+    if number > MAX_FAULT_S:
+        raise ValueError(f"must be at most {MAX_FAULT_S:g} (seconds)")
     return number
 
 
