@@ -36,7 +36,7 @@ from orchestrator.plan import TrialPlan, execute
 from orchestrator.protocols import Estimator, Proposer
 from orchestrator.rig_session import RigSession
 from orchestrator.slots import SlotState, slot_state
-from orchestrator.store.store import CampaignRecord, Store
+from orchestrator.store.store import CampaignRecord, Store, StoreError
 from orchestrator.trial_measure import TrialResult, classify, measure_trial, settle
 from orchestrator.trial_state import CampaignStatus, TrialStatus
 
@@ -167,6 +167,7 @@ class CampaignRunner:
         self.store.set_campaign_status(self.campaign.id, CampaignStatus.RUNNING)
         outcome = RunOutcome(campaign=name, stop_reason="")
         status, reason = CampaignStatus.STOPPED, ""
+        locked_out = False  # stopped while the database was locked: its writes will fail too
         stall = alerts.start_stall_watch(self.config.alerts, name, lambda: len(self.timings))
         try:
             self.proposer = build_proposer(self.config)
@@ -180,13 +181,24 @@ class CampaignRunner:
         except RunFailed as exc:
             status, reason = CampaignStatus.FAILED, str(exc)
             raise
+        except StoreError as exc:
+            if not self.guard.stop_requested:
+                status, reason = CampaignStatus.FAILED, str(exc)
+                raise
+            # Stopped while another process held the database: the write gave up at once
+            # (store/lock_wait.py); the attempt left running is settled by the next start.
+            status, locked_out = CampaignStatus.STOPPED, True
+            reason = f"stopped by {self.guard.signal_name} while the database was locked"
+            log.error("%s: %s (%s)", name, reason, exc)
+            outcome.exit_code = self.guard.exit_code
         except BaseException as exc:
             status, reason = CampaignStatus.FAILED, f"{type(exc).__name__}: {exc}"
             raise
         finally:
             self.guard.closing()  # a Ctrl-C from here on must not cut the clean-up short
             try:
-                self._wrap_up(outcome, status, reason, failing=status is CampaignStatus.FAILED)
+                failing = status is CampaignStatus.FAILED or locked_out
+                self._wrap_up(outcome, status, reason, failing=failing)
             finally:
                 if stall is not None:
                     stall.stop()

@@ -65,6 +65,7 @@ from orchestrator.interrupts import InterruptGuard
 from orchestrator.rig_session import RigLoss
 from orchestrator.slots import SlotState, slot_state
 from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
+from orchestrator.store.lock_wait import give_up_when
 from orchestrator.store.store import Store, StoreError
 from orchestrator.trial_measure import (
     TRIAL_EXCEPTIONS,
@@ -139,7 +140,11 @@ def run_campaign(
         _log_start(store, config, url, resume)
         display = display or CampaignDisplay()
         notice = getattr(display, "stop_requested", None)  # says on screen what Ctrl-C does
-        with InterruptGuard(on_first=notice) as guard, display:
+        guard = InterruptGuard(on_first=notice)
+        # Once a stop is asked for, no write waits on another process's lock (lock_wait.py),
+        # the lease's release included.
+        give_up_when(lambda: guard.stop_requested)
+        with guard, display:
             runner = CampaignRunner(
                 config, store, record, guard=guard, display=display, estimator=estimator
             )
@@ -158,6 +163,7 @@ def run_campaign(
             log.removeHandler(handler)
             handler.close()
         store.close()
+        give_up_when(None)
 
 
 def _log_start(store: Store, config: CampaignConfig, url: str, resume: bool) -> None:

@@ -38,6 +38,7 @@ from orchestrator.store.errors import (
     StoreError,
     TrialClosed,
 )
+from orchestrator.store.lock_wait import SLICE_MS, begin_immediate
 from orchestrator.store.reads import TrialReads
 from orchestrator.store.records import CampaignRecord, RescoreRecord, TrialRecord, utcnow
 from orchestrator.store.sessions import (
@@ -146,17 +147,22 @@ class Store(CampaignStore, TrialStore, TrialReads):
             # recipe in SQLAlchemy's docs), so BEGIN IMMEDIATE below is really ours.
             dbapi_conn.isolation_level = None
             cur = dbapi_conn.cursor()
+            cur.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
             if wal:
                 cur.execute("PRAGMA journal_mode=WAL")
-            cur.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
             cur.execute("PRAGMA foreign_keys=ON")
             # FULL: a committed trial survives a power cut (a trial every ~30 s: cheap).
             cur.execute("PRAGMA synchronous=FULL")
+            if immediate:  # the writer waits for the lock in slices, so a stop can cut in
+                cur.execute(f"PRAGMA busy_timeout={SLICE_MS}")
             cur.close()
 
         @event.listens_for(engine, "begin")
         def _on_begin(conn: Any) -> None:
-            conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+            if immediate:
+                begin_immediate(conn)
+            else:
+                conn.exec_driver_sql("BEGIN")
 
         return engine
 

@@ -3,13 +3,13 @@ server on 127.0.0.1) never keeps a campaign, its lease or the dashboard's alert 
 
 A socket timeout restarts on every byte received, so only a total deadline ends such a
 delivery; these tests run the real `tentacle run` / `tentacle serve` subprocesses against
-it, for each kind of alert target (webhook and SMTP e-mail)."""
+it, for each kind of alert target (webhook and SMTP e-mail). SIGTERM during such a
+delivery: test_sigterm_states.py."""
 
 from __future__ import annotations
 
 import signal
 import socket
-import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -20,7 +20,6 @@ import pytest
 from orchestrator.store import Store
 from tests.dashboard_helpers import run_tentacle, serving, write_campaign
 from tests.orchestrator.test_alerts import Hooks
-from tests.orchestrator.test_campaign_e2e import tentacle, wait_for
 
 
 class Trickler:
@@ -90,31 +89,6 @@ def test_a_trickling_target_neither_holds_the_process_nor_its_lease(
     again = run_tentacle("run", str(path), "--resume", "--extend", cwd=tmp_path, timeout=120)
     assert again.returncode == 0, again.stderr[-2000:]
     assert time.monotonic() - started < 110
-
-
-@pytest.mark.parametrize("kind", ["webhook", "email"])
-def test_sigterm_during_a_stuck_delivery_ends_the_process(
-    tmp_path: Path, trickler: Trickler, kind: str
-) -> None:
-    # timeout_s at its maximum: only the signal can end this wait early.
-    path = write_campaign(tmp_path, trials=1, extra=stuck_alerts(kind, trickler.port, 120))
-    proc = tentacle("run", str(path), cwd=tmp_path)
-    log = tmp_path / "r.log"
-    wait_for(lambda: trickler.connections >= 1 and "campaign completed" in log.read_text(), proc)
-    sent = time.monotonic()
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        raise AssertionError("still running 10 s after SIGTERM") from None
-    # Ended by the signal itself (the campaign was over and stored): the shell shows 143.
-    assert proc.returncode in (-signal.SIGTERM, 128 + signal.SIGTERM)
-    assert time.monotonic() - sent < 10
-    with Store.open(f"sqlite:///{tmp_path / 'r.db'}", create=False) as store:
-        record = store.get_campaign("web")
-        assert record is not None and record.status == "completed"
 
 
 def test_the_dashboards_alerts_get_past_a_trickling_target(
