@@ -328,18 +328,23 @@ def run_worker(
         return outcome
     finally:
         rig.close()
-        if beat is not None:
-            beat.stop()
-        if coordinator is not None:
-            try:
-                coordinator.leave()
-            except Exception as exc:
-                log.warning("leaving the campaign failed (the worker expires by itself): %s", exc)
+        _leave(beat, coordinator)
         alerts.drain_at_exit(config.alerts)  # bounded, after the worker left the campaign
         if handler is not None:
             log.removeHandler(handler)
             handler.close()
         store.close()
+
+
+def _leave(beat: Beat | None, coordinator: Coordinator | None) -> None:
+    """Stop the heartbeat and leave the campaign; a failure only means the worker expires."""
+    if beat is not None:
+        beat.stop()
+    if coordinator is not None:
+        try:
+            coordinator.leave()
+        except Exception as exc:
+            log.warning("leaving the campaign failed (the worker expires by itself): %s", exc)
 
 
 def _worker_estimator(config: CampaignConfig, name: str, where: str) -> Any:
