@@ -40,7 +40,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from orchestrator import __version__
+from orchestrator import __version__, alerts
 from orchestrator.campaign_loop import CampaignRunner, RunOutcome, TrialTiming
 from orchestrator.campaign_open import campaign_estimator_hash, check_estimator, open_campaign
 from orchestrator.campaign_setup import (
@@ -66,6 +66,7 @@ from orchestrator.interrupts import InterruptGuard
 from orchestrator.rig_session import RigLoss
 from orchestrator.slots import SlotState, slot_state
 from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
+from orchestrator.store.lock_wait import give_up_when
 from orchestrator.store.store import Store, StoreError
 from orchestrator.terminal import stderr_console, styled
 from orchestrator.trial_measure import (
@@ -148,7 +149,11 @@ def run_campaign(
             log.warning("%s", warning)
         display = display or CampaignDisplay()
         notice = getattr(display, "stop_requested", None)  # says on screen what Ctrl-C does
-        with InterruptGuard(on_first=notice) as guard, display:
+        guard = InterruptGuard(on_first=notice)
+        # Once a stop is asked for, no write waits on another process's lock (lock_wait.py),
+        # the lease's release included.
+        give_up_when(lambda: guard.stop_requested)
+        with guard, display:
             runner = CampaignRunner(
                 config, store, record, guard=guard, display=display, estimator=estimator
             )
@@ -160,10 +165,14 @@ def run_campaign(
     finally:
         rig.close()  # idempotent: the runner parked and closed it on its own way out
         _let_go(store, heartbeat)
+        # After the lease is let go, so a stuck alert target cannot hold the campaign; before
+        # the log closes, so what became of each alert is in it.
+        alerts.drain_at_exit(config.alerts)
         if handler is not None:
             log.removeHandler(handler)
             handler.close()
         store.close()
+        give_up_when(None)
 
 
 def _log_start(store: Store, config: CampaignConfig, url: str, resume: bool) -> None:
