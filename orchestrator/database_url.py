@@ -1,10 +1,12 @@
 """What the user may name as the results database (``--db`` and the campaign's ``database:``).
 
-A plain path is an SQLite file; anything with ``://`` is an SQLAlchemy URL. A URL that names
-no file (``sqlite://``, ``sqlite:///``, ``sqlite:///:memory:``, or ``--db ""`` from an unset
-shell variable) is an in-memory database: a campaign would run, report its trials and lose
-every one of them when the process ends. Nothing tentacle does is useful without the rows
-surviving the process, so such a URL is bad input, refused before anything runs.
+A plain path is an SQLite file; anything with ``://`` is an SQLAlchemy URL. A URL whose
+database SQLite keeps in no file (``sqlite://``, ``sqlite:///:memory:``,
+``sqlite:///file:m?mode=memory&uri=true``, ... or ``--db ""`` from an unset shell variable)
+is an in-memory database: a campaign would run, report its trials and lose every one of them
+when the process ends. Nothing tentacle does is useful without the rows surviving the
+process, so such a URL is bad input, refused before anything runs. Which URLs those are is
+SQLite's answer after connecting (``PRAGMA database_list``), not a list of spellings.
 
 PostgreSQL (several computers on one campaign, docs/multi-rig.md) is named
 ``postgresql+psycopg://user:password@host:port/database``: psycopg 3 is the driver tentacle
@@ -15,11 +17,24 @@ names no database, is refused with the reason.
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, NamedTuple
+from urllib.parse import unquote, urlsplit
+
 from orchestrator.errors import UserInputError
+
+if TYPE_CHECKING:
+    from sqlalchemy.engine import URL
 
 
 def in_memory_reason(url: str) -> str | None:
-    """Why ``url`` (an SQLAlchemy URL) stores nothing, or None when it names a real database."""
+    """Why ``url`` (an SQLAlchemy URL) stores nothing, or None when it names a real database.
+
+    SQLite itself is asked, not the URL's spelling: an SQLite URL has many ways to say "in
+    memory" (``:memory:``, ``file::memory:``, ``mode=memory``, ``vfs=memdb``, an empty
+    name for a temporary file). After connecting, ``PRAGMA database_list`` names the file
+    behind the main database; only a file that is there on disk keeps the trials.
+    """
     from sqlalchemy.engine import make_url
     from sqlalchemy.exc import ArgumentError
 
@@ -29,18 +44,57 @@ def in_memory_reason(url: str) -> str | None:
         return None  # not a URL at all: the caller's own parsing says so
     if parsed.get_backend_name() != "sqlite":
         return None
-    database = parsed.database or ""
-    memory = (
-        database in ("", ":memory:")
-        or database.startswith("file::memory:")
-        or parsed.query.get("mode") == "memory"
-    )
-    if not memory:
-        return None
+    storage = sqlite_storage(parsed)
+    if storage is None or storage.on_disk:
+        return None  # a file on disk (or no answer: opening the store reports why)
+    main_file = storage.main_file
+    where = "in memory" if not main_file else f"in SQLite's {main_file!r}, not a file"
     return (
-        f"{url!r} is an in-memory SQLite database: every trial would be lost when the run "
-        "ends; name a file, e.g. 'sqlite:///results.db' or a plain path like results.db"
+        f"{url!r} is an in-memory SQLite database (SQLite keeps it {where}): every trial "
+        "would be lost when the run ends; name a file, e.g. 'sqlite:///results.db' or a "
+        "plain path like results.db"
     )
+
+
+class SqliteStorage(NamedTuple):
+    main_file: str  # SQLite's name for it: '' in memory or a temporary file
+    on_disk: bool  # whether that name is a file on disk, so the rows outlive the process
+
+
+def sqlite_storage(url: URL) -> SqliteStorage | None:
+    """Where SQLite keeps ``url``'s main database, or None when it cannot open it at all.
+
+    A file this look creates (SQLite creates a missing one on connecting) is removed
+    again, so asking changes nothing on disk.
+    """
+    from sqlalchemy import create_engine
+    from sqlalchemy.exc import SQLAlchemyError
+    from sqlalchemy.pool import NullPool
+
+    engine = create_engine(url, poolclass=NullPool)
+    there_before = _named_file(engine.dialect.create_connect_args(url)).exists()
+    try:
+        with engine.connect() as conn:
+            rows = conn.exec_driver_sql("PRAGMA database_list").fetchall()
+    except SQLAlchemyError:
+        return None
+    finally:
+        engine.dispose()
+    main_file = next(str(row[2]) for row in rows if row[1] == "main")
+    made = Path(main_file)
+    on_disk = bool(main_file) and made.is_file()
+    if on_disk and not there_before and made.stat().st_size == 0:
+        made.unlink()  # created by this look alone: an empty file, no database yet
+    return SqliteStorage(main_file, on_disk)
+
+
+def _named_file(connect_args: Any) -> Path:
+    """The path a pysqlite connect would open (only to tell whether it was there before)."""
+    (args, kwargs) = connect_args
+    name = str(args[0]) if args else ""
+    if kwargs.get("uri"):
+        name = unquote(urlsplit(name).path)
+    return Path(name)  # '' is '.', which is there: nothing is removed
 
 
 PG_DRIVER = "postgresql+psycopg"

@@ -64,7 +64,7 @@ class Store(CampaignStore, TrialStore, TrialReads):
         ``create``) or unreadable, or the schema is newer than this code's.
         """
         create = create and not readonly
-        from orchestrator.database_url import driver_url, postgres_reason
+        from orchestrator.database_url import driver_url, in_memory_reason, postgres_reason
 
         if (bad := postgres_reason(url)) is not None:
             raise StoreError(f"database {bad}")
@@ -89,6 +89,8 @@ class Store(CampaignStore, TrialStore, TrialReads):
             if culprit is not None and (path.exists() or create):
                 # Refused before anything runs: a campaign must be able to store its trials.
                 raise StoreError(readonly_message(str(path), culprit))
+        if (memory := in_memory_reason(driver_url(url))) is not None:
+            raise StoreError(f"database {memory}")  # asked of SQLite: no trial would be kept
         ro_path = path if readonly and path is not None else None
         try:
             write_engine = cls._engine(
