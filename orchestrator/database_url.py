@@ -71,7 +71,10 @@ def sqlite_storage(url: URL) -> SqliteStorage | None:
     from sqlalchemy.exc import SQLAlchemyError
     from sqlalchemy.pool import NullPool
 
-    engine = create_engine(url, poolclass=NullPool)
+    try:
+        engine = create_engine(url, poolclass=NullPool)
+    except (SQLAlchemyError, ImportError):
+        return None  # no such driver: opening the store says so, with the URL
     there_before = _named_file(engine.dialect.create_connect_args(url)).exists()
     try:
         with engine.connect() as conn:
