@@ -211,6 +211,7 @@ def rescore_campaign(
 
     from estimators.estimator import FrozenEstimator
     from orchestrator.config import config_from_stored
+    from orchestrator.store.errors import DamagedRecording
     from orchestrator.trial_measure import score
 
     config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
@@ -223,13 +224,18 @@ def rescore_campaign(
         raise UserInputError(f"--estimator {estimator}: {exc}") from None
     done: list[dict[str, Any]] = []
     skipped: list[int] = []
+    damaged: list[dict[str, Any]] = []
     results = []
     # Every trial is re-scored before anything is written: an estimator that fails on one
     # recording is refused without leaving half a rescore behind.
     for t in store.trials(record.id):
         if t.status != TrialStatus.COMPLETED:
             continue
-        recording = store.load_recording(t.id)
+        try:
+            recording = store.load_recording(t.id)
+        except DamagedRecording as exc:  # reported by name; the other trials go on
+            damaged.append({"index": t.index, "attempt": t.attempt, "error": str(exc)})
+            continue
         if recording is None:
             skipped.append(t.index)
             continue
@@ -254,6 +260,7 @@ def rescore_campaign(
         "twi_frame": config.twi.frame,
         "trials": done,
         "skipped": skipped,
+        "damaged": damaged,
     }
 
 

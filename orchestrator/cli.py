@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from orchestrator.cli_help import HELP_OPTION_NAMES, make_readable
-from orchestrator.errors import RigCheckFailed, RunFailed, UserInputError
+from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.terminal import stderr_console, styled
 
 EXIT_STATUSES = (
@@ -103,6 +103,5 @@ def main(argv: list[str] | None = None) -> None:
         err.print(styled("error:", "bold red", f" {exc}"))
         sys.exit(2)
     except RunFailed as exc:
-        label = "rig check failed:" if isinstance(exc, RigCheckFailed) else "run failed:"
-        err.print(styled(label, "bold red", f" {exc}"))
+        err.print(styled(exc.label, "bold red", f" {exc}"))
         sys.exit(1)

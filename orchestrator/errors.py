@@ -13,6 +13,10 @@ class UserInputError(Exception):
 class RunFailed(Exception):
     """A run that could not complete (failure budget spent, rig gone). The CLI exits with 1."""
 
+    label = "run failed:"  # how the CLI's one line on stderr begins
+
 
 class RigCheckFailed(RunFailed):
     """``tentacle check --rig`` could not identify, tare or stream from the rig (exit 1)."""
+
+    label = "rig check failed:"

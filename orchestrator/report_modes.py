@@ -12,7 +12,8 @@ Fig. 5d draws them: where the traveling part is large, the wave travels there.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+import logging
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,6 +23,8 @@ if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
     from orchestrator.figure_style import FigureOptions
     from orchestrator.store import Store, TrialRecord
+
+log = logging.getLogger(__name__)
 
 UNITS = {"angle": "rad", "displacement": "mm", "curvature": "rad per body length"}
 # On the plot angles are in degrees (docs/interfaces.md, "Units"): (unit, factor).
@@ -78,9 +81,20 @@ def plot_modes(
     config: CampaignConfig,
     path: Path,
     options: FigureOptions | None = None,
+    warn: Callable[[str], None] = log.warning,
 ) -> Path | None:
-    """Fig. 5d to ``path``; None when no trial has a stored shape to decompose."""
-    found = [(t, trial_modes(store, t, config)) for t in pick_low_high(trials)]
+    """Fig. 5d to ``path``; None when no trial has a stored shape to decompose.
+
+    A trial whose stored arrays are damaged is left out, and ``warn`` is told which.
+    """
+    from orchestrator.store.errors import DamagedRecording
+
+    found = []
+    for t in pick_low_high(trials):
+        try:
+            found.append((t, trial_modes(store, t, config)))
+        except DamagedRecording as exc:
+            warn(f"{exc}; left out of Fig. 5d")
     picked: list[tuple[TrialRecord, Any]] = [(t, m) for t, m in found if m is not None]
     if not picked:
         return None

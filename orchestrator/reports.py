@@ -21,7 +21,8 @@ this module is cheap.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+import logging
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -32,6 +33,8 @@ if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
     from orchestrator.figure_style import FigureOptions
     from orchestrator.store import CampaignRecord, Store, TrialRecord
+
+log = logging.getLogger(__name__)
 
 # How many amplitude series Fig. 5 draws before it bins amplitudes into groups.
 MAX_SERIES = 6
@@ -235,13 +238,19 @@ def write_all(
     out: Path,
     trial_index: int | None = None,
     options: FigureOptions | None = None,
+    warn: Callable[[str], None] = log.warning,
 ) -> list[Path]:
-    """All figures of a campaign into ``out`` (created), in ``options``' format; the paths."""
+    """All figures of a campaign into ``out`` (created), in ``options``' format; the paths.
+
+    A trial whose stored arrays are damaged is left out of its figures, and ``warn`` is
+    told which (the other trials' figures are still drawn).
+    """
     from orchestrator.config import config_from_stored
     from orchestrator.errors import UserInputError
     from orchestrator.figure_style import FigureOptions
     from orchestrator.report_figures import plot_fig5, plot_posterior, plot_trial
     from orchestrator.report_modes import plot_modes
+    from orchestrator.store.errors import DamagedRecording
     from orchestrator.store.views import best_trial
 
     opts = options or FigureOptions()
@@ -255,10 +264,13 @@ def write_all(
         chosen = best_trial(trials, config.objective.direction)
     out.mkdir(parents=True, exist_ok=True)
     written = [plot_fig5(trials, config.f0_hz, opts.path(out, "fig5"), opts)]
-    modes = plot_modes(store, trials, config, opts.path(out, "fig5d"), opts)
+    modes = plot_modes(store, trials, config, opts.path(out, "fig5d"), opts, warn)
     post = plot_posterior(trials, config, opts.path(out, "posterior"), opts)
     shown = None
     if chosen is not None:
         path = opts.path(out, f"trial-{chosen.index}")
-        shown = plot_trial(store, chosen, path, config.length_m, opts)
+        try:
+            shown = plot_trial(store, chosen, path, config.length_m, opts)
+        except DamagedRecording as exc:
+            warn(f"{exc}; its trial figure is not drawn")
     return [*written, *(p for p in (modes, post, shown) if p is not None)]

@@ -38,3 +38,8 @@ def styled(label: str, style: str, rest: str = "") -> Text:
 def say(message: str) -> None:
     """One literal, unwrapped line on stderr."""
     stderr_console().print(message)
+
+
+def warning(message: str) -> None:
+    """``warning: message`` on stderr: something left out, the command carries on."""
+    say(f"warning: {message}")

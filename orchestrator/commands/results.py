@@ -407,14 +407,14 @@ def plot(
       tentacle results plot dry-run --out figs
       tentacle results plot dry-run --out figs --format pdf --width single
     """
-    from orchestrator import reports
+    from orchestrator import reports, terminal
     from orchestrator.figure_style import figure_options
 
     options = figure_options(fmt, dpi, width)
     if out.exists() and not out.is_dir():
         raise UserInputError(f"--out {out}: exists and is not a folder")
     with campaign_in(name, db) as (store, record):
-        written = reports.write_all(store, record, out, trial_index=trial_index, options=options)
+        written = reports.write_all(store, record, out, trial_index, options, warn=terminal.warning)
     for path in written:
         print(f"wrote {path}", file=sys.stderr)
 
@@ -447,12 +447,14 @@ def rescore(
     The TWI is taken under the campaign's definition (a campaign stored before files named
     one: the project's current definition), or under --twi-field/--twi-frame.
     """
-    from orchestrator import api
+    from orchestrator import api, terminal
 
     with campaign_in(name, db, readonly=False) as (store, record):
         summary = api.rescore_campaign(
             store, record, estimator, twi_field=twi_field, twi_frame=twi_frame
         )
+    for damaged in summary["damaged"]:
+        terminal.warning(f"{damaged['error']}; not re-scored")
     if as_json:
         emit_json(summary)
         return

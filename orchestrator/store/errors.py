@@ -6,7 +6,7 @@ others are ValueErrors a caller's program made, each named after what went wrong
 
 from __future__ import annotations
 
-from orchestrator.errors import UserInputError
+from orchestrator.errors import RunFailed, UserInputError
 
 
 class StoreError(UserInputError):
@@ -31,3 +31,20 @@ class NotFound(ValueError):
 
 class BadStatus(ValueError):
     """A status that is not one of ``TrialStatus``/``CampaignStatus``, or not allowed here."""
+
+
+class DamagedRecording(RunFailed):
+    """A trial's stored array does not decode (its bytes were damaged on disk or by hand).
+
+    Names the campaign, the trial and the array, so a command over many trials can skip
+    this one with a warning and carry on; a command about this trial alone exits 1.
+    """
+
+    label = "error:"  # nothing was run: a stored trial cannot be read
+
+    def __init__(self, campaign: str, index: int, attempt: int, blob: str, cause: str) -> None:
+        self.campaign, self.index, self.attempt, self.blob = campaign, index, attempt, blob
+        super().__init__(
+            f"campaign {campaign!r}, trial {index} (attempt {attempt}): its stored array "
+            f"{blob!r} is damaged ({cause}); the trial's scores are intact"
+        )

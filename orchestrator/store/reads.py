@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Sequence
 from typing import Any
 
@@ -13,6 +14,7 @@ from sqlalchemy.orm import Session
 from orchestrator.faults import FAULT_FIELDS
 from orchestrator.store import schema
 from orchestrator.store.blobs import decode_npy
+from orchestrator.store.errors import DamagedRecording
 from orchestrator.store.models import Blob, Rescore, Trial, TrialLease
 from orchestrator.store.records import RescoreRecord, TrialRecord, _rescore_record, _trial_record
 from orchestrator.store.sessions import StoreBase
@@ -70,7 +72,7 @@ class TrialReads(StoreBase):
             stmt = select(Blob).where(Blob.trial_id == trial_id)
             if prefix:
                 stmt = stmt.where(Blob.name.startswith(prefix, autoescape=True))
-            return {b.name: decode_npy(b.data) for b in s.scalars(stmt.order_by(Blob.name))}
+            return {b.name: _decoded(b) for b in s.scalars(stmt.order_by(Blob.name))}
 
     def load_recording(self, trial_id: int) -> Any:
         """Rebuild the trial's drivers.recording.Recording from its blobs (None if absent)."""
@@ -114,3 +116,19 @@ class TrialReads(StoreBase):
                 stmt = stmt.where(Rescore.trial_id.in_(list(trial_ids)))
             rows = s.scalars(stmt.order_by(Rescore.trial_id, Rescore.id))
             return [_rescore_record(r) for r in rows]
+
+
+def _decoded(blob: Blob) -> NDArray[Any]:
+    """A blob's array; DamagedRecording (naming campaign, trial and array) when its bytes
+    are not the ``.npy`` array its own dtype and shape columns say was written."""
+    try:
+        array = decode_npy(blob.data)
+        shape = json.loads(blob.shape)
+    except ValueError as exc:  # json's errors are ValueErrors too
+        cause = str(exc)
+    else:
+        if array.dtype.str == blob.dtype and list(array.shape) == shape:
+            return array
+        cause = f"holds {array.dtype.str} {list(array.shape)}, written as {blob.dtype} {shape}"
+    trial = blob.trial
+    raise DamagedRecording(trial.campaign.name, trial.index, trial.attempt, blob.name, cause)

@@ -115,9 +115,17 @@ def trials_document(record: CampaignRecord, trials: Sequence[TrialRecord]) -> di
 
 
 def trial_document(store: Store, name: str, trial: TrialRecord) -> dict[str, Any]:
-    """``results trial NAME INDEX --json``."""
-    arrays = store.blobs(trial.id)
+    """``results trial NAME INDEX --json``; a trial whose arrays are damaged is still shown,
+    with ``damaged`` saying what (the CLI exits 1 on it; a page should not be a 500)."""
+    from orchestrator.store.errors import DamagedRecording
+
+    try:
+        arrays, damaged = store.blobs(trial.id), None
+    except DamagedRecording as exc:
+        arrays, damaged = {}, str(exc)
     doc = trial_detail_json(trial)
+    if damaged is not None:  # only then: otherwise the document is the CLI's, key for key
+        doc["damaged"] = damaged
     doc["arrays"] = {n: {"dtype": str(a.dtype), "shape": list(a.shape)} for n, a in arrays.items()}
     doc["rescores"] = [rescore_json(r) for r in store.rescores(trial.campaign_id, [trial.id])]
     return {"campaign": name, "units": UNITS, "trial": doc}

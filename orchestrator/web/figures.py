@@ -98,8 +98,14 @@ def _decimated(n: int) -> np.ndarray:
 
 def traces_document(store: Store, trial: TrialRecord, length_m: float) -> dict[str, Any]:
     """Raw traces (decimated), q1/q2 over time, centerlines over one cycle (SI; shapes mm)."""
-    blobs = store.blobs(trial.id)
-    doc: dict[str, Any] = {"recording": None, "shape": None, "cycle": None}
+    from orchestrator.store.errors import DamagedRecording
+
+    doc: dict[str, Any] = {"recording": None, "shape": None, "cycle": None, "damaged": None}
+    try:
+        blobs = store.blobs(trial.id)
+    except DamagedRecording as exc:  # the page says so instead of failing
+        doc["damaged"] = str(exc)
+        return doc
     if "recording.t_s" in blobs:
         keep = _decimated(blobs["recording.t_s"].shape[0])
         rec = {"t_s": blobs["recording.t_s"][keep]}
