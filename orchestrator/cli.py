@@ -104,4 +104,4 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     except RunFailed as exc:
         err.print(styled(exc.label, "bold red", f" {exc}"))
-        sys.exit(1)
+        sys.exit(exc.exit_status)

@@ -38,6 +38,7 @@ from orchestrator.errors import UserInputError
 from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
+from orchestrator.store.errors import DatabaseUnavailable
 from orchestrator.store.leases import LeaseHeld, LeaseLost
 from orchestrator.store.liveness import this_host
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
@@ -285,6 +286,7 @@ def run_worker(
     except StoreError as exc:
         rig.close()
         raise UserInputError(f"{where}: {exc}") from None
+    store.outage_s = config.database_outage_s
     beat: Beat | None = None
     handler: logging.Handler | None = None
     coordinator: Coordinator | None = None
@@ -322,6 +324,11 @@ def run_worker(
                 outcome = runner.run()
             except LeaseHeld as exc:
                 raise UserInputError(f"{where}: campaign {config.name!r}: {exc}") from None
+            except DatabaseUnavailable as exc:
+                raise DatabaseUnavailable(
+                    f"{where}: {exc}; the worker stopped after {config.database_outage_s:g} s "
+                    f"(database_outage_s); resumable: {runner._rejoin_command()}"
+                ) from None
         outcome.log_path = Path(path)
         outcome.database = url
         return outcome

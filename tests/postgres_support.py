@@ -44,7 +44,26 @@ class PostgresMissing(Exception):
 class PostgresServer:
     port: int
     folder: Path
+    options: str = ""  # pg_ctl -o: what start() starts it with again
     _names: Iterator[int] = dataclasses.field(default_factory=itertools.count)
+
+    def stop(self) -> None:
+        """Stop the server as a restart does (``-m fast``: every connection is cut).
+
+        Only for a server of the test's own (``running_server()``), never the session's."""
+        data = str(self.folder / "data")
+        _run([str(binaries() / "pg_ctl"), "-D", data, "-m", "fast", "-w", "stop"], "pg_ctl stop")
+
+    def start(self) -> None:
+        """Start a stopped server again, on the same port with the same data."""
+        _run(
+            [
+                str(binaries() / "pg_ctl"),
+                *("-D", str(self.folder / "data"), "-l", str(self.folder / "server.log")),
+                *("-o", self.options, "-w", "-t", "60", "start"),
+            ],
+            "pg_ctl start",
+        )
 
     def url(self, database: str = "postgres", driver: str = "postgresql+psycopg") -> str:
         return f"{driver}://{SUPERUSER}:{PASSWORD}@127.0.0.1:{self.port}/{database}"
@@ -149,7 +168,7 @@ def running_server() -> Iterator[PostgresServer]:
             "pg_ctl start",
         )
         started = True
-        yield PostgresServer(port, folder)
+        yield PostgresServer(port, folder, options)
     finally:
         if started:
             with contextlib.suppress(Exception):

@@ -39,6 +39,10 @@ class CampaignConfig(ConfigModel):
     # How several rigs on this campaign differ, per worker (orchestrator/config/rigs.py).
     rigs: RigsConfig = RigsConfig()
     database: str = "sqlite:///results.db"
+    # How long a run waits for the database when it stops answering (a server restart, an
+    # SQLite lock held past the busy timeout) before it stops, resumable (exit 75). Not in
+    # the hash: how patient a run is changes nothing a trial means.
+    database_outage_s: float = Field(default=120.0, ge=0, le=86_400, exclude=True)
     # Who to tell when the campaign ends or stalls (docs/dashboard.md). Excluded from the
     # dump, so from the config hash: alerts change nothing a trial means.
     alerts: AlertsConfig | None = Field(default=None, exclude=True)

@@ -6,7 +6,7 @@ others are ValueErrors a caller's program made, each named after what went wrong
 
 from __future__ import annotations
 
-from orchestrator.errors import RunFailed, UserInputError
+from orchestrator.errors import RESUMABLE_EXIT, RunFailed, UserInputError
 
 
 class StoreError(UserInputError):
@@ -33,11 +33,12 @@ class BadStatus(ValueError):
     """A status that is not one of ``TrialStatus``/``CampaignStatus``, or not allowed here."""
 
 
-class DamagedRecording(RunFailed):
+class DamagedRecording(RunFailed, ValueError):
     """A trial's stored array does not decode (its bytes were damaged on disk or by hand).
 
     Names the campaign, the trial and the array, so a command over many trials can skip
-    this one with a warning and carry on; a command about this trial alone exits 1.
+    this one with a warning and carry on; a command about this trial alone exits 1. A
+    ValueError too, as decode_npy's refusals were before it had a name.
     """
 
     label = "error:"  # nothing was run: a stored trial cannot be read
@@ -48,3 +49,12 @@ class DamagedRecording(RunFailed):
             f"campaign {campaign!r}, trial {index} (attempt {attempt}): its stored array "
             f"{blob!r} is damaged ({cause}); the trial's scores are intact"
         )
+
+
+class DatabaseUnavailable(RunFailed):
+    """The database stopped answering (a server restarting, the network gone, an SQLite
+    write lock held past the busy timeout) for longer than the campaign waits for it
+    (``database_outage_s``). An outage, not bad input: the CLI exits 75, resumable."""
+
+    label = "database unavailable:"
+    exit_status = RESUMABLE_EXIT

@@ -10,17 +10,21 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TypeVar
 
 from sqlalchemy import Engine, create_engine
 from sqlalchemy.engine import URL
-from sqlalchemy.exc import DatabaseError, IntegrityError
+from sqlalchemy.exc import DatabaseError, DBAPIError, IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import NullPool
 
 from orchestrator.store import leases, schema
 from orchestrator.store.diagnose import explain_database_error
-from orchestrator.store.errors import NotFound, StoreError
+from orchestrator.store.errors import DatabaseUnavailable, NotFound, StoreError
 from orchestrator.store.models import Campaign, Trial
+from orchestrator.store.outage import OutageSeen, is_outage, waited_out
+
+T = TypeVar("T")
 
 BUSY_TIMEOUT_MS = 30_000  # a writer waits this long for another writer before giving up
 
@@ -66,15 +70,24 @@ class StoreBase:
         self._fence: leases.Lease | None = None  # every write checks it (see leases.py)
         # More checks every fenced write runs (a worker's trial lease: store/claims.py).
         self.fences: list[Callable[[Session], None]] = []
+        # How long a write or read waits out an outage (the campaign's database_outage_s);
+        # 0: at once. _opened: the database answered once, so a refusal now is an outage.
+        self.outage_s = 0.0
+        self._opened = False
 
-    def _database_error(self, doing: str, exc: DatabaseError) -> StoreError:
-        """A StoreError that names the file, the original cause and what to do about it."""
+    def _database_error(self, doing: str, exc: DatabaseError) -> StoreError | DatabaseUnavailable:
+        """The error to raise: DatabaseUnavailable for an outage (resumable), else a
+        StoreError that names the file, the original cause and what to do about it."""
         if not _is_sqlite(self.url):
             from orchestrator.store.server import explain_server_error
 
-            return StoreError(explain_server_error(doing, self._shown(), exc.orig))
-        path = _sqlite_path(self.url)
-        return StoreError(explain_database_error(doing, self._shown(), path, exc.orig))
+            text = explain_server_error(doing, self._shown(), exc.orig)
+        else:
+            path = _sqlite_path(self.url)
+            text = explain_database_error(doing, self._shown(), path, exc.orig)
+        if isinstance(exc, DBAPIError) and is_outage(exc, opened=self._opened):
+            return DatabaseUnavailable(text)
+        return StoreError(text)
 
     def _shown(self) -> str:
         return self.url.render_as_string(hide_password=True)
@@ -86,12 +99,13 @@ class StoreBase:
     @contextmanager
     def _writing(self, *, fenced: bool = True) -> Iterator[Session]:
         try:
-            with self._write() as session, session.begin():
+            with self._begun(self._write, "write to") as session:
                 if fenced and self._fence is not None:
                     leases.check(session, self._fence)
                 for fence in self.fences if fenced else ():
                     fence(session)
                 yield session
+                session.commit()
         except IntegrityError:
             raise
         except DatabaseError as exc:
@@ -100,10 +114,51 @@ class StoreBase:
     @contextmanager
     def _reading(self) -> Iterator[Session]:
         try:
-            with self._read() as session, session.begin():
+            with self._begun(self._read, "read from") as session:
                 yield session
+                session.commit()
         except DatabaseError as exc:
             raise self._database_error("read from", exc) from exc
+
+    def _begun(self, maker: sessionmaker[Session], doing: str) -> Session:
+        """A session whose transaction has begun on a live connection (for SQLite: with
+        the write lock taken). An outage is waited out for ``outage_s``, so a trial's
+        data, held by the caller meanwhile, is written once the database is back; the
+        first DatabaseUnavailable spends the wait: what follows it (closing the run)
+        fails at once instead of waiting again."""
+
+        def attempt() -> Session:
+            session = maker()
+            try:
+                session.begin()
+                session.connection()  # connects (pre-ping), and runs BEGIN [IMMEDIATE]
+                return session
+            except DatabaseError as exc:
+                session.close()
+                error = self._database_error(doing, exc)
+                if isinstance(error, DatabaseUnavailable):
+                    raise OutageSeen(error) from exc
+                raise error from exc
+
+        try:
+            return waited_out(attempt, self.outage_s, f"{doing} {self._shown()}")
+        except DatabaseUnavailable:
+            self.outage_s = 0.0
+            raise
+
+    def _whole_write(self, write: Callable[[], T], what: str) -> T:
+        """``write()``, one whole transaction, run again when an outage cut it off midway
+        (rolled back: nothing of it is in the database) until ``outage_s`` is spent."""
+
+        def attempt() -> T:
+            try:
+                return write()
+            except DatabaseUnavailable as exc:
+                if self.outage_s <= 0:
+                    raise  # the wait is spent (or none was asked for)
+                raise OutageSeen(exc) from exc
+
+        return waited_out(attempt, self.outage_s, what)
 
     @property
     def _has_leases(self) -> bool:

@@ -121,6 +121,7 @@ class Store(CampaignStore, TrialStore, TrialReads):
         except BaseException:
             store.close()
             raise
+        store._opened = True
         return store
 
     @staticmethod

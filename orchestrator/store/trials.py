@@ -171,25 +171,35 @@ class TrialStore(StoreBase):
         if duration_seconds is None:
             duration_seconds = recorded_s
         encoded = encode_blobs(cols.blobs)
-        with self._writing() as s:
-            row = self._trial_row(s, trial_id)
-            if TrialStatus(row.status).is_final():
-                raise TrialClosed(
-                    f"trial_id: trial {trial_id} is already closed ({row.status}); "
-                    "begin a new attempt instead"
-                )
-            row.status = final.value
-            row.reason = reason
-            row.objective = _float(objective)
-            row.estimator_hash = estimator_hash
-            row.duration_seconds = _float(duration_seconds)
-            row.finished_at = utcnow()
-            if wall_seconds is None and row.started_at is not None:
-                wall_seconds = (row.finished_at - row.started_at).total_seconds()
-            row.wall_seconds = _float(wall_seconds)
-            for name, value in cols.values.items():
-                setattr(row, name, value)
-            write_blobs(s, trial_id, encoded)
+        tries = 0
+
+        def write() -> None:
+            nonlocal tries, wall_seconds
+            tries += 1
+            with self._writing() as s:
+                row = self._trial_row(s, trial_id)
+                if TrialStatus(row.status).is_final():
+                    if tries > 1 and row.status == final.value:
+                        return  # the try an outage cut off had committed after all
+                    raise TrialClosed(
+                        f"trial_id: trial {trial_id} is already closed ({row.status}); "
+                        "begin a new attempt instead"
+                    )
+                row.status = final.value
+                row.reason = reason
+                row.objective = _float(objective)
+                row.estimator_hash = estimator_hash
+                row.duration_seconds = _float(duration_seconds)
+                row.finished_at = utcnow()
+                if wall_seconds is None and row.started_at is not None:
+                    wall_seconds = (row.finished_at - row.started_at).total_seconds()
+                row.wall_seconds = _float(wall_seconds)
+                for name, value in cols.values.items():
+                    setattr(row, name, value)
+                write_blobs(s, trial_id, encoded)
+
+        # The measured data stays here, in memory, until the database takes it.
+        self._whole_write(write, f"close trial id {trial_id}")
 
     def mark_trial(self, trial_id: int, status: str, reason: str) -> None:
         """Set a trial's status and reason (e.g. 'interrupted'), without results."""
