@@ -2,8 +2,9 @@
 
 Exit statuses: 0 the campaign reached its budget (or a grid ran out); 1 it failed (failure
 budget spent, rig gone for good); 2 bad input (file, arguments, database, a resume the file
-does not allow); 130 stopped by Ctrl-C (either stage) and 143 by SIGTERM, 128 + the signal's
-number as shells report it: the campaign is resumable either way.
+does not allow); 75 the database stopped answering for longer than ``database_outage_s``;
+130 stopped by Ctrl-C (either stage) and 143 by SIGTERM, 128 + the signal's number as shells
+report it: the campaign is resumable after 75, 130 and 143.
 """
 
 from __future__ import annotations
@@ -117,8 +118,8 @@ def run(
       tentacle run my-campaign.yaml --resume --extend   (after raising budget.max_trials)
 
     Ctrl-C once finishes the trial in progress and stops; twice aborts it and parks the servo.
-    Exit statuses: 0 budget reached; 1 the run failed; 2 bad input; 130 Ctrl-C, 143 SIGTERM
-    (resumable).
+    Exit statuses: 0 budget reached; 1 the run failed; 2 bad input; 75 the database stopped
+    answering, 130 Ctrl-C, 143 SIGTERM (resumable).
     """
     from orchestrator.errors import UserInputError
     from orchestrator.runner import run_file
@@ -170,7 +171,7 @@ def resume(
       tentacle resume ds-tank-2026-12-12 --db sqlite:///tank.db
 
     Exit statuses: 0 budget reached; 1 the run failed; 2 bad input (no such campaign or
-    database); 130 Ctrl-C, 143 SIGTERM (resumable).
+    database); 75 the database stopped answering, 130 Ctrl-C, 143 SIGTERM (resumable).
     """
     from orchestrator.runner import resume_named
 
