@@ -64,8 +64,8 @@ from orchestrator.faults import FAULT_FIELDS
 from orchestrator.interrupts import InterruptGuard
 from orchestrator.rig_session import RigLoss
 from orchestrator.slots import SlotState, slot_state
-from orchestrator.store.errors import DatabaseUnavailable
 from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
+from orchestrator.store.outage import resumable
 from orchestrator.store.store import Store, StoreError
 from orchestrator.trial_measure import (
     TRIAL_EXCEPTIONS,
@@ -146,14 +146,10 @@ def run_campaign(
                 config, store, record, guard=guard, display=display, estimator=estimator
             )
             runner.rig = rig
-            try:
+            shown = store.url.render_as_string(hide_password=True)
+            again = f"tentacle resume {config.name} --db {shown}"
+            with resumable(where, config.database_outage_s, again):
                 outcome = runner.run()
-            except DatabaseUnavailable as exc:
-                raise DatabaseUnavailable(
-                    f"{where}: {exc}; the run stopped after {config.database_outage_s:g} s "
-                    f"(database_outage_s); resumable: tentacle resume {config.name} --db "
-                    f"{store.url.render_as_string(hide_password=True)}"
-                ) from None
         outcome.log_path = path
         outcome.database = url
         return outcome

@@ -38,9 +38,9 @@ from orchestrator.errors import UserInputError
 from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
-from orchestrator.store.errors import DatabaseUnavailable
 from orchestrator.store.leases import LeaseHeld, LeaseLost
 from orchestrator.store.liveness import this_host
+from orchestrator.store.outage import resumable
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
 from orchestrator.trial_state import CampaignStatus
 from orchestrator.worker_choice import Chooser, shared_state
@@ -321,30 +321,31 @@ def run_worker(
             )
             runner.rig = rig
             try:
-                outcome = runner.run()
+                with resumable(where, config.database_outage_s, runner._rejoin_command()):
+                    outcome = runner.run()
             except LeaseHeld as exc:
                 raise UserInputError(f"{where}: campaign {config.name!r}: {exc}") from None
-            except DatabaseUnavailable as exc:
-                raise DatabaseUnavailable(
-                    f"{where}: {exc}; the worker stopped after {config.database_outage_s:g} s "
-                    f"(database_outage_s); resumable: {runner._rejoin_command()}"
-                ) from None
         outcome.log_path = Path(path)
         outcome.database = url
         return outcome
     finally:
         rig.close()
-        if beat is not None:
-            beat.stop()
-        if coordinator is not None:
-            try:
-                coordinator.leave()
-            except Exception as exc:
-                log.warning("leaving the campaign failed (the worker expires by itself): %s", exc)
-        if handler is not None:
-            log.removeHandler(handler)
-            handler.close()
-        store.close()
+        _leave(store, beat, coordinator, handler)
+
+
+def _leave(store: Store, beat: Beat | None, coordinator: Coordinator | None, handler: Any) -> None:
+    """A worker's way out, whatever stopped it: heartbeat, membership, log, database."""
+    if beat is not None:
+        beat.stop()
+    if coordinator is not None:
+        try:
+            coordinator.leave()
+        except Exception as exc:
+            log.warning("leaving the campaign failed (the worker expires by itself): %s", exc)
+    if handler is not None:
+        log.removeHandler(handler)
+        handler.close()
+    store.close()
 
 
 def _worker_estimator(config: CampaignConfig, name: str, where: str) -> Any:

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import TypeVar
 
 from sqlalchemy.exc import DBAPIError
+
+from orchestrator.store.errors import DatabaseUnavailable
 
 log = logging.getLogger("tentacle.campaign")
 
@@ -73,3 +76,16 @@ class OutageSeen(Exception):
     def __init__(self, error: Exception) -> None:
         super().__init__(str(error))
         self.error = error
+
+
+@contextmanager
+def resumable(where: str, outage_s: float, command: str) -> Iterator[None]:
+    """A run whose database stayed away: DatabaseUnavailable saying how long it waited and
+    the ``command`` that resumes it."""
+    try:
+        yield
+    except DatabaseUnavailable as exc:
+        raise DatabaseUnavailable(
+            f"{where}: {exc}; stopped after waiting {outage_s:g} s (database_outage_s); "
+            f"resumable: {command}"
+        ) from None

@@ -123,3 +123,28 @@ def test_an_sqlite_lock_past_the_busy_timeout_is_an_outage_not_bad_input(
             holder.close()
     with sqlite3.connect(db) as conn:
         assert conn.execute("SELECT id, name FROM campaigns").fetchall() == [(record.id, "c")]
+
+
+@pytest.mark.slow
+def test_a_single_rig_run_stops_resumable_and_tentacle_resume_completes(
+    own_server: PostgresServer, tmp_path: Path
+) -> None:
+    from tests.orchestrator.test_campaign_e2e import tentacle
+
+    url = own_server.new_database()
+    rows = Rows(own_server, url, tmp_path)
+    path = _campaign(tmp_path, outage_s=3)
+    path.write_text(path.read_text().replace("max_concurrent: 3", "max_concurrent: 1"))
+    proc = tentacle("run", str(path), "--db", url, cwd=tmp_path)
+    _outage_during_a_trial(own_server, rows, [proc])
+    try:
+        rc, _out, err = finished(proc, timeout=120)
+    finally:
+        own_server.start()
+    flat = " ".join(err.split())
+    assert rc == RESUMABLE_EXIT, flat[-3000:]
+    assert "Traceback" not in err and "error:" not in flat
+    assert "resumable: tentacle resume shared --db" in flat, flat
+    rc, _out, err = finished(tentacle("resume", "shared", "--db", url, cwd=tmp_path))
+    assert rc == 0, err[-3000:]
+    _completed_once(rows)
