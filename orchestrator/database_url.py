@@ -18,8 +18,8 @@ names no database, is refused with the reason.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple
-from urllib.parse import unquote, urlsplit
+from typing import TYPE_CHECKING, NamedTuple
+from urllib.parse import quote, unquote, urlsplit
 
 from orchestrator.errors import UserInputError
 
@@ -62,42 +62,54 @@ class SqliteStorage(NamedTuple):
 
 
 def sqlite_storage(url: URL) -> SqliteStorage | None:
-    """Where SQLite keeps ``url``'s main database, or None when it cannot open it at all.
+    """Where SQLite keeps ``url``'s main database; None when SQLite cannot open it as it
+    is (a file not created yet, a missing folder: opening the store says which).
 
-    A file this look creates (SQLite creates a missing one on connecting) is removed
-    again, so asking changes nothing on disk.
+    Asking creates nothing: the look opens the database with ``mode=rw`` put before the
+    URL's own parameters (so its ``mode=memory`` still wins), which opens an existing file
+    or a memory database but never creates a file. Several workers starting at once on a
+    new file are so never raced by a look that made, then removed, their file.
     """
     from sqlalchemy import create_engine
     from sqlalchemy.exc import SQLAlchemyError
-    from sqlalchemy.pool import NullPool
 
     try:
-        engine = create_engine(url, poolclass=NullPool)
+        args, kwargs = create_engine(url).dialect.create_connect_args(url)
     except (SQLAlchemyError, ImportError):
         return None  # no such driver: opening the store says so, with the URL
-    there_before = _named_file(engine.dialect.create_connect_args(url)).exists()
+    name = str(args[0]) if args else ""
+    uri = name if kwargs.get("uri") else f"file:{quote(name)}"
+    base, _, query = uri.partition("?")
+    main_file = _main_file(f"{base}?mode=rw" + (f"&{query}" if query else ""))
+    if main_file is None and _creates_nothing(uri):
+        main_file = _main_file(uri)  # its own mode (e.g. rwc) refused ours: ask as it is
+    if main_file is None:
+        return None
+    return SqliteStorage(main_file, bool(main_file) and Path(main_file).is_file())
+
+
+def _main_file(uri: str) -> str | None:
+    """SQLite's ``PRAGMA database_list`` name of the main database at ``uri``, or None."""
+    import sqlite3
+
     try:
-        with engine.connect() as conn:
-            rows = conn.exec_driver_sql("PRAGMA database_list").fetchall()
-    except SQLAlchemyError:
+        conn = sqlite3.connect(uri, uri=True, timeout=1.0)
+    except sqlite3.Error:
+        return None
+    try:
+        rows = conn.execute("PRAGMA database_list").fetchall()
+    except sqlite3.Error:
         return None
     finally:
-        engine.dispose()
-    main_file = next(str(row[2]) for row in rows if row[1] == "main")
-    made = Path(main_file)
-    on_disk = bool(main_file) and made.is_file()
-    if on_disk and not there_before and made.stat().st_size == 0:
-        made.unlink()  # created by this look alone: an empty file, no database yet
-    return SqliteStorage(main_file, on_disk)
+        conn.close()
+    return next(str(row[2]) for row in rows if row[1] == "main")
 
 
-def _named_file(connect_args: Any) -> Path:
-    """The path a pysqlite connect would open (only to tell whether it was there before)."""
-    (args, kwargs) = connect_args
-    name = str(args[0]) if args else ""
-    if kwargs.get("uri"):
-        name = unquote(urlsplit(name).path)
-    return Path(name)  # '' is '.', which is there: nothing is removed
+def _creates_nothing(uri: str) -> bool:
+    """Whether opening ``uri`` as it is can create no file: its path is empty (SQLite's
+    temporary database) or names a file that is there already."""
+    path = unquote(urlsplit(uri).path)
+    return not path or Path(path).exists()
 
 
 PG_DRIVER = "postgresql+psycopg"
