@@ -16,7 +16,7 @@ import typer
 from typer._click.exceptions import ClickException, NoArgsIsHelpError
 
 from orchestrator.cli_help import HELP_OPTION_NAMES, make_readable
-from orchestrator.errors import RigCheckFailed, RunFailed, UserInputError
+from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.terminal import stderr_console, styled
 
 EXIT_STATUSES = (
@@ -120,9 +120,8 @@ def main(argv: list[str] | None = None) -> None:
         err.print(styled("error:", "bold red", f" {exc}"))
         sys.exit(2)
     except RunFailed as exc:
-        label = "rig check failed:" if isinstance(exc, RigCheckFailed) else "run failed:"
-        err.print(styled(label, "bold red", f" {exc}"))
-        sys.exit(1)
+        err.print(styled(exc.label, "bold red", f" {exc}"))
+        sys.exit(exc.exit_status)
     if isinstance(code, int) and code:  # a typer.Exit(code) the commands raised
         sys.exit(code)
 

@@ -67,6 +67,7 @@ from orchestrator.rig_session import RigLoss
 from orchestrator.slots import SlotState, slot_state
 from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
 from orchestrator.store.lock_wait import give_up_when
+from orchestrator.store.outage import resumable
 from orchestrator.store.store import Store, StoreError
 from orchestrator.terminal import stderr_console, styled
 from orchestrator.trial_measure import (
@@ -125,6 +126,7 @@ def run_campaign(
     except StoreError as exc:
         rig.close()
         raise UserInputError(f"{where}: {exc}") from None
+    store.outage_s = config.database_outage_s
     handler: logging.Handler | None = None
     heartbeat: Heartbeat | None = None
     try:
@@ -158,7 +160,10 @@ def run_campaign(
                 config, store, record, guard=guard, display=display, estimator=estimator
             )
             runner.rig = rig
-            outcome = runner.run()
+            shown = store.url.render_as_string(hide_password=True)
+            again = f"tentacle resume {config.name} --db {shown}"
+            with resumable(where, config.database_outage_s, again):
+                outcome = runner.run()
         outcome.log_path = path
         outcome.database = url
         return outcome

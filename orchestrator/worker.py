@@ -42,6 +42,7 @@ from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
 from orchestrator.store.leases import LeaseHeld, LeaseLost
 from orchestrator.store.liveness import this_host
+from orchestrator.store.outage import resumable
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
 from orchestrator.terminal import stderr_console, styled
 from orchestrator.trial_state import CampaignStatus
@@ -293,6 +294,7 @@ def run_worker(
     except StoreError as exc:
         rig.close()
         raise UserInputError(f"{where}: {exc}") from None
+    store.outage_s = config.database_outage_s
     beat: Beat | None = None
     handler: logging.Handler | None = None
     coordinator: Coordinator | None = None
@@ -327,7 +329,8 @@ def run_worker(
             )
             runner.rig = rig
             try:
-                outcome = runner.run()
+                with resumable(where, config.database_outage_s, runner._rejoin_command()):
+                    outcome = runner.run()
             except LeaseHeld as exc:
                 raise UserInputError(f"{where}: campaign {config.name!r}: {exc}") from None
         outcome.log_path = Path(path)
@@ -335,16 +338,17 @@ def run_worker(
         return outcome
     finally:
         rig.close()
-        _leave(beat, coordinator)
-        alerts.drain_at_exit(config.alerts)  # bounded, after the worker left the campaign
-        if handler is not None:
-            log.removeHandler(handler)
-            handler.close()
-        store.close()
+        _leave(store, beat, coordinator, handler, config)
 
 
-def _leave(beat: Beat | None, coordinator: Coordinator | None) -> None:
-    """Stop the heartbeat and leave the campaign; a failure only means the worker expires."""
+def _leave(
+    store: Store,
+    beat: Beat | None,
+    coordinator: Coordinator | None,
+    handler: Any,
+    config: CampaignConfig,
+) -> None:
+    """A worker's way out, whatever stopped it: heartbeat, membership, alerts, log, database."""
     if beat is not None:
         beat.stop()
     if coordinator is not None:
@@ -352,6 +356,11 @@ def _leave(beat: Beat | None, coordinator: Coordinator | None) -> None:
             coordinator.leave()
         except Exception as exc:
             log.warning("leaving the campaign failed (the worker expires by itself): %s", exc)
+    alerts.drain_at_exit(config.alerts)  # bounded, after the worker left the campaign
+    if handler is not None:
+        log.removeHandler(handler)
+        handler.close()
+    store.close()
 
 
 def _worker_estimator(config: CampaignConfig, name: str, where: str) -> Any:
