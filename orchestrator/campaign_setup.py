@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from orchestrator.optimiser import Proposer, SearchSpace
     from orchestrator.optimiser.space import Dimension
     from orchestrator.protocols import Estimator
+    from orchestrator.store.store import Store
 
 log = logging.getLogger("tentacle.campaign")
 
@@ -177,6 +178,41 @@ def connect_rig(config: CampaignConfig, where: str) -> SerialRig:
             f"{where}{line}: rig.port: cannot open the rig at {config.rig.port!r}: {exc} "
             "(check the cable and the port name; `tentacle check FILE --rig` tests it)"
         ) from None
+
+
+def check_before_start(config: CampaignConfig, estimator: Estimator, where: str) -> str | None:
+    """Refuse what the estimator and the space make unrunnable, before the rig or the database.
+
+    Returns the estimator's warning (another material, allowed by the file), already printed
+    on the terminal; None when there is none.
+    """
+    from orchestrator.estimator_choice import check_estimator_fits
+    from orchestrator.terminal import stderr_console, styled
+
+    warning = check_estimator_fits(config, estimator, where)
+    if warning is not None:
+        stderr_console().print(styled("warning", "yellow", f": {where}: {warning}"))
+    check_trial_length(config, estimator, where)
+    check_search_space(config, where)
+    return warning
+
+
+def open_store_after_rig(
+    config: CampaignConfig, url: str, rig: SerialRig, where: str, *, create: bool = True
+) -> Store:
+    """The results database, opened once the rig is; one that cannot be opened is bad input.
+
+    The rig is closed before the refusal, so nothing is left open by a wrong database URL.
+    """
+    from orchestrator.store.store import Store, StoreError
+
+    try:
+        store = Store.open(url, create=create)
+    except StoreError as exc:
+        rig.close()
+        raise UserInputError(f"{where}: {exc}") from None
+    store.outage_s = config.database_outage_s
+    return store
 
 
 def load_estimator(config: CampaignConfig) -> FrozenEstimator:

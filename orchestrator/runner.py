@@ -47,6 +47,7 @@ from orchestrator.campaign_setup import (
     attach_log,
     build_proposer,
     build_search_space,
+    check_before_start,
     check_search_space,
     check_single_rig,
     check_trial_length,
@@ -55,12 +56,13 @@ from orchestrator.campaign_setup import (
     load_estimator,
     log_path_for,
     open_rig,
+    open_store_after_rig,
     plan_for,
 )
 from orchestrator.config import CampaignConfig, config_from_stored, config_hash, load_campaign
 from orchestrator.display import CampaignDisplay
 from orchestrator.errors import UserInputError
-from orchestrator.estimator_choice import check_estimator_fits, estimator_for_resume
+from orchestrator.estimator_choice import estimator_for_resume
 from orchestrator.faults import FAULT_FIELDS
 from orchestrator.interrupts import InterruptGuard
 from orchestrator.rig_session import RigLoss
@@ -69,7 +71,6 @@ from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
 from orchestrator.store.lock_wait import give_up_when
 from orchestrator.store.outage import resumable
 from orchestrator.store.store import Store, StoreError
-from orchestrator.terminal import stderr_console, styled
 from orchestrator.trial_measure import (
     TRIAL_EXCEPTIONS,
     TrialRefused,
@@ -114,19 +115,11 @@ def run_campaign(
         config = estimator_for_resume(config, url)
     # Everything that can refuse the campaign is checked before the database is written.
     estimator = load_estimator(config)
-    warning = check_estimator_fits(config, estimator, where)
-    if warning is not None:  # on the terminal before anything runs, and in the log below
-        stderr_console().print(styled("warning", "yellow", f": {where}: {warning}"))
-    check_trial_length(config, estimator, where)
-    check_search_space(config, where)
+    warning = check_before_start(config, estimator, where)  # also logged below
     check_single_rig(config, where)
     rig = connect_rig(config, where)
-    try:
-        store = Store.open(url, create=not resume)  # a resume never creates a database
-    except StoreError as exc:
-        rig.close()
-        raise UserInputError(f"{where}: {exc}") from None
-    store.outage_s = config.database_outage_s
+    # A resume never creates a database.
+    store = open_store_after_rig(config, url, rig, where, create=not resume)
     handler: logging.Handler | None = None
     heartbeat: Heartbeat | None = None
     try:

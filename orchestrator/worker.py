@@ -26,25 +26,24 @@ from orchestrator.campaign_loop import CampaignRunner, RunOutcome, _Next
 from orchestrator.campaign_setup import (
     attach_log,
     build_proposer,
-    check_search_space,
-    check_trial_length,
+    check_before_start,
     connect_rig,
     load_estimator,
     log_path_for,
+    open_store_after_rig,
     plan_for,
 )
 from orchestrator.config import CampaignConfig, compare_configs, config_from_stored, config_hash
 from orchestrator.display import CampaignDisplay, setting_text
 from orchestrator.errors import UserInputError
-from orchestrator.estimator_choice import check_estimator_fits, estimator_for_resume
+from orchestrator.estimator_choice import estimator_for_resume
 from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
 from orchestrator.store.leases import LeaseHeld, LeaseLost
 from orchestrator.store.liveness import this_host
 from orchestrator.store.outage import resumable
-from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
-from orchestrator.terminal import stderr_console, styled
+from orchestrator.store.store import CampaignExists, CampaignRecord, Store
 from orchestrator.trial_state import CampaignStatus
 from orchestrator.worker_choice import Chooser, shared_state
 
@@ -283,18 +282,9 @@ def run_worker(
     # A campaign begun before the default estimator followed the material keeps its own.
     config = estimator_for_resume(config, url)
     estimator = _worker_estimator(config, name, where)
-    warning = check_estimator_fits(config, estimator, where)
-    if warning is not None:
-        stderr_console().print(styled("warning", "yellow", f": {where}: {warning}"))
-    check_trial_length(config, estimator, where)
-    check_search_space(config, where)
+    check_before_start(config, estimator, where)
     rig = connect_rig(config, where)  # an exclusive open: a port another worker has is refused
-    try:
-        store = Store.open(url)
-    except StoreError as exc:
-        rig.close()
-        raise UserInputError(f"{where}: {exc}") from None
-    store.outage_s = config.database_outage_s
+    store = open_store_after_rig(config, url, rig, where)
     beat: Beat | None = None
     handler: logging.Handler | None = None
     coordinator: Coordinator | None = None

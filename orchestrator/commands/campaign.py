@@ -256,7 +256,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
         "trial_seconds_at_lowest_setting": example.physical_seconds,
         "speed_limit_removes_fraction": config.speed_limit_removes(),
     }
-    from orchestrator.runner import check_trial_length
+    from orchestrator.campaign_setup import check_trial_length
 
     estimator = _estimator_without_torch(config)
     from orchestrator.estimator_choice import check_estimator_fits
@@ -264,7 +264,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     warning = check_estimator_fits(config, estimator, str(file))
     report["warnings"] = [] if warning is None else [warning]
     check_trial_length(config, estimator, str(file))
-    from orchestrator.runner import check_search_space
+    from orchestrator.campaign_setup import check_search_space
 
     check_search_space(config, str(file))
     report["estimator_hash"] = estimator.content_hash

@@ -166,14 +166,7 @@ class Proposer:
         (``rig_input``, campaign ``rigs.differ``); otherwise they are ignored.
         """
         t0 = time.perf_counter()
-        if warm_start is not None and not isinstance(warm_start, dict):
-            raise ValueError(
-                f"warm_start must be a dict (a previous Proposal.hyperparameters) or None, "
-                f"got {type(warm_start).__name__}"
-            )
-        for i, obs in enumerate(history):
-            if not isinstance(obs, Observation):
-                raise ValueError(f"history[{i}] must be an Observation, got {type(obs).__name__}")
+        _check_inputs(history, warm_start)
         rigs = self._rigs(history, pending, pending_rigs, rig)  # checked in every phase
         abandoned = [o.setting for o in history if o.status == "abandoned"]
         done = [o.setting for o in history if o.status in ("completed", "abandoned")]
@@ -462,3 +455,15 @@ __all__ = [
     "Status",
     "derive_seed",
 ]
+
+
+def _check_inputs(history: Sequence[Observation], warm_start: object) -> None:
+    """Refuse a history or warm start of the wrong kind with a message that names it."""
+    if warm_start is not None and not isinstance(warm_start, dict):
+        raise ValueError(
+            f"warm_start must be a dict (a previous Proposal.hyperparameters) or None, "
+            f"got {type(warm_start).__name__}"
+        )
+    for i, obs in enumerate(history):
+        if not isinstance(obs, Observation):
+            raise ValueError(f"history[{i}] must be an Observation, got {type(obs).__name__}")
