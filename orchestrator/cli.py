@@ -122,8 +122,9 @@ def main(argv: list[str] | None = None) -> None:
     except RunFailed as exc:
         err.print(styled(exc.label, "bold red", f" {exc}"))
         sys.exit(exc.exit_status)
-    if isinstance(code, int) and code:  # a typer.Exit(code) the commands raised
-        sys.exit(code)
+    # As in standalone mode, the program always ends by SystemExit: a typer.Exit(code) the
+    # command raised comes back here as its code, a command that returned as 0.
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 def _usage_error(exc: ClickException) -> str:
