@@ -29,7 +29,9 @@ from tests.orchestrator.test_results_cli import TWIN_TRIALS, TWIN_YAML, Shape, r
 
 REPO = Path(__file__).resolve().parents[3]
 DRAGONSKIN = FROZEN_DIR / "dragonskin-affine.safetensors"
-ECOFLEX = FROZEN_DIR / "ecoflex-affine.safetensors"
+# Another estimator of the same tentacle: one of another material is refused before its hash
+# is compared (tests/orchestrator/test_estimator_choice.py).
+OTHER = FROZEN_DIR / "dragonskin-polynomial.safetensors"
 
 CAMPAIGN = """\
 name: {name}
@@ -272,12 +274,12 @@ def _loaded_hashes(log: Path) -> list[str]:
 def test_resume_scores_with_the_campaign_files_estimator(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # The campaign's folder holds its estimator; the current folder another tentacle's, of
+    # The campaign's folder holds its estimator; the current folder another estimator, of
     # the same relative name.
     sub = tmp_path / "sub"
     sub.mkdir()
     shutil.copy(DRAGONSKIN, sub / "est.safetensors")
-    shutil.copy(ECOFLEX, tmp_path / "est.safetensors")
+    shutil.copy(OTHER, tmp_path / "est.safetensors")
     db = tmp_path / "r.db"
     path = _campaign_in(sub, "rel", "est.safetensors", f"sqlite:///{db}")
     monkeypatch.chdir(tmp_path)
@@ -288,13 +290,13 @@ def test_resume_scores_with_the_campaign_files_estimator(
     own = content_hash(DRAGONSKIN)
     assert _loaded_hashes(tmp_path / "r.log") == [own[:12], own[:12]]
     # A campaign stored before its folder was recorded resolves from the current folder (as
-    # before), and then the hash check refuses the other tentacle's weights.
+    # before), and then the hash check refuses the other estimator's weights.
     con = sqlite3.connect(db)
     con.execute("DELETE FROM campaign_provenance")
     con.commit()
     con.close()
     code, _out, err = run(capsys, "resume", "rel", "--db", str(db))
-    assert code == 2 and own in flat(err) and content_hash(ECOFLEX) in flat(err)
+    assert code == 2 and own in flat(err) and content_hash(OTHER) in flat(err)
 
 
 @pytest.mark.slow
@@ -306,8 +308,8 @@ def test_a_replaced_checkpoint_is_refused_unless_allowed_and_then_recorded(
     path = _campaign_in(tmp_path, "swap", "est.safetensors", f"sqlite:///{db}")
     code, _out, err = run(capsys, "run", str(path))
     assert code == 0, err
-    shutil.copy(ECOFLEX, tmp_path / "est.safetensors")  # replaced between run and resume
-    old, new = content_hash(DRAGONSKIN), content_hash(ECOFLEX)
+    shutil.copy(OTHER, tmp_path / "est.safetensors")  # replaced between run and resume
+    old, new = content_hash(DRAGONSKIN), content_hash(OTHER)
     for argv in (["resume", "swap", "--db", str(db)], ["run", str(path), "--resume"]):
         code, _out, err = run(capsys, *argv)
         assert code == 2, err
