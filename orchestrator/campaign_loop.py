@@ -36,6 +36,7 @@ from orchestrator.plan import TrialPlan, execute
 from orchestrator.protocols import Estimator, Proposer
 from orchestrator.rig_session import RigSession
 from orchestrator.slots import SlotState, slot_state
+from orchestrator.store.errors import DatabaseUnavailable
 from orchestrator.store.store import CampaignRecord, Store, StoreError
 from orchestrator.trial_measure import TrialResult, classify, measure_trial, settle
 from orchestrator.trial_state import CampaignStatus, TrialStatus
@@ -178,19 +179,15 @@ class CampaignRunner:
         except TrialAborted:
             status, reason = CampaignStatus.INTERRUPTED, "aborted by a second Ctrl-C"
             outcome.exit_code = self.guard.exit_code or 130
-        except RunFailed as exc:
-            status, reason = CampaignStatus.FAILED, str(exc)
-            raise
-        except StoreError as exc:
+        except (StoreError, DatabaseUnavailable) as exc:
             if not self.guard.stop_requested:
                 status, reason = CampaignStatus.FAILED, str(exc)
                 raise
-            # Stopped while another process held the database: the write gave up at once
-            # (store/lock_wait.py); the attempt left running is settled by the next start.
-            status, locked_out = CampaignStatus.STOPPED, True
-            reason = f"stopped by {self.guard.signal_name} while the database was locked"
-            log.error("%s: %s (%s)", name, reason, exc)
-            outcome.exit_code = self.guard.exit_code
+            status, reason = self._stopped_by_database(exc, outcome)
+            locked_out = True
+        except RunFailed as exc:
+            status, reason = CampaignStatus.FAILED, str(exc)
+            raise
         except BaseException as exc:
             status, reason = CampaignStatus.FAILED, f"{type(exc).__name__}: {exc}"
             raise
@@ -204,6 +201,17 @@ class CampaignRunner:
                     stall.stop()
                 alerts.notify_end(self.config.alerts, name, status, reason)
         return outcome
+
+    def _stopped_by_database(
+        self, exc: Exception, outcome: RunOutcome
+    ) -> tuple[CampaignStatus, str]:
+        """A stop asked for while another process held the database: the write gave up at
+        once (store/lock_wait.py, store/outage.py), so the run is stopped, not failed; the
+        attempt it could not store is left running and settled by the next start."""
+        reason = f"stopped by {self.guard.signal_name} while the database was locked"
+        log.error("%s: %s (%s)", self.config.name, reason, exc)
+        outcome.exit_code = self.guard.exit_code
+        return CampaignStatus.STOPPED, reason
 
     def _wrap_up(
         self, outcome: RunOutcome, status: CampaignStatus, reason: str, *, failing: bool

@@ -68,8 +68,7 @@ from orchestrator.interrupts import InterruptGuard
 from orchestrator.rig_session import RigLoss
 from orchestrator.slots import SlotState, slot_state
 from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
-from orchestrator.store.lock_wait import give_up_when
-from orchestrator.store.outage import resumable
+from orchestrator.store.outage import give_up_when, resumable
 from orchestrator.store.store import Store, StoreError
 from orchestrator.trial_measure import (
     TRIAL_EXCEPTIONS,

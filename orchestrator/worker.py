@@ -40,10 +40,11 @@ from orchestrator.estimator_choice import estimator_for_resume
 from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
+from orchestrator.store.errors import DatabaseUnavailable
 from orchestrator.store.leases import LeaseHeld, LeaseLost
 from orchestrator.store.liveness import this_host
-from orchestrator.store.outage import resumable
-from orchestrator.store.store import CampaignExists, CampaignRecord, Store
+from orchestrator.store.outage import give_up_when, resumable
+from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
 from orchestrator.trial_state import CampaignStatus
 from orchestrator.worker_choice import Chooser, shared_state
 
@@ -118,6 +119,7 @@ class WorkerRunner(CampaignRunner):
     def run(self) -> RunOutcome:
         outcome = RunOutcome(campaign=self.config.name, stop_reason="")
         status, reason = CampaignStatus.STOPPED, ""
+        locked_out = False  # stopped while the database was locked: its writes will fail too
         try:
             self.proposer = build_proposer(self.config)
             self.chooser = Chooser(self.config, self.proposer, self.coordinator.info.name)
@@ -127,12 +129,19 @@ class WorkerRunner(CampaignRunner):
         except TrialAborted:
             status, reason = CampaignStatus.INTERRUPTED, "aborted by a second Ctrl-C"
             outcome.exit_code = self.guard.exit_code or 130
+        except (StoreError, DatabaseUnavailable) as exc:
+            if not self.guard.stop_requested:
+                status, reason = CampaignStatus.FAILED, f"{type(exc).__name__}: {exc}"
+                raise
+            status, reason = self._stopped_by_database(exc, outcome)
+            locked_out = True
         except BaseException as exc:
             status, reason = CampaignStatus.FAILED, f"{type(exc).__name__}: {exc}"
             raise
         finally:
             self.guard.closing()
-            self._wrap_up(outcome, status, reason, failing=status is CampaignStatus.FAILED)
+            failing = status is CampaignStatus.FAILED or locked_out
+            self._wrap_up(outcome, status, reason, failing=failing)
         return outcome
 
     def _wrap_up(
@@ -308,6 +317,7 @@ def run_worker(
         )
         notice = getattr(display, "stop_requested", None)
         with InterruptGuard(on_first=notice) as guard, display:
+            give_up_when(lambda: guard.stop_requested)  # a stop waits on no database lock
             runner = WorkerRunner(
                 config,
                 store,
@@ -347,6 +357,7 @@ def _leave(
         except Exception as exc:
             log.warning("leaving the campaign failed (the worker expires by itself): %s", exc)
     alerts.drain_at_exit(config.alerts)  # bounded, after the worker left the campaign
+    give_up_when(None)
     if handler is not None:
         log.removeHandler(handler)
         handler.close()

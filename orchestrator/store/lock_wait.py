@@ -5,28 +5,21 @@ a SIGTERM that arrives while another process holds the write lock would wait out
 busy timeout (30 s) on every write, and a stopping campaign makes several (its trial, its
 status, its lease). Here the writer's ``BEGIN IMMEDIATE`` waits at most ``SLICE_MS`` in
 SQLite and is retried from Python up to the same total (``BUSY_TIMEOUT_MS``), so signal
-handlers run in between; and it gives up at once when :func:`give_up_when`'s predicate
-says so (a campaign asked to stop by Ctrl-C or SIGTERM).
+handlers run in between; and it gives up at once when the campaign's stop predicate
+says so (a campaign asked to stop by Ctrl-C or SIGTERM;
+store/outage.py :func:`giving_up`).
 """
 
 from __future__ import annotations
 
 import sqlite3
 import time
-from collections.abc import Callable
 from typing import Any
 
+from orchestrator.store.outage import giving_up
 from orchestrator.store.sessions import BUSY_TIMEOUT_MS
 
 SLICE_MS = 200  # SQLite's own wait per try: how soon a signal handler gets to run
-
-_give_up: Callable[[], bool] | None = None
-
-
-def give_up_when(predicate: Callable[[], bool] | None) -> None:
-    """From now on (None: no longer) a write waiting for the lock gives up once this is true."""
-    global _give_up
-    _give_up = predicate
 
 
 def begin_immediate(conn: Any) -> None:
@@ -35,7 +28,7 @@ def begin_immediate(conn: Any) -> None:
     raised as SQLAlchemy's OperationalError (the store names the lock's holder from it)."""
     deadline = time.monotonic() + BUSY_TIMEOUT_MS / 1000
     raw = conn.connection.driver_connection
-    while time.monotonic() < deadline and not (_give_up is not None and _give_up()):
+    while time.monotonic() < deadline and not giving_up():
         try:
             raw.execute("BEGIN IMMEDIATE")
             return

@@ -29,6 +29,22 @@ _SQLITE_BUSY = ("SQLITE_BUSY", "SQLITE_LOCKED")
 
 T = TypeVar("T")
 
+# Set by a campaign run (runner.run_campaign): true once a stop was asked for (Ctrl-C,
+# SIGTERM). From then on nothing waits for the database: not an outage's back-off here,
+# not another process's SQLite lock (lock_wait.py).
+_give_up: Callable[[], bool] | None = None
+
+
+def give_up_when(predicate: Callable[[], bool] | None) -> None:
+    """From now on (None: no longer) a wait for the database ends once this is true."""
+    global _give_up
+    _give_up = predicate
+
+
+def giving_up() -> bool:
+    """Whether a stop was asked for, so that no wait for the database should go on."""
+    return _give_up is not None and _give_up()
+
 
 def is_outage(exc: DBAPIError, *, opened: bool) -> bool:
     """Whether ``exc`` means "the database is not answering now" rather than a fault.
@@ -55,7 +71,8 @@ def is_outage(exc: DBAPIError, *, opened: bool) -> bool:
 
 def waited_out(attempt: Callable[[], T], give_up_after_s: float, what: str) -> T:
     """``attempt()``, tried again on an outage (``OutageSeen``) with back-off doubling from
-    FIRST_DELAY_S to MAX_DELAY_S, until ``give_up_after_s`` have passed; then its error."""
+    FIRST_DELAY_S to MAX_DELAY_S, until ``give_up_after_s`` have passed or a stop was asked
+    for; then its error."""
     deadline = time.monotonic() + give_up_after_s
     delay = FIRST_DELAY_S
     while True:
@@ -63,7 +80,7 @@ def waited_out(attempt: Callable[[], T], give_up_after_s: float, what: str) -> T
             return attempt()
         except OutageSeen as seen:
             left = deadline - time.monotonic()
-            if left <= 0:
+            if left <= 0 or giving_up():
                 raise seen.error from seen.error.__cause__
             log.warning("%s: the database does not answer (%s); trying again", what, seen.error)
             time.sleep(min(delay, left))

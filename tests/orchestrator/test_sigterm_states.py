@@ -62,6 +62,31 @@ def test_sigterm_while_another_connection_holds_the_database_locked(tmp_path: Pa
     ]
 
 
+def test_a_worker_sigterm_while_another_connection_holds_the_database_locked(
+    tmp_path: Path,
+) -> None:
+    # The same state for a multi-rig worker (tentacle run --worker): the write gives up at
+    # once and the worker stops as stopped (143), not as failed or as bad input.
+    path = write_campaign(tmp_path, query="&realtime=1", trials=1, cycles=2)
+    proc = tentacle("run", str(path), "--worker", "w1", cwd=tmp_path)
+    db = tmp_path / "r.db"
+    wait_for(lambda: len(rows(db, "status = 'running'")) == 1, proc)
+    holder = sqlite3.connect(db, isolation_level=None)
+    try:
+        holder.execute("BEGIN IMMEDIATE")
+        time.sleep(4.0)
+        proc.send_signal(signal.SIGTERM)
+        rc, err = ended_within(proc, EXIT_BOUND_S)
+    finally:
+        holder.rollback()
+        holder.close()
+    assert rc == 128 + signal.SIGTERM, err[-3000:]
+    assert "Traceback" not in err
+    log = (tmp_path / "r.log").read_text()
+    assert "stopped by SIGTERM while the database was locked" in log
+    assert PARKED in log
+
+
 @pytest.mark.parametrize(
     "query,status,servo",
     [
