@@ -54,8 +54,11 @@ PORT ?= /dev/ttyACM0
 flash: system-deps-flash firmware
 	$(MAKE) -C firmware flash PORT=$(PORT)
 
+# The suite on both cores (pytest-xdist; many tests wait on a rig's real time, so their waits
+# overlap): TEST_WORKERS=0 runs it in one process. worksteal evens out the long end-to-end tests.
+TEST_WORKERS ?= 2
 test: $(STAMP) system-deps firmware harness
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal
 
 demo: $(STAMP)
 	$(PY) -m orchestrator demo

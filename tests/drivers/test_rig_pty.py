@@ -40,7 +40,8 @@ def test_trial_over_a_pty_is_the_twin_sample_for_sample() -> None:
     cal = RigCalibration(load=LoadCellCalibration(offset_counts=twin.load_offset_counts))
     try:
         port = serial.Serial(os.ttyname(slave), baudrate=1_000_000, timeout=0.05)
-        with SerialRig(port, cal) as rig:
+        # A patient link: what is tested is the samples, not how fast a loaded machine answers.
+        with SerialRig(port, cal, settings=RigSettings(command_timeout_s=2.0)) as rig:
             rec = rig.run(wave, trial_index=3)
             assert device.fw.state.name == "PARKED"
     finally:

@@ -180,13 +180,14 @@ def test_a_renewed_lease_is_not_taken(store_url: str) -> None:
 def test_worker_names_and_single_runs_exclude_each_other(store_url: str) -> None:
     campaign_id = new_campaign(store_url)
     with Store.open(store_url) as one, Store.open(store_url) as two:
-        first = Coordinator(one, campaign_id, WorkerInfo("rig-a", grace_seconds=0.5))
+        # A grace long enough that a loaded machine's next two statements run inside it.
+        first = Coordinator(one, campaign_id, WorkerInfo("rig-a", grace_seconds=3.0))
         first.join()
         with pytest.raises(LeaseHeld, match="called 'rig-a' is running already"):
             Coordinator(two, campaign_id, WorkerInfo("rig-a")).join()
         with pytest.raises(LeaseHeld, match="worker"):
             two.claim_lease(campaign_id, new_owner())  # a single-process run is refused
-        time.sleep(0.6)  # rig-a stopped renewing: a restarted rig-a may rejoin
+        time.sleep(3.1)  # rig-a stopped renewing: a restarted rig-a may rejoin
         Coordinator(two, campaign_id, WorkerInfo("rig-a")).join()
     with Store.open(store_url) as three, Store.open(store_url) as four:
         other = new_campaign_named(three, "solo")
