@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,7 @@ def campaign_yaml(name: str, seed: int = 1, space: dict[str, str] | None = None)
     return CAMPAIGN.format(name=name, seed=seed, **(space or CONTINUOUS))
 
 
-def recording(f_hz: float, amp_deg: float, seed: int, truth: GroundTruth) -> Recording:
+def recording(f_hz: float, amp_deg: float, seed: int, truth: GroundTruth | None) -> Recording:
     """Three pressure channels and the servo angle of one trial, 200 Hz."""
     rng = np.random.default_rng(seed)
     wave = Waveform(f_hz, math.radians(amp_deg), warmup_cycles=1, measured_cycles=2)
@@ -141,3 +142,18 @@ def figure_store(path: Path) -> Path:
         add_campaign(store, "cmp-a", irregular_settings()[:6])
         add_campaign(store, "cmp-b", irregular_settings()[3:], campaign_yaml("cmp-b", seed=2))
     return path
+
+
+def compared_runs(db: Path, *names: str) -> list[Any]:
+    """The stored campaigns ``names`` of ``db`` as ``results compare`` reads them."""
+    from orchestrator.compare import Compared
+    from orchestrator.config import config_from_stored
+
+    with Store.open(f"sqlite:///{db}", create=False) as store:
+        runs = []
+        for name in names:
+            record = store.get_campaign(name)
+            assert record is not None
+            config = config_from_stored(record.yaml_text, name)
+            runs.append(Compared(name, str(db), record, store.trials(record.id), config))
+    return runs

@@ -19,7 +19,7 @@ import pytest
 
 from orchestrator.figure_style import FigureOptions, pyplot
 from orchestrator.store import Store
-from tests.orchestrator.figure_data import add_campaign, campaign_yaml
+from tests.orchestrator.figure_data import add_campaign, campaign_yaml, compared_runs
 from tests.orchestrator.test_results_compare import in_terminal
 
 OPTIMUM_RAD = 0.5
@@ -30,20 +30,6 @@ NOISY += [(4.0, 20.0, 0.40, 0.38), (5.0, 20.0, 0.39, 0.45)]
 DISCRETE = {"frequency": "{values: [0.8, 1.0], unit: ratio}", "amplitude": "{values: [20]}"}
 
 
-def loaded(db: Path, *names: str) -> list[Any]:
-    from orchestrator.compare import Compared
-    from orchestrator.config import config_from_stored
-
-    with Store.open(f"sqlite:///{db}", create=False) as store:
-        runs = []
-        for name in names:
-            record = store.get_campaign(name)
-            assert record is not None
-            config = config_from_stored(record.yaml_text, name)
-            runs.append(Compared(name, str(db), record, store.trials(record.id), config))
-    return runs
-
-
 def test_the_regret_drawn_never_rises_where_the_best_measured_trials_does(tmp_path: Path) -> None:
     from orchestrator.compare import comparison
     from orchestrator.compare_figure import comparison_figure
@@ -52,7 +38,7 @@ def test_the_regret_drawn_never_rises_where_the_best_measured_trials_does(tmp_pa
     with Store.open(f"sqlite:///{db}") as store:
         add_campaign(store, "noisy", NOISY)
         add_campaign(store, "other", NOISY[:3])
-    runs = loaded(db, "noisy", "other")
+    runs = compared_runs(db, "noisy", "other")
     doc = comparison(runs, optimum=OPTIMUM_RAD)
     # The truth, from the inputs: the optimum minus the best true value so far, in degrees.
     expected = [
@@ -114,7 +100,7 @@ def test_two_seeds_of_a_preset_share_one_optimum_each_setting_simulated_once(
         return simulate(self, frequency_hz, amplitude_rad, **kw)
 
     monkeypatch.setattr(Twin, "true_metrics", counted)
-    runs = loaded(two_seeds, "seed-1", "seed-2")
+    runs = compared_runs(two_seeds, "seed-1", "seed-2")
     _twin_optima(runs)
     assert len(calls) == 2  # the space's two settings, once each, for both campaigns
     assert runs[0].optimum == runs[1].optimum

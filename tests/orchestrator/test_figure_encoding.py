@@ -18,8 +18,13 @@ import pytest
 from matplotlib.collections import PathCollection
 
 from orchestrator.figure_style import FigureOptions, pyplot
-from orchestrator.store import Store
-from tests.orchestrator.figure_data import AMPLITUDES, F0, figure_store, irregular_settings
+from tests.orchestrator.figure_data import (
+    AMPLITUDES,
+    F0,
+    compared_runs,
+    figure_store,
+    irregular_settings,
+)
 
 
 @pytest.fixture(scope="module")
@@ -28,19 +33,11 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def draw(db: Path, which: str) -> Any:
-    from orchestrator.compare import Compared, comparison
+    from orchestrator.compare import comparison
     from orchestrator.compare_figure import comparison_figure
-    from orchestrator.config import config_from_stored
     from orchestrator.report_figures import fig5_figure
 
-    with Store.open(f"sqlite:///{db}", create=False) as store:
-        names = ("irregular",) if which == "fig5" else ("cmp-a", "cmp-b")
-        runs = []
-        for name in names:
-            record = store.get_campaign(name)
-            assert record is not None
-            config = config_from_stored(record.yaml_text, name)
-            runs.append(Compared(name, str(db), record, store.trials(record.id), config))
+    runs = compared_runs(db, *(("irregular",) if which == "fig5" else ("cmp-a", "cmp-b")))
     if which == "fig5":
         return fig5_figure(runs[0].trials, F0, FigureOptions())
     return comparison_figure(comparison(runs), runs, FigureOptions())

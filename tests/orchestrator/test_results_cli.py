@@ -18,11 +18,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from drivers.recording import GroundTruth, Recording, RecordingQuality
-from drivers.waveform import Waveform
+from drivers.recording import GroundTruth, Recording
 from orchestrator.reports import fig5_series, moving_average
 from orchestrator.store import Store
 from tests.cli_support import run
+from tests.orchestrator.figure_data import recording
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -55,28 +55,6 @@ TWIN_TRIALS = [
     (1.90, 20.0, 0.47, 0.26, 0.031),
 ]
 F0 = 3.2
-
-
-def recording(f_hz: float, amp_deg: float, seed: int, truth: GroundTruth | None) -> Recording:
-    rng = np.random.default_rng(seed)
-    wave = Waveform(f_hz, math.radians(amp_deg), warmup_cycles=1, measured_cycles=2)
-    n = int(wave.duration_s * 200)
-    t = np.arange(n) / 200.0
-    angle = wave.angle(t)
-    return Recording(
-        t_s=t,
-        commanded_angle_rad=angle,
-        measured_angle_rad=angle,
-        pressure_kpa=101.3 + np.outer(angle, [1.0, -0.5, 0.3]) + rng.normal(0, 0.01, (n, 3)),
-        thrust_n=rng.normal(0.02, 0.005, n),
-        pressure_counts=rng.integers(1000, 3000, (n, 3)).astype(np.int32),
-        load_counts=rng.integers(-1000, 1000, n).astype(np.int32),
-        sample_rate_hz=200.0,
-        waveform=wave,
-        quality=RecordingQuality(frames_expected=n, frames_received=n),
-        truth=truth,
-        source="sim://dragonskin?seed=1",
-    )
 
 
 class Shape:

@@ -31,11 +31,13 @@ def ended_within(proc: subprocess.Popen[str], bound_s: float) -> tuple[int, str]
     return proc.returncode, err
 
 
-def test_sigterm_while_another_connection_holds_the_database_locked(tmp_path: Path) -> None:
+def sigterm_with_the_database_locked(tmp_path: Path, *run_args: str) -> Path:
+    """``tentacle run FILE RUN_ARGS`` stopped by SIGTERM while the test holds SQLite's write
+    lock; checks it stopped within the bound, as stopped, the servo parked. The file."""
     # realtime=1: the trial lasts seconds, so the lock is taken while it plays and the
     # runner then waits on it to store the trial.
     path = write_campaign(tmp_path, query="&realtime=1", trials=1, cycles=2)
-    proc = tentacle("run", str(path), "--lease-grace", "1", cwd=tmp_path)
+    proc = tentacle("run", str(path), *run_args, cwd=tmp_path)
     db = tmp_path / "r.db"
     wait_for(lambda: len(rows(db, "status = 'running'")) == 1, proc)
     holder = sqlite3.connect(db, isolation_level=None)
@@ -52,6 +54,12 @@ def test_sigterm_while_another_connection_holds_the_database_locked(tmp_path: Pa
     log = (tmp_path / "r.log").read_text()
     assert "stopped by SIGTERM while the database was locked" in log
     assert PARKED in log
+    return path
+
+
+def test_sigterm_while_another_connection_holds_the_database_locked(tmp_path: Path) -> None:
+    path = sigterm_with_the_database_locked(tmp_path, "--lease-grace", "1")
+    db = tmp_path / "r.db"
     # The attempt could not be stored: the next start settles it interrupted and re-runs it.
     again = tentacle("run", str(path), "--resume", cwd=tmp_path)
     rc, err = ended_within(again, 120)
@@ -67,24 +75,7 @@ def test_a_worker_sigterm_while_another_connection_holds_the_database_locked(
 ) -> None:
     # The same state for a multi-rig worker (tentacle run --worker): the write gives up at
     # once and the worker stops as stopped (143), not as failed or as bad input.
-    path = write_campaign(tmp_path, query="&realtime=1", trials=1, cycles=2)
-    proc = tentacle("run", str(path), "--worker", "w1", cwd=tmp_path)
-    db = tmp_path / "r.db"
-    wait_for(lambda: len(rows(db, "status = 'running'")) == 1, proc)
-    holder = sqlite3.connect(db, isolation_level=None)
-    try:
-        holder.execute("BEGIN IMMEDIATE")
-        time.sleep(4.0)
-        proc.send_signal(signal.SIGTERM)
-        rc, err = ended_within(proc, EXIT_BOUND_S)
-    finally:
-        holder.rollback()
-        holder.close()
-    assert rc == 128 + signal.SIGTERM, err[-3000:]
-    assert "Traceback" not in err
-    log = (tmp_path / "r.log").read_text()
-    assert "stopped by SIGTERM while the database was locked" in log
-    assert PARKED in log
+    sigterm_with_the_database_locked(tmp_path, "--worker", "w1")
 
 
 @pytest.mark.parametrize(
