@@ -15,10 +15,13 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import TYPE_CHECKING
 
 from drivers.recording import Recording
 from drivers.waveform import Waveform
+
+if TYPE_CHECKING:
+    from orchestrator.protocols import RunsTrials
 
 
 @dataclass(frozen=True)
@@ -137,22 +140,6 @@ def plan_trial(
     return TrialPlan(trial_index, tuple(acquire), recover)
 
 
-class RigLike(Protocol):
-    """What a plan needs from a rig (``drivers.rig.SerialRig`` provides it)."""
-
-    def tare(self, trial_index: int = 0) -> object: ...
-
-    def run(
-        self,
-        waveform: Waveform,
-        *,
-        trial_index: int,
-        abort_check: Callable[[], None] | None = None,
-    ) -> Recording: ...
-
-    def park(self) -> object: ...
-
-
 @dataclass
 class StepTimes:
     """Wall seconds spent per kind of step, so the host overhead can be told from tank time."""
@@ -165,7 +152,7 @@ class StepTimes:
 
 def execute(
     steps: Sequence[Step],
-    rig: RigLike,
+    rig: RunsTrials,
     *,
     wait: Callable[[float], None] = time.sleep,
     should_stop: Callable[[], bool] = lambda: False,

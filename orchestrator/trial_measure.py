@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from drivers.recording import Recording
     from estimators.types import Scores, ShapeSeries
     from orchestrator.config import CampaignConfig, TwiConfig
-    from orchestrator.protocols import Estimator, Rig
+    from orchestrator.protocols import Estimator, RunsTrials
 
 # The plan steps whose time is the trial's own physical time on the hardware.
 RIG_STEPS = ("Tare", "Settle", "RunWaveform", "Park")
@@ -209,7 +209,7 @@ def _judge(config: CampaignConfig, estimator: Estimator, got: _Partial) -> Verdi
 def measure_trial(
     config: CampaignConfig,
     plan: TrialPlan,
-    rig: Rig,
+    rig: RunsTrials,
     estimator: Estimator,
     *,
     wait: Callable[[float], None],
