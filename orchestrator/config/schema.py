@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import datetime as dt
 import math
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from orchestrator.optimiser.acquisitions import ACQUISITIONS
 from orchestrator.plain_text import PlainName
 
 # The natural bending frequency in air the paper measured for each material (Hz).
@@ -290,10 +291,16 @@ class SweepConfig(ConfigModel):
         return [(f, a) for a in self.amplitude_deg for f in freqs]
 
 
+# The names the acquisitions' registry knows (a torch-free table; a new acquisition is one new
+# module there). mypy cannot read a Literal built from a tuple, so it sees a str.
+if TYPE_CHECKING:
+    AcquisitionName = str
+else:
+    AcquisitionName = Literal[ACQUISITIONS]
+
+
 class OptimiserConfig(ConfigModel):
-    acquisition: Literal["ei_plus", "ei_per_second_plus", "log_ei", "ucb", "random", "grid"] = (
-        "ei_plus"
-    )
+    acquisition: AcquisitionName = "ei_plus"
     exploration_ratio: float = Field(default=0.8, ge=0, le=10)
     initial_design: int = Field(default=4, ge=1, le=1000)
     seed: int = Field(default=0, ge=0, le=2**32 - 1)

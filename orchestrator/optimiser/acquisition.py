@@ -1,9 +1,8 @@
-"""Acquisition functions by name, and the map that keeps their optimiser inside the rig's limits.
+"""The acquisition to maximise, built by name, and the map that keeps its search in the limits.
 
-All EI variants use bayesopt's noisy incumbent: the best *posterior mean* at the observed
-settings, not the best raw observation, so one lucky noisy reading does not stall the search.
-EI is maximised in log space (BoTorch's LogExpectedImprovement: same maximiser as EI, without
-its vanishing gradients); the stored value is EI itself for the ``*_plus`` variants.
+Each acquisition is a class in its own module under ``orchestrator/optimiser/acquisitions/``,
+registered there by name; :func:`make` builds one. :class:`BoxMap` and :class:`OnBox` let
+L-BFGS-B search a unit box that maps onto the feasible settings only.
 """
 
 from __future__ import annotations
@@ -11,47 +10,12 @@ from __future__ import annotations
 import math
 
 import torch
-from botorch.acquisition import AcquisitionFunction, LogExpectedImprovement, UpperConfidenceBound
+from botorch.acquisition import AcquisitionFunction
 from torch import Tensor
 
+from orchestrator.optimiser.acquisitions import load
 from orchestrator.optimiser.predictive import CachedPosterior
 from orchestrator.optimiser.space import Choice, SearchSpace
-
-ACQUISITIONS = ("ei_plus", "ei_per_second_plus", "log_ei", "ucb", "random", "grid")
-MODEL_ACQUISITIONS = ("ei_plus", "ei_per_second_plus", "log_ei", "ucb")
-
-
-# The incumbent is sought among this many best-observed settings: the best posterior mean
-# sits at (or next to) a high observation, and predicting at all n inputs costs an n x n solve.
-INCUMBENT_CANDIDATES = 64
-
-
-def incumbent(model: CachedPosterior) -> Tensor:
-    """Best posterior mean at the observed settings (outcome units)."""
-    import gpytorch
-
-    x = model.train_inputs[0]
-    y = model.train_targets  # standardised, same order as x
-    if x.shape[-2] > INCUMBENT_CANDIDATES:
-        x = x[torch.topk(y, INCUMBENT_CANDIDATES).indices]
-    # Only the mean is needed: skipping the variances avoids another solve.
-    with torch.no_grad(), gpytorch.settings.skip_posterior_variances(True):
-        return model.posterior(x).mean.max()
-
-
-class LogEIPerSecond(AcquisitionFunction):
-    """log(EI(x) / T(x)) with ``T = exp(mean of a GP on log duration)`` (bayesopt's EI/s)."""
-
-    def __init__(
-        self, model: CachedPosterior, best_f: Tensor, duration_model: CachedPosterior
-    ) -> None:
-        super().__init__(model)
-        self.log_ei = LogExpectedImprovement(model, best_f=best_f)
-        self.duration_model = duration_model
-
-    def forward(self, X: Tensor) -> Tensor:
-        log_t = self.duration_model.posterior(X).mean.squeeze(-1).squeeze(-1)
-        return self.log_ei(X) - log_t
 
 
 def make(
@@ -61,22 +25,7 @@ def make(
     ucb_beta: float = 2.0,
 ) -> AcquisitionFunction:
     """The acquisition to *maximise* for ``name`` on the (unit-box) model."""
-    if name in ("ei_plus", "log_ei"):
-        return LogExpectedImprovement(model, best_f=incumbent(model))
-    if name == "ei_per_second_plus":
-        if duration_model is None:
-            return LogExpectedImprovement(model, best_f=incumbent(model))
-        return LogEIPerSecond(model, incumbent(model), duration_model)
-    if name == "ucb":
-        return UpperConfidenceBound(model, beta=ucb_beta)
-    raise ValueError(f"acquisition must be one of {MODEL_ACQUISITIONS}, got {name!r}")
-
-
-def reported_value(name: str, raw: float) -> float:
-    """What the store keeps: EI (or EI per second) for the plus variants, else the raw value."""
-    if name in ("ei_plus", "ei_per_second_plus"):
-        return math.exp(raw) if raw > -700 else 0.0
-    return raw
+    return load(name)(ucb_beta).build(model, duration_model)
 
 
 class BoxMap:

@@ -118,7 +118,7 @@ def excluding(
 def _observed_incumbent(
     acqf: AcquisitionFunction, observed_model: SingleTaskGP, rig_code: float | None
 ) -> None:
-    from orchestrator.optimiser.acquisition import incumbent
+    from orchestrator.optimiser.acquisitions._incumbent import incumbent
     from orchestrator.optimiser.predictive import CachedPosterior
 
     best: Tensor | None = None

@@ -24,6 +24,12 @@ from numpy.typing import NDArray
 
 from orchestrator.optimiser import acquisition as acq
 from orchestrator.optimiser import model as gp
+from orchestrator.optimiser.acquisitions import (
+    ACQUISITIONS,
+    PLAN_ACQUISITIONS,
+    ModelAcquisition,
+    load,
+)
 from orchestrator.optimiser.design import (
     design_candidates,
     enumerate_feasible,
@@ -85,7 +91,8 @@ class Proposer:
     """Proposes the next setting for a campaign.
 
     ``acquisition``: ``ei_plus`` (default, bayesopt's expected-improvement-plus),
-    ``ei_per_second_plus``, ``log_ei``, ``ucb``, ``random`` or ``grid`` (``grid`` is a list of
+    ``ei_per_second_plus``, ``log_ei``, ``ucb`` (the model acquisitions, one class each in
+    orchestrator/optimiser/acquisitions/), ``random`` or ``grid`` (``grid`` is a list of
     settings tried in order; without one, a 7 x 3 sweep of the space).
 
     ``rig_input`` (campaign ``rigs.differ``): the model takes the rig as a categorical input
@@ -109,8 +116,8 @@ class Proposer:
         fit_subset: int = gp.FIT_SUBSET,
         rig_input: bool = False,
     ) -> None:
-        if acquisition not in acq.ACQUISITIONS:
-            raise ValueError(f"acquisition must be one of {acq.ACQUISITIONS}, got {acquisition!r}")
+        if acquisition not in ACQUISITIONS:
+            raise ValueError(f"acquisition must be one of {ACQUISITIONS}, got {acquisition!r}")
         if not (math.isfinite(exploration_ratio) and exploration_ratio >= 0):
             raise ValueError(f"exploration_ratio must be >= 0, got {exploration_ratio!r}")
         if initial_design < 0:
@@ -130,6 +137,10 @@ class Proposer:
         self.num_restarts = int(num_restarts)
         self.fit_subset = int(fit_subset)
         self.rig_input = bool(rig_input)
+        # The model phase's acquisition (None for random and grid, which need no model).
+        self.model_acquisition: ModelAcquisition | None = (
+            None if acquisition in PLAN_ACQUISITIONS else load(acquisition)(self.ucb_beta)
+        )
         self.grid: tuple[Setting, ...] | None = None
         if acquisition == "grid":
             from orchestrator.optimiser.design import grid_design
@@ -291,11 +302,13 @@ class Proposer:
     ) -> Proposal:
         from orchestrator.optimiser import pending as believer
 
+        chosen = self.model_acquisition
+        assert chosen is not None  # random and grid returned before the model phase
         warm = warm_start or {}
         observed, model, fit_s, hp = self._objective(completed, warm, pending, rigs)
         code = None if rigs is None else rigs.rig_code  # the model seen at the target rig
         duration_model = None
-        if self.acquisition == "ei_per_second_plus":
+        if chosen.fits_duration:
             timed = [(o, o.duration_s) for o in completed if o.duration_s is not None]
             if len(timed) >= 2:
                 xt = self.space.to_unit([[o.frequency_hz, o.amplitude_deg] for o, _ in timed])
@@ -308,12 +321,12 @@ class Proposer:
         # The search evaluates the posterior hundreds of times: do the training solves once.
         fitted = CachedPosterior(model, rig_code=code)
         duration = CachedPosterior(duration_model) if duration_model is not None else None
-        acqf = acq.make(self.acquisition, fitted, duration, self.ucb_beta)
+        acqf = chosen.build(fitted, duration)
         acqf = believer.excluding(acqf, self.space, pending, observed, code)
         x, value = self._maximise(acqf, abandoned, raw_seed)
         retries = 0
         first_posterior = self._posterior(fitted, x)
-        if self.acquisition in ("ei_plus", "ei_per_second_plus"):
+        if chosen.overexploit_rule:
             # Expected-improvement-plus (bayesopt): a point whose posterior std is below
             # exploration_ratio * noise std is over-exploiting; scale the kernel's signal
             # variance by the iteration count, then by further factors of 10, and maximise
@@ -325,7 +338,7 @@ class Proposer:
                 retries += 1
                 # The same fit with its signal variance scaled (noise, mean, data unchanged).
                 current = CachedPosterior(model, signal_variance_factor=factor, rig_code=code)
-                acqf = acq.make(self.acquisition, current, duration, self.ucb_beta)
+                acqf = chosen.build(current, duration)
                 acqf = believer.excluding(acqf, self.space, pending, observed, code)
                 x, value = self._maximise(acqf, abandoned, raw_seed)
                 std = self._posterior(current, x)[1]
@@ -335,7 +348,7 @@ class Proposer:
         return Proposal(
             setting=setting,
             phase="model",
-            acquisition_value=acq.reported_value(self.acquisition, value),
+            acquisition_value=chosen.reported_value(value),
             posterior_mean=mean if self.maximize else -mean,
             posterior_std=std,
             overexploit_retries=retries,
