@@ -22,8 +22,9 @@ the proposal re-derived from its inputs.
 
 The EI incumbent is the best posterior mean at the target rig over the observed settings
 (whichever rig measured them); past 64 observations it is sought among the 64 best-observed,
-over all rigs, as for one rig (acquisition.INCUMBENT_CANDIDATES). Past ``fit_subset``
-observations the hyperparameters are fitted on an evenly spaced subset, as for one rig.
+over all rigs, as for one rig (``INCUMBENT_CANDIDATES``, acquisitions/_incumbent.py). Past
+``fit_subset`` observations the hyperparameters are fitted on an evenly spaced subset, as for
+one rig.
 
 The initial design, grid and random phases ignore the rig (one design for all rigs); the
 duration model of EI per second is shared by the rigs (a trial's duration follows its
