@@ -1,4 +1,5 @@
-"""Package boundaries and torch-free command paths, checked on the real import graph."""
+"""Package boundaries, import cycles and torch-free command paths, checked on the real
+import graph (read from the source with ``ast``)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("torch", "botorch", "gpytorch", "cv2", "matplotlib")
+PACKAGES = ("orchestrator", "drivers", "estimators")
 
 
 def _imported_top_packages(package: str, *, outside: str | None = None) -> set[str]:
@@ -79,3 +81,162 @@ def test_light_commands_do_not_import_torch(argv: list[str], tmp_path: Path) -> 
     # results list on a missing database is a user error (2); the others succeed.
     assert rc in (0, 2)
     assert heavy == []
+
+
+# ------------------------------------------------------------------------- import cycles
+
+
+def _modules() -> dict[str, Path]:
+    """Dotted module name -> source file, for every module of the three packages."""
+    found: dict[str, Path] = {}
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return found
+
+
+def _imported_names(name: str, path: Path) -> set[str]:
+    """The dotted names every import statement of the module asks for. ALL of them count:
+    module level, inside a function (lazy) and under ``if TYPE_CHECKING`` alike, since each
+    ties the two modules together; ``from a import b`` asks for ``a.b`` (a submodule if
+    there is one, else a name of ``a``)."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # relative: up from this module's package
+                up = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*up, *([node.module] if node.module else [])])
+            names.update(f"{base}.{alias.name}" for alias in node.names)
+    return names
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """module -> the modules of the three packages it imports (each name resolved to the
+    longest module it names: ``orchestrator.store.Store`` is ``orchestrator.store``)."""
+    modules = _modules()
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        targets = set()
+        for wanted in _imported_names(name, path):
+            while wanted and wanted not in modules:
+                wanted = wanted.rpartition(".")[0]
+            if wanted and wanted != name:
+                targets.add(wanted)
+        graph[name] = targets
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for target in sorted(graph[node]):
+            if target not in index:
+                visit(target)
+                low[node] = min(low[node], low[target])
+            elif target in stack:
+                low[node] = min(low[node], index[target])
+        if low[node] == index[node]:
+            component = []
+            while (member := stack.pop()) != node:
+                component.append(member)
+            component.append(node)
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return found
+
+
+def test_cycle_finder_finds_a_known_cycle() -> None:
+    # a -> b -> c -> a is one cycle; d -> a hangs off it; e stands alone.
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
+    assert _cycles(graph) == [["a", "b", "c"]]
+
+
+def test_no_import_cycles() -> None:
+    graph = _import_graph()
+    described = [
+        " <-> ".join(cycle)
+        + " ("
+        + "; ".join(f"{a} -> {b}" for a in cycle for b in sorted(graph[a] & set(cycle)))
+        + ")"
+        for cycle in _cycles(graph)
+    ]
+    assert described == [], "import cycles:\n" + "\n".join(described)
+
+
+# ---------------------------------------------------------------------- the store's edges
+
+
+def test_store_neither_prints_nor_imports_the_cli() -> None:
+    # The persistence package returns data; tables, consoles and commands live above it.
+    forbidden = (
+        "rich",
+        "typer",
+        "orchestrator.cli",
+        "orchestrator.commands",
+        "orchestrator.display",
+        "orchestrator.terminal",
+        "orchestrator.table_fit",
+        "orchestrator.results_tables",
+    )
+    offenders = set()
+    for name, path in _modules().items():
+        if not (name + ".").startswith("orchestrator.store."):
+            continue
+        for wanted in _imported_names(name, path):
+            if any(wanted == f or wanted.startswith(f + ".") for f in forbidden):
+                offenders.add(f"{name} imports {wanted}")
+    assert sorted(offenders) == []
+
+
+def _private_store_calls(source: str) -> list[str]:
+    """``store._x`` / ``self.store._x`` / ``run_store._x``: a private attribute of a Store
+    reached into (dunders aside), as ``line: expression``."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Attribute) or not node.attr.startswith("_"):
+            continue
+        owner = node.value
+        owner_name = getattr(owner, "id", None) or getattr(owner, "attr", "")
+        if not node.attr.startswith("__") and (
+            owner_name == "store" or owner_name.endswith("_store")
+        ):
+            found.append(f"{node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+def test_private_store_call_finder() -> None:
+    source = "with self.store._reading() as s:\n    store._writing(); store.writing(); x._y\n"
+    assert sorted(_private_store_calls(source)) == ["1: self.store._reading", "2: store._writing"]
+
+
+def test_nothing_outside_the_store_calls_its_private_methods() -> None:
+    # The transaction API (reading(), writing()) is public; the tests' own scaffolding (a raw
+    # engine to damage a database on purpose) is left out of the scan.
+    outside = [
+        path
+        for top in (*PACKAGES, "benchmarks")
+        for path in sorted((ROOT / top).rglob("*.py"))
+        if not path.is_relative_to(ROOT / "orchestrator" / "store")
+    ]
+    calls = [
+        f"{path.relative_to(ROOT)}:{call}"
+        for path in outside
+        for call in _private_store_calls(path.read_text(encoding="utf-8"))
+    ]
+    assert calls == []
