@@ -50,7 +50,7 @@ def _url(db: str | None) -> str | None:
     """A plain path means an SQLite file, as for ``tentacle results --db``."""
     if db is None:
         return None
-    from orchestrator.commands.results import db_url
+    from orchestrator.commands.results_common import db_url
 
     return db_url(db)
 

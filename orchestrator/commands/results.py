@@ -3,21 +3,33 @@
 Listing commands print a rich table, or with ``--json`` exactly one JSON document on stdout.
 Start-up stays light (no torch, pandas or matplotlib at import): ``results list`` only needs
 SQLAlchemy. The database is ``results.db`` in the current folder unless ``--db`` names
-another (an SQLAlchemy URL, or a plain file path taken as SQLite).
+another (an SQLAlchemy URL, or a plain file path taken as SQLite). The options and helpers
+every results command shares (this one, compare, rigs) are in results_common.py.
 """
 
 from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
 from orchestrator.commands.figure_options import DpiOption, FormatOption, WidthOption
+from orchestrator.commands.results_common import (
+    DEFAULT_DB,
+    DbOption,
+    JsonOption,
+    NameArg,
+    campaign_in,
+    db_url,
+    emit_json,
+    objective_direction,
+    open_store,
+    results_console,
+    stored_config,
+)
 from orchestrator.errors import UserInputError
 
 app = typer.Typer(
@@ -25,84 +37,6 @@ app = typer.Typer(
     help="Query, export, plot and re-score the trials in the results database.",
     no_args_is_help=True,
 )
-
-DEFAULT_DB = "sqlite:///results.db"
-DbOption = Annotated[
-    str,
-    typer.Option(
-        "--db",
-        help="Results database: an SQLAlchemy URL or a file path (default: ./results.db).",
-        metavar="URL",
-    ),
-]
-JsonOption = Annotated[bool, typer.Option("--json", help="Print one JSON document on stdout.")]
-NameArg = Annotated[str, typer.Argument(help="Campaign name.")]
-
-
-def db_url(db: str) -> str:
-    """A plain path means an SQLite file; anything with ``://`` is an SQLAlchemy URL.
-
-    An empty value or an in-memory database is refused (UserInputError): it stores nothing.
-    """
-    from orchestrator.database_url import cli_db_url
-
-    return cli_db_url(db)
-
-
-def open_store(db: str, *, readonly: bool = True) -> Any:
-    """Open an existing results database (read-only unless asked); bad paths exit 2."""
-    from orchestrator.store import Store, StoreError
-
-    try:
-        return Store.open(db_url(db), create=False, readonly=readonly)
-    except StoreError as exc:
-        raise UserInputError(f"--db {_shown(db)}: {exc}") from None
-
-
-def _shown(db: str) -> str:
-    """The --db value fit for a message: a URL's password masked."""
-    from sqlalchemy.engine import make_url
-    from sqlalchemy.exc import ArgumentError
-
-    try:
-        return make_url(db_url(db)).render_as_string(hide_password=True) if "://" in db else db
-    except ArgumentError:
-        return db
-
-
-@contextmanager
-def campaign_in(name: str, db: str, *, readonly: bool = True) -> Iterator[tuple[Any, Any]]:
-    """The store (closed afterwards) and the named campaign's record; user errors exit 2."""
-    store = open_store(db, readonly=readonly)
-    try:
-        yield store, find_campaign(store, name, db)
-    finally:
-        store.close()
-
-
-def find_campaign(store: Any, name: str, db: str) -> Any:
-    record = store.get_campaign(name)
-    if record is None:
-        import difflib
-
-        known = [c.name for c in store.list_campaigns()]
-        hint = difflib.get_close_matches(name, known, n=1)
-        more = f"; did you mean {hint[0]!r}?" if hint else ""
-        listing = f" (it holds: {', '.join(known)})" if known else " (it holds no campaigns)"
-        raise UserInputError(f"no campaign named {name!r} in {db}{more}{listing}")
-    return record
-
-
-def emit_json(document: Any) -> None:
-    from orchestrator.store.blobs import jsonable
-
-    sys.stdout.write(json.dumps(jsonable(document), indent=2, allow_nan=False) + "\n")
-
-
-def _console() -> Any:
-    from orchestrator.terminal import table_console
-
-    return table_console()  # piped: 200 columns; user text literal (no markup)
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
@@ -115,24 +49,6 @@ def _deg(rad: float | None) -> str:
     from orchestrator.metric_registry import TIP_DEFLECTION
 
     return _fmt(TIP_DEFLECTION.to_display(rad), 4)
-
-
-def _stored_config(record: Any) -> Any:
-    """The stored campaign's config (None if its YAML no longer validates)."""
-    from orchestrator.config import config_from_stored
-
-    try:
-        return config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
-    except UserInputError:
-        return None
-
-
-def _direction(record: Any) -> tuple[str, str]:
-    """(metric, direction) of a stored campaign; its YAML was valid when it was stored."""
-    cfg = _stored_config(record)
-    if cfg is None:
-        return "objective", "maximize"
-    return cfg.objective.metric, cfg.objective.direction
 
 
 # ------------------------------------------------------------------------------ list
@@ -220,10 +136,10 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         ]
         for r in rows
     ]
-    print_table(_console(), f"Campaigns in {db}", columns, cells, min_columns=3)
+    print_table(results_console(), f"Campaigns in {db}", columns, cells, min_columns=3)
     from orchestrator.store.worker_views import print_workers
 
-    print_workers(_console(), rows)  # several rigs on one campaign (docs/multi-rig.md)
+    print_workers(results_console(), rows)  # several rigs on one campaign (docs/multi-rig.md)
 
 
 # ------------------------------------------------------------------------------ show
@@ -246,14 +162,14 @@ def show(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
     for t in trials:
         counts[t.status] = counts.get(t.status, 0) + 1
     if as_json:
-        metric, direction = _direction(record)
+        metric, direction = objective_direction(record)
         doc = campaign_json(record, counts)
         doc["objective"] = {"metric": metric, "direction": direction}
         emit_json({"campaign": doc, "units": UNITS, "trials": [trial_json(t) for t in trials]})
         return
     from orchestrator.results_tables import print_trials
 
-    print_trials(_console(), record, trials, _stored_config(record))
+    print_trials(results_console(), record, trials, stored_config(record))
 
 
 # ------------------------------------------------------------------------------ trial
@@ -292,7 +208,7 @@ def trial(
     table.add_column("value")
     from orchestrator.results_tables import objective_metric, trial_fields
 
-    objective = objective_metric(_stored_config(record))
+    objective = objective_metric(stored_config(record))
     for label, value in trial_fields(doc, UNITS, objective):
         table.add_row(label, value)
     for key, value in doc["faults"].items():
@@ -303,7 +219,7 @@ def trial(
         table.add_row(
             f"rescore {r['estimator_hash'][:12]}", f"twi={_fmt(r['twi'])} ({r['estimator']})"
         )
-    _console().print(table)
+    results_console().print(table)
 
 
 # ------------------------------------------------------------------------------ best
@@ -316,7 +232,7 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
 
     with campaign_in(name, db) as (store, record):
         trials = store.trials(record.id)
-    metric, direction = _direction(record)
+    metric, direction = objective_direction(record)
     top = best_trial(trials, direction)
     completed = sum(t.status == "completed" for t in trials)
     if as_json:
@@ -330,13 +246,13 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
             }
         )
         return
-    console = _console()
+    console = results_console()
     if top is None:
         console.print(f"{name}: no completed trial yet", soft_wrap=True)
         return
     from orchestrator.results_tables import best_line
 
-    console.print(best_line(name, top, _stored_config(record), completed), soft_wrap=True)
+    console.print(best_line(name, top, stored_config(record), completed), soft_wrap=True)
 
 
 # ------------------------------------------------------------------------------ export
@@ -482,7 +398,7 @@ def rescore(
         f"{name} re-scored with {summary['estimator']} "
         f"(TWI of the {summary['twi_frame']}-frame {summary['twi_field']})"
     )
-    print_table(_console(), title, columns, cells, min_columns=3)
+    print_table(results_console(), title, columns, cells, min_columns=3)
     if summary["skipped"]:
         print(f"skipped {len(summary['skipped'])} trials without a recording", file=sys.stderr)
 

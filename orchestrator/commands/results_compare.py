@@ -78,7 +78,7 @@ def compare(
         plot_comparison(doc, runs, plot, options)
         print(f"wrote {plot}", file=sys.stderr)
     if as_json:
-        from orchestrator.commands.results import emit_json
+        from orchestrator.commands.results_common import emit_json
 
         emit_json(doc)
         return
@@ -113,13 +113,13 @@ def _reference_optimum(runs: list[Any], optimum: float | None, twin: bool) -> fl
 
 def _load(spec: str, default_db: str) -> Any:
     """One campaign of the comparison, read whole (the store is closed afterwards)."""
-    from orchestrator.commands.results import _stored_config, campaign_in
+    from orchestrator.commands.results_common import campaign_in, stored_config
     from orchestrator.compare import Compared, parse_spec
 
     where, name = parse_spec(spec, default_db)
     with campaign_in(name, where) as (store, record):
         trials = store.trials(record.id)
-    config = _stored_config(record)
+    config = stored_config(record)
     if config is None:
         raise UserInputError(f"{spec}: the stored campaign file no longer validates")
     return Compared(spec, where, record, trials, config)
@@ -152,7 +152,7 @@ def _twin_optima(runs: list[Any]) -> None:
 
 def _print(doc: dict[str, Any]) -> None:
     """The comparison as a table that fits the terminal, in display units."""
-    from orchestrator.commands.results import _console
+    from orchestrator.commands.results_common import results_console
     from orchestrator.metric_registry import AMPLITUDE
     from orchestrator.metric_registry import metric as registry_metric
     from orchestrator.number_format import num
@@ -194,4 +194,4 @@ def _print(doc: dict[str, Any]) -> None:
             ]
         )
     title = f"{doc['objective']['direction']} {m.label}: within {pct} of {doc['reference']}"
-    print_table(_console(), title, columns, rows)
+    print_table(results_console(), title, columns, rows)

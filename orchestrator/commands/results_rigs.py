@@ -9,16 +9,16 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from orchestrator.commands.results import (
+from orchestrator.commands.results_common import (
     DEFAULT_DB,
     DbOption,
     JsonOption,
     NameArg,
-    _console,
-    _direction,
-    _stored_config,
     campaign_in,
     emit_json,
+    objective_direction,
+    results_console,
+    stored_config,
 )
 from orchestrator.errors import UserInputError
 
@@ -36,12 +36,12 @@ def rigs(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
     from orchestrator.store.rig_reads import trial_leases
 
     with campaign_in(name, db) as (store, record):
-        config = _stored_config(record)
+        config = stored_config(record)
         if config is None:
             raise UserInputError(f"campaign {name!r}: its stored campaign file no longer validates")
         trials = store.trials(record.id)
         leases = trial_leases(store, record.id)
-    metric, direction = _direction(record)
+    metric, direction = objective_direction(record)
     twi_max = direction == "maximize" if metric == "twi" else True
     doc = agreement(
         build_search_space(config),
@@ -95,7 +95,7 @@ def _shown(json_name: str, value: float | None, relative: bool = False) -> str:
 def _print(name: str, doc: dict[str, Any]) -> None:
     from orchestrator.table_fit import Column, print_table
 
-    console = _console()
+    console = results_console()
     if not doc["rigs"]:
         console.print(f"campaign {name}: no trial was run by a worker (a single-rig campaign)")
         return
