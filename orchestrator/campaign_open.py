@@ -17,7 +17,7 @@ from orchestrator.config import (
     config_hash,
 )
 from orchestrator.errors import UserInputError
-from orchestrator.estimator_choice import pin_stored_estimator
+from orchestrator.estimator_choice import campaign_estimator_hash, pin_stored_estimator
 from orchestrator.store.leases import DEFAULT_GRACE_S, LeaseHeld
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store
 from orchestrator.twi_definition import pin_stored_twi, twi_hint
@@ -99,16 +99,6 @@ def open_campaign(
         )
         log.info("campaign %s extended: %s", config.name, ", ".join(diff.allowed))
     return record
-
-
-def campaign_estimator_hash(store: Store, record: CampaignRecord) -> str | None:
-    """The estimator a campaign scores with: as recorded, else (a campaign from before the
-    record was kept) the one its last scored trial used; None if nothing was scored."""
-    _source, recorded = store.provenance(record.id)
-    if recorded is not None:
-        return recorded
-    scored = [t for t in store.trials(record.id) if t.estimator_hash]
-    return scored[-1].estimator_hash if scored else None
 
 
 def check_estimator(

@@ -3,11 +3,12 @@
 A campaign file that names no ``estimator.checkpoint`` scores with the shipped estimator of
 its tentacle's material (``CampaignConfig.estimator_name``). Before that rule, every such
 campaign scored with ``dragonskin-affine`` whatever its material: ``pin_stored_estimator``
-keeps such a campaign scoring with the estimator its trials were scored with, so a resume
-stays exact. ``estimator_mismatch`` compares the checkpoint's header (the material and the
-length it was trained on) with the campaign's tentacle; ``check_estimator_fits`` refuses a
-mismatch (or, for the material only, warns where the file allows it), for ``check``,
-``run`` and every worker alike (docs/estimator.md says why).
+keeps such a campaign scoring with the estimator its trials were scored with
+(``campaign_estimator_hash``), so a resume stays exact. ``estimator_mismatch`` compares the
+checkpoint's header (the material and the length it was trained on) with the campaign's
+tentacle; ``check_estimator_fits`` refuses a mismatch (or, for the material only, warns
+where the file allows it), for ``check``, ``run`` and every worker alike (docs/estimator.md
+says why).
 """
 
 from __future__ import annotations
@@ -79,6 +80,16 @@ def check_estimator_fits(config: CampaignConfig, estimator: Any, where: str) -> 
     return f"estimator {material}: its scores will be off (docs/estimator.md)"
 
 
+def campaign_estimator_hash(store: Store, record: CampaignRecord) -> str | None:
+    """The estimator a campaign scores with: as recorded, else (a campaign from before the
+    record was kept) the one its last scored trial used; None if nothing was scored."""
+    _source, recorded = store.provenance(record.id)
+    if recorded is not None:
+        return recorded
+    scored = [t for t in store.trials(record.id) if t.estimator_hash]
+    return scored[-1].estimator_hash if scored else None
+
+
 def pin_stored_estimator(
     store: Store, record: CampaignRecord, config: CampaignConfig
 ) -> CampaignConfig:
@@ -87,7 +98,6 @@ def pin_stored_estimator(
     estimator (a campaign from before the default followed the material); else ``config``."""
     from estimators.checkpoint import load_checkpoint
     from estimators.shipped import checkpoint_path
-    from orchestrator.campaign_open import campaign_estimator_hash
 
     if config.estimator.checkpoint is not None or config.estimator_name == LEGACY_DEFAULT:
         return config

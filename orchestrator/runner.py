@@ -42,7 +42,7 @@ from pathlib import Path
 
 from orchestrator import __version__, alerts
 from orchestrator.campaign_loop import CampaignRunner, RunOutcome, TrialTiming
-from orchestrator.campaign_open import campaign_estimator_hash, check_estimator, open_campaign
+from orchestrator.campaign_open import check_estimator, open_campaign
 from orchestrator.campaign_setup import (
     attach_log,
     build_proposer,
@@ -62,7 +62,7 @@ from orchestrator.campaign_setup import (
 from orchestrator.config import CampaignConfig, config_from_stored, config_hash, load_campaign
 from orchestrator.display import CampaignDisplay
 from orchestrator.errors import UserInputError
-from orchestrator.estimator_choice import estimator_for_resume
+from orchestrator.estimator_choice import campaign_estimator_hash, estimator_for_resume
 from orchestrator.faults import FAULT_FIELDS
 from orchestrator.interrupts import InterruptGuard
 from orchestrator.rig_session import RigLoss
