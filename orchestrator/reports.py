@@ -14,16 +14,16 @@
 
 This module prepares the data (shared with the dashboard, ``orchestrator.web.figures``);
 ``orchestrator.report_figures`` draws them in the shared style (``orchestrator.figure_style``),
-as PNG, PDF or SVG. matplotlib (Agg) and torch are imported inside the functions: importing
-this module is cheap.
+as PNG, PDF or SVG, and ``orchestrator.report_files`` writes them all into a folder. This
+module imports neither of them. matplotlib (Agg) and torch are imported inside the
+functions: importing this module is cheap.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -31,8 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
-    from orchestrator.figure_style import FigureOptions
-    from orchestrator.store import CampaignRecord, Store, TrialRecord
+    from orchestrator.store import TrialRecord
 
 log = logging.getLogger(__name__)
 
@@ -232,47 +231,3 @@ def _one_cycle(t_s: NDArray[np.float64], frequency_hz: float, n: int) -> NDArray
     start = max(float(t_s[-1]) - period, float(t_s[0]))
     targets = np.linspace(start, float(t_s[-1]), n, endpoint=False)
     return np.unique(np.clip(np.searchsorted(t_s, targets), 0, t_s.size - 1))
-
-
-def write_all(
-    store: Store,
-    record: CampaignRecord,
-    out: Path,
-    trial_index: int | None = None,
-    options: FigureOptions | None = None,
-    warn: Callable[[str], None] = log.warning,
-) -> list[Path]:
-    """All figures of a campaign into ``out`` (created), in ``options``' format; the paths.
-
-    A trial whose stored arrays are damaged is left out of its figures, and ``warn`` is
-    told which (the other trials' figures are still drawn).
-    """
-    from orchestrator.config import config_from_stored
-    from orchestrator.errors import UserInputError
-    from orchestrator.figure_style import FigureOptions
-    from orchestrator.report_figures import plot_fig5, plot_posterior, plot_trial
-    from orchestrator.report_modes import plot_modes
-    from orchestrator.store.errors import DamagedRecording
-    from orchestrator.store.views import best_trial
-
-    opts = options or FigureOptions()
-    config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
-    trials = store.trials(record.id)
-    if trial_index is not None:
-        chosen = store.trial_by_index(record.id, trial_index)
-        if chosen is None:
-            raise UserInputError(f"--trial: campaign {record.name!r} has no trial {trial_index}")
-    else:
-        chosen = best_trial(trials, config.objective.direction)
-    out.mkdir(parents=True, exist_ok=True)
-    written = [plot_fig5(trials, config.f0_hz, opts.path(out, "fig5"), opts)]
-    modes = plot_modes(store, trials, config, opts.path(out, "fig5d"), opts, warn)
-    post = plot_posterior(trials, config, opts.path(out, "posterior"), opts)
-    shown = None
-    if chosen is not None:
-        path = opts.path(out, f"trial-{chosen.index}")
-        try:
-            shown = plot_trial(store, chosen, path, config.length_m, opts)
-        except DamagedRecording as exc:
-            warn(f"{exc}; its trial figure is not drawn")
-    return [*written, *(p for p in (modes, post, shown) if p is not None)]

@@ -324,14 +324,16 @@ def plot(
       tentacle results plot dry-run --out figs
       tentacle results plot dry-run --out figs --format pdf --width single
     """
-    from orchestrator import reports, terminal
+    from orchestrator import report_files, terminal
     from orchestrator.figure_style import figure_options
 
     options = figure_options(fmt, dpi, width)
     if out.exists() and not out.is_dir():
         raise UserInputError(f"--out {out}: exists and is not a folder")
     with campaign_in(name, db) as (store, record):
-        written = reports.write_all(store, record, out, trial_index, options, warn=terminal.warning)
+        written = report_files.write_all(
+            store, record, out, trial_index, options, warn=terminal.warning
+        )
     for path in written:
         print(f"wrote {path}", file=sys.stderr)
 

@@ -1,0 +1,63 @@
+"""All the figures of a campaign written into a folder (``tentacle results plot``).
+
+The data comes from ``orchestrator.reports``, the drawing from ``orchestrator.report_figures``
+and ``orchestrator.report_modes``; this module only chooses the trial to show and writes
+each figure, leaving out (with a warning) a trial whose stored recording is damaged.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from orchestrator.figure_style import FigureOptions
+    from orchestrator.store import CampaignRecord, Store
+
+log = logging.getLogger("orchestrator.reports")  # the logger write_all always used
+
+
+def write_all(
+    store: Store,
+    record: CampaignRecord,
+    out: Path,
+    trial_index: int | None = None,
+    options: FigureOptions | None = None,
+    warn: Callable[[str], None] = log.warning,
+) -> list[Path]:
+    """All figures of a campaign into ``out`` (created), in ``options``' format; the paths.
+
+    A trial whose stored arrays are damaged is left out of its figures, and ``warn`` is
+    told which (the other trials' figures are still drawn).
+    """
+    from orchestrator.config import config_from_stored
+    from orchestrator.errors import UserInputError
+    from orchestrator.figure_style import FigureOptions
+    from orchestrator.report_figures import plot_fig5, plot_posterior, plot_trial
+    from orchestrator.report_modes import plot_modes
+    from orchestrator.store.errors import DamagedRecording
+    from orchestrator.store.views import best_trial
+
+    opts = options or FigureOptions()
+    config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
+    trials = store.trials(record.id)
+    if trial_index is not None:
+        chosen = store.trial_by_index(record.id, trial_index)
+        if chosen is None:
+            raise UserInputError(f"--trial: campaign {record.name!r} has no trial {trial_index}")
+    else:
+        chosen = best_trial(trials, config.objective.direction)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [plot_fig5(trials, config.f0_hz, opts.path(out, "fig5"), opts)]
+    modes = plot_modes(store, trials, config, opts.path(out, "fig5d"), opts, warn)
+    post = plot_posterior(trials, config, opts.path(out, "posterior"), opts)
+    shown = None
+    if chosen is not None:
+        path = opts.path(out, f"trial-{chosen.index}")
+        try:
+            shown = plot_trial(store, chosen, path, config.length_m, opts)
+        except DamagedRecording as exc:
+            warn(f"{exc}; its trial figure is not drawn")
+    return [*written, *(p for p in (modes, post, shown) if p is not None)]
