@@ -24,6 +24,17 @@ if TYPE_CHECKING:
     from sqlalchemy.orm import Session
 
 
+def _claim_campaign_lease(s: Session, campaign_id: int, owner: str, grace_s: float) -> leases.Lease:
+    """The campaign-wide lease of a single-process run, inside the caller's write
+    transaction: refused (LeaseHeld) while workers share the campaign (issue 18), else
+    ``leases.claim``. The rule joins leases and workers, so it lives above both."""
+    from orchestrator.store import workers
+
+    if schema.reached(schema.current_revision(s.connection()), schema.WORKERS_REVISION):
+        workers.refuse_live_workers(s, campaign_id)
+    return leases.claim(s, campaign_id, owner, grace_s)
+
+
 class CampaignStore(StoreBase):
     """Campaign rows and what hangs off them (not the trials)."""
 
@@ -103,7 +114,7 @@ class CampaignStore(StoreBase):
                 )
             s.flush()
             if lease_owner is not None:
-                self._fence = leases.claim(s, row.id, lease_owner, lease_grace_s)
+                self._fence = _claim_campaign_lease(s, row.id, lease_owner, lease_grace_s)
             return _campaign_record(row)
 
     def get_campaign(self, name: str) -> CampaignRecord | None:
@@ -207,7 +218,7 @@ class CampaignStore(StoreBase):
         now on every write of this store checks it is still ours."""
         with self._writing(fenced=False) as s:
             self._campaign_row(s, campaign_id)
-            lease = leases.claim(s, campaign_id, owner, grace_s)
+            lease = _claim_campaign_lease(s, campaign_id, owner, grace_s)
         self._fence = lease
         return lease
 

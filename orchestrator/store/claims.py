@@ -42,7 +42,7 @@ if TYPE_CHECKING:
     from sqlalchemy.orm import Session
 
     from orchestrator.store.records import TrialRecord
-    from orchestrator.store.store import Store
+    from orchestrator.store.sessions import StoreBase
 
 DEFAULT_TRIAL_GRACE_S = 60.0
 
@@ -110,7 +110,7 @@ OPTIMISTIC_TRIES = 3
 
 
 def claim_trial(
-    store: Store, campaign_id: int, worker: WorkerInfo, choose: Choose
+    store: StoreBase, campaign_id: int, worker: WorkerInfo, choose: Choose
 ) -> Claim | NoTrial:
     """Settle stale trials, then start what ``choose(trials, running)`` picks, atomically.
 
@@ -158,7 +158,7 @@ def _lock_campaign(s: Session, campaign_id: int) -> None:
     _refuse_single_runner(s, campaign_id)
 
 
-def _settle_stale_now(store: Store, campaign_id: int, worker: WorkerInfo) -> list[int]:
+def _settle_stale_now(store: StoreBase, campaign_id: int, worker: WorkerInfo) -> list[int]:
     """Settle stale trials under the lock, if a read sees any (most claims see none)."""
     with store._reading() as s:
         if not stale_trial_ids(s, campaign_id):
@@ -182,7 +182,9 @@ def _read_trials(s: Session, campaign_id: int) -> list[TrialRecord]:
     return campaign_trials(s, campaign_id)  # each with its worker (cross-checks, the rig input)
 
 
-def _snapshot(store: Store, campaign_id: int) -> tuple[list[TrialRecord], tuple[int, int | None]]:
+def _snapshot(
+    store: StoreBase, campaign_id: int
+) -> tuple[list[TrialRecord], tuple[int, int | None]]:
     """Every attempt of the campaign and their mark. The mark is taken from the rows read,
     not by a second query: under PostgreSQL's READ COMMITTED each statement sees its own
     snapshot, and a claim committed between two statements would slip through."""

@@ -88,11 +88,8 @@ def describe(row: CampaignLease, now: dt.datetime) -> str:
 
 
 def claim(s: Session, campaign_id: int, owner: str, grace_s: float) -> Lease:
-    """Take the campaign's lease inside the caller's write transaction, or raise LeaseHeld."""
-    from orchestrator.store import schema, workers
-
-    if schema.reached(schema.current_revision(s.connection()), schema.WORKERS_REVISION):
-        workers.refuse_live_workers(s, campaign_id)  # several workers hold it (issue 18)
+    """Take the campaign's lease inside the caller's write transaction, or raise LeaseHeld.
+    (Whether workers share the campaign is the caller's check: store/campaigns.py.)"""
     now = _now()
     expires = now + dt.timedelta(seconds=grace_s)
     host, pid = this_host(), os.getpid()
