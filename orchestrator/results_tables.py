@@ -150,3 +150,31 @@ def trial_fields(
         header, scale = display if display is not None else (key, 1.0)
         rows.append((f"true {header}", num(None if value is None else value * scale, 6)))
     return rows
+
+
+def print_workers(console: Any, campaigns: list[dict[str, Any]]) -> None:
+    """A table of the workers (only when some campaign has any), under the campaign list;
+    fitted to the terminal by whole columns (orchestrator/table_fit.py), never a cut cell."""
+    rows = [(c["name"], w) for c in campaigns for w in c.get("workers") or ()]
+    if not rows:
+        return
+    columns = [
+        Column("campaign", 0, "left"),
+        Column("worker", 0, "left"),
+        Column("state", 0, "left"),
+        Column("last heartbeat (UTC)", 1, "left"),
+        Column("running", 1),
+        Column("rig", 2, "left"),
+    ]
+    cells = [
+        [
+            campaign,
+            w["name"],
+            w["state"],
+            w["last_heartbeat"][:19],
+            "-" if w["running_trial"] is None else str(w["running_trial"]),
+            w["rig"] or "-",
+        ]
+        for campaign, w in rows
+    ]
+    print_table(console, "Workers", columns, cells, min_columns=3)

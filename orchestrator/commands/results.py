@@ -137,7 +137,7 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         for r in rows
     ]
     print_table(results_console(), f"Campaigns in {db}", columns, cells, min_columns=3)
-    from orchestrator.store.worker_views import print_workers
+    from orchestrator.results_tables import print_workers
 
     print_workers(results_console(), rows)  # several rigs on one campaign (docs/multi-rig.md)
 

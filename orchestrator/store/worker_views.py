@@ -1,4 +1,5 @@
-"""The workers of shared campaigns as ``tentacle results list`` shows them (JSON and a table).
+"""The workers of shared campaigns as ``tentacle results list`` reads them (JSON-ready dicts;
+the table is orchestrator/results_tables.py's ``print_workers``: the store prints nothing).
 
 Read two ways, like the rest of the listing: through the Store (any database), or with plain
 ``sqlite3`` for the fast path of an SQLite file (store/quick.py). A campaign run by workers
@@ -77,33 +78,3 @@ def quick_workers(con: sqlite3.Connection) -> dict[int, list[dict[str, Any]]]:
             }
         )
     return out
-
-
-def print_workers(console: Any, campaigns: list[dict[str, Any]]) -> None:
-    """A table of the workers (only when some campaign has any), under the campaign list;
-    fitted to the terminal by whole columns (orchestrator/table_fit.py), never a cut cell."""
-    from orchestrator.table_fit import Column, print_table
-
-    rows = [(c["name"], w) for c in campaigns for w in c.get("workers") or ()]
-    if not rows:
-        return
-    columns = [
-        Column("campaign", 0, "left"),
-        Column("worker", 0, "left"),
-        Column("state", 0, "left"),
-        Column("last heartbeat (UTC)", 1, "left"),
-        Column("running", 1),
-        Column("rig", 2, "left"),
-    ]
-    cells = [
-        [
-            campaign,
-            w["name"],
-            w["state"],
-            w["last_heartbeat"][:19],
-            "-" if w["running_trial"] is None else str(w["running_trial"]),
-            w["rig"] or "-",
-        ]
-        for campaign, w in rows
-    ]
-    print_table(console, "Workers", columns, cells, min_columns=3)

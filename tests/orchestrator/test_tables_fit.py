@@ -105,7 +105,7 @@ def test_check_prints_short_floats(capsys: pytest.CaptureFixture[str]) -> None:
 def test_the_workers_table_fits_without_cutting_a_cell(width: int) -> None:
     """`results list`'s workers used to be a plain rich table that cut the rig URL and the
     heartbeat to `sim://dragonski…` and `2026-12-22T14:…` at 80 columns."""
-    from orchestrator.store.worker_views import print_workers
+    from orchestrator.results_tables import print_workers
 
     workers = [
         {
