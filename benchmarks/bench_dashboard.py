@@ -52,7 +52,7 @@ def big_campaign(db: Path, n: int = N_TRIALS) -> None:
         c = store.create_campaign("big", text, "0" * 64, "bench")
         store.set_campaign_status(c.id, "completed", f"budget reached: {n} trials")
         t0 = dt.datetime(2026, 12, 1, 22, 0)
-        with store._writing() as s:  # one bulk transaction: 3,000 fsyncs would take minutes
+        with store.writing() as s:  # one bulk transaction: 3,000 fsyncs would take minutes
             for i in range(n):
                 f = float(rng.uniform(0.32, 4.8))
                 a = float(rng.choice([10.0, 20.0, 30.0]))

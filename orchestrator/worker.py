@@ -183,7 +183,7 @@ class WorkerRunner(CampaignRunner):
     def _live_workers(self) -> list[str]:
         from orchestrator.store import workers
 
-        with self.store._reading() as s:
+        with self.store.reading() as s:
             return workers.live_workers(s, self.campaign.id)
 
     def _loop(self, outcome: RunOutcome) -> tuple[CampaignStatus, str]:

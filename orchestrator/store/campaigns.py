@@ -82,7 +82,7 @@ class CampaignStore(StoreBase):
         lease_grace_s: float,
     ) -> CampaignRecord:
         now = utcnow()
-        with self._writing() as s:
+        with self.writing() as s:
             if s.scalar(select(Campaign.id).where(Campaign.name == name)) is not None:
                 raise DuplicateCampaign(f"name: a campaign called {name!r} already exists")
             row = Campaign(
@@ -118,18 +118,18 @@ class CampaignStore(StoreBase):
             return _campaign_record(row)
 
     def get_campaign(self, name: str) -> CampaignRecord | None:
-        with self._reading() as s:
+        with self.reading() as s:
             row = s.scalar(select(Campaign).where(Campaign.name == name))
             return None if row is None else _campaign_record(row)
 
     def list_campaigns(self) -> list[CampaignRecord]:
-        with self._reading() as s:
+        with self.reading() as s:
             rows = s.scalars(select(Campaign).order_by(Campaign.created_at, Campaign.id))
             return [_campaign_record(r) for r in rows]
 
     def campaign_summaries(self) -> list[dict[str, Any]]:
         """Per campaign: its record plus trial counts by status (one query)."""
-        with self._reading() as s:
+        with self.reading() as s:
             counts: dict[int, dict[str, int]] = {}
             stmt = select(Trial.campaign_id, Trial.status, func.count()).group_by(
                 Trial.campaign_id, Trial.status
@@ -161,7 +161,7 @@ class CampaignStore(StoreBase):
     def set_campaign_status(self, campaign_id: int, status: str, reason: str | None = None) -> None:
         if status not in CAMPAIGN_STATUSES:
             raise BadStatus(f"status: expected one of {CAMPAIGN_STATUSES}, got {status!r}")
-        with self._writing() as s:
+        with self.writing() as s:
             row = self._campaign_row(s, campaign_id)
             row.status = CampaignStatus(status).value
             row.status_reason = reason
@@ -176,7 +176,7 @@ class CampaignStore(StoreBase):
         reason: str = "extended",
     ) -> None:
         """Replace the campaign's YAML (after an allowed --extend), keeping the old in history."""
-        with self._writing() as s:
+        with self.writing() as s:
             row = self._campaign_row(s, campaign_id)
             now = utcnow()
             row.yaml_text = yaml_text
@@ -194,7 +194,7 @@ class CampaignStore(StoreBase):
             )
 
     def config_history(self, campaign_id: int) -> list[dict[str, Any]]:
-        with self._reading() as s:
+        with self.reading() as s:
             rows = s.scalars(
                 select(CampaignConfigVersion)
                 .where(CampaignConfigVersion.campaign_id == campaign_id)
@@ -216,26 +216,26 @@ class CampaignStore(StoreBase):
     ) -> leases.Lease:
         """Take the campaign's lease (leases.LeaseHeld if a live process holds it); from
         now on every write of this store checks it is still ours."""
-        with self._writing(fenced=False) as s:
+        with self.writing(fenced=False) as s:
             self._campaign_row(s, campaign_id)
             lease = _claim_campaign_lease(s, campaign_id, owner, grace_s)
         self._fence = lease
         return lease
 
     def renew_lease(self, lease: leases.Lease) -> bool:
-        with self._writing(fenced=False) as s:
+        with self.writing(fenced=False) as s:
             return leases.renew(s, lease)
 
     def release_lease(self, lease: leases.Lease) -> None:
         self._fence = None
-        with self._writing(fenced=False) as s:
+        with self.writing(fenced=False) as s:
             leases.release(s, lease)
 
     def lease_info(self, campaign_id: int) -> leases.LeaseInfo | None:
         """The campaign's lease as readers see it (None before revision 0002 or never run)."""
         if not self._has_leases:
             return None
-        with self._reading() as s:
+        with self.reading() as s:
             return leases.info(s, campaign_id)
 
     # ------------------------------------------------------------------ provenance
@@ -244,7 +244,7 @@ class CampaignStore(StoreBase):
         """(the campaign file's folder, the estimator hash it scores with); Nones if unknown."""
         if not self._has_leases:
             return None, None
-        with self._reading() as s:
+        with self.reading() as s:
             row = s.get(CampaignProvenance, campaign_id)
             return (None, None) if row is None else (row.source_dir, row.estimator_hash)
 
@@ -253,7 +253,7 @@ class CampaignStore(StoreBase):
     ) -> None:
         """Set the campaign's estimator hash; with ``reason`` (an allowed change) also add a
         line to its config history, so the change is on record."""
-        with self._writing() as s:
+        with self.writing() as s:
             row = self._campaign_row(s, campaign_id)
             prov = s.get(CampaignProvenance, campaign_id)
             if prov is None:

@@ -133,13 +133,13 @@ def claim_trial(
         decision = choose(trials, [t for t in trials if t.status in _RUNNING])
         if isinstance(decision, NoTrial):
             return decision
-        with store._writing() as s:
+        with store.writing() as s:
             _lock_campaign(s, campaign_id)
             now_settled = settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
             if not now_settled and _mark(s, campaign_id) == mark:
                 return _insert(s, campaign_id, worker, decision, trials, tuple(settled))
             settled += now_settled
-    with store._writing() as s:  # many workers racing: decide under the lock
+    with store.writing() as s:  # many workers racing: decide under the lock
         _lock_campaign(s, campaign_id)
         settled += settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
         trials = _read_trials(s, campaign_id)
@@ -160,10 +160,10 @@ def _lock_campaign(s: Session, campaign_id: int) -> None:
 
 def _settle_stale_now(store: StoreBase, campaign_id: int, worker: WorkerInfo) -> list[int]:
     """Settle stale trials under the lock, if a read sees any (most claims see none)."""
-    with store._reading() as s:
+    with store.reading() as s:
         if not stale_trial_ids(s, campaign_id):
             return []
-    with store._writing() as s:
+    with store.writing() as s:
         _lock_campaign(s, campaign_id)
         return settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
 
@@ -188,7 +188,7 @@ def _snapshot(
     """Every attempt of the campaign and their mark. The mark is taken from the rows read,
     not by a second query: under PostgreSQL's READ COMMITTED each statement sees its own
     snapshot, and a claim committed between two statements would slip through."""
-    with store._reading() as s:
+    with store.reading() as s:
         _refuse_single_runner(s, campaign_id)
         trials = _read_trials(s, campaign_id)
     return trials, (len(trials), max((t.id for t in trials), default=None))

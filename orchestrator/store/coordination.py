@@ -32,7 +32,7 @@ class Coordinator:
         self.lost = threading.Event()
 
     def join(self) -> workers.Membership:
-        with self.store._writing(fenced=False) as s:
+        with self.store.writing(fenced=False) as s:
             self.member = workers.join(s, self.campaign_id, self.info)
         return self.member
 
@@ -55,14 +55,14 @@ class Coordinator:
         if fence is not None and fence in self.store.fences:
             self.store.fences.remove(fence)
         if claim is not None:
-            with self.store._writing(fenced=False) as s:
+            with self.store.writing(fenced=False) as s:
                 claims.release_trial(s, claim)
 
     def renew(self) -> None:
         """One heartbeat: the worker's row and the running trial's lease."""
         with self._lock:
             claim = self.current
-        with self.store._writing(fenced=False) as s:
+        with self.store.writing(fenced=False) as s:
             if self.member is not None:
                 workers.renew(s, self.member)
             if claim is not None and not claims.renew_trial(s, claim):
@@ -72,7 +72,7 @@ class Coordinator:
     def leave(self) -> None:
         if self.member is None:
             return
-        with self.store._writing(fenced=False) as s:
+        with self.store.writing(fenced=False) as s:
             workers.leave(s, self.member)
         self.member = None
 

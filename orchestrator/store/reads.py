@@ -44,12 +44,12 @@ class TrialReads(StoreBase):
 
     def trials(self, campaign_id: int) -> list[TrialRecord]:
         """All trials of a campaign, ordered by index then attempt, with their workers."""
-        with self._reading() as s:
+        with self.reading() as s:
             workers = schema.reached(self.revision, schema.WORKERS_REVISION)
             return campaign_trials(s, campaign_id, workers=workers)
 
     def trial(self, trial_id: int) -> TrialRecord | None:
-        with self._reading() as s:
+        with self.reading() as s:
             row = s.get(Trial, trial_id)
             return None if row is None else _trial_record(row)
 
@@ -57,7 +57,7 @@ class TrialReads(StoreBase):
         self, campaign_id: int, index: int, attempt: int | None = None
     ) -> TrialRecord | None:
         """The trial at ``index`` (its last attempt unless ``attempt`` is given)."""
-        with self._reading() as s:
+        with self.reading() as s:
             stmt = select(Trial).where(Trial.campaign_id == campaign_id, Trial.index == index)
             if attempt is not None:
                 stmt = stmt.where(Trial.attempt == attempt)
@@ -68,7 +68,7 @@ class TrialReads(StoreBase):
 
     def blobs(self, trial_id: int, prefix: str = "") -> dict[str, NDArray[Any]]:
         """The trial's arrays whose names start with ``prefix``, decoded (never unpickled)."""
-        with self._reading() as s:
+        with self.reading() as s:
             stmt = select(Blob).where(Blob.trial_id == trial_id)
             if prefix:
                 stmt = stmt.where(Blob.name.startswith(prefix, autoescape=True))
@@ -110,7 +110,7 @@ class TrialReads(StoreBase):
     def rescores(
         self, campaign_id: int, trial_ids: Sequence[int] | None = None
     ) -> list[RescoreRecord]:
-        with self._reading() as s:
+        with self.reading() as s:
             stmt = select(Rescore).join(Trial).where(Trial.campaign_id == campaign_id)
             if trial_ids is not None:
                 stmt = stmt.where(Rescore.trial_id.in_(list(trial_ids)))

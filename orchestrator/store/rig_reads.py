@@ -34,7 +34,7 @@ def trial_leases(store: Store, campaign_id: int) -> list[LeaseRecord]:
     """The campaign's trial leases in trial id order (none before the workers' revision)."""
     if not schema.reached(store.revision, schema.WORKERS_REVISION):
         return []
-    with store._reading() as s:
+    with store.reading() as s:
         rows = s.scalars(
             select(TrialLease)
             .where(TrialLease.campaign_id == campaign_id)

@@ -2,7 +2,9 @@
 
 :class:`StoreBase` is what the campaign writes, the trial writes and the reads
 (``campaigns.py``, ``trials.py``, ``reads.py``) share; ``store.Store`` is all of them,
-plus opening a database.
+plus opening a database. Its transactions, ``writing()`` and ``reading()``, are public:
+code that needs several statements in one transaction (claims.py, worker.py, a benchmark's
+bulk load) uses them, never a private attribute of the Store.
 """
 
 from __future__ import annotations
@@ -97,7 +99,9 @@ class StoreBase:
             engine.dispose()
 
     @contextmanager
-    def _writing(self, *, fenced: bool = True) -> Iterator[Session]:
+    def writing(self, *, fenced: bool = True) -> Iterator[Session]:
+        """One write transaction (committed on leaving the block, rolled back on an error);
+        ``fenced``: first check that this store's leases are still its own (LeaseLost)."""
         try:
             with self._begun(self._write, "write to") as session:
                 if fenced and self._fence is not None:
@@ -112,7 +116,8 @@ class StoreBase:
             raise self._database_error("write to", exc) from exc
 
     @contextmanager
-    def _reading(self) -> Iterator[Session]:
+    def reading(self) -> Iterator[Session]:
+        """One read transaction: one consistent view of the database for the block."""
         try:
             with self._begun(self._read, "read from") as session:
                 yield session

@@ -98,7 +98,7 @@ class TrialStore(StoreBase):
             if not math.isfinite(float(value)):
                 raise ValueError(f"{name}: must be finite, got {value!r}")
         details = _as_dict(proposal)
-        with self._writing() as s:
+        with self.writing() as s:
             self._campaign_row(s, campaign_id)
             if attempt is None:
                 last = s.scalar(
@@ -176,7 +176,7 @@ class TrialStore(StoreBase):
         def write() -> None:
             nonlocal tries, wall_seconds
             tries += 1
-            with self._writing() as s:
+            with self.writing() as s:
                 row = self._trial_row(s, trial_id)
                 if TrialStatus(row.status).is_final():
                     if tries > 1 and row.status == final.value:
@@ -208,7 +208,7 @@ class TrialStore(StoreBase):
         except ValueError:
             statuses = tuple(s.value for s in TrialStatus)
             raise BadStatus(f"status: expected one of {statuses}, got {status!r}") from None
-        with self._writing() as s:
+        with self.writing() as s:
             row = self._trial_row(s, trial_id)
             row.status = parsed.value
             row.reason = reason
@@ -219,7 +219,7 @@ class TrialStore(StoreBase):
         self, campaign_id: int, reason: str = "found running at start-up"
     ) -> list[int]:
         """Mark every 'running' or 'proposed' trial of a campaign interrupted; their ids."""
-        with self._writing() as s:
+        with self.writing() as s:
             rows = s.scalars(
                 select(Trial)
                 .where(Trial.campaign_id == campaign_id, Trial.status.in_(_OPEN))
@@ -253,7 +253,7 @@ class TrialStore(StoreBase):
             blobs.update(arrays)
         encoded = encode_blobs(blobs)
         cols = score_columns(scores)
-        with self._writing() as s:
+        with self.writing() as s:
             self._trial_row(s, trial_id)
             old = s.scalar(
                 select(Rescore).where(
