@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from orchestrator.figure_style import FigureOptions
     from orchestrator.store import CampaignRecord, Store
 
-log = logging.getLogger("orchestrator.reports")  # the logger write_all always used
+log = logging.getLogger("orchestrator.reports")  # where write_all has always warned
 
 
 def write_all(

@@ -117,7 +117,9 @@ def _imported_names(name: str, path: Path) -> set[str]:
 
 def _import_graph() -> dict[str, set[str]]:
     """module -> the modules of the three packages it imports (each name resolved to the
-    longest module it names: ``orchestrator.store.Store`` is ``orchestrator.store``)."""
+    longest module it names: ``orchestrator.store.Store`` is ``orchestrator.store``). The
+    parent packages run on the way (``orchestrator/store/__init__.py`` for
+    ``orchestrator.store.leases``) are not edges: they load their submodules lazily."""
     modules = _modules()
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():
