@@ -46,7 +46,9 @@ def objective_value(config: CampaignConfig, trial: TrialRecord) -> float | None:
 
 
 def _avoided(last: TrialRecord) -> Observation:
-    return Observation(last.frequency_hz, last.amplitude_deg, None, "abandoned", rig=last.worker)
+    return Observation(
+        last.frequency_hz, last.amplitude_deg, None, TrialStatus.ABANDONED, rig=last.worker
+    )
 
 
 def _consecutive_failures(trials: Sequence[TrialRecord]) -> int:
@@ -90,7 +92,7 @@ def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SlotSta
                     last.frequency_hz,
                     last.amplitude_deg,
                     value,
-                    "completed",
+                    TrialStatus.COMPLETED,
                     duration,
                     rig=last.worker,  # None on a single-rig run
                 )

@@ -13,10 +13,13 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 from orchestrator.optimiser.space import Setting
-from orchestrator.trial_state import FINAL_STATUSES
+from orchestrator.trial_state import FINAL_VALUES, TrialStatus
 
-Status = Literal["completed", "failed", "abandoned", "interrupted"]
-STATUSES: tuple[str, ...] = FINAL_STATUSES  # the final TrialStatus values
+# An observation is of a closed trial: one of trial_state's final statuses.
+Status = Literal[
+    TrialStatus.COMPLETED, TrialStatus.FAILED, TrialStatus.ABANDONED, TrialStatus.INTERRUPTED
+]
+STATUSES: tuple[str, ...] = FINAL_VALUES
 Phase = Literal["initial", "model", "grid", "random", "cross_check"]
 
 
@@ -31,7 +34,7 @@ class Observation:
     frequency_hz: float
     amplitude_deg: float
     value: float | None = None
-    status: Status = "completed"
+    status: Status = TrialStatus.COMPLETED
     duration_s: float | None = None
     # The rig (its worker's name) that measured it; read only by a proposer whose model
     # takes the rig as an input (``Proposer(rig_input=True)``, campaign ``rigs.differ``).

@@ -37,6 +37,8 @@ from sqlalchemy import func, select, update
 from orchestrator.store.leases import LeaseHeld, LeaseLost, release_row, renew_row
 from orchestrator.store.liveness import HELD, STALE, lease_state, this_host
 from orchestrator.store.models import Campaign, CampaignLease, Trial, TrialLease
+from orchestrator.store.trial_status import write_status
+from orchestrator.trial_state import OPEN_STATUSES, TrialStatus
 
 if TYPE_CHECKING:
     from sqlalchemy.orm import Session
@@ -130,7 +132,7 @@ def claim_trial(
     for _ in range(OPTIMISTIC_TRIES):
         settled += _settle_stale_now(store, campaign_id, worker)
         trials, mark = _snapshot(store, campaign_id)
-        decision = choose(trials, [t for t in trials if t.status in _RUNNING])
+        decision = choose(trials, [t for t in trials if t.status in OPEN_STATUSES])
         if isinstance(decision, NoTrial):
             return decision
         with store._writing() as s:
@@ -143,13 +145,10 @@ def claim_trial(
         _lock_campaign(s, campaign_id)
         settled += settle_stale(s, campaign_id, f"worker {worker.name} found it stale")
         trials = _read_trials(s, campaign_id)
-        decision = choose(trials, [t for t in trials if t.status in _RUNNING])
+        decision = choose(trials, [t for t in trials if t.status in OPEN_STATUSES])
         if isinstance(decision, NoTrial):
             return decision
         return _insert(s, campaign_id, worker, decision, trials, tuple(settled))
-
-
-_RUNNING = ("running", "proposed")
 
 
 def _lock_campaign(s: Session, campaign_id: int) -> None:
@@ -203,6 +202,7 @@ def _insert(
     """The trial row and its lease, in the claim's write transaction."""
     attempt = 1 + max((t.attempt for t in trials if t.index == decision.index), default=0)
     row = _trial_row(campaign_id, decision, attempt)
+    write_status(s, row, TrialStatus.RUNNING)
     s.add(row)
     s.flush()
     now = _now()
@@ -262,14 +262,13 @@ def _finite(value: Any) -> float | None:
 
 
 def _trial_row(campaign_id: int, new: NewTrial, attempt: int) -> Trial:
-    """The trial row as ``Store.begin_trial`` writes it (status running)."""
+    """The trial row as ``Store.begin_trial`` writes it (its status set by write_status)."""
     p = new.proposal
     retries = p.get("overexploit_retries")
     return Trial(
         campaign_id=campaign_id,
         index=int(new.index),
         attempt=int(attempt),
-        status="running",
         frequency_hz=float(new.frequency_hz),
         amplitude_deg=float(new.amplitude_deg),
         ratio=_finite(new.ratio),
@@ -300,7 +299,7 @@ def _stale(s: Session, campaign_id: int, now: dt.datetime) -> list[tuple[Trial, 
     stmt = (
         select(Trial, TrialLease)
         .outerjoin(TrialLease, TrialLease.trial_id == Trial.id)
-        .where(Trial.campaign_id == campaign_id, Trial.status.in_(_RUNNING))
+        .where(Trial.campaign_id == campaign_id, Trial.status.in_(OPEN_STATUSES))
         .order_by(Trial.index, Trial.attempt)
     )
     out = []
@@ -334,9 +333,7 @@ def settle_stale(s: Session, campaign_id: int, reason: str) -> list[int]:
             )
         else:
             why = f"{reason}: left running by a run that ended without closing it"
-        trial.status = "interrupted"
-        trial.reason = why
-        trial.finished_at = now
+        write_status(s, trial, TrialStatus.INTERRUPTED, why, now=now)
         settled.append(trial.id)
     s.flush()
     return settled
@@ -351,12 +348,13 @@ class TrialFence:
     def __init__(self, claim: Claim) -> None:
         self.claim = claim
 
-    def __call__(self, s: Session) -> None:
-        row = s.execute(
-            select(TrialLease.token, TrialLease.released_at).where(
-                TrialLease.trial_id == self.claim.trial_id
-            )
-        ).first()
+    def __call__(self, s: Session, *, lock: bool = False) -> None:
+        """LeaseLost unless the lease is still this claim's; ``lock`` holds its row till
+        the transaction ends (the status write: no takeover slips in before it commits)."""
+        stmt = select(TrialLease.token, TrialLease.released_at).where(
+            TrialLease.trial_id == self.claim.trial_id
+        )
+        row = s.execute(stmt.with_for_update() if lock else stmt).first()
         if row is None or row[0] != self.claim.token or row[1] is not None:
             raise LeaseLost(
                 f"worker {self.claim.worker} lost the lease of trial {self.claim.index} "

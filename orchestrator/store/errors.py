@@ -21,16 +21,23 @@ class DuplicateCampaign(ValueError):
 CampaignExists = DuplicateCampaign  # its name before the store's errors had a module
 
 
-class TrialClosed(ValueError):
+class BadStatus(ValueError):
+    """A status that is not one of ``TrialStatus``/``CampaignStatus``, or not allowed here."""
+
+
+class IllegalTransition(BadStatus):
+    """A trial status write the lifecycle does not allow (``trial_state.TRANSITIONS``).
+
+    A BadStatus (so a ValueError): the status is one, but not allowed from where the
+    trial is, and callers that caught the old refusals of ``begin_trial`` still do."""
+
+
+class TrialClosed(IllegalTransition):
     """The trial is closed already (a final status): begin a new attempt instead."""
 
 
 class NotFound(ValueError):
     """No campaign or trial with the id given."""
-
-
-class BadStatus(ValueError):
-    """A status that is not one of ``TrialStatus``/``CampaignStatus``, or not allowed here."""
 
 
 class DamagedRecording(RunFailed, ValueError):

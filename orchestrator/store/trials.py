@@ -14,7 +14,8 @@ from numpy.typing import NDArray
 from sqlalchemy import func, select
 
 from orchestrator.store.blobs import dumps, split_arrays
-from orchestrator.store.errors import BadStatus, TrialClosed
+from orchestrator.store.claims import TrialFence
+from orchestrator.store.errors import BadStatus
 from orchestrator.store.models import Blob, Rescore, Trial
 from orchestrator.store.records import _as_dict, _attr, _float, utcnow
 from orchestrator.store.sessions import StoreBase
@@ -30,21 +31,22 @@ from orchestrator.store.trial_columns import (
     score_columns,
     write_blobs,
 )
-from orchestrator.trial_state import TrialStatus
-
-_OPEN = (TrialStatus.RUNNING.value, TrialStatus.PROPOSED.value)
+from orchestrator.store.trial_status import write_status
+from orchestrator.trial_state import (
+    FINAL_STATUSES,
+    FINAL_VALUES,
+    OPEN_STATUSES,
+    TrialStatus,
+    check_transition,
+    trial_status,
+)
 
 
 def _final(status: str) -> TrialStatus:
     """``status`` as a final TrialStatus, else BadStatus naming the allowed ones."""
-    try:
-        parsed = TrialStatus(status)
-    except ValueError:
-        parsed = None
-    if parsed is None or not parsed.is_final():
-        finals = tuple(s.value for s in TrialStatus if s.is_final())
-        raise BadStatus(f"status: expected one of {finals}, got {status!r}")
-    return parsed
+    if status not in FINAL_STATUSES:
+        raise BadStatus(f"status: expected one of {FINAL_VALUES}, got {status!r}")
+    return TrialStatus(status)
 
 
 def _results(
@@ -71,6 +73,11 @@ def _results(
 class TrialStore(StoreBase):
     """The writer's side of trials (one writer: the running campaign)."""
 
+    def _trial_fence(self, trial_id: int) -> TrialFence | None:
+        """The lease this Store's worker holds on ``trial_id`` (its status write is fenced)."""
+        held = (f for f in self.fences if isinstance(f, TrialFence))
+        return next((f for f in held if f.claim.trial_id == trial_id), None)
+
     def begin_trial(
         self,
         campaign_id: int,
@@ -82,7 +89,7 @@ class TrialStore(StoreBase):
         *,
         offset_deg: float = 0.0,
         attempt: int | None = None,
-        status: str = "running",
+        status: str = TrialStatus.RUNNING,
     ) -> int:
         """Insert a trial (status 'running' by default) and return its id.
 
@@ -92,8 +99,7 @@ class TrialStore(StoreBase):
         posterior mean/std, over-exploitation retries, fit and generation seconds go to
         columns, the whole of it to ``proposal_json``.
         """
-        if status not in (TrialStatus.PROPOSED, TrialStatus.RUNNING):
-            raise BadStatus(f"status: a new trial is 'proposed' or 'running', got {status!r}")
+        first = check_transition(None, status)  # refused before anything is written
         for name, value in (("frequency_hz", frequency_hz), ("amplitude_deg", amplitude_deg)):
             if not math.isfinite(float(value)):
                 raise ValueError(f"{name}: must be finite, got {value!r}")
@@ -112,12 +118,11 @@ class TrialStore(StoreBase):
                 campaign_id=campaign_id,
                 index=int(index),
                 attempt=int(attempt),
-                status=TrialStatus(status).value,
                 frequency_hz=float(frequency_hz),
                 amplitude_deg=float(amplitude_deg),
                 ratio=_float(ratio),
                 offset_deg=float(offset_deg),
-                started_at=utcnow() if status == TrialStatus.RUNNING else None,
+                started_at=utcnow() if first is TrialStatus.RUNNING else None,
                 proposal_phase=_attr(details, "phase", "proposal_phase"),
                 acquisition_value=_float(_attr(details, "acquisition_value")),
                 posterior_mean=_float(_attr(details, "posterior_mean")),
@@ -127,6 +132,7 @@ class TrialStore(StoreBase):
                 generation_seconds=_float(_attr(details, "generation_seconds")),
                 proposal_json=dumps(details) if details else None,
             )
+            write_status(s, row, first)
             s.add(row)
             s.flush()
             return row.id
@@ -178,20 +184,13 @@ class TrialStore(StoreBase):
             tries += 1
             with self._writing() as s:
                 row = self._trial_row(s, trial_id)
-                if TrialStatus(row.status).is_final():
-                    if tries > 1 and row.status == final.value:
-                        return  # the try an outage cut off had committed after all
-                    raise TrialClosed(
-                        f"trial_id: trial {trial_id} is already closed ({row.status}); "
-                        "begin a new attempt instead"
-                    )
-                row.status = final.value
-                row.reason = reason
+                if tries > 1 and row.status == final:
+                    return  # the try an outage cut off had committed after all
+                write_status(s, row, final, reason, fence=self._trial_fence(trial_id))
                 row.objective = _float(objective)
                 row.estimator_hash = estimator_hash
                 row.duration_seconds = _float(duration_seconds)
-                row.finished_at = utcnow()
-                if wall_seconds is None and row.started_at is not None:
+                if wall_seconds is None and row.started_at and row.finished_at:
                     wall_seconds = (row.finished_at - row.started_at).total_seconds()
                 row.wall_seconds = _float(wall_seconds)
                 for name, value in cols.values.items():
@@ -203,17 +202,10 @@ class TrialStore(StoreBase):
 
     def mark_trial(self, trial_id: int, status: str, reason: str) -> None:
         """Set a trial's status and reason (e.g. 'interrupted'), without results."""
-        try:
-            parsed = TrialStatus(status)
-        except ValueError:
-            statuses = tuple(s.value for s in TrialStatus)
-            raise BadStatus(f"status: expected one of {statuses}, got {status!r}") from None
+        trial_status(status)  # an unknown status is refused before the trial is looked up
         with self._writing() as s:
             row = self._trial_row(s, trial_id)
-            row.status = parsed.value
-            row.reason = reason
-            if parsed.is_final() and row.finished_at is None:
-                row.finished_at = utcnow()
+            write_status(s, row, status, reason, fence=self._trial_fence(trial_id))
 
     def settle_running(
         self, campaign_id: int, reason: str = "found running at start-up"
@@ -222,14 +214,12 @@ class TrialStore(StoreBase):
         with self._writing() as s:
             rows = s.scalars(
                 select(Trial)
-                .where(Trial.campaign_id == campaign_id, Trial.status.in_(_OPEN))
+                .where(Trial.campaign_id == campaign_id, Trial.status.in_(OPEN_STATUSES))
                 .order_by(Trial.index, Trial.attempt)
             ).all()
             now = utcnow()
             for row in rows:
-                row.status = TrialStatus.INTERRUPTED.value
-                row.reason = reason
-                row.finished_at = now
+                write_status(s, row, TrialStatus.INTERRUPTED, reason, now=now)
             return [row.id for row in rows]
 
     def add_rescore(
