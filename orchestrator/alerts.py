@@ -36,6 +36,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from orchestrator.trial_state import CampaignStatus
+
 # A child of the campaign logger: alert troubles land in the campaign's log file.
 log = logging.getLogger("tentacle.campaign.alerts")
 
@@ -95,9 +97,9 @@ def parse_smtp(text: str) -> tuple[str, int]:
 
 def event_of(status: str, reason: str | None) -> Event | None:
     """The alert a campaign's final status means (none for a Ctrl-C stop)."""
-    if status == "failed":
+    if status == CampaignStatus.FAILED:
         return "failed"
-    if status == "completed":
+    if status == CampaignStatus.COMPLETED:
         return "stop_at" if (reason or "").startswith("stop_at") else "completed"
     return None
 
@@ -351,7 +353,7 @@ class DatabaseWatcher:
             event = event_of(c.status, c.status_reason)
             if before is not None and before != c.status and event is not None:
                 raised.append(Alert(event, c.name, c.status_reason or c.status))
-            if c.status == "running":
+            if c.status == CampaignStatus.RUNNING:
                 last = _last_commit(self.database, c)
                 if (now - last).total_seconds() >= self.limit_s:
                     key = (c.name, str(last))

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from orchestrator.errors import UserInputError
+from orchestrator.trial_state import TrialStatus
 
 TOLERANCE = 0.02
 GRID_POINTS = 15
@@ -82,7 +83,11 @@ def best_so_far(trials: Sequence[Any], direction: str) -> dict[str, list[Any]]:
     out["best_index"] = []
     best: Any = None
     for t in sorted(trials, key=lambda t: (t.index, t.attempt)):
-        if t.status != "completed" or t.objective is None or not math.isfinite(t.objective):
+        if (
+            t.status != TrialStatus.COMPLETED
+            or t.objective is None
+            or not math.isfinite(t.objective)
+        ):
             continue
         if best is None or sign * t.objective > sign * best.objective:
             best = t  # ties keep the earlier trial, as `results best` does
@@ -107,7 +112,7 @@ def regrets(run: Compared, metric: str, direction: str) -> list[float | None] | 
     if run.optimum is None:
         return None
     sign = 1.0 if direction == "maximize" else -1.0
-    by_index = {t.index: t for t in run.trials if t.status == "completed"}
+    by_index = {t.index: t for t in run.trials if t.status == TrialStatus.COMPLETED}
     out: list[float | None] = []
     for i in run.series["best_index"]:
         truth = true_objective(by_index[i], metric)
@@ -122,7 +127,7 @@ def true_best_regrets(run: Compared, metric: str, direction: str) -> list[float 
     if run.optimum is None:
         return None
     sign = 1.0 if direction == "maximize" else -1.0
-    by_index = {t.index: t for t in run.trials if t.status == "completed"}
+    by_index = {t.index: t for t in run.trials if t.status == TrialStatus.COMPLETED}
     out: list[float | None] = []
     best: float | None = None
     for i in run.series["index"]:
@@ -359,7 +364,7 @@ def _entry(
         n_within = None
         if reference is not None:
             n_within = trials_to_within(run, r.series["best"], reference, direction, tolerance)
-    by_index = {t.index: t for t in r.trials if t.status == "completed"}
+    by_index = {t.index: t for t in r.trials if t.status == TrialStatus.COMPLETED}
     best_index = r.series["best_index"][-1] if r.series["best_index"] else None
     rows = zip(
         run,

@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from orchestrator.slots import objective_value
+from orchestrator.trial_state import EXPECTING_DATA, TrialStatus
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
@@ -56,12 +57,12 @@ def target(
     mine = [
         Setting(t.frequency_hz, t.amplitude_deg)
         for t in trials
-        if t.worker == worker and t.status in ("completed", "running", "proposed")
+        if t.worker == worker and t.status in EXPECTING_DATA
     ]
     sign = 1.0 if config.objective.direction == "maximize" else -1.0
     best: tuple[float, TrialRecord] | None = None
     for t in trials:
-        if t.status != "completed" or t.worker is None or t.worker == worker:
+        if t.status != TrialStatus.COMPLETED or t.worker is None or t.worker == worker:
             continue
         value = objective_value(config, t)
         if value is None or not math.isfinite(value):

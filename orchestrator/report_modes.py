@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from orchestrator.trial_state import TrialStatus
+
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
     from orchestrator.figure_style import FigureOptions
@@ -67,7 +69,7 @@ def trial_modes(store: Store, trial: TrialRecord, config: CampaignConfig) -> Any
 
 def pick_low_high(trials: Sequence[TrialRecord]) -> list[TrialRecord]:
     """The completed trials with the lowest and the highest TWI (one if they coincide)."""
-    scored = [t for t in trials if t.status == "completed" and t.twi is not None]
+    scored = [t for t in trials if t.status == TrialStatus.COMPLETED and t.twi is not None]
     if not scored:
         return []
     low = min(scored, key=lambda t: (t.twi, t.index))

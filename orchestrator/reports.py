@@ -29,6 +29,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from orchestrator.trial_state import TrialStatus
+
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
     from orchestrator.figure_style import FigureOptions
@@ -62,7 +64,7 @@ def moving_average(values: ArrayLike, k: int = 3) -> NDArray[np.float64]:
 
 
 def _completed(trials: Sequence[TrialRecord]) -> list[TrialRecord]:
-    return [t for t in trials if t.status == "completed"]
+    return [t for t in trials if t.status == TrialStatus.COMPLETED]
 
 
 def amplitude_groups(amplitudes: ArrayLike, max_series: int = MAX_SERIES) -> NDArray[np.float64]:

@@ -33,6 +33,7 @@ from itertools import combinations
 from typing import TYPE_CHECKING, Any
 
 from orchestrator.metric_registry import AMPLITUDE, THRUST, TIP_DEFLECTION, TWI, Metric
+from orchestrator.trial_state import TrialStatus
 
 if TYPE_CHECKING:
     from orchestrator.optimiser import SearchSpace
@@ -122,7 +123,7 @@ def settings_by_rig(space: SearchSpace, trials: Sequence[TrialRecord]) -> list[d
 
     groups: list[tuple[Setting, dict[str, list[TrialRecord]]]] = []
     for t in trials:
-        if t.status != "completed" or t.worker is None:
+        if t.status != TrialStatus.COMPLETED or t.worker is None:
             continue
         here = Setting(t.frequency_hz, t.amplitude_deg)
         for setting, by_rig in groups:
@@ -213,7 +214,7 @@ def rig_rows(
         kinds = {
             (x.rig, x.rig_identity, calibration_hash(x.calibration), x.estimator_hash) for x in own
         }
-        done = [t for t in trials if t.worker == worker and t.status == "completed"]
+        done = [t for t in trials if t.worker == worker and t.status == TrialStatus.COMPLETED]
         twis = [v for t in done if (v := _value(t, TWI)) is not None]
         out.append(
             {

@@ -56,6 +56,9 @@ class CampaignStatus(enum.StrEnum):
 # treat as pending (their data is still to come).
 OPEN_STATUSES: frozenset[TrialStatus] = frozenset({TrialStatus.PROPOSED, TrialStatus.RUNNING})
 FINAL_STATUSES: frozenset[TrialStatus] = frozenset(set(TrialStatus) - OPEN_STATUSES)
+# Measured or being measured: a setting a rig need not be sent to again (its data is
+# there or on its way; Ax's STATUSES_EXPECTING_DATA).
+EXPECTING_DATA: frozenset[TrialStatus] = OPEN_STATUSES | {TrialStatus.COMPLETED}
 # What a new row may start as (``begin_trial``; a worker's claim starts it running).
 NEW_STATUSES: frozenset[TrialStatus] = OPEN_STATUSES
 
@@ -98,4 +101,4 @@ def check_transition(old: str | None, new: str, what: str = "the trial") -> Tria
         raise TrialClosed(f"{what} is already closed ({source}); begin a new attempt instead")
     names = ", ".join(sorted(allowed)) or "nothing"
     start = "a new trial" if source is None else f"a {source} trial"
-    raise IllegalTransition(f"status: {start} cannot become {target!r} (only {names})")
+    raise IllegalTransition(f"status: {start} cannot become {target.value!r} (only {names})")

@@ -17,6 +17,7 @@ from typing import Any
 import yaml
 
 from orchestrator.config import CampaignConfig, ConfigDiff, TwiConfig
+from orchestrator.trial_state import TrialStatus
 
 
 def recorded_twi_definition(scores: dict[str, Any]) -> tuple[str, str]:
@@ -34,7 +35,7 @@ def pin_stored_twi(store: Any, record: Any, old: CampaignConfig) -> CampaignConf
     if isinstance(stored, dict) and "twi" in stored:
         return old
     for trial in store.trials(record.id):
-        if trial.status == "completed" and trial.scores:
+        if trial.status == TrialStatus.COMPLETED and trial.scores:
             field, frame = recorded_twi_definition(trial.scores)
             if (field, frame) == (old.twi.field, old.twi.frame):
                 return old

@@ -27,12 +27,11 @@ from typing import TYPE_CHECKING, Any
 
 from orchestrator.errors import RunFailed
 from orchestrator.store.claims import NewTrial, NoTrial
+from orchestrator.trial_state import OPEN_STATUSES, TrialStatus
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
     from orchestrator.store.records import TrialRecord
-
-RUNNING = ("running", "proposed")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,7 +49,7 @@ def shared_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> Share
     last: dict[int, TrialRecord] = {}
     for t in trials:
         last[t.index] = t
-    busy = {i for i, t in last.items() if t.status in RUNNING}
+    busy = {i for i, t in last.items() if t.status in OPEN_STATUSES}
     settled = [t for t in trials if t.index not in busy]
     return SharedState(
         slots=slot_state(config, settled),
@@ -122,7 +121,7 @@ class Chooser:
         if self.worker is not None and cross_check.due(self.config, trials, self.worker):
             checked = cross_check.target(self.config, self.space, trials, self.worker)
             if checked is not None:
-                done = sum(1 for o in slots.observations if o.status == "completed")
+                done = sum(1 for o in slots.observations if o.status == TrialStatus.COMPLETED)
                 details = cross_check.proposal(self.config, checked, done)
                 details["computed_from"] = self._computed_from(state, trials)
                 f, a = checked.frequency_hz, checked.amplitude_deg
@@ -173,4 +172,8 @@ def _observed_ids(trials: Sequence[TrialRecord]) -> list[int]:
     last: dict[int, TrialRecord] = {}
     for t in trials:
         last[t.index] = t
-    return [t.id for _, t in sorted(last.items()) if t.status not in (*RUNNING, "interrupted")]
+    return [
+        t.id
+        for _, t in sorted(last.items())
+        if t.status not in (*OPEN_STATUSES, TrialStatus.INTERRUPTED)
+    ]

@@ -313,12 +313,13 @@ def trial(
 def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
     """The completed trial with the best objective (the campaign's metric and direction)."""
     from orchestrator.store.views import UNITS, best_trial, trial_json
+    from orchestrator.trial_state import TrialStatus
 
     with campaign_in(name, db) as (store, record):
         trials = store.trials(record.id)
     metric, direction = _direction(record)
     top = best_trial(trials, direction)
-    completed = sum(t.status == "completed" for t in trials)
+    completed = sum(t.status == TrialStatus.COMPLETED for t in trials)
     if as_json:
         emit_json(
             {

@@ -40,6 +40,7 @@ from orchestrator.optimiser.types import (  # re-exported: their home before typ
     SearchExhausted,
     Status,
 )
+from orchestrator.trial_state import TrialStatus
 
 if TYPE_CHECKING:
     from botorch.models import SingleTaskGP
@@ -168,10 +169,11 @@ class Proposer:
         t0 = time.perf_counter()
         _check_inputs(history, warm_start)
         rigs = self._rigs(history, pending, pending_rigs, rig)  # checked in every phase
-        abandoned = [o.setting for o in history if o.status == "abandoned"]
-        done = [o.setting for o in history if o.status in ("completed", "abandoned")]
+        abandoned = [o.setting for o in history if o.status == TrialStatus.ABANDONED]
+        closed = (TrialStatus.COMPLETED, TrialStatus.ABANDONED)
+        done = [o.setting for o in history if o.status in closed]
         done += list(pending)  # running elsewhere: not proposed again while there is more
-        completed = [o for o in history if o.status == "completed"]
+        completed = [o for o in history if o.status == TrialStatus.COMPLETED]
         # Seeds follow the completed trials only: a failed or interrupted trial leaves the
         # proposal unchanged (the setting is retried), as if it had never been attempted.
         n = len(completed)

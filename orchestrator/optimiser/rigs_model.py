@@ -40,6 +40,8 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from orchestrator.trial_state import TrialStatus
+
 if TYPE_CHECKING:
     from botorch.models import MixedSingleTaskGP
     from gpytorch.kernels import Kernel
@@ -113,7 +115,7 @@ def rig_codes(
     running = tuple(_rig_name(r, f"pending_rigs[{i}]", True) for i, r in enumerate(pending_rigs))
     seen = {target, *running}
     for i, obs in enumerate(history):
-        if obs.status == "completed":
+        if obs.status == TrialStatus.COMPLETED:
             seen.add(_rig_name(obs.rig, f"history[{i}].rig", True))
     names = sorted(n for n in seen if n is not None)
     return RigCodes(((None,) if None in seen else ()) + tuple(names), target, running)

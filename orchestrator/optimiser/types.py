@@ -47,7 +47,9 @@ class Observation:
             v = getattr(self, name)
             if not isinstance(v, numbers.Real) or not math.isfinite(v):
                 raise ValueError(f"Observation.{name} must be a finite number, got {v!r}")
-        if self.status == "completed" and (self.value is None or not math.isfinite(self.value)):
+        if self.status == TrialStatus.COMPLETED and (
+            self.value is None or not math.isfinite(self.value)
+        ):
             raise ValueError(
                 f"Observation.value must be a finite number for a completed trial, "
                 f"got {self.value!r} (record the trial as failed instead)"

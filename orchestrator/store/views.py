@@ -14,6 +14,7 @@ from typing import Any
 
 from orchestrator.metric_registry import METRICS, SETTINGS, units
 from orchestrator.store.store import FAULT_FIELDS, CampaignRecord, RescoreRecord, TrialRecord
+from orchestrator.trial_state import TrialStatus
 
 # The three metrics the twin's truth holds (no spread: the truth is noise-free).
 TRUTH_METRICS = tuple(m for m in METRICS if m.name != "thrust_std")
@@ -132,7 +133,7 @@ def flat_trial_row(t: TrialRecord) -> dict[str, Any]:
 
 def best_trial(trials: list[TrialRecord], direction: str = "maximize") -> TrialRecord | None:
     """The completed trial with the best objective (ties: the earliest), or None."""
-    scored = [t for t in trials if t.status == "completed" and t.objective is not None]
+    scored = [t for t in trials if t.status == TrialStatus.COMPLETED and t.objective is not None]
     if not scored:
         return None
     sign = 1.0 if direction == "maximize" else -1.0
@@ -149,9 +150,9 @@ def finished_slots(trials: Sequence[TrialRecord], retries: int) -> int:
     done = 0
     for attempts in by_index.values():
         last = attempts[-1]
-        failed = sum(a.status == "failed" for a in attempts)
-        if last.status in ("completed", "abandoned") or (
-            last.status == "failed" and failed > retries
+        failed = sum(a.status == TrialStatus.FAILED for a in attempts)
+        if last.status in (TrialStatus.COMPLETED, TrialStatus.ABANDONED) or (
+            last.status == TrialStatus.FAILED and failed > retries
         ):
             done += 1
     return done

@@ -14,6 +14,7 @@ import sqlite3
 from typing import TYPE_CHECKING, Any
 
 from orchestrator.store.liveness import HELD, RELEASED, STALE, lease_state
+from orchestrator.trial_state import TrialStatus
 
 if TYPE_CHECKING:
     from orchestrator.store.workers import WorkerState
@@ -56,7 +57,8 @@ def quick_workers(con: sqlite3.Connection) -> dict[int, list[dict[str, Any]]]:
         (cid, worker): index
         for cid, worker, index in con.execute(
             'SELECT l.campaign_id, l.worker, t."index" FROM trial_leases l JOIN trials t '
-            "ON t.id = l.trial_id WHERE l.released_at IS NULL AND t.status = 'running'"
+            "ON t.id = l.trial_id WHERE l.released_at IS NULL AND t.status = ?",
+            (TrialStatus.RUNNING.value,),
         )
     }
     out: dict[int, list[dict[str, Any]]] = {}

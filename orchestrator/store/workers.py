@@ -21,6 +21,7 @@ from orchestrator.store.claims import WorkerInfo
 from orchestrator.store.leases import LeaseHeld
 from orchestrator.store.liveness import HELD, RELEASED, lease_state, this_host
 from orchestrator.store.models import CampaignWorker, Trial, TrialLease
+from orchestrator.trial_state import TrialStatus
 
 if TYPE_CHECKING:
     from sqlalchemy.orm import Session
@@ -149,7 +150,7 @@ def states(s: Session, campaign_id: int) -> list[WorkerState]:
         .where(
             TrialLease.campaign_id == campaign_id,
             TrialLease.released_at.is_(None),
-            Trial.status == "running",
+            Trial.status == TrialStatus.RUNNING,
         )
     ):
         running[worker] = index

@@ -35,6 +35,7 @@ from orchestrator.store.views import (
     trial_detail_json,
     trial_json,
 )
+from orchestrator.trial_state import CampaignStatus, TrialStatus
 
 # Link faults counted in the campaign list (frames_expected/received are not faults).
 _FAULT_COUNTERS = tuple(f for f in FAULT_FIELDS if f not in ("frames_expected", "frames_received"))
@@ -90,11 +91,11 @@ def progress_json(
     finished = [t.finished_at for t in trials if t.finished_at is not None]
     first = min(started) if started else None
     last_commit = max(finished) if finished else None
-    end = now if record.status == "running" else (last_commit or now)
+    end = now if record.status == CampaignStatus.RUNNING else (last_commit or now)
     elapsed = (end - first).total_seconds() if first is not None else None
     walls = [t.wall_seconds for t in trials if t.wall_seconds]
     eta = None
-    if record.status == "running" and total is not None and walls:
+    if record.status == CampaignStatus.RUNNING and total is not None and walls:
         eta = max(total - done, 0) * (sum(walls) / len(walls))
     objective = objective_display(config)
     best = best_trial(list(trials), objective["direction"])
@@ -169,7 +170,7 @@ def best_so_far(trials: Sequence[TrialRecord], objective: dict[str, Any]) -> dic
     index, value, best = [], [], []
     current = -math.inf
     for t in sorted(trials, key=lambda t: (t.index, t.attempt)):
-        if t.status != "completed" or t.objective is None:
+        if t.status != TrialStatus.COMPLETED or t.objective is None:
             continue
         current = max(current, sign * t.objective)
         index.append(t.index)

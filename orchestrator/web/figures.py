@@ -21,6 +21,7 @@ from orchestrator import reports
 from orchestrator.metric_registry import metric
 from orchestrator.store.blobs import jsonable
 from orchestrator.store.store import Store, TrialRecord
+from orchestrator.trial_state import TrialStatus
 
 # The GP refit is cubic in the number of trials: beyond this many completed trials the
 # posterior is refitted on an evenly spaced subset (the page says so).
@@ -47,7 +48,7 @@ class PosteriorCache:
         self._cache: dict[int, tuple[tuple[int, ...], float, dict[str, Any]]] = {}
 
     def get(self, campaign_id: int, trials: Sequence[TrialRecord], config: Any) -> dict[str, Any]:
-        done = [t for t in trials if t.status == "completed" and t.objective is not None]
+        done = [t for t in trials if t.status == TrialStatus.COMPLETED and t.objective is not None]
         ids = tuple(t.id for t in done)
         with self._lock:  # one refit at a time: the GP fit is the server's heaviest work
             hit = self._cache.get(campaign_id)
