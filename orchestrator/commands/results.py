@@ -19,6 +19,7 @@ import typer
 
 from orchestrator.commands.figure_options import DpiOption, FormatOption, WidthOption
 from orchestrator.errors import UserInputError
+from orchestrator.trial_state import TrialStatus
 
 app = typer.Typer(
     name="results",
@@ -197,7 +198,6 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         sys.stdout.write(json.dumps({"database": db, "campaigns": rows}, indent=2) + "\n")
         return
     from orchestrator.table_fit import Column, print_table
-    from orchestrator.trial_state import TrialStatus
 
     # The final outcomes a reader weighs a campaign by; the rest are in --json.
     counted = (TrialStatus.COMPLETED, TrialStatus.FAILED, TrialStatus.ABANDONED)
@@ -313,7 +313,6 @@ def trial(
 def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
     """The completed trial with the best objective (the campaign's metric and direction)."""
     from orchestrator.store.views import UNITS, best_trial, trial_json
-    from orchestrator.trial_state import TrialStatus
 
     with campaign_in(name, db) as (store, record):
         trials = store.trials(record.id)
