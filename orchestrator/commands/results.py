@@ -31,6 +31,7 @@ from orchestrator.commands.results_common import (
     stored_config,
 )
 from orchestrator.errors import UserInputError
+from orchestrator.trial_state import TrialStatus
 
 app = typer.Typer(
     name="results",
@@ -113,7 +114,6 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         sys.stdout.write(json.dumps({"database": db, "campaigns": rows}, indent=2) + "\n")
         return
     from orchestrator.table_fit import Column, print_table
-    from orchestrator.trial_state import TrialStatus
 
     # The final outcomes a reader weighs a campaign by; the rest are in --json.
     counted = (TrialStatus.COMPLETED, TrialStatus.FAILED, TrialStatus.ABANDONED)
@@ -234,7 +234,7 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
         trials = store.trials(record.id)
     metric, direction = objective_direction(record)
     top = best_trial(trials, direction)
-    completed = sum(t.status == "completed" for t in trials)
+    completed = sum(t.status == TrialStatus.COMPLETED for t in trials)
     if as_json:
         emit_json(
             {
