@@ -18,12 +18,12 @@ if os.environ.get("CI"):
 
 
 # ---------------------------------------------------------------- databases (issue 18)
-# One PostgreSQL server per session (tests/postgres_support.py); tests that take
+# One PostgreSQL server per session (tests/testing/postgres.py); tests that take
 # ``store_url`` run once on an SQLite file and once on a fresh PostgreSQL database.
 
 import pytest  # noqa: E402
 
-from tests.postgres_support import PostgresMissing, PostgresServer, running_server  # noqa: E402
+from tests.testing.postgres import PostgresMissing, PostgresServer, running_server  # noqa: E402
 
 BACKENDS = ("sqlite", "postgresql")
 

@@ -162,7 +162,7 @@ def _section(text: str, heading: str) -> str:
 def test_the_speed_limit_example_does_what_the_docs_say(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from tests.cli_support import run
+    from tests.testing.cli import run
 
     section = _section(CAMPAIGN_FILE_MD.read_text(encoding="utf-8"), "What the speed limit takes")
     (block,) = [m.group("body") for m in FENCE.finditer(section) if m.group("info") == "yaml"]

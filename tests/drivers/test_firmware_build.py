@@ -12,8 +12,8 @@ import re
 import subprocess
 from pathlib import Path
 
-from tests.cosim_support import require_simavr
-from tests.drivers.test_protocol import crc_reference
+from tests.testing.cosim import require_simavr
+from tests.testing.frames import crc_reference
 
 FIRMWARE = Path(__file__).resolve().parents[2] / "firmware"
 

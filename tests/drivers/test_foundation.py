@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,6 +10,7 @@ import pytest
 from drivers.calibration import LoadCellCalibration, PressureCalibration, ServoCalibration
 from drivers.waveform import Waveform, triangle
 from estimators.dataset import ShapeDataset, load_dataset, save_dataset
+from tests.testing.cli import run_tentacle
 
 
 def test_triangle_hits_its_corners() -> None:
@@ -120,7 +119,5 @@ def test_a_file_that_is_not_an_npz_is_named_as_such(tmp_path) -> None:
 
 
 def test_cli_bad_argument_exits_2() -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator", "no-such-command"], capture_output=True
-    )
+    proc = run_tentacle("no-such-command")
     assert proc.returncode == 2

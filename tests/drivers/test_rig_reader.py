@@ -23,7 +23,8 @@ from drivers.errors import ReaderFailedError, RigError
 from drivers.rig import RigSettings, SerialRig
 from drivers.sim import protocol_sim
 from drivers.waveform import Waveform
-from tests.dashboard_helpers import run_tentacle, write_campaign
+from tests.testing.cli import run_tentacle
+from tests.testing.dashboard import write_campaign
 
 WAVE = Waveform(2.0, 0.25, 0.125, warmup_cycles=1, measured_cycles=1)  # 1 s of samples
 BOUND_S = 20.0  # far above any timeout of these settings, far below "for ever"

@@ -8,7 +8,6 @@ samples; it must never change one.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -16,20 +15,21 @@ import pytest
 import serial
 
 from drivers import protocol as p
-from drivers.calibration import LoadCellCalibration, RigCalibration
 from drivers.errors import PortLostError, StallError
-from drivers.recording import Recording
 from drivers.rig import RigSettings, SerialRig
 from drivers.sim.firmware import SimFirmware
 from drivers.sim.protocol_sim import parse_sim_url
 from drivers.sim.twin import Twin, TwinRun
 from drivers.waveform import Waveform
-
-SEED = 3
-TRIAL = 4
-RATE = 1000.0
-# float32-exact values, so the wave the device decodes is the wave the reference plays.
-WAVE = Waveform(2.0, 0.25, 0.125, warmup_cycles=1, measured_cycles=2)  # 1.5 s of samples
+from tests.testing.sim_rig import (
+    RATE,
+    SEED,
+    TRIAL,
+    WAVE,
+    assert_samples_are_the_twins,
+    calibration,
+    open_rig,
+)
 
 
 @pytest.fixture(scope="module")
@@ -40,31 +40,6 @@ def twin() -> Twin:
 @pytest.fixture(scope="module")
 def reference(twin: Twin) -> TwinRun:
     return twin.run_waveform(WAVE, RATE, TRIAL)
-
-
-def calibration(twin: Twin) -> RigCalibration:
-    """The rig's calibration with a load-cell zero measured beforehand (no tare needed)."""
-    return RigCalibration(load=LoadCellCalibration(offset_counts=twin.load_offset_counts))
-
-
-def open_rig(twin: Twin, query: str = "", **settings: float) -> SerialRig:
-    url = f"sim://dragonskin?seed={SEED}" + (f"&{query}" if query else "")
-    return SerialRig(url, calibration(twin), settings=RigSettings(**settings))
-
-
-def assert_samples_are_the_twins(rec: Recording, ref: TwinRun, twin: Twin) -> np.ndarray:
-    """Every received sample equals the twin's sample at its index; returns the indices."""
-    k = np.rint(rec.t_s * RATE).astype(np.int64)
-    np.testing.assert_allclose(rec.t_s, k / RATE, atol=1e-9)
-    assert np.all(np.diff(k) > 0)
-    np.testing.assert_array_equal(rec.pressure_counts, ref.pressure_counts[k])
-    np.testing.assert_array_equal(rec.load_counts, ref.load_counts[k])
-    servo = twin.calibration.servo
-    np.testing.assert_array_equal(
-        rec.measured_angle_rad, servo.to_rad(servo.to_counts(ref.servo_angle_rad[k]))
-    )
-    np.testing.assert_allclose(rec.commanded_angle_rad, WAVE.angle(k / RATE), atol=math.pi / 4096)
-    return k
 
 
 def test_clean_run_is_the_twin_sample_for_sample(twin: Twin, reference: TwinRun) -> None:

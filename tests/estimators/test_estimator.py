@@ -9,7 +9,7 @@ from scipy.integrate import quad
 from estimators.evaluation import table_from_frames, table_one
 from estimators.lstm import window_starts
 from estimators.training import TrainingConfig, train_estimator
-from tests.estimator_synthetic import LENGTH_M, make_dataset
+from tests.testing.estimator_data import LENGTH_M, make_dataset
 
 SMALL = TrainingConfig(
     epochs=8,

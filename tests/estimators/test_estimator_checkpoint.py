@@ -12,7 +12,7 @@ import pytest
 from estimators.checkpoint import load_checkpoint, save_checkpoint
 from estimators.estimator import FrozenEstimator
 from estimators.training import TrainingConfig, train_estimator
-from tests.estimator_synthetic import make_dataset
+from tests.testing.estimator_data import make_dataset
 
 TINY = TrainingConfig(
     epochs=2,

@@ -9,8 +9,6 @@ delivery: test_sigterm_states.py."""
 from __future__ import annotations
 
 import signal
-import socket
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,41 +16,9 @@ from pathlib import Path
 import pytest
 
 from orchestrator.store import Store
-from tests.dashboard_helpers import run_tentacle, serving, write_campaign
-from tests.orchestrator.test_alerts import Hooks
-
-
-class Trickler:
-    """Accepts connections and answers each with one byte per second, for ever: an HTTP
-    status line or an SMTP greeting that never ends."""
-
-    def __init__(self) -> None:
-        self.server = socket.create_server(("127.0.0.1", 0))
-        self.port = int(self.server.getsockname()[1])
-        self.connections = 0
-        self._stop = threading.Event()
-        threading.Thread(target=self._accept, daemon=True).start()
-
-    def _accept(self) -> None:
-        while not self._stop.is_set():
-            try:
-                conn, _ = self.server.accept()
-            except OSError:
-                return
-            self.connections += 1
-            threading.Thread(target=self._trickle, args=(conn,), daemon=True).start()
-
-    def _trickle(self, conn: socket.socket) -> None:
-        with conn:
-            while not self._stop.wait(1.0):
-                try:
-                    conn.sendall(b"2")  # "2..." is how both a 200 and a 220 begin
-                except OSError:
-                    return
-
-    def close(self) -> None:
-        self._stop.set()
-        self.server.close()
+from tests.testing.alert_targets import Hooks, Trickler, stuck_alerts
+from tests.testing.cli import run_tentacle
+from tests.testing.dashboard import serving, write_campaign
 
 
 @pytest.fixture
@@ -60,15 +26,6 @@ def trickler() -> Iterator[Trickler]:
     t = Trickler()
     yield t
     t.close()
-
-
-def stuck_alerts(kind: str, port: int, timeout_s: float) -> str:
-    target = (
-        f"  webhook: [http://127.0.0.1:{port}/hook]\n"
-        if kind == "webhook"
-        else f"  email: {{to: [night@lab.example], smtp_host: 127.0.0.1, smtp_port: {port}}}\n"
-    )
-    return f"alerts:\n{target}  timeout_s: {timeout_s}\n"
 
 
 @pytest.mark.parametrize("kind", ["webhook", "email"])

@@ -5,10 +5,7 @@ subprocesses on the simulated rig; `tentacle serve` watches a database for stall
 from __future__ import annotations
 
 import datetime as dt
-import http.server
-import json
 import socket
-import threading
 import time
 from collections.abc import Iterator
 from email import message_from_bytes
@@ -19,42 +16,9 @@ import pytest
 
 from orchestrator.alerts import AlertsConfig, StallWatch
 from orchestrator.store import Store
-from tests.dashboard_helpers import free_port, run_tentacle, serving, write_campaign
-
-
-class Hooks:
-    """A local webhook receiver: every POST's path, headers and JSON body."""
-
-    def __init__(self) -> None:
-        self.posts: list[dict[str, Any]] = []
-        received = self.posts
-
-        class Handler(http.server.BaseHTTPRequestHandler):
-            def do_POST(self) -> None:
-                body = self.rfile.read(int(self.headers["Content-Length"]))
-                received.append(
-                    {
-                        "path": self.path,
-                        "type": self.headers["Content-Type"],
-                        "json": json.loads(body),
-                    }
-                )
-                self.send_response(200)
-                self.end_headers()
-                self.wfile.write(b"ok")
-
-            def log_message(self, *args: Any) -> None:
-                pass
-
-        self.server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/hook"
-        threading.Thread(target=self.server.serve_forever, daemon=True).start()
-
-    def wait(self, n: int, timeout: float = 60) -> list[dict[str, Any]]:
-        t_end = time.monotonic() + timeout
-        while len(self.posts) < n and time.monotonic() < t_end:
-            time.sleep(0.05)
-        return self.posts
+from tests.testing.alert_targets import Hooks
+from tests.testing.cli import run_tentacle
+from tests.testing.dashboard import free_port, serving, write_campaign
 
 
 @pytest.fixture

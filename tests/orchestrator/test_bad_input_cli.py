@@ -9,59 +9,12 @@ leaves no database, no log, no campaign behind.
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-
-CAMPAIGN = """\
-name: bad-input
-tentacle: {material: dragonskin}
-rig:
-  port: "sim://dragonskin?seed=1"
-  sample_rate_hz: 500
-search_space:
-  frequency: {min: 0.3, max: 0.8, unit: ratio}
-  amplitude_deg: {values: [10, 20, 30]}
-protocol: {settle_s: 0, warmup_cycles: 1, measured_cycles: 5, rest_s: 0}
-budget: {max_trials: 2}
-database: "sqlite:///r.db"
-"""
-
-
-def tentacle(*args: str, cwd: Path, timeout: float = 120) -> tuple[int, str, str]:
-    """Run the CLI; (exit status, stdout, stderr with rich's line wrapping undone)."""
-    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="80")
-    proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
-    return proc.returncode, proc.stdout, " ".join(proc.stderr.split())
-
-
-def listing(folder: Path) -> list[str]:
-    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
-
-
-def refused(args: list[str], folder: Path, *expected: str) -> str:
-    """Assert the command exits 2 with the expected words, no traceback, nothing written."""
-    before = listing(folder)
-    rc, out, err = tentacle(*args, cwd=folder)
-    assert rc == 2, err
-    assert "Traceback" not in err and out == ""
-    for words in expected:
-        assert words in err, err
-    assert listing(folder) == before
-    return err
-
+from tests.testing.cli import REPO
+from tests.testing.refusals import CAMPAIGN, exit_out_err, refused
 
 # ---------------------------------------------------------------------------- --db
 
@@ -157,7 +110,7 @@ def test_stop_at_with_a_utc_offset_runs(tmp_path: Path) -> None:
     # Before the fix: TypeError (offset-aware vs naive) after the campaign was stored.
     text = CAMPAIGN.replace("{max_trials: 2}", '{max_trials: 1, stop_at: "2099-01-01T00:00+05:00"}')
     (tmp_path / "c.yaml").write_text(text)
-    rc, _out, err = tentacle("run", "c.yaml", cwd=tmp_path, timeout=300)
+    rc, _out, err = exit_out_err("run", "c.yaml", cwd=tmp_path, timeout=300)
     assert rc == 0, err
     assert "Traceback" not in err and "budget reached: 1 trials (1 completed)" in err
     # The start-up log says how much of the space the speed limit takes (none here).
@@ -188,7 +141,7 @@ def test_a_trial_found_running_is_rerun_with_its_reason_said_once(tmp_path: Path
         store.begin_trial(c.id, 0, 1.5, 10.0, 1.5 / 3.2, proposal)
     finally:
         store.close()
-    rc, _out, err = tentacle("resume", "bad-input", "--db", "r.db", cwd=tmp_path, timeout=300)
+    rc, _out, err = exit_out_err("resume", "bad-input", "--db", "r.db", cwd=tmp_path, timeout=300)
     assert rc == 0, err
     # Before the fix: "re-running trial 0 (interrupted: interrupted: found running at start-up)".
     assert "re-running trial 0 (interrupted: found running at start-up)" in err
@@ -202,9 +155,9 @@ def test_check_says_how_much_of_the_space_the_speed_limit_removes(tmp_path: Path
     text = (REPO / "campaigns" / "dry-run.yaml").read_text()
     text = text.replace("max_speed_deg_s: 720", "max_speed_deg_s: 300")
     (tmp_path / "c.yaml").write_text(text)
-    rc, out, err = tentacle("check", "c.yaml", cwd=tmp_path)
+    rc, out, err = exit_out_err("check", "c.yaml", cwd=tmp_path)
     assert rc == 0, err
     assert f"4*A*f <= 300 deg/s (rig.limits.max_speed_deg_s) removes {100 * expected:.1f}%" in err
-    rc, out, err = tentacle("check", "c.yaml", "--json", cwd=tmp_path)
+    rc, out, err = exit_out_err("check", "c.yaml", "--json", cwd=tmp_path)
     assert rc == 0, err
     assert json.loads(out)["speed_limit_removes_fraction"] == pytest.approx(expected)

@@ -12,137 +12,24 @@ import json
 import os
 import re
 import signal
-import sqlite3
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-# Short trials: device time is virtual on the simulator, so a trial costs milliseconds of
-# physics plus the host's own work; realtime=1 (signal tests) paces it to the wall clock.
-CAMPAIGN = """\
-name: e2e
-tentacle: {{material: dragonskin}}
-rig:
-  port: "sim://dragonskin?seed=3{query}"
-  sample_rate_hz: 500
-search_space:
-  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
-  amplitude_deg: {{values: [10, 20, 30]}}
-objective: {{metric: twi, direction: maximize}}
-optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 3, seed: 5}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: {cycles}, rest_s: 0}}
-budget: {{max_trials: {trials}}}
-failure_budget: {{max_consecutive: {consecutive}, max_total: 12, retries: 2}}
-database: "sqlite:///{db}"
-"""
-COMPARED = (
-    "idx",
-    "frequency_hz",
-    "amplitude_deg",
-    "objective",
-    "twi",
-    "tip_deflection_rad",
-    "thrust_mean_n",
-    "thrust_std_n",
-    "proposal_phase",
-    "acquisition_value",
-    "posterior_mean",
-    "posterior_std",
+from tests.testing.campaign import (
+    COMPARED,
+    campaign_status,
+    campaign_yaml,
+    decision,
+    final_attempts,
+    rows,
+    wait_for,
+    write_campaign,
 )
-
-
-def write_campaign(
-    folder: Path,
-    *,
-    query: str = "",
-    trials: int = 6,
-    cycles: int = 5,
-    consecutive: int = 4,
-    db: str = "r.db",
-) -> Path:
-    path = folder / "campaign.yaml"
-    text = CAMPAIGN.format(
-        query=query, trials=trials, cycles=cycles, consecutive=consecutive, db=folder / db
-    )
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
-def tentacle(*args: str, cwd: Path, **kw: object) -> subprocess.Popen[str]:
-    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200")
-    return subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=cwd,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        **kw,  # type: ignore[arg-type]
-    )
-
-
-def finished(proc: subprocess.Popen[str], timeout: float = 240) -> tuple[int, str, str]:
-    out, err = proc.communicate(timeout=timeout)
-    return proc.returncode, out, err
-
-
-def rows(db: Path, where: str = "1=1") -> list[dict[str, object]]:
-    """Trials as sqlite3 sees them (read-only), in index/attempt order."""
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
-    con.row_factory = sqlite3.Row
-    try:
-        cur = con.execute(
-            f'SELECT *, "index" AS idx FROM trials WHERE {where} ORDER BY "index", attempt'
-        )
-        return [dict(r) for r in cur.fetchall()]
-    finally:
-        con.close()
-
-
-def campaign_status(db: Path) -> tuple[str, str]:
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    try:
-        return con.execute("SELECT status, status_reason FROM campaigns").fetchone()
-    finally:
-        con.close()
-
-
-def wait_for(
-    predicate: Callable[[], bool], proc: subprocess.Popen[str], timeout: float = 180
-) -> None:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if proc.poll() is not None:
-            _, err = proc.communicate()
-            raise AssertionError(f"process ended early ({proc.returncode}): {err[-3000:]}")
-        try:
-            if predicate():
-                return
-        except sqlite3.OperationalError:
-            pass  # the database is not created yet
-        time.sleep(0.05)
-    proc.kill()
-    raise AssertionError("timed out waiting for the campaign")
-
-
-def final_attempts(db: Path) -> list[dict[str, object]]:
-    last: dict[object, dict[str, object]] = {}
-    for r in rows(db):
-        last[r["idx"]] = r
-    return [last[k] for k in sorted(last)]  # type: ignore[type-var]
-
-
-def decision(r: dict[str, object]) -> dict[str, object]:
-    """The proposal details that must repeat exactly (everything but its timings)."""
-    d = json.loads(str(r["proposal_json"]))
-    d.pop("fit_seconds", None)
-    d.pop("generation_seconds", None)
-    return d
+from tests.testing.cli import env, finished, tentacle
 
 
 @pytest.fixture(scope="module")
@@ -354,14 +241,7 @@ def test_second_ctrl_c_during_a_rig_outage_tells_the_truth_about_the_servo(
     # 2 s into the stream (the tare's 1 s, then 1 s into the wave) the port fails for good;
     # the driver spends its 5 s reconnect budget, and that is when the person presses twice.
     path = write_campaign(tmp_path, query="&realtime=1&disconnect_after=2", trials=3)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", "run", str(path)],
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = tentacle("run", str(path), cwd=tmp_path, stdout=subprocess.DEVNULL)
     err = Lines(proc)
     log = tmp_path / "r.log"
     wait_for(lambda: err.has("rig port lost", "write to the rig failed"), proc, timeout=120)
@@ -417,7 +297,7 @@ def test_ctrl_c_just_after_the_campaign_completed_prints_no_traceback(tmp_path: 
         subprocess.Popen(
             [sys.executable, "-c", HARNESS, str(path)],
             cwd=tmp_path,
-            env=dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200"),
+            env=env(),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -434,16 +314,22 @@ def test_ctrl_c_just_after_the_campaign_completed_prints_no_traceback(tmp_path: 
 # ---------------------------------------------------------------------------- bad files
 
 
+def x_db(**sections: object) -> str:
+    """The default campaign into ``sqlite:///x.db``, at most 3 failures in a row."""
+    failures = {"max_consecutive": 3}
+    return campaign_yaml(database="sqlite:///x.db", failure_budget=failures, **sections)
+
+
 BAD_FILES = {
     "unknown-key": ("name: x\nbudgett: {max_trials: 3}\n", "did you mean 'budget'"),
     "bad-yaml": ("name: x\nrig: {port: 'sim://dragonskin'\n", "not valid YAML"),
     "wrong-type": (
-        CAMPAIGN.format(query="", trials="many", cycles=3, consecutive=3, db="x.db"),
+        x_db(budget={"max_trials": "many"}, protocol={"measured_cycles": 3}),
         "budget.max_trials",
     ),
     # 1 + 1 cycles at 0.8 * 3.2 Hz last 0.78 s: shorter than any estimator window.
     "too-short-for-the-estimator": (
-        CAMPAIGN.format(query="", trials=3, cycles=1, consecutive=3, db="x.db"),
+        x_db(budget={"max_trials": 3}, protocol={"measured_cycles": 1}),
         "the estimator needs recordings of at least",
     ),
 }

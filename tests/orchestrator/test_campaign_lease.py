@@ -19,14 +19,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.orchestrator.test_campaign_e2e import (
-    REPO,
-    finished,
-    rows,
-    tentacle,
-    wait_for,
-    write_campaign,
-)
+from tests.testing.campaign import rows, wait_for, write_campaign
+from tests.testing.cli import env, finished, tentacle
 
 
 def completed_per_slot(db: Path) -> Counter[object]:
@@ -142,7 +136,7 @@ def test_a_serial_port_held_by_another_process_is_refused_before_a_byte_is_sent(
         [sys.executable, "-c", HOLD_PORT, os.ttyname(slave)],
         stdout=subprocess.PIPE,
         text=True,
-        env=dict(os.environ, PYTHONPATH=str(REPO)),
+        env=env(),
     )
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "held"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.cli_support import run
+from tests.testing.cli import run
 
 ROOT = Path(__file__).resolve().parents[2]
 COMMANDS = [

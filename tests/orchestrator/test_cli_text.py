@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.store import Store
-from tests.cli_support import run
+from tests.testing.cli import run
 
 ROOT = Path(__file__).resolve().parents[2]
 

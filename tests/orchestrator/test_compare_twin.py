@@ -19,8 +19,8 @@ import pytest
 
 from orchestrator.figure_style import FigureOptions, pyplot
 from orchestrator.store import Store
-from tests.orchestrator.figure_data import add_campaign, campaign_yaml, compared_runs
-from tests.orchestrator.test_results_compare import in_terminal
+from tests.testing.cli import on_terminal
+from tests.testing.figure_data import add_campaign, campaign_yaml, compared_runs
 
 OPTIMUM_RAD = 0.5
 # (f Hz, A deg, measured tip rad, true tip rad): trial 1 measures best but is truly worse
@@ -110,7 +110,7 @@ def test_two_seeds_of_a_preset_share_one_optimum_each_setting_simulated_once(
 
 @pytest.mark.slow
 def test_compare_shows_a_progress_bar_on_a_terminal(two_seeds: Path) -> None:
-    shown = in_terminal(
+    _, shown = on_terminal(
         40, "results", "compare", "seed-1", "seed-2", "--db", str(two_seeds), cwd=two_seeds.parent
     )
     flat = re.sub(r"\s+", " ", shown)
@@ -122,7 +122,7 @@ def test_compare_shows_a_progress_bar_on_a_terminal(two_seeds: Path) -> None:
 def test_compare_says_what_it_computes_when_stderr_is_no_terminal(
     two_seeds: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from tests.cli_support import run
+    from tests.testing.cli import run
 
     code, out, err = run(capsys, "results", "compare", "seed-1", "seed-2", "--db", str(two_seeds))
     assert code == 0, err

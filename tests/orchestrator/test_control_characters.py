@@ -12,15 +12,12 @@ subprocess, its exit status and stderr, the folder listed before and after.
 from __future__ import annotations
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from tests.cli_support import run as run_in_process
-
-REPO = Path(__file__).resolve().parents[2]
+from tests.testing.cli import run as run_in_process
+from tests.testing.cli import run_tentacle
 
 CHARACTERS = {
     "ESC": "\x1b[2J",
@@ -68,15 +65,7 @@ def campaign(**bad: str) -> str:
 
 
 def tentacle(*args: str, cwd: Path) -> tuple[int, str, str]:
-    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="40")
-    done = subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
+    done = run_tentacle(*args, cwd=cwd, timeout=180, columns="40")
     return done.returncode, done.stdout, done.stderr
 
 

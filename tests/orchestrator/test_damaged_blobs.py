@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.dashboard_helpers import run_tentacle, serving, write_campaign
+from tests.testing.cli import run_tentacle
+from tests.testing.dashboard import serving, write_campaign
 
 NAME = "damaged"
 

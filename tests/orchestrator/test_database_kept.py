@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.orchestrator.test_bad_input_cli import CAMPAIGN, listing, refused, tentacle
+from tests.testing.refusals import CAMPAIGN, exit_out_err, listing, refused
 
 # Every form found that SQLite keeps in memory or in a temporary file it deletes on close.
 UNKEPT = [
@@ -64,10 +64,10 @@ def test_run_db_kept_nowhere_is_refused(tmp_path: Path, url: str) -> None:
 def test_a_real_file_is_accepted_and_keeps_the_trials(tmp_path: Path, url: str) -> None:
     _campaign(tmp_path, "sqlite:///r.db" if "://" not in url else url)
     before = listing(tmp_path)
-    rc, _out, err = tentacle("check", "c.yaml", cwd=tmp_path)
+    rc, _out, err = exit_out_err("check", "c.yaml", cwd=tmp_path)
     assert rc == 0, err
     assert listing(tmp_path) == before  # asking SQLite left no file behind
-    rc, _out, err = tentacle("run", "c.yaml", "--db", url, cwd=tmp_path)
+    rc, _out, err = exit_out_err("run", "c.yaml", "--db", url, cwd=tmp_path)
     assert rc == 0, err
     with sqlite3.connect(tmp_path / "r.db") as conn:
         kept = conn.execute("SELECT count(*) FROM trials WHERE status = 'completed'").fetchone()

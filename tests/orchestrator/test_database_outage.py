@@ -17,9 +17,9 @@ from pathlib import Path
 import pytest
 
 from orchestrator.errors import RESUMABLE_EXIT, UserInputError
-from tests.orchestrator.test_campaign_e2e import finished
-from tests.orchestrator.test_workers import QUERY, Rows, wait_until, worker, write
-from tests.postgres_support import PostgresMissing, PostgresServer, running_server
+from tests.testing.cli import finished
+from tests.testing.postgres import PostgresMissing, PostgresServer, running_server
+from tests.testing.workers import QUERY, Rows, wait_until, worker, write
 
 BUDGET = 4
 
@@ -129,7 +129,7 @@ def test_an_sqlite_lock_past_the_busy_timeout_is_an_outage_not_bad_input(
 def test_a_single_rig_run_stops_resumable_and_tentacle_resume_completes(
     own_server: PostgresServer, tmp_path: Path
 ) -> None:
-    from tests.orchestrator.test_campaign_e2e import tentacle
+    from tests.testing.cli import tentacle
 
     url = own_server.new_database()
     rows = Rows(own_server, url, tmp_path)

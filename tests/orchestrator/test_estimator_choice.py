@@ -17,7 +17,7 @@ from estimators.shipped import FROZEN_DIR
 from orchestrator.config import parse_campaign
 from orchestrator.errors import UserInputError
 from orchestrator.store import Store
-from tests.cli_support import run
+from tests.testing.cli import run
 
 PROTOCOL = {"warmup_cycles": 1, "measured_cycles": 3}
 CAMPAIGN = """\

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from estimators.dataset import save_dataset
 from orchestrator.cli import main
-from tests.estimator_synthetic import make_dataset
+from tests.testing.cli import run_tentacle
+from tests.testing.estimator_data import make_dataset
 
 
 def _tentacle(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
@@ -124,12 +123,6 @@ def test_bad_input_exits_2_with_a_message(
 
 @pytest.mark.slow
 def test_console_entry_point_prints_only_json(workdir: Path, trained: dict[str, object]) -> None:
-    r = subprocess.run(
-        [sys.executable, "-m", "orchestrator", "estimator", "info", "est.safetensors", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=workdir,
-    )
+    r = run_tentacle("estimator", "info", "est.safetensors", "--json", cwd=workdir, timeout=120)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["content_hash"] == trained["content_hash"]

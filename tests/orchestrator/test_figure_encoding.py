@@ -18,7 +18,7 @@ import pytest
 from matplotlib.collections import PathCollection
 
 from orchestrator.figure_style import FigureOptions, pyplot
-from tests.orchestrator.figure_data import (
+from tests.testing.figure_data import (
     AMPLITUDES,
     F0,
     compared_runs,

@@ -23,7 +23,7 @@ from matplotlib.text import Text
 
 from orchestrator.figure_style import WIDTHS_IN, FigureOptions
 from orchestrator.store import Store
-from tests.orchestrator.figure_data import figure_store
+from tests.testing.figure_data import figure_store
 
 PX = 1.0  # slack in pixels (at 100 dpi) for rounding in the text's extent
 FIGURES = (

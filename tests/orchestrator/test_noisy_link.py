@@ -20,8 +20,8 @@ from orchestrator.config import parse_campaign
 from orchestrator.display import CampaignDisplay
 from orchestrator.errors import UserInputError
 from orchestrator.runner import open_rig, run_file
-from tests.drivers.test_rig_sim import SEED, TRIAL, WAVE, assert_samples_are_the_twins, calibration
-from tests.orchestrator.test_campaign_e2e import final_attempts, rows
+from tests.testing.campaign import final_attempts, rows
+from tests.testing.sim_rig import SEED, TRIAL, WAVE, assert_samples_are_the_twins, calibration
 
 REPO = Path(__file__).resolve().parents[2]
 NOISY = "sim://dragonskin?seed=1&garbage=0.001&drop=0.002"

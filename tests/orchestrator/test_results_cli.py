@@ -18,23 +18,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from drivers.recording import GroundTruth, Recording
+from drivers.recording import GroundTruth
 from orchestrator.reports import fig5_series, moving_average
 from orchestrator.store import Store
-from tests.cli_support import run
-from tests.orchestrator.figure_data import recording
+from tests.testing.cli import run, run_tentacle
+from tests.testing.figure_data import TWIN_TRIALS, TWIN_YAML, AffineShape, recording
 
 ROOT = Path(__file__).resolve().parents[2]
 
-TWIN_YAML = """\
-name: twin-run
-tentacle: {material: dragonskin}
-rig: {port: "sim://dragonskin?seed=1"}
-search_space:
-  frequency: {min: 0.5, max: 5.0}
-  amplitude_deg: {values: [10, 20, 30]}
-objective: {metric: twi, direction: maximize}
-"""
 BENCH_YAML = """\
 name: bench
 tentacle: {material: ecoflex}
@@ -45,28 +36,7 @@ search_space:
 objective: {metric: tip_deflection, direction: minimize}
 """
 
-# (frequency_hz, amplitude_deg, twi, tip_deflection_rad, thrust_mean_n): trial 3 has the best TWI.
-TWIN_TRIALS = [
-    (0.64, 10.0, 0.31, 0.10, 0.010),
-    (1.28, 20.0, 0.52, 0.21, 0.025),
-    (2.56, 30.0, 0.40, 0.33, 0.060),
-    (1.30, 10.0, 0.66, 0.15, 0.012),
-    (3.20, 20.0, 0.28, 0.30, 0.048),
-    (1.90, 20.0, 0.47, 0.26, 0.031),
-]
 F0 = 3.2
-
-
-class Shape:
-    """What the estimator hands the loop: the affine coordinates on its clock."""
-
-    def __init__(self, rec: Recording) -> None:
-        self.t_s = rec.t_s[::4]
-        phase = 2 * np.pi * rec.waveform.frequency_hz * self.t_s
-        self.coords = np.stack([0.6 * np.sin(phase), -0.4 * np.sin(phase - 0.5)], axis=1)
-        self.base_angle_rad = rec.measured_angle_rad[::4]
-        self.model = "affine"
-        self.length_m = 0.22
 
 
 @pytest.fixture(scope="module")
@@ -92,7 +62,7 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
                 tid,
                 "completed",
                 recording=rec,
-                shape=Shape(rec),
+                shape=AffineShape(rec),
                 scores={"twi": twi, "tip_deflection_rad": tip, "thrust_mean_n": thrust},
                 objective=twi,
                 estimator_hash="e" * 64,
@@ -304,14 +274,7 @@ def test_export_refuses_bad_targets_and_the_database_itself(
 def test_export_to_a_full_stdout_exits_2_without_a_traceback(db: Path) -> None:
     argv = ["results", "export", "twin-run", "--out", "-", "--db", str(db)]
     with open("/dev/full", "wb") as full:  # every write fails with ENOSPC
-        proc = subprocess.run(
-            [sys.executable, "-m", "orchestrator", *argv],
-            cwd=ROOT,
-            stdout=full,
-            stderr=subprocess.PIPE,
-            text=True,
-            timeout=120,
-        )
+        proc = run_tentacle(*argv, cwd=ROOT, timeout=120, stdout=full)
     assert proc.returncode == 2, proc.stderr
     assert "No space left on device" in proc.stderr
     assert "Traceback" not in proc.stderr and "Exception ignored" not in proc.stderr
@@ -461,7 +424,7 @@ def test_rescore_keeps_the_originals(tmp_path: Path, capsys: pytest.CaptureFixtu
     from estimators.estimator import FrozenEstimator
     from estimators.metrics import score_trial
     from estimators.training import TrainingConfig, train_estimator
-    from tests.estimator_synthetic import make_dataset
+    from tests.testing.estimator_data import make_dataset
 
     tiny = TrainingConfig(
         epochs=1,

@@ -12,17 +12,15 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
+from tests.testing.cli import on_terminal, run_tentacle
+
 RATIOS = (0.8, 1.0, 1.2)
 AMPLITUDES = (20.0, 30.0)
 CAMPAIGN = """\
@@ -46,18 +44,6 @@ DEG_PER_RAD = 180.0 / math.pi  # the conversion, written out: no helper of the c
 pytestmark = pytest.mark.timeout(900)
 
 
-def tentacle(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200")
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Two campaigns (EI+ and random search), each in its own database."""
@@ -67,14 +53,14 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         spec = folder / f"{name}.yaml"
         spec.write_text(CAMPAIGN.format(name=name, acquisition=acquisition, seed=seed))
         db = folder / f"{name}.db"
-        done = tentacle("run", str(spec), "--db", f"sqlite:///{db}", cwd=folder)
+        done = run_tentacle("run", str(spec), "--db", f"sqlite:///{db}", cwd=folder)
         assert done.returncode == 0, done.stderr
         dbs[name] = db
     return dbs
 
 
 def show_json(db: Path, name: str) -> dict:
-    done = tentacle("results", "show", name, "--db", str(db), "--json", cwd=db.parent)
+    done = run_tentacle("results", "show", name, "--db", str(db), "--json", cwd=db.parent)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
 
@@ -93,7 +79,7 @@ def test_exported_columns_carry_their_units(runs: dict[str, Path], tmp_path: Pat
     db = runs["cmp-ei"]
     for suffix, read in ((".csv", pd.read_csv), (".parquet", pd.read_parquet)):
         out = tmp_path / f"t{suffix}"
-        done = tentacle(
+        done = run_tentacle(
             "results", "export", "cmp-ei", "--out", str(out), "--db", str(db), cwd=tmp_path
         )
         assert done.returncode == 0, done.stderr
@@ -124,7 +110,7 @@ def test_tip_deflection_agrees_across_show_export_api_and_best(
     assert doc["units"]["tip_deflection_rad"] == "rad"
     csv = tmp_path / "t.csv"
     assert (
-        tentacle(
+        run_tentacle(
             "results", "export", "cmp-ei", "--out", str(csv), "--db", str(db), cwd=tmp_path
         ).returncode
         == 0
@@ -144,7 +130,7 @@ def test_tip_deflection_agrees_across_show_export_api_and_best(
             AMPLITUDES[AMPLITUDES.index(round(frame.loc[k, "amplitude_rad"] * DEG_PER_RAD))]
             / DEG_PER_RAD
         )
-    best = tentacle("results", "best", "cmp-ei", "--db", str(db), cwd=tmp_path)
+    best = run_tentacle("results", "best", "cmp-ei", "--db", str(db), cwd=tmp_path)
     assert best.returncode == 0, best.stderr
     line = " ".join(best.stdout.split())
     assert " rad" not in line  # one unit for angles on a human line: degrees
@@ -179,7 +165,7 @@ def twin_true_optimum_deg() -> float:
 @pytest.mark.slow
 def test_compare_two_dry_runs_from_two_databases(runs: dict[str, Path], tmp_path: Path) -> None:
     specs = [f"{runs[n]}:{n}" for n in ("cmp-ei", "cmp-random")]
-    done = tentacle("results", "compare", *specs, "--json", cwd=tmp_path)
+    done = run_tentacle("results", "compare", *specs, "--json", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     doc = json.loads(done.stdout)
     assert doc["objective"] == {"metric": "tip_deflection", "direction": "maximize", "unit": "rad"}
@@ -210,7 +196,7 @@ def test_compare_two_dry_runs_from_two_databases(runs: dict[str, Path], tmp_path
         assert c["best"]["index"] == max(
             completed, key=lambda k: (shown[k]["tip_deflection_rad"], -k)
         )
-    table = tentacle("results", "compare", *specs, "--no-twin", cwd=tmp_path)
+    table = run_tentacle("results", "compare", *specs, "--no-twin", cwd=tmp_path)
     assert table.returncode == 0, table.stderr
     assert "cmp-ei" in table.stdout and "cmp-random" in table.stdout and "…" not in table.stdout
 
@@ -219,9 +205,9 @@ def test_compare_two_dry_runs_from_two_databases(runs: dict[str, Path], tmp_path
 def test_compare_refuses_a_single_campaign_and_differing_objectives(
     runs: dict[str, Path], tmp_path: Path
 ) -> None:
-    one = tentacle("results", "compare", f"{runs['cmp-ei']}:cmp-ei", cwd=tmp_path)
+    one = run_tentacle("results", "compare", f"{runs['cmp-ei']}:cmp-ei", cwd=tmp_path)
     assert one.returncode == 2 and "at least two" in one.stderr
-    missing = tentacle(
+    missing = run_tentacle(
         "results", "compare", f"{runs['cmp-ei']}:cmp-ei", f"{runs['cmp-ei']}:nope", cwd=tmp_path
     )
     assert (
@@ -247,7 +233,7 @@ def test_compare_plot_formats_and_sizes(runs: dict[str, Path], tmp_path: Path) -
         ("c.png", ["--dpi", "100", "--width", "single"]),
     ):
         out = tmp_path / name
-        done = tentacle(
+        done = run_tentacle(
             "results", "compare", *specs, "--no-twin", "--plot", str(out), *extra, cwd=tmp_path
         )
         assert done.returncode == 0, done.stderr
@@ -255,7 +241,7 @@ def test_compare_plot_formats_and_sizes(runs: dict[str, Path], tmp_path: Path) -
     svg = (tmp_path / "c.svg").read_text()
     assert svg.startswith("<?xml") and "<svg" in svg[:1000]
     assert png_size(tmp_path / "c.png")[0] == 350  # 3.5 in at 100 dpi
-    bad = tentacle(
+    bad = run_tentacle(
         "results",
         "compare",
         *specs,
@@ -273,7 +259,7 @@ def test_results_plot_writes_svg_when_asked(runs: dict[str, Path], tmp_path: Pat
     db = runs["cmp-ei"]
     out = tmp_path / "svg"
     args = ("results", "plot", "cmp-ei", "--db", str(db), "--out", str(out))
-    done = tentacle(*args, "--format", "svg", cwd=tmp_path)
+    done = run_tentacle(*args, "--format", "svg", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     files = sorted(out.iterdir())
     assert {p.suffix for p in files} == {".svg"} and len(files) >= 3
@@ -281,7 +267,7 @@ def test_results_plot_writes_svg_when_asked(runs: dict[str, Path], tmp_path: Pat
         text = p.read_text()
         assert text.startswith("<?xml") and "<svg" in text[:1000], p
     for bad in (["--width", "wide"], ["--dpi", "5"], ["--format", "jpg"]):
-        done = tentacle(*args, *bad, cwd=tmp_path)
+        done = run_tentacle(*args, *bad, cwd=tmp_path)
         assert done.returncode == 2 and "Traceback" not in done.stderr, bad
 
 
@@ -290,7 +276,7 @@ def test_results_plot_png_has_the_asked_pixel_width(runs: dict[str, Path], tmp_p
     db = runs["cmp-ei"]
     out = tmp_path / "png"
     args = ("results", "plot", "cmp-ei", "--db", str(db), "--out", str(out))
-    done = tentacle(*args, "--dpi", "120", "--width", "5", cwd=tmp_path)
+    done = run_tentacle(*args, "--dpi", "120", "--width", "5", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert png_size(out / "fig5.png")[0] == 600  # 5 in at 120 dpi
     assert png_size(out / "posterior.png")[0] == 600
@@ -299,44 +285,11 @@ def test_results_plot_png_has_the_asked_pixel_width(runs: dict[str, Path], tmp_p
 # ------------------------------------------------------------------ tables that fit
 
 
-def in_terminal(columns: int, *args: str, cwd: Path) -> str:
-    """``tentacle ARGS`` on a real pseudo-terminal ``columns`` wide; what it showed."""
-    import fcntl
-    import pty
-    import termios
-
-    leader, follower = pty.openpty()
-    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 50, columns, 0, 0))
-    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
-    env.update(PYTHONPATH=str(REPO), TERM="xterm", NO_COLOR="1")  # rich takes "dumb" as 80 wide
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=cwd,
-        env=env,
-        stdin=follower,
-        stdout=follower,
-        stderr=follower,
-    )
-    os.close(follower)
-    chunks = []
-    while True:
-        try:
-            data = os.read(leader, 65536)
-        except OSError:  # the child closed the terminal
-            break
-        if not data:
-            break
-        chunks.append(data)
-    proc.wait(timeout=120)
-    os.close(leader)
-    return re.sub(r"\x1b\[[0-9;?]*[a-zA-Z]", "", b"".join(chunks).decode("utf-8", "replace"))
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("columns", [40, 80])
 def test_show_never_cuts_a_number(runs: dict[str, Path], columns: int) -> None:
     db = runs["cmp-random"]
-    shown = in_terminal(columns, "results", "show", "cmp-random", "--db", str(db), cwd=db.parent)
+    _, shown = on_terminal(columns, "results", "show", "cmp-random", "--db", str(db), cwd=db.parent)
     assert "…" not in shown and "..." not in shown
     lines = shown.replace("\r", "").splitlines()
     assert max(len(line) for line in lines) <= columns, shown

@@ -18,7 +18,7 @@ from orchestrator.rig_agreement import calibration_text, paired_stats, verdict
 from orchestrator.store import Store
 from orchestrator.store.claims import NewTrial, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Coordinator
-from tests.cli_support import run
+from tests.testing.cli import run
 
 # Student's t 97.5 % quantiles in closed form (about 4.303 and 12.71 in a t table): with
 # 2 degrees of freedom t_p = (2p - 1) / sqrt(2 p (1 - p)); with 1, t_p = tan(pi (p - 1/2)).

@@ -20,14 +20,8 @@ import pytest
 from orchestrator.display import CampaignDisplay
 from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.runner import run_file
-from tests.orchestrator.test_campaign_e2e import (
-    COMPARED,
-    decision,
-    final_attempts,
-    finished,
-    rows,
-    tentacle,
-)
+from tests.testing.campaign import COMPARED, decision, final_attempts, rows
+from tests.testing.cli import finished, tentacle
 
 # retries 0 and max_total 1: a single attempt counted as failed would give the setting up
 # and stop the run, so the comparison below sees any rig loss charged to a setting.

@@ -136,7 +136,7 @@ def test_rigs_that_differ_run_as_workers_and_the_single_rig_resume_refuses_them(
     """With ``rigs.differ`` every trial must name its rig: ``tentacle run`` is a worker even
     without ``--worker``, and ``tentacle resume`` (the single-rig runner) says so, exit 2."""
     from orchestrator.worker import worker_mode
-    from tests.cli_support import run
+    from tests.testing.cli import run
 
     dry = (Path(__file__).resolve().parents[2] / "campaigns" / "dry-run.yaml").read_text()
     path = tmp_path / "differ.yaml"

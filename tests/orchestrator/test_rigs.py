@@ -14,7 +14,7 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
-from tests.orchestrator.test_campaign_e2e import finished, tentacle
+from tests.testing.cli import finished, tentacle
 
 TRUE_COUNTS_PER_NEWTON = 42_760.0  # the simulated firmware's (drivers.calibration default)
 FACTOR = 4.0

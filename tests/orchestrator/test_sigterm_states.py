@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.orchestrator.test_alert_bounds import Trickler, stuck_alerts
-from tests.orchestrator.test_campaign_e2e import rows, tentacle, wait_for, write_campaign
+from tests.testing.alert_targets import Trickler, stuck_alerts
+from tests.testing.campaign import rows, wait_for, write_campaign
+from tests.testing.cli import tentacle
 
 EXIT_BOUND_S = 15.0  # the documented bound is 10 s (docs/campaigns.md); slack for load
 PARKED = "servo parked: device reports"

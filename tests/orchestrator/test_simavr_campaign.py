@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from drivers.sim.twin import Twin
-from tests.cosim_support import require_simavr
+from tests.testing.cosim import require_simavr
 
 CAMPAIGN = """\
 name: cosim-{kind}

@@ -6,16 +6,9 @@ rich's console rendering at a fixed width (what a terminal of that width shows).
 
 from __future__ import annotations
 
-import fcntl
 import io
 import json
-import os
-import pty
 import re
-import struct
-import subprocess
-import sys
-import termios
 from pathlib import Path
 
 import pytest
@@ -23,9 +16,7 @@ from rich.console import Console
 
 from orchestrator.number_format import num, plain
 from orchestrator.table_fit import Column, chosen_columns, print_table
-from tests.cli_support import run
-
-ROOT = Path(__file__).resolve().parents[2]
+from tests.testing.cli import on_terminal, run
 
 
 def test_num_gives_significant_digits_not_float_noise() -> None:
@@ -91,7 +82,7 @@ def test_too_narrow_for_the_essentials_prints_one_wrapped_line_per_row() -> None
 def test_check_prints_short_floats(capsys: pytest.CaptureFixture[str]) -> None:
     from pathlib import Path
 
-    from tests.cli_support import run
+    from tests.testing.cli import run
 
     campaign = Path(__file__).resolve().parents[2] / "campaigns" / "dry-run.yaml"
     code, _, err = run(capsys, "check", str(campaign))
@@ -150,30 +141,6 @@ search_space:
             store.finish_trial(tid, status, reason=reason)
 
 
-def _on_a_terminal(width: int, *argv: str) -> str:
-    """What ``tentacle ARGV`` shows on a terminal ``width`` columns wide (a pseudo-terminal:
-    the CLI sizes its tables to a terminal, and to 200 columns when piped)."""
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, width, 0, 0))
-    env = {**os.environ, "COLUMNS": str(width), "PYTHONPATH": str(ROOT), "TERM": "xterm"}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", *argv], stdout=slave, stderr=slave, env=env
-    )
-    os.close(slave)
-    chunks = []
-    while True:
-        try:
-            chunk = os.read(master, 65536)
-        except OSError:  # the child closed its end
-            break
-        if not chunk:
-            break
-        chunks.append(chunk)
-    os.close(master)
-    assert proc.wait(timeout=60) == 0, b"".join(chunks).decode()
-    return re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", b"".join(chunks).decode()).replace("\r", "")
-
-
 @pytest.mark.parametrize("width", [40, 80])
 def test_results_list_counts_abandoned_trials(
     width: int, tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -185,7 +152,9 @@ def test_results_list_counts_abandoned_trials(
     (row,) = json.loads(out)["campaigns"]
     assert row["trials_by_status"] == {"abandoned": 3, "completed": 2, "failed": 1}
 
-    text = _on_a_terminal(width, "results", "list", "--db", str(db))
+    code, shown = on_terminal(width, "results", "list", "--db", str(db))
+    assert code == 0, shown
+    text = shown.replace("\r", "")
     assert max(len(line) for line in text.splitlines()) <= width
     if width >= 80:  # room for the counts: each under its own header
         lines = text.splitlines()

@@ -7,14 +7,12 @@ Driven as a user drives it: the real program as a subprocess on a 40-column "ter
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
+from tests.testing.cli import run_tentacle
+
 # rich's panels are drawn with the Unicode box-drawing block.
 BOX_DRAWING = {chr(c) for c in range(0x2500, 0x2580)}
 
@@ -34,15 +32,7 @@ BOX_DRAWING = {chr(c) for c in range(0x2500, 0x2580)}
     ],
 )
 def test_a_usage_error_is_one_error_line(tmp_path: Path, argv: list[str], says: list[str]) -> None:
-    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="40")
-    done = subprocess.run(
-        [sys.executable, "-m", "orchestrator", *argv],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = run_tentacle(*argv, cwd=tmp_path, timeout=120, columns="40")
     assert done.returncode == 2, done.stderr
     assert not BOX_DRAWING & set(done.stderr), done.stderr
     lines = done.stderr.strip().splitlines()

@@ -1,7 +1,7 @@
 """Several workers on one campaign, as real processes: kill -9, re-run, rejoin, one port each.
 
 Independent truths: the workers are real ``tentacle run --worker`` subprocesses on
-real-time simulated rigs, sharing a real PostgreSQL server (tests/postgres_support.py) or an
+real-time simulated rigs, sharing a real PostgreSQL server (tests/testing/postgres.py) or an
 SQLite file; one is killed with SIGKILL at a moment drawn at random while it runs a trial
 (no handler runs, nothing is closed); what they all left is read back with psycopg or
 sqlite3 directly. The serial port is a real pty with the simulated firmware on its far end.
@@ -13,92 +13,17 @@ import json
 import os
 import random
 import signal
-import sqlite3
-import subprocess
 import sys
 import time
 import tty
 from collections import Counter
 from pathlib import Path
-from typing import Any
 
 import pytest
 
-from tests.orchestrator.test_campaign_e2e import finished, tentacle
-from tests.postgres_support import PostgresServer
-
-CAMPAIGN = """\
-name: shared
-tentacle: {{material: dragonskin}}
-rig:
-  port: "{port}"
-  sample_rate_hz: 500
-  timeouts: {{read_s: {read_s}}}
-search_space:
-  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
-  amplitude_deg: {{values: [10, 20, 30]}}
-objective: {{metric: twi, direction: maximize}}
-optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 3, seed: 5}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: {cycles}, rest_s: 0}}
-budget: {{max_trials: {trials}, max_concurrent: 3}}
-failure_budget: {{max_consecutive: 4, max_total: 12, retries: 2}}
-database: "sqlite:///{folder}/r.db"
-"""
-SIM = "sim://dragonskin?seed=3&realtime=1"
-
-QUERY = (
-    'SELECT t.id, t."index", t.attempt, t.status, l.worker FROM trials t '
-    'LEFT JOIN trial_leases l ON l.trial_id = t.id ORDER BY t."index", t.attempt'
-)
-
-
-def write(folder: Path, *, trials: int, cycles: int, port: str = SIM, read_s: float = 0.5) -> Path:
-    path = folder / "shared.yaml"
-    text = CAMPAIGN.format(port=port, trials=trials, cycles=cycles, folder=folder, read_s=read_s)
-    path.write_text(text)
-    return path
-
-
-class Rows:
-    """The trials as the database itself returns them (psycopg or sqlite3, no Store)."""
-
-    def __init__(self, server: PostgresServer | None, url: str, folder: Path) -> None:
-        self.server, self.url, self.folder = server, url, folder
-
-    def __call__(self, sql: str = QUERY) -> list[tuple[Any, ...]]:
-        if self.server is None:
-            try:
-                con = sqlite3.connect(f"file:{self.folder / 'r.db'}?mode=ro", uri=True, timeout=30)
-                try:
-                    return [tuple(r) for r in con.execute(sql)]
-                finally:
-                    con.close()
-            except sqlite3.OperationalError:
-                return []  # not created yet
-        with self.server.connect(self.url.rsplit("/", 1)[1]) as con:  # type: ignore[attr-defined]
-            try:
-                return [tuple(r) for r in con.execute(sql).fetchall()]
-            except Exception:
-                return []  # the tables are not created yet
-
-
-def wait_until(check: Any, procs: list[subprocess.Popen[str]], timeout: float = 150) -> Any:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        got = check()
-        if got:
-            return got
-        for p in procs:
-            if p.poll() is not None and p.returncode != 0:
-                raise AssertionError(
-                    f"a worker ended early ({p.returncode}): {p.stderr.read()[-3000:]}"
-                )  # type: ignore[union-attr]
-        time.sleep(0.05)
-    raise AssertionError("timed out")
-
-
-def worker(path: Path, name: str, db: str, cwd: Path) -> subprocess.Popen[str]:
-    return tentacle("run", str(path), "--worker", name, "--db", db, cwd=cwd)
+from tests.testing.cli import finished, tentacle
+from tests.testing.postgres import PostgresServer
+from tests.testing.workers import Rows, wait_until, worker, write
 
 
 @pytest.mark.slow

@@ -30,7 +30,7 @@ from drivers.errors import ProtocolError
 from drivers.rig import RigSettings, SerialRig
 from drivers.sim.twin import Twin
 from drivers.waveform import Waveform, triangle
-from tests.cosim_support import require_simavr
+from tests.testing.cosim import require_simavr
 
 SEED = 1
 DEVICES = {

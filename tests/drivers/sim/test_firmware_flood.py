@@ -20,7 +20,7 @@ import serial
 from drivers import protocol as p
 from drivers.sim.cosim import DEFAULT_ELF, F_CPU
 from drivers.sim.simavr_process import BOOT_TICKS, CoSimulation
-from tests.cosim_support import require_simavr
+from tests.testing.cosim import require_simavr
 
 BAUD = 1_000_000
 AHEAD_BYTES = 400  # host bytes queued beyond what the UART has taken: it never runs dry

@@ -228,26 +228,15 @@ def test_label_command_end_to_end(scene: Scene, tmp_path) -> None:
 
 
 def test_label_command_bad_input_exits_2_naming_the_problem(tmp_path) -> None:
-    import subprocess
-    import sys
+    from tests.testing.cli import run_tentacle
 
     cal = tmp_path / "camera.yaml"
     cal.write_text("root_px: [420, 80]\nmm_per_px: -0.5\n")
     folder = tmp_path / "frames"
     folder.mkdir()
     cv2.imwrite(str(folder / "a.png"), np.full((72, 128), 200, np.uint8))
-    cmd = [
-        sys.executable,
-        "-m",
-        "orchestrator",
-        "label",
-        str(folder),
-        "--calibration",
-        str(cal),
-        "--preview",
-        "1",
-    ]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    args = ("label", str(folder), "--calibration", str(cal), "--preview", "1")
+    res = run_tentacle(*args, timeout=60)
     assert res.returncode == 2
     assert "mm_per_px" in res.stderr and "Traceback" not in res.stderr
 

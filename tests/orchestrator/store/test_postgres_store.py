@@ -1,6 +1,6 @@
 """PostgreSQL as the results database: a real server, real errors, the real CLI.
 
-Independent truths: the server is Debian's PostgreSQL started by tests/postgres_support.py;
+Independent truths: the server is Debian's PostgreSQL started by tests/testing/postgres.py;
 what a campaign wrote is read back with psycopg directly (not through the Store); the
 failures are the server's own (nobody listening on a port, a wrong password, a database
 that does not exist).
@@ -16,8 +16,9 @@ import pytest
 from orchestrator.database_url import cli_db_url
 from orchestrator.errors import UserInputError
 from orchestrator.store import Store, StoreError
-from tests.orchestrator.test_campaign_e2e import finished, tentacle, write_campaign
-from tests.postgres_support import PASSWORD, SUPERUSER, PostgresServer, free_port
+from tests.testing.campaign import write_campaign
+from tests.testing.cli import finished, tentacle
+from tests.testing.postgres import PASSWORD, SUPERUSER, PostgresServer, free_port
 
 
 def flat(text: str) -> str:

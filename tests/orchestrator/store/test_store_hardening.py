@@ -16,7 +16,6 @@ import resource
 import shutil
 import sqlite3
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -25,9 +24,9 @@ import pytest
 from estimators.checkpoint import load_checkpoint, save_checkpoint
 from estimators.estimator import FROZEN_DIR
 from orchestrator.store import Store
-from tests.orchestrator.test_results_cli import TWIN_TRIALS, TWIN_YAML, Shape, recording, run
+from tests.testing.cli import run, run_tentacle
+from tests.testing.figure_data import TWIN_TRIALS, TWIN_YAML, AffineShape, recording
 
-REPO = Path(__file__).resolve().parents[3]
 DRAGONSKIN = FROZEN_DIR / "dragonskin-affine.safetensors"
 # Another estimator of the same tentacle: one of another material is refused before its hash
 # is compared (tests/orchestrator/test_estimator_choice.py).
@@ -70,7 +69,12 @@ def twin_db(path: Path) -> Path:
             rec = recording(f, a, i, None)
             scores = {"twi": twi, "tip_deflection_rad": tip, "thrust_mean_n": thrust}
             store.finish_trial(
-                tid, "completed", recording=rec, shape=Shape(rec), scores=scores, objective=twi
+                tid,
+                "completed",
+                recording=rec,
+                shape=AffineShape(rec),
+                scores=scores,
+                objective=twi,
             )
     assert not Path(f"{path}-wal").exists()  # closed: everything is in the main file
     return path
@@ -349,15 +353,7 @@ def test_a_full_disk_reports_the_real_cause(tmp_path: Path) -> None:
     def small_files() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    proc = subprocess.run(
-        [sys.executable, "-m", "orchestrator", "run", str(path)],
-        cwd=tmp_path,
-        env=dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200"),
-        capture_output=True,
-        text=True,
-        timeout=300,
-        preexec_fn=small_files,
-    )
+    proc = run_tentacle("run", str(path), cwd=tmp_path, timeout=300, preexec_fn=small_files)
     err = proc.stderr
     assert proc.returncode == 2, err[-3000:]
     assert "Traceback" not in err

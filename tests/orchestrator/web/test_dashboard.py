@@ -19,7 +19,8 @@ import numpy as np
 import pytest
 
 from orchestrator.store import Store
-from tests.dashboard_helpers import run_tentacle, serving, token_in, write_campaign
+from tests.testing.cli import run_tentacle
+from tests.testing.dashboard import serving, token_in, write_campaign
 
 HOSTILE = "<script>alert(1)</script>"
 HOSTILE_YAML = "name: x\n# </pre><img src=x onerror=alert(2)>\n"

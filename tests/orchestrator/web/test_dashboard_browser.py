@@ -17,7 +17,6 @@ import os
 import shutil
 import sqlite3
 import subprocess
-import sys
 import tempfile
 import time
 import urllib.parse
@@ -28,7 +27,8 @@ from typing import Any
 import pytest
 
 from orchestrator.store import Store
-from tests.dashboard_helpers import REPO, env, serving
+from tests.testing.cli import REPO, tentacle
+from tests.testing.dashboard import serving
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMEDRIVER = shutil.which("chromedriver")
@@ -131,13 +131,8 @@ def trial_count(driver: Any) -> int:
 
 def test_a_dry_run_campaign_watched_live(browser: Any, tmp_path: Path) -> None:
     db = tmp_path / "live.db"
-    run = subprocess.Popen(
-        [sys.executable, "-m", "orchestrator", "run", str(DRY_RUN), "--db", f"sqlite:///{db}"],
-        cwd=tmp_path,
-        env=env(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+    run = tentacle(
+        "run", str(DRY_RUN), "--db", f"sqlite:///{db}", cwd=tmp_path, stdout=subprocess.DEVNULL
     )
     shots = screenshots(tmp_path)
     try:

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.dashboard_helpers import run_tentacle, serving, token_in, write_campaign
+from tests.testing.cli import run_tentacle
+from tests.testing.dashboard import serving, token_in, write_campaign
 
 
 @pytest.fixture(scope="module")

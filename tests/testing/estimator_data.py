@@ -67,5 +67,5 @@ def make_dataset(
         material="other",
         sample_rate_hz=fs,
         camera_fps=fps,
-        provenance={"generator": "tests.estimator_synthetic", "seed": seed},
+        provenance={"generator": "tests.testing.estimator_data", "seed": seed},
     )

@@ -157,3 +157,37 @@ def compared_runs(db: Path, *names: str) -> list[Any]:
             config = config_from_stored(record.yaml_text, name)
             runs.append(Compared(name, str(db), record, store.trials(record.id), config))
     return runs
+
+
+# A twin campaign's file and trials, and the shape the estimator gives its recordings:
+# the results CLI's tests and the store-hardening tests read the same database back.
+TWIN_YAML = """\
+name: twin-run
+tentacle: {material: dragonskin}
+rig: {port: "sim://dragonskin?seed=1"}
+search_space:
+  frequency: {min: 0.5, max: 5.0}
+  amplitude_deg: {values: [10, 20, 30]}
+objective: {metric: twi, direction: maximize}
+"""
+# (frequency_hz, amplitude_deg, twi, tip_deflection_rad, thrust_mean_n): trial 3 has the best TWI.
+TWIN_TRIALS = [
+    (0.64, 10.0, 0.31, 0.10, 0.010),
+    (1.28, 20.0, 0.52, 0.21, 0.025),
+    (2.56, 30.0, 0.40, 0.33, 0.060),
+    (1.30, 10.0, 0.66, 0.15, 0.012),
+    (3.20, 20.0, 0.28, 0.30, 0.048),
+    (1.90, 20.0, 0.47, 0.26, 0.031),
+]
+
+
+class AffineShape:
+    """What the estimator hands the loop: the affine coordinates on its clock."""
+
+    def __init__(self, rec: Recording) -> None:
+        self.t_s = rec.t_s[::4]
+        phase = 2 * np.pi * rec.waveform.frequency_hz * self.t_s
+        self.coords = np.stack([0.6 * np.sin(phase), -0.4 * np.sin(phase - 0.5)], axis=1)
+        self.base_angle_rad = rec.measured_angle_rad[::4]
+        self.model = "affine"
+        self.length_m = 0.22

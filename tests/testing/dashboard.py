@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import http.client
 import json
-import os
 import re
 import socket
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -17,11 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parents[1]
-
-
-def env() -> dict[str, str]:
-    return dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="200")
+from tests.testing import campaign
+from tests.testing.cli import tentacle
 
 
 def free_port() -> int:
@@ -61,23 +56,7 @@ class Served:
 def serving(db: Path | str, *args: str, timeout: float = 90) -> Iterator[Served]:
     """`tentacle serve --db DB --port FREE ARGS...`, up and answering; stopped afterwards."""
     port = free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "orchestrator",
-            "serve",
-            "--db",
-            str(db),
-            "--port",
-            str(port),
-            *args,
-        ],
-        env=env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = tentacle("serve", "--db", str(db), "--port", str(port), *args)
     try:
         assert proc.stdout is not None
         banner = proc.stdout.readline()
@@ -109,23 +88,6 @@ def token_in(banner: str) -> str:
     return match.group(1)
 
 
-CAMPAIGN = """\
-name: {name}
-tentacle: {{material: dragonskin}}
-rig:
-  port: "sim://dragonskin?seed=3{query}"
-  sample_rate_hz: 500
-search_space:
-  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
-  amplitude_deg: {{values: [10, 20, 30]}}
-objective: {{metric: twi, direction: maximize}}
-optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 2, seed: 5}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
-budget: {{max_trials: {trials}}}
-database: "sqlite:///{db}"
-{extra}"""
-
-
 def write_campaign(
     folder: Path,
     name: str = "web",
@@ -134,18 +96,17 @@ def write_campaign(
     extra: str = "",
     query: str = "",
 ) -> Path:
-    path = folder / f"{name}.yaml"
-    text = CAMPAIGN.format(name=name, trials=trials, db=folder / db, extra=extra, query=query)
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
-def run_tentacle(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "orchestrator", *args],
-        cwd=cwd,
-        env=env(),
-        capture_output=True,
-        text=True,
-        timeout=timeout,
+    """``folder/NAME.yaml``: a short campaign for the dashboard to show (3 measured cycles,
+    2 initial trials, the default failure budget), ``extra`` (YAML text) appended."""
+    return campaign.write_campaign(
+        folder,
+        name=name,
+        file=f"{name}.yaml",
+        trials=trials,
+        cycles=3,
+        db=db,
+        extra=extra,
+        query=query,
+        optimiser={"initial_design": 2},
+        failure_budget=None,
     )

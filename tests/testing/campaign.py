@@ -1,0 +1,158 @@
+"""Campaign files built for a test, and the campaign's database read back with ``sqlite3``.
+
+``campaign_yaml`` starts from one short campaign on the simulated rig and takes keyword
+overrides per top-level key: a dict is merged into that section, ``None`` drops the key, any
+other value replaces it. Tests whose point is a particular YAML text write that text.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import subprocess
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+# Short trials: device time is virtual on the simulator, so a trial costs milliseconds of
+# physics plus the host's own work; realtime=1 (signal tests) paces it to the wall clock.
+DEFAULT: dict[str, Any] = {
+    "name": "e2e",
+    "tentacle": {"material": "dragonskin"},
+    "rig": {"port": "sim://dragonskin?seed=3", "sample_rate_hz": 500},
+    "search_space": {
+        "frequency": {"min": 0.3, "max": 0.8, "unit": "ratio"},
+        "amplitude_deg": {"values": [10, 20, 30]},
+    },
+    "objective": {"metric": "twi", "direction": "maximize"},
+    "optimiser": {
+        "acquisition": "ei_plus",
+        "exploration_ratio": 0.8,
+        "initial_design": 3,
+        "seed": 5,
+    },
+    "protocol": {
+        "tare": True,
+        "settle_s": 0,
+        "warmup_cycles": 1,
+        "measured_cycles": 5,
+        "rest_s": 0,
+    },
+    "budget": {"max_trials": 6},
+    "failure_budget": {"max_consecutive": 4, "max_total": 12, "retries": 2},
+}
+# A trial's columns that a resumed or reconnected campaign must repeat exactly.
+COMPARED = (
+    "idx",
+    "frequency_hz",
+    "amplitude_deg",
+    "objective",
+    "twi",
+    "tip_deflection_rad",
+    "thrust_mean_n",
+    "thrust_std_n",
+    "proposal_phase",
+    "acquisition_value",
+    "posterior_mean",
+    "posterior_std",
+)
+
+
+def campaign_yaml(**sections: Any) -> str:
+    """The default campaign with ``sections`` overridden (see the module's docstring)."""
+    spec: dict[str, Any] = {}
+    for key in dict.fromkeys([*DEFAULT, *sections]):
+        value = sections.get(key, DEFAULT.get(key))
+        if isinstance(value, dict) and isinstance(DEFAULT.get(key), dict):
+            value = {**DEFAULT[key], **value}
+        if value is not None:
+            spec[key] = value
+    return yaml.safe_dump(spec, sort_keys=False, default_flow_style=None, width=10_000)
+
+
+def write_campaign(
+    folder: Path,
+    *,
+    query: str = "",
+    trials: int = 6,
+    cycles: int = 5,
+    consecutive: int = 4,
+    db: str = "r.db",
+    file: str = "campaign.yaml",
+    extra: str = "",
+    **sections: Any,
+) -> Path:
+    """``folder/file``: the default campaign on ``sim://dragonskin?seed=3QUERY`` into
+    ``sqlite:///folder/db``, ``extra`` (YAML text) appended."""
+    overrides: dict[str, Any] = {
+        "rig": {"port": f"sim://dragonskin?seed=3{query}"},
+        "protocol": {"measured_cycles": cycles},
+        "budget": {"max_trials": trials},
+        "failure_budget": {"max_consecutive": consecutive},
+        "database": f"sqlite:///{folder / db}",
+    }
+    for key, value in sections.items():
+        both_dicts = isinstance(value, dict) and isinstance(overrides.get(key), dict)
+        overrides[key] = {**overrides[key], **value} if both_dicts else value
+    path = folder / file
+    path.write_text(campaign_yaml(**overrides) + extra, encoding="utf-8")
+    return path
+
+
+def rows(db: Path, where: str = "1=1") -> list[dict[str, object]]:
+    """Trials as sqlite3 sees them (read-only), in index/attempt order."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
+    con.row_factory = sqlite3.Row
+    try:
+        cur = con.execute(
+            f'SELECT *, "index" AS idx FROM trials WHERE {where} ORDER BY "index", attempt'
+        )
+        return [dict(r) for r in cur.fetchall()]
+    finally:
+        con.close()
+
+
+def campaign_status(db: Path) -> tuple[str, str]:
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        return con.execute("SELECT status, status_reason FROM campaigns").fetchone()
+    finally:
+        con.close()
+
+
+def wait_for(
+    predicate: Callable[[], bool], proc: subprocess.Popen[str], timeout: float = 180
+) -> None:
+    """Polls ``predicate`` until true; fails if ``proc`` ends first or time runs out."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if proc.poll() is not None:
+            _, err = proc.communicate()
+            raise AssertionError(f"process ended early ({proc.returncode}): {err[-3000:]}")
+        try:
+            if predicate():
+                return
+        except sqlite3.OperationalError:
+            pass  # the database is not created yet
+        time.sleep(0.05)
+    proc.kill()
+    raise AssertionError("timed out waiting for the campaign")
+
+
+def final_attempts(db: Path) -> list[dict[str, object]]:
+    """Each slot's last attempt, in slot order."""
+    last: dict[object, dict[str, object]] = {}
+    for r in rows(db):
+        last[r["idx"]] = r
+    return [last[k] for k in sorted(last)]  # type: ignore[type-var]
+
+
+def decision(r: dict[str, object]) -> dict[str, object]:
+    """The proposal details that must repeat exactly (everything but its timings)."""
+    d = json.loads(str(r["proposal_json"]))
+    d.pop("fit_seconds", None)
+    d.pop("generation_seconds", None)
+    return d

@@ -1,0 +1,45 @@
+"""Bad input refused: a short campaign file to break, the CLI run as a subprocess, and the
+check that a refused command exits 2 with its words, no traceback and nothing written."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.testing.cli import run_tentacle
+
+CAMPAIGN = """\
+name: bad-input
+tentacle: {material: dragonskin}
+rig:
+  port: "sim://dragonskin?seed=1"
+  sample_rate_hz: 500
+search_space:
+  frequency: {min: 0.3, max: 0.8, unit: ratio}
+  amplitude_deg: {values: [10, 20, 30]}
+protocol: {settle_s: 0, warmup_cycles: 1, measured_cycles: 5, rest_s: 0}
+budget: {max_trials: 2}
+database: "sqlite:///r.db"
+"""
+
+
+def exit_out_err(*args: str, cwd: Path, timeout: float = 120) -> tuple[int, str, str]:
+    """Run the CLI; (exit status, stdout, stderr with rich's line wrapping undone)."""
+    done = run_tentacle(*args, cwd=cwd, timeout=timeout, columns="80")
+    return done.returncode, done.stdout, " ".join(done.stderr.split())
+
+
+def listing(folder: Path) -> list[str]:
+    """Every path below ``folder``, relative to it, sorted."""
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+def refused(args: list[str], folder: Path, *expected: str) -> str:
+    """Assert the command exits 2 with the expected words, no traceback, nothing written."""
+    before = listing(folder)
+    rc, out, err = exit_out_err(*args, cwd=folder)
+    assert rc == 2, err
+    assert "Traceback" not in err and out == ""
+    for words in expected:
+        assert words in err, err
+    assert listing(folder) == before
+    return err
