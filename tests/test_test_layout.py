@@ -16,17 +16,17 @@ TESTS = Path(__file__).resolve().parent
 LAUNCHER = TESTS / "testing" / "cli.py"
 
 
-def _trees(path: Path) -> Iterator[ast.AST]:
-    """The module's syntax tree, then that of each string in it that is Python with an
-    import (a script a test hands to ``python -c``)."""
+def _trees(path: Path) -> Iterator[tuple[int, ast.AST]]:
+    """(line offset, syntax tree): the module's own, then that of each string in it that
+    is Python with an import (a script a test hands to ``python -c``)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    yield tree
+    yield 0, tree
     for node in ast.walk(tree):
         if isinstance(node, ast.Constant) and isinstance(node.value, str):
             if "import" not in node.value:
                 continue
             try:
-                yield ast.parse(node.value)
+                yield node.lineno - 1, ast.parse(node.value)
             except SyntaxError:
                 continue
 
@@ -34,16 +34,16 @@ def _trees(path: Path) -> Iterator[ast.AST]:
 def _imported_modules(path: Path) -> Iterator[tuple[int, str]]:
     """(line, dotted name) for every module an import statement in ``path`` names, the
     names a ``from X import a, b`` takes included (each may be a module)."""
-    for tree in _trees(path):
+    for offset, tree in _trees(path):
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 for alias in node.names:
-                    yield node.lineno, alias.name
+                    yield offset + node.lineno, alias.name
             elif isinstance(node, ast.ImportFrom):
                 base = "." * node.level + (node.module or "")
-                yield node.lineno, base
+                yield offset + node.lineno, base
                 for alias in node.names:
-                    yield node.lineno, f"{base}.{alias.name}"
+                    yield offset + node.lineno, f"{base}.{alias.name}"
 
 
 def _python_files() -> list[Path]:

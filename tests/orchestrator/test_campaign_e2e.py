@@ -154,6 +154,14 @@ def _start_realtime(tmp_path: Path) -> tuple[subprocess.Popen[str], Path]:
     return tentacle("run", str(path), cwd=tmp_path), tmp_path / "r.db"
 
 
+def _on_the_rig(tmp_path: Path) -> tuple[subprocess.Popen[str], Path, Path, dict[str, object]]:
+    """A real-time campaign whose rig is connected: (process, database, log, running trial)."""
+    proc, db = _start_realtime(tmp_path)
+    log = tmp_path / "r.log"
+    wait_for(lambda: log.exists() and "rig connected" in log.read_text(), proc)
+    return proc, db, log, rows(db, "status = 'running'")[0]
+
+
 @pytest.mark.slow
 def test_first_ctrl_c_finishes_the_trial_then_stops(tmp_path: Path) -> None:
     proc, db = _start_realtime(tmp_path)
@@ -177,10 +185,7 @@ def test_first_ctrl_c_finishes_the_trial_then_stops(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_sigterm_acts_as_a_first_ctrl_c_even_twice(tmp_path: Path) -> None:
-    proc, db = _start_realtime(tmp_path)
-    log = tmp_path / "r.log"
-    wait_for(lambda: log.exists() and "rig connected" in log.read_text(), proc)
-    running = rows(db, "status = 'running'")[0]
+    proc, db, log, running = _on_the_rig(tmp_path)
     proc.send_signal(signal.SIGTERM)
     wait_for(lambda: "SIGTERM received" in log.read_text(), proc)
     proc.send_signal(signal.SIGTERM)  # a service manager repeating itself never aborts a trial
@@ -192,11 +197,8 @@ def test_sigterm_acts_as_a_first_ctrl_c_even_twice(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_second_ctrl_c_parks_at_once_and_marks_the_trial_interrupted(tmp_path: Path) -> None:
-    proc, db = _start_realtime(tmp_path)
-    log = tmp_path / "r.log"
     # Hit the trial while the rig is playing it (the wave lasts seconds at realtime=1).
-    wait_for(lambda: log.exists() and "rig connected" in log.read_text(), proc)
-    running = rows(db, "status = 'running'")[0]
+    proc, db, log, running = _on_the_rig(tmp_path)
     time.sleep(0.5)
     proc.send_signal(signal.SIGINT)
     # A person presses again after seeing the first one taken (two signals sent at once

@@ -9,15 +9,16 @@ rows read back with psycopg; and a real SQLite write lock held by a second conne
 
 from __future__ import annotations
 
+import subprocess
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
 from orchestrator.errors import RESUMABLE_EXIT, UserInputError
-from tests.testing.cli import finished
+from tests.testing.cli import finished, tentacle
 from tests.testing.postgres import PostgresMissing, PostgresServer, running_server
 from tests.testing.workers import QUERY, Rows, wait_until, worker, write
 
@@ -55,6 +56,28 @@ def _outage_during_a_trial(server: PostgresServer, rows: Rows, procs: list) -> N
     server.stop()
 
 
+def _stopped_resumable(
+    server: PostgresServer, folder: Path, start: Callable[[Path, str], subprocess.Popen[str]]
+) -> tuple[str, Path, Rows, str]:
+    """``start(campaign file, database url)``, then the server stopped mid-trial for longer
+    than the 3 s outage window: the run exits resumable, neither a traceback nor bad input.
+    (url, campaign file, its rows, stderr with rich's wrapping undone)."""
+    url = server.new_database()
+    rows = Rows(server, url, folder)
+    path = _campaign(folder, outage_s=3)
+    proc = start(path, url)
+    _outage_during_a_trial(server, rows, [proc])
+    try:
+        rc, _out, err = finished(proc, timeout=120)
+    finally:
+        server.start()
+    flat = " ".join(err.split())
+    assert rc == RESUMABLE_EXIT, flat[-3000:]
+    assert "Traceback" not in err
+    assert "error:" not in flat  # not reported as bad input
+    return url, path, rows, flat
+
+
 @pytest.mark.slow
 def test_a_restart_shorter_than_the_window_loses_nothing(
     own_server: PostgresServer, tmp_path: Path
@@ -78,20 +101,10 @@ def test_a_restart_shorter_than_the_window_loses_nothing(
 def test_an_outage_longer_than_the_window_stops_resumable_and_resume_completes(
     own_server: PostgresServer, tmp_path: Path
 ) -> None:
-    url = own_server.new_database()
-    rows = Rows(own_server, url, tmp_path)
-    path = _campaign(tmp_path, outage_s=3)
-    proc = worker(path, "a", url, tmp_path)
-    _outage_during_a_trial(own_server, rows, [proc])
-    try:
-        rc, _out, err = finished(proc, timeout=120)
-    finally:
-        own_server.start()
-    flat = " ".join(err.split())
-    assert rc == RESUMABLE_EXIT, flat[-3000:]
-    assert "Traceback" not in err
+    url, path, rows, flat = _stopped_resumable(
+        own_server, tmp_path, lambda path, url: worker(path, "a", url, tmp_path)
+    )
     assert "database unavailable:" in flat and "resumable: tentacle run" in flat, flat
-    assert "error:" not in flat  # not reported as bad input
     rc, _out, err = finished(worker(path, "a", url, tmp_path))  # the hint's command
     assert rc == 0, err[-3000:]
     _completed_once(rows)
@@ -129,21 +142,12 @@ def test_an_sqlite_lock_past_the_busy_timeout_is_an_outage_not_bad_input(
 def test_a_single_rig_run_stops_resumable_and_tentacle_resume_completes(
     own_server: PostgresServer, tmp_path: Path
 ) -> None:
-    from tests.testing.cli import tentacle
 
-    url = own_server.new_database()
-    rows = Rows(own_server, url, tmp_path)
-    path = _campaign(tmp_path, outage_s=3)
-    path.write_text(path.read_text().replace("max_concurrent: 3", "max_concurrent: 1"))
-    proc = tentacle("run", str(path), "--db", url, cwd=tmp_path)
-    _outage_during_a_trial(own_server, rows, [proc])
-    try:
-        rc, _out, err = finished(proc, timeout=120)
-    finally:
-        own_server.start()
-    flat = " ".join(err.split())
-    assert rc == RESUMABLE_EXIT, flat[-3000:]
-    assert "Traceback" not in err and "error:" not in flat
+    def single_rig(path: Path, url: str) -> subprocess.Popen[str]:
+        path.write_text(path.read_text().replace("max_concurrent: 3", "max_concurrent: 1"))
+        return tentacle("run", str(path), "--db", url, cwd=tmp_path)
+
+    url, _path, rows, flat = _stopped_resumable(own_server, tmp_path, single_rig)
     assert "resumable: tentacle resume shared --db" in flat, flat
     rc, _out, err = finished(tentacle("resume", "shared", "--db", url, cwd=tmp_path))
     assert rc == 0, err[-3000:]
