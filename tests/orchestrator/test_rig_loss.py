@@ -20,34 +20,26 @@ import pytest
 from orchestrator.display import CampaignDisplay
 from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.runner import run_file
-from tests.testing.campaign import COMPARED, decision, final_attempts, rows
+from tests.testing.campaign import COMPARED, campaign_yaml, decision, final_attempts, rows
 from tests.testing.cli import finished, tentacle
 
-# retries 0 and max_total 1: a single attempt counted as failed would give the setting up
-# and stop the run, so the comparison below sees any rig loss charged to a setting.
-CAMPAIGN = """\
-name: lost
-tentacle: {{material: dragonskin}}
-rig:
-  port: "{port}"
-  sample_rate_hz: 500
-  timeouts: {{reconnect_attempts: 2, reconnect_backoff_s: 0.25}}
-search_space:
-  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
-  amplitude_deg: {{values: [10, 20, 30]}}
-optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 3, seed: 5}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 5, rest_s: 0}}
-budget: {{max_trials: 5}}
-failure_budget: {{max_consecutive: 2, max_total: 1, retries: 0}}
-database: "sqlite:///{db}"
-"""
 SIM = "sim://dragonskin?seed=3"
 LOST_AT = 2  # the slot whose trial loses the rig (the last of the initial design)
 
 
 def write(folder: Path, port: str) -> Path:
     path = folder / "lost.yaml"
-    path.write_text(CAMPAIGN.format(port=port, db=folder / "r.db"), encoding="utf-8")
+    text = campaign_yaml(
+        name="lost",
+        rig={"port": port, "timeouts": {"reconnect_attempts": 2, "reconnect_backoff_s": 0.25}},
+        objective=None,
+        budget={"max_trials": 5},
+        # retries 0 and max_total 1: a single attempt counted as failed would give the
+        # setting up and stop the run, so the comparison sees any rig loss charged to it.
+        failure_budget={"max_consecutive": 2, "max_total": 1, "retries": 0},
+        database=f"sqlite:///{folder / 'r.db'}",
+    )
+    path.write_text(text, encoding="utf-8")
     return path
 
 
