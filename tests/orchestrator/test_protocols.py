@@ -16,7 +16,7 @@ from drivers.recording import Recording
 from drivers.rig import RigSettings, SerialRig
 from drivers.waveform import Waveform
 from orchestrator import protocols
-from tests.cosim_support import require_simavr
+from tests.testing.cosim import require_simavr
 
 CAPABILITIES = (
     protocols.Tares,
