@@ -260,10 +260,17 @@ def notify_end(config: AlertsConfig | None, campaign: str, status: str, reason: 
     OUTBOX.post(config, Alert(event, campaign, reason))
 
 
+# How much longer than a delivery's own bound the exit waits: the outbox's thread may begin
+# a delivery (and its clock) a little after the exit's wait began, on a loaded machine, and a
+# delivery that runs out of time should still say so in the log before the process ends.
+DRAIN_GRACE_S = 1.0
+
+
 def drain_at_exit(config: AlertsConfig | None) -> None:
-    """At the program's end: give the queued alerts at most ``timeout_s`` in all."""
+    """At the program's end: give the queued alerts at most ``timeout_s`` (and
+    ``DRAIN_GRACE_S``) in all."""
     if config is not None:
-        OUTBOX.drain(config.timeout_s)
+        OUTBOX.drain(config.timeout_s + DRAIN_GRACE_S)
 
 
 # ------------------------------------------------------------------ watching

@@ -114,7 +114,10 @@ def test_proposals_respect_speed_bounds_sets_and_abandoned(case) -> None:
         assert left == []
         return
     f, a = proposal.setting.frequency_hz, proposal.setting.amplitude_deg
-    assert 4.0 * a * f <= space.max_speed_deg_s  # the servo's angular speed of the triangle wave
+    # The servo's angular speed of the triangle wave. The rig's guard (which the proposal is
+    # held to, on the wire's float32 values: test_wire_speed_limit.py) computes it in rad/s;
+    # in deg/s the same setting can read one rounding step over, hence the 1e-12.
+    assert 4.0 * a * f <= space.max_speed_deg_s * (1 + 1e-12)
     assert f_lo <= f <= f_hi
     assert a_lo <= a <= a_hi
     if hasattr(space.amplitude_deg, "values"):
