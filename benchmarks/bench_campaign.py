@@ -44,8 +44,8 @@ database: "sqlite:///{db}"
 
 def run_loop(trials: int) -> list[object]:
     """A real campaign on the simulated rig; returns the runner's per-trial timings."""
-    from orchestrator.display import CampaignDisplay
-    from orchestrator.runner import run_file
+    from orchestrator.campaign.runner import run_file
+    from orchestrator.console.display import CampaignDisplay
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.yaml"

@@ -316,11 +316,11 @@ def _next_slot(n: int) -> object:
 
 
 def overhead(sizes: list[int], url: str | None, repeat: int = 5) -> None:
-    from orchestrator.runner import build_proposer
+    from orchestrator.campaign.runner import build_proposer
+    from orchestrator.campaign.worker_choice import Chooser
     from orchestrator.store import Store
     from orchestrator.store.claims import WorkerInfo
     from orchestrator.store.coordination import Coordinator
-    from orchestrator.worker_choice import Chooser
 
     rows = []
     with _postgres(url) as db, Store.open(db) as store:

@@ -164,9 +164,9 @@ def export_trials(
     """Write the trials table to ``out`` (``-``: stdout); the row count.
 
     ``out`` must be new (or ``force``), never the database itself; the file is written whole
-    or not at all (orchestrator/export.py).
+    or not at all (orchestrator/reports/export.py).
     """
-    from orchestrator import export
+    from orchestrator.reports import export
 
     target = export.check_target(str(out), force=force, protected=export.sqlite_files(_url(db)))
     data, n = export_bytes(name, fmt, db)
@@ -210,19 +210,19 @@ def rescore_campaign(
     not name one: an older campaign is so recomputed under the project's current
     definition), or under ``twi_field``/``twi_frame`` when given. The new scores go to the
     ``rescores`` table beside the originals, never over them, and name their definition.
-    The scoring is the loop's own (``orchestrator.trial_measure.score``).
+    The scoring is the loop's own (``orchestrator.campaign.trial_measure.score``).
     """
     import numpy as np
 
     from estimators.estimator import FrozenEstimator
+    from orchestrator.campaign.trial_measure import score
     from orchestrator.config import config_from_stored
     from orchestrator.store.errors import DamagedRecording
-    from orchestrator.trial_measure import score
 
     config = config_from_stored(record.yaml_text, f"campaign {record.name!r} (stored)")
     config = _with_twi(config, twi_field, twi_frame)
     if estimator is None:  # the campaign's own, as its trials were scored
-        from orchestrator.estimator_choice import pin_stored_estimator
+        from orchestrator.campaign.estimator_choice import pin_stored_estimator
 
         estimator = pin_stored_estimator(store, record, config).estimator_name
     try:
@@ -282,8 +282,8 @@ def _store_rescore(
     scores: Any,
 ) -> dict[str, Any]:
     """Write one trial's rescore; the original and the new scores side by side."""
+    from orchestrator.campaign.trial_measure import objective_of
     from orchestrator.store.views import rescore_json
-    from orchestrator.trial_measure import objective_of
 
     objective = objective_of(config, scores)
     rid = store.add_rescore(

@@ -15,9 +15,9 @@ import typer
 # typer bundles its own click: its usage errors are these classes.
 from typer._click.exceptions import ClickException, NoArgsIsHelpError
 
-from orchestrator.cli_help import HELP_OPTION_NAMES, make_readable
+from orchestrator.console.cli_help import HELP_OPTION_NAMES, make_readable
+from orchestrator.console.terminal import stderr_console, styled
 from orchestrator.errors import RunFailed, UserInputError
-from orchestrator.terminal import stderr_console, styled
 
 EXIT_STATUSES = (
     "Exit statuses: 0 done; 1 the run failed (its failure budget spent, the rig gone); "
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point: usage errors and our own exceptions become exit statuses and one line."""
     err = stderr_console()  # literal text (the message quotes the user), never hard-wrapped
     if argv is None:  # the program itself, not a caller in its own process (a test)
-        from orchestrator.interrupts import install_program_handler
+        from orchestrator.campaign.interrupts import install_program_handler
 
         install_program_handler()
     command = make_readable(typer.main.get_command(app))

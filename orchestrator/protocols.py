@@ -91,13 +91,13 @@ class Closes(Protocol):
 
 @runtime_checkable
 class RunsTrials(Tares, PlaysWaves, Parks, Protocol):
-    """What a trial's plan needs from a rig (``orchestrator.plan.execute``)."""
+    """What a trial's plan needs from a rig (``orchestrator.campaign.plan.execute``)."""
 
 
 @runtime_checkable
 class Rig(RunsTrials, Identifies, ReportsStatus, Reconnects, Closes, Protocol):
     """A connected rig (``drivers.rig.SerialRig``): a trial's steps plus what the run needs
-    to announce, check, reconnect and close it (``orchestrator.rig_session``)."""
+    to announce, check, reconnect and close it (``orchestrator.campaign.rig_session``)."""
 
 
 @runtime_checkable

@@ -191,10 +191,10 @@ def test_store_neither_prints_nor_imports_the_cli() -> None:
         "typer",
         "orchestrator.cli",
         "orchestrator.commands",
-        "orchestrator.display",
-        "orchestrator.terminal",
-        "orchestrator.table_fit",
-        "orchestrator.results_tables",
+        "orchestrator.console.display",
+        "orchestrator.console.terminal",
+        "orchestrator.console.table_fit",
+        "orchestrator.reports.tables",
     )
     offenders = set()
     for name, path in _modules().items():
@@ -242,3 +242,31 @@ def test_nothing_outside_the_store_calls_its_private_methods() -> None:
         for call in _private_store_calls(path.read_text(encoding="utf-8"))
     ]
     assert calls == []
+
+
+def test_every_package_says_what_it_owns() -> None:
+    """Each package's docstring is its job description: none may be missing or empty."""
+    silent = [
+        str(init.relative_to(ROOT))
+        for package in PACKAGES
+        for init in (ROOT / package).rglob("__init__.py")
+        if not (ast.get_docstring(ast.parse(init.read_text(encoding="utf-8"))) or "").strip()
+    ]
+    assert silent == []
+
+
+def test_the_layout_table_names_every_orchestrator_subpackage() -> None:
+    """docs/interfaces.md "Where things live" lists exactly the subpackages on disk."""
+    text = (ROOT / "docs" / "interfaces.md").read_text(encoding="utf-8")
+    section = text.split("## Where things live in `orchestrator/`", 1)[1].split("\n## ", 1)[0]
+    listed = {
+        line.split("`")[1].rstrip("/")
+        for line in section.splitlines()
+        if line.startswith("| `") and line.split("`")[1].endswith("/")
+    }
+    on_disk = {
+        p.parent.name
+        for p in (ROOT / "orchestrator").glob("*/__init__.py")
+        if p.parent.name != "migrations"
+    }
+    assert listed == on_disk

@@ -56,7 +56,7 @@ def _url(db: str | None) -> str | None:
 
 
 def _finish(outcome: Any) -> None:
-    from orchestrator.terminal import stderr_console
+    from orchestrator.console.terminal import stderr_console
 
     err = stderr_console()
     counts = ", ".join(f"{n} {s}" for s, n in sorted(outcome.counts.items())) or "no trials"
@@ -73,7 +73,7 @@ def _finish(outcome: Any) -> None:
 
 
 def _guarded(fn: Any, *args: Any, **kwargs: Any) -> Any:
-    from orchestrator.interrupts import TrialAborted
+    from orchestrator.campaign.interrupts import TrialAborted
 
     try:
         return fn(*args, **kwargs)
@@ -121,9 +121,9 @@ def run(
     Exit statuses: 0 budget reached; 1 the run failed; 2 bad input; 75 the database stopped
     answering, 130 Ctrl-C, 143 SIGTERM (resumable).
     """
+    from orchestrator.campaign.runner import run_file
     from orchestrator.errors import UserInputError
     from orchestrator.plain_text import check_name
-    from orchestrator.runner import run_file
 
     # Before anything is opened or stored: the names are echoed in logs, panels, the dashboard.
     for option, value in (("--worker", worker), ("--rig", rig)):
@@ -131,7 +131,7 @@ def run(
             check_name(value, option)
     if extend and not resume:
         raise UserInputError("--extend only applies with --resume (to continue a campaign)")
-    from orchestrator.worker import run_worker_file, worker_mode
+    from orchestrator.campaign.worker import run_worker_file, worker_mode
 
     if worker_mode(file, worker, rig):
         if resume or extend or allow_estimator_change:
@@ -178,7 +178,7 @@ def resume(
     Exit statuses: 0 budget reached; 1 the run failed; 2 bad input (no such campaign or
     database); 75 the database stopped answering, 130 Ctrl-C, 143 SIGTERM (resumable).
     """
-    from orchestrator.runner import resume_named
+    from orchestrator.campaign.runner import resume_named
 
     outcome = _guarded(
         resume_named,
@@ -231,8 +231,8 @@ def _refusal(file: Path, exc: Exception) -> dict[str, Any]:
 
 
 def _check(file: Path, rig: bool, as_json: bool) -> None:
+    from orchestrator.campaign.runner import plan_for
     from orchestrator.config import config_hash, load_campaign
-    from orchestrator.runner import plan_for
 
     config = load_campaign(file)
     f_lo, f_hi = config.frequency_bounds_hz
@@ -256,15 +256,15 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
         "trial_seconds_at_lowest_setting": example.physical_seconds,
         "speed_limit_removes_fraction": config.speed_limit_removes(),
     }
-    from orchestrator.campaign_setup import check_trial_length
+    from orchestrator.campaign.setup import check_trial_length
 
     estimator = _estimator_without_torch(config)
-    from orchestrator.estimator_choice import check_estimator_fits
+    from orchestrator.campaign.estimator_choice import check_estimator_fits
 
     warning = check_estimator_fits(config, estimator, str(file))
     report["warnings"] = [] if warning is None else [warning]
     check_trial_length(config, estimator, str(file))
-    from orchestrator.campaign_setup import check_search_space
+    from orchestrator.campaign.setup import check_search_space
 
     check_search_space(config, str(file))
     report["estimator_hash"] = estimator.content_hash
@@ -274,8 +274,8 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     if as_json:
         print(json.dumps(report))
         return
-    from orchestrator.number_format import plain
-    from orchestrator.terminal import stderr_console, styled
+    from orchestrator.console.number_format import plain
+    from orchestrator.console.terminal import stderr_console, styled
 
     out = stderr_console()
     out.print(styled("ok", "green", f": {file} is a valid campaign {config.name!r}"))
@@ -291,7 +291,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
             continue
         out.print(f"  {key}: {plain(value)}")
     out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
-    from orchestrator.space_coverage import describe
+    from orchestrator.config.space_coverage import describe
 
     out.print(
         "  " + describe(report["speed_limit_removes_fraction"], config.rig.limits.max_speed_deg_s)
@@ -349,8 +349,8 @@ def _check_rig(config: Any) -> dict[str, Any]:
     """Identify, tare and stream one second at rest (amplitude 0: the servo stays parked)."""
     from drivers.errors import RigError
     from drivers.waveform import Waveform
+    from orchestrator.campaign.runner import open_rig
     from orchestrator.errors import RigCheckFailed
-    from orchestrator.runner import open_rig
 
     try:
         rig = open_rig(config)

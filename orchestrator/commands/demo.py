@@ -26,10 +26,10 @@ def demo(
     ] = DRY_RUN,
 ) -> None:
     """Run the dry-run campaign on the simulated rig, print its results, write the plots."""
+    from orchestrator.campaign.runner import run_campaign
     from orchestrator.config import load_campaign
+    from orchestrator.console.terminal import stderr_console, styled
     from orchestrator.errors import UserInputError
-    from orchestrator.runner import run_campaign
-    from orchestrator.terminal import stderr_console, styled
 
     err = stderr_console()
     config = load_campaign(campaign)

@@ -12,8 +12,8 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
+from orchestrator.console.terminal import stderr_console, table_console
 from orchestrator.errors import UserInputError
-from orchestrator.terminal import stderr_console, table_console
 
 app = typer.Typer(
     help="Train, evaluate and inspect frozen LSTM shape estimators.", no_args_is_help=True

@@ -156,7 +156,7 @@ def _label_recording(
     from estimators.dataset import save_dataset
     from estimators.video.assemble import label_recording
     from estimators.video.sensors import load_sensor_recording
-    from orchestrator.terminal import stderr_console
+    from orchestrator.console.terminal import stderr_console
 
     try:
         rec = load_sensor_recording(recording)
@@ -228,7 +228,7 @@ def _dataset_summary(run: Any, path: Path) -> dict[str, Any]:
 
 
 def _report(summary: dict[str, Any], json_out: bool) -> None:
-    from orchestrator.terminal import stderr_console
+    from orchestrator.console.terminal import stderr_console
 
     if json_out:
         print(json.dumps(summary))

@@ -41,7 +41,7 @@ app = typer.Typer(
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
-    from orchestrator.number_format import num
+    from orchestrator.console.number_format import num
 
     return num(value, digits)
 
@@ -113,7 +113,7 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         # Plain JSON types only: no need for the numpy-aware encoder (keeps start-up light).
         sys.stdout.write(json.dumps({"database": db, "campaigns": rows}, indent=2) + "\n")
         return
-    from orchestrator.table_fit import Column, print_table
+    from orchestrator.console.table_fit import Column, print_table
 
     # The final outcomes a reader weighs a campaign by; the rest are in --json.
     counted = (TrialStatus.COMPLETED, TrialStatus.FAILED, TrialStatus.ABANDONED)
@@ -137,7 +137,7 @@ def list_campaigns(db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> No
         for r in rows
     ]
     print_table(results_console(), f"Campaigns in {db}", columns, cells, min_columns=3)
-    from orchestrator.results_tables import print_workers
+    from orchestrator.reports.tables import print_workers
 
     print_workers(results_console(), rows)  # several rigs on one campaign (docs/multi-rig.md)
 
@@ -167,7 +167,7 @@ def show(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
         doc["objective"] = {"metric": metric, "direction": direction}
         emit_json({"campaign": doc, "units": UNITS, "trials": [trial_json(t) for t in trials]})
         return
-    from orchestrator.results_tables import print_trials
+    from orchestrator.reports.tables import print_trials
 
     print_trials(results_console(), record, trials, stored_config(record))
 
@@ -206,7 +206,7 @@ def trial(
     table = Table(title=f"{name}: trial {t.index} (attempt {t.attempt})", show_header=False)
     table.add_column("field")
     table.add_column("value")
-    from orchestrator.results_tables import objective_metric, trial_fields
+    from orchestrator.reports.tables import objective_metric, trial_fields
 
     objective = objective_metric(stored_config(record))
     for label, value in trial_fields(doc, UNITS, objective):
@@ -250,7 +250,7 @@ def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
     if top is None:
         console.print(f"{name}: no completed trial yet", soft_wrap=True)
         return
-    from orchestrator.results_tables import best_line
+    from orchestrator.reports.tables import best_line
 
     console.print(best_line(name, top, stored_config(record), completed), soft_wrap=True)
 
@@ -292,7 +292,7 @@ def export(
       tentacle results export dry-run --out - --format json | jq length
     """
     from orchestrator import api
-    from orchestrator.export import STDOUT, check_target, export_format, sqlite_files
+    from orchestrator.reports.export import STDOUT, check_target, export_format, sqlite_files
 
     check_target(out, force=force, protected=sqlite_files(db_url(db)))  # before reading
     fmt = export_format(out, fmt)
@@ -324,8 +324,9 @@ def plot(
       tentacle results plot dry-run --out figs
       tentacle results plot dry-run --out figs --format pdf --width single
     """
-    from orchestrator import report_files, terminal
-    from orchestrator.figure_style import figure_options
+    from orchestrator.console import terminal
+    from orchestrator.reports import files as report_files
+    from orchestrator.reports.figure_style import figure_options
 
     options = figure_options(fmt, dpi, width)
     if out.exists() and not out.is_dir():
@@ -366,7 +367,8 @@ def rescore(
     The TWI is taken under the campaign's definition (a campaign stored before files named
     one: the project's current definition), or under --twi-field/--twi-frame.
     """
-    from orchestrator import api, terminal
+    from orchestrator import api
+    from orchestrator.console import terminal
 
     with campaign_in(name, db, readonly=False) as (store, record):
         summary = api.rescore_campaign(
@@ -377,7 +379,7 @@ def rescore(
     if as_json:
         emit_json(summary)
         return
-    from orchestrator.table_fit import Column, print_table
+    from orchestrator.console.table_fit import Column, print_table
 
     columns = [
         Column("#", 0),

@@ -92,7 +92,7 @@ def emit_json(document: Any) -> None:
 
 
 def results_console() -> Any:
-    from orchestrator.terminal import table_console
+    from orchestrator.console.terminal import table_console
 
     return table_console()  # piped: 200 columns; user text literal (no markup)
 

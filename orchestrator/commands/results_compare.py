@@ -1,4 +1,4 @@
-"""``tentacle results compare A B ...``: campaigns side by side (orchestrator.compare)."""
+"""``tentacle results compare A B ...``: campaigns side by side (orchestrator.reports.compare)."""
 
 from __future__ import annotations
 
@@ -62,7 +62,7 @@ def compare(
       tentacle results compare dry-ei dry-ucb
       tentacle results compare a.db:tank b.db:tank --plot compare.pdf --width single
     """
-    from orchestrator import compare as cmp
+    from orchestrator.reports import compare as cmp
 
     if len(campaigns) < 2:
         raise UserInputError("compare: name at least two campaigns")
@@ -73,7 +73,7 @@ def compare(
     cmp.objective_of(runs)  # refuses mixed objectives before minutes of twin runs
     doc = cmp.comparison(runs, tolerance, _reference_optimum(runs, optimum, twin))
     if plot is not None and options is not None:
-        from orchestrator.compare_figure import plot_comparison
+        from orchestrator.reports.compare_figure import plot_comparison
 
         plot_comparison(doc, runs, plot, options)
         print(f"wrote {plot}", file=sys.stderr)
@@ -89,7 +89,7 @@ def _plot_options(plot: Path | None, fmt: str | None, dpi: float | None, width: 
     """The figure options of ``--plot``, checked before any campaign is read (None: no plot)."""
     if plot is None:
         return None
-    from orchestrator.figure_style import figure_options, format_of_path
+    from orchestrator.reports.figure_style import figure_options, format_of_path
 
     options = figure_options(format_of_path(plot, fmt), dpi, width)
     if not plot.parent.exists():
@@ -99,7 +99,7 @@ def _plot_options(plot: Path | None, fmt: str | None, dpi: float | None, width: 
 
 def _reference_optimum(runs: list[Any], optimum: float | None, twin: bool) -> float | None:
     """The given optimum in SI, or None; with --twin the runs get the twin's own optima."""
-    from orchestrator import compare as cmp
+    from orchestrator.reports import compare as cmp
 
     if optimum is not None:
         from orchestrator.metric_registry import metric as registry_metric
@@ -114,7 +114,7 @@ def _reference_optimum(runs: list[Any], optimum: float | None, twin: bool) -> fl
 def _load(spec: str, default_db: str) -> Any:
     """One campaign of the comparison, read whole (the store is closed afterwards)."""
     from orchestrator.commands.results_common import campaign_in, stored_config
-    from orchestrator.compare import Compared, parse_spec
+    from orchestrator.reports.compare import Compared, parse_spec
 
     where, name = parse_spec(spec, default_db)
     with campaign_in(name, where) as (store, record):
@@ -130,8 +130,8 @@ def _twin_optima(runs: list[Any]) -> None:
     simulation): a counting progress bar on a terminal, else one line on stderr each."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from orchestrator.compare import TwinOptima, optimum_points, twin_preset
-    from orchestrator.terminal import stderr_console
+    from orchestrator.console.terminal import stderr_console
+    from orchestrator.reports.compare import TwinOptima, optimum_points, twin_preset
 
     optima = TwinOptima()
     console = stderr_console()
@@ -153,10 +153,10 @@ def _twin_optima(runs: list[Any]) -> None:
 def _print(doc: dict[str, Any]) -> None:
     """The comparison as a table that fits the terminal, in display units."""
     from orchestrator.commands.results_common import results_console
+    from orchestrator.console.number_format import num
+    from orchestrator.console.table_fit import Column, print_table
     from orchestrator.metric_registry import AMPLITUDE
     from orchestrator.metric_registry import metric as registry_metric
-    from orchestrator.number_format import num
-    from orchestrator.table_fit import Column, print_table
 
     m = registry_metric(doc["objective"]["metric"])
     pct = f"{num(doc['tolerance'] * 100, 2)}%"

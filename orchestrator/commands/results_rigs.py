@@ -1,6 +1,6 @@
 """``tentacle results rigs CAMPAIGN``: each rig of a multi-rig campaign, and whether they agree.
 
-The document is orchestrator/rig_agreement.py's (SI in ``--json``: radians, newtons); the
+The document is orchestrator/reports/rig_agreement.py's (SI in ``--json``: radians, newtons); the
 tables show degrees, and the thrust's relative differences in per cent of the pair's mean.
 """
 
@@ -31,8 +31,8 @@ def rigs(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) 
       tentacle results rigs tank-campaign
       tentacle results rigs tank-campaign --db postgresql+psycopg://tentacle@server/tentacle --json
     """
-    from orchestrator.campaign_setup import build_search_space
-    from orchestrator.rig_agreement import agreement
+    from orchestrator.campaign.setup import build_search_space
+    from orchestrator.reports.rig_agreement import agreement
     from orchestrator.store.rig_reads import trial_leases
 
     with campaign_in(name, db) as (store, record):
@@ -75,7 +75,7 @@ def _units() -> dict[str, str]:
 
 
 def _fmt(value: Any, digits: int = 4) -> str:
-    from orchestrator.number_format import num
+    from orchestrator.console.number_format import num
 
     return num(value, digits)
 
@@ -93,7 +93,7 @@ def _shown(json_name: str, value: float | None, relative: bool = False) -> str:
 
 
 def _print(name: str, doc: dict[str, Any]) -> None:
-    from orchestrator.table_fit import Column, print_table
+    from orchestrator.console.table_fit import Column, print_table
 
     console = results_console()
     if not doc["rigs"]:
@@ -128,15 +128,15 @@ def _print(name: str, doc: dict[str, Any]) -> None:
 
 
 def _calibration(row: dict[str, Any]) -> str:
-    from orchestrator.rig_agreement import calibration_text
+    from orchestrator.reports.rig_agreement import calibration_text
 
     text = calibration_text(row["calibration"])
     return text if row["configurations"] == 1 else f"{text} (changed: {row['configurations']})"
 
 
 def _print_settings(console: Any, doc: dict[str, Any]) -> None:
+    from orchestrator.console.table_fit import Column, print_table
     from orchestrator.metric_registry import AMPLITUDE
-    from orchestrator.table_fit import Column, print_table
 
     rows: list[list[str]] = []
     for s in doc["settings"]:
@@ -175,7 +175,7 @@ def _delta(key: str, a: dict[str, Any], b: dict[str, Any]) -> str:
 
 
 def _print_summary(console: Any, doc: dict[str, Any]) -> None:
-    from orchestrator.table_fit import Column, print_table
+    from orchestrator.console.table_fit import Column, print_table
 
     labels = {
         "twi": "TWI",

@@ -16,8 +16,8 @@ from typing import Annotated, Any
 import typer
 
 from orchestrator.commands.figure_options import DpiOption, FormatOption, WidthOption
+from orchestrator.console.terminal import stderr_console, table_console
 from orchestrator.errors import UserInputError
-from orchestrator.terminal import stderr_console, table_console
 
 app = typer.Typer(help="The digital twin: true metrics on a grid, and training recordings.")
 
@@ -131,7 +131,7 @@ def sweep(
     grid = parse_ratios(ratios)
     options = None
     if plot is not None:
-        from orchestrator.figure_style import figure_options, format_of_path
+        from orchestrator.reports.figure_style import figure_options, format_of_path
 
         options = figure_options(format_of_path(plot, fmt), dpi, width)
         if not plot.parent.exists():
@@ -205,9 +205,9 @@ def _print_sweep(
     material: str, f0: float, field: str, frame: str, rows: list[dict[str, Any]]
 ) -> None:
     """The sweep as a table that fits the terminal, angles in degrees."""
+    from orchestrator.console.number_format import num
+    from orchestrator.console.table_fit import Column, print_table
     from orchestrator.metric_registry import AMPLITUDE, FREQUENCY, RATIO, THRUST, TIP_DEFLECTION
-    from orchestrator.number_format import num
-    from orchestrator.table_fit import Column, print_table
 
     columns = [
         Column(FREQUENCY.header, 0),
@@ -243,7 +243,7 @@ def plot_fig5(
     twi_label: str = "TWI",
 ) -> None:
     """The paper's Fig. 5 a-c from the twin's truth to ``path`` (``sweep_figure``)."""
-    from orchestrator.figure_style import FigureOptions, save
+    from orchestrator.reports.figure_style import FigureOptions, save
 
     opts = options or FigureOptions()
     save(sweep_figure(rows, material, f0_hz, opts, twi_label), path, opts)
@@ -254,8 +254,8 @@ def sweep_figure(
 ) -> Any:
     """Fig. 5 a-c from the twin's truth: a line per amplitude (noise-free, so nothing to
     smooth), angles in degrees, f/f0 with f0 on the axis, panel letters."""
-    from orchestrator.figure_style import pyplot, suptitle
-    from orchestrator.report_figures import draw_fig5, label_fig5, panels, shared_legend
+    from orchestrator.reports.figure_style import pyplot, suptitle
+    from orchestrator.reports.figures import draw_fig5, label_fig5, panels, shared_legend
 
     series = []
     for amp in sorted({r["amplitude_rad"] for r in rows}):

@@ -105,7 +105,7 @@ class CampaignConfig(ConfigModel):
 
     def speed_limit_removes(self) -> float:
         """Fraction of the search space above the servo speed limit (see space_coverage)."""
-        from orchestrator.space_coverage import Axis, speed_limit_removed_fraction
+        from orchestrator.config.space_coverage import Axis, speed_limit_removed_fraction
 
         fa, aa = self.search_space.frequency, self.search_space.amplitude_deg
         f_values = None if fa.values is None else [self.frequency_to_hz(v) for v in fa.values]

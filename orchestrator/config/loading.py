@@ -8,7 +8,7 @@ from pathlib import Path
 import yaml
 from pydantic import ValidationError
 
-from orchestrator import yaml_bounds
+from orchestrator.config import yaml_bounds
 from orchestrator.config.campaign import CampaignConfig
 from orchestrator.config.checks import cross_checks
 from orchestrator.config.yaml_errors import Marks, describe_errors, dotted, marks_of, walk

@@ -17,7 +17,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 
-from orchestrator import yaml_bounds
+from orchestrator.config import yaml_bounds
 from orchestrator.config.campaign import CampaignConfig
 from orchestrator.plain_text import control_character
 

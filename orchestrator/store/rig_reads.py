@@ -2,7 +2,7 @@
 
 ``trial_leases`` (store/models.py) keeps, per trial a worker claimed, the worker's name, the
 port, the rig's identity (IDENTIFY), the calibration it decoded with and the estimator it
-scored with. ``tentacle results rigs`` reads them (orchestrator/rig_agreement.py).
+scored with. ``tentacle results rigs`` reads them (orchestrator/reports/rig_agreement.py).
 """
 
 from __future__ import annotations

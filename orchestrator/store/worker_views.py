@@ -1,5 +1,5 @@
 """The workers of shared campaigns as ``tentacle results list`` reads them (JSON-ready dicts;
-the table is orchestrator/results_tables.py's ``print_workers``: the store prints nothing).
+the table is orchestrator/reports/tables.py's ``print_workers``: the store prints nothing).
 
 Read two ways, like the rest of the listing: through the Store (any database), or with plain
 ``sqlite3`` for the fast path of an SQLite file (store/quick.py). A campaign run by workers

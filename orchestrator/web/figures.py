@@ -1,6 +1,6 @@
 """The data behind the dashboard's plots, as plain JSON (the browser draws it with plotly.js).
 
-The preparation is ``orchestrator.reports``'s, shared with ``tentacle results plot``: Fig. 5's
+The preparation is ``orchestrator.reports.write``'s, shared with ``tentacle results plot``: Fig. 5's
 per-amplitude series (``fig5_series``), the GP posterior grid (``posterior_grid``, the
 optimiser's own model refitted on the completed trials) and one trial's centerlines over a
 cycle (``cycle_centerlines``). These plot documents are display-ready (docs/interfaces.md,
@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator import reports
 from orchestrator.metric_registry import metric
+from orchestrator.reports import write as reports
 from orchestrator.store.blobs import jsonable
 from orchestrator.store.store import Store, TrialRecord
 from orchestrator.trial_state import TrialStatus

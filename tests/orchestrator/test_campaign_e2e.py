@@ -35,8 +35,8 @@ from tests.testing.cli import env, finished, tentacle
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One uninterrupted campaign, run in this process: the truth resume is held to."""
-    from orchestrator.display import CampaignDisplay
-    from orchestrator.runner import run_file
+    from orchestrator.campaign.runner import run_file
+    from orchestrator.console.display import CampaignDisplay
 
     folder = tmp_path_factory.mktemp("reference")
     path = write_campaign(folder)
@@ -106,8 +106,8 @@ def test_kill9_mid_campaign_then_resume_is_identical(reference: Path, tmp_path: 
 
 @pytest.mark.slow
 def test_injected_rig_faults_are_retried_and_never_reach_the_model(tmp_path: Path) -> None:
-    from orchestrator.display import CampaignDisplay
-    from orchestrator.runner import run_file
+    from orchestrator.campaign.runner import run_file
+    from orchestrator.console.display import CampaignDisplay
 
     # 9.5% of data frames dropped and 0.02% of bytes corrupted (the driver invalidates a trial
     # past 10% lost samples, so some trials fail and some pass), and a 3 s stall 8 s into the
@@ -261,8 +261,8 @@ def test_second_ctrl_c_during_a_rig_outage_tells_the_truth_about_the_servo(
 HARNESS = """
 import atexit, os, signal, sys, time
 
-from orchestrator import runner
-from orchestrator.display import CampaignDisplay
+from orchestrator.campaign import runner
+from orchestrator.console.display import CampaignDisplay
 
 
 def press() -> None:
@@ -374,8 +374,8 @@ def test_check_validates_and_talks_to_the_rig_without_moving_it(tmp_path: Path) 
 def test_time_budgets_stop_the_campaign(tmp_path: Path) -> None:
     import datetime as dt
 
-    from orchestrator.display import CampaignDisplay
-    from orchestrator.runner import run_file
+    from orchestrator.campaign.runner import run_file
+    from orchestrator.console.display import CampaignDisplay
 
     sink = open(os.devnull, "w")  # noqa: SIM115 - closed below
     # max_hours: 0.0003 h = 1.08 s of trial wall time; a trial starts only while the trials
@@ -405,9 +405,9 @@ def test_time_budgets_stop_the_campaign(tmp_path: Path) -> None:
 def test_a_larger_budget_continues_with_extend(reference: Path, tmp_path: Path) -> None:
     import shutil
 
-    from orchestrator.display import CampaignDisplay
+    from orchestrator.campaign.runner import run_file
+    from orchestrator.console.display import CampaignDisplay
     from orchestrator.errors import UserInputError
-    from orchestrator.runner import run_file
 
     shutil.copy(reference, tmp_path / "r.db")  # a finished 6-trial campaign
     path = write_campaign(tmp_path, trials=7)

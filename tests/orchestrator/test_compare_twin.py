@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from orchestrator.figure_style import FigureOptions, pyplot
+from orchestrator.reports.figure_style import FigureOptions, pyplot
 from orchestrator.store import Store
 from tests.testing.cli import on_terminal
 from tests.testing.figure_data import add_campaign, campaign_yaml, compared_runs
@@ -31,8 +31,8 @@ DISCRETE = {"frequency": "{values: [0.8, 1.0], unit: ratio}", "amplitude": "{val
 
 
 def test_the_regret_drawn_never_rises_where_the_best_measured_trials_does(tmp_path: Path) -> None:
-    from orchestrator.compare import comparison
-    from orchestrator.compare_figure import comparison_figure
+    from orchestrator.reports.compare import comparison
+    from orchestrator.reports.compare_figure import comparison_figure
 
     db = tmp_path / "noisy.db"
     with Store.open(f"sqlite:///{db}") as store:

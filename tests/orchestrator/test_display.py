@@ -24,7 +24,7 @@ from typing import TextIO
 import pytest
 from rich.console import Console
 
-from orchestrator.display import CampaignDisplay, Progress, eta_text
+from orchestrator.console.display import CampaignDisplay, Progress, eta_text
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")  # colours and cursor moves
 ELAPSED = re.compile(r"elapsed\s+(\d\d:\d\d)\b")

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from matplotlib.collections import PathCollection
 
-from orchestrator.figure_style import FigureOptions, pyplot
+from orchestrator.reports.figure_style import FigureOptions, pyplot
 from tests.testing.figure_data import (
     AMPLITUDES,
     F0,
@@ -33,9 +33,9 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def draw(db: Path, which: str) -> Any:
-    from orchestrator.compare import comparison
-    from orchestrator.compare_figure import comparison_figure
-    from orchestrator.report_figures import fig5_figure
+    from orchestrator.reports.compare import comparison
+    from orchestrator.reports.compare_figure import comparison_figure
+    from orchestrator.reports.figures import fig5_figure
 
     runs = compared_runs(db, *(("irregular",) if which == "fig5" else ("cmp-a", "cmp-b")))
     if which == "fig5":

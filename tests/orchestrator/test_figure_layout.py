@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 from matplotlib.text import Text
 
-from orchestrator.figure_style import WIDTHS_IN, FigureOptions
+from orchestrator.reports.figure_style import WIDTHS_IN, FigureOptions
 from orchestrator.store import Store
 from tests.testing.figure_data import figure_store
 
@@ -52,8 +52,8 @@ def campaign(store: Store, name: str) -> tuple[Any, list[Any], Any]:
 
 
 def compare_figure(store: Store, db: Path, options: FigureOptions, twin: bool) -> Any:
-    from orchestrator.compare import Compared, comparison
-    from orchestrator.compare_figure import comparison_figure
+    from orchestrator.reports.compare import Compared, comparison
+    from orchestrator.reports.compare_figure import comparison_figure
 
     runs = [Compared(n, str(db), *campaign(store, n)) for n in ("cmp-a", "cmp-b")]
     doc = comparison(runs, optimum=math.radians(60.0) if twin else None)
@@ -81,8 +81,8 @@ def twin_rows() -> list[dict[str, float]]:
 
 def build(name: str, db: Path, width_in: float) -> Any:
     from orchestrator.commands.twin import sweep_figure
-    from orchestrator.report_figures import fig5_figure, posterior_figure, trial_figure
-    from orchestrator.report_modes import modes_figure
+    from orchestrator.reports.figures import fig5_figure, posterior_figure, trial_figure
+    from orchestrator.reports.modes import modes_figure
 
     options = FigureOptions(width_in=width_in)
     if name == "twin-sweep":
@@ -141,7 +141,7 @@ def overlap_px(a: Any, b: Any) -> float:
 @pytest.mark.parametrize("width", sorted(WIDTHS_IN))
 @pytest.mark.parametrize("name", FIGURES)
 def test_no_text_is_cut_or_drawn_on_another(name: str, width: str, db: Path) -> None:
-    from orchestrator.figure_style import pyplot
+    from orchestrator.reports.figure_style import pyplot
 
     fig = build(name, db, WIDTHS_IN[width])
     assert fig is not None, name

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from orchestrator.interrupts import InterruptGuard, TrialAborted
+from orchestrator.campaign.interrupts import InterruptGuard, TrialAborted
 
 
 def _deliver(sig: signal.Signals) -> None:

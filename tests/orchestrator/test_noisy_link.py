@@ -16,10 +16,10 @@ import pytest
 
 from drivers.rig import RigSettings, SerialRig
 from drivers.sim.twin import Twin
+from orchestrator.campaign.runner import open_rig, run_file
 from orchestrator.config import parse_campaign
-from orchestrator.display import CampaignDisplay
+from orchestrator.console.display import CampaignDisplay
 from orchestrator.errors import UserInputError
-from orchestrator.runner import open_rig, run_file
 from tests.testing.campaign import final_attempts, rows
 from tests.testing.sim_rig import SEED, TRIAL, WAVE, assert_samples_are_the_twins, calibration
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from orchestrator.config import parse_campaign
-from orchestrator.report_modes import pick_low_high, plot_modes, trial_modes
+from orchestrator.reports.modes import pick_low_high, plot_modes, trial_modes
 from orchestrator.store import Store
 
 CAMPAIGN = """\

@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 
 from drivers.recording import GroundTruth
-from orchestrator.reports import fig5_series, moving_average
+from orchestrator.reports.write import fig5_series, moving_average
 from orchestrator.store import Store
 from tests.testing.cli import run, run_tentacle
 from tests.testing.figure_data import TWIN_TRIALS, TWIN_YAML, AffineShape, recording
@@ -487,7 +487,7 @@ def test_rescore_keeps_the_originals(tmp_path: Path, capsys: pytest.CaptureFixtu
 @pytest.mark.slow
 def test_posterior_reproduces_a_known_smooth_objective(tmp_path: Path) -> None:
     from orchestrator.config import parse_campaign
-    from orchestrator.reports import posterior_grid
+    from orchestrator.reports.write import posterior_grid
 
     cfg = parse_campaign(
         TWIN_YAML.replace("{min: 0.5, max: 5.0}", "{min: 1.0, max: 3.0}").replace(
@@ -519,7 +519,7 @@ def test_posterior_reproduces_a_known_smooth_objective(tmp_path: Path) -> None:
 
 
 def test_continuous_amplitudes_are_binned_into_at_most_six_series() -> None:
-    from orchestrator.reports import amplitude_groups
+    from orchestrator.reports.write import amplitude_groups
 
     assert list(amplitude_groups([10, 20, 20, 30])) == [10.0, 20.0, 20.0, 30.0]
     a = np.random.default_rng(3).uniform(5.0, 30.0, 60)

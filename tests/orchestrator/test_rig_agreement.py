@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.rig_agreement import calibration_text, paired_stats, verdict
+from orchestrator.reports.rig_agreement import calibration_text, paired_stats, verdict
 from orchestrator.store import Store
 from orchestrator.store.claims import NewTrial, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Coordinator

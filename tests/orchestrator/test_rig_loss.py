@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.display import CampaignDisplay
+from orchestrator.campaign.runner import run_file
+from orchestrator.console.display import CampaignDisplay
 from orchestrator.errors import RunFailed, UserInputError
-from orchestrator.runner import run_file
 from tests.testing.campaign import COMPARED, campaign_yaml, decision, final_attempts, rows
 from tests.testing.cli import finished, tentacle
 

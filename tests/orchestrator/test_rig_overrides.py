@@ -12,14 +12,14 @@ from typing import Any
 
 import pytest
 
-from orchestrator import cross_check
-from orchestrator.campaign_setup import build_search_space
+from orchestrator.campaign import cross_check
+from orchestrator.campaign.setup import build_search_space
+from orchestrator.campaign.worker import join_campaign, with_port
+from orchestrator.campaign.worker_rig import worker_config
 from orchestrator.config import parse_campaign
 from orchestrator.errors import UserInputError
 from orchestrator.store import Store
 from orchestrator.store.records import TrialRecord
-from orchestrator.worker import join_campaign, with_port
-from orchestrator.worker_rig import worker_config
 
 FILE = """\
 name: two
@@ -135,7 +135,7 @@ def test_rigs_that_differ_run_as_workers_and_the_single_rig_resume_refuses_them(
 ) -> None:
     """With ``rigs.differ`` every trial must name its rig: ``tentacle run`` is a worker even
     without ``--worker``, and ``tentacle resume`` (the single-rig runner) says so, exit 2."""
-    from orchestrator.worker import worker_mode
+    from orchestrator.campaign.worker import worker_mode
     from tests.testing.cli import run
 
     dry = (Path(__file__).resolve().parents[2] / "campaigns" / "dry-run.yaml").read_text()

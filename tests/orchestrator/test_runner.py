@@ -16,11 +16,11 @@ import pytest
 from rich.console import Console
 
 from drivers.waveform import Waveform
+from orchestrator.campaign.plan import Park, Rest, RunWaveform, Settle, Tare, execute, plan_trial
+from orchestrator.campaign.runner import log_path_for, open_campaign, slot_state
 from orchestrator.config import CampaignConfig, parse_campaign
-from orchestrator.display import CampaignDisplay, Progress
+from orchestrator.console.display import CampaignDisplay, Progress
 from orchestrator.errors import RunFailed, UserInputError
-from orchestrator.plan import Park, Rest, RunWaveform, Settle, Tare, execute, plan_trial
-from orchestrator.runner import log_path_for, open_campaign, slot_state
 from orchestrator.store import Store
 
 CAMPAIGN = """\
@@ -284,7 +284,7 @@ def test_live_panel_shows_what_the_issue_lists() -> None:
 
 def test_only_estimator_and_metric_refusals_fail_a_trial() -> None:
     from drivers.errors import PortLostError, SafetyLimitError, StallError
-    from orchestrator.runner import TrialRefused, _refusing, classify
+    from orchestrator.campaign.runner import TrialRefused, _refusing, classify
 
     def refuse(_: object) -> None:
         raise ValueError("recording too short")
@@ -312,7 +312,7 @@ def test_a_real_time_twin_waits_the_protocol_out_a_virtual_one_does_not(tmp_path
     the same trial's device time is not waited for at all."""
     import os
 
-    from orchestrator.runner import run_file
+    from orchestrator.campaign.runner import run_file
 
     text = """\
 name: waits

@@ -49,8 +49,8 @@ TIP_REL_TOL = 0.05  # and its tip-deflection bound, 5 %
 
 
 def run_campaign(folder: Path, kind: str, port: str, bits: int) -> list[dict[str, object]]:
-    from orchestrator.display import CampaignDisplay
-    from orchestrator.runner import run_file
+    from orchestrator.campaign.runner import run_file
+    from orchestrator.console.display import CampaignDisplay
 
     twin = Twin.from_preset("dragonskin", seed=SEED)
     db = folder / f"{kind}.db"

@@ -12,8 +12,8 @@ import pytest
 from scipy.integrate import dblquad
 
 from orchestrator.config import parse_campaign
+from orchestrator.config.space_coverage import Axis, speed_limit_removed_fraction
 from orchestrator.errors import UserInputError
-from orchestrator.space_coverage import Axis, speed_limit_removed_fraction
 
 
 def _quadrature(f0: float, f1: float, a0: float, a1: float, v: float) -> float:

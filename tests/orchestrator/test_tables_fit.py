@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-from orchestrator.number_format import num, plain
-from orchestrator.table_fit import Column, chosen_columns, print_table
+from orchestrator.console.number_format import num, plain
+from orchestrator.console.table_fit import Column, chosen_columns, print_table
 from tests.testing.cli import on_terminal, run
 
 
@@ -96,7 +96,7 @@ def test_check_prints_short_floats(capsys: pytest.CaptureFixture[str]) -> None:
 def test_the_workers_table_fits_without_cutting_a_cell(width: int) -> None:
     """`results list`'s workers used to be a plain rich table that cut the rig URL and the
     heartbeat to `sim://dragonski…` and `2026-12-22T14:…` at 80 columns."""
-    from orchestrator.results_tables import print_workers
+    from orchestrator.reports.tables import print_workers
 
     workers = [
         {

@@ -18,7 +18,7 @@ import pytest
 from drivers.errors import PortLostError, ProtocolError, RigError, SafetyLimitError, StallError
 from drivers.recording import Recording, RecordingQuality
 from drivers.waveform import Waveform
-from orchestrator.trial_measure import TrialRefused, Verdict, classify, settle
+from orchestrator.campaign.trial_measure import TrialRefused, Verdict, classify, settle
 from orchestrator.trial_state import TrialStatus
 
 
@@ -157,7 +157,7 @@ def test_fault_fields_are_the_integer_counters_of_a_recording() -> None:
 def test_the_real_parts_satisfy_the_loops_protocols() -> None:
     """The seams in protocols.py describe the real rig, estimator and optimiser."""
     from orchestrator import protocols
-    from orchestrator.campaign_setup import build_proposer, load_estimator, open_rig
+    from orchestrator.campaign.setup import build_proposer, load_estimator, open_rig
     from orchestrator.config import load_campaign
 
     config = load_campaign(Path(__file__).parents[2] / "campaigns" / "dry-run.yaml")

@@ -9,11 +9,11 @@ from pathlib import Path
 import pytest
 
 from estimators.metrics import DEFAULT_FIELD, DEFAULT_FRAME
+from orchestrator.campaign.runner import open_campaign
+from orchestrator.campaign.twi_definition import recorded_twi_definition
 from orchestrator.config import TwiConfig, parse_campaign
 from orchestrator.errors import UserInputError
-from orchestrator.runner import open_campaign
 from orchestrator.store import Store
-from orchestrator.twi_definition import recorded_twi_definition
 
 CAMPAIGN = """\
 name: unit

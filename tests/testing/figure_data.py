@@ -146,8 +146,8 @@ def figure_store(path: Path) -> Path:
 
 def compared_runs(db: Path, *names: str) -> list[Any]:
     """The stored campaigns ``names`` of ``db`` as ``results compare`` reads them."""
-    from orchestrator.compare import Compared
     from orchestrator.config import config_from_stored
+    from orchestrator.reports.compare import Compared
 
     with Store.open(f"sqlite:///{db}", create=False) as store:
         runs = []

@@ -204,7 +204,7 @@ function drawFig5(doc) {
     const common = { x: s.ratio, legendgroup: name, line: { color: colour }, marker: { color: colour } };
     const n = s.ratio.length;
     // Irregular optimiser samples are points with +-1 s.d. bars; only a regular sweep gets
-    // the paper's k = 3 moving average (orchestrator.reports.is_regular).
+    // the paper's k = 3 moving average (orchestrator.reports.write.is_regular).
     const spread = { type: "data", array: s.thrust_std_n, visible: true, thickness: 1, width: 2 };
     traces.push({ ...common, y: s.thrust_n, mode: n <= MAX_MARKERS ? "markers" : "lines", name,
       error_y: spread, marker: { color: colour, symbol: "circle-open" }, xaxis: "x", yaxis: "y" });

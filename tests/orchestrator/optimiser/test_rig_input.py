@@ -300,7 +300,7 @@ def test_a_rig_that_is_not_a_name_is_refused_with_its_place() -> None:
 
 
 def test_the_campaign_setting_reaches_the_proposer() -> None:
-    from orchestrator.campaign_setup import build_proposer
+    from orchestrator.campaign.setup import build_proposer
     from orchestrator.config import load_campaign
     from orchestrator.config.rigs import RigsConfig
 

@@ -166,9 +166,9 @@ def test_a_space_reaching_the_rigs_amplitude_and_frequency_limits_is_played_ther
 ) -> None:
     # 30 deg and 4.8 or 3.7 Hz round up to float32 (30.000001 deg, 4.8000002 Hz): a
     # setting on such a limit was refused by the rig's guard, an abandoned trial each time.
-    from orchestrator.campaign_setup import build_proposer, open_rig, plan_for
+    from orchestrator.campaign.plan import RunWaveform
+    from orchestrator.campaign.setup import build_proposer, open_rig, plan_for
     from orchestrator.config import parse_campaign
-    from orchestrator.plan import RunWaveform
 
     text = LIMIT_CAMPAIGN.format(
         f_max=f_max, frequency=frequency, amplitude=amplitude, optimiser=optimiser

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from drivers.errors import PortLostError, RigError, SafetyLimitError, StallError
+from orchestrator.campaign.plan import StepTimes, TrialPlan, execute
 from orchestrator.errors import RunFailed
 from orchestrator.metric_registry import metric
-from orchestrator.plan import StepTimes, TrialPlan, execute
 from orchestrator.trial_state import TrialStatus
 
 if TYPE_CHECKING:

@@ -192,7 +192,7 @@ class CampaignDisplay:
         self._notices.put(message)
 
     # What the stop notice says comes next: the single-rig runner's words; a worker's are
-    # set by orchestrator/worker.py (a worker is not resumed, it joins again).
+    # set by orchestrator/campaign/worker.py (a worker is not resumed, it joins again).
     after_stop: tuple[str, str] = (
         "then the campaign stops (resume it with `tentacle resume`)",
         "it is re-run on resume",

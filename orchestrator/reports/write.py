@@ -4,7 +4,7 @@
   k = 3 only on a regular sweep), tip deflection and TWI against f/f0, each trial coloured
   by its amplitude on one colour scale.
 - ``fig5d.png``: the first standing and traveling COD modes of the lowest- and the
-  highest-TWI trial (``orchestrator.report_modes``).
+  highest-TWI trial (``orchestrator.reports.modes``).
 - ``posterior.png``: the GP posterior mean and standard deviation of the objective over
   (f, A), refitted on the completed trials with the optimiser's own model
   (``orchestrator.optimiser.model.fit``), with the trials drawn on it.
@@ -13,10 +13,11 @@
   the twin's true shapes dashed when they were stored.
 
 This module prepares the data (shared with the dashboard, ``orchestrator.web.figures``);
-``orchestrator.report_figures`` draws them in the shared style (``orchestrator.figure_style``),
-as PNG, PDF or SVG, and ``orchestrator.report_files`` writes them all into a folder. This
-module imports neither of them. matplotlib (Agg) and torch are imported inside the
-functions: importing this module is cheap.
+``orchestrator.reports.figures`` draws them in the shared style
+(``orchestrator.reports.figure_style``), as PNG, PDF or SVG, and
+``orchestrator.reports.files`` writes them all into a folder. This module imports
+neither of them. matplotlib (Agg) and torch are imported inside the functions: importing
+this module is cheap.
 """
 
 from __future__ import annotations
@@ -145,7 +146,7 @@ def _values(trials: Sequence[TrialRecord], column: str) -> NDArray[np.float64]:
 
 
 def _pyplot() -> Any:
-    from orchestrator.figure_style import pyplot
+    from orchestrator.reports.figure_style import pyplot
 
     return pyplot()
 

@@ -23,7 +23,7 @@ from orchestrator.trial_state import TrialStatus
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
-    from orchestrator.figure_style import FigureOptions
+    from orchestrator.reports.figure_style import FigureOptions
     from orchestrator.store import Store, TrialRecord
 
 log = logging.getLogger(__name__)
@@ -89,7 +89,7 @@ def plot_modes(
 
     A trial whose stored arrays are damaged is left out, and ``warn`` is told which.
     """
-    from orchestrator.figure_style import FigureOptions, save
+    from orchestrator.reports.figure_style import FigureOptions, save
 
     opts = options or FigureOptions()
     fig = modes_figure(store, trials, config, opts, warn)
@@ -115,8 +115,8 @@ def modes_figure(
     picked: list[tuple[TrialRecord, Any]] = [(t, m) for t, m in found if m is not None]
     if not picked:
         return None
-    from orchestrator.figure_style import panel_letter, pyplot, suptitle
-    from orchestrator.number_format import num
+    from orchestrator.console.number_format import num
+    from orchestrator.reports.figure_style import panel_letter, pyplot, suptitle
 
     plt = pyplot()
     fig, axes = _part_axes(plt, opts, len(picked))
@@ -160,7 +160,7 @@ def modes_figure(
 def _part_axes(plt: Any, opts: FigureOptions, trials: int) -> tuple[Any, Any]:
     """(figure, axes grid): a trial's two parts side by side, or stacked in one column
     below ``STACK_BELOW_IN``; both parts of a trial share their y scale (sizes compare)."""
-    from orchestrator.report_figures import STACK_BELOW_IN
+    from orchestrator.reports.figures import STACK_BELOW_IN
 
     stacked = opts.width_in < STACK_BELOW_IN
     rows, cols = (2 * trials, 1) if stacked else (trials, 2)

@@ -5,11 +5,11 @@ re-measurement instead of a proposal: of the best completed setting (by the obje
 another rig measured and this one has not. When there is none yet, the worker proposes as
 usual and its next new slot is due again, so a missed cross-check is made up as soon as
 there is something to check. The pairs are what ``tentacle results rigs`` compares
-(orchestrator/rig_agreement.py).
+(orchestrator/reports/rig_agreement.py).
 
 Everything is decided from the stored trials (the claim's transaction), never from what a
 worker remembers, so a restarted worker goes on with the same count. Only the worker path
-(orchestrator/worker_choice.py) calls this: the single-rig runner never cross-checks.
+(orchestrator/campaign/worker_choice.py) calls this: the single-rig runner never cross-checks.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from orchestrator.slots import objective_value
+from orchestrator.campaign.slots import objective_value
 from orchestrator.trial_state import EXPECTING_DATA, TrialStatus
 
 if TYPE_CHECKING:

@@ -1,8 +1,9 @@
 """All the figures of a campaign written into a folder (``tentacle results plot``).
 
-The data comes from ``orchestrator.reports``, the drawing from ``orchestrator.report_figures``
-and ``orchestrator.report_modes``; this module only chooses the trial to show and writes
-each figure, leaving out (with a warning) a trial whose stored recording is damaged.
+The data comes from ``orchestrator.reports.write``, the drawing from
+``orchestrator.reports.figures`` and ``orchestrator.reports.modes``; this module only
+chooses the trial to show and writes each figure, leaving out (with a warning) a trial
+whose stored recording is damaged.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from orchestrator.figure_style import FigureOptions
+    from orchestrator.reports.figure_style import FigureOptions
     from orchestrator.store import CampaignRecord, Store
 
-log = logging.getLogger("orchestrator.reports")  # where write_all has always warned
+log = logging.getLogger("orchestrator.reports.write")  # where write_all has always warned
 
 
 def write_all(
@@ -34,9 +35,9 @@ def write_all(
     """
     from orchestrator.config import config_from_stored
     from orchestrator.errors import UserInputError
-    from orchestrator.figure_style import FigureOptions
-    from orchestrator.report_figures import plot_fig5, plot_posterior, plot_trial
-    from orchestrator.report_modes import plot_modes
+    from orchestrator.reports.figure_style import FigureOptions
+    from orchestrator.reports.figures import plot_fig5, plot_posterior, plot_trial
+    from orchestrator.reports.modes import plot_modes
     from orchestrator.store.errors import DamagedRecording
     from orchestrator.store.views import best_trial
 

@@ -1,8 +1,8 @@
 """The campaign runner: propose -> plan -> rig -> estimate -> score -> store, until a budget.
 
 The entry points (``tentacle run``/``resume``) live here; the parts are split by job:
-``campaign_setup`` (proposer, rig, estimator, plan), ``campaign_open`` (create or resume in
-the store), ``campaign_loop`` (slots, budgets, store writes), ``trial_measure`` (one trial
+``setup`` (proposer, rig, estimator, plan), ``opening`` (create or resume in
+the store), ``loop`` (slots, budgets, store writes), ``trial_measure`` (one trial
 measured and its status settled), ``rig_session`` (connect, reconnect, park), ``slots``
 (the stored attempts reduced). Their public names are re-exported from here.
 
@@ -41,9 +41,12 @@ import logging
 from pathlib import Path
 
 from orchestrator import __version__, alerts
-from orchestrator.campaign_loop import CampaignRunner, RunOutcome, TrialTiming
-from orchestrator.campaign_open import check_estimator, open_campaign
-from orchestrator.campaign_setup import (
+from orchestrator.campaign.estimator_choice import campaign_estimator_hash, estimator_for_resume
+from orchestrator.campaign.interrupts import InterruptGuard
+from orchestrator.campaign.loop import CampaignRunner, RunOutcome, TrialTiming
+from orchestrator.campaign.opening import check_estimator, open_campaign
+from orchestrator.campaign.rig_session import RigLoss
+from orchestrator.campaign.setup import (
     attach_log,
     build_proposer,
     build_search_space,
@@ -59,18 +62,8 @@ from orchestrator.campaign_setup import (
     open_store_after_rig,
     plan_for,
 )
-from orchestrator.config import CampaignConfig, config_from_stored, config_hash, load_campaign
-from orchestrator.display import CampaignDisplay
-from orchestrator.errors import UserInputError
-from orchestrator.estimator_choice import campaign_estimator_hash, estimator_for_resume
-from orchestrator.faults import FAULT_FIELDS
-from orchestrator.interrupts import InterruptGuard
-from orchestrator.rig_session import RigLoss
-from orchestrator.slots import SlotState, slot_state
-from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
-from orchestrator.store.outage import give_up_when, resumable
-from orchestrator.store.store import Store, StoreError
-from orchestrator.trial_measure import (
+from orchestrator.campaign.slots import SlotState, slot_state
+from orchestrator.campaign.trial_measure import (
     TRIAL_EXCEPTIONS,
     TrialRefused,
     TrialResult,
@@ -80,6 +73,13 @@ from orchestrator.trial_measure import (
     refusing,
     score,
 )
+from orchestrator.config import CampaignConfig, config_from_stored, config_hash, load_campaign
+from orchestrator.console.display import CampaignDisplay
+from orchestrator.errors import UserInputError
+from orchestrator.faults import FAULT_FIELDS
+from orchestrator.store.leases import DEFAULT_GRACE_S, Heartbeat, new_owner
+from orchestrator.store.outage import give_up_when, resumable
+from orchestrator.store.store import Store, StoreError
 
 log = logging.getLogger("tentacle.campaign")
 _SlotState = SlotState  # the name before slots.py
@@ -174,7 +174,7 @@ def run_campaign(
 
 def _log_start(store: Store, config: CampaignConfig, url: str, resume: bool) -> None:
     """The run's first lines in the campaign's log: the lease, the versions, the space."""
-    from orchestrator.space_coverage import describe
+    from orchestrator.config.space_coverage import describe
 
     if store.lease is not None and store.lease.taken_over:
         log.warning("%s: took over the stale lease of %s", config.name, store.lease.taken_over)

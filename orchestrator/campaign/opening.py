@@ -10,6 +10,8 @@ from __future__ import annotations
 import logging
 
 from orchestrator import __version__
+from orchestrator.campaign.estimator_choice import campaign_estimator_hash, pin_stored_estimator
+from orchestrator.campaign.twi_definition import pin_stored_twi, twi_hint
 from orchestrator.config import (
     CampaignConfig,
     compare_configs,
@@ -17,10 +19,8 @@ from orchestrator.config import (
     config_hash,
 )
 from orchestrator.errors import UserInputError
-from orchestrator.estimator_choice import campaign_estimator_hash, pin_stored_estimator
 from orchestrator.store.leases import DEFAULT_GRACE_S, LeaseHeld
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store
-from orchestrator.twi_definition import pin_stored_twi, twi_hint
 
 log = logging.getLogger("tentacle.campaign")
 

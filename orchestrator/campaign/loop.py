@@ -4,7 +4,7 @@ One loop, one writer. Each turn reads the stored attempts back (``slots.slot_sta
 checks the failure budget and the stops, takes the next setting (a slot to re-run, or the
 proposer's), measures it (``trial_measure.measure_trial``) and writes the settled result.
 The rig's life (connect, reconnect after a loss, park) is ``rig_session.RigSession``'s; the
-parts are built by ``campaign_setup``; the entry points are in ``runner``.
+parts are built by ``setup``; the entry points are in ``runner``.
 """
 
 from __future__ import annotations
@@ -18,9 +18,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from orchestrator import alerts
-from orchestrator.campaign_setup import build_proposer, load_estimator, plan_for
+from orchestrator.campaign.interrupts import InterruptGuard, TrialAborted
+from orchestrator.campaign.plan import TrialPlan, execute
+from orchestrator.campaign.rig_session import RigSession
+from orchestrator.campaign.setup import build_proposer, load_estimator, plan_for
+from orchestrator.campaign.slots import SlotState, slot_state
+from orchestrator.campaign.trial_measure import TrialResult, classify, measure_trial, settle
 from orchestrator.config import CampaignConfig
-from orchestrator.display import (
+from orchestrator.console.display import (
     CampaignDisplay,
     Progress,
     objective_text,
@@ -29,16 +34,11 @@ from orchestrator.display import (
 )
 from orchestrator.errors import RunFailed
 from orchestrator.faults import LINK_FAULTS
-from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.metric_registry import metric
 from orchestrator.optimiser.types import Proposal, SearchExhausted
-from orchestrator.plan import TrialPlan, execute
 from orchestrator.protocols import Estimator, Proposer
-from orchestrator.rig_session import RigSession
-from orchestrator.slots import SlotState, slot_state
 from orchestrator.store.errors import DatabaseUnavailable
 from orchestrator.store.store import CampaignRecord, Store, StoreError
-from orchestrator.trial_measure import TrialResult, classify, measure_trial, settle
 from orchestrator.trial_state import CampaignStatus, TrialStatus
 
 if TYPE_CHECKING:

@@ -15,9 +15,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from orchestrator.campaign.plan import TrialPlan, plan_trial
 from orchestrator.config import CampaignConfig
 from orchestrator.errors import UserInputError
-from orchestrator.plan import TrialPlan, plan_trial
 
 if TYPE_CHECKING:
     from drivers.rig import SerialRig
@@ -186,8 +186,8 @@ def check_before_start(config: CampaignConfig, estimator: Estimator, where: str)
     Returns the estimator's warning (another material, allowed by the file), already printed
     on the terminal; None when there is none.
     """
-    from orchestrator.estimator_choice import check_estimator_fits
-    from orchestrator.terminal import stderr_console, styled
+    from orchestrator.campaign.estimator_choice import check_estimator_fits
+    from orchestrator.console.terminal import stderr_console, styled
 
     warning = check_estimator_fits(config, estimator, where)
     if warning is not None:

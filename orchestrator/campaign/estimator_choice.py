@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from orchestrator.config import CampaignConfig, config_from_stored
+from orchestrator.console.terminal import say
 from orchestrator.errors import UserInputError
-from orchestrator.terminal import say
 
 if TYPE_CHECKING:
     from orchestrator.store.store import CampaignRecord, Store

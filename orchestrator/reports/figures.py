@@ -1,7 +1,7 @@
 """Drawing the campaign figures: Fig. 5, the GP posterior and one trial, in the shared style.
 
-The data come from ``orchestrator.reports`` (shared with the dashboard); the look, sizes and
-file formats from ``orchestrator.figure_style``; labels and display units from the metric
+The data come from ``orchestrator.reports.write`` (shared with the dashboard); the look, sizes and
+file formats from ``orchestrator.reports.figure_style``; labels and display units from the metric
 registry. What each figure shows and why is in docs/figures.md.
 
 - Fig. 5: thrust, tip deflection and TWI against f/f0 (f0 stated on the axis). An optimiser's
@@ -28,7 +28,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from orchestrator.figure_style import (
+from orchestrator.console.number_format import num
+from orchestrator.metric_registry import AMPLITUDE, THRUST, TIP_DEFLECTION, TWI, metric
+from orchestrator.reports.figure_style import (
     COLOURS,
     MARKERS,
     FigureOptions,
@@ -40,9 +42,7 @@ from orchestrator.figure_style import (
     sequential_cmap,
     suptitle,
 )
-from orchestrator.metric_registry import AMPLITUDE, THRUST, TIP_DEFLECTION, TWI, metric
-from orchestrator.number_format import num
-from orchestrator.reports import near_duplicates
+from orchestrator.reports.write import near_duplicates
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
@@ -166,7 +166,7 @@ def shared_legend(fig: Any, handles: list[tuple[Any, str]]) -> None:
 
 def fig5_figure(trials: Sequence[TrialRecord], f0_hz: float, options: FigureOptions) -> Any:
     """Fig. 5 of a campaign (panels a-c), the amplitude on a colour scale."""
-    from orchestrator.reports import fig5_series
+    from orchestrator.reports.write import fig5_series
 
     plt = pyplot()
     series = fig5_series(trials, f0_hz)
@@ -203,7 +203,7 @@ def posterior_figure(
     trials: Sequence[TrialRecord], config: CampaignConfig, options: FigureOptions
 ) -> Any:
     """The posterior's figure (None below 2 trials)."""
-    from orchestrator.reports import posterior_grid
+    from orchestrator.reports.write import posterior_grid
 
     post = posterior_grid(trials, config)
     if post is None:
@@ -303,7 +303,7 @@ def plot_trial(
 
 def trial_figure(store: Store, trial: TrialRecord, length_m: float, options: FigureOptions) -> Any:
     """One trial's figure (None without a stored recording)."""
-    from orchestrator.reports import cycle_centerlines
+    from orchestrator.reports.write import cycle_centerlines
 
     blobs = store.blobs(trial.id)
     if "recording.t_s" not in blobs:

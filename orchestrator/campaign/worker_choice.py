@@ -16,7 +16,7 @@ runner's (slots.slot_state), with the running slots counted:
   ``Proposer.propose(observations, warm_start, pending, pending_rigs=..., rig=...)`` on those
   rows gives it again (the proposer is a pure function of its arguments);
 - with ``rigs.cross_check_every`` a worker's due slot re-measures another rig's best setting
-  instead (orchestrator/cross_check.py), when there is one.
+  instead (orchestrator/campaign/cross_check.py), when there is one.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class SharedState:
 
 
 def shared_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SharedState:
-    from orchestrator.slots import slot_state
+    from orchestrator.campaign.slots import slot_state
 
     last: dict[int, TrialRecord] = {}
     for t in trials:
@@ -62,7 +62,7 @@ class Chooser:
     """``choose(trials, running)`` for ``claim_trial``; keeps the proposer between claims."""
 
     def __init__(self, config: CampaignConfig, proposer: Any, worker: str | None = None) -> None:
-        from orchestrator.campaign_setup import build_search_space
+        from orchestrator.campaign.setup import build_search_space
 
         self.config = config
         self.proposer = proposer
@@ -114,7 +114,7 @@ class Chooser:
         return self._new(retry.index, retry.frequency_hz, retry.amplitude_deg, proposal)
 
     def _propose(self, state: SharedState, trials: Sequence[TrialRecord]) -> NewTrial | NoTrial:
-        from orchestrator import cross_check
+        from orchestrator.campaign import cross_check
         from orchestrator.optimiser import SearchExhausted, Setting
 
         slots = state.slots

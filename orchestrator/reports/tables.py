@@ -2,8 +2,9 @@
 
 Angles are shown in degrees and every header names its unit (docs/interfaces.md, "Units");
 the labels, units and conversions are the metric registry's. Numbers have four significant
-digits (``orchestrator.number_format``) and are never cut: ``orchestrator.table_fit`` leaves
-whole columns out, by priority, when the terminal is too narrow.
+digits (``orchestrator.console.number_format``) and are never cut:
+``orchestrator.console.table_fit`` leaves whole columns out, by priority, when the terminal is too
+narrow.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from orchestrator.console.number_format import num
+from orchestrator.console.table_fit import Column, print_table
 from orchestrator.metric_registry import (
     AMPLITUDE,
     FREQUENCY,
@@ -24,8 +27,6 @@ from orchestrator.metric_registry import (
     Metric,
     metric,
 )
-from orchestrator.number_format import num
-from orchestrator.table_fit import Column, print_table
 
 _SHOWN_METRICS = (TWI, TIP_DEFLECTION, THRUST)
 
@@ -154,7 +155,8 @@ def trial_fields(
 
 def print_workers(console: Any, campaigns: list[dict[str, Any]]) -> None:
     """A table of the workers (only when some campaign has any), under the campaign list;
-    fitted to the terminal by whole columns (orchestrator/table_fit.py), never a cut cell."""
+    fitted to the terminal by whole columns (orchestrator/console/table_fit.py), never a cut
+    cell."""
     rows = [(c["name"], w) for c in campaigns for w in c.get("workers") or ()]
     if not rows:
         return

@@ -11,12 +11,12 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from orchestrator.campaign_setup import open_rig
+from orchestrator.campaign.setup import open_rig
+from orchestrator.campaign.trial_measure import Verdict
 from orchestrator.config import CampaignConfig
-from orchestrator.display import Progress
+from orchestrator.console.display import Progress
 from orchestrator.errors import RunFailed
 from orchestrator.protocols import Rig
-from orchestrator.trial_measure import Verdict
 
 log = logging.getLogger("tentacle.campaign")
 

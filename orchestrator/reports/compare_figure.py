@@ -16,7 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from orchestrator.figure_style import (
+from orchestrator.console.number_format import num
+from orchestrator.metric_registry import metric as registry_metric
+from orchestrator.reports.figure_style import (
     MARKERS,
     FigureOptions,
     amplitude_colourbar,
@@ -25,8 +27,6 @@ from orchestrator.figure_style import (
     pyplot,
     save,
 )
-from orchestrator.metric_registry import metric as registry_metric
-from orchestrator.number_format import num
 
 DASHES = ("-", (0, (4, 2)), (0, (1, 1.5)), (0, (6, 2, 1, 2)))
 LINE = "0.2"  # the campaigns' lines are told apart by dash and marker, not by colour
@@ -41,7 +41,7 @@ def plot_comparison(
 
 def comparison_figure(doc: dict[str, Any], runs: Sequence[Any], options: FigureOptions) -> Any:
     """The comparison's figure (``doc``: ``compare.comparison``'s document)."""
-    from orchestrator.report_figures import STACK_BELOW_IN
+    from orchestrator.reports.figures import STACK_BELOW_IN
 
     plt = pyplot()
     with_regret = any(t["regret"] is not None for c in doc["campaigns"] for t in c["trials"])
@@ -114,8 +114,8 @@ def _draw_regret(axis: Any, x: list[int], c: dict[str, Any], scale: float, look:
 
 def _draw_fig5(fig: Any, axes: list[Any], runs: Sequence[Any]) -> list[tuple[Any, str]]:
     """Fig. 5's panels of every campaign: marker by campaign, colour by amplitude."""
-    from orchestrator.report_figures import draw_fig5, label_fig5
-    from orchestrator.reports import fig5_series
+    from orchestrator.reports.figures import draw_fig5, label_fig5
+    from orchestrator.reports.write import fig5_series
 
     series = []
     for i, r in enumerate(runs):

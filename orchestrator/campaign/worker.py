@@ -22,8 +22,10 @@ from pathlib import Path
 from typing import Any
 
 from orchestrator import alerts
-from orchestrator.campaign_loop import CampaignRunner, RunOutcome, _Next
-from orchestrator.campaign_setup import (
+from orchestrator.campaign.estimator_choice import estimator_for_resume
+from orchestrator.campaign.interrupts import InterruptGuard, TrialAborted
+from orchestrator.campaign.loop import CampaignRunner, RunOutcome, _Next
+from orchestrator.campaign.setup import (
     attach_log,
     build_proposer,
     check_before_start,
@@ -33,11 +35,10 @@ from orchestrator.campaign_setup import (
     open_store_after_rig,
     plan_for,
 )
+from orchestrator.campaign.worker_choice import Chooser, shared_state
 from orchestrator.config import CampaignConfig, compare_configs, config_from_stored, config_hash
-from orchestrator.display import CampaignDisplay, setting_text
+from orchestrator.console.display import CampaignDisplay, setting_text
 from orchestrator.errors import UserInputError
-from orchestrator.estimator_choice import estimator_for_resume
-from orchestrator.interrupts import InterruptGuard, TrialAborted
 from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
 from orchestrator.store.errors import DatabaseUnavailable
@@ -46,7 +47,6 @@ from orchestrator.store.liveness import this_host
 from orchestrator.store.outage import give_up_when, resumable
 from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
 from orchestrator.trial_state import CampaignStatus
-from orchestrator.worker_choice import Chooser, shared_state
 
 log = logging.getLogger("tentacle.campaign")
 
@@ -239,7 +239,7 @@ class WorkerRunner(CampaignRunner):
         finally:
             self.coordinator.finished()
         if not self.guard.stop_requested and plan.recover and self.rig is not None:
-            from orchestrator.plan import execute
+            from orchestrator.campaign.plan import execute
 
             execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
 
@@ -278,10 +278,11 @@ def run_worker(
 ) -> RunOutcome:
     """Join (or start) the campaign as one worker and run trials until it is done.
 
-    The worker runs with its own ``rigs.overrides`` entry applied (orchestrator/worker_rig.py);
+    The worker runs with its own ``rigs.overrides`` entry applied
+    (orchestrator/campaign/worker_rig.py);
     the campaign it creates or joins is the file's.
     """
-    from orchestrator.worker_rig import worker_config
+    from orchestrator.campaign.worker_rig import worker_config
 
     campaign_file = with_port(config, rig_port)
     url = db_url or config.database
@@ -366,7 +367,7 @@ def _leave(
 
 def _worker_estimator(config: CampaignConfig, name: str, where: str) -> Any:
     """The estimator this worker scores with; an override's bad checkpoint is named as such."""
-    from orchestrator.worker_rig import override_path
+    from orchestrator.campaign.worker_rig import override_path
 
     try:
         return load_estimator(config)
