@@ -225,34 +225,9 @@ def trial(
 # ------------------------------------------------------------------------------ best
 
 
-@app.command("best")
-def best(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False) -> None:
-    """The completed trial with the best objective (the campaign's metric and direction)."""
-    from orchestrator.store.views import UNITS, best_trial, trial_json
+from orchestrator.commands.results_best import best  # noqa: E402  (its own module)
 
-    with campaign_in(name, db) as (store, record):
-        trials = store.trials(record.id)
-    metric, direction = objective_direction(record)
-    top = best_trial(trials, direction)
-    completed = sum(t.status == TrialStatus.COMPLETED for t in trials)
-    if as_json:
-        emit_json(
-            {
-                "campaign": name,
-                "objective": {"metric": metric, "direction": direction},
-                "completed_trials": completed,
-                "units": UNITS,
-                "best": None if top is None else trial_json(top),
-            }
-        )
-        return
-    console = results_console()
-    if top is None:
-        console.print(f"{name}: no completed trial yet", soft_wrap=True)
-        return
-    from orchestrator.reports.tables import best_line
-
-    console.print(best_line(name, top, stored_config(record), completed), soft_wrap=True)
+app.command("best")(best)
 
 
 # ------------------------------------------------------------------------------ export
