@@ -43,9 +43,7 @@ def best(
 ) -> None:
     """The completed trial with the best objective (the campaign's metric and direction).
 
-    With --model, also the best by the model: the GP the next proposal would fit, refitted
-    on the completed trials, maximised over the space (docs/optimiser.md, "The best by the
-    model").
+    With --model, also the best by the model (docs/optimiser.md).
 
     Examples:
 
