@@ -90,6 +90,12 @@ def best_by_model(config: CampaignConfig, trials: Sequence[TrialRecord]) -> dict
     }
 
 
+def best_or_none(config: CampaignConfig, trials: Sequence[TrialRecord]) -> dict[str, Any] | None:
+    """:func:`best_by_model` for the figures and the dashboard: None where it is not
+    offered (rigs that differ) as well as below two completed trials."""
+    return None if config.rigs.differ else best_by_model(config, trials)
+
+
 def best_rows(doc: dict[str, Any], config: CampaignConfig) -> list[list[str]]:
     """``results best --model``'s table rows: the model's best, the best observed setting by
     posterior mean and the best measured trial, each in display units."""

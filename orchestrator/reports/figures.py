@@ -15,6 +15,10 @@ registry. What each figure shows and why is in docs/figures.md.
 - Posterior: mean and s.d. of the objective over (f/f0, A), in the objective's display
   unit on labelled colourbars; trials marked (never clipped at the edges), numbered once per
   cluster of nearby trials, their labels turned toward the inside of the panel.
+- Both mark the best observed trial (a ring, the best measured value) and the best by the
+  model (a star: the GP's best posterior mean over the space, with its 95 % credible
+  interval on Fig. 5's objective panel), named in the legend (``best``, from
+  ``orchestrator.reports.best_by_model``; not drawn when it is None).
 - Trial: pressure traces and servo angle against time (one legend for both axes, below the
   panel), and the reconstructed centerlines over one cycle coloured by phase (with a
   colourbar), at equal scale on limits fitted to the shapes.
@@ -164,8 +168,68 @@ def shared_legend(fig: Any, handles: list[tuple[Any, str]]) -> None:
         fig.legend(artists, labels, loc="outside lower center", ncols=min(len(labels), 4))
 
 
-def fig5_figure(trials: Sequence[TrialRecord], f0_hz: float, options: FigureOptions) -> Any:
-    """Fig. 5 of a campaign (panels a-c), the amplitude on a colour scale."""
+# Fig. 5's panel for each objective metric (its display unit is the panel's).
+FIG5_PANEL = {"thrust_mean": 0, "tip_deflection": 1, "twi": 2}
+BEST_COLOUR = COLOURS[3]
+
+
+def _best_handles() -> list[tuple[Any, str]]:
+    from matplotlib.lines import Line2D
+
+    ring = Line2D([], [], ls="none", marker="o", ms=8, mfc="none", mec=BEST_COLOUR, mew=1.4)
+    star = Line2D([], [], ls="none", marker="*", ms=10, mfc=BEST_COLOUR, mec="black", mew=0.5)
+    return [(ring, "best observed"), (star, "best by the model")]
+
+
+def _star(ax: Any, x: float, y: float) -> None:
+    ax.scatter(
+        [x], [y], s=90, marker="*", c=BEST_COLOUR, edgecolors="black", linewidths=0.5, zorder=6
+    )
+    ax.collections[-1].set_clip_on(False)
+
+
+def _ring(ax: Any, x: float, y: float) -> None:
+    ax.scatter([x], [y], s=70, marker="o", facecolors="none", edgecolors=BEST_COLOUR, zorder=6)
+    ax.collections[-1].set(linewidths=1.4, clip_on=False)
+
+
+def mark_best_fig5(
+    axes: Sequence[Any], best: dict[str, Any], config: CampaignConfig
+) -> list[tuple[Any, str]]:
+    """The best observed trial and the best by the model (with its credible interval) on
+    the objective's panel of Fig. 5; legend handles (none for another objective)."""
+    panel = FIG5_PANEL.get(config.objective.metric)
+    if panel is None:
+        return []
+    ax, scale = axes[panel], metric(config.objective.metric).display_scale
+    model, measured = best["model"], best["measured"]
+    x = model["frequency_hz"] / config.f0_hz
+    y = model["posterior_mean"] * scale
+    low, high = model["ci_low"] * scale, model["ci_high"] * scale
+    ax.vlines([x], [low], [high], colors=BEST_COLOUR, lw=1.0, zorder=5)
+    _star(ax, x, y)
+    _ring(ax, measured["frequency_hz"] / config.f0_hz, measured["objective"] * scale)
+    return _best_handles()
+
+
+def mark_best_posterior(axes: Sequence[Any], best: dict[str, Any], f0_hz: float) -> None:
+    """The best observed trial and the best by the model over the posterior's panels."""
+    model, measured = best["model"], best["measured"]
+    deg = AMPLITUDE.display_scale
+    for ax in axes:
+        _star(ax, model["frequency_hz"] / f0_hz, model["amplitude_rad"] * deg)
+        _ring(ax, measured["frequency_hz"] / f0_hz, measured["amplitude_rad"] * deg)
+
+
+def fig5_figure(
+    trials: Sequence[TrialRecord],
+    f0_hz: float,
+    options: FigureOptions,
+    best: dict[str, Any] | None = None,
+    config: CampaignConfig | None = None,
+) -> Any:
+    """Fig. 5 of a campaign (panels a-c), the amplitude on a colour scale; with ``best``
+    and ``config``, the best observed trial and the best by the model marked."""
     from orchestrator.reports.write import fig5_series
 
     plt = pyplot()
@@ -174,7 +238,10 @@ def fig5_figure(trials: Sequence[TrialRecord], f0_hz: float, options: FigureOpti
         s["style"] = "smooth" if s["regular"] else "points"
     scale = amplitude_scale(np.concatenate([s["amplitudes_deg"] for s in series] or [[]]))
     fig, axes = panels(plt, options, 3)
-    shared_legend(fig, draw_fig5(axes, series, scale))
+    handles = draw_fig5(axes, series, scale)
+    if best is not None and config is not None:
+        handles += mark_best_fig5(axes, best, config)
+    shared_legend(fig, handles)
     label_fig5(axes, f0_hz)
     if series:
         amplitude_colourbar(fig, scale, axes)
@@ -185,24 +252,36 @@ def fig5_figure(trials: Sequence[TrialRecord], f0_hz: float, options: FigureOpti
 
 
 def plot_fig5(
-    trials: Sequence[TrialRecord], f0_hz: float, path: Path, options: FigureOptions
+    trials: Sequence[TrialRecord],
+    f0_hz: float,
+    path: Path,
+    options: FigureOptions,
+    best: dict[str, Any] | None = None,
+    config: CampaignConfig | None = None,
 ) -> Path:
     """Fig. 5 of a campaign (panels a-c) to ``path``."""
-    return save(fig5_figure(trials, f0_hz, options), path, options)
+    return save(fig5_figure(trials, f0_hz, options, best, config), path, options)
 
 
 def plot_posterior(
-    trials: Sequence[TrialRecord], config: CampaignConfig, path: Path, options: FigureOptions
+    trials: Sequence[TrialRecord],
+    config: CampaignConfig,
+    path: Path,
+    options: FigureOptions,
+    best: dict[str, Any] | None = None,
 ) -> Path | None:
     """The GP posterior mean and s.d. of the objective over (f/f0, A); None below 2 trials."""
-    fig = posterior_figure(trials, config, options)
+    fig = posterior_figure(trials, config, options, best)
     return None if fig is None else save(fig, path, options)
 
 
 def posterior_figure(
-    trials: Sequence[TrialRecord], config: CampaignConfig, options: FigureOptions
+    trials: Sequence[TrialRecord],
+    config: CampaignConfig,
+    options: FigureOptions,
+    best: dict[str, Any] | None = None,
 ) -> Any:
-    """The posterior's figure (None below 2 trials)."""
+    """The posterior's figure (None below 2 trials); ``best`` marked when given."""
     from orchestrator.reports.write import posterior_grid
 
     post = posterior_grid(trials, config)
@@ -231,6 +310,9 @@ def posterior_figure(
         ax.set_ylabel(AMPLITUDE.header)
         ax.grid(False)
         panel_letter(ax, letter)
+    if best is not None:
+        mark_best_posterior(axes, best, f0)
+        shared_legend(fig, _best_handles())
     suptitle(
         fig,
         f"GP posterior of {objective.label}, refitted on {len(post['trials_y'])} completed trials",

@@ -35,6 +35,7 @@ def write_all(
     """
     from orchestrator.config import config_from_stored
     from orchestrator.errors import UserInputError
+    from orchestrator.reports.best_by_model import best_or_none
     from orchestrator.reports.figure_style import FigureOptions
     from orchestrator.reports.figures import plot_fig5, plot_posterior, plot_trial
     from orchestrator.reports.modes import plot_modes
@@ -51,9 +52,10 @@ def write_all(
     else:
         chosen = best_trial(trials, config.objective.direction)
     out.mkdir(parents=True, exist_ok=True)
-    written = [plot_fig5(trials, config.f0_hz, opts.path(out, "fig5"), opts)]
+    best = best_or_none(config, trials)
+    written = [plot_fig5(trials, config.f0_hz, opts.path(out, "fig5"), opts, best, config)]
     modes = plot_modes(store, trials, config, opts.path(out, "fig5d"), opts, warn)
-    post = plot_posterior(trials, config, opts.path(out, "posterior"), opts)
+    post = plot_posterior(trials, config, opts.path(out, "posterior"), opts, best)
     shown = None
     if chosen is not None:
         path = opts.path(out, f"trial-{chosen.index}")
