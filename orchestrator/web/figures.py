@@ -56,11 +56,16 @@ class PosteriorCache:
                 hit[0] == ids or time.monotonic() - hit[1] < POSTERIOR_MIN_INTERVAL_S
             )
             if not fresh:
-                self._cache[campaign_id] = (ids, time.monotonic(), posterior_document(done, config))
+                doc = posterior_document(done, config, trials)
+                self._cache[campaign_id] = (ids, time.monotonic(), doc)
             return self._cache[campaign_id][2]
 
 
-def posterior_document(done: Sequence[TrialRecord], config: Any) -> dict[str, Any]:
+def posterior_document(
+    done: Sequence[TrialRecord], config: Any, trials: Sequence[TrialRecord] | None = None
+) -> dict[str, Any]:
+    """The posterior grid, the trials on it and ``best`` (:func:`best_document`), display
+    units; ``trials`` (every attempt, for the best by the model) defaults to ``done``."""
     used = list(done)
     if len(used) > POSTERIOR_MAX_TRIALS:
         picks = np.linspace(0, len(used) - 1, POSTERIOR_MAX_TRIALS).round().astype(int)
@@ -89,7 +94,39 @@ def posterior_document(done: Sequence[TrialRecord], config: Any) -> dict[str, An
         "objective": post["trials_y"] * scale,
         "index": post["trials_index"],
     }
+    doc["best"] = best_document(config, done if trials is None else trials)
     return jsonable(doc)
+
+
+def best_document(config: Any, trials: Sequence[TrialRecord]) -> dict[str, Any] | None:
+    """The best observed trial and the best by the model (its 95 % credible interval), in
+    display units: ``amplitude_deg`` and the objective's display unit. None where the best
+    by the model is not offered (below two completed trials, rigs that differ)."""
+    from orchestrator.reports.best_by_model import best_or_none
+
+    best = best_or_none(config, trials)
+    if best is None:
+        return None
+    scale = metric(config.objective.metric).display_scale
+    deg = float(np.degrees(1.0))
+    model, measured = best["model"], best["measured"]
+    return {
+        "credibility": best["credibility"],
+        "model": {
+            "frequency_hz": model["frequency_hz"],
+            "amplitude_deg": model["amplitude_rad"] * deg,
+            "mean": model["posterior_mean"] * scale,
+            "ci_low": model["ci_low"] * scale,
+            "ci_high": model["ci_high"] * scale,
+            "nearest_trial": model["nearest_trial"]["index"],
+        },
+        "observed": {
+            "frequency_hz": measured["frequency_hz"],
+            "amplitude_deg": measured["amplitude_rad"] * deg,
+            "objective": measured["objective"] * scale,
+            "index": measured["index"],
+        },
+    }
 
 
 def _decimated(n: int) -> np.ndarray:

@@ -237,15 +237,33 @@ async function drawPosterior() {
     x: ratio(t.frequency_hz), y: t.amplitude_deg, text: t.index.map((k) => `trial ${k}`), mode: "markers",
     marker: { color: "white", line: { color: "black", width: 1 }, size: 7 }, showlegend: false, ...axes,
   });
+  const best = doc.best;
+  // The best observed trial (a ring) and the best by the model (a star), on both panels.
+  const bestMarks = (axes, first) => !best ? [] : [
+    { x: ratio([best.observed.frequency_hz]), y: [best.observed.amplitude_deg], mode: "markers",
+      name: "best observed", legendgroup: "observed", showlegend: first, ...axes,
+      marker: { symbol: "circle-open", size: 16, color: "#D55E00", line: { width: 3 } } },
+    { x: ratio([best.model.frequency_hz]), y: [best.model.amplitude_deg], mode: "markers",
+      name: "best by the model", legendgroup: "model", showlegend: first, ...axes,
+      marker: { symbol: "star", size: 16, color: "#D55E00", line: { color: "black", width: 1 } } },
+  ];
+  setText("best-by-model", !best ? "" :
+    `best by the model: f = ${fmt(best.model.frequency_hz, 4)} Hz, A = ${fmt(best.model.amplitude_deg, 4)} deg, ` +
+    `${doc.label} ${fmt(best.model.mean, 4)} (${Math.round(100 * best.credibility)}% credible interval ` +
+    `${fmt(best.model.ci_low, 4)} to ${fmt(best.model.ci_high, 4)}; nearest trial ${best.model.nearest_trial}); ` +
+    `best observed: trial ${best.observed.index}, ${fmt(best.observed.objective, 4)}`);
   Plotly.react("plot-posterior", [
     { type: "contour", x: ratio(g.frequency_hz), y: g.amplitude_deg, z: g.mean, colorscale: "Viridis",
       colorbar: { x: 0.45, title: { text: `mean of ${doc.label}`, side: "right" } }, xaxis: "x", yaxis: "y" },
     marks({ xaxis: "x", yaxis: "y" }),
+    ...bestMarks({ xaxis: "x", yaxis: "y" }, true),
     { type: "contour", x: ratio(g.frequency_hz), y: g.amplitude_deg, z: g.std, colorscale: "Cividis",
       colorbar: { title: { text: `s.d. of ${doc.label}`, side: "right" } }, xaxis: "x2", yaxis: "y2" },
     marks({ xaxis: "x2", yaxis: "y2" }),
+    ...bestMarks({ xaxis: "x2", yaxis: "y2" }, false),
   ], {
-    grid: { rows: 1, columns: 2, pattern: "independent", xgap: 0.15 }, height: 380, margin: { t: 10 },
+    grid: { rows: 1, columns: 2, pattern: "independent", xgap: 0.15 }, height: 380, margin: { t: best ? 40 : 10 },
+    legend: LEGEND,
     xaxis: { title: { text: `f / f0 (f0 = ${fmt(doc.f0_hz, 3)} Hz)` } },
     xaxis2: { title: { text: `f / f0 (f0 = ${fmt(doc.f0_hz, 3)} Hz)` } },
     yaxis: { title: { text: "A (deg)" } }, yaxis2: { title: { text: "A (deg)" } },
