@@ -1,6 +1,7 @@
 """The best by the model against the best observed trial, on the twin's noisy landscapes.
 
-``python -m benchmarks.bench_model_best [--seeds 10] [--noise 0.05] [--marks 10,20,30]``
+``python -m benchmarks.bench_model_best [--seeds 10] [--noise 0.05] [--marks 10,20,30]
+[--only twi|thrust_mean]``
 
 Each run is an ei_plus campaign (the proposer warm-started as the runner does, seed = the
 run's seed) on the Dragon Skin twin's true TWI or mean thrust over the paper's space (f/f0
@@ -114,12 +115,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--noise", type=float, default=0.05, help="noise sd / landscape range")
     ap.add_argument("--marks", default="10,20,30")
+    ap.add_argument("--only", choices=sorted(METRICS), help="one landscape")
     args = ap.parse_args(argv)
     marks = tuple(int(m) for m in args.marks.split(","))
     space = paper_space()
     rows = []
     t0 = time.perf_counter()
     for key, fn in landscapes().items():
+        if args.only and key != args.only:
+            continue
         u_best, v_best, span = true_best(space, fn)
         sd = args.noise * span
         # shortfall[mark] = [(observed, model) per seed]; likewise the setting distance
@@ -131,7 +135,12 @@ def main(argv: list[str] | None = None) -> None:
                 dist[n].append(
                     tuple(float(np.linalg.norm(space.to_unit(s) - u_best)) for s in picks)  # type: ignore[arg-type]
                 )
-            print(f"  {key}: seed {seed} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+                print(
+                    f"  {key} seed {seed} n {n}: shortfall observed {short[n][-1][0]:.4g} "
+                    f"model {short[n][-1][1]:.4g}; distance observed {dist[n][-1][0]:.3g} "
+                    f"model {dist[n][-1][1]:.3g} ({time.perf_counter() - t0:.0f} s)",
+                    flush=True,
+                )
         for n in marks:
             s_obs, s_mod = np.array(short[n]).T
             d_obs, d_mod = np.array(dist[n]).T

@@ -83,6 +83,23 @@ def test_light_commands_do_not_import_torch(argv: list[str], tmp_path: Path) -> 
     assert heavy == []
 
 
+def test_results_best_imports_torch_only_with_model(tmp_path: Path) -> None:
+    from orchestrator.store import Store
+
+    yaml = (
+        "name: c\ntentacle: {material: dragonskin}\nrig: {port: /dev/ttyACM0}\n"
+        "search_space: {frequency: {min: 1, max: 4}, amplitude_deg: {min: 5, max: 30}}\n"
+    )
+    with Store.open(f"sqlite:///{tmp_path / 'results.db'}") as store:
+        c = store.create_campaign("c", yaml, "c" * 64, "t")
+        for i, (f, a, twi) in enumerate([(1.0, 10.0, 0.3), (2.0, 20.0, 0.5), (3.0, 25.0, 0.4)]):
+            tid = store.begin_trial(c.id, i, f, a, f / 3.2, None)
+            store.finish_trial(tid, "completed", scores={"twi": twi}, objective=twi)
+    assert _heavy_modules_after(["results", "best", "c", "--json"], tmp_path) == (0, [])
+    rc, heavy = _heavy_modules_after(["results", "best", "c", "--json", "--model"], tmp_path)
+    assert rc == 0 and "torch" in heavy
+
+
 # ------------------------------------------------------------------------- import cycles
 
 

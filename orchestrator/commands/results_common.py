@@ -2,8 +2,8 @@
 opening the database and finding a campaign (user errors exit 2), the JSON and table
 outputs, and a stored campaign's config and objective.
 
-The subcommands (results.py, results_best.py, results_compare.py, results_rigs.py) import it; it imports
-none of them. Light at import (typer only), like the commands.
+The subcommands (results.py, results_best.py, results_compare.py, results_rigs.py) import
+it; it imports none of them. Light at import (typer only), like the commands.
 """
 
 from __future__ import annotations

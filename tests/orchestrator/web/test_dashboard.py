@@ -95,6 +95,28 @@ def test_api_mirrors_the_cli_json_documents(campaign_db: Path) -> None:
     assert web["progress"]["best"]["objective"] == top
 
 
+def test_the_posterior_marks_the_cli_best_by_the_model_in_display_units(
+    campaign_db: Path,
+) -> None:
+    with serving(campaign_db) as srv:
+        post = srv.json("/api/campaigns/web/posterior")
+    cli = cli_json(campaign_db, "best", "web", "--model")["best_by_model"]
+    best = post["best"]
+    deg = 180 / math.pi  # the plot documents speak degrees; the CLI's JSON radians
+    assert best["model"]["frequency_hz"] == pytest.approx(cli["model"]["frequency_hz"])
+    assert best["model"]["amplitude_deg"] == pytest.approx(cli["model"]["amplitude_rad"] * deg)
+    for key, si in (("mean", "posterior_mean"), ("ci_low", "ci_low"), ("ci_high", "ci_high")):
+        assert best["model"][key] == pytest.approx(cli["model"][si])  # TWI: no unit
+    con = sqlite3.connect(f"file:{campaign_db}?mode=ro", uri=True)
+    top = con.execute(
+        "SELECT \"index\", objective, amplitude_deg FROM trials WHERE status='completed' "
+        "ORDER BY objective DESC LIMIT 1"
+    ).fetchone()
+    con.close()
+    assert (best["observed"]["index"], best["observed"]["objective"]) == (top[0], top[1])
+    assert best["observed"]["amplitude_deg"] == pytest.approx(top[2])
+
+
 def test_figures_and_traces_match_the_database(campaign_db: Path) -> None:
     con = sqlite3.connect(f"file:{campaign_db}?mode=ro", uri=True)
     objectives = [

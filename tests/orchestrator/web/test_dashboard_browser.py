@@ -158,6 +158,13 @@ def test_a_dry_run_campaign_watched_live(browser: Any, tmp_path: Path) -> None:
             rows = browser.find_elements("css selector", "#trials tbody tr")
             assert len(rows) == later
             wait_until(lambda: plotted(browser, "plot-posterior"), 120, "the GP posterior drawn")
+            names = browser.execute_script(
+                "return document.getElementById('plot-posterior').data"
+                ".filter((t) => t.showlegend).map((t) => t.name);"
+            )
+            assert names == ["best observed", "best by the model"]  # in the legend
+            line = browser.find_element("id", "best-by-model").text
+            assert line.startswith("best by the model: f = ") and "best observed: trial" in line
             browser.save_screenshot(str(shots / "dashboard-campaign.png"))
             assert severe_console(browser) == []
 
