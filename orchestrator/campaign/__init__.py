@@ -1,7 +1,8 @@
 """A campaign run: the loop, where its next trial comes from, and the rig's life in it.
 
 ``runner`` (``tentacle run``/``resume``) and ``worker`` (``tentacle run --worker``, one of
-several rigs) are the entry points; both drive the one loop in ``loop``. The parts, one job
+several rigs) are the entry points; both drive the one loop in ``loop``, each with its
+source of the next trial (``trial_sources``: the proposer, or a claim). The parts, one job
 each: ``setup`` builds the proposer, rig, estimator and plan; ``opening`` creates or resumes
 the campaign in the store; ``slots`` reduces the stored attempts to the loop's state;
 ``plan`` is a trial as data with its one interpreter; ``trial_measure`` measures one trial and

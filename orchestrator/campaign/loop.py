@@ -21,9 +21,10 @@ from orchestrator import alerts
 from orchestrator.campaign.interrupts import InterruptGuard, TrialAborted
 from orchestrator.campaign.plan import TrialPlan, execute
 from orchestrator.campaign.rig_session import RigSession
-from orchestrator.campaign.setup import build_proposer, load_estimator, plan_for
-from orchestrator.campaign.slots import SlotState, slot_state
+from orchestrator.campaign.setup import build_proposer, load_estimator
+from orchestrator.campaign.slots import SlotState
 from orchestrator.campaign.trial_measure import TrialResult, classify, measure_trial, settle
+from orchestrator.campaign.trial_sources import Chosen, SingleRig, Stop, TrialSource, Wait
 from orchestrator.config import CampaignConfig
 from orchestrator.console.display import (
     CampaignDisplay,
@@ -35,7 +36,6 @@ from orchestrator.console.display import (
 from orchestrator.errors import RunFailed
 from orchestrator.faults import LINK_FAULTS
 from orchestrator.metric_registry import metric
-from orchestrator.optimiser.types import Proposal, SearchExhausted
 from orchestrator.protocols import Estimator, Proposer
 from orchestrator.store.errors import DatabaseUnavailable
 from orchestrator.store.store import CampaignRecord, Store, StoreError
@@ -46,6 +46,7 @@ if TYPE_CHECKING:
     from orchestrator.protocols import Rig
 
 log = logging.getLogger("tentacle.campaign")
+POLL_S = 0.2  # how often a source with nothing to start is asked again
 
 
 @dataclass(frozen=True)
@@ -82,15 +83,6 @@ class RunOutcome:
     restart_hint: str = ""
 
 
-@dataclass(frozen=True)
-class _Next:
-    """The setting the loop runs next, and why."""
-
-    index: int
-    proposal: Proposal
-    propose_s: float
-
-
 class CampaignRunner:
     """Runs one campaign to a stop. Build with :func:`run_campaign` unless testing parts."""
 
@@ -104,6 +96,7 @@ class CampaignRunner:
         display: CampaignDisplay,
         estimator: Estimator | None = None,
         clock: Callable[[], dt.datetime] = dt.datetime.now,
+        source: TrialSource | None = None,
     ) -> None:
         self.config = config
         self.store = store
@@ -111,6 +104,7 @@ class CampaignRunner:
         self.guard = guard
         self.display = display
         self.clock = clock
+        self.source: TrialSource = source if source is not None else SingleRig()
         self.timings: list[TrialTiming] = []
         self.estimator: Estimator | None = estimator
         self.proposer: Proposer | None = None
@@ -122,7 +116,7 @@ class CampaignRunner:
             total_trials=config.budget.max_trials,
         )
         self._faults: dict[str, int] = dict.fromkeys(LINK_FAULTS, 0)
-        self.rigs = RigSession(config, self.progress, self._event, self._resume_hint)
+        self.rigs = RigSession(config, self.progress, self.event, self._resume_hint)
         # Device time is virtual on the simulator: waiting would only waste the host's time
         # (a real-time twin, `realtime=1`, waits as a tank does).
         self._wait: Callable[[float], None] = (
@@ -138,16 +132,14 @@ class CampaignRunner:
         self.rigs.attach(rig)
 
     # -- events ---------------------------------------------------------------------
-    def _event(self, message: str, level: int = logging.INFO) -> None:
+    def event(self, message: str, level: int = logging.INFO) -> None:
         log.log(level, "%s: %s", self.config.name, message)
         self.display.event(message, self.progress)
 
     def _resume_hint(self) -> str:
-        db = self.store.url.render_as_string(hide_password=True)
-        name = self.config.name
-        return f"reconnect the rig, then: tentacle resume {name} --db {db} (its trial is re-run)"
+        return self.source.resume_hint(self)
 
-    def _refresh(self, state: SlotState) -> None:
+    def refresh(self, state: SlotState) -> None:
         p = self.progress
         p.finished = state.finished_slots
         p.completed = state.counts.get(TrialStatus.COMPLETED, 0)
@@ -162,19 +154,21 @@ class CampaignRunner:
     # -- the run --------------------------------------------------------------------
     def run(self) -> RunOutcome:
         name = self.config.name
-        settled = self.store.settle_running(self.campaign.id)
-        if settled:
-            self._event(f"settled {len(settled)} trial(s) left running: marked interrupted")
+        self.source.open(self)
         self.store.set_campaign_status(self.campaign.id, CampaignStatus.RUNNING)
         outcome = RunOutcome(campaign=name, stop_reason="")
         status, reason = CampaignStatus.STOPPED, ""
         locked_out = False  # stopped while the database was locked: its writes will fail too
-        stall = alerts.start_stall_watch(self.config.alerts, name, lambda: len(self.timings))
+        stall = (
+            alerts.start_stall_watch(self.config.alerts, name, lambda: len(self.timings))
+            if self.source.announces
+            else None
+        )
         try:
             self.proposer = build_proposer(self.config)
             if self.estimator is None:
                 self.estimator = load_estimator(self.config)
-            self._event(f"estimator {self.estimator.content_hash[:12]} loaded")
+            self.source.ready(self)
             status, reason = self._loop(outcome)
         except TrialAborted:
             status, reason = CampaignStatus.INTERRUPTED, "aborted by a second Ctrl-C"
@@ -199,7 +193,8 @@ class CampaignRunner:
             finally:
                 if stall is not None:
                     stall.stop()
-                alerts.notify_end(self.config.alerts, name, status, reason)
+                if self.source.announces:
+                    alerts.notify_end(self.config.alerts, name, status, reason)
         return outcome
 
     def _stopped_by_database(
@@ -221,15 +216,11 @@ class CampaignRunner:
         self.rigs.shutdown()
         outcome.stop_reason = reason
         outcome.timings = self.timings
+        outcome.restart_hint = self.source.restart_hint(self)
         try:
-            try:
-                with self.guard.critical():
-                    self.store.set_campaign_status(self.campaign.id, status, reason)
-            except TrialAborted:
-                pass  # already shutting down: the status was written (the block was not cut)
-            state = slot_state(self.config, self.store.trials(self.campaign.id))
+            state = self.source.record_end(self, status, reason)
             outcome.counts = state.counts
-            self._refresh(state)
+            self.refresh(state)
         except Exception as exc:
             if not failing:
                 raise
@@ -241,86 +232,35 @@ class CampaignRunner:
             )
         finally:
             self.progress.current_index = None
-            self._event(f"campaign {status}: {reason}")
+            self.event(self.source.end_line(status, reason))
 
     # -- the loop -------------------------------------------------------------------
     def _loop(self, outcome: RunOutcome) -> tuple[CampaignStatus, str]:
+        waiting = ""
         while True:
             # The loop's own bookkeeping (reading the history back) is host overhead too.
             t_start = time.perf_counter()
             if self.rigs.loss.pending is not None:
                 self.rigs.recover(self.guard.stop_requested)
-            state = slot_state(self.config, self.store.trials(self.campaign.id))
-            self._refresh(state)
-            self._check_failure_budget(state)
-            stop = self._stop_before_proposing(outcome, state)
-            if stop is not None:
-                return stop
-            try:
-                chosen = self._next(state)
-            except SearchExhausted as exc:
-                return CampaignStatus.COMPLETED, f"search exhausted: {exc}"
-            plan = plan_for(
-                self.config,
-                chosen.index,
-                chosen.proposal.setting.frequency_hz,
-                chosen.proposal.setting.amplitude_deg,
-            )
-            if self.stop_at is not None:
-                ends = self.clock() + dt.timedelta(seconds=plan.physical_seconds)
-                if ends > self.stop_at:
-                    why = f"stop_at {self.stop_at:%Y-%m-%d %H:%M}: no time for a trial"
-                    return CampaignStatus.COMPLETED, why
-            if self.guard.stop_requested:
-                outcome.exit_code = self.guard.exit_code
-                why = f"stopped by {self.guard.signal_name} before trial {chosen.index}"
-                return CampaignStatus.STOPPED, why
-            self._run_trial(chosen, plan, t_start)
+            got = self.source.next(self)
+            if isinstance(got, Stop):
+                if got.exit_code is not None:
+                    outcome.exit_code = got.exit_code
+                return got.status, got.reason
+            if isinstance(got, Wait):
+                if got.reason != waiting:
+                    self.event(f"waiting: {got.reason}")
+                    waiting = got.reason
+                time.sleep(POLL_S)
+                continue
+            waiting = ""
+            self._run_trial(got, t_start)
             outcome.trials_run += 1
 
-    def _check_failure_budget(self, state: SlotState) -> None:
-        fb = self.config.failure_budget
-        if state.consecutive_failures >= fb.max_consecutive:
-            raise RunFailed(
-                f"{state.consecutive_failures} trials failed in a row "
-                f"(failure_budget.max_consecutive = {fb.max_consecutive}); last reason: "
-                f"{self._last_failure_reason()}"
-            )
-        if state.total_failures >= fb.max_total:
-            raise RunFailed(
-                f"{state.total_failures} trials failed in all (failure_budget.max_total = "
-                f"{fb.max_total}); last reason: {self._last_failure_reason()}"
-            )
-
-    def _stop_before_proposing(
-        self, outcome: RunOutcome, state: SlotState
-    ) -> tuple[CampaignStatus, str] | None:
-        """A requested stop or a spent budget, checked before the next setting is chosen."""
-        if self.guard.stop_requested:
-            outcome.exit_code = self.guard.exit_code
-            why = f"stopped by {self.guard.signal_name} after the current trial"
-            return CampaignStatus.STOPPED, why
-        budget = self.config.budget
-        if budget.max_trials is not None and state.finished_slots >= budget.max_trials:
-            return CampaignStatus.COMPLETED, f"budget reached: {budget.max_trials} trials"
-        if budget.max_hours is not None and (state.wall_seconds >= budget.max_hours * 3600.0):
-            return CampaignStatus.COMPLETED, f"budget reached: {budget.max_hours:g} hours of trials"
-        return None
-
-    def _next(self, state: SlotState) -> _Next:
-        """The slot to re-run (same setting, same proposal), else the proposer's next one."""
-        if state.retry is not None:
-            retry = state.retry
-            self._event(f"re-running trial {retry.index} ({retry.status}: {retry.reason})")
-            return _Next(retry.index, Proposal.from_dict(retry.proposal or {}), 0.0)
-        assert self.proposer is not None
-        t0 = time.perf_counter()
-        proposal = self.proposer.propose(state.observations, state.warm_start)
-        return _Next(state.next_index, proposal, time.perf_counter() - t0)
-
     # -- one trial ------------------------------------------------------------------
-    def _run_trial(self, chosen: _Next, plan: TrialPlan, t_start: float) -> None:
+    def _run_trial(self, chosen: Chosen, t_start: float) -> None:
         cfg = self.config
+        plan = chosen.plan
         s = chosen.proposal.setting
         text = setting_text(s.frequency_hz, s.amplitude_deg, cfg.f0_hz)
         self.progress.current_index = chosen.index
@@ -329,23 +269,20 @@ class CampaignRunner:
         trial_id: int | None = None
         try:
             with self.guard.critical():
-                trial_id = self.store.begin_trial(
-                    self.campaign.id,
-                    chosen.index,
-                    s.frequency_hz,
-                    s.amplitude_deg,
-                    s.frequency_hz / cfg.f0_hz,
-                    chosen.proposal.to_dict(),
-                    offset_deg=cfg.protocol.offset_deg,
-                )
-            self._acquire_and_store(trial_id, chosen, plan, t_start, text)
+                trial_id = self.source.begin(self, chosen)
+            self._acquire_and_store(trial_id, chosen, t_start, text)
+        except self.source.lost as exc:  # a worker's lease: nothing of the trial is written
+            self.progress.end_trial()
+            self.event(f"trial {chosen.index}: {exc}", logging.WARNING)
         except TrialAborted:
             self.progress.end_trial()
             servo = self.rigs.servo_after_abort(self.rigs.park_now())
             if trial_id is not None:
                 self._close_aborted(trial_id)
-            self._event(f"trial {chosen.index} interrupted ({servo})", logging.WARNING)
+            self.event(f"trial {chosen.index} interrupted ({servo})", logging.WARNING)
             raise
+        finally:
+            self.source.done()
         if not self.guard.stop_requested and plan.recover and self.rig is not None:
             execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
 
@@ -384,12 +321,11 @@ class CampaignRunner:
                 )
             raise
 
-    def _acquire_and_store(
-        self, trial_id: int, chosen: _Next, plan: TrialPlan, t_start: float, text: str
-    ) -> None:
+    def _acquire_and_store(self, trial_id: int, chosen: Chosen, t_start: float, text: str) -> None:
+        plan = chosen.plan
         attempt = self._attempt_of(trial_id)
         phase = chosen.proposal.phase
-        self._event(f"trial {chosen.index} (attempt {attempt}) started: {text} [{phase}]")
+        self.event(f"trial {chosen.index} (attempt {attempt}) started: {text} [{phase}]")
         result = self._measure(trial_id, plan)
         self.rigs.loss.note(result.verdict)
         assert self.estimator is not None
@@ -430,7 +366,7 @@ class CampaignRunner:
         p.last_scores = {} if result.scores is None else score_summary(result.scores)
         reason = result.reason
         shown = objective_text(self.config.objective.metric, result.objective)
-        self._event(f"trial {index} {result.status}: {reason if reason else shown}")
+        self.event(f"trial {index} {result.status}: {reason if reason else shown}")
 
     # -- helpers --------------------------------------------------------------------
     def _stopping(self) -> bool:
@@ -439,14 +375,6 @@ class CampaignRunner:
     def _attempt_of(self, trial_id: int) -> int:
         record = self.store.trial(trial_id)
         return 1 if record is None else record.attempt
-
-    def _last_failure_reason(self) -> str:
-        trials = self.store.trials(self.campaign.id)
-        failed = [t for t in trials if t.status == TrialStatus.FAILED]
-        if not failed:
-            return "-"
-        last = max(failed, key=lambda t: (t.finished_at or dt.datetime.min, t.id))
-        return last.reason or "-"
 
     def _count_faults(self, recording: Recording) -> None:
         quality = recording.quality

@@ -1,13 +1,14 @@
 """A worker: one rig's process on a campaign that several rigs run at once (docs/multi-rig.md).
 
 ``tentacle run FILE --worker NAME [--rig PORT] [--db URL]``, the same command on each rig's
-computer. The first worker creates the campaign; the others join it. Each loop turn claims
-a trial atomically (store/claims.py: the proposal sees what the other rigs are running),
-runs it on this worker's rig exactly as the single-rig runner does, and closes it under the
-trial's lease (fenced: a worker that lost the lease writes nothing). A heartbeat thread
-renews the worker's row and the trial's lease; a worker that dies loses them after the
-grace period (at once on the same host: its pid is gone) and another worker settles its
-trial as interrupted and re-runs the slot. A restarted worker joins again under its name.
+computer. The first worker creates the campaign; the others join it. Each loop turn claims a
+trial atomically (store/claims.py: the proposal sees what the other rigs are running), runs
+it on this worker's rig in the single-rig runner's own loop (loop.CampaignRunner with the
+trial source trial_sources.Claimed), and closes it under the trial's lease (fenced: a worker
+that lost the lease writes nothing). A heartbeat thread renews the worker's row and the
+trial's lease; a worker that dies loses them after the grace period (at once on the same
+host: its pid is gone) and another worker settles its trial as interrupted and re-runs the
+slot. A restarted worker joins again under its name.
 
 Without ``--worker`` (and ``budget.max_concurrent: 1``) ``tentacle run`` is the single-rig
 runner, unchanged, with its exact resume.
@@ -17,40 +18,34 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import time
 from pathlib import Path
 from typing import Any
 
 from orchestrator import alerts
 from orchestrator.campaign.estimator_choice import estimator_for_resume
-from orchestrator.campaign.interrupts import InterruptGuard, TrialAborted
-from orchestrator.campaign.loop import CampaignRunner, RunOutcome, _Next
+from orchestrator.campaign.interrupts import InterruptGuard
+from orchestrator.campaign.loop import CampaignRunner, RunOutcome
 from orchestrator.campaign.setup import (
     attach_log,
-    build_proposer,
     check_before_start,
     connect_rig,
     load_estimator,
     log_path_for,
     open_store_after_rig,
-    plan_for,
 )
-from orchestrator.campaign.worker_choice import Chooser, shared_state
+from orchestrator.campaign.trial_sources import Claimed
 from orchestrator.config import CampaignConfig, compare_configs, config_from_stored, config_hash
-from orchestrator.console.display import CampaignDisplay, setting_text
+from orchestrator.console.display import CampaignDisplay
 from orchestrator.errors import UserInputError
-from orchestrator.store.claims import Claim, NoTrial, WorkerInfo
+from orchestrator.store.claims import WorkerInfo
 from orchestrator.store.coordination import Beat, Coordinator
-from orchestrator.store.errors import DatabaseUnavailable
-from orchestrator.store.leases import LeaseHeld, LeaseLost
+from orchestrator.store.leases import LeaseHeld
 from orchestrator.store.liveness import this_host
 from orchestrator.store.outage import give_up_when, resumable
-from orchestrator.store.store import CampaignExists, CampaignRecord, Store, StoreError
-from orchestrator.trial_state import CampaignStatus
+from orchestrator.store.store import CampaignExists, CampaignRecord, Store
 
 log = logging.getLogger("tentacle.campaign")
 
-POLL_S = 0.2  # how often a worker with nothing to start asks again
 # Fields each worker may set for its own rig: the port (--rig, or its own override's port).
 # Everything else, the rigs section included, is the campaign's: the same file everywhere.
 PER_RIG = ("rig.port",)
@@ -106,142 +101,6 @@ def join_campaign(
             "(only the rig port may differ, with --rig)"
         )
     return record
-
-
-class WorkerRunner(CampaignRunner):
-    """The single-rig runner's trial, rig and display handling, with claimed trials."""
-
-    def __init__(self, *args: Any, coordinator: Coordinator, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.coordinator = coordinator
-        self.chooser: Chooser | None = None
-
-    def run(self) -> RunOutcome:
-        outcome = RunOutcome(campaign=self.config.name, stop_reason="")
-        status, reason = CampaignStatus.STOPPED, ""
-        locked_out = False  # stopped while the database was locked: its writes will fail too
-        try:
-            self.proposer = build_proposer(self.config)
-            self.chooser = Chooser(self.config, self.proposer, self.coordinator.info.name)
-            self._event(f"worker {self.coordinator.info.name} joined; estimator loaded")
-            self.store.set_campaign_status(self.campaign.id, CampaignStatus.RUNNING)
-            status, reason = self._loop(outcome)
-        except TrialAborted:
-            status, reason = CampaignStatus.INTERRUPTED, "aborted by a second Ctrl-C"
-            outcome.exit_code = self.guard.exit_code or 130
-        except (StoreError, DatabaseUnavailable) as exc:
-            if not self.guard.stop_requested:
-                status, reason = CampaignStatus.FAILED, f"{type(exc).__name__}: {exc}"
-                raise
-            status, reason = self._stopped_by_database(exc, outcome)
-            locked_out = True
-        except BaseException as exc:
-            status, reason = CampaignStatus.FAILED, f"{type(exc).__name__}: {exc}"
-            raise
-        finally:
-            self.guard.closing()
-            failing = status is CampaignStatus.FAILED or locked_out
-            self._wrap_up(outcome, status, reason, failing=failing)
-        return outcome
-
-    def _wrap_up(
-        self, outcome: RunOutcome, status: CampaignStatus, reason: str, *, failing: bool
-    ) -> None:
-        self.rigs.shutdown()
-        outcome.stop_reason = reason
-        outcome.timings = self.timings
-        outcome.restart_hint = f"rejoin with: {self._rejoin_command()}"
-        try:
-            others = [w for w in self._live_workers() if w != self.coordinator.info.name]
-            if (
-                status is CampaignStatus.COMPLETED or not others
-            ):  # the campaign's state, not just ours
-                self.store.set_campaign_status(self.campaign.id, status, reason)
-            state = shared_state(self.config, self.store.trials(self.campaign.id))
-            outcome.counts = state.slots.counts
-            self._refresh(state.slots)
-        except Exception as exc:
-            if not failing:
-                raise
-            log.error("%s: could not record the end of the run (%s)", self.config.name, exc)
-        finally:
-            self.progress.current_index = None
-            self._event(f"worker {self.coordinator.info.name} {status}: {reason}")
-
-    def _rejoin_command(self) -> str:
-        """How to start this worker again (a worker is not resumed: it joins again)."""
-        db = self.store.url.render_as_string(hide_password=True)
-        where = self.config.source if self.config.source is not None else "FILE"
-        name = self.coordinator.info.name
-        return f"tentacle run {where} --worker {name} --db {db}"
-
-    def _resume_hint(self) -> str:
-        # The single-rig runner's hint says `tentacle resume`; a worker rejoins instead, and
-        # its trial is settled and re-run by whichever worker claims next.
-        return f"reconnect the rig, then rejoin: {self._rejoin_command()} (its trial is re-run)"
-
-    def _live_workers(self) -> list[str]:
-        from orchestrator.store import workers
-
-        with self.store.reading() as s:
-            return workers.live_workers(s, self.campaign.id)
-
-    def _loop(self, outcome: RunOutcome) -> tuple[CampaignStatus, str]:
-        assert self.chooser is not None
-        waiting = ""
-        while True:
-            if self.rigs.loss.pending is not None:
-                self.rigs.recover(self.guard.stop_requested)
-            if self.guard.stop_requested:
-                outcome.exit_code = self.guard.exit_code
-                why = f"stopped by {self.guard.signal_name} after the current trial"
-                return CampaignStatus.STOPPED, why
-            t_start = time.perf_counter()
-            got = self.coordinator.claim(self.chooser)
-            if self.chooser.last_state is not None:
-                self._refresh(self.chooser.last_state.slots)
-            if isinstance(got, NoTrial):
-                if got.final:
-                    return CampaignStatus.COMPLETED, got.reason
-                if got.reason != waiting:
-                    self._event(f"waiting: {got.reason}")
-                    waiting = got.reason
-                time.sleep(POLL_S)
-                continue
-            waiting = ""
-            for trial_id in got.settled:
-                self._event(f"settled trial id {trial_id} of a stale worker: interrupted")
-            self._run_claimed(got, time.perf_counter() - t_start, t_start)
-            outcome.trials_run += 1
-
-    def _run_claimed(self, claim: Claim, propose_s: float, t_start: float) -> None:
-        from orchestrator.optimiser.types import Proposal
-
-        proposal = Proposal.from_dict(claim.proposal)
-        s = proposal.setting
-        plan = plan_for(self.config, claim.index, s.frequency_hz, s.amplitude_deg)
-        text = setting_text(s.frequency_hz, s.amplitude_deg, self.config.f0_hz)
-        self.progress.current_index = claim.index
-        self.progress.current_setting = text
-        self.progress.start_trial(plan.physical_seconds)
-        try:
-            chosen = _Next(claim.index, proposal, propose_s)
-            self._acquire_and_store(claim.trial_id, chosen, plan, t_start, text)
-        except LeaseLost as exc:
-            self.progress.end_trial()
-            self._event(f"trial {claim.index}: {exc}", logging.WARNING)
-        except TrialAborted:
-            self.progress.end_trial()
-            servo = self.rigs.servo_after_abort(self.rigs.park_now())
-            self._close_aborted(claim.trial_id)
-            self._event(f"trial {claim.index} interrupted ({servo})", logging.WARNING)
-            raise
-        finally:
-            self.coordinator.finished()
-        if not self.guard.stop_requested and plan.recover and self.rig is not None:
-            from orchestrator.campaign.plan import execute
-
-            execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
 
 
 def rig_info(
@@ -319,18 +178,19 @@ def run_worker(
         notice = getattr(display, "stop_requested", None)
         with InterruptGuard(on_first=notice) as guard, display:
             give_up_when(lambda: guard.stop_requested)  # a stop waits on no database lock
-            runner = WorkerRunner(
+            source = Claimed(coordinator)
+            runner = CampaignRunner(
                 config,
                 store,
                 record,
                 guard=guard,
                 display=display,
                 estimator=estimator,
-                coordinator=coordinator,
+                source=source,
             )
             runner.rig = rig
             try:
-                with resumable(where, config.database_outage_s, runner._rejoin_command()):
+                with resumable(where, config.database_outage_s, source.rejoin_command(runner)):
                     outcome = runner.run()
             except LeaseHeld as exc:
                 raise UserInputError(f"{where}: campaign {config.name!r}: {exc}") from None

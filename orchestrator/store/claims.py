@@ -27,7 +27,6 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import json
-import math
 import os
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
@@ -37,6 +36,7 @@ from sqlalchemy import func, select, update
 from orchestrator.store.leases import LeaseHeld, LeaseLost, release_row, renew_row
 from orchestrator.store.liveness import HELD, STALE, lease_state, this_host
 from orchestrator.store.models import Campaign, CampaignLease, Trial, TrialLease
+from orchestrator.store.trial_columns import new_trial_row
 from orchestrator.store.trial_status import write_status
 from orchestrator.trial_state import OPEN_STATUSES, TrialStatus
 
@@ -203,7 +203,18 @@ def _insert(
 ) -> Claim:
     """The trial row and its lease, in the claim's write transaction."""
     attempt = 1 + max((t.attempt for t in trials if t.index == decision.index), default=0)
-    row = _trial_row(campaign_id, decision, attempt)
+    d = decision
+    row = new_trial_row(
+        campaign_id,
+        d.index,
+        attempt,
+        d.frequency_hz,
+        d.amplitude_deg,
+        d.ratio,
+        d.offset_deg,
+        d.proposal,
+        _now(),
+    )
     write_status(s, row, TrialStatus.RUNNING)
     s.add(row)
     s.flush()
@@ -254,43 +265,6 @@ def _refuse_single_runner(s: Session, campaign_id: int) -> None:
             f"it is being run by process {row.pid} on {row.host} as a single-worker run; "
             "stop it (Ctrl-C), then start the workers"
         )
-
-
-def _finite(value: Any) -> float | None:
-    if value is None:
-        return None
-    out = float(value)
-    return out if math.isfinite(out) else None
-
-
-def _trial_row(campaign_id: int, new: NewTrial, attempt: int) -> Trial:
-    """The trial row as ``Store.begin_trial`` writes it (its status set by write_status)."""
-    p = new.proposal
-    retries = p.get("overexploit_retries")
-    return Trial(
-        campaign_id=campaign_id,
-        index=int(new.index),
-        attempt=int(attempt),
-        frequency_hz=float(new.frequency_hz),
-        amplitude_deg=float(new.amplitude_deg),
-        ratio=_finite(new.ratio),
-        offset_deg=float(new.offset_deg),
-        started_at=_now(),
-        proposal_phase=p.get("phase"),
-        acquisition_value=_finite(p.get("acquisition_value")),
-        posterior_mean=_finite(p.get("posterior_mean")),
-        posterior_std=_finite(p.get("posterior_std")),
-        overexploit_retries=None if retries is None else int(retries),
-        fit_seconds=_finite(p.get("fit_seconds")),
-        generation_seconds=_finite(p.get("generation_seconds")),
-        proposal_json=json.dumps(p, allow_nan=False, default=_json_default) if p else None,
-    )
-
-
-def _json_default(value: Any) -> Any:
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    raise TypeError(f"not JSON-able: {type(value).__name__}")
 
 
 # ------------------------------------------------------------------------ stale trials

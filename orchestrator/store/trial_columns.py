@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session
 from orchestrator.faults import FAULT_FIELDS
 from orchestrator.metric_registry import METRICS, OBJECTIVE_METRICS
 from orchestrator.store.blobs import dumps, encode_npy, split_arrays
-from orchestrator.store.models import Blob
+from orchestrator.store.models import Blob, Trial
 from orchestrator.store.records import _as_dict, _attr, _float
 
 
@@ -111,3 +111,41 @@ def write_blobs(s: Session, trial_id: int, encoded: Encoded) -> None:
                 data=data,
             )
         )
+
+
+def new_trial_row(
+    campaign_id: int,
+    index: int,
+    attempt: int,
+    frequency_hz: float,
+    amplitude_deg: float,
+    ratio: float | None,
+    offset_deg: float,
+    proposal: Any,
+    started_at: Any,
+) -> Trial:
+    """A new attempt's row: the setting, and the proposal's details (a mapping or a
+    dataclass: its phase, acquisition value, posterior mean/std, over-exploitation retries,
+    fit and generation seconds to columns, the whole of it to ``proposal_json``). The one
+    place a trial row is built (``Store.begin_trial`` and a worker's claim); its status is
+    the caller's to set, through ``write_status``."""
+    details = _as_dict(proposal)
+    retries = _attr(details, "overexploit_retries")
+    return Trial(
+        campaign_id=campaign_id,
+        index=int(index),
+        attempt=int(attempt),
+        frequency_hz=float(frequency_hz),
+        amplitude_deg=float(amplitude_deg),
+        ratio=_float(ratio),
+        offset_deg=float(offset_deg),
+        started_at=started_at,
+        proposal_phase=_attr(details, "phase", "proposal_phase"),
+        acquisition_value=_float(_attr(details, "acquisition_value")),
+        posterior_mean=_float(_attr(details, "posterior_mean")),
+        posterior_std=_float(_attr(details, "posterior_std")),
+        overexploit_retries=None if retries is None else int(retries),
+        fit_seconds=_float(_attr(details, "fit_seconds")),
+        generation_seconds=_float(_attr(details, "generation_seconds")),
+        proposal_json=dumps(details) if details else None,
+    )

@@ -13,11 +13,11 @@ from typing import Any
 from numpy.typing import NDArray
 from sqlalchemy import func, select
 
-from orchestrator.store.blobs import dumps, split_arrays
+from orchestrator.store.blobs import split_arrays
 from orchestrator.store.claims import TrialFence
 from orchestrator.store.errors import BadStatus
 from orchestrator.store.models import Blob, Rescore, Trial
-from orchestrator.store.records import _as_dict, _attr, _float, utcnow
+from orchestrator.store.records import _as_dict, _float, utcnow
 from orchestrator.store.sessions import StoreBase
 from orchestrator.store.trial_columns import (
     TrialColumns,
@@ -27,6 +27,7 @@ from orchestrator.store.trial_columns import (
     add_shape,
     add_truth,
     encode_blobs,
+    new_trial_row,
     scalars_json,
     score_columns,
     write_blobs,
@@ -113,24 +114,17 @@ class TrialStore(StoreBase):
                     )
                 )
                 attempt = (last or 0) + 1
-            retries = _attr(details, "overexploit_retries")
-            row = Trial(
-                campaign_id=campaign_id,
-                index=int(index),
-                attempt=int(attempt),
-                frequency_hz=float(frequency_hz),
-                amplitude_deg=float(amplitude_deg),
-                ratio=_float(ratio),
-                offset_deg=float(offset_deg),
-                started_at=utcnow() if first is TrialStatus.RUNNING else None,
-                proposal_phase=_attr(details, "phase", "proposal_phase"),
-                acquisition_value=_float(_attr(details, "acquisition_value")),
-                posterior_mean=_float(_attr(details, "posterior_mean")),
-                posterior_std=_float(_attr(details, "posterior_std")),
-                overexploit_retries=None if retries is None else int(retries),
-                fit_seconds=_float(_attr(details, "fit_seconds")),
-                generation_seconds=_float(_attr(details, "generation_seconds")),
-                proposal_json=dumps(details) if details else None,
+            started = utcnow() if first is TrialStatus.RUNNING else None
+            row = new_trial_row(
+                campaign_id,
+                index,
+                attempt,
+                frequency_hz,
+                amplitude_deg,
+                ratio,
+                offset_deg,
+                details,
+                started,
             )
             write_status(s, row, first)
             s.add(row)
