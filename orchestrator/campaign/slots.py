@@ -4,6 +4,11 @@ Trials are *slots* ``index = 0, 1, 2, ...``; each slot has one or more *attempts
 decision of the loop is taken from this reduction of what the database holds, never from
 what the running process remembers, so a resumed campaign continues exactly as the
 uninterrupted one would have.
+
+Two marks change what a slot gives the model, both read from the database too: an
+*excluded* trial (``results exclude``, from the audit log) keeps its slot, its rows and its
+data but is no observation and never ``best``; an *imported* one (``results import``) is an
+observation that was never run here, so it counts toward no budget and no failure run.
 """
 
 from __future__ import annotations
@@ -52,8 +57,9 @@ def _avoided(last: TrialRecord) -> Observation:
 
 
 def _consecutive_failures(trials: Sequence[TrialRecord]) -> int:
-    """Failed attempts in a row, in the order they ran."""
-    ordered = sorted(trials, key=lambda t: (t.started_at or dt.datetime.min, t.id))
+    """Failed attempts in a row, in the order they ran (imported trials never ran here)."""
+    ran = [t for t in trials if not t.imported]
+    ordered = sorted(ran, key=lambda t: (t.started_at or dt.datetime.min, t.id))
     consecutive = 0
     for t in ordered:
         if t.status == TrialStatus.FAILED:
@@ -82,7 +88,9 @@ def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SlotSta
         if last.proposal and last.proposal.get("hyperparameters") is not None:
             warm = last.proposal["hyperparameters"]
         status = TrialStatus(last.status)
-        if status is TrialStatus.COMPLETED:
+        if status is TrialStatus.COMPLETED and last.excluded is not None:
+            finished += 1  # kept, not re-run, left out of the model
+        elif status is TrialStatus.COMPLETED:
             value = objective_value(config, last)
             if value is None or not math.isfinite(value):
                 raise RunFailed(f"trial {index} is stored completed without an objective value")
@@ -97,7 +105,7 @@ def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SlotSta
                     rig=last.worker,  # None on a single-rig run
                 )
             )
-            finished += 1
+            finished += 0 if last.imported else 1
         elif status is TrialStatus.ABANDONED:
             observations.append(_avoided(last))
             finished += 1

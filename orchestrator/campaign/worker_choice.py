@@ -168,12 +168,13 @@ class Chooser:
 
 def _observed_ids(trials: Sequence[TrialRecord]) -> list[int]:
     """The trial ids the proposer's history came from: the last attempt of each slot that is
-    neither running nor waiting for a re-run (completed, abandoned, or failed for good)."""
+    neither running nor waiting for a re-run (completed, abandoned, or failed for good),
+    nor excluded (``results exclude``); imported trials are among them."""
     last: dict[int, TrialRecord] = {}
     for t in trials:
         last[t.index] = t
     return [
         t.id
         for _, t in sorted(last.items())
-        if t.status not in (*OPEN_STATUSES, TrialStatus.INTERRUPTED)
+        if t.status not in (*OPEN_STATUSES, TrialStatus.INTERRUPTED) and t.excluded is None
     ]

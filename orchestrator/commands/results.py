@@ -1,4 +1,5 @@
-"""`tentacle results ...`: list, show, trial, best, export, plot, rescore.
+"""`tentacle results ...`: list, show, trial, best, export, plot, rescore (and, in their own
+modules, compare, rigs, and exclude/include/note/audit/import).
 
 Listing commands print a rich table, or with ``--json`` exactly one JSON document on stdout.
 Start-up stays light (no torch, pandas or matplotlib at import): ``results list`` only needs
@@ -418,3 +419,13 @@ app.command("compare")(compare)
 from orchestrator.commands.results_rigs import rigs  # noqa: E402  (its own module)
 
 app.command("rigs")(rigs)
+
+# ------------------------------------------------------------------------------ audit
+
+from orchestrator.commands import results_audit  # noqa: E402  (its own module)
+
+app.command("exclude")(results_audit.exclude)
+app.command("include")(results_audit.include)
+app.command("note")(results_audit.note)
+app.command("audit")(results_audit.audit)
+app.command("import")(results_audit.import_file)

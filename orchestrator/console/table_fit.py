@@ -65,8 +65,10 @@ def print_table(
     rows: Sequence[Sequence[str]],
     *,
     min_columns: int = 4,
+    styles: Sequence[str | None] | None = None,
 ) -> list[str]:
-    """Print ``rows`` under ``title`` at the console's width; the headers left out."""
+    """Print ``rows`` under ``title`` at the console's width; the headers left out.
+    ``styles``: a rich style per row (``"strike"`` for an excluded trial), or None."""
     from rich.table import Table
 
     width = int(console.width)
@@ -74,7 +76,7 @@ def print_table(
     keep = chosen_columns(columns, rows, width, wrap)
     essential = [i for i, c in enumerate(columns) if c.priority == 0]
     if len(keep) < min(min_columns, len(columns)) or not set(essential) <= set(keep):
-        _print_records(console, title, columns, rows)
+        _print_records(console, title, columns, rows, styles)
         return []
     left_out = [columns[i].header for i in range(len(columns)) if i not in keep]
     caption = None
@@ -93,18 +95,23 @@ def print_table(
             min_width=cw,
             max_width=cw,
         )
-    for r in rows:
-        table.add_row(*(r[i] for i in keep))
+    for k, r in enumerate(rows):
+        table.add_row(*(r[i] for i in keep), style=styles[k] if styles else None)
     console.print(table)
     return left_out
 
 
 def _print_records(
-    console: Any, title: str, columns: Sequence[Column], rows: Sequence[Sequence[str]]
+    console: Any,
+    title: str,
+    columns: Sequence[Column],
+    rows: Sequence[Sequence[str]],
+    styles: Sequence[str | None] | None = None,
 ) -> None:
     """Too narrow for a table: one wrapped paragraph per row (numbers whole)."""
     from rich.text import Text
 
     console.print(Text(title, style="bold"))
-    for r in rows:
-        console.print(Text("; ".join(f"{c.header} {v}" for c, v in zip(columns, r, strict=True))))
+    for k, r in enumerate(rows):
+        text = "; ".join(f"{c.header} {v}" for c, v in zip(columns, r, strict=True))
+        console.print(Text(text, style=(styles[k] if styles else None) or ""))

@@ -76,12 +76,15 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
         for m in _SHOWN_METRICS:
             columns.append(Column(f"true {m.header}", 2 if m is objective else 5))
     columns += [Column("phase", 4, "left"), Column("prop. (s)", 6), Column("trial (s)", 5)]
+    marked = any(t.excluded is not None or t.notes for t in trials)
+    if marked:
+        columns.append(Column("excluded / notes", 1, "left"))
     rows = []
     for t in trials:
         row = [
             str(t.index),
             str(t.attempt),
-            t.status,
+            t.status if t.excluded is None else "excluded",
             num(t.frequency_hz),
             num(t.ratio, 3),
             num(t.amplitude_deg, 3),
@@ -90,8 +93,18 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
         if with_truth:
             row += [shown(m, getattr(t, f"truth_{m.column}")) for m in _SHOWN_METRICS]
         row += [t.proposal_phase or "-", num(t.proposal_seconds, 2), num(t.duration_seconds, 3)]
+        if marked:
+            row.append(marks_text(t))
         rows.append(row)
-    print_table(console, trials_title(record, trials, config), columns, rows)
+    styles = [None if t.excluded is None else "strike" for t in trials]
+    print_table(console, trials_title(record, trials, config), columns, rows, styles=styles)
+
+
+def marks_text(t: Any) -> str:
+    """An excluded trial's reason and a trial's notes, as one cell ("-" for none)."""
+    parts = [] if t.excluded is None else [f"excluded: {t.excluded}"]
+    parts += [f"note: {n}" for n in t.notes]
+    return "; ".join(parts) or "-"
 
 
 def best_line(name: str, top: Any, config: Any, completed: int) -> str:

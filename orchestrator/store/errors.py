@@ -65,3 +65,9 @@ class DatabaseUnavailable(RunFailed):
 
     label = "database unavailable:"
     exit_status = RESUMABLE_EXIT
+
+
+class AuditRefused(UserInputError):
+    """A change the audit log would record does not apply: no such trial, a trial that is
+    not completed, one excluded already (or not excluded, for an include), a file to import
+    that does not fit the campaign. The CLI exits 2; nothing is written."""

@@ -275,3 +275,24 @@ class TrialLease(Base):
     rig_identity: Mapped[str | None] = mapped_column(Text)
     calibration_json: Mapped[str | None] = mapped_column(Text)
     estimator_hash: Mapped[str | None] = mapped_column(String(64))
+
+
+class AuditEntry(Base):
+    """One recorded change to a campaign's data: when (UTC), who (OS user, host), what.
+
+    Written only by ``orchestrator.store.audit.record``. Exclusions and notes are read back
+    from here (the last exclude/include of a trial decides), so the log is the one record.
+    """
+
+    __tablename__ = "audit_log"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    user: Mapped[str] = mapped_column(String(200), nullable=False)
+    host: Mapped[str] = mapped_column(String(255), nullable=False)
+    action: Mapped[str] = mapped_column(String(40), nullable=False)
+    trial_index: Mapped[int | None] = mapped_column(Integer)
+    detail: Mapped[str] = mapped_column(Text, nullable=False, default="")

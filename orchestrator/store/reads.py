@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session
 
 from orchestrator.faults import FAULT_FIELDS
 from orchestrator.store import schema
+from orchestrator.store.audit import TrialMarks, entries, marks
 from orchestrator.store.blobs import decode_npy
 from orchestrator.store.errors import DamagedRecording
 from orchestrator.store.models import Blob, Rescore, Trial, TrialLease
@@ -20,23 +21,34 @@ from orchestrator.store.records import RescoreRecord, TrialRecord, _rescore_reco
 from orchestrator.store.sessions import StoreBase
 
 
-def campaign_trials(s: Session, campaign_id: int, *, workers: bool = True) -> list[TrialRecord]:
+def campaign_trials(
+    s: Session, campaign_id: int, *, workers: bool = True, audit: bool = True
+) -> list[TrialRecord]:
     """All trials of a campaign (index, attempt order), each with the worker of its lease
-    (``workers=False`` for a database older than the trial_leases table: worker None)."""
+    (``workers=False`` for a database older than the trial_leases table: worker None) and
+    its exclusion and notes from the audit log (``audit=False`` before that table: none).
+    An exclusion applies to a slot: every attempt of the index carries it."""
+    found = marks(entries(s, campaign_id)) if audit else {}
+    none = TrialMarks()
+
+    def record(row: Trial, worker: str | None) -> TrialRecord:
+        m = found.get(row.index, none)
+        return _trial_record(row, worker, m.excluded, m.notes)
+
     if not workers:
         rows = s.scalars(
             select(Trial)
             .where(Trial.campaign_id == campaign_id)
             .order_by(Trial.index, Trial.attempt)
         )
-        return [_trial_record(r) for r in rows]
+        return [record(r, None) for r in rows]
     stmt = (
         select(Trial, TrialLease.worker)
         .outerjoin(TrialLease, TrialLease.trial_id == Trial.id)
         .where(Trial.campaign_id == campaign_id)
         .order_by(Trial.index, Trial.attempt)
     )
-    return [_trial_record(row, worker) for row, worker in s.execute(stmt).all()]
+    return [record(row, worker) for row, worker in s.execute(stmt).all()]
 
 
 class TrialReads(StoreBase):
@@ -46,12 +58,13 @@ class TrialReads(StoreBase):
         """All trials of a campaign, ordered by index then attempt, with their workers."""
         with self.reading() as s:
             workers = schema.reached(self.revision, schema.WORKERS_REVISION)
-            return campaign_trials(s, campaign_id, workers=workers)
+            audit = schema.reached(self.revision, schema.AUDIT_REVISION)
+            return campaign_trials(s, campaign_id, workers=workers, audit=audit)
 
     def trial(self, trial_id: int) -> TrialRecord | None:
         with self.reading() as s:
             row = s.get(Trial, trial_id)
-            return None if row is None else _trial_record(row)
+            return None if row is None else self._marked(s, row)
 
     def trial_by_index(
         self, campaign_id: int, index: int, attempt: int | None = None
@@ -62,7 +75,14 @@ class TrialReads(StoreBase):
             if attempt is not None:
                 stmt = stmt.where(Trial.attempt == attempt)
             row = s.scalars(stmt.order_by(Trial.attempt.desc())).first()
-            return None if row is None else _trial_record(row)
+            return None if row is None else self._marked(s, row)
+
+    def _marked(self, s: Session, row: Trial) -> TrialRecord:
+        """The row's record with its exclusion and notes (none before the audit log)."""
+        if not schema.reached(self.revision, schema.AUDIT_REVISION):
+            return _trial_record(row)
+        m = marks(entries(s, row.campaign_id)).get(row.index, TrialMarks())
+        return _trial_record(row, None, m.excluded, m.notes)
 
     # ------------------------------------------------------------------ blobs
 

@@ -29,6 +29,11 @@ class CampaignRecord:
     updated_at: dt.datetime
 
 
+# The proposal phase of a trial entered by `tentacle results import` (its provenance is in
+# its proposal: file, sha256, row, when, who).
+IMPORTED_PHASE = "imported"
+
+
 @dataclasses.dataclass(frozen=True)
 class TrialRecord:
     """One trial row. Angles in degrees only where the name says so; everything else SI."""
@@ -78,6 +83,15 @@ class TrialRecord:
     quality_reasons: list[str] | None
     # The worker (rig) that ran it, from its lease (trial_leases); None for a single-rig run.
     worker: str | None = None
+    # From the audit log (store/audit.py): the reason while the trial is excluded from the
+    # model and `best` (its data kept), and its notes, oldest first.
+    excluded: str | None = None
+    notes: tuple[str, ...] = ()
+
+    @property
+    def imported(self) -> bool:
+        """Entered from a file by ``results import`` (an observation, never run here)."""
+        return self.proposal_phase == IMPORTED_PHASE
 
     @property
     def proposal_seconds(self) -> float | None:
@@ -126,11 +140,18 @@ def _campaign_record(row: Campaign) -> CampaignRecord:
     return _copied(CampaignRecord, row)
 
 
-def _trial_record(row: Trial, worker: str | None = None) -> TrialRecord:
+def _trial_record(
+    row: Trial,
+    worker: str | None = None,
+    excluded: str | None = None,
+    notes: tuple[str, ...] = (),
+) -> TrialRecord:
     return _copied(
         TrialRecord,
         row,
         worker=worker,
+        excluded=excluded,
+        notes=notes,
         scores=_loads(row.scores_json),
         proposal=_loads(row.proposal_json),
         recording_meta=_loads(row.recording_json),

@@ -11,8 +11,9 @@ reaches back into a session.
 
 Split by job: ``sessions.py`` (engines, transactions, errors), ``campaigns.py`` (campaign
 records, leases, provenance), ``trials.py`` with ``trial_columns.py`` (trial writes),
-``reads.py`` (trial reads), ``records.py`` (the records), ``errors.py`` (named errors). This
-module opens a database and re-exports the names it always had.
+``reads.py`` (trial reads), ``audit.py`` (the audit log: exclusions, notes),
+``imports.py`` (trials entered from a file), ``records.py`` (the records), ``errors.py``
+(named errors). This module opens a database and re-exports the names it always had.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from sqlalchemy.pool import StaticPool
 
 from orchestrator.faults import FAULT_FIELDS
 from orchestrator.store import schema
+from orchestrator.store.audit import AuditStore
 from orchestrator.store.blobs import jsonable
 from orchestrator.store.campaigns import CampaignStore
 from orchestrator.store.diagnose import readonly_culprit, readonly_message
@@ -38,6 +40,7 @@ from orchestrator.store.errors import (
     StoreError,
     TrialClosed,
 )
+from orchestrator.store.imports import ImportStore
 from orchestrator.store.lock_wait import SLICE_MS, begin_immediate
 from orchestrator.store.reads import TrialReads
 from orchestrator.store.records import CampaignRecord, RescoreRecord, TrialRecord, utcnow
@@ -50,7 +53,7 @@ from orchestrator.store.sessions import (
 from orchestrator.store.trials import TrialStore
 
 
-class Store(CampaignStore, TrialStore, TrialReads):
+class Store(CampaignStore, TrialStore, TrialReads, AuditStore, ImportStore):
     """The results database. Open with ``Store.open(url)``; close with ``close()``."""
 
     # ------------------------------------------------------------------ opening

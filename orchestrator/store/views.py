@@ -91,6 +91,8 @@ def trial_json(t: TrialRecord) -> dict[str, Any]:
         "estimator_hash": t.estimator_hash,
         "quality_valid": t.quality_valid,
         "faults": {name: getattr(t, name) for name in FAULT_FIELDS},
+        "excluded": t.excluded,  # the reason while it is left out of the model and best
+        "notes": list(t.notes),
     }
 
 
@@ -132,8 +134,13 @@ def flat_trial_row(t: TrialRecord) -> dict[str, Any]:
 
 
 def best_trial(trials: list[TrialRecord], direction: str = "maximize") -> TrialRecord | None:
-    """The completed trial with the best objective (ties: the earliest), or None."""
-    scored = [t for t in trials if t.status == TrialStatus.COMPLETED and t.objective is not None]
+    """The completed trial with the best objective (ties: the earliest), or None; an
+    excluded trial (``results exclude``) is never the best."""
+    scored = [
+        t
+        for t in trials
+        if t.status == TrialStatus.COMPLETED and t.objective is not None and t.excluded is None
+    ]
     if not scored:
         return None
     sign = 1.0 if direction == "maximize" else -1.0
@@ -143,9 +150,12 @@ def best_trial(trials: list[TrialRecord], direction: str = "maximize") -> TrialR
 
 def finished_slots(trials: Sequence[TrialRecord], retries: int) -> int:
     """Slots that count toward ``max_trials``, as the runner counts them: the last attempt
-    completed or abandoned, or failed more often than the retries allow."""
+    completed or abandoned, or failed more often than the retries allow; an imported trial
+    never counts (it was not run here)."""
     by_index: dict[int, list[TrialRecord]] = {}
     for t in trials:
+        if t.imported:
+            continue
         by_index.setdefault(t.index, []).append(t)
     done = 0
     for attempts in by_index.values():
