@@ -21,7 +21,7 @@ from orchestrator.store.audit import AuditAction, record, who
 from orchestrator.store.blobs import dumps
 from orchestrator.store.errors import AuditRefused
 from orchestrator.store.liveness import HELD
-from orchestrator.store.models import Trial
+from orchestrator.store.models import Campaign, Trial
 from orchestrator.store.records import IMPORTED_PHASE, _float, utcnow
 from orchestrator.store.sessions import StoreBase
 from orchestrator.store.trial_status import write_status
@@ -71,6 +71,9 @@ class ImportStore(StoreBase):
         user, host = who()
         with self.writing() as s:
             self._campaign_row(s, campaign_id)
+            # The lock a worker's claim takes (store/claims.py): no claim inserts a slot
+            # between the read of the last index below and the import's own rows.
+            s.execute(select(Campaign.id).where(Campaign.id == campaign_id).with_for_update())
             lease = leases.info(s, campaign_id) if self._has_leases else None
             if lease is not None and lease.state == HELD:
                 raise AuditRefused(

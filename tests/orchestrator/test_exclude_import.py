@@ -205,7 +205,7 @@ def test_an_import_that_does_not_fit_is_refused_by_row_and_column_and_writes_not
     if "amplitude_deg" in bad:
         first = second = {k: v for k, v in second.items() if v is not None}
     f = _export_like(tmp_path / "bad.csv", [first, second])
-    code, out, err = run(capsys, "results", "import", "e2e", str(f), "--db", str(db))
+    code, _, err = run(capsys, "results", "import", "e2e", str(f), "--db", str(db))
     assert code == 2 and said in " ".join(err.split()) and "Traceback" not in err, err
     assert len(rows(db)) == 1 and _audit(db) == []
 
@@ -222,7 +222,8 @@ def test_a_setting_over_the_speed_limit_is_refused(
     )
     db = tmp_path / "r.db"
     assert run(capsys, "run", str(path))[0] == 0
-    f = _export_like(tmp_path / "fast.csv", [{**GOOD, "frequency_hz": 2.0, "amplitude_rad": math.radians(30)}])
+    fast = {**GOOD, "frequency_hz": 2.0, "amplitude_rad": math.radians(30)}
+    f = _export_like(tmp_path / "fast.csv", [fast])
     code, _, err = run(capsys, "results", "import", "e2e", str(f), "--db", str(db))
     assert code == 2 and "over the rig's speed limit of 200 deg/s" in " ".join(err.split()), err
     assert len(rows(db)) == 1 and _audit(db) == []
