@@ -142,12 +142,17 @@ function renderTrialRows() {
   const shown = table.all ? rows : rows.slice(0, TABLE_ROWS);
   for (const t of shown) {
     const row = fresh.insertRow();
-    row.className = `status-${t.status}`;
+    // An excluded trial (`results exclude`) is struck through, its reason and notes shown.
+    row.className = `status-${t.status}` + (t.excluded ? " excluded" : "");
+    const marks = [
+      ...(t.excluded ? [`excluded: ${t.excluded}`] : []),
+      ...(t.notes || []).map((n) => `note: ${n}`),
+    ];
     const link = `/campaigns/${enc(boot.campaign)}/trials/${t.index}?attempt=${t.attempt}`;
     cell(row, String(t.index), link);
     cell(row, String(t.attempt));
     cell(row, t.status);
-    cell(row, t.reason || "");
+    cell(row, [t.reason || "", ...marks].filter(Boolean).join("; "));
     cell(row, fmt(t.frequency_hz));
     cell(row, fmt(t.ratio, 3));
     cell(row, t.amplitude_rad === null ? "–" : fmt(t.amplitude_rad * DEG, 3));
