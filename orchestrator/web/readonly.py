@@ -31,7 +31,8 @@ from sqlalchemy.exc import ArgumentError, DatabaseError
 from sqlalchemy.pool import QueuePool
 
 from orchestrator.store import schema
-from orchestrator.store.models import Campaign, Trial, TrialLease
+from orchestrator.store.audit import AuditRecord, TrialMarks, marks
+from orchestrator.store.models import AuditEntry, Campaign, Trial, TrialLease
 from orchestrator.store.store import BUSY_TIMEOUT_MS, Store, StoreError, TrialRecord
 
 # TrialRecord fields read from a JSON column (the Store's mapping; a test checks that
@@ -42,7 +43,9 @@ _JSON_COLUMNS = {
     "recording_meta": "recording_json",
     "quality_reasons": "quality_reasons",
 }
-_TRIAL_FIELDS = tuple(f.name for f in dataclasses.fields(TrialRecord))
+# From the audit log, not from a trials column (store/audit.py marks).
+_MARKS = ("excluded", "notes")
+_TRIAL_FIELDS = tuple(f.name for f in dataclasses.fields(TrialRecord) if f.name not in _MARKS)
 
 
 def db_url(db: str) -> str:
@@ -118,10 +121,15 @@ class ReadOnlyDatabase:
         if campaign_id is not None:
             trials = trials.where(Trial.campaign_id == campaign_id)
             campaigns = campaigns.where(Campaign.id == campaign_id)
+        audit = select(func.max(AuditEntry.id))
+        if campaign_id is not None:
+            audit = audit.where(AuditEntry.campaign_id == campaign_id)
         with self.engine.connect() as conn:
             n, last_id, last_finished = conn.execute(trials).one()
             n_campaigns, updated = conn.execute(campaigns).one()
+            last_audit = conn.execute(audit).scalar() if self._has_audit else None
         return {
+            "last_audit_id": last_audit,
             "attempts": n,
             "last_trial_id": last_id,
             "last_finished_at": None if last_finished is None else str(last_finished),
@@ -155,16 +163,32 @@ class ReadOnlyDatabase:
             )
         with self.engine.connect() as conn:
             rows = conn.execute(stmt).mappings().all()
-        records = [_record(row) for row in rows]
+            found = self._marks(conn, campaign_id)
+        none = TrialMarks()
+        records = [_record(row, found.get(row["index"], none)) for row in rows]
         with self._lock:
             self._trials[campaign_id] = (key, records)
         return records
+
+    @property
+    def _has_audit(self) -> bool:
+        return schema.reached(self.revision, schema.AUDIT_REVISION)
+
+    def _marks(self, conn: Any, campaign_id: int) -> dict[int, TrialMarks]:
+        """Each trial index's exclusion and notes (none before the audit log's revision)."""
+        if not self._has_audit:
+            return {}
+        t = AuditEntry.__table__
+        stmt = select(t).where(t.c.campaign_id == campaign_id).order_by(t.c.id)
+        names = [f.name for f in dataclasses.fields(AuditRecord)]
+        log = [AuditRecord(**{n: r[n] for n in names}) for r in conn.execute(stmt).mappings()]
+        return marks(log)
 
     def close(self) -> None:
         self.engine.dispose()
 
 
-def _record(row: Any) -> TrialRecord:
+def _record(row: Any, m: TrialMarks) -> TrialRecord:
     values = {}
     for name in _TRIAL_FIELDS:
         column = _JSON_COLUMNS.get(name)
@@ -173,4 +197,4 @@ def _record(row: Any) -> TrialRecord:
         else:
             text = row[column]
             values[name] = None if text is None else json.loads(text)
-    return TrialRecord(**values)
+    return TrialRecord(**values, excluded=m.excluded, notes=m.notes)
