@@ -37,6 +37,8 @@ def _history(config: CampaignConfig, trials: Sequence[TrialRecord]) -> tuple[lis
         last[t.index] = t
     observations, records = [], []
     for t in last.values():
+        if t.excluded is not None:
+            continue  # `results exclude`: the model forgets it, as the proposer does (slots.py)
         value = objective_value(config, t) if t.status == TrialStatus.COMPLETED else None
         if value is not None:
             observations.append(Observation(t.frequency_hz, t.amplitude_deg, value))

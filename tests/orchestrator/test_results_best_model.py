@@ -118,3 +118,34 @@ def test_one_trial_is_too_few_and_a_broken_file_is_refused(
     code, out, err = run(capsys, "results", "best", "broken", "--model", "--db", str(path))
     assert code == 2 and out == ""
     assert "no longer validates" in err and "Traceback" not in err
+
+
+def test_an_excluded_trial_is_forgotten_as_if_never_measured(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """`results exclude` of the best measured trial: the model's best is the one of a
+    database that never held that trial (the same trials, written without it)."""
+    kept = tmp_path / "kept.db"
+    with Store.open(f"sqlite:///{kept}") as store:
+        values = fill(store, "bump", 12)
+    top = int(np.argmax(values))
+    code, _out, err = run(
+        capsys, "results", "exclude", "bump", str(top), "--reason", "a bubble", "--db", str(kept)
+    )
+    assert code == 0, err
+    without = tmp_path / "without.db"
+    with Store.open(f"sqlite:///{without}") as store:
+        c = store.create_campaign("bump", YAML.format(name="bump"), "c" * 64, "0.1.0")
+        rng = np.random.default_rng(3)  # the same draws as fill(), the best one not stored
+        for i in range(12):
+            f, a = float(rng.uniform(0.5, 4.5)), float(rng.uniform(5, 30))
+            value = tip(f, a) + float(rng.normal(0, 0.01))
+            if i == top:
+                continue
+            tid = store.begin_trial(c.id, i, f, a, f / 3.2, {"phase": "initial"})
+            scores = {"twi": 0.5, "tip_deflection_rad": value, "thrust_mean_n": 0.01}
+            store.finish_trial(tid, "completed", scores=scores, objective=value)
+    excluded, never = best_json(capsys, kept, "bump"), best_json(capsys, without, "bump")
+    assert excluded["best_by_model"]["model"] == never["best_by_model"]["model"]
+    assert excluded["best_by_model"]["fitted_on"] == never["best_by_model"]["fitted_on"] == 11
+    assert excluded["best_by_model"]["measured"]["index"] != top
