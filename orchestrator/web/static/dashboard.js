@@ -201,27 +201,54 @@ function drawBest(doc) {
   }, PLOT_CONFIG);
 }
 
+// The amplitude is a continuous setting: one colour scale (viridis without its palest
+// yellow, as the matplotlib figures: orchestrator.reports.figure_style.sequential_cmap),
+// read off its colour bar, never a colour per amplitude bin.
+const AMPLITUDE_SCALE = [
+  [0.0, "#440154"], [0.2, "#443a83"], [0.4, "#306a8e"], [0.6, "#20928c"], [0.8, "#3bbb75"], [1.0, "#9bd93c"],
+];
+
+function scaleColour(value, lo, hi) {
+  const u = hi > lo ? Math.min(1, Math.max(0, (value - lo) / (hi - lo))) : 0.5;
+  let k = 1;
+  while (k < AMPLITUDE_SCALE.length - 1 && AMPLITUDE_SCALE[k][0] < u) k += 1;
+  const [u0, c0] = AMPLITUDE_SCALE[k - 1], [u1, c1] = AMPLITUDE_SCALE[k];
+  const w = (u - u0) / (u1 - u0);
+  const channel = (i) => Math.round(parseInt(c0.substr(i, 2), 16) * (1 - w) + parseInt(c1.substr(i, 2), 16) * w);
+  return `rgb(${channel(1)}, ${channel(3)}, ${channel(5)})`;
+}
+
 function drawFig5(doc) {
   const traces = [];
   const ratioTitle = doc.fig5 ? `f / f0 (f0 = ${fmt(doc.fig5.f0_hz, 3)} Hz)` : "f / f0";
-  (doc.fig5 ? doc.fig5.series : []).forEach((s, i) => {
-    const colour = COLOURS[i % COLOURS.length], name = `A = ${s.amplitude_deg} deg`;
-    const common = { x: s.ratio, legendgroup: name, line: { color: colour }, marker: { color: colour } };
+  const series = doc.fig5 ? doc.fig5.series : [];
+  const all = series.flatMap((s) => s.amplitudes_deg).filter((a) => Number.isFinite(a));
+  let lo = all.length ? Math.min(...all) : 0, hi = all.length ? Math.max(...all) : 1;
+  if (hi - lo < 1e-9) { lo -= 1; hi += 1; }  // one amplitude: a scale around it
+  series.forEach((s, i) => {
     const n = s.ratio.length;
+    // Each marker is its own trial's amplitude on the scale; the colour bar is drawn once.
+    const marker = (symbol) => ({ color: s.amplitudes_deg, colorscale: AMPLITUDE_SCALE, cmin: lo, cmax: hi, symbol,
+      showscale: i === 0, colorbar: { title: { text: "amplitude A (deg)" }, thickness: 12 } });
+    const common = { x: s.ratio, customdata: s.index, showlegend: false,
+      hovertemplate: "trial %{customdata}: A = %{marker.color:.3g} deg<extra></extra>" };
+    const sweep = { color: scaleColour(s.amplitude_deg, lo, hi) };
     // Irregular optimiser samples are points with +-1 s.d. bars; only a regular sweep gets
     // the paper's k = 3 moving average (orchestrator.reports.write.is_regular).
-    const spread = { type: "data", array: s.thrust_std_n, visible: true, thickness: 1, width: 2 };
-    traces.push({ ...common, y: s.thrust_n, mode: n <= MAX_MARKERS ? "markers" : "lines", name,
-      error_y: spread, marker: { color: colour, symbol: "circle-open" }, xaxis: "x", yaxis: "y" });
+    const spread = { type: "data", array: s.thrust_std_n, visible: true, thickness: 1, width: 2, color: sweep.color };
+    traces.push({ ...common, y: s.thrust_n, mode: n <= MAX_MARKERS ? "markers" : "lines", line: sweep,
+      error_y: spread, marker: marker("circle"), xaxis: "x", yaxis: "y" });
     if (s.regular) {
-      traces.push({ ...common, y: s.thrust_smooth_n, mode: "lines", showlegend: false, xaxis: "x", yaxis: "y" });
+      traces.push({ x: s.ratio, y: s.thrust_smooth_n, mode: "lines", line: sweep, showlegend: false,
+        hoverinfo: "skip", xaxis: "x", yaxis: "y" });
     }
-    const open = { color: colour, symbol: "circle-open" };
-    traces.push({ ...common, y: s.tip_deflection_deg, mode: markers(n, s.regular), marker: open, showlegend: false, xaxis: "x2", yaxis: "y2" });
-    traces.push({ ...common, y: s.twi, mode: markers(n, s.regular), marker: open, showlegend: false, xaxis: "x3", yaxis: "y3" });
+    traces.push({ ...common, y: s.tip_deflection_deg, mode: markers(n, s.regular), line: sweep,
+      marker: { ...marker("circle-open"), showscale: false }, xaxis: "x2", yaxis: "y2" });
+    traces.push({ ...common, y: s.twi, mode: markers(n, s.regular), line: sweep,
+      marker: { ...marker("circle-open"), showscale: false }, xaxis: "x3", yaxis: "y3" });
   });
   Plotly.react("plot-fig5", traces, {
-    grid: { rows: 1, columns: 3, pattern: "independent" }, height: 360, margin: { t: 30 }, legend: LEGEND,
+    grid: { rows: 1, columns: 3, pattern: "independent" }, height: 360, margin: { t: 30 },
     xaxis: { title: { text: ratioTitle } }, xaxis2: { title: { text: ratioTitle } }, xaxis3: { title: { text: ratioTitle } },
     yaxis: { title: { text: "thrust (N)" } }, yaxis2: { title: { text: "tip deflection (deg)" } },
     yaxis3: { title: { text: "TWI" } },

@@ -101,6 +101,29 @@ def completed_trials(db: Path) -> int:
         con.close()
 
 
+def fig5_marker_amplitudes(driver: Any) -> list[tuple[int, float, float, float]]:
+    """(trial index, marker colour value, the scale's cmin, cmax) of every Fig. 5 marker."""
+    script = (
+        "const el = document.getElementById('plot-fig5');"
+        "return el.data.filter((d) => d.customdata && Array.isArray(d.marker.color))"
+        ".flatMap((d) => d.customdata.map((k, j) => [k, d.marker.color[j], d.marker.cmin,"
+        " d.marker.cmax]));"
+    )
+    return [tuple(row) for row in driver.execute_script(script)]
+
+
+def stored_amplitudes(db: Path) -> dict[int, float]:
+    """Each completed trial's amplitude (deg), read with sqlite3."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
+    try:
+        rows = con.execute(
+            "SELECT \"index\", amplitude_deg FROM trials WHERE status = 'completed'"
+        ).fetchall()
+    finally:
+        con.close()
+    return dict(rows)
+
+
 def wait_until(predicate: Any, timeout: float, what: str) -> Any:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
@@ -148,6 +171,19 @@ def test_a_dry_run_campaign_watched_live(browser: Any, tmp_path: Path) -> None:
             first = wait_until(lambda: trial_count(browser), 30, "the trial count")
             browser.execute_script("window.notReloaded = true;")
             wait_until(lambda: plotted(browser, "plot-fig5"), 60, "Fig. 5 drawn")
+            # Each marker is its own trial's stored amplitude on one scale spanning them
+            # (a colour per trial, never one per amplitude bin), with one labelled colour bar.
+            drawn, stored = fig5_marker_amplitudes(browser), stored_amplitudes(db)
+            assert drawn and {k for k, *_ in drawn} <= set(stored)
+            for k, colour, lo, hi in drawn:
+                assert colour == pytest.approx(stored[k], rel=1e-12)
+                assert lo <= colour <= hi
+            bars = browser.execute_script(
+                "return document.getElementById('plot-fig5').data"
+                ".filter((d) => d.marker && d.marker.showscale)"
+                ".map((d) => d.marker.colorbar.title.text);"
+            )
+            assert bars == ["amplitude A (deg)"]
             wait_until(lambda: plotted(browser, "plot-best"), 60, "best-so-far drawn")
             # A new trial commits about every 10 s: the page shows it without a reload.
             later = wait_until(
