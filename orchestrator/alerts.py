@@ -41,8 +41,8 @@ from orchestrator.trial_state import CampaignStatus
 # A child of the campaign logger: alert troubles land in the campaign's log file.
 log = logging.getLogger("tentacle.campaign.alerts")
 
-Event = Literal["completed", "failed", "stalled", "stop_at"]
-EVENTS: tuple[Event, ...] = ("completed", "failed", "stalled", "stop_at")
+Event = Literal["completed", "failed", "stalled", "stop_at", "approval"]
+EVENTS: tuple[Event, ...] = ("completed", "failed", "stalled", "stop_at", "approval")
 
 
 class _Model(BaseModel):
@@ -305,6 +305,14 @@ class StallWatch:
                 minutes = (time.monotonic() - since) / 60
                 OUTBOX.post(self.config, Alert("stalled", self.campaign, _stall_text(minutes)))
                 alerted = True
+
+
+def notify_approval(config: AlertsConfig | None, campaign: str, message: str) -> None:
+    """A proposal waits for ``tentacle approve`` (``optimiser.approve``): queue the alert if
+    the campaign file asks for it (delivered off the campaign's path, like the others)."""
+    if config is None or "approval" not in config.events:
+        return
+    OUTBOX.post(config, Alert("approval", campaign, message))
 
 
 def start_stall_watch(

@@ -52,7 +52,7 @@ app = typer.Typer(
 # or `register(app)` (top-level commands). Every one is part of the program: a missing or
 # broken module is a broken install, so its ImportError stops the CLI at start-up.
 _GROUPS = ("twin", "estimator", "results", "label")
-_TOP_LEVEL = ("campaign", "demo", "serve")
+_TOP_LEVEL = ("campaign", "demo", "serve", "researcher")
 
 
 def _load_commands() -> None:

@@ -102,3 +102,12 @@ def check_transition(old: str | None, new: str, what: str = "the trial") -> Tria
     names = ", ".join(sorted(allowed)) or "nothing"
     start = "a new trial" if source is None else f"a {source} trial"
     raise IllegalTransition(f"status: {start} cannot become {target.value!r} (only {names})")
+
+
+class ApprovalState(enum.StrEnum):
+    """A proposal under ``optimiser.approve``: waiting, then approved, rejected or timed out."""
+
+    WAITING = "waiting"
+    APPROVED = "approved"
+    REJECTED = "rejected"
+    TIMED_OUT = "timed_out"

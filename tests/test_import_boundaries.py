@@ -73,8 +73,10 @@ def _heavy_modules_after(argv: list[str], cwd: Path) -> tuple[int, list[str]]:
         ["check", str(ROOT / "campaigns" / "dry-run.yaml"), "--json"],
         ["results", "list", "--db", "results.db", "--json"],
         ["twin", "--help"],
+        ["enqueue", "lab", "--frequency", "2", "--amplitude-deg", "20", "--db", "results.db"],
+        ["approve", "lab", "--db", "results.db"],
     ],
-    ids=["check", "results-list", "twin-help"],
+    ids=["check", "results-list", "twin-help", "enqueue", "approve"],
 )
 def test_light_commands_do_not_import_torch(argv: list[str], tmp_path: Path) -> None:
     rc, heavy = _heavy_modules_after(argv, tmp_path)

@@ -9,5 +9,6 @@ the campaign in the store; ``slots`` reduces the stored attempts to the loop's s
 settles its status; ``rig_session`` connects, reconnects and parks; ``interrupts`` turns
 Ctrl-C/SIGTERM into stops; ``worker_choice``, ``worker_rig`` and ``cross_check`` are what a
 worker adds (a claimed trial, its rig's overrides, re-measuring another rig's setting);
+``approval_gate`` holds a proposal until a researcher approves it (``optimiser.approve``);
 ``estimator_choice`` and ``twi_definition`` keep a resumed campaign scoring as it began.
 """

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from orchestrator import alerts
+from orchestrator.campaign.approval_gate import ApprovalGate, Closed
 from orchestrator.campaign.interrupts import InterruptGuard, TrialAborted
 from orchestrator.campaign.plan import TrialPlan, execute
 from orchestrator.campaign.rig_session import RigSession
@@ -105,6 +106,12 @@ class CampaignRunner:
         self.display = display
         self.clock = clock
         self.source: TrialSource = source if source is not None else SingleRig()
+        approve = config.optimiser
+        self.gate = (
+            ApprovalGate(approve.approve_timeout_s, POLL_S, worker=self.source.worker)
+            if approve.approve
+            else None
+        )
         self.timings: list[TrialTiming] = []
         self.estimator: Estimator | None = estimator
         self.proposer: Proposer | None = None
@@ -254,11 +261,16 @@ class CampaignRunner:
                 time.sleep(POLL_S)
                 continue
             waiting = ""
-            self._run_trial(got, t_start)
-            outcome.trials_run += 1
+            closed = self._run_trial(got, t_start)
+            if closed is None:
+                outcome.trials_run += 1
+            elif closed.stop is not None:
+                outcome.exit_code = closed.stop.exit_code or 0
+                return closed.stop.status, closed.stop.reason
 
     # -- one trial ------------------------------------------------------------------
-    def _run_trial(self, chosen: Chosen, t_start: float) -> None:
+    def _run_trial(self, chosen: Chosen, t_start: float) -> Closed | None:
+        """Begin, measure and close one trial; how the approval gate closed it, if it did."""
         cfg = self.config
         plan = chosen.plan
         s = chosen.proposal.setting
@@ -270,6 +282,11 @@ class CampaignRunner:
         try:
             with self.guard.critical():
                 trial_id = self.source.begin(self, chosen)
+            if self.gate is not None:
+                closed = self.gate.wait(self, chosen, trial_id)
+                if closed is not None:
+                    self.progress.end_trial()
+                    return closed
             self._acquire_and_store(trial_id, chosen, t_start, text)
         except self.source.lost as exc:  # a worker's lease: nothing of the trial is written
             self.progress.end_trial()
@@ -285,6 +302,7 @@ class CampaignRunner:
             self.source.done()
         if not self.guard.stop_requested and plan.recover and self.rig is not None:
             execute(plan.recover, self.rig, wait=self._wait, should_stop=self._stopping)
+        return None
 
     def _close_aborted(self, trial_id: int) -> None:
         record = self.store.trial(trial_id)

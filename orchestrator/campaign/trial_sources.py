@@ -23,12 +23,13 @@ import dataclasses
 import logging
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from orchestrator.campaign.setup import plan_for
 from orchestrator.campaign.slots import SlotState, slot_state
 from orchestrator.errors import RunFailed
 from orchestrator.optimiser.types import Proposal, SearchExhausted
+from orchestrator.store import researcher
 from orchestrator.trial_state import CampaignStatus, TrialStatus
 
 if TYPE_CHECKING:
@@ -55,6 +56,7 @@ class Chosen:
     plan: TrialPlan
     trial_id: int | None = None  # inserted already (a claim); None: the loop begins it
     settled: tuple[int, ...] = ()  # trial ids the source settled as interrupted for it
+    details: dict[str, Any] | None = None  # what is stored as its proposal (None: proposal's)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +100,10 @@ class TrialSource(Protocol):
 
     announces: bool  # the run's own alerts: the stall watch and the end notice
     lost: tuple[type[BaseException], ...]  # a trial lost mid-run (its lease): logged, not raised
+
+    @property
+    def worker(self) -> str | None:
+        """The worker's name (None: a single rig)."""
 
     def open(self, loop: LoopView) -> None:
         """Before the run's first turn (the campaign is not marked running yet)."""
@@ -146,6 +152,7 @@ class SingleRig:
 
     announces = True
     lost: tuple[type[BaseException], ...] = ()
+    worker: str | None = None
 
     def open(self, loop: LoopView) -> None:
         settled = loop.store.settle_running(loop.campaign.id)
@@ -165,9 +172,10 @@ class SingleRig:
         if stop is not None:
             return stop
         try:
-            index, proposal, propose_s = self._setting(loop, state)
+            index, details, propose_s = self._setting(loop, state)
         except SearchExhausted as exc:
             return Stop(CampaignStatus.COMPLETED, f"search exhausted: {exc}")
+        proposal = Proposal.from_dict(details)
         s = proposal.setting
         plan = plan_for(cfg, index, s.frequency_hz, s.amplitude_deg)
         if loop.stop_at is not None:
@@ -178,18 +186,26 @@ class SingleRig:
                 return Stop(CampaignStatus.COMPLETED, why)
         if loop.guard.stop_requested:
             return stop_requested(loop, f"before trial {index}")
-        return Chosen(index, proposal, propose_s, plan)
+        return Chosen(index, proposal, propose_s, plan, details=details)
 
-    def _setting(self, loop: LoopView, state: SlotState) -> tuple[int, Proposal, float]:
-        """The slot to re-run (same setting, same proposal), else the proposer's next one."""
+    def _setting(self, loop: LoopView, state: SlotState) -> tuple[int, dict[str, Any], float]:
+        """The slot to re-run (same setting, same proposal), else the next enqueued setting,
+        else the proposer's next one: the slot and the proposal's details as stored."""
         if state.retry is not None:
             retry = state.retry
             loop.event(f"re-running trial {retry.index} ({retry.status}: {retry.reason})")
-            return retry.index, Proposal.from_dict(retry.proposal or {}), 0.0
+            stored = retry.proposal or {}
+            if stored.get("phase") == researcher.ENQUEUED:
+                return retry.index, dict(stored), 0.0
+            return retry.index, Proposal.from_dict(stored).to_dict(), 0.0
+        queued = researcher.next_queued(loop.store, loop.campaign.id)
+        if queued is not None:
+            loop.event(f"running the setting {queued.enqueued_by} enqueued")
+            return state.next_index, researcher.queued_proposal(queued), 0.0
         assert loop.proposer is not None
         t0 = time.perf_counter()
         proposal = loop.proposer.propose(state.observations, state.warm_start)
-        return state.next_index, proposal, time.perf_counter() - t0
+        return state.next_index, proposal.to_dict(), time.perf_counter() - t0
 
     def begin(self, loop: LoopView, chosen: Chosen) -> int:
         cfg = loop.config
@@ -200,8 +216,9 @@ class SingleRig:
             s.frequency_hz,
             s.amplitude_deg,
             s.frequency_hz / cfg.f0_hz,
-            chosen.proposal.to_dict(),
+            chosen.details if chosen.details is not None else chosen.proposal.to_dict(),
             offset_deg=cfg.protocol.offset_deg,
+            status=TrialStatus.PROPOSED if cfg.optimiser.approve else TrialStatus.RUNNING,
         )
 
     def done(self) -> None:
@@ -277,6 +294,10 @@ class Claimed:
     def name(self) -> str:
         return self.coordinator.info.name
 
+    @property
+    def worker(self) -> str | None:
+        return self.name
+
     def open(self, loop: LoopView) -> None:
         pass  # stale trials are settled by each claim
 
@@ -284,7 +305,10 @@ class Claimed:
         from orchestrator.campaign.worker_choice import Chooser
 
         assert loop.proposer is not None
-        self.chooser = Chooser(loop.config, loop.proposer, self.name)
+        store, cid = loop.store, loop.campaign.id
+        self.chooser = Chooser(
+            loop.config, loop.proposer, self.name, queued=lambda: researcher.next_queued(store, cid)
+        )
         loop.event(f"worker {self.name} joined; estimator loaded")
 
     def next(self, loop: LoopView) -> Next:

@@ -22,7 +22,7 @@ runner's (slots.slot_state), with the running slots counted:
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from orchestrator.errors import RunFailed
@@ -32,6 +32,7 @@ from orchestrator.trial_state import OPEN_STATUSES, TrialStatus
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
     from orchestrator.store.records import TrialRecord
+    from orchestrator.store.researcher import Queued
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,12 +62,19 @@ def shared_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> Share
 class Chooser:
     """``choose(trials, running)`` for ``claim_trial``; keeps the proposer between claims."""
 
-    def __init__(self, config: CampaignConfig, proposer: Any, worker: str | None = None) -> None:
+    def __init__(
+        self,
+        config: CampaignConfig,
+        proposer: Any,
+        worker: str | None = None,
+        queued: Callable[[], Queued | None] | None = None,
+    ) -> None:
         from orchestrator.campaign.setup import build_search_space
 
         self.config = config
         self.proposer = proposer
         self.worker = worker  # this worker's name: the rig a proposal is for
+        self.queued = queued  # the next enqueued setting, read at each new slot
         self.space = build_search_space(config)
         self.last_state: SharedState | None = None
 
@@ -102,6 +110,12 @@ class Chooser:
             return self._rerun(slots.retry)
         if budget.max_trials is not None and slots.finished_slots + n_running >= budget.max_trials:
             return NoTrial("the rest of the budget is running on other workers", final=False)
+        queued = self.queued() if self.queued is not None else None
+        if queued is not None:  # before the optimiser (taken with the claim's insert)
+            from orchestrator.store.researcher import queued_proposal
+
+            f, a = queued.frequency_hz, queued.amplitude_deg
+            return self._new(state.next_index, f, a, queued_proposal(queued))
         return self._propose(state, trials)
 
     def _rerun(self, retry: TrialRecord) -> NewTrial:
@@ -163,7 +177,9 @@ class Chooser:
 
     def _new(self, index: int, f_hz: float, a_deg: float, proposal: dict[str, Any]) -> NewTrial:
         cfg = self.config
-        return NewTrial(index, f_hz, a_deg, f_hz / cfg.f0_hz, cfg.protocol.offset_deg, proposal)
+        status = TrialStatus.PROPOSED if cfg.optimiser.approve else TrialStatus.RUNNING
+        ratio, offset = f_hz / cfg.f0_hz, cfg.protocol.offset_deg
+        return NewTrial(index, f_hz, a_deg, ratio, offset, proposal, status)
 
 
 def _observed_ids(trials: Sequence[TrialRecord]) -> list[int]:

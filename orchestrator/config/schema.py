@@ -307,6 +307,11 @@ class OptimiserConfig(ConfigModel):
     ucb_beta: float = Field(default=2.0, gt=0, le=100)
     grid: list[GridPoint] | None = Field(default=None, min_length=1)
     sweep: SweepConfig | None = None
+    # The approval gate (docs/campaigns.md): each proposal waits for `tentacle approve`; after
+    # approve_timeout_s unanswered the campaign pauses (stopped, resumable). How a campaign
+    # is operated, not what a trial means: out of the dump, so out of the config hash.
+    approve: bool = Field(default=False, exclude=True)
+    approve_timeout_s: float = Field(default=3600.0, gt=0, le=7 * 86400, exclude=True)
 
     def grid_points(self) -> list[tuple[float, float]]:
         """(frequency in the space's unit, amplitude_deg) for acquisition ``grid``, in order."""

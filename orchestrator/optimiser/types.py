@@ -20,7 +20,7 @@ Status = Literal[
     TrialStatus.COMPLETED, TrialStatus.FAILED, TrialStatus.ABANDONED, TrialStatus.INTERRUPTED
 ]
 STATUSES: tuple[str, ...] = FINAL_VALUES
-Phase = Literal["initial", "model", "grid", "random", "cross_check"]
+Phase = Literal["initial", "model", "grid", "random", "cross_check", "enqueued"]
 
 
 class SearchExhausted(Exception):

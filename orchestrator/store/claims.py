@@ -36,6 +36,7 @@ from sqlalchemy import func, select, update
 from orchestrator.store.leases import LeaseHeld, LeaseLost, release_row, renew_row
 from orchestrator.store.liveness import HELD, STALE, lease_state, this_host
 from orchestrator.store.models import Campaign, CampaignLease, Trial, TrialLease
+from orchestrator.store.researcher import take_queued
 from orchestrator.store.trial_columns import new_trial_row
 from orchestrator.store.trial_status import write_status
 from orchestrator.trial_state import OPEN_STATUSES, TrialStatus
@@ -75,6 +76,7 @@ class NewTrial:
     ratio: float | None
     offset_deg: float
     proposal: dict[str, Any]
+    status: TrialStatus = TrialStatus.RUNNING  # proposed: it waits for an approval first
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,11 +215,12 @@ def _insert(
         d.ratio,
         d.offset_deg,
         d.proposal,
-        _now(),
+        _now() if d.status is TrialStatus.RUNNING else None,  # proposed: started when approved
     )
-    write_status(s, row, TrialStatus.RUNNING)
+    write_status(s, row, decision.status)
     s.add(row)
     s.flush()
+    take_queued(s, decision.proposal, row.id)  # an enqueued setting: taken by this claim
     now = _now()
     s.add(
         TrialLease(

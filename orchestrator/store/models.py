@@ -275,3 +275,52 @@ class TrialLease(Base):
     rig_identity: Mapped[str | None] = mapped_column(Text)
     calibration_json: Mapped[str | None] = mapped_column(Text)
     estimator_hash: Mapped[str | None] = mapped_column(String(64))
+
+
+class QueuedSetting(Base):
+    """A setting a researcher enqueued (``tentacle enqueue``): run before the next proposal.
+
+    Taken by the trial that runs it (``trial_id``, ``taken_at``) in the transaction that
+    inserts that trial, so two rigs never take the same one and a resumed campaign finds
+    the queue as the uninterrupted one did (store/researcher_queue.py).
+    """
+
+    __tablename__ = "queued_settings"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    frequency_hz: Mapped[float] = mapped_column(Float, nullable=False)
+    amplitude_deg: Mapped[float] = mapped_column(Float, nullable=False)
+    note: Mapped[str | None] = mapped_column(Text)
+    enqueued_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    enqueued_by: Mapped[str] = mapped_column(String(255), nullable=False)  # user@host
+    trial_id: Mapped[int | None] = mapped_column(ForeignKey("trials.id", ondelete="SET NULL"))
+    taken_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+
+
+class TrialApproval(Base):
+    """A proposal waiting for (or given) a researcher's approval (``optimiser.approve``).
+
+    One row per attempt that asked; ``state`` is ``approval_state.ApprovalState``'s value.
+    """
+
+    __tablename__ = "trial_approvals"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    campaign_id: Mapped[int] = mapped_column(
+        ForeignKey("campaigns.id", ondelete="CASCADE"), nullable=False, index=True
+    )
+    trial_id: Mapped[int] = mapped_column(
+        ForeignKey("trials.id", ondelete="CASCADE"), nullable=False, unique=True
+    )
+    index: Mapped[int] = mapped_column(Integer, nullable=False)
+    frequency_hz: Mapped[float] = mapped_column(Float, nullable=False)
+    amplitude_deg: Mapped[float] = mapped_column(Float, nullable=False)
+    worker: Mapped[str | None] = mapped_column(String(200))
+    state: Mapped[str] = mapped_column(String(16), nullable=False)
+    reason: Mapped[str | None] = mapped_column(Text)
+    requested_at: Mapped[dt.datetime] = mapped_column(DateTime, nullable=False)
+    decided_at: Mapped[dt.datetime | None] = mapped_column(DateTime)
+    decided_by: Mapped[str | None] = mapped_column(String(255))

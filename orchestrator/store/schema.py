@@ -24,10 +24,12 @@ KNOWN_REVISIONS: tuple[str, ...] = (
     "0001_initial",
     "0002_campaign_lease",
     "0003_trial_leases_multi_worker",
+    "0005_researcher_queue_approvals",
 )
 HEAD_REVISION = KNOWN_REVISIONS[-1]
 LEASE_REVISION = "0002_campaign_lease"  # campaign_leases and campaign_provenance from here on
 WORKERS_REVISION = "0003_trial_leases_multi_worker"  # campaign_workers and trial_leases
+RESEARCHER_REVISION = "0005_researcher_queue_approvals"  # queued_settings, trial_approvals
 
 
 def reached(revision: str | None, target: str) -> bool:

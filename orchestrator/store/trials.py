@@ -18,6 +18,7 @@ from orchestrator.store.claims import TrialFence
 from orchestrator.store.errors import BadStatus
 from orchestrator.store.models import Blob, Rescore, Trial
 from orchestrator.store.records import _as_dict, _float, utcnow
+from orchestrator.store.researcher import take_queued
 from orchestrator.store.sessions import StoreBase
 from orchestrator.store.trial_columns import (
     TrialColumns,
@@ -129,6 +130,7 @@ class TrialStore(StoreBase):
             write_status(s, row, first)
             s.add(row)
             s.flush()
+            take_queued(s, details, row.id)  # an enqueued setting: taken by this trial
             return row.id
 
     def finish_trial(
@@ -200,6 +202,13 @@ class TrialStore(StoreBase):
         with self.writing() as s:
             row = self._trial_row(s, trial_id)
             write_status(s, row, status, reason, fence=self._trial_fence(trial_id))
+
+    def start_trial(self, trial_id: int) -> None:
+        """A proposed trial (it waited for an approval) starts: running from now."""
+        with self.writing() as s:
+            row = self._trial_row(s, trial_id)
+            write_status(s, row, TrialStatus.RUNNING, fence=self._trial_fence(trial_id))
+            row.started_at = utcnow()
 
     def settle_running(
         self, campaign_id: int, reason: str = "found running at start-up"
