@@ -1,7 +1,7 @@
 """The audit log: one row per change to a campaign's data, with when, who and why.
 
 ``record`` is the one write (every exclude, include, note and import goes through it, and
-the enqueue/approve/reject of a trial source later); ``entries`` reads the log back and
+the enqueue, approve and reject of store/researcher.py); ``entries`` reads the log back and
 ``marks`` reduces it to what each trial carries: whether it is excluded (the last exclude
 or include of its index decides) and its notes. Nothing else stores an exclusion, so the
 log and what the model sees cannot disagree.
