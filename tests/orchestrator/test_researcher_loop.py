@@ -243,9 +243,12 @@ def test_approve_with_nothing_waiting_says_so(
 # ---------------------------------------------------------------------------- resume
 
 
-def _extended_with_an_enqueue(folder: Path, kill: bool) -> Path:
-    """Two trials, then an enqueue, then the campaign extended to five (killed with SIGKILL
-    once the enqueued trial completed, and resumed, when ``kill``): the database."""
+def _extended_with_researcher_changes(folder: Path, kill: bool) -> Path:
+    """Two trials; then trial 1 excluded, two earlier trials imported from a CSV and a
+    setting enqueued; then the campaign extended to seven (killed with SIGKILL once three
+    trials completed, and resumed, when ``kill``): the database."""
+    import csv
+    import math
     import signal
 
     from tests.testing.campaign import rows, wait_for
@@ -254,14 +257,40 @@ def _extended_with_an_enqueue(folder: Path, kill: bool) -> Path:
     rc, _, err = finished(tentacle("run", str(folder / "campaign.yaml"), cwd=folder))
     assert rc == 0, err[-3000:]
     db = folder / "r.db"
-    argv = ("enqueue", "lab", "--frequency", "2", "--amplitude-deg", "20", "--db", str(db))
-    assert finished(tentacle(*argv, cwd=folder))[0] == 0
-    path = write_campaign(folder, name="lab", trials=5, cycles=2)
+    earlier = folder / "earlier.csv"
+    with earlier.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["status", "frequency_hz", "amplitude_rad", "twi"])
+        w.writeheader()
+        w.writerow(
+            {
+                "status": "completed",
+                "frequency_hz": 1.2,
+                "amplitude_rad": math.radians(10),
+                "twi": 0.31,
+            }
+        )
+        w.writerow(
+            {
+                "status": "completed",
+                "frequency_hz": 2.4,
+                "amplitude_rad": math.radians(30),
+                "twi": 0.62,
+            }
+        )
+    for argv in (
+        ("results", "exclude", "lab", "1", "--reason", "a bubble on sensor 2"),
+        ("results", "import", "lab", str(earlier)),
+        ("enqueue", "lab", "--frequency", "2", "--amplitude-deg", "20"),
+    ):
+        rc, _, err = finished(tentacle(*argv, "--db", str(db), cwd=folder))
+        assert rc == 0, (argv, err[-3000:])
+    path = write_campaign(folder, name="lab", trials=7, cycles=2)
     proc = tentacle("run", str(path), "--resume", "--extend", cwd=folder)
     if kill:
-        wait_for(lambda: len(rows(db, "status = 'completed'")) >= 3, proc)
+        wait_for(lambda: len(rows(db, "status = 'completed'")) >= 6, proc)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
+        assert len(rows(db, "status = 'completed'")) < 9  # it really was cut short
         proc = tentacle("resume", "lab", "--db", f"sqlite:///{db}", cwd=folder)
     rc, _, err = finished(proc)
     assert rc == 0, err[-3000:]
@@ -269,15 +298,27 @@ def _extended_with_an_enqueue(folder: Path, kill: bool) -> Path:
 
 
 @pytest.mark.slow
-def test_a_resumed_campaign_with_the_same_enqueue_proposes_what_the_uninterrupted_one_did(
+def test_a_resume_after_researcher_changes_proposes_what_the_uninterrupted_run_did(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> None:
+    """An exclusion, an import and an enqueue between runs, then a kill -9 and a resume: the
+    trials are those of the campaign that was never killed."""
     from tests.testing.campaign import COMPARED, decision, final_attempts
 
-    want = final_attempts(_extended_with_an_enqueue(tmp_path_factory.mktemp("whole"), False))
-    got = final_attempts(_extended_with_an_enqueue(tmp_path_factory.mktemp("killed"), True))
-    assert [r["proposal_phase"] for r in want].index("enqueued") == 2
-    assert [r["proposal_phase"] for r in want].count("enqueued") == 1
-    assert (want[2]["frequency_hz"], want[2]["amplitude_deg"]) == (2.0, 20.0)
+    want = final_attempts(
+        _extended_with_researcher_changes(tmp_path_factory.mktemp("whole"), False)
+    )
+    got = final_attempts(_extended_with_researcher_changes(tmp_path_factory.mktemp("killed"), True))
+    phases = [r["proposal_phase"] for r in want]
+    assert phases[2:5] == ["imported", "imported", "enqueued"]
+    assert phases.count("enqueued") == 1
+    assert (want[4]["frequency_hz"], want[4]["amplitude_deg"]) == (2.0, 20.0)
+    # Seven trials ran here (imports count toward no budget): slots 0-1, then 4-9.
+    assert len(want) == 9
     assert [[r[k] for k in COMPARED] for r in got] == [[r[k] for k in COMPARED] for r in want]
-    assert [decision(r) for r in got] == [decision(r) for r in want]
+    ran = [i for i, phase in enumerate(phases) if phase != "imported"]
+    assert [decision(got[i]) for i in ran] == [decision(want[i]) for i in ran]
+    # The imported rows keep their provenance: the same file content and row, each run's path.
+    for i in set(range(len(want))) - set(ran):
+        g, w = decision(got[i])["imported"], decision(want[i])["imported"]
+        assert (g["sha256"], g["row"]) == (w["sha256"], w["row"])
