@@ -17,26 +17,40 @@ from estimators.shipped import FROZEN_DIR
 from orchestrator.config import parse_campaign
 from orchestrator.errors import UserInputError
 from orchestrator.store import Store
+from tests.testing.campaign import DEFAULT, campaign_yaml
 from tests.testing.cli import run
 
 PROTOCOL = {"warmup_cycles": 1, "measured_cycles": 3}
-CAMPAIGN = """\
-name: eco
-tentacle: {{material: ecoflex{length}}}
-rig: {{port: "sim://ecoflex?seed=1", sample_rate_hz: 500}}
-search_space:
-  frequency: {{min: 0.5, max: 0.6, unit: ratio}}
-  amplitude_deg: {{values: [20]}}
-optimiser: {{acquisition: random, seed: 1}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
-budget: {{max_trials: {trials}}}
-{estimator}"""
 
 
-def _file(tmp_path: Path, estimator: str = "", *, trials: int = 1, length: str = "") -> Path:
+def _text(
+    estimator: dict[str, object] | None = None, *, trials: int = 1, **tentacle: object
+) -> str:
+    return campaign_yaml(
+        bare=True,
+        name="eco",
+        tentacle={"material": "ecoflex", **tentacle},
+        rig={"port": "sim://ecoflex?seed=1", "sample_rate_hz": 500},
+        search_space={
+            "frequency": {"min": 0.5, "max": 0.6, "unit": "ratio"},
+            "amplitude_deg": {"values": [20]},
+        },
+        optimiser={"acquisition": "random", "seed": 1},
+        protocol=DEFAULT["protocol"] | {"measured_cycles": 3},
+        budget={"max_trials": trials},
+        estimator=estimator,
+    )
+
+
+def _file(
+    tmp_path: Path,
+    estimator: dict[str, object] | None = None,
+    *,
+    trials: int = 1,
+    **tentacle: object,
+) -> Path:
     path = tmp_path / "eco.yaml"
-    text = CAMPAIGN.format(estimator=estimator, trials=trials, length=length)
-    path.write_text(text, encoding="utf-8")
+    path.write_text(_text(estimator, trials=trials, **tentacle), encoding="utf-8")
     return path
 
 
@@ -83,7 +97,7 @@ def test_an_ecoflex_campaign_naming_no_estimator_scores_with_the_ecoflex_one(
 def test_an_estimator_of_another_material_is_refused_by_check_and_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    file, db = _file(tmp_path, "estimator: {checkpoint: dragonskin-affine}\n"), tmp_path / "r.db"
+    file, db = _file(tmp_path, {"checkpoint": "dragonskin-affine"}), tmp_path / "r.db"
     for argv in (["check", str(file)], ["run", str(file), "--db", f"sqlite:///{db}"]):
         code, _, err = run(capsys, *argv)
         assert code == 2, err
@@ -99,7 +113,7 @@ def test_an_estimator_of_another_material_is_refused_by_check_and_run(
 def test_another_material_allowed_by_the_file_is_warned_about_by_check_and_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    estimator = "estimator: {checkpoint: dragonskin-affine, allow_other_material: true}\n"
+    estimator = {"checkpoint": "dragonskin-affine", "allow_other_material": True}
     file, db = _file(tmp_path, estimator), tmp_path / "r.db"
     code, out, err = run(capsys, "check", str(file), "--json")
     assert code == 0, err
@@ -119,7 +133,7 @@ def test_another_material_allowed_by_the_file_is_warned_about_by_check_and_run(
 def test_an_estimator_of_another_length_is_refused(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    file = _file(tmp_path, length=", length_mm: 300")
+    file = _file(tmp_path, length_mm=300)
     code, _, err = run(capsys, "check", str(file))
     assert code == 2
     words = " ".join(err.split())
@@ -128,9 +142,7 @@ def test_an_estimator_of_another_length_is_refused(
 
 
 def test_a_material_without_a_shipped_estimator_must_name_one() -> None:
-    text = CAMPAIGN.format(estimator="", trials=1, length=", f0_hz: 2.0").replace(
-        "material: ecoflex", "material: other"
-    )
+    text = _text(material="other", f0_hz=2.0)
     with pytest.raises(UserInputError, match=r"eco.yaml:\d+: estimator.checkpoint: required"):
         parse_campaign(text, "eco.yaml")
 

@@ -20,7 +20,7 @@ from orchestrator.config import parse_campaign
 from orchestrator.display import CampaignDisplay
 from orchestrator.errors import UserInputError
 from orchestrator.runner import open_rig, run_file
-from tests.testing.campaign import final_attempts, rows
+from tests.testing.campaign import campaign_yaml, final_attempts, line_of, rows
 from tests.testing.sim_rig import SEED, TRIAL, WAVE, assert_samples_are_the_twins, calibration
 
 REPO = Path(__file__).resolve().parents[2]
@@ -83,25 +83,27 @@ def test_a_long_gap_is_refused_where_the_same_loss_scattered_is_not() -> None:
         assert_samples_are_the_twins(rec, reference, twin)  # lost, never changed
 
 
-CAMPAIGN = """\
-name: rule
-tentacle: {material: dragonskin}
-rig:
-  port: "sim://dragonskin?seed=1"
-  recording: {max_dropped_fraction: FRACTION, max_gap_s: 0.005}
-search_space:
-  frequency: {min: 0.1, max: 1.5, unit: ratio}
-  amplitude_deg: {values: [10, 20, 30]}
-"""
+def _campaign(fraction: float) -> str:
+    return campaign_yaml(
+        bare=True,
+        name="rule",
+        rig={
+            "port": "sim://dragonskin?seed=1",
+            "recording": {"max_dropped_fraction": fraction, "max_gap_s": 0.005},
+        },
+        search_space={"frequency": {"min": 0.1, "max": 1.5, "unit": "ratio"}},
+    )
 
 
 def test_the_rule_comes_from_the_campaign_file() -> None:
-    config = parse_campaign(CAMPAIGN.replace("FRACTION", "0.05"), "rule.yaml")
+    config = parse_campaign(_campaign(0.05), "rule.yaml")
     rig = open_rig(config)
     try:
         assert rig.settings.max_dropped_fraction == 0.05
         assert math.isclose(rig.settings.max_gap_s, 0.005)
     finally:
         rig.close()
-    with pytest.raises(UserInputError, match=r"rule\.yaml:5: rig\.recording\.max_dropped_fr"):
-        parse_campaign(CAMPAIGN.replace("FRACTION", "1.5"), "rule.yaml")
+    text = _campaign(1.5)
+    line = line_of(text, "max_dropped_fraction")
+    with pytest.raises(UserInputError, match=rf"rule\.yaml:{line}: rig\.recording\.max_dropped_fr"):
+        parse_campaign(text, "rule.yaml")

@@ -17,17 +17,16 @@ import pytest
 from orchestrator.config import parse_campaign
 from orchestrator.report_modes import pick_low_high, plot_modes, trial_modes
 from orchestrator.store import Store
+from tests.testing.campaign import campaign_yaml
 
-CAMPAIGN = """\
-name: modes
-tentacle: {material: dragonskin}
-rig: {port: "sim://dragonskin?seed=1"}
-search_space:
-  frequency: {min: 0.5, max: 2.0}
-  amplitude_deg: {values: [20]}
-protocol: {warmup_cycles: 1, measured_cycles: 3}
-twi: {field: angle, frame: root}
-"""
+CAMPAIGN = campaign_yaml(
+    bare=True,
+    name="modes",
+    rig={"port": "sim://dragonskin?seed=1"},
+    search_space={"frequency": {"min": 0.5, "max": 2.0}, "amplitude_deg": {"values": [20]}},
+    protocol={"warmup_cycles": 1, "measured_cycles": 3},
+    twi={"field": "angle", "frame": "root"},
+)
 F_HZ = 1.0
 T = np.arange(400) / 100.0  # four whole cycles at 100 Hz
 S = np.linspace(0.0, 1.0, 50)

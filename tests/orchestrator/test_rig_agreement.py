@@ -18,6 +18,7 @@ from orchestrator.rig_agreement import calibration_text, paired_stats, verdict
 from orchestrator.store import Store
 from orchestrator.store.claims import NewTrial, NoTrial, WorkerInfo
 from orchestrator.store.coordination import Coordinator
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cli import run
 
 # Student's t 97.5 % quantiles in closed form (about 4.303 and 12.71 in a t table): with
@@ -25,15 +26,13 @@ from tests.testing.cli import run
 T_975_DOF2 = 0.95 / math.sqrt(2 * 0.975 * 0.025)
 T_975_DOF1 = math.tan(math.pi * 0.475)
 
-CAMPAIGN = """\
-name: pair
-tentacle: {material: dragonskin}
-rig: {port: "sim://dragonskin?seed=1"}
-search_space:
-  frequency: {min: 1.0, max: 3.0}
-  amplitude_deg: {values: [10, 20, 30]}
-budget: {max_trials: 10, max_concurrent: 2}
-"""
+CAMPAIGN = campaign_yaml(
+    bare=True,
+    name="pair",
+    rig={"port": "sim://dragonskin?seed=1"},
+    search_space={"frequency": {"min": 1.0, "max": 3.0}},
+    budget={"max_trials": 10, "max_concurrent": 2},
+)
 
 
 def test_differences_1_2_3_give_mean_2_and_the_t_interval() -> None:

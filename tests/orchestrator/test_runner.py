@@ -22,17 +22,15 @@ from orchestrator.errors import RunFailed, UserInputError
 from orchestrator.plan import Park, Rest, RunWaveform, Settle, Tare, execute, plan_trial
 from orchestrator.runner import log_path_for, open_campaign, slot_state
 from orchestrator.store import Store
+from tests.testing.campaign import DEFAULT, campaign_yaml
 
-CAMPAIGN = """\
-name: unit
-tentacle: {material: dragonskin}
-rig: {port: "sim://dragonskin?seed=1"}
-search_space:
-  frequency: {min: 0.1, max: 1.5, unit: ratio}
-  amplitude_deg: {values: [10, 20, 30]}
-budget: {max_trials: 10}
-failure_budget: {max_consecutive: 3, max_total: 5, retries: 1}
-"""
+UNIT = {
+    "name": "unit",
+    "rig": {"port": "sim://dragonskin?seed=1"},
+    "search_space": {"frequency": {"min": 0.1, "max": 1.5, "unit": "ratio"}},
+    "failure_budget": {"max_consecutive": 3, "max_total": 5, "retries": 1},
+}
+CAMPAIGN = campaign_yaml(bare=True, budget={"max_trials": 10}, **UNIT)
 
 
 def _config(text: str = CAMPAIGN) -> CampaignConfig:
@@ -219,12 +217,16 @@ def test_resume_rules(store: Store) -> None:
     assert open_campaign(store, config, CAMPAIGN, resume=True, extend=False, where="f").id == (
         record.id
     )
-    bigger = CAMPAIGN.replace("max_trials: 10", "max_trials: 20")
+    bigger = campaign_yaml(bare=True, budget={"max_trials": 20}, **UNIT)
     with pytest.raises(UserInputError, match=r"budget\.max_trials.*--extend"):
         open_campaign(store, _config(bigger), bigger, resume=True, extend=False, where="f")
     open_campaign(store, _config(bigger), bigger, resume=True, extend=True, where="f")
     assert store.get_campaign("unit").yaml_text == bigger
-    moved = bigger.replace("max: 1.5", "max: 1.2")
+    moved = campaign_yaml(
+        bare=True,
+        budget={"max_trials": 20},
+        **(UNIT | {"search_space": {"frequency": {"min": 0.1, "max": 1.2, "unit": "ratio"}}}),
+    )
     with pytest.raises(UserInputError, match=r"search_space\.frequency\.max"):
         open_campaign(store, _config(moved), moved, resume=True, extend=True, where="f")
 
@@ -314,24 +316,25 @@ def test_a_real_time_twin_waits_the_protocol_out_a_virtual_one_does_not(tmp_path
 
     from orchestrator.runner import run_file
 
-    text = """\
-name: waits
-tentacle: {{material: dragonskin}}
-rig: {{port: "sim://dragonskin?seed=1{query}", sample_rate_hz: 500}}
-search_space:
-  frequency: {{min: 0.5, max: 0.6, unit: ratio}}
-  amplitude_deg: {{values: [20]}}
-optimiser: {{acquisition: random, seed: 1}}
-protocol: {{tare: true, settle_s: 1.5, warmup_cycles: 1, measured_cycles: 2, rest_s: 0}}
-budget: {{max_trials: 1}}
-database: "sqlite:///{db}"
-"""
     seconds = {}
     for query in ("&realtime=1", ""):
         folder = tmp_path / (query.strip("&").replace("=", "") or "virtual")
         folder.mkdir()
+        text = campaign_yaml(
+            bare=True,
+            name="waits",
+            rig={"port": f"sim://dragonskin?seed=1{query}", "sample_rate_hz": 500},
+            search_space={
+                "frequency": {"min": 0.5, "max": 0.6, "unit": "ratio"},
+                "amplitude_deg": {"values": [20]},
+            },
+            optimiser={"acquisition": "random", "seed": 1},
+            protocol=DEFAULT["protocol"] | {"settle_s": 1.5, "measured_cycles": 2},
+            budget={"max_trials": 1},
+            database=f"sqlite:///{folder / 'r.db'}",
+        )
         path = folder / "waits.yaml"
-        path.write_text(text.format(query=query, db=folder / "r.db"), encoding="utf-8")
+        path.write_text(text, encoding="utf-8")
         with open(os.devnull, "w") as sink:
             outcome = run_file(path, display=CampaignDisplay(stream=sink, live=False))
         assert outcome.exit_code == 0, outcome.stop_reason

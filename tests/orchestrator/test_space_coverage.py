@@ -14,6 +14,7 @@ from scipy.integrate import dblquad
 from orchestrator.config import parse_campaign
 from orchestrator.errors import UserInputError
 from orchestrator.space_coverage import Axis, speed_limit_removed_fraction
+from tests.testing.campaign import campaign_yaml, line_of
 
 
 def _quadrature(f0: float, f1: float, a0: float, a1: float, v: float) -> float:
@@ -72,21 +73,22 @@ def test_set_valued_axes_weigh_each_value_equally() -> None:
     assert got == pytest.approx(1 / 9)
 
 
-CAMPAIGN = """\
-name: cover
-tentacle: {material: dragonskin}
-rig:
-  port: "sim://dragonskin?seed=1"
-  limits: {max_speed_deg_s: SPEED}
-search_space:
-  frequency: {min: 1, max: 2}
-  amplitude_deg: {min: 10, max: 20}
-"""
+def _campaign(speed_deg_s: float) -> str:
+    return campaign_yaml(
+        bare=True,
+        name="cover",
+        rig={"port": "sim://dragonskin?seed=1", "limits": {"max_speed_deg_s": speed_deg_s}},
+        search_space={"frequency": {"min": 1, "max": 2}, "amplitude_deg": {"min": 10, "max": 20}},
+    )
 
 
 def test_the_campaign_reports_the_share_and_refuses_a_limit_that_leaves_nothing() -> None:
-    cfg = parse_campaign(CAMPAIGN.replace("SPEED", "60"), "c.yaml")
+    cfg = parse_campaign(_campaign(60), "c.yaml")
     assert cfg.speed_limit_removes() == pytest.approx(_quadrature(1, 2, 10, 20, 60), abs=1e-8)
     # 4 * 10 deg * 1 Hz = 40 deg/s: only the slowest corner is playable, an area of zero.
-    with pytest.raises(UserInputError, match=r"c\.yaml:5: rig\.limits\.max_speed_deg_s: 40 deg/s"):
-        parse_campaign(CAMPAIGN.replace("SPEED", "40"), "c.yaml")
+    text = _campaign(40)
+    line = line_of(text, "max_speed_deg_s")
+    with pytest.raises(
+        UserInputError, match=rf"c\.yaml:{line}: rig\.limits\.max_speed_deg_s: 40 deg/s"
+    ):
+        parse_campaign(text, "c.yaml")

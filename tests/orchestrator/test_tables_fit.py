@@ -16,6 +16,7 @@ from rich.console import Console
 
 from orchestrator.number_format import num, plain
 from orchestrator.table_fit import Column, chosen_columns, print_table
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cli import on_terminal, run
 
 
@@ -124,14 +125,12 @@ def _campaign_with_abandoned_trials(path: Path) -> None:
     """One campaign: 2 completed, 1 failed and 3 abandoned attempts (distinct counts)."""
     from orchestrator.store import Store
 
-    campaign = """\
-name: outcomes
-tentacle: {material: dragonskin}
-rig: {port: "sim://dragonskin?seed=1"}
-search_space:
-  frequency: {min: 1.0, max: 3.0}
-  amplitude_deg: {values: [10, 20]}
-"""
+    campaign = campaign_yaml(
+        bare=True,
+        name="outcomes",
+        rig={"port": "sim://dragonskin?seed=1"},
+        search_space={"frequency": {"min": 1.0, "max": 3.0}, "amplitude_deg": {"values": [10, 20]}},
+    )
     outcomes = ["completed", "completed", "failed", "abandoned", "abandoned", "abandoned"]
     with Store.open(f"sqlite:///{path}") as store:
         cid = store.create_campaign("outcomes", campaign, "c" * 64, "0.1.0").id

@@ -14,15 +14,14 @@ from orchestrator.errors import UserInputError
 from orchestrator.runner import open_campaign
 from orchestrator.store import Store
 from orchestrator.twi_definition import recorded_twi_definition
+from tests.testing.campaign import campaign_yaml, line_of
 
-CAMPAIGN = """\
-name: unit
-tentacle: {material: dragonskin}
-rig: {port: "sim://dragonskin?seed=1"}
-search_space:
-  frequency: {min: 0.1, max: 1.5, unit: ratio}
-  amplitude_deg: {values: [10, 20, 30]}
-"""
+CAMPAIGN = campaign_yaml(
+    bare=True,
+    name="unit",
+    rig={"port": "sim://dragonskin?seed=1"},
+    search_space={"frequency": {"min": 0.1, "max": 1.5, "unit": "ratio"}},
+)
 
 
 @pytest.fixture
@@ -41,8 +40,10 @@ def test_the_campaign_default_is_the_project_definition() -> None:
 
 
 def test_a_bad_twi_key_names_the_line_and_the_choices() -> None:
-    with pytest.raises(UserInputError, match=r"unit.yaml:8: twi\.field.*'angle'"):
-        parse_campaign(CAMPAIGN + "twi:\n  field: pressure\n", "unit.yaml")
+    text = CAMPAIGN + "twi:\n  field: pressure\n"
+    line = line_of(text, "field: pressure")
+    with pytest.raises(UserInputError, match=rf"unit.yaml:{line}: twi\.field.*'angle'"):
+        parse_campaign(text, "unit.yaml")
 
 
 def test_old_scores_without_a_field_read_as_the_displacement_twi() -> None:

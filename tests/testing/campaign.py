@@ -1,8 +1,11 @@
 """Campaign files built for a test, and the campaign's database read back with ``sqlite3``.
 
 ``campaign_yaml`` starts from one short campaign on the simulated rig and takes keyword
-overrides per top-level key: a dict is merged into that section, ``None`` drops the key, any
-other value replaces it. Tests whose point is a particular YAML text write that text.
+overrides per top-level key: a dict is merged into that section (a ``None`` in it drops that
+key of the section), ``None`` drops the key, any other value replaces it. ``bare=True``
+starts instead from only what every campaign file must have (``BARE``: a name, the
+tentacle, the rig's port and the search space), for a test about a file's defaults.
+Tests whose point is a particular YAML text write that text.
 """
 
 from __future__ import annotations
@@ -44,6 +47,13 @@ DEFAULT: dict[str, Any] = {
     "budget": {"max_trials": 6},
     "failure_budget": {"max_consecutive": 4, "max_total": 12, "retries": 2},
 }
+# What every campaign file must have, and nothing else: the defaults stand for the rest.
+BARE: dict[str, Any] = {
+    "name": DEFAULT["name"],
+    "tentacle": DEFAULT["tentacle"],
+    "rig": {"port": DEFAULT["rig"]["port"]},
+    "search_space": DEFAULT["search_space"],
+}
 # A trial's columns that a resumed or reconnected campaign must repeat exactly.
 COMPARED = (
     "idx",
@@ -61,16 +71,23 @@ COMPARED = (
 )
 
 
-def campaign_yaml(**sections: Any) -> str:
-    """The default campaign with ``sections`` overridden (see the module's docstring)."""
+def campaign_yaml(*, bare: bool = False, **sections: Any) -> str:
+    """The default (or ``bare``) campaign with ``sections`` overridden (see the module's
+    docstring)."""
+    base = BARE if bare else DEFAULT
     spec: dict[str, Any] = {}
-    for key in dict.fromkeys([*DEFAULT, *sections]):
-        value = sections.get(key, DEFAULT.get(key))
-        if isinstance(value, dict) and isinstance(DEFAULT.get(key), dict):
-            value = {**DEFAULT[key], **value}
+    for key in dict.fromkeys([*base, *sections]):
+        value = sections.get(key, base.get(key))
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            value = {k: v for k, v in {**base[key], **value}.items() if v is not None}
         if value is not None:
             spec[key] = value
     return yaml.safe_dump(spec, sort_keys=False, default_flow_style=None, width=10_000)
+
+
+def line_of(text: str, words: str) -> int:
+    """The number of ``text``'s first line holding ``words`` (1 for the first line)."""
+    return next(n for n, line in enumerate(text.splitlines(), 1) if words in line)
 
 
 def write_campaign(
