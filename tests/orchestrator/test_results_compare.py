@@ -19,25 +19,11 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cli import on_terminal, run_tentacle
 
 RATIOS = (0.8, 1.0, 1.2)
 AMPLITUDES = (20.0, 30.0)
-CAMPAIGN = """\
-name: {name}
-tentacle: {{material: dragonskin}}
-rig:
-  port: "sim://dragonskin?seed=2"
-  sample_rate_hz: 500
-search_space:
-  frequency: {{values: [0.8, 1.0, 1.2], unit: ratio}}
-  amplitude_deg: {{values: [20, 30]}}
-objective: {{metric: tip_deflection, direction: maximize}}
-optimiser: {{acquisition: {acquisition}, initial_design: 2, seed: {seed}}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
-budget: {{max_trials: 5}}
-failure_budget: {{max_consecutive: 3, max_total: 5, retries: 1}}
-"""
 DEG_PER_RAD = 180.0 / math.pi  # the conversion, written out: no helper of the code under test
 # The first test also runs the two campaigns (the module's fixture): on a loaded machine
 # that alone can take minutes.
@@ -51,7 +37,25 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     dbs = {}
     for name, acquisition, seed in (("cmp-ei", "ei_plus", 3), ("cmp-random", "random", 4)):
         spec = folder / f"{name}.yaml"
-        spec.write_text(CAMPAIGN.format(name=name, acquisition=acquisition, seed=seed))
+        text = campaign_yaml(
+            name=name,
+            rig={"port": "sim://dragonskin?seed=2"},
+            search_space={
+                "frequency": {"values": [0.8, 1.0, 1.2], "unit": "ratio"},
+                "amplitude_deg": {"values": [20, 30]},
+            },
+            objective={"metric": "tip_deflection", "direction": "maximize"},
+            optimiser={
+                "acquisition": acquisition,
+                "initial_design": 2,
+                "seed": seed,
+                "exploration_ratio": None,
+            },
+            protocol={"measured_cycles": 3},
+            budget={"max_trials": 5},
+            failure_budget={"max_consecutive": 3, "max_total": 5, "retries": 1},
+        )
+        spec.write_text(text)
         db = folder / f"{name}.db"
         done = run_tentacle("run", str(spec), "--db", f"sqlite:///{db}", cwd=folder)
         assert done.returncode == 0, done.stderr

@@ -20,30 +20,28 @@ from orchestrator.store import Store
 from orchestrator.store.records import TrialRecord
 from orchestrator.worker import join_campaign, with_port
 from orchestrator.worker_rig import worker_config
-
-FILE = """\
-name: two
-tentacle: {{material: dragonskin}}
-rig:
-  port: /dev/ttyACM0
-  calibration: {{load: {{counts_per_newton: 40000}}, servo: {{center_counts: 2000}}}}
-search_space:
-  frequency: {{min: 1.0, max: 3.0}}
-  amplitude_deg: {{values: [10, 20]}}
-estimator: {{checkpoint: dragonskin-affine}}
-budget: {{max_trials: 10, max_concurrent: 2}}
-rigs:
-  cross_check_every: {every}
-  overrides:
-    tank-b:
-      port: {port_b}
-      calibration: {{load: {{counts_per_newton: 21000}}}}
-    tank-c: {{estimator: {{checkpoint: other.ckpt}}}}
-"""
+from tests.testing.campaign import campaign_yaml
 
 
 def text(every: int = 2, port_b: str = "/dev/ttyACM1") -> str:
-    return FILE.format(every=every, port_b=port_b)
+    return campaign_yaml(
+        bare=True,
+        name="two",
+        rig={
+            "port": "/dev/ttyACM0",
+            "calibration": {"load": {"counts_per_newton": 40000}, "servo": {"center_counts": 2000}},
+        },
+        search_space={"frequency": {"min": 1.0, "max": 3.0}, "amplitude_deg": {"values": [10, 20]}},
+        estimator={"checkpoint": "dragonskin-affine"},
+        budget={"max_trials": 10, "max_concurrent": 2},
+        rigs={
+            "cross_check_every": every,
+            "overrides": {
+                "tank-b": {"port": port_b, "calibration": {"load": {"counts_per_newton": 21000}}},
+                "tank-c": {"estimator": {"checkpoint": "other.ckpt"}},
+            },
+        },
+    )
 
 
 def config(every: int = 2, port_b: str = "/dev/ttyACM1") -> Any:

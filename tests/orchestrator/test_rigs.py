@@ -14,38 +14,28 @@ import sqlite3
 from pathlib import Path
 from typing import Any
 
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cli import finished, tentacle
 
 TRUE_COUNTS_PER_NEWTON = 42_760.0  # the simulated firmware's (drivers.calibration default)
 FACTOR = 4.0
-# What both campaigns below share: two simulated rigs' space (each worker's port is its own).
-TWO_RIGS = """\
-tentacle: {{material: dragonskin}}
-rig:
-  port: "sim://dragonskin?seed=9"
-  sample_rate_hz: 500
-search_space:
-  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
-  amplitude_deg: {{values: [20, 30]}}
-objective: {{metric: twi, direction: maximize}}
-"""
-CAMPAIGN = (
-    f"name: rigs\n{TWO_RIGS}"
-    + """\
-optimiser: {{acquisition: random, initial_design: 2, seed: 5}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 4, rest_s: 0}}
-budget: {{max_trials: 10, max_concurrent: 2}}
-failure_budget: {{max_consecutive: 4, max_total: 12, retries: 2}}
-rigs:
-  cross_check_every: 1
-  overrides:
-    tank-a: {{port: "sim://dragonskin?seed=1"}}
-    tank-b:
-      port: "sim://dragonskin?seed=2"
-      calibration: {{load: {{counts_per_newton: {counts}}}}}
-database: "sqlite:///{db}"
-"""
-)
+
+
+def two_rigs(folder: Path, name: str, *, db: Path, **sections: Any) -> Path:
+    """``folder/NAME.yaml``: what both campaigns below share, two simulated rigs' space (each
+    worker's port is its own), with ``sections`` added."""
+    path = folder / f"{name}.yaml"
+    text = campaign_yaml(
+        name=name,
+        rig={"port": "sim://dragonskin?seed=9"},
+        search_space={"amplitude_deg": {"values": [20, 30]}},
+        database=f"sqlite:///{db}",
+        **sections,
+    )
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
 QUERY = (
     'SELECT t.id, t."index", t.status, t.proposal_phase, t.proposal_json, t.frequency_hz, '
     "t.amplitude_deg, l.worker, l.rig, l.calibration_json FROM trials t "
@@ -64,9 +54,21 @@ def _rows(db: Path) -> list[dict[str, Any]]:
 
 def test_two_rigs_one_miscalibrated_the_report_finds_the_factor(tmp_path: Path) -> None:
     db = tmp_path / "r.db"
-    path = tmp_path / "rigs.yaml"
-    path.write_text(
-        CAMPAIGN.format(db=db, counts=FACTOR * TRUE_COUNTS_PER_NEWTON), encoding="utf-8"
+    tank_b = {"counts_per_newton": FACTOR * TRUE_COUNTS_PER_NEWTON}
+    path = two_rigs(
+        tmp_path,
+        "rigs",
+        db=db,
+        optimiser={"acquisition": "random", "initial_design": 2, "exploration_ratio": None},
+        protocol={"measured_cycles": 4},
+        budget={"max_trials": 10, "max_concurrent": 2},
+        rigs={
+            "cross_check_every": 1,
+            "overrides": {
+                "tank-a": {"port": "sim://dragonskin?seed=1"},
+                "tank-b": {"port": "sim://dragonskin?seed=2", "calibration": {"load": tank_b}},
+            },
+        },
     )
     procs = [tentacle("run", str(path), "--worker", n, cwd=tmp_path) for n in ("tank-a", "tank-b")]
     for p in procs:
@@ -124,22 +126,6 @@ def test_two_rigs_one_miscalibrated_the_report_finds_the_factor(tmp_path: Path) 
     assert "differ" in out and "load.counts_per_newton=171040" in out
 
 
-DIFFER = (
-    f"name: differ\n{TWO_RIGS}"
-    + """\
-optimiser: {{acquisition: ei_plus, initial_design: 2, seed: 5}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
-budget: {{max_trials: 6, max_concurrent: 2}}
-rigs:
-  differ: true
-  overrides:
-    tank-a: {{port: "sim://dragonskin?seed=1"}}
-    tank-b: {{port: "sim://dragonskin?seed=2", estimator: {{checkpoint: dragonskin-polynomial}}}}
-database: "sqlite:///{db}"
-"""
-)
-
-
 def _stored_hash(name: str) -> str:
     """The content hash a shipped checkpoint carries in its own safetensors header (the
     ``tentacle`` JSON document beside the tensors)."""
@@ -156,8 +142,23 @@ def test_rigs_that_differ_each_model_proposal_is_for_the_rig_that_ran_it(tmp_pat
     the trial (read from the database, not from the proposer). tank-b scores with its own
     estimator (an override): its leases carry that checkpoint's hash, tank-a's the file's."""
     db = tmp_path / "d.db"
-    path = tmp_path / "differ.yaml"
-    path.write_text(DIFFER.format(db=db), encoding="utf-8")
+    tank_b = {
+        "port": "sim://dragonskin?seed=2",
+        "estimator": {"checkpoint": "dragonskin-polynomial"},
+    }
+    path = two_rigs(
+        tmp_path,
+        "differ",
+        db=db,
+        optimiser={"initial_design": 2, "exploration_ratio": None},
+        protocol={"measured_cycles": 3},
+        budget={"max_trials": 6, "max_concurrent": 2},
+        failure_budget=None,
+        rigs={
+            "differ": True,
+            "overrides": {"tank-a": {"port": "sim://dragonskin?seed=1"}, "tank-b": tank_b},
+        },
+    )
     procs = [tentacle("run", str(path), "--worker", n, cwd=tmp_path) for n in ("tank-a", "tank-b")]
     for p in procs:
         rc, _, err = finished(p, timeout=120)

@@ -82,7 +82,14 @@ def campaign_yaml(*, bare: bool = False, **sections: Any) -> str:
             value = {k: v for k, v in {**base[key], **value}.items() if v is not None}
         if value is not None:
             spec[key] = value
-    return yaml.safe_dump(spec, sort_keys=False, default_flow_style=None, width=10_000)
+    return yaml.dump(spec, Dumper=_Plain, sort_keys=False, default_flow_style=None, width=10_000)
+
+
+class _Plain(yaml.SafeDumper):
+    """A value that stands twice (a shared section) is written out twice, not as an alias."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
 
 
 def line_of(text: str, words: str) -> int:

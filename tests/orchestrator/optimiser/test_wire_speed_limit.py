@@ -9,6 +9,7 @@ the driver would send (decoded as the device decodes them), not by the optimiser
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from drivers.waveform import Waveform
 from orchestrator.optimiser import Proposer, SearchSpace, Setting
 from orchestrator.optimiser.design import design_candidates, grid_design
 from orchestrator.optimiser.space import Choice
+from tests.testing.campaign import campaign_yaml
 
 
 def _rig_accepts(
@@ -132,37 +134,23 @@ def test_whatever_the_proposer_repairs_or_designs_the_rig_accepts(case, t: float
         assert _rig_accepts(s, v, lim_a, lim_f), s
 
 
-LIMIT_CAMPAIGN = """\
-name: at-the-limits
-tentacle: {{material: dragonskin}}
-rig:
-  port: "sim://dragonskin?seed=1"
-  limits: {{max_amplitude_deg: 30, max_frequency_hz: {f_max}, max_speed_deg_s: 720}}
-search_space:
-  frequency: {frequency}
-  amplitude_deg: {amplitude}
-{optimiser}"""
+RANGES = ({"min": 0.5, "max": 4.8}, {"min": 5, "max": 30})
+GRID = [{"frequency": 4.8, "amplitude_deg": 5}, {"frequency": 0.5, "amplitude_deg": 30}]
 
 
 @pytest.mark.parametrize(
     ("f_max", "frequency", "amplitude", "optimiser"),
     [
-        (4.8, "{min: 0.5, max: 4.8}", "{min: 5, max: 30}", ""),
-        (3.7, "{values: [1.0, 3.7]}", "{values: [10, 30]}", ""),
-        (3.7, "{min: 1, max: 3.7}", "{values: [30]}", ""),
-        (3.7, "{min: 1, max: 3.7}", "{min: 5, max: 20}", ""),
-        (
-            4.8,
-            "{min: 0.5, max: 4.8}",
-            "{min: 5, max: 30}",
-            "optimiser:\n  acquisition: grid\n"
-            "  grid: [{frequency: 4.8, amplitude_deg: 5}, {frequency: 0.5, amplitude_deg: 30}]\n",
-        ),
+        (4.8, *RANGES, None),
+        (3.7, {"values": [1.0, 3.7]}, {"values": [10, 30]}, None),
+        (3.7, {"min": 1, "max": 3.7}, {"values": [30]}, None),
+        (3.7, {"min": 1, "max": 3.7}, {"min": 5, "max": 20}, None),
+        (4.8, *RANGES, {"acquisition": "grid", "grid": GRID}),
     ],
     ids=["ranges", "values", "mixed", "frequency", "grid"],
 )
 def test_a_space_reaching_the_rigs_amplitude_and_frequency_limits_is_played_there(
-    f_max: float, frequency: str, amplitude: str, optimiser: str
+    f_max: float, frequency: dict[str, Any], amplitude: dict[str, Any], optimiser: dict | None
 ) -> None:
     # 30 deg and 4.8 or 3.7 Hz round up to float32 (30.000001 deg, 4.8000002 Hz): a
     # setting on such a limit was refused by the rig's guard, an abandoned trial each time.
@@ -170,8 +158,15 @@ def test_a_space_reaching_the_rigs_amplitude_and_frequency_limits_is_played_ther
     from orchestrator.config import parse_campaign
     from orchestrator.plan import RunWaveform
 
-    text = LIMIT_CAMPAIGN.format(
-        f_max=f_max, frequency=frequency, amplitude=amplitude, optimiser=optimiser
+    text = campaign_yaml(
+        bare=True,
+        name="at-the-limits",
+        rig={
+            "port": "sim://dragonskin?seed=1",
+            "limits": {"max_amplitude_deg": 30, "max_frequency_hz": f_max, "max_speed_deg_s": 720},
+        },
+        search_space={"frequency": frequency, "amplitude_deg": amplitude},
+        optimiser=optimiser,
     )
     config = parse_campaign(text, "limits.yaml")
     proposer = build_proposer(config)

@@ -24,6 +24,7 @@ import pytest
 from estimators.checkpoint import load_checkpoint, save_checkpoint
 from estimators.estimator import FROZEN_DIR
 from orchestrator.store import Store
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cli import run, run_tentacle
 from tests.testing.figure_data import TWIN_TRIALS, TWIN_YAML, AffineShape, recording
 
@@ -32,19 +33,18 @@ DRAGONSKIN = FROZEN_DIR / "dragonskin-affine.safetensors"
 # is compared (tests/orchestrator/test_estimator_choice.py).
 OTHER = FROZEN_DIR / "dragonskin-polynomial.safetensors"
 
-CAMPAIGN = """\
-name: {name}
-tentacle: {{material: dragonskin}}
-rig: {{port: "sim://dragonskin?seed=3", sample_rate_hz: 500}}
-search_space:
-  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
-  amplitude_deg: {{values: [20]}}
-optimiser: {{acquisition: ei_plus, initial_design: 2, seed: 5}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 5, rest_s: 0}}
-estimator: {{checkpoint: {checkpoint}}}
-budget: {{max_trials: {trials}}}
-database: "{db}"
-"""
+
+def campaign_text(name: str, checkpoint: str, db: str, trials: int = 1) -> str:
+    return campaign_yaml(
+        name=name,
+        search_space={"amplitude_deg": {"values": [20]}},
+        objective=None,
+        optimiser={"initial_design": 2, "exploration_ratio": None},
+        estimator={"checkpoint": checkpoint},
+        budget={"max_trials": trials},
+        failure_budget=None,
+        database=db,
+    )
 
 
 def flat(text: str) -> str:
@@ -165,9 +165,7 @@ def test_a_read_only_database_is_exit_2_naming_the_file(
 ) -> None:
     db = twin_db(tmp_path / "results.db")
     campaign = tmp_path / "new.yaml"
-    campaign.write_text(
-        CAMPAIGN.format(name="new", checkpoint="dragonskin-affine", trials=1, db=f"sqlite:///{db}")
-    )
+    campaign.write_text(campaign_text("new", "dragonskin-affine", f"sqlite:///{db}"))
     write_protect(db)
     try:
         before = sha(db)
@@ -259,7 +257,7 @@ def test_rescore_with_nan_weights_is_exit_2_and_writes_nothing(
 def _campaign_in(folder: Path, name: str, checkpoint: str, db: str, trials: int = 1) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{name}.yaml"
-    text = CAMPAIGN.format(name=name, checkpoint=checkpoint, trials=trials, db=db)
+    text = campaign_text(name, checkpoint, db, trials)
     path.write_text(text, encoding="utf-8")
     return path
 
