@@ -5,17 +5,20 @@ Every boundary a user names something at: the campaign file's name, rig.port,
 rigs.overrides (a key and a port) and database, and the command line's --worker, --rig and
 --db. Every kind of character a terminal or a log acts on: ESC (a screen-clearing
 sequence), newline (a forged log line), NUL, DEL, a C1 control (CSI, U+009B) and the
-Unicode line and paragraph separators. Driven as a user drives it: the real program as a
-subprocess, its exit status and stderr, the folder listed before and after.
+Unicode line and paragraph separators. Driven as a user drives it: the program's exit
+status and stderr 40 columns wide, the folder listed before and after. Each boundary is
+met once by the real program as a subprocess (with ESC, the sequence a terminal acts on);
+every character is also given to the same ``main`` in this process, the same argv and
+COLUMNS (a subprocess each would start the program 70 times over).
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cli import run as run_in_process
 from tests.testing.cli import run_tentacle
 
@@ -30,22 +33,6 @@ CHARACTERS = {
 }
 CONTROL = {chr(c) for c in [*range(0x20), *range(0x7F, 0xA0)]} | {"\u2028", "\u2029"}
 
-CAMPAIGN = """\
-name: {name}
-tentacle: {{material: dragonskin}}
-rig:
-  port: {port}
-  sample_rate_hz: 500
-search_space:
-  frequency: {{min: 0.3, max: 0.8, unit: ratio}}
-  amplitude_deg: {{values: [10, 20, 30]}}
-protocol: {{tare: true, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
-budget: {{max_trials: 1}}
-database: {database}
-rigs:
-  overrides:
-    {key}: {{port: {override_port}}}
-"""
 PLAIN = {
     "name": "cc",
     "port": "sim://dragonskin?seed=3",
@@ -55,18 +42,41 @@ PLAIN = {
 }
 
 
-def quoted(text: str) -> str:
-    """A YAML double-quoted scalar: every character but letters and digits as \\uXXXX."""
-    return '"' + "".join(c if c.isalnum() else f"\\u{ord(c):04x}" for c in text) + '"'
-
-
 def campaign(**bad: str) -> str:
-    return CAMPAIGN.format(**{k: quoted(v) for k, v in (PLAIN | bad).items()})
+    """A one-trial campaign with the names in ``bad`` (YAML escapes what it must)."""
+    names = PLAIN | bad
+    return campaign_yaml(
+        name=names["name"],
+        rig={"port": names["port"]},
+        objective=None,
+        optimiser=None,
+        protocol={"measured_cycles": 3},
+        budget={"max_trials": 1},
+        failure_budget=None,
+        database=names["database"],
+        rigs={"overrides": {names["key"]: {"port": names["override_port"]}}},
+    )
 
 
-def tentacle(*args: str, cwd: Path) -> tuple[int, str, str]:
-    done = run_tentacle(*args, cwd=cwd, timeout=180, columns="40")
-    return done.returncode, done.stdout, done.stderr
+# The character each boundary is sent as by the real program as a subprocess; the others
+# reach the same ``main`` in this process.
+AS_A_SUBPROCESS = "ESC"
+
+
+def tentacle(
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    kind: str,
+    *args: str,
+    cwd: Path,
+) -> tuple[int, str, str]:
+    """``tentacle ARGS`` in ``cwd``, 40 columns wide, for the character ``kind``."""
+    if kind == AS_A_SUBPROCESS:
+        done = run_tentacle(*args, cwd=cwd, timeout=180, columns="40")
+        return done.returncode, done.stdout, done.stderr
+    monkeypatch.chdir(cwd)
+    monkeypatch.setenv("COLUMNS", "40")
+    return run_in_process(capsys, *args)
 
 
 def assert_refused(code: int, err: str, field: str, before: set[str], folder: Path) -> None:
@@ -88,13 +98,20 @@ FILE_FIELDS = [
 ]
 
 
-@pytest.mark.parametrize("char", CHARACTERS.values(), ids=CHARACTERS.keys())
+@pytest.mark.parametrize("kind", CHARACTERS)
 @pytest.mark.parametrize(("field", "named"), FILE_FIELDS, ids=[f for f, _ in FILE_FIELDS])
-def test_the_campaign_file_refuses_it(tmp_path: Path, field: str, named: str, char: str) -> None:
+def test_the_campaign_file_refuses_it(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    field: str,
+    named: str,
+    kind: str,
+) -> None:
     path = tmp_path / "c.yaml"
-    path.write_text(campaign(**{field: PLAIN[field] + char + "x"}), encoding="utf-8")
+    path.write_text(campaign(**{field: PLAIN[field] + CHARACTERS[kind] + "x"}), encoding="utf-8")
     before = {p.name for p in tmp_path.iterdir()}
-    code, _, err = tentacle("run", "c.yaml", cwd=tmp_path)
+    code, _, err = tentacle(capsys, monkeypatch, kind, "run", "c.yaml", cwd=tmp_path)
     assert_refused(code, err, "c.yaml:", before, tmp_path)
     assert f": {named}" in err
     # The name's own rule (letters, digits, '_-.') is stricter still and says so.
@@ -111,18 +128,20 @@ OPTIONS = [
 ]
 
 
-@pytest.mark.parametrize("char", CHARACTERS.values(), ids=CHARACTERS.keys())
+@pytest.mark.parametrize("kind", CHARACTERS)
 @pytest.mark.parametrize(("argv", "option"), OPTIONS, ids=[" ".join(a) for a, _ in OPTIONS])
 def test_the_command_line_refuses_it(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], option: str, char: str
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    argv: list[str],
+    option: str,
+    kind: str,
 ) -> None:
     (tmp_path / "c.yaml").write_text(campaign(), encoding="utf-8")
     before = {p.name for p in tmp_path.iterdir()}
-    value = "tank" + char + "a"
-    if char == "\x00":  # no shell can pass a NUL in an argument: the program in-process
-        os.chdir(tmp_path)
-        code, _, err = run_in_process(capsys, *argv, value)
-    else:
-        code, _, err = tentacle(*argv, value, cwd=tmp_path)
+    value = "tank" + CHARACTERS[kind] + "a"
+    # (No shell can pass a NUL in an argument: NUL is never the subprocess's character.)
+    code, _, err = tentacle(capsys, monkeypatch, kind, *argv, value, cwd=tmp_path)
     assert_refused(code, err, f"error: {option} ", before, tmp_path)
     assert "control character" in err
