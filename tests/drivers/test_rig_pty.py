@@ -10,19 +10,17 @@ from __future__ import annotations
 
 import os
 import sys
-import tty
 
 import numpy as np
 import pytest
 import serial
 
-from benchmarks.bench_serial import PtyDevice
 from drivers.calibration import LoadCellCalibration, RigCalibration
 from drivers.errors import PortLostError
 from drivers.rig import RigSettings, SerialRig
-from drivers.sim.firmware import SimFirmware
 from drivers.sim.twin import Twin
 from drivers.waveform import Waveform
+from tests.testing.pty_device import firmware_on_a_pty, unplug
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs a Linux pty")
 
@@ -32,11 +30,7 @@ def test_trial_over_a_pty_is_the_twin_sample_for_sample() -> None:
     twin = Twin.from_preset("dragonskin", seed=2)
     wave = Waveform(2.0, 0.25, warmup_cycles=0, measured_cycles=2)
     ref = twin.run_waveform(wave, 1000.0, 3)
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    device = PtyDevice(SimFirmware(twin, twin.calibration), master)
-    device.start()
+    device, master, slave = firmware_on_a_pty(twin)
     cal = RigCalibration(load=LoadCellCalibration(offset_counts=twin.load_offset_counts))
     try:
         port = serial.Serial(os.ttyname(slave), baudrate=1_000_000, timeout=0.05)
@@ -45,9 +39,7 @@ def test_trial_over_a_pty_is_the_twin_sample_for_sample() -> None:
             rec = rig.run(wave, trial_index=3)
             assert device.fw.state.name == "PARKED"
     finally:
-        device.stop.set()
-        device.join()
-        os.close(master)
+        unplug(device, master)
         os.close(slave)
     assert rec.quality.valid, rec.quality.reasons
     assert rec.quality.frames_received == 1000
@@ -57,16 +49,10 @@ def test_trial_over_a_pty_is_the_twin_sample_for_sample() -> None:
 
 def test_a_pty_that_goes_away_is_a_lost_port() -> None:
     twin = Twin.from_preset("dragonskin", seed=2)
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    device = PtyDevice(SimFirmware(twin, twin.calibration), master)
-    device.start()
+    device, master, slave = firmware_on_a_pty(twin)
     port = serial.Serial(os.ttyname(slave), baudrate=1_000_000, timeout=0.05)
     rig = SerialRig(port, settings=RigSettings(reconnect_budget_s=0.3, command_timeout_s=0.1))
-    device.stop.set()
-    device.join()
-    os.close(master)  # the "USB device" is gone: the slave reports hang-up
+    unplug(device, master)  # the "USB device" is gone: the slave reports hang-up
     try:
         with pytest.raises((PortLostError,)):
             for _ in range(20):  # the loss shows on the next read; give the reader a moment

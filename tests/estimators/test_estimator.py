@@ -9,17 +9,9 @@ from scipy.integrate import quad
 from estimators.evaluation import table_from_frames, table_one
 from estimators.lstm import window_starts
 from estimators.training import TrainingConfig, train_estimator
-from tests.testing.estimator_data import LENGTH_M, make_dataset
+from tests.testing.estimator_data import LENGTH_M, make_dataset, small_training
 
-SMALL = TrainingConfig(
-    epochs=8,
-    hidden_size=12,
-    fc_size=12,
-    batch_size=4,
-    window_steps=150,
-    train_hop_steps=15,
-    inference_hop_steps=75,
-)
+SMALL = small_training(8, 12, batch_size=4, window_steps=150, hop_steps=(15, 75))
 
 
 @pytest.fixture(scope="module")

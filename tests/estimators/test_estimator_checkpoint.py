@@ -11,18 +11,10 @@ import pytest
 
 from estimators.checkpoint import load_checkpoint, save_checkpoint
 from estimators.estimator import FrozenEstimator
-from estimators.training import TrainingConfig, train_estimator
-from tests.testing.estimator_data import make_dataset
+from estimators.training import train_estimator
+from tests.testing.estimator_data import make_dataset, small_training
 
-TINY = TrainingConfig(
-    epochs=2,
-    hidden_size=6,
-    fc_size=6,
-    batch_size=8,
-    window_steps=100,
-    train_hop_steps=50,
-    inference_hop_steps=50,
-)
+TINY = small_training(2, 6)
 
 
 @pytest.fixture(scope="module")

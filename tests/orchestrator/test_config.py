@@ -67,6 +67,16 @@ def load_error(path: Path) -> str:
     return str(info.value)
 
 
+def error_at(tmp_path: Path, text: str, needle: str) -> str:
+    """The error of the campaign file ``text``, which must begin ``PATH:LINE: `` at the
+    line holding ``needle``: what it says after that."""
+    path = write(tmp_path, text)
+    msg = load_error(path)
+    where = f"{path}:{line_of(path, needle)}: "
+    assert msg.startswith(where), msg
+    return msg[len(where) :]
+
+
 def test_good_file_loads_with_defaults_and_si_views(tmp_path: Path) -> None:
     path = write(tmp_path, good_text(tmp_path))
     cfg = load_campaign(path, check_files=False)
@@ -116,9 +126,8 @@ def test_unknown_key_suggests_the_nearest_known_one(
 
 
 def test_misspelt_choice_suggests_the_valid_value(tmp_path: Path) -> None:
-    path = write(tmp_path, good_text(tmp_path) + "objective:\n  metric: tw1\n")
-    msg = load_error(path)
-    assert msg.startswith(f"{path}:{line_of(path, 'metric:')}: objective.metric: expected one of")
+    msg = error_at(tmp_path, good_text(tmp_path) + "objective:\n  metric: tw1\n", "metric:")
+    assert msg.startswith("objective.metric: expected one of")
     assert "did you mean 'twi'" in msg
 
 
@@ -188,9 +197,8 @@ def test_python_tags_are_not_constructed(tmp_path: Path) -> None:
 
 def test_search_space_must_lie_inside_the_rig_limits(tmp_path: Path) -> None:
     text = good_text(tmp_path).replace("max: 6.0}", "max: 12.0}")
-    path = write(tmp_path, text)
-    msg = load_error(path)
-    assert msg.startswith(f"{path}:{line_of(path, 'frequency:')}: search_space.frequency.max:")
+    msg = error_at(tmp_path, text, "frequency:")
+    assert msg.startswith("search_space.frequency.max:")
     assert "above rig.limits.max_frequency_hz = 8 Hz" in msg
 
 
@@ -206,9 +214,8 @@ def test_range_needs_min_below_max_and_one_form(tmp_path: Path) -> None:
 
 def test_grid_acquisition_needs_a_grid(tmp_path: Path) -> None:
     text = good_text(tmp_path).replace("exploration_ratio: 0.8", "acquisition: grid")
-    path = write(tmp_path, text)
-    msg = load_error(path)
-    assert msg.startswith(f"{path}:{line_of(path, 'acquisition:')}: optimiser.acquisition:")
+    msg = error_at(tmp_path, text, "acquisition:")
+    assert msg.startswith("optimiser.acquisition:")
     grid = text.replace(
         "acquisition: grid",
         "acquisition: grid\n  sweep: {frequency_start: 1, frequency_stop: 7, frequency_step: 1,"
@@ -514,9 +521,8 @@ def test_sample_rate_must_be_a_rate_the_rig_streams(tmp_path: Path, rate: str, w
         '  port: "sim://dragonskin?seed=1"\n',
         f'  port: "sim://dragonskin?seed=1"\n  sample_rate_hz: {rate}\n',
     )
-    path = write(tmp_path, text)
-    msg = load_error(path)
-    assert msg.startswith(f"{path}:{line_of(path, 'sample_rate_hz')}: rig.sample_rate_hz: ")
+    msg = error_at(tmp_path, text, "sample_rate_hz")
+    assert msg.startswith("rig.sample_rate_hz: ")
     assert words in msg
 
 
@@ -561,9 +567,8 @@ def test_the_ratio_written_as_f_over_f0_gets_the_accepted_spelling(
     text = good_text(tmp_path).replace(
         "{min: 0.5, max: 6.0}", f"{{min: 0.5, max: 1.5, unit: '{spelt}'}}"
     )
-    path = write(tmp_path, text)
-    msg = load_error(path)
-    assert msg.startswith(f"{path}:{line_of(path, 'unit:')}: search_space.frequency.unit: ")
+    msg = error_at(tmp_path, text, "unit:")
+    assert msg.startswith("search_space.frequency.unit: ")
     assert "did you mean 'ratio' (f/f0)?" in msg
 
 

@@ -423,18 +423,10 @@ def test_rescore_keeps_the_originals(tmp_path: Path, capsys: pytest.CaptureFixtu
     pytest.importorskip("estimators.metrics")
     from estimators.estimator import FrozenEstimator
     from estimators.metrics import score_trial
-    from estimators.training import TrainingConfig, train_estimator
-    from tests.testing.estimator_data import make_dataset
+    from estimators.training import train_estimator
+    from tests.testing.estimator_data import make_dataset, small_training
 
-    tiny = TrainingConfig(
-        epochs=1,
-        hidden_size=4,
-        fc_size=4,
-        batch_size=8,
-        window_steps=100,
-        train_hop_steps=50,
-        inference_hop_steps=50,
-    )
+    tiny = small_training(1, 4)
     ckpt = tmp_path / "other.safetensors"
     train_estimator([make_dataset(6.0, seed=5)], tiny, progress=False).estimator.save(ckpt)
     est = FrozenEstimator.load(ckpt)

@@ -15,7 +15,6 @@ import random
 import signal
 import sys
 import time
-import tty
 from collections import Counter
 from pathlib import Path
 
@@ -82,18 +81,13 @@ def test_kill9_of_one_worker_of_three_loses_no_trial_and_runs_no_slot_twice(
 
 
 def test_two_workers_on_one_serial_port_the_second_is_refused(tmp_path: Path) -> None:
-    from benchmarks.bench_serial import PtyDevice
-    from drivers.sim.firmware import SimFirmware
     from drivers.sim.twin import Twin
+    from tests.testing.pty_device import firmware_on_a_pty, unplug
 
     if not sys.platform.startswith("linux"):
         pytest.skip("needs a Linux pty")
     twin = Twin.from_preset("dragonskin", seed=3)
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    device = PtyDevice(SimFirmware(twin, twin.calibration), master)
-    device.start()
+    device, master, slave = firmware_on_a_pty(twin)
     port = os.ttyname(slave)
     path = write(tmp_path, trials=2, cycles=2)
     db = str(tmp_path / "r.db")
@@ -118,7 +112,5 @@ def test_two_workers_on_one_serial_port_the_second_is_refused(tmp_path: Path) ->
         first.send_signal(signal.SIGCONT)
         first.kill()
         first.wait()
-        device.stop.set()
-        device.join()
-        os.close(master)
+        unplug(device, master)
         os.close(slave)

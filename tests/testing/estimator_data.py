@@ -7,10 +7,15 @@ learns anything real must invert it; nothing here comes from the estimator's own
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.signal import lfilter
 
 from estimators.dataset import ShapeDataset
+
+if TYPE_CHECKING:
+    from estimators.training import TrainingConfig
 
 LENGTH_M = 0.22
 
@@ -68,4 +73,27 @@ def make_dataset(
         sample_rate_hz=fs,
         camera_fps=fps,
         provenance={"generator": "tests.testing.estimator_data", "seed": seed},
+    )
+
+
+def small_training(
+    epochs: int,
+    width: int,
+    *,
+    batch_size: int = 8,
+    window_steps: int = 100,
+    hop_steps: tuple[int, int] = (50, 50),
+) -> TrainingConfig:
+    """A training run small enough for a test: ``width`` units in the LSTM and in the
+    fully connected layer, ``hop_steps`` the (training, inference) hops."""
+    from estimators.training import TrainingConfig
+
+    return TrainingConfig(
+        epochs=epochs,
+        hidden_size=width,
+        fc_size=width,
+        batch_size=batch_size,
+        window_steps=window_steps,
+        train_hop_steps=hop_steps[0],
+        inference_hop_steps=hop_steps[1],
     )

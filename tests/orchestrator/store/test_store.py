@@ -64,6 +64,14 @@ def raw(db: Path) -> sqlite3.Connection:
     return sqlite3.connect(db, timeout=0.1)
 
 
+def raw_transaction(db: Path, begin: str) -> sqlite3.Connection:
+    """Another connection to ``db``, in a transaction it began with ``begin`` itself."""
+    con = raw(db)
+    con.isolation_level = None  # sqlite3 begins nothing of its own
+    con.execute(begin)
+    return con
+
+
 class Raw:
     """SQL straight through the driver (sqlite3 or psycopg), bypassing the Store."""
 
@@ -380,9 +388,7 @@ def test_non_finite_scores_are_stored_as_null_not_nan(store: Store) -> None:
 def test_a_reader_never_blocks_the_writer(sqlite_store: Store, db: Path) -> None:
     store = sqlite_store
     c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
-    reader = raw(db)
-    reader.isolation_level = None
-    reader.execute("BEGIN")
+    reader = raw_transaction(db, "BEGIN")
     assert reader.execute("SELECT count(*) FROM trials").fetchone() == (0,)  # holds a snapshot
     # Without WAL this commit would need the lock the reader's snapshot holds and fail with
     # "database is locked" after the busy timeout; in WAL mode it simply goes through.
@@ -398,9 +404,7 @@ def test_a_reader_never_blocks_the_writer(sqlite_store: Store, db: Path) -> None
 def test_a_writer_mid_transaction_does_not_block_readers(sqlite_store: Store, db: Path) -> None:
     store = sqlite_store
     c = store.create_campaign("c", "name: c\n", "h", "0.1.0")
-    writer = raw(db)
-    writer.isolation_level = None
-    writer.execute("BEGIN IMMEDIATE")
+    writer = raw_transaction(db, "BEGIN IMMEDIATE")
     writer.execute(
         'INSERT INTO trials (campaign_id, "index", attempt, status, frequency_hz, '
         "amplitude_deg, offset_deg) VALUES (?, 5, 1, 'running', 1.0, 10.0, 0.0)",

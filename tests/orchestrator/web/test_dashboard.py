@@ -75,16 +75,22 @@ def parsed(body: bytes) -> Markup:
     return m
 
 
+def assert_served_as_the_cli(db: Path, listing: dict, trials: dict) -> None:
+    """The served campaign list and campaign web's trials are what ``tentacle results
+    list/show --json`` prints (the list less its progress column)."""
+    cli = cli_json(db, "list")
+    assert [{k: v for k, v in c.items() if k != "progress"} for c in listing["campaigns"]] == (
+        cli["campaigns"]
+    )
+    assert trials == cli_json(db, "show", "web")
+
+
 def test_api_mirrors_the_cli_json_documents(campaign_db: Path) -> None:
     with serving(campaign_db) as srv:
         listing = srv.json("/api/campaigns")
         trials = srv.json("/api/campaigns/web/trials")
         one = srv.json("/api/campaigns/web/trials/1")
-    cli = cli_json(campaign_db, "list")
-    assert [{k: v for k, v in c.items() if k != "progress"} for c in listing["campaigns"]] == (
-        cli["campaigns"]
-    )
-    assert trials == cli_json(campaign_db, "show", "web")
+    assert_served_as_the_cli(campaign_db, listing, trials)
     assert one == cli_json(campaign_db, "trial", "web", "1")
     # Progress: 3 of 3 finished, best = the largest TWI in the database.
     con = sqlite3.connect(f"file:{campaign_db}?mode=ro", uri=True)
@@ -251,11 +257,7 @@ def test_an_older_schema_is_served_as_the_cli_reads_it_and_left_as_it_is(
     with serving(db) as srv:
         listing = srv.json("/api/campaigns")
         trials = srv.json("/api/campaigns/web/trials")
-    cli = cli_json(db, "list")
-    assert [{k: v for k, v in c.items() if k != "progress"} for c in listing["campaigns"]] == (
-        cli["campaigns"]
-    )
-    assert trials == cli_json(db, "show", "web")
+    assert_served_as_the_cli(db, listing, trials)
     assert len(trials["trials"]) == 3
     assert hashlib.sha256(db.read_bytes()).hexdigest() == before
     con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
