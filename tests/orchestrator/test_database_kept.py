@@ -4,13 +4,16 @@ SQLite has many spellings for "in memory" or "a temporary file"; before, the gua
 few of them and a campaign into ``file:?uri=true`` (or the ``memdb`` VFS) ran to "budget
 reached", exited 0 and wrote nothing. Now SQLite is asked after connecting. The truth each
 case is held to is SQLite's documented behaviour for that URI form, and the CLI is run as a
-user runs it (a subprocess): exit 2, one ``error:`` line, no traceback, nothing on disk.
+user runs it: exit 2, one ``error:`` line, no traceback, nothing on disk. The first form is
+given to the real program as a subprocess; the others reach the same ``main`` in this
+process (the URL is read, and SQLite asked, in the program's own code either way).
 """
 
 from __future__ import annotations
 
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -43,20 +46,30 @@ def _one_error_line(err: str) -> None:
     assert err.count("error:") == 1, err
 
 
+def _how(url: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> Any:
+    """None (a subprocess) for the first form, else what running in this process takes."""
+    return None if url == UNKEPT[0] else (capsys, monkeypatch)
+
+
 @pytest.mark.parametrize("url", UNKEPT)
 def test_a_campaign_file_database_kept_nowhere_is_refused_by_check_and_run(
-    tmp_path: Path, url: str
+    tmp_path: Path, url: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     _campaign(tmp_path, url)
+    here = _how(url, capsys, monkeypatch)
     for command in ("check", "run"):
-        err = refused([command, "c.yaml"], tmp_path, "c.yaml", "in-memory", url)
+        err = refused([command, "c.yaml"], tmp_path, "c.yaml", "in-memory", url, here=here)
         _one_error_line(err)
 
 
 @pytest.mark.parametrize("url", UNKEPT)
-def test_run_db_kept_nowhere_is_refused(tmp_path: Path, url: str) -> None:
+def test_run_db_kept_nowhere_is_refused(
+    tmp_path: Path, url: str, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     _campaign(tmp_path, "sqlite:///r.db")
-    err = refused(["run", "c.yaml", "--db", url], tmp_path, "--db", "in-memory", url)
+    args = ["run", "c.yaml", "--db", url]
+    here = _how(url, capsys, monkeypatch)
+    err = refused(args, tmp_path, "--db", "in-memory", url, here=here)
     _one_error_line(err)
 
 

@@ -5,7 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tests.testing.cli import run_tentacle
+import pytest
+
+from tests.testing.cli import run, run_tentacle
+
+# What running the CLI in this process takes: its output captured, its folder and width set.
+InProcess = tuple[pytest.CaptureFixture[str], pytest.MonkeyPatch]
 
 CAMPAIGN = """\
 name: bad-input
@@ -22,10 +27,20 @@ database: "sqlite:///r.db"
 """
 
 
-def exit_out_err(*args: str, cwd: Path, timeout: float = 120) -> tuple[int, str, str]:
-    """Run the CLI; (exit status, stdout, stderr with rich's line wrapping undone)."""
-    done = run_tentacle(*args, cwd=cwd, timeout=timeout, columns="80")
-    return done.returncode, done.stdout, " ".join(done.stderr.split())
+def exit_out_err(
+    *args: str, cwd: Path, timeout: float = 120, here: InProcess | None = None
+) -> tuple[int, str, str]:
+    """Run the CLI 80 columns wide, as a subprocess or, given ``here`` (capsys, monkeypatch),
+    its ``main`` in this process; (exit status, stdout, stderr with rich's wrapping undone)."""
+    if here is None:
+        done = run_tentacle(*args, cwd=cwd, timeout=timeout, columns="80")
+        code, out, err = done.returncode, done.stdout, done.stderr
+    else:
+        capsys, monkeypatch = here
+        monkeypatch.chdir(cwd)
+        monkeypatch.setenv("COLUMNS", "80")
+        code, out, err = run(capsys, *args)
+    return code, out, " ".join(err.split())
 
 
 def listing(folder: Path) -> list[str]:
@@ -33,10 +48,11 @@ def listing(folder: Path) -> list[str]:
     return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
 
 
-def refused(args: list[str], folder: Path, *expected: str) -> str:
-    """Assert the command exits 2 with the expected words, no traceback, nothing written."""
+def refused(args: list[str], folder: Path, *expected: str, here: InProcess | None = None) -> str:
+    """Assert the command exits 2 with the expected words, no traceback, nothing written
+    (``here``: run in this process, as ``exit_out_err`` does)."""
     before = listing(folder)
-    rc, out, err = exit_out_err(*args, cwd=folder)
+    rc, out, err = exit_out_err(*args, cwd=folder, here=here)
     assert rc == 2, err
     assert "Traceback" not in err and out == ""
     for words in expected:
