@@ -27,7 +27,7 @@ OPTIMUM_RAD = 0.5
 # than trial 0, so the regret of the best *measured* trial rises after trial 1.
 NOISY = [(1.0, 20.0, 0.30, 0.35), (2.0, 20.0, 0.32, 0.25), (3.0, 20.0, 0.31, 0.40)]
 NOISY += [(4.0, 20.0, 0.40, 0.38), (5.0, 20.0, 0.39, 0.45)]
-DISCRETE = {"frequency": "{values: [0.8, 1.0], unit: ratio}", "amplitude": "{values: [20]}"}
+DISCRETE = {"frequency": {"values": [0.8, 1.0], "unit": "ratio"}, "amplitude_deg": {"values": [20]}}
 
 
 def test_the_regret_drawn_never_rises_where_the_best_measured_trials_does(tmp_path: Path) -> None:

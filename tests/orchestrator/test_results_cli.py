@@ -21,20 +21,20 @@ import pytest
 from drivers.recording import GroundTruth
 from orchestrator.reports import fig5_series, moving_average
 from orchestrator.store import Store
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cli import run, run_tentacle
 from tests.testing.figure_data import TWIN_TRIALS, TWIN_YAML, AffineShape, recording
 
 ROOT = Path(__file__).resolve().parents[2]
 
-BENCH_YAML = """\
-name: bench
-tentacle: {material: ecoflex}
-rig: {port: /dev/ttyACM0}
-search_space:
-  frequency: {min: 1, max: 7}
-  amplitude_deg: {values: [20]}
-objective: {metric: tip_deflection, direction: minimize}
-"""
+BENCH_YAML = campaign_yaml(
+    bare=True,
+    name="bench",
+    tentacle={"material": "ecoflex"},
+    rig={"port": "/dev/ttyACM0"},
+    search_space={"frequency": {"min": 1, "max": 7}, "amplitude_deg": {"values": [20]}},
+    objective={"metric": "tip_deflection", "direction": "minimize"},
+)
 
 F0 = 3.2
 

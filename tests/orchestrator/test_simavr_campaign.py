@@ -17,29 +17,9 @@ from pathlib import Path
 import pytest
 
 from drivers.sim.twin import Twin
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cosim import require_simavr
 
-CAMPAIGN = """\
-name: cosim-{kind}
-tentacle: {{material: dragonskin}}
-rig:
-  port: "{port}"
-  baud: 1000000
-  sample_rate_hz: 1000
-  calibration:
-    pressure: {{adc_bits: {bits}}}
-    load: {{offset_counts: {load_offset}}}
-  timeouts: {{read_s: 2.0}}
-search_space:
-  frequency: {{values: [0.6, 0.9, 1.2], unit: ratio}}
-  amplitude_deg: {{values: [20]}}
-objective: {{metric: twi, direction: maximize}}
-optimiser: {{acquisition: ei_plus, exploration_ratio: 0.8, initial_design: 3, seed: 5}}
-protocol: {{tare: false, settle_s: 0, warmup_cycles: 1, measured_cycles: 3, rest_s: 0}}
-budget: {{max_trials: 3}}
-failure_budget: {{max_consecutive: 3, max_total: 6, retries: 2}}
-database: "sqlite:///{db}"
-"""
 SEED = 3
 # Measured on 2026-12-16 (docs/firmware.md, section 9), largest of the three trials: TWI
 # error 0.017 on sim://, 0.016 and 0.029 on simavr:// (two runs); tip deflection 1.0 % and
@@ -55,8 +35,26 @@ def run_campaign(folder: Path, kind: str, port: str, bits: int) -> list[dict[str
     twin = Twin.from_preset("dragonskin", seed=SEED)
     db = folder / f"{kind}.db"
     path = folder / f"{kind}.yaml"
-    text = CAMPAIGN.format(
-        kind=kind, port=port, bits=bits, load_offset=twin.load_offset_counts, db=db
+    text = campaign_yaml(
+        name=f"cosim-{kind}",
+        rig={
+            "port": port,
+            "baud": 1000000,
+            "sample_rate_hz": 1000,
+            "calibration": {
+                "pressure": {"adc_bits": bits},
+                "load": {"offset_counts": twin.load_offset_counts},
+            },
+            "timeouts": {"read_s": 2.0},
+        },
+        search_space={
+            "frequency": {"values": [0.6, 0.9, 1.2], "unit": "ratio"},
+            "amplitude_deg": {"values": [20]},
+        },
+        protocol={"tare": False, "measured_cycles": 3},
+        budget={"max_trials": 3},
+        failure_budget={"max_consecutive": 3, "max_total": 6, "retries": 2},
+        database=f"sqlite:///{db}",
     )
     path.write_text(text, encoding="utf-8")
     with open(os.devnull, "w") as sink:

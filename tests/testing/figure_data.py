@@ -18,25 +18,27 @@ import numpy as np
 from drivers.recording import GroundTruth, Recording, RecordingQuality
 from drivers.waveform import Waveform
 from orchestrator.store import Store
+from tests.testing import campaign
 
 F0 = 3.2
-CAMPAIGN = """\
-name: {name}
-tentacle: {{material: dragonskin}}
-rig: {{port: "sim://dragonskin?seed={seed}"}}
-search_space:
-  frequency: {frequency}
-  amplitude_deg: {amplitude}
-objective: {{metric: tip_deflection, direction: maximize}}
-protocol: {{warmup_cycles: 1, measured_cycles: 2}}
-"""
-CONTINUOUS = {"frequency": "{min: 0.5, max: 5.0}", "amplitude": "{min: 10, max: 30}"}
+CONTINUOUS: dict[str, Any] = {
+    "frequency": {"min": 0.5, "max": 5.0},
+    "amplitude_deg": {"min": 10, "max": 30},
+}
 # More distinct amplitudes than Fig. 5 draws series: the old figure binned them.
 AMPLITUDES = (10.0, 11.0, 12.5, 14.0, 16.0, 18.0, 20.8, 25.0, 30.0)
 
 
-def campaign_yaml(name: str, seed: int = 1, space: dict[str, str] | None = None) -> str:
-    return CAMPAIGN.format(name=name, seed=seed, **(space or CONTINUOUS))
+def campaign_yaml(name: str, seed: int = 1, space: dict[str, Any] | None = None) -> str:
+    """The stored file of a figure campaign ``name`` on ``sim://dragonskin?seed=SEED``."""
+    return campaign.campaign_yaml(
+        bare=True,
+        name=name,
+        rig={"port": f"sim://dragonskin?seed={seed}"},
+        search_space=space or CONTINUOUS,
+        objective={"metric": "tip_deflection", "direction": "maximize"},
+        protocol={"warmup_cycles": 1, "measured_cycles": 2},
+    )
 
 
 def recording(f_hz: float, amp_deg: float, seed: int, truth: GroundTruth | None) -> Recording:
@@ -161,15 +163,13 @@ def compared_runs(db: Path, *names: str) -> list[Any]:
 
 # A twin campaign's file and trials, and the shape the estimator gives its recordings:
 # the results CLI's tests and the store-hardening tests read the same database back.
-TWIN_YAML = """\
-name: twin-run
-tentacle: {material: dragonskin}
-rig: {port: "sim://dragonskin?seed=1"}
-search_space:
-  frequency: {min: 0.5, max: 5.0}
-  amplitude_deg: {values: [10, 20, 30]}
-objective: {metric: twi, direction: maximize}
-"""
+TWIN_YAML = campaign.campaign_yaml(
+    bare=True,
+    name="twin-run",
+    rig={"port": "sim://dragonskin?seed=1"},
+    search_space={"frequency": {"min": 0.5, "max": 5.0}},
+    objective={"metric": "twi", "direction": "maximize"},
+)
 # (frequency_hz, amplitude_deg, twi, tip_deflection_rad, thrust_mean_n): trial 3 has the best TWI.
 TWIN_TRIALS = [
     (0.64, 10.0, 0.31, 0.10, 0.010),
