@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from tests.testing.campaign import line_of
 from tests.testing.cli import REPO
-from tests.testing.refusals import CAMPAIGN, exit_out_err, refused
+from tests.testing.refusals import CAMPAIGN, campaign, exit_out_err, refused
 
 # ---------------------------------------------------------------------------- --db
 
@@ -49,9 +51,9 @@ def test_every_db_option_refuses_an_in_memory_database(
 
 
 def test_campaign_file_database_in_memory_is_refused_by_check(tmp_path: Path) -> None:
-    text = CAMPAIGN.replace('"sqlite:///r.db"', '"sqlite://"')
+    text = campaign(database="sqlite://")
     (tmp_path / "c.yaml").write_text(text)
-    line = text.splitlines().index('database: "sqlite://"') + 1
+    line = line_of(text, "database: ")
     for command in ("check", "run"):
         refused([command, "c.yaml"], tmp_path, f"c.yaml:{line}: database:", "in-memory")
 
@@ -78,37 +80,35 @@ def test_alias_bombs_and_recursive_aliases_exit_2(tmp_path: Path, kind: str) -> 
 
 
 @pytest.mark.parametrize(
-    ("old", "new", "words"),
+    ("sections", "words"),
     [
-        ("seed=1", "seed=1&drop=2", "rig.port: sim URL option drop='2'"),
-        ("seed=1", "seed=abc", "rig.port: sim URL option seed='abc'"),
-        ("sim://dragonskin", "sim://silicone", "no twin preset 'silicone'"),
-        ("sample_rate_hz: 500", "sample_rate_hz: 0.4", "rig.sample_rate_hz: expected a whole"),
+        ({"rig": {"port": "sim://dragonskin?seed=1&drop=2"}}, "rig.port: sim URL option drop='2'"),
+        ({"rig": {"port": "sim://dragonskin?seed=abc"}}, "rig.port: sim URL option seed='abc'"),
+        ({"rig": {"port": "sim://silicone?seed=1"}}, "no twin preset 'silicone'"),
+        ({"rig": {"sample_rate_hz": 0.4}}, "rig.sample_rate_hz: expected a whole"),
         (
-            "[10, 20, 30]}\n",
-            "[10, 20, 30]}\n  abandoned: [{reason: all of it}]\n",
+            {"search_space": {"abandoned": [{"reason": "all of it"}]}},
             "search_space.abandoned: no feasible setting: the abandoned settings cover",
         ),
         (
-            "[10, 20, 30]}\n",
-            "[10, 20, 30]}\n  abandoned: [{frequency: {min: 0.7, max: 0.5}}]\n",
+            {"search_space": {"abandoned": [{"frequency": {"min": 0.7, "max": 0.5}}]}},
             "search_space.abandoned[0].frequency.max: expected max >= min",
         ),
     ],
     ids=["drop", "seed", "host", "rate", "all-abandoned", "backwards-region"],
 )
 def test_what_run_would_refuse_check_refuses(
-    tmp_path: Path, old: str, new: str, words: str
+    tmp_path: Path, sections: dict[str, Any], words: str
 ) -> None:
     # Before the fix `check` passed these and `run` left a failed campaign and a traceback.
-    (tmp_path / "c.yaml").write_text(CAMPAIGN.replace(old, new))
+    (tmp_path / "c.yaml").write_text(campaign(**sections))
     for command in ("check", "run"):
         refused([command, "c.yaml"], tmp_path, "c.yaml:", words)
 
 
 def test_stop_at_with_a_utc_offset_runs(tmp_path: Path) -> None:
     # Before the fix: TypeError (offset-aware vs naive) after the campaign was stored.
-    text = CAMPAIGN.replace("{max_trials: 2}", '{max_trials: 1, stop_at: "2099-01-01T00:00+05:00"}')
+    text = campaign(budget={"max_trials": 1, "stop_at": "2099-01-01T00:00+05:00"})
     (tmp_path / "c.yaml").write_text(text)
     rc, _out, err = exit_out_err("run", "c.yaml", cwd=tmp_path, timeout=300)
     assert rc == 0, err

@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from tests.testing.refusals import CAMPAIGN, exit_out_err, listing, refused
+from tests.testing.refusals import campaign, exit_out_err, listing, refused
 
 # Every form found that SQLite keeps in memory or in a temporary file it deletes on close.
 UNKEPT = [
@@ -39,7 +39,7 @@ UNKEPT = [
 
 
 def _campaign(folder: Path, database: str) -> None:
-    (folder / "c.yaml").write_text(CAMPAIGN.replace('"sqlite:///r.db"', f'"{database}"'))
+    (folder / "c.yaml").write_text(campaign(database=database))
 
 
 def _one_error_line(err: str) -> None:

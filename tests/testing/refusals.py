@@ -4,27 +4,34 @@ check that a refused command exits 2 with its words, no traceback and nothing wr
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from tests.testing.campaign import campaign_yaml
 from tests.testing.cli import run, run_tentacle
 
 # What running the CLI in this process takes: its output captured, its folder and width set.
 InProcess = tuple[pytest.CaptureFixture[str], pytest.MonkeyPatch]
 
-CAMPAIGN = """\
-name: bad-input
-tentacle: {material: dragonskin}
-rig:
-  port: "sim://dragonskin?seed=1"
-  sample_rate_hz: 500
-search_space:
-  frequency: {min: 0.3, max: 0.8, unit: ratio}
-  amplitude_deg: {values: [10, 20, 30]}
-protocol: {settle_s: 0, warmup_cycles: 1, measured_cycles: 5, rest_s: 0}
-budget: {max_trials: 2}
-database: "sqlite:///r.db"
-"""
+
+def campaign(**sections: Any) -> str:
+    """A short campaign to break (two trials into ``sqlite:///r.db``), ``sections`` merged in
+    as ``write_campaign`` merges them."""
+    spec: dict[str, Any] = {
+        "name": "bad-input",
+        "rig": {"port": "sim://dragonskin?seed=1", "sample_rate_hz": 500},
+        "protocol": {"settle_s": 0, "warmup_cycles": 1, "measured_cycles": 5, "rest_s": 0},
+        "budget": {"max_trials": 2},
+        "database": "sqlite:///r.db",
+    }
+    for key, value in sections.items():
+        both_dicts = isinstance(value, dict) and isinstance(spec.get(key), dict)
+        spec[key] = {**spec[key], **value} if both_dicts else value
+    return campaign_yaml(bare=True, **spec)
+
+
+CAMPAIGN = campaign()
 
 
 def exit_out_err(
