@@ -30,7 +30,8 @@ from benchmarks.bench_results import _recording
 from orchestrator.store import Store
 from orchestrator.store.models import Trial
 from orchestrator.web.figures import POSTERIOR_MAX_TRIALS
-from tests.dashboard_helpers import REPO, serving
+from tests.testing.cli import REPO
+from tests.testing.dashboard import serving
 
 N_TRIALS = 3000
 TABLE_ROWS = 500  # the page draws this many rows until asked for all

@@ -21,7 +21,7 @@ After 10, 20 and 30 trials, two answers to "which setting is best":
 Each answer's distance to the twin's true best: the shortfall of the *true* value at the
 chosen setting (in the metric's unit) and the distance of the setting from the true
 maximiser in the unit square of the space. The table gives the medians over seeds and the
-share of seeds where the model's setting is truly better.
+seeds where the model's setting is truly better, worse or as good (better / worse / tie).
 """
 
 from __future__ import annotations
@@ -154,7 +154,8 @@ def main(argv: list[str] | None = None) -> None:
                     f"{np.median(s_mod):.3g}",
                     f"{np.median(d_obs):.3g}",
                     f"{np.median(d_mod):.3g}",
-                    f"{np.mean(s_mod < s_obs):.0%}",
+                    f"{np.sum(s_mod < s_obs - 1e-9)} / {np.sum(s_mod > s_obs + 1e-9)} / "
+                    f"{np.sum(np.abs(s_mod - s_obs) <= 1e-9)}",
                 ]
             )
     print_table(
@@ -169,7 +170,7 @@ def main(argv: list[str] | None = None) -> None:
             "shortfall model",
             "dist. obs.",
             "dist. model",
-            "model better",
+            "model better / worse / tie",
         ],
         rows,
     )

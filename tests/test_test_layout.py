@@ -79,3 +79,25 @@ def test_the_cli_is_started_as_a_subprocess_in_one_place() -> None:
     assert launchers == [], "use tests.testing.cli (tentacle, run_tentacle):\n" + "\n".join(
         launchers
     )
+
+
+def test_every_benchmark_module_imports() -> None:
+    """A benchmark that imports a helper the tests moved away is broken without any test
+    failing: each module of benchmarks/ is imported (not run) in a fresh interpreter."""
+    import subprocess
+    import sys
+
+    names = sorted(
+        f"benchmarks.{p.stem}"
+        for p in (TESTS.parent / "benchmarks").glob("*.py")
+        if p.stem not in ("__init__", "__main__")
+    )
+    code = "import importlib, sys\nfor n in sys.argv[1:]:\n    importlib.import_module(n)\n"
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *names],
+        cwd=TESTS.parent,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
