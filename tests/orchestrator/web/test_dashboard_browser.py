@@ -124,6 +124,22 @@ def stored_amplitudes(db: Path) -> dict[int, float]:
     return dict(rows)
 
 
+def assert_fig5_colours_are_the_stored_amplitudes(driver: Any, db: Path) -> None:
+    """Each Fig. 5 marker is its own trial's stored amplitude on one scale spanning them (a
+    colour per trial, never one per amplitude bin), with one labelled colour bar."""
+    drawn, stored = fig5_marker_amplitudes(driver), stored_amplitudes(db)
+    assert drawn and {k for k, *_ in drawn} <= set(stored)
+    for k, colour, lo, hi in drawn:
+        assert colour == pytest.approx(stored[k], rel=1e-12)
+        assert lo <= colour <= hi
+    bars = driver.execute_script(
+        "return document.getElementById('plot-fig5').data"
+        ".filter((d) => d.marker && d.marker.showscale)"
+        ".map((d) => d.marker.colorbar.title.text);"
+    )
+    assert bars == ["amplitude A (deg)"]
+
+
 def wait_until(predicate: Any, timeout: float, what: str) -> Any:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
@@ -171,19 +187,7 @@ def test_a_dry_run_campaign_watched_live(browser: Any, tmp_path: Path) -> None:
             first = wait_until(lambda: trial_count(browser), 30, "the trial count")
             browser.execute_script("window.notReloaded = true;")
             wait_until(lambda: plotted(browser, "plot-fig5"), 60, "Fig. 5 drawn")
-            # Each marker is its own trial's stored amplitude on one scale spanning them
-            # (a colour per trial, never one per amplitude bin), with one labelled colour bar.
-            drawn, stored = fig5_marker_amplitudes(browser), stored_amplitudes(db)
-            assert drawn and {k for k, *_ in drawn} <= set(stored)
-            for k, colour, lo, hi in drawn:
-                assert colour == pytest.approx(stored[k], rel=1e-12)
-                assert lo <= colour <= hi
-            bars = browser.execute_script(
-                "return document.getElementById('plot-fig5').data"
-                ".filter((d) => d.marker && d.marker.showscale)"
-                ".map((d) => d.marker.colorbar.title.text);"
-            )
-            assert bars == ["amplitude A (deg)"]
+            assert_fig5_colours_are_the_stored_amplitudes(browser, db)
             wait_until(lambda: plotted(browser, "plot-best"), 60, "best-so-far drawn")
             # A new trial commits about every 10 s: the page shows it without a reload.
             later = wait_until(
