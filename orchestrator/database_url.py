@@ -71,11 +71,12 @@ def sqlite_storage(url: URL) -> SqliteStorage | None:
     or a memory database but never creates a file. Several workers starting at once on a
     new file are so never raced by a look that made, then removed, their file.
     """
-    from sqlalchemy import create_engine
     from sqlalchemy.exc import SQLAlchemyError
 
     try:
-        args, kwargs = create_engine(url).dialect.create_connect_args(url)
+        # The dialect alone parses the URL; an engine would pick a pool (and warn about
+        # ``mode=memory``) for a connection this look never makes through it.
+        args, kwargs = url.get_dialect()().create_connect_args(url)
     except (SQLAlchemyError, ImportError):
         return None  # no such driver: opening the store says so, with the URL
     name = str(args[0]) if args else ""

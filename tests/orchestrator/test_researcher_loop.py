@@ -243,7 +243,9 @@ def test_approve_with_nothing_waiting_says_so(
 # ---------------------------------------------------------------------------- resume
 
 
-def _extended_with_researcher_changes(folder: Path, kill: bool) -> Path:
+def _extended_with_researcher_changes(
+    capsys: pytest.CaptureFixture[str], folder: Path, kill: bool
+) -> Path:
     """Two trials; then trial 1 excluded, two earlier trials imported from a CSV and a
     setting enqueued; then the campaign extended to seven (killed with SIGKILL once three
     trials completed, and resumed, when ``kill``): the database."""
@@ -282,7 +284,9 @@ def _extended_with_researcher_changes(folder: Path, kill: bool) -> Path:
         ("results", "import", "lab", str(earlier)),
         ("enqueue", "lab", "--frequency", "2", "--amplitude-deg", "20"),
     ):
-        rc, _, err = finished(tentacle(*argv, "--db", str(db), cwd=folder))
+        # The same main as a second process, in this one: the runs above and below are the
+        # real processes whose trials are compared.
+        rc, _, err = run(capsys, *argv, "--db", str(db))
         assert rc == 0, (argv, err[-3000:])
     path = write_campaign(folder, name="lab", trials=7, cycles=2)
     proc = tentacle("run", str(path), "--resume", "--extend", cwd=folder)
@@ -299,16 +303,18 @@ def _extended_with_researcher_changes(folder: Path, kill: bool) -> Path:
 
 @pytest.mark.slow
 def test_a_resume_after_researcher_changes_proposes_what_the_uninterrupted_run_did(
-    tmp_path_factory: pytest.TempPathFactory,
+    tmp_path_factory: pytest.TempPathFactory, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """An exclusion, an import and an enqueue between runs, then a kill -9 and a resume: the
     trials are those of the campaign that was never killed."""
     from tests.testing.campaign import COMPARED, decision, final_attempts
 
     want = final_attempts(
-        _extended_with_researcher_changes(tmp_path_factory.mktemp("whole"), False)
+        _extended_with_researcher_changes(capsys, tmp_path_factory.mktemp("whole"), False)
     )
-    got = final_attempts(_extended_with_researcher_changes(tmp_path_factory.mktemp("killed"), True))
+    got = final_attempts(
+        _extended_with_researcher_changes(capsys, tmp_path_factory.mktemp("killed"), True)
+    )
     phases = [r["proposal_phase"] for r in want]
     assert phases[2:5] == ["imported", "imported", "enqueued"]
     assert phases.count("enqueued") == 1
