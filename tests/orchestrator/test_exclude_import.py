@@ -227,3 +227,68 @@ def test_a_setting_over_the_speed_limit_is_refused(
     code, _, err = run(capsys, "results", "import", "e2e", str(f), "--db", str(db))
     assert code == 2 and "over the rig's speed limit of 200 deg/s" in " ".join(err.split()), err
     assert len(rows(db)) == 1 and _audit(db) == []
+
+
+def _stored_trials(folder: Path) -> tuple[Path, list[float]]:
+    """A campaign of five completed trials written through the Store (TWI values chosen
+    here, the best at index 2), no run needed."""
+    from orchestrator import __version__
+    from orchestrator.config import config_hash, load_campaign
+    from orchestrator.store import Store
+
+    path = write_campaign(folder, name="lab", trials=5)
+    db = folder / "r.db"
+    twi = [0.31, 0.42, 0.77, 0.55, 0.12]
+    with Store.open(f"sqlite:///{db}") as store:
+        c = store.create_campaign(
+            "lab", path.read_text(), config_hash(load_campaign(path)), __version__
+        )
+        for i, value in enumerate(twi):
+            tid = store.begin_trial(c.id, i, 1.0 + 0.2 * i, 20.0, (1.0 + 0.2 * i) / 3.2, {})
+            scores = {"twi": value, "tip_deflection_rad": 0.1, "thrust_mean_n": 0.01}
+            store.finish_trial(tid, "completed", scores=scores, objective=value)
+    return db, twi
+
+
+def test_include_undoes_an_exclusion_and_notes_and_refusals_are_logged_or_write_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db, twi = _stored_trials(tmp_path)
+    top = twi.index(max(twi))
+
+    def best() -> int:
+        code, out, err = run(capsys, "results", "best", "lab", "--db", str(db), "--json")
+        assert code == 0, err
+        return int(json.loads(out)["best"]["index"])
+
+    def said(*argv: str) -> tuple[int, str]:
+        code, _out, err = run(capsys, *argv, "--db", str(db))
+        return code, err
+
+    assert said("results", "exclude", "lab", str(top), "--reason", "a bubble")[0] == 0
+    assert best() == twi.index(sorted(twi)[-2])  # the next best stored value
+    assert said("results", "include", "lab", str(top), "--reason", "it was fine")[0] == 0
+    assert best() == top
+    assert said("results", "note", "lab", "3", "checked by hand")[0] == 0
+    code, out, _ = run(capsys, "results", "show", "lab", "--db", str(db), "--json")
+    shown = {t["index"]: t for t in json.loads(out)["trials"]}
+    assert shown[top]["excluded"] is None and "checked by hand" in json.dumps(shown[3]["notes"])
+    me = (getpass.getuser(), socket.gethostname())
+    logged = [
+        (*me, "exclude", top, "a bubble"),
+        (*me, "include", top, "it was fine"),
+        (*me, "note", 3, "checked by hand"),
+    ]
+    assert _audit(db) == logged
+    # What does not apply is refused (exit 2, named) and leaves the log as it was.
+    for argv, words in [
+        (("results", "include", "lab", "1"), "trial 1 is not excluded"),
+        (("results", "exclude", "lab", "9", "--reason", "x"), "the campaign has no trial 9"),
+        (("results", "note", "lab", "1", " "), "the note is empty"),
+    ]:
+        code, err = said(*argv)
+        assert code == 2 and words in err and "Traceback" not in err, (argv, err)
+    assert said("results", "exclude", "lab", "1", "--reason", "once")[0] == 0
+    code, err = said("results", "exclude", "lab", "1", "--reason", "twice")
+    assert code == 2 and "Traceback" not in err
+    assert _audit(db) == [*logged, (*me, "exclude", 1, "once")]
