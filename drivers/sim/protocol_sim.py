@@ -36,6 +36,7 @@ import math
 import threading
 import time
 import urllib.parse
+from pathlib import Path
 from typing import Any
 
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
@@ -60,11 +61,22 @@ def twin_url_parts(url: str, scheme: str) -> tuple[str, dict[str, list[str]]]:
     """(preset, query options) of a ``sim://`` or ``simavr://`` URL: the scheme checked and
     the twin preset one the twin has (a near miss suggested); ValueError says what is wrong.
     The part of the URL both simulated ports share; each parses its own options."""
+    from drivers.sim.preset_file import is_preset_file, load_preset_file
     from drivers.sim.presets import PRESETS  # parameters only: no physics is loaded
 
     parts = urllib.parse.urlsplit(url)
     if parts.scheme.lower() != scheme:
         raise ValueError(f"expected a {scheme}:// URL, got {url!r}")
+    where = parts.netloc + parts.path if parts.netloc else parts.path
+    if is_preset_file(where):
+        # sim://my-tentacle.yaml (relative to the working directory), sim:///abs/path.yaml:
+        # checked now so that `tentacle check` refuses a bad file; passed on absolute.
+        path = Path(urllib.parse.unquote(where)).resolve()
+        try:
+            load_preset_file(path)
+        except ValueError as exc:
+            raise ValueError(f"{scheme} URL {url!r}: {exc}") from None
+        return str(path), urllib.parse.parse_qs(parts.query, keep_blank_values=True)
     preset = (parts.netloc or parts.path.strip("/")).lower()
     if not preset:
         raise ValueError(f"{scheme} URL {url!r} names no twin preset (e.g. {scheme}://dragonskin)")

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from drivers.calibration import RigCalibration
 from drivers.recording import GroundTruth, Recording
 from drivers.sim import physics, sensors
+from drivers.sim.preset_file import preset_params
 from drivers.sim.presets import AIR_DENSITY_KG_M3, PRESETS, TwinParams
 from drivers.sim.servo import servo_track
 from drivers.sim.twin_metrics import candidate_metrics, project_metrics
@@ -127,14 +128,14 @@ class Twin:
 
     @classmethod
     def from_preset(cls, material: str, seed: int = 0, **overrides: Any) -> Twin:
-        """A twin of a named preset (``PRESETS``), with optional TwinParams overrides.
+        """A twin of a named preset (``PRESETS``) or of a preset file (``*.yaml``, written by
+        ``tentacle twin fit``: drivers.sim.preset_file), with optional TwinParams overrides.
 
         The overrides are TwinParams fields of mixed types; ``dataclasses.replace`` refuses
         an unknown name.
         """
-        if material not in PRESETS:
-            raise ValueError(f"material must be one of {sorted(PRESETS)}, got {material!r}")
-        params = replace(PRESETS[material], **overrides) if overrides else PRESETS[material]
+        base = preset_params(material)
+        params = replace(base, **overrides) if overrides else base
         return cls(params, seed)
 
     # ------------------------------------------------------------------ mechanics

@@ -4,6 +4,7 @@
 prints the noise-free truth (TWI, tip deflection, thrust) at each (f/f0, A); ``--plot`` draws
 the paper's Fig. 5 from it. ``tentacle twin dataset --material dragonskin --duration 100
 --seed N --out FILE`` writes a training recording (``--test``: the 40 s test recording).
+``tentacle twin fit`` (orchestrator/commands/twin_fit.py) fits a preset file to stored trials.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Annotated, Any
 import typer
 
 from orchestrator.commands.figure_options import DpiOption, FormatOption, WidthOption
+from orchestrator.commands.twin_fit import fit
 from orchestrator.console.terminal import stderr_console, table_console
 from orchestrator.errors import UserInputError
 
@@ -25,6 +27,14 @@ _MATERIALS = ("dragonskin", "ecoflex")
 
 
 def _check_material(material: str) -> str:
+    from drivers.sim.preset_file import is_preset_file, load_preset_file
+
+    if is_preset_file(material):
+        try:
+            load_preset_file(material)
+        except ValueError as exc:
+            raise UserInputError(f"--preset: {exc}") from None
+        return material
     if material not in _MATERIALS:
         raise UserInputError(
             f"--material: must be one of {', '.join(_MATERIALS)}, got {material!r}"
@@ -96,6 +106,9 @@ def sweep(
     material: Annotated[
         str, typer.Option(help="Twin preset: dragonskin or ecoflex.")
     ] = "dragonskin",
+    preset: Annotated[
+        Path | None, typer.Option(help="A preset file (tentacle twin fit) instead of --material.")
+    ] = None,
     amplitudes: Annotated[
         str, typer.Option(help="Amplitudes in degrees: --amplitudes 10 20 30.")
     ] = "10,20,30",
@@ -125,7 +138,7 @@ def sweep(
     Values in --json are SI (``tip_deflection_rad``, ``amplitude_rad``); the table and the
     plot show angles in degrees.
     """
-    _check_material(material)
+    material = _check_material(material if preset is None else str(preset))
     field, frame = twi_definition(twi_field, twi_frame)
     amps = parse_amplitudes(amplitudes, list(ctx.args))
     grid = parse_ratios(ratios)
@@ -205,6 +218,8 @@ def _print_sweep(
     material: str, f0: float, field: str, frame: str, rows: list[dict[str, Any]]
 ) -> None:
     """The sweep as a table that fits the terminal, angles in degrees."""
+    from rich.markup import escape
+
     from orchestrator.console.number_format import num
     from orchestrator.console.table_fit import Column, print_table
     from orchestrator.metric_registry import AMPLITUDE, FREQUENCY, RATIO, THRUST, TIP_DEFLECTION
@@ -230,7 +245,7 @@ def _print_sweep(
         ]
         for r in rows
     ]
-    title = f"twin sweep: {material} (f0 = {num(f0)} Hz; TWI of the {frame} {field})"
+    title = f"twin sweep: {escape(material)} (f0 = {num(f0)} Hz; TWI of the {frame} {field})"
     print_table(table_console(), title, columns, cells)
 
 
@@ -334,3 +349,6 @@ def dataset(
         typer.echo(json.dumps(summary))
     else:
         err.print(f"wrote {path} ({summary['samples']} samples, {summary['frames']} frames)")
+
+
+app.command()(fit)
