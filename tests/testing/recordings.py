@@ -1,7 +1,10 @@
 """Made-up recordings and shape series for the store's tests (shapes and dtypes as a trial
-stores them; the values are random, from a seed)."""
+stores them; the values are random, from a seed), and a twin's trial as a rig's host
+stores it (``rig_recording``)."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -51,3 +54,25 @@ class Shape:
         self.t_s = np.linspace(0.0, 1.0, n)
         self.q = np.stack([np.sin(self.t_s), np.cos(self.t_s)], axis=1)
         self.model = "affine"
+
+
+def rig_recording(twin: Any, wave: Waveform, trial: int, fs: float = 1000.0) -> Recording:
+    """``wave`` played on ``twin`` (a drivers.sim.twin.Twin) as the rig's host stores it:
+    the servo's encoder angle, the load cell tared at the twin's zero, the pressures
+    converted from the ADC counts (the truth left out: a real rig has none)."""
+    t = np.arange(round(wave.duration_s * fs)) / fs
+    cmd = wave.angle(t)
+    servo, phi, _dphi, thrust = twin.simulate(cmd, fs)
+    _kpa, p_counts, load_counts, _theta = twin.sensor_streams(servo, phi, thrust, fs, trial)
+    cal = twin.calibration
+    return Recording(
+        t_s=t,
+        commanded_angle_rad=cmd,
+        measured_angle_rad=cal.servo.to_rad(cal.servo.to_counts(servo)),
+        pressure_kpa=cal.pressure.to_kpa(p_counts),
+        thrust_n=cal.load.tared(twin.load_offset_counts).to_newton(load_counts),
+        pressure_counts=p_counts,
+        load_counts=load_counts,
+        sample_rate_hz=fs,
+        waveform=wave,
+    )
