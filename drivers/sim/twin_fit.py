@@ -13,8 +13,9 @@ three streams the rig records on every trial, decimated to ``FIT_RATE_HZ``:
 
 ``scipy.optimize.least_squares`` minimises it over ``FIT_PARAMETERS`` in log space (each a
 factor on the base preset's value, bounded to ``BOUND_FACTOR``), with a bounded number of
-evaluations. The covariance is ``(J^T J)^-1 s^2`` at the optimum (J the Jacobian in log
-space, s^2 the residuals' variance), so a parameter's sd is its relative uncertainty. A
+evaluations (``max_nfev``: the finite-difference Jacobian's are not counted in it). The
+covariance is ``(J^T J)^-1 s^2`` at the optimum (J the Jacobian in log space, s^2 the
+residuals' variance), so a parameter's sd is its relative uncertainty. A
 parameter is unidentifiable where that relative sd exceeds ``MAX_RELATIVE_SD`` or its
 Jacobian column is near-collinear with the others (variance inflation above ``MAX_VIF``);
 such parameters are then held at the base preset's value and the rest refitted.

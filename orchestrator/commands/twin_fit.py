@@ -73,7 +73,8 @@ def fit(
         str | None, typer.Option(help="Only these trial indexes, e.g. 0,1,2 (default: all).")
     ] = None,
     max_evaluations: Annotated[
-        int, typer.Option(min=2, max=500, help="Misfit evaluations per least-squares run.")
+        int,
+        typer.Option(min=2, max=500, help="Most steps' misfit evaluations per least-squares run."),
     ] = 40,
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
 ) -> None:
