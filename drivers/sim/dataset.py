@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import PchipInterpolator
 
-from drivers.sim.presets import PRESETS
+from drivers.sim.preset_file import preset_params
 from drivers.sim.twin import Twin
 from drivers.waveform import triangle
 from estimators.dataset import ShapeDataset
@@ -122,8 +122,7 @@ def make_training_dataset(
     (``TwinParams``), e.g. a rougher sensor drift; the file's provenance records the twin's
     parameters either way. Same arguments, same bytes.
     """
-    if material not in PRESETS:
-        raise ValueError(f"material must be one of {sorted(PRESETS)}, got {material!r}")
+    preset_params(material)  # a shipped preset or a preset file; ValueError names it
     if not (math.isfinite(duration_s) and duration_s >= 1.0):
         raise ValueError(f"duration_s must be a finite duration >= 1 s, got {duration_s!r}")
     if int(seed) != seed or seed < 0:

@@ -26,14 +26,14 @@ app = typer.Typer(help="The digital twin: true metrics on a grid, and training r
 _MATERIALS = ("dragonskin", "ecoflex")
 
 
-def _check_material(material: str) -> str:
+def _check_material(material: str, option: str = "--material") -> str:
     from drivers.sim.preset_file import is_preset_file, load_preset_file
 
     if is_preset_file(material):
         try:
             load_preset_file(material)
         except ValueError as exc:
-            raise UserInputError(f"--preset: {exc}") from None
+            raise UserInputError(f"{option}: {exc}") from None
         return material
     if material not in _MATERIALS:
         raise UserInputError(
@@ -104,7 +104,7 @@ def twi_definition(field: str | None, frame: str | None) -> tuple[str, str]:
 def sweep(
     ctx: typer.Context,
     material: Annotated[
-        str, typer.Option(help="Twin preset: dragonskin or ecoflex.")
+        str, typer.Option(help="Twin preset: dragonskin, ecoflex or a preset file (.yaml).")
     ] = "dragonskin",
     preset: Annotated[
         Path | None, typer.Option(help="A preset file (tentacle twin fit) instead of --material.")
@@ -138,7 +138,9 @@ def sweep(
     Values in --json are SI (``tip_deflection_rad``, ``amplitude_rad``); the table and the
     plot show angles in degrees.
     """
-    material = _check_material(material if preset is None else str(preset))
+    if preset is not None:
+        material = _check_material(str(preset), "--preset")
+    _check_material(material)
     field, frame = twi_definition(twi_field, twi_frame)
     amps = parse_amplitudes(amplitudes, list(ctx.args))
     grid = parse_ratios(ratios)
@@ -296,7 +298,7 @@ def sweep_figure(
 def dataset(
     out: Annotated[Path, typer.Option(help="Dataset file to write (.npz).")],
     material: Annotated[
-        str, typer.Option(help="Twin preset: dragonskin or ecoflex.")
+        str, typer.Option(help="Twin preset: dragonskin, ecoflex or a preset file (.yaml).")
     ] = "dragonskin",
     duration: Annotated[
         float | None, typer.Option(help="Seconds to record (default 100, or 40 with --test).")

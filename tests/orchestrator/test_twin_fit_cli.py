@@ -1,7 +1,8 @@
 """``tentacle twin fit`` end to end: a campaign on a hidden rig (``sim://hidden.yaml``, a
 Dragon Skin twin with stiffness, drag and servo lag perturbed), the fit from its stored
 trials, and the fitted preset run as a first-class twin (a campaign on ``sim://fitted.yaml``
-and ``tentacle twin sweep --preset``). The truth is the hidden preset's values and the
+and ``tentacle twin sweep --preset``); a preset file through ``tentacle twin dataset`` and a
+campaign on the compiled firmware (``simavr://hidden.yaml``). The truth is the hidden preset's values and the
 hidden twin's own noise-free metrics; bad preset files exit 2 naming the field."""
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import yaml
 from drivers.sim.twin import Twin
 from tests.testing.campaign import rows, write_campaign
 from tests.testing.cli import run, run_json, run_tentacle
+from tests.testing.cosim import require_simavr
 
 HIDDEN = {"f0_hz": 2.4, "drag_coefficient": 3.6, "servo_gain_per_s": 320.0}  # x0.75 x1.2 /1.28
 
@@ -90,3 +92,36 @@ def test_bad_preset_files_exit_2_naming_the_field(
     )  # fmt: skip
     assert code == 2 and "folder" in err
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_preset_file_makes_a_dataset_and_drives_the_cosimulation(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from estimators.dataset import load_dataset
+
+    hidden = _preset(tmp_path / "hidden.yaml", HIDDEN)
+    out = tmp_path / "ds.npz"
+    args = ("--material", str(hidden), "--duration", "2", "--out", str(out))
+    assert run_json(capsys, "twin", "dataset", *args)["samples"] == 2000
+    ds = load_dataset(out)
+    assert ds.material == "hidden"
+    assert ds.provenance["twin_params"]["f0_hz"] == HIDDEN["f0_hz"]
+
+    require_simavr()
+    spec = write_campaign(
+        tmp_path,
+        trials=2,
+        cycles=3,
+        name="avr",
+        rig={
+            "port": f"simavr://{hidden}?seed=3",
+            "baud": 1000000,
+            "sample_rate_hz": 1000,
+            "calibration": {"pressure": {"adc_bits": 10}},
+            "timeouts": {"read_s": 2.0},
+        },
+        search_space={"frequency": {"values": [0.6, 0.9], "unit": "ratio"}},
+    )
+    done = run_tentacle("run", str(spec), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert len(rows(tmp_path / "r.db", "status = 'completed'")) == 2
