@@ -220,8 +220,6 @@ def _print_sweep(
     material: str, f0: float, field: str, frame: str, rows: list[dict[str, Any]]
 ) -> None:
     """The sweep as a table that fits the terminal, angles in degrees."""
-    from rich.markup import escape
-
     from orchestrator.console.number_format import num
     from orchestrator.console.table_fit import Column, print_table
     from orchestrator.metric_registry import AMPLITUDE, FREQUENCY, RATIO, THRUST, TIP_DEFLECTION
@@ -247,7 +245,7 @@ def _print_sweep(
         ]
         for r in rows
     ]
-    title = f"twin sweep: {escape(material)} (f0 = {num(f0)} Hz; TWI of the {frame} {field})"
+    title = f"twin sweep: {material} (f0 = {num(f0)} Hz; TWI of the {frame} {field})"
     print_table(table_console(), title, columns, cells)
 
 

@@ -87,6 +87,8 @@ def fit(
         raise UserInputError(f"--out {out}: a preset file ends in .yaml or .yml")
     if not out.parent.exists():
         raise UserInputError(f"--out {out}: folder {out.parent} does not exist")
+    if name is not None and not (name.strip() and name.isprintable()):
+        raise UserInputError(f"--name {name!r}: must be a non-empty printable name")
     picked = _trial_indexes(trials)
     recordings = load_recordings(db, campaign, picked)
 
