@@ -4,6 +4,7 @@
 prints the noise-free truth (TWI, tip deflection, thrust) at each (f/f0, A); ``--plot`` draws
 the paper's Fig. 5 from it. ``tentacle twin dataset --material dragonskin --duration 100
 --seed N --out FILE`` writes a training recording (``--test``: the 40 s test recording).
+``tentacle twin fit`` (orchestrator/commands/twin_fit.py) fits a preset file to stored trials.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Annotated, Any
 import typer
 
 from orchestrator.commands.figure_options import DpiOption, FormatOption, WidthOption
+from orchestrator.commands.twin_fit import fit
 from orchestrator.console.terminal import stderr_console, table_console
 from orchestrator.errors import UserInputError
 
@@ -24,7 +26,15 @@ app = typer.Typer(help="The digital twin: true metrics on a grid, and training r
 _MATERIALS = ("dragonskin", "ecoflex")
 
 
-def _check_material(material: str) -> str:
+def _check_material(material: str, option: str = "--material") -> str:
+    from drivers.sim.preset_file import is_preset_file, load_preset_file
+
+    if is_preset_file(material):
+        try:
+            load_preset_file(material)
+        except ValueError as exc:
+            raise UserInputError(f"{option}: {exc}") from None
+        return material
     if material not in _MATERIALS:
         raise UserInputError(
             f"--material: must be one of {', '.join(_MATERIALS)}, got {material!r}"
@@ -94,8 +104,11 @@ def twi_definition(field: str | None, frame: str | None) -> tuple[str, str]:
 def sweep(
     ctx: typer.Context,
     material: Annotated[
-        str, typer.Option(help="Twin preset: dragonskin or ecoflex.")
+        str, typer.Option(help="Twin preset: dragonskin, ecoflex or a preset file (.yaml).")
     ] = "dragonskin",
+    preset: Annotated[
+        Path | None, typer.Option(help="A preset file (tentacle twin fit) instead of --material.")
+    ] = None,
     amplitudes: Annotated[
         str, typer.Option(help="Amplitudes in degrees: --amplitudes 10 20 30.")
     ] = "10,20,30",
@@ -125,6 +138,8 @@ def sweep(
     Values in --json are SI (``tip_deflection_rad``, ``amplitude_rad``); the table and the
     plot show angles in degrees.
     """
+    if preset is not None:
+        material = _check_material(str(preset), "--preset")
     _check_material(material)
     field, frame = twi_definition(twi_field, twi_frame)
     amps = parse_amplitudes(amplitudes, list(ctx.args))
@@ -281,7 +296,7 @@ def sweep_figure(
 def dataset(
     out: Annotated[Path, typer.Option(help="Dataset file to write (.npz).")],
     material: Annotated[
-        str, typer.Option(help="Twin preset: dragonskin or ecoflex.")
+        str, typer.Option(help="Twin preset: dragonskin, ecoflex or a preset file (.yaml).")
     ] = "dragonskin",
     duration: Annotated[
         float | None, typer.Option(help="Seconds to record (default 100, or 40 with --test).")
@@ -334,3 +349,6 @@ def dataset(
         typer.echo(json.dumps(summary))
     else:
         err.print(f"wrote {path} ({summary['samples']} samples, {summary['frames']} frames)")
+
+
+app.command()(fit)
