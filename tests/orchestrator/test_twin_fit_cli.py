@@ -2,8 +2,9 @@
 Dragon Skin twin with stiffness, drag and servo lag perturbed), the fit from its stored
 trials, and the fitted preset run as a first-class twin (a campaign on ``sim://fitted.yaml``
 and ``tentacle twin sweep --preset``); a preset file through ``tentacle twin dataset`` and a
-campaign on the compiled firmware (``simavr://hidden.yaml``). The truth is the hidden preset's values and the
-hidden twin's own noise-free metrics; bad preset files exit 2 naming the field."""
+campaign on the compiled firmware (``simavr://hidden.yaml``). The truth is the hidden
+preset's values and the hidden twin's own noise-free metrics; bad preset files exit 2
+naming the field."""
 
 from __future__ import annotations
 
