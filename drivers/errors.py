@@ -17,6 +17,11 @@ class ProtocolError(RigError):
     """The device sent something the protocol does not allow (malformed or unexpected reply)."""
 
 
+class CalibrationMismatchError(ProtocolError):
+    """The calibration states a value the device itself reports otherwise (IDENTIFY):
+    not a link fault, a setting to change."""
+
+
 class VersionMismatchError(ProtocolError):
     """The device speaks another protocol version than this driver."""
 

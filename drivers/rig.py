@@ -28,6 +28,7 @@ gone the device's watchdog parks it (docs/protocol.md).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import math
 import threading
@@ -76,7 +77,13 @@ class SerialRig:
         *,
         length_m: float = 0.22,
         channels: tuple[str, ...] = PRESSURE_CHANNELS,
+        adc_bits_from_device: bool | None = None,
     ) -> None:
+        # What the device reports of itself (its ADC width) is taken from IDENTIFY unless the
+        # caller states it: by default when no calibration is given.
+        self._adc_from_device = (
+            calibration is None if adc_bits_from_device is None else (adc_bits_from_device)
+        )
         self.calibration = calibration or RigCalibration()
         self.limits = limits or SafetyLimits()
         self.settings = settings or RigSettings()
@@ -144,6 +151,9 @@ class SerialRig:
             ident = p.unpack_identity(data)
         except ValueError as exc:
             raise ProtocolError(f"malformed IDENTIFY reply: {exc}") from exc
+        if self._adc_from_device:
+            pressure = dataclasses.replace(self.calibration.pressure, adc_bits=ident.adc_bits)
+            self.calibration = dataclasses.replace(self.calibration, pressure=pressure)
         check_identity(ident, self.channels, self.calibration, self.settings)
         self.identity = ident
         return ident

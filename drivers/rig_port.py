@@ -17,7 +17,13 @@ from serial.serialutil import SerialException
 
 from drivers import protocol as p
 from drivers.calibration import RigCalibration
-from drivers.errors import PortBusyError, PortLostError, ProtocolError, VersionMismatchError
+from drivers.errors import (
+    CalibrationMismatchError,
+    PortBusyError,
+    PortLostError,
+    ProtocolError,
+    VersionMismatchError,
+)
 from drivers.rig_settings import RigSettings, SerialLike
 
 READ_TIMEOUT_S = 0.05  # the reader thread's read timeout: how fast it notices a stop
@@ -81,9 +87,10 @@ def check_identity(
             f"this rig is configured for {len(channels)} {channels}"
         )
     if ident.adc_bits != calibration.pressure.adc_bits:
-        raise ProtocolError(
-            f"device ADC has {ident.adc_bits} bits but the pressure calibration assumes "
-            f"{calibration.pressure.adc_bits}: counts would convert to wrong kPa"
+        raise CalibrationMismatchError(
+            f"device ADC has {ident.adc_bits} bits (its IDENTIFY) but the calibration states "
+            f"pressure.adc_bits {calibration.pressure.adc_bits}: counts would convert to wrong "
+            "kPa; leave adc_bits out to take the device's width"
         )
     if settings.sample_rate_hz > ident.max_rate_hz:
         raise ProtocolError(

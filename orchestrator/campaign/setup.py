@@ -158,6 +158,7 @@ def open_rig(config: CampaignConfig) -> SerialRig:
         limits=limits,
         settings=settings,
         length_m=config.length_m,
+        adc_bits_from_device=config.rig.calibration.pressure.adc_bits is None,
     )
 
 
@@ -168,10 +169,13 @@ def connect_rig(config: CampaignConfig, where: str) -> SerialRig:
     trial; refusing the campaign here (exit 2) stores nothing, so fixing the port and
     running again starts it cleanly.
     """
-    from drivers.errors import RigError
+    from drivers.errors import CalibrationMismatchError, RigError
 
     try:
         return open_rig(config)
+    except CalibrationMismatchError as exc:
+        line = line_of(config, ("rig", "calibration"))
+        raise UserInputError(f"{where}{line}: rig.calibration: {exc}") from None
     except RigError as exc:
         line = line_of(config, ("rig", "port"))
         raise UserInputError(

@@ -347,10 +347,10 @@ def _estimator_without_torch(config: Any) -> Any:
 
 def _check_rig(config: Any) -> dict[str, Any]:
     """Identify, tare and stream one second at rest (amplitude 0: the servo stays parked)."""
-    from drivers.errors import RigError
+    from drivers.errors import CalibrationMismatchError, RigError
     from drivers.waveform import Waveform
     from orchestrator.campaign.runner import open_rig
-    from orchestrator.errors import RigCheckFailed
+    from orchestrator.errors import RigCheckFailed, UserInputError
 
     try:
         rig = open_rig(config)
@@ -363,6 +363,8 @@ def _check_rig(config: Any) -> dict[str, Any]:
             rig.park()
         finally:
             rig.close()
+    except CalibrationMismatchError as exc:
+        raise UserInputError(f"rig.calibration: {exc}") from None
     except RigError as exc:
         raise RigCheckFailed(f"rig {config.rig.port}: {type(exc).__name__}: {exc}") from None
     q = rec.quality

@@ -90,8 +90,8 @@ def identity(version: int = 1, bits: int = 12) -> bytes:
     return bytes([version, bits]) + (2000).to_bytes(2, "little") + b"\x03\x02p1\x02p2\x02p3\x04fw-t"
 
 
-def handshake() -> list[bytes]:
-    return [ack(0x01, 0, 0, identity()), ack(0x03, 1, 1)]
+def handshake(bits: int = 12) -> list[bytes]:
+    return [ack(0x01, 0, 0, identity(bits=bits)), ack(0x03, 1, 1)]
 
 
 def test_handshake_sends_identify_then_set_rate_bytes() -> None:
@@ -114,8 +114,16 @@ def test_wrong_protocol_version_is_refused_and_port_closed() -> None:
 
 def test_adc_bits_unlike_the_calibration_are_refused() -> None:
     port = ScriptedPort([ack(0x01, 0, 0, identity(bits=10))])
-    with pytest.raises(ProtocolError, match="10 bits"):
-        SerialRig(port, settings=FAST)
+    with pytest.raises(ProtocolError, match=r"10 bits .* states pressure\.adc_bits 12"):
+        SerialRig(port, RigCalibration(), settings=FAST)
+
+
+def test_adc_bits_not_stated_are_taken_from_the_device() -> None:
+    port = ScriptedPort([*handshake(bits=10)])
+    with SerialRig(port, settings=FAST) as rig:
+        assert rig.calibration.pressure.adc_bits == 10
+        # 10-bit full scale: 1023 counts are 5 V, i.e. (1 + 0.095) / 0.009 kPa (datasheet).
+        assert rig.calibration.pressure.to_kpa(1023) == pytest.approx(1.095 / 0.009)
 
 
 def test_nak_becomes_device_error_with_code_name() -> None:
