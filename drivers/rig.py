@@ -183,6 +183,14 @@ class SerialRig:
         kpa = tuple(float(v) for v in self.calibration.pressure.to_kpa(pressure))
         return TareResult(float(load), kpa)
 
+    def use_load_scale(self, counts_per_newton: float) -> None:
+        """Convert load counts with this scale from now on (the tare's offset is kept)."""
+        if not (math.isfinite(counts_per_newton) and counts_per_newton > 0):
+            raise ValueError(f"counts_per_newton must be finite and > 0, got {counts_per_newton!r}")
+        load = dataclasses.replace(self.calibration.load, counts_per_newton=counts_per_newton)
+        self.calibration = dataclasses.replace(self.calibration, load=load)
+        self._load_cal = dataclasses.replace(self._load_cal, counts_per_newton=counts_per_newton)
+
     def park(self) -> None:
         """Stop any wave and move the servo to neutral (0 rad)."""
         self._command(p.Msg.PARK)

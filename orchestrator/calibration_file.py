@@ -93,6 +93,8 @@ def warnings_for(
 ) -> list[str]:
     """What a campaign should be told about this rig's calibration in ``path``."""
     rigs = read(path)
+    if not rigs:
+        return [f"{path}: no calibration file there (`tentacle rig calibrate PORT --file ...`)"]
     if identity not in rigs:
         others = ", ".join(repr(k) for k in rigs) or "none"
         return [f"{path}: no calibration for this rig ({identity!r}); the file has {others}"]
@@ -103,3 +105,32 @@ def warnings_for(
             f"{path}: this rig's calibration is {age:.0f} days old (max_age_days {max_age_days:g})"
         ]
     return []
+
+
+def campaign_path(config: Any) -> Path | None:
+    """The campaign's ``rig.calibration_file``, relative to the campaign file; or None."""
+    if config.rig.calibration_file is None:
+        return None
+    path = Path(config.rig.calibration_file).expanduser()
+    if not path.is_absolute() and config.source is not None:
+        path = Path(config.source).parent / path
+    return path
+
+
+def for_campaign(
+    config: Any, identity: Any, now: dt.datetime | None = None
+) -> tuple[float | None, list[str]]:
+    """The counts per newton the campaign should use from its calibration file (None: keep
+    its own) and the warnings to print; ValueError naming the file for a damaged one."""
+    path = campaign_path(config)
+    if path is None:
+        return None, []
+    key = identity_key(identity)
+    rigs = read(path)
+    now = now or dt.datetime.now(dt.UTC)
+    notes = warnings_for(path, key, now, config.rig.calibration_max_age_days)
+    if config.rig.calibration.load.counts_per_newton is not None:
+        return None, notes  # the campaign file states it: that wins
+    load = rigs.get(key, {}).get("steps", {}).get("load", {})
+    cpn = load.get("counts_per_newton")
+    return (float(cpn) if isinstance(cpn, int | float) and cpn > 0 else None), notes

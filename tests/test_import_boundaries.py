@@ -75,8 +75,9 @@ def _heavy_modules_after(argv: list[str], cwd: Path) -> tuple[int, list[str]]:
         ["twin", "--help"],
         ["enqueue", "lab", "--frequency", "2", "--amplitude-deg", "20", "--db", "results.db"],
         ["approve", "lab", "--db", "results.db"],
+        ["rig", "calibrate", "sim://dragonskin?seed=1", "--step", "servo", "--yes", "--json"],
     ],
-    ids=["check", "results-list", "twin-help", "enqueue", "approve"],
+    ids=["check", "results-list", "twin-help", "enqueue", "approve", "rig-calibrate"],
 )
 def test_light_commands_do_not_import_torch(argv: list[str], tmp_path: Path) -> None:
     rc, heavy = _heavy_modules_after(argv, tmp_path)

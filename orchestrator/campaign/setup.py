@@ -128,10 +128,12 @@ def build_proposer(config: CampaignConfig) -> Proposer:
 def open_rig(config: CampaignConfig) -> SerialRig:
     """The rig driver from the campaign's rig section (a real or a ``sim://`` port).
 
-    The constructor opens the port and does the handshake (identify, version, rate).
+    The constructor opens the port and does the handshake (identify, version, rate); the
+    load cell's scale then comes from ``rig.calibration_file`` when the file has this rig's.
     """
     from drivers.limits import SafetyLimits
     from drivers.rig import RigSettings, SerialRig
+    from orchestrator import calibration_file
 
     lim = config.rig.limits
     limits = SafetyLimits.from_degrees(
@@ -152,7 +154,7 @@ def open_rig(config: CampaignConfig) -> SerialRig:
         max_dropped_fraction=config.rig.recording.max_dropped_fraction,
         max_gap_s=config.rig.recording.max_gap_s,
     )
-    return SerialRig(
+    rig = SerialRig(
         config.rig.port,
         calibration=config.rig.calibration.to_rig_calibration(),
         limits=limits,
@@ -160,6 +162,14 @@ def open_rig(config: CampaignConfig) -> SerialRig:
         length_m=config.length_m,
         adc_bits_from_device=config.rig.calibration.pressure.adc_bits is None,
     )
+    try:
+        scale, _notes = calibration_file.for_campaign(config, rig.identity)
+    except ValueError as exc:
+        rig.close()
+        raise UserInputError(f"rig.calibration_file: {exc}") from None
+    if scale is not None:
+        rig.use_load_scale(scale)
+    return rig
 
 
 def connect_rig(config: CampaignConfig, where: str) -> SerialRig:
@@ -172,7 +182,9 @@ def connect_rig(config: CampaignConfig, where: str) -> SerialRig:
     from drivers.errors import CalibrationMismatchError, RigError
 
     try:
-        return open_rig(config)
+        rig = open_rig(config)
+        warn_calibration(config, rig.identity)
+        return rig
     except CalibrationMismatchError as exc:
         line = line_of(config, ("rig", "calibration"))
         raise UserInputError(f"{where}{line}: rig.calibration: {exc}") from None
@@ -182,6 +194,19 @@ def connect_rig(config: CampaignConfig, where: str) -> SerialRig:
             f"{where}{line}: rig.port: cannot open the rig at {config.rig.port!r}: {exc} "
             "(check the cable and the port name; `tentacle check FILE --rig` tests it)"
         ) from None
+
+
+def warn_calibration(config: CampaignConfig, identity: object) -> None:
+    """``warning:`` lines for a calibration file that is old or belongs to another rig."""
+    from orchestrator import calibration_file
+    from orchestrator.console.terminal import warning
+
+    try:
+        _scale, notes = calibration_file.for_campaign(config, identity)
+    except ValueError:
+        return  # open_rig refused it already
+    for note in notes:
+        warning(f"rig.calibration_file: {note}")
 
 
 def check_before_start(config: CampaignConfig, estimator: Estimator, where: str) -> str | None:

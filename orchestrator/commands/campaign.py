@@ -350,12 +350,14 @@ def _check_rig(config: Any) -> dict[str, Any]:
     from drivers.errors import CalibrationMismatchError, RigError
     from drivers.waveform import Waveform
     from orchestrator.campaign.runner import open_rig
+    from orchestrator.campaign.setup import warn_calibration
     from orchestrator.errors import RigCheckFailed, UserInputError
 
     try:
         rig = open_rig(config)
         try:
             ident = rig.identify()
+            warn_calibration(config, ident)
             rig.tare(trial_index=0)
             rec = rig.run(
                 Waveform(1.0, 0.0, 0.0, warmup_cycles=0, measured_cycles=1), trial_index=0

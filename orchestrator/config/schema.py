@@ -131,6 +131,9 @@ class RigConfig(ConfigModel):
     limits: LimitsConfig = LimitsConfig()
     timeouts: TimeoutsConfig = TimeoutsConfig()
     recording: RecordingRuleConfig = RecordingRuleConfig()
+    # Written by `tentacle rig calibrate` (docs/firmware.md, section 3); relative to the file.
+    calibration_file: PlainName | None = Field(default=None, min_length=1)
+    calibration_max_age_days: float = Field(default=30.0, gt=0, le=36_500)
 
     @field_validator("port")
     @classmethod
