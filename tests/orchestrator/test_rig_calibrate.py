@@ -123,3 +123,7 @@ def test_a_mass_on_a_simulator_and_an_unknown_step_are_refused(
     code, _, err = run(capsys, "rig", "calibrate", "/dev/null-rig", "--yes", "--step", "load")
     assert code == 2 and "--mass-g: needed" in err
     assert not file.exists()
+    file.write_text("rigs: [unclosed", encoding="utf-8")
+    code, _, err = run(capsys, "rig", "calibrate", "sim://dragonskin", "--yes", "--file", str(file))
+    assert code == 2 and "--file:" in err and "not a calibration file" in err
+    assert file.read_text(encoding="utf-8") == "rigs: [unclosed"  # left as it was
