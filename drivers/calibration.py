@@ -13,7 +13,7 @@ simulated firmware's sensor models (units -> counts) cannot disagree.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -72,6 +72,11 @@ class LoadCellCalibration:
     def tared(self, offset_counts: float) -> LoadCellCalibration:
         return LoadCellCalibration(self.counts_per_newton, float(offset_counts))
 
+    def with_scale(self, counts_per_newton: float) -> LoadCellCalibration:
+        if not (math.isfinite(counts_per_newton) and counts_per_newton > 0):
+            raise ValueError(f"counts_per_newton must be finite and > 0, got {counts_per_newton!r}")
+        return LoadCellCalibration(float(counts_per_newton), self.offset_counts)
+
 
 @dataclass(frozen=True)
 class ServoCalibration:
@@ -95,3 +100,7 @@ class RigCalibration:
     pressure: PressureCalibration = PressureCalibration()
     load: LoadCellCalibration = LoadCellCalibration()
     servo: ServoCalibration = ServoCalibration()
+
+    def with_adc_bits(self, adc_bits: int) -> RigCalibration:
+        """The same calibration for an ADC of ``adc_bits`` (the width the device reports)."""
+        return replace(self, pressure=replace(self.pressure, adc_bits=int(adc_bits)))

@@ -28,7 +28,6 @@ gone the device's watchdog parks it (docs/protocol.md).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
 import math
 import threading
@@ -77,13 +76,9 @@ class SerialRig:
         *,
         length_m: float = 0.22,
         channels: tuple[str, ...] = PRESSURE_CHANNELS,
-        adc_bits_from_device: bool | None = None,
+        adc_bits_from_device: bool = False,
     ) -> None:
-        # What the device reports of itself (its ADC width) is taken from IDENTIFY unless the
-        # caller states it: by default when no calibration is given.
-        self._adc_from_device = (
-            calibration is None if adc_bits_from_device is None else (adc_bits_from_device)
-        )
+        self._adc_from_device = adc_bits_from_device or calibration is None
         self.calibration = calibration or RigCalibration()
         self.limits = limits or SafetyLimits()
         self.settings = settings or RigSettings()
@@ -151,9 +146,8 @@ class SerialRig:
             ident = p.unpack_identity(data)
         except ValueError as exc:
             raise ProtocolError(f"malformed IDENTIFY reply: {exc}") from exc
-        if self._adc_from_device:
-            pressure = dataclasses.replace(self.calibration.pressure, adc_bits=ident.adc_bits)
-            self.calibration = dataclasses.replace(self.calibration, pressure=pressure)
+        if self._adc_from_device:  # what the device reports of itself is never assumed
+            self.calibration = self.calibration.with_adc_bits(ident.adc_bits)
         check_identity(ident, self.channels, self.calibration, self.settings)
         self.identity = ident
         return ident
@@ -178,18 +172,14 @@ class SerialRig:
         load, *pressure = p.TARE_ACK_STRUCT.unpack(data)
         if not all(math.isfinite(v) for v in (load, *pressure)):
             raise ProtocolError(f"TARE reply holds non-finite values {load, pressure}")
-        self._load_cal = self.calibration.load.tared(load)
+        self._load_cal = self._load_cal.tared(load)
         self._tared = True
         kpa = tuple(float(v) for v in self.calibration.pressure.to_kpa(pressure))
         return TareResult(float(load), kpa)
 
     def use_load_scale(self, counts_per_newton: float) -> None:
-        """Convert load counts with this scale from now on (the tare's offset is kept)."""
-        if not (math.isfinite(counts_per_newton) and counts_per_newton > 0):
-            raise ValueError(f"counts_per_newton must be finite and > 0, got {counts_per_newton!r}")
-        load = dataclasses.replace(self.calibration.load, counts_per_newton=counts_per_newton)
-        self.calibration = dataclasses.replace(self.calibration, load=load)
-        self._load_cal = dataclasses.replace(self._load_cal, counts_per_newton=counts_per_newton)
+        """Convert load counts with this scale from now on (``calibration`` is as given)."""
+        self._load_cal = self._load_cal.with_scale(counts_per_newton)  # a tare keeps it
 
     def park(self) -> None:
         """Stop any wave and move the servo to neutral (0 rad)."""
