@@ -76,7 +76,9 @@ class SerialRig:
         *,
         length_m: float = 0.22,
         channels: tuple[str, ...] = PRESSURE_CHANNELS,
+        adc_bits_from_device: bool = False,
     ) -> None:
+        self._adc_from_device = adc_bits_from_device or calibration is None
         self.calibration = calibration or RigCalibration()
         self.limits = limits or SafetyLimits()
         self.settings = settings or RigSettings()
@@ -144,6 +146,8 @@ class SerialRig:
             ident = p.unpack_identity(data)
         except ValueError as exc:
             raise ProtocolError(f"malformed IDENTIFY reply: {exc}") from exc
+        if self._adc_from_device:  # what the device reports of itself is never assumed
+            self.calibration = self.calibration.with_adc_bits(ident.adc_bits)
         check_identity(ident, self.channels, self.calibration, self.settings)
         self.identity = ident
         return ident
@@ -168,10 +172,14 @@ class SerialRig:
         load, *pressure = p.TARE_ACK_STRUCT.unpack(data)
         if not all(math.isfinite(v) for v in (load, *pressure)):
             raise ProtocolError(f"TARE reply holds non-finite values {load, pressure}")
-        self._load_cal = self.calibration.load.tared(load)
+        self._load_cal = self._load_cal.tared(load)
         self._tared = True
         kpa = tuple(float(v) for v in self.calibration.pressure.to_kpa(pressure))
         return TareResult(float(load), kpa)
+
+    def use_load_scale(self, counts_per_newton: float) -> None:
+        """Convert load counts with this scale from now on (``calibration`` is as given)."""
+        self._load_cal = self._load_cal.with_scale(counts_per_newton)  # a tare keeps it
 
     def park(self) -> None:
         """Stop any wave and move the servo to neutral (0 rad)."""
