@@ -3,14 +3,16 @@ answers on it.
 
 A device path is opened with pyserial's ``exclusive=True`` (an ``flock``), so a second
 process cannot drive the same servo: it gets :class:`~drivers.errors.PortBusyError` before
-a byte is sent. URL handlers (``sim://``, ``socket://``) have no such lock to take.
+a byte is sent. URL handlers (``sim://``, ``socket://``) have no such lock to take. A
+``usb:SERIAL`` port is looked up by its USB serial number (:mod:`drivers.usb_port`) at every
+(re)open, so a replug that renames the device is followed.
 """
 
 from __future__ import annotations
 
 import contextlib
 import time
-from typing import Any
+from typing import Any, cast
 
 import serial
 from serial.serialutil import SerialException
@@ -25,6 +27,7 @@ from drivers.errors import (
     VersionMismatchError,
 )
 from drivers.rig_settings import RigSettings, SerialLike
+from drivers.usb_port import is_usb_port, resolve_usb_port
 
 READ_TIMEOUT_S = 0.05  # the reader thread's read timeout: how fast it notices a stop
 
@@ -32,9 +35,10 @@ READ_TIMEOUT_S = 0.05  # the reader thread's read timeout: how fast it notices a
 def open_port(port: str | SerialLike, baudrate: int) -> tuple[Any, str]:
     """The open port and the name it goes by; ``port`` is a URL, a device path or a port."""
     if isinstance(port, str):
-        lock = {} if "://" in port else {"exclusive": True}
+        path = resolve_usb_port(port) if is_usb_port(port) else port
+        lock = {} if "://" in path else {"exclusive": True}
         try:
-            opened = serial.serial_for_url(port, baudrate=baudrate, timeout=READ_TIMEOUT_S, **lock)
+            opened = serial.serial_for_url(path, baudrate=baudrate, timeout=READ_TIMEOUT_S, **lock)
         except (SerialException, ValueError) as exc:
             if "exclusively lock" in str(exc):  # pyserial's flock(LOCK_EX | LOCK_NB) failed
                 raise PortBusyError(port) from exc
@@ -51,7 +55,10 @@ def open_port(port: str | SerialLike, baudrate: int) -> tuple[Any, str]:
 
 
 def reopen(port: SerialLike, settings: RigSettings, source: str) -> None:
-    """Reopen a vanished port with exponential backoff, or raise PortLostError."""
+    """Reopen a vanished port with exponential backoff, or raise PortLostError.
+
+    A ``usb:SERIAL`` source is looked up again before each try: the board may come back under
+    another name."""
     deadline = time.monotonic() + settings.reconnect_budget_s
     delay = settings.reconnect_backoff_s
     last: Exception | None = None
@@ -59,9 +66,11 @@ def reopen(port: SerialLike, settings: RigSettings, source: str) -> None:
         with contextlib.suppress(SerialException, OSError):
             port.close()
         try:
+            if is_usb_port(source):
+                cast(Any, port).port = resolve_usb_port(source)  # closed: sets the path only
             port.open()
             return
-        except (SerialException, OSError) as exc:
+        except (SerialException, OSError, PortLostError) as exc:
             last = exc
         if time.monotonic() + delay > deadline:
             raise PortLostError(

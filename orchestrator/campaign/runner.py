@@ -232,6 +232,24 @@ def run_file(
     )
 
 
+def already_started(path: str | Path, db_url: str | None = None) -> bool:
+    """Whether the results database already holds the campaign of this file: what a service's
+    restart (``tentacle run FILE --resume-if-started``, docs/quickstart-real-rig.md) asks
+    before it starts the campaign or resumes it. A database that does not exist yet holds none.
+    """
+    from orchestrator.store.store import Store, StoreError
+
+    config = load_campaign(path)
+    try:
+        store = Store.open(db_url or config.database, create=False, readonly=True)
+    except StoreError:
+        return False
+    try:
+        return store.get_campaign(config.name) is not None
+    finally:
+        store.close()
+
+
 def resume_named(
     name: str,
     *,
@@ -290,6 +308,7 @@ __all__ = [
     "TrialRefused",
     "TrialResult",
     "TrialTiming",
+    "already_started",
     "build_proposer",
     "build_search_space",
     "campaign_estimator_hash",

@@ -108,6 +108,14 @@ def run(
         str | None,
         typer.Option("--rig", help="this worker's rig port (overrides rig.port)", metavar="PORT"),
     ] = None,
+    resume_if_started: Annotated[
+        bool,
+        typer.Option(
+            "--resume-if-started",
+            help="start the campaign, or resume it if the database has it already (what a "
+            "service runs after a reboot: tentacle service install)",
+        ),
+    ] = False,
 ) -> None:
     """Run a campaign: propose, run the trial, estimate, score, store, until the budget.
 
@@ -129,6 +137,13 @@ def run(
     for option, value in (("--worker", worker), ("--rig", rig)):
         if value is not None:
             check_name(value, option)
+    if resume_if_started:
+        if resume:
+            raise UserInputError("--resume-if-started already resumes: give one of the two")
+        from orchestrator.campaign.runner import already_started
+
+        resume = already_started(file, _url(db))
+        extend = extend and resume
     if extend and not resume:
         raise UserInputError("--extend only applies with --resume (to continue a campaign)")
     from orchestrator.campaign.worker import run_worker_file, worker_mode

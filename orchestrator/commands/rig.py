@@ -180,3 +180,35 @@ def _print(key: str, file: Path, values: dict[str, dict[str, Any]]) -> None:
     columns = [Column("step", justify="left"), Column("value", justify="left"), Column("", 1)]
     print_table(table_console(), f"calibration of {key}", columns, rows)
     say(f"written to {file} (raw data: {file.with_suffix('.npz')})")
+
+
+@app.command()
+def ports(
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
+) -> None:
+    """List the serial ports this machine sees, with the usb:SERIAL name to put in rig.port.
+
+    A rig named by its USB serial number (``port: usb:SERIAL``) is found again when a replug
+    or a reboot gives it another device name (docs/quickstart-real-rig.md).
+
+    Example:
+
+      tentacle rig ports
+    """
+    from drivers.usb_port import serial_ports
+    from orchestrator.console.table_fit import Column, print_table
+
+    seen = serial_ports()
+    if json_out:
+        typer.echo(json.dumps([{**vars(s), "usb_name": s.usb_name} for s in seen]))
+        return
+    if not seen:
+        say("no serial ports seen (is the board plugged in and its driver loaded?)")
+        return
+    columns = [
+        Column("device", justify="left"),
+        Column("port: (campaign file)", justify="left"),
+        Column("description", justify="left"),
+    ]
+    rows = [[s.device, s.usb_name or "(no serial number)", s.description] for s in seen]
+    print_table(table_console(), "serial ports", columns, rows)

@@ -124,7 +124,7 @@ class RecordingRuleConfig(ConfigModel):
 
 
 class RigConfig(ConfigModel):
-    port: PlainName = Field(min_length=1)  # `sim://dragonskin?seed=1`, `/dev/ttyACM0`, `COM3`
+    port: PlainName = Field(min_length=1)  # `sim://dragonskin?seed=1`, `/dev/ttyACM0`, `usb:SERIAL`
     baud: int = Field(default=1_000_000, gt=0)  # 16 MHz / 16 exactly: docs/firmware.md
     sample_rate_hz: float = Field(default=1000.0, gt=0, le=100_000)
     calibration: CalibrationConfig = CalibrationConfig()
@@ -147,6 +147,10 @@ class RigConfig(ConfigModel):
             from drivers.sim.protocol_simavr import parse_simavr_url
 
             parse_simavr_url(value)
+        elif value.startswith("usb:"):
+            from drivers.usb_port import usb_serial
+
+            usb_serial(value)
         return value
 
     @field_validator("sample_rate_hz")
