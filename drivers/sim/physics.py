@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -197,9 +198,30 @@ def build_chain(
 
 @njit(cache=True)
 def _rhs(
-    phi, dphi, beta, dbeta, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths, out, work
+    phi,
+    dphi,
+    beta,
+    dbeta,
+    a,
+    bmat,
+    diag_inertia,
+    madd,
+    k,
+    c,
+    gsig,
+    cd,
+    cf,
+    lengths,
+    flow,
+    out,
+    work,
 ):
     """Angular accelerations into ``out``; returns the axial (-y) fluid force (thrust, N).
+
+    ``flow`` (m/s) is a uniform stream along +y, root to tip: what the tentacles of a body
+    swimming toward -y at that speed meet. Drag and skin friction see the velocity relative
+    to it; the reactive (added-mass) force is still water's (Lighthill's convective terms
+    are left out: docs/twin-calibration.md, "The swimming robot").
 
     ``work`` is an (n+10, n) scratch array so the kernel allocates nothing per call.
     """
@@ -306,11 +328,14 @@ def _rhs(
             sji = sphi[j] * cphi[i] - cphi[j] * sphi[i]
             vroot += lengths[i] * cij * dphi[i]
             vt += lengths[i] * sji * dphi[i]
+        # The stream (0, flow) in the link's normal n = (-cos, -sin) and tangent e = (-sin, cos).
+        vn_flow = -flow * sphi[j]
+        vt -= flow * cphi[j]
         fn_sum = 0.0
         ft_sum = 0.0
         for p in range(2):
             sigma = gsig[j, p]
-            vn = vroot + sigma * dphi[j]
+            vn = vroot + sigma * dphi[j] - vn_flow
             fn = -cd[j, p] * abs(vn) * vn
             fn_sum += fn
             ft_sum -= cf[j, p] * abs(vt) * vt
@@ -357,7 +382,23 @@ def _rhs(
 
 @njit(cache=True)
 def integrate(
-    phi0, dphi0, beta, dbeta, nsub, dt, a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths
+    phi0,
+    dphi0,
+    beta,
+    dbeta,
+    nsub,
+    dt,
+    a,
+    bmat,
+    diag_inertia,
+    madd,
+    k,
+    c,
+    gsig,
+    cd,
+    cf,
+    lengths,
+    flow,
 ):
     """RK4 over ``len(beta)`` substeps of ``dt``; the base is linear within a substep.
 
@@ -381,7 +422,7 @@ def integrate(
     p2 = np.empty(n)
     v2 = np.empty(n)
     acc = np.empty(n)
-    args = (a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths)
+    args = (a, bmat, diag_inertia, madd, k, c, gsig, cd, cf, lengths, flow)
     b_last = beta[0]
     db_last = dbeta[0]
     for s in range(steps):
@@ -420,8 +461,8 @@ def integrate(
     return phi_out, dphi_out, thrust_out
 
 
-def kernel_args(chain: Chain) -> tuple[NDArray[np.float64], ...]:
-    """The constant arrays the kernel takes, in its argument order."""
+def kernel_args(chain: Chain, flow_m_s: float = 0.0) -> tuple[Any, ...]:
+    """The constant arrays the kernel takes, in its argument order, and the stream (m/s)."""
     a = chain.lever
     bmat = a.T @ np.diag(chain.mass) @ a
     return (
@@ -435,6 +476,7 @@ def kernel_args(chain: Chain) -> tuple[NDArray[np.float64], ...]:
         chain.drag_coef.copy(),
         chain.friction_coef.copy(),
         chain.lengths.copy(),
+        float(flow_m_s),
     )
 
 

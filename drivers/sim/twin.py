@@ -182,19 +182,7 @@ class Twin:
         if not np.all(np.isfinite(cmd)):
             raise ValueError("commanded_rad holds NaN or infinite values")
         ch = self.chain if chain is None else chain
-        nsub = self.substeps(sample_rate_hz, chain)
-        dt = 1.0 / (sample_rate_hz * nsub)
-        p = self.params
-        # The firmware updates the goal once per sample; the servo runs at the substep rate.
-        goal = np.repeat(cmd[:-1], nsub)
-        beta, dbeta = servo_track(
-            goal,
-            dt,
-            gain_per_s=p.servo_gain_per_s,
-            max_speed_rad_s=p.servo_max_speed_rad_s,
-            max_accel_rad_s2=p.servo_max_accel_rad_s2,
-            theta0_rad=float(cmd[0]),
-        )
+        beta, dbeta, nsub, dt = self.servo_motion(cmd, sample_rate_hz, chain)
         n = ch.n
         phi_start = np.full(n, float(cmd[0])) if phi0 is None else np.asarray(phi0, dtype=float)
         dphi_start = np.zeros(n) if dphi0 is None else np.asarray(dphi0, dtype=float)
@@ -203,6 +191,26 @@ class Twin:
         )
         servo = np.append(beta[::nsub], beta[-1] + dbeta[-1] * dt)
         return servo, phi, dphi, thrust
+
+    def servo_motion(
+        self, commanded_rad: NDArray[np.float64], sample_rate_hz: float, chain: physics.Chain | None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], int, float]:
+        """The servo's angle and rate at every RK4 substep for a command held per sample:
+        ``(beta, dbeta, substeps per sample, substep dt)``."""
+        nsub = self.substeps(sample_rate_hz, chain)
+        dt = 1.0 / (sample_rate_hz * nsub)
+        p = self.params
+        # The firmware updates the goal once per sample; the servo runs at the substep rate.
+        goal = np.repeat(commanded_rad[:-1], nsub)
+        beta, dbeta = servo_track(
+            goal,
+            dt,
+            gain_per_s=p.servo_gain_per_s,
+            max_speed_rad_s=p.servo_max_speed_rad_s,
+            max_accel_rad_s2=p.servo_max_accel_rad_s2,
+            theta0_rad=float(commanded_rad[0]),
+        )
+        return beta, dbeta, nsub, dt
 
     # ------------------------------------------------------------------ trials
 
@@ -371,12 +379,14 @@ class Twin:
         warmup_cycles: int = 3,
         measured_cycles: int = 6,
         sample_rate_hz: float = 1000.0,
+        offset_rad: float = 0.0,
     ) -> dict[str, float]:
         """Noise-free metrics of a triangle wave: ``twi``, ``tip_deflection``, ``thrust_mean``
         under the project's default definition, plus every candidate (twin_metrics.py)."""
         wave = Waveform(
             float(frequency_hz),
             float(amplitude_rad),
+            float(offset_rad),
             warmup_cycles=warmup_cycles,
             measured_cycles=measured_cycles,
         )

@@ -46,6 +46,29 @@ LeaseGraceOpt = Annotated[
 ]
 
 
+WorkerOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--worker",
+        help="join the campaign as one of several workers under this name (default "
+        "host:port; docs/multi-rig.md)",
+        metavar="NAME",
+    ),
+]
+RigPortOpt = Annotated[
+    str | None,
+    typer.Option("--rig", help="this worker's rig port (overrides rig.port)", metavar="PORT"),
+]
+ResumeIfStartedOpt = Annotated[
+    bool,
+    typer.Option(
+        "--resume-if-started",
+        help="start the campaign, or resume it if the database has it already (what a "
+        "service runs after a reboot: tentacle service install)",
+    ),
+]
+
+
 def _url(db: str | None) -> str | None:
     """A plain path means an SQLite file, as for ``tentacle results --db``."""
     if db is None:
@@ -95,27 +118,9 @@ def run(
     db: DbOpt = None,
     allow_estimator_change: AllowEstimatorOpt = False,
     lease_grace: LeaseGraceOpt = 60.0,
-    worker: Annotated[
-        str | None,
-        typer.Option(
-            "--worker",
-            help="join the campaign as one of several workers under this name (default "
-            "host:port; docs/multi-rig.md)",
-            metavar="NAME",
-        ),
-    ] = None,
-    rig: Annotated[
-        str | None,
-        typer.Option("--rig", help="this worker's rig port (overrides rig.port)", metavar="PORT"),
-    ] = None,
-    resume_if_started: Annotated[
-        bool,
-        typer.Option(
-            "--resume-if-started",
-            help="start the campaign, or resume it if the database has it already (what a "
-            "service runs after a reboot: tentacle service install)",
-        ),
-    ] = False,
+    worker: WorkerOpt = None,
+    rig: RigPortOpt = None,
+    resume_if_started: ResumeIfStartedOpt = False,
 ) -> None:
     """Run a campaign: propose, run the trial, estimate, score, store, until the budget.
 
