@@ -234,6 +234,13 @@ def test_fit_affine_recovers_any_q_property(
     s = np.sort(rng.uniform(0.0, 1.0, n - 1))
     s = np.r_[s[np.r_[np.diff(s) > 1e-3, s[-1] < 1.0 - 1e-3]], 1.0]  # distinct, ends at the tip
     pts = np.array([quad_point(q1, q2, si, stretch * L) for si in s])
+    # A tight curl sampled by a few points: its polyline can be under half the body, which
+    # fit_affine refuses by contract (points in millimetres, or not covering the body).
+    polyline = np.hypot(*np.diff(np.vstack([[0.0, 0.0], pts]), axis=0).T).sum()
+    if not 0.5 <= polyline / L <= 2.0:
+        with pytest.raises(ValueError, match="arc length"):
+            fit_affine(pts, L)
+        return
     np.testing.assert_allclose(fit_affine(pts, L), [q1, q2], atol=1e-7)
 
 
