@@ -260,6 +260,15 @@ async def _http_error(request: Request, exc: Exception) -> Response:
     return _page("error.html", status_code=exc.status_code, message=exc.detail)
 
 
+async def _database_down(request: Request, exc: Exception) -> Response:
+    """The database stopped answering mid-request (PostgreSQL down, the file replaced or
+    damaged): 503, saying so, never a 500; the next poll tries again."""
+    message = f"the results database is not answering ({type(exc).__name__}); retrying"
+    if request.url.path.startswith("/api/"):
+        return JSONResponse({"error": message}, status_code=503, headers={"Retry-After": "5"})
+    return _page("error.html", status_code=503, message=message)
+
+
 def create_app(
     db: ReadOnlyDatabase, token: str | None = None, hosts: list[str] | None = None
 ) -> Any:
@@ -268,7 +277,18 @@ def create_app(
     ``hosts`` are the Host names it answers to (``security.allowed_hosts``; default the
     loopback names); any other Host header is 400 (DNS rebinding, see ``security``)."""
     dashboard = Dashboard(db)
-    app = Starlette(routes=dashboard.routes(), exception_handlers={HTTPException: _http_error})
+    from sqlalchemy.exc import DBAPIError
+
+    from orchestrator.store.errors import DatabaseUnavailable, StoreError
+
+    handlers = {
+        HTTPException: _http_error,
+        # The Store's names for a database that failed a read or went away mid-request.
+        StoreError: _database_down,
+        DatabaseUnavailable: _database_down,
+        DBAPIError: _database_down,  # a query outside the Store's guard
+    }
+    app = Starlette(routes=dashboard.routes(), exception_handlers=handlers)
     trusted = TrustedHostMiddleware(
         app, allowed_hosts=hosts or list(LOOPBACK_NAMES), www_redirect=False
     )
