@@ -70,7 +70,10 @@ class PortBusyError(PortLostError):
 
 
 class DeviceError(RigError):
-    """The device reported an error (an ERROR frame, or a NAK refusing a command)."""
+    """The device reported an error (an ERROR frame, or a NAK refusing a command).
+    ``recording``: the (invalid) recording of a wave the error cut short, where there is one."""
+
+    recording: object | None = None
 
     def __init__(self, code: int, name: str, text: str) -> None:
         super().__init__(f"device error {code} ({name}): {text}")
@@ -93,3 +96,18 @@ class SafetyLimitError(RigError):
         self.value = value
         self.allowed = allowed
         self.unit = unit
+
+
+class EmergencyStopError(DeviceError):
+    """The rig's emergency-stop input is (or was) asserted (device error ESTOP, protocol v2):
+    the wave ended, the servo parked, and the device refuses a wave until it is released."""
+
+
+class ServoStallError(DeviceError):
+    """The servo did not follow its goal (device error STALL, protocol v2): the wave ended and
+    the servo parked."""
+
+
+class DeviceCapabilityError(RigError):
+    """A wave asks for what the connected device cannot do (a shape or the sync output of
+    protocol version 2 on a version-1 board, say); raised before anything is sent."""

@@ -17,12 +17,13 @@ from __future__ import annotations
 import binascii
 import struct
 from dataclasses import dataclass
-from enum import IntEnum
+from enum import IntEnum, IntFlag
 from typing import NamedTuple
 
 import numpy as np
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
+SUPPORTED_VERSIONS = (1, 2)  # the host also drives an already-flashed version-1 board
 SYNC = b"\xa5\x5a"
 HEADER_SIZE = 6  # sync(2) len(1) type(1) seq(2)
 CRC_SIZE = 2
@@ -33,6 +34,7 @@ WATCHDOG_S = 1.0  # the device parks the servo after this long without a valid h
 TARE_SAMPLES_DEFAULT = 500
 MAX_TEXT = 200  # ERROR/NAK text bytes; keeps every frame under MAX_PAYLOAD
 MEAS_NOT_AVAILABLE = 0xFFFF  # DATA meas_counts when the device measures no servo angle
+POSITION_NOT_AVAILABLE = -(2**31)  # DATA position (v2) when the device has no position channel
 
 
 class Msg(IntEnum):
@@ -66,6 +68,8 @@ class ErrorCode(IntEnum):
     SENSOR_FAULT = 18
     OVERRUN = 19  # the device's transmit buffer overflowed: samples were lost
     INTERNAL = 21  # the firmware could not carry the command out (text says why)
+    ESTOP = 22  # v2: the emergency-stop input is asserted: wave ended, servo parked, FAULT
+    STALL = 23  # v2: the servo did not follow its goal (stalled): wave ended, servo parked
 
 
 class DeviceState(IntEnum):
@@ -84,6 +88,33 @@ class WaveEnd(IntEnum):
     PARKED = 2
     WATCHDOG = 3
     FAULT = 4
+    ESTOP = 5  # v2: the emergency-stop input
+    STALL = 6  # v2: the servo stalled
+
+
+class Shape(IntEnum):
+    """START_WAVE ``shape`` (v2); the names are drivers.waveform.SHAPES in this order."""
+
+    TRIANGLE = 0
+    SINE = 1
+    ASYMMETRIC = 2
+
+
+class Capability(IntFlag):
+    """IDENTIFY ``capabilities`` bits (v2)."""
+
+    SHAPES = 0x01  # sine and asymmetric triangle (the triangle is always played)
+    SYNC_OUTPUT = 0x02  # the camera sync LED
+    ESTOP_INPUT = 0x04  # the emergency-stop input
+    STALL_DETECTION = 0x08  # the servo stall check from its potentiometer
+    POSITION = 0x10  # the position channel (DATA ``position``)
+
+
+class SampleFlag(IntFlag):
+    """DATA ``flags`` bits (v2)."""
+
+    SYNC = 0x01  # the sync output was lit during this sample
+    ESTOP = 0x02  # the emergency-stop input was asserted at this sample
 
 
 class Frame(NamedTuple):
@@ -189,7 +220,9 @@ class FrameParser:
 
 # ---- payloads -------------------------------------------------------------------------
 
-DATA_STRUCT = struct.Struct("<IHH3Hi")  # t_us, cmd counts, meas counts, p1..p3, load
+# DATA: version 2 (23 bytes) is version 1's 18 with ``flags u8`` and ``position i32`` added.
+DATA_STRUCT = struct.Struct("<IHH3HiBi")  # t_us, cmd, meas, p1..p3, load, flags, position
+DATA_V1_STRUCT = struct.Struct("<IHH3Hi")  # version 1: t_us, cmd, meas, p1..p3, load
 # The same DATA payload as a numpy record, to read (the host) or write (the simulated
 # firmware) a whole wave's samples at once; the one definition of the sample's layout.
 DATA_FIELDS: list[tuple[str, str] | tuple[str, str, tuple[int, ...]]] = [
@@ -198,15 +231,23 @@ DATA_FIELDS: list[tuple[str, str] | tuple[str, str, tuple[int, ...]]] = [
     ("meas", "<u2"),
     ("p", "<u2", (3,)),
     ("load", "<i4"),
+    ("flags", "u1"),
+    ("position", "<i4"),
 ]
 DATA_DTYPE = np.dtype(DATA_FIELDS)
+# A version-1 sample becomes a version-2 one with these bytes appended (no flags, no position).
+DATA_V1_PADDING = struct.pack("<Bi", 0, POSITION_NOT_AVAILABLE)
 # A whole DATA frame: the header (sync, len, type, seq), the payload, the CRC.
 DATA_FRAME_DTYPE = np.dtype(
     [("sync", "<u2"), ("len", "u1"), ("type", "u1"), ("seq", "<u2"), *DATA_FIELDS, ("crc", "<u2")]
 )
 assert DATA_DTYPE.itemsize == DATA_STRUCT.size
+assert DATA_V1_STRUCT.size + len(DATA_V1_PADDING) == DATA_STRUCT.size
 assert DATA_FRAME_DTYPE.itemsize == OVERHEAD + DATA_STRUCT.size
-START_WAVE_STRUCT = struct.Struct("<fffHHI")  # f Hz, A rad, offset rad, warmup, measured, tag
+# START_WAVE: f Hz, A rad, offset rad, warmup, measured, tag (v1), then shape, rise
+# fraction, sync_every (v2).
+START_WAVE_V1_STRUCT = struct.Struct("<fffHHI")
+START_WAVE_STRUCT = struct.Struct("<fffHHIBfH")
 START_ACK_STRUCT = struct.Struct("<II")  # t0_us of sample 0, number of samples
 TARE_STRUCT = struct.Struct("<IH")  # tag, samples
 TARE_ACK_STRUCT = struct.Struct("<f3f")  # mean load counts, mean pressure counts
@@ -215,6 +256,23 @@ ACK_HEAD = struct.Struct("<BH")  # command type, command seq
 STATUS_STRUCT = struct.Struct("<BBIHIIHH")
 WAVE_DONE_STRUCT = struct.Struct("<IIIB")  # tag, samples generated, t_end_us, reason
 IDENT_HEAD = struct.Struct("<BBHB")  # version, adc bits, max rate Hz, channel count
+IDENT_TAIL = struct.Struct("<BB")  # v2, after the firmware id: capabilities, servos
+# Each command's payload size (a v2 device; docs/protocol.md section 4).
+COMMAND_PAYLOAD_SIZE: dict[int, int] = {
+    Msg.IDENTIFY: 0,
+    Msg.TARE: TARE_STRUCT.size,
+    Msg.SET_RATE: RATE_STRUCT.size,
+    Msg.START_WAVE: START_WAVE_STRUCT.size,
+    Msg.STOP: 0,
+    Msg.PARK: 0,
+    Msg.STATUS: 0,
+    Msg.HEARTBEAT: 0,
+}
+
+
+def data_size(version: int) -> int:
+    """The DATA payload's size a device of protocol ``version`` sends."""
+    return DATA_V1_STRUCT.size if version == 1 else DATA_STRUCT.size
 
 
 @dataclass(frozen=True)
@@ -224,6 +282,8 @@ class Identity:
     max_rate_hz: int
     channels: tuple[str, ...]
     firmware: str
+    capabilities: int = 0  # Capability bits (v2; 0 for a version-1 device)
+    servos: int = 1  # servo outputs driven with the same wave (v2)
 
 
 @dataclass(frozen=True)
@@ -246,6 +306,9 @@ class WaveStart:
     warmup_cycles: int
     measured_cycles: int
     tag: int
+    shape: int = Shape.TRIANGLE  # v2
+    rise_fraction: float = 0.5  # v2: shape 2's rising share of the period
+    sync_every: int = 0  # v2: 0 no sync, else the sync output lit at samples 0, N, 2N, ...
 
 
 @dataclass(frozen=True)
@@ -277,7 +340,10 @@ def pack_identity(ident: Identity) -> bytes:
     )
     for name in ident.channels:
         out += _short_str(name)
-    return out + _short_str(ident.firmware)
+    out += _short_str(ident.firmware)
+    if ident.protocol_version >= 2:
+        out += IDENT_TAIL.pack(ident.capabilities, ident.servos)
+    return out
 
 
 def unpack_identity(data: bytes) -> Identity:
@@ -290,7 +356,12 @@ def unpack_identity(data: bytes) -> Identity:
         name, pos = _read_str(data, pos)
         channels.append(name)
     firmware, pos = _read_str(data, pos)
-    return Identity(version, bits, rate, tuple(channels), firmware)
+    if version != 2:  # version 1 ends here; another is refused by its number (VersionMismatch)
+        return Identity(version, bits, rate, tuple(channels), firmware)
+    if len(data) < pos + IDENT_TAIL.size:
+        raise ValueError("IDENTIFY reply of version 2 lacks its capabilities and servos")
+    caps, servos = IDENT_TAIL.unpack_from(data, pos)
+    return Identity(version, bits, rate, tuple(channels), firmware, caps, servos)
 
 
 def pack_status(s: DeviceStatus) -> bytes:
@@ -315,16 +386,19 @@ def unpack_status(data: bytes) -> DeviceStatus:
     return DeviceStatus(DeviceState(st), err, up, servo, sent, rej, rate, wd)
 
 
-def pack_wave_start(w: WaveStart) -> bytes:
-    return START_WAVE_STRUCT.pack(
-        w.frequency_hz, w.amplitude_rad, w.offset_rad, w.warmup_cycles, w.measured_cycles, w.tag
-    )
+def pack_wave_start(w: WaveStart, version: int = PROTOCOL_VERSION) -> bytes:
+    """START_WAVE's payload; ``version`` 1 (20 bytes) carries no shape, rise fraction or sync."""
+    head = (w.frequency_hz, w.amplitude_rad, w.offset_rad, w.warmup_cycles, w.measured_cycles)
+    if version == 1:
+        return START_WAVE_V1_STRUCT.pack(*head, w.tag)
+    return START_WAVE_STRUCT.pack(*head, w.tag, w.shape, w.rise_fraction, w.sync_every)
 
 
-def unpack_wave_start(data: bytes) -> WaveStart:
-    if len(data) != START_WAVE_STRUCT.size:
-        raise ValueError(f"START_WAVE must be {START_WAVE_STRUCT.size} bytes, got {len(data)}")
-    return WaveStart(*START_WAVE_STRUCT.unpack(data))
+def unpack_wave_start(data: bytes, version: int = PROTOCOL_VERSION) -> WaveStart:
+    layout = START_WAVE_V1_STRUCT if version == 1 else START_WAVE_STRUCT
+    if len(data) != layout.size:
+        raise ValueError(f"START_WAVE must be {layout.size} bytes, got {len(data)}")
+    return WaveStart(*layout.unpack(data))
 
 
 def pack_wave_done(d: WaveDone) -> bytes:

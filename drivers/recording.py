@@ -70,6 +70,10 @@ class Recording:
     quality: RecordingQuality = field(default_factory=RecordingQuality)
     truth: GroundTruth | None = None
     source: str = ""  # e.g. the port URL, for provenance
+    # Protocol v2's per-sample DATA flags (bit 0 sync output lit, bit 1 e-stop asserted) and
+    # position-channel counts; None where they carry nothing (no flag set; no position).
+    sample_flags: NDArray[np.uint8] | None = None  # (n,)
+    position_counts: NDArray[np.int32] | None = None  # (n,)
 
     def __post_init__(self) -> None:
         n = self.t_s.shape[0]
@@ -81,6 +85,9 @@ class Recording:
             "pressure_counts": (n, len(self.channels)),
             "load_counts": (n,),
         }
+        for name in ("sample_flags", "position_counts"):
+            if getattr(self, name) is not None:
+                shapes[name] = (n,)
         if self.t_s.ndim != 1:
             raise ValueError(f"Recording.t_s must be 1-D, got shape {self.t_s.shape}")
         for name, expected in shapes.items():

@@ -7,18 +7,12 @@ thread sends commands and waits on the replies with timeouts. Real-time work, th
 the sampling clock, stays on the device; the Recording is built from the device's own
 timestamps.
 
-Faults are kept apart and each reported, never turned into quiet numbers:
-
-- a stall (no frame within ``stall_timeout_s``) is counted and makes the trial invalid;
-  silence past ``stall_abort_s`` raises :class:`StallError`;
-- corrupt data (bad CRC or framing) is skipped by the parser, which resynchronises and
-  counts it; the samples it cost are counted as dropped;
-- dropped frames: a trial missing more than ``max_dropped_fraction`` of its samples, or
-  with a run of lost samples longer than ``max_gap_s``, is invalid, with the reason (the
-  thresholds come from a measurement: docs/protocol.md, "What counts as a valid
-  recording");
-- a vanished port is reopened with exponential backoff; a trial it interrupted is returned
-  invalid; past ``reconnect_budget_s`` :class:`PortLostError` is raised.
+Faults are kept apart and each reported, never turned into quiet numbers: a stall (no
+frame within ``stall_timeout_s``) makes the trial invalid, silence past ``stall_abort_s``
+raises :class:`StallError`; corrupt data is skipped and counted, the samples it cost as
+dropped; a trial missing too many samples, or too long a run of them, is invalid with the
+reason (docs/protocol.md, "What counts as a valid recording"); a vanished port is reopened
+with backoff, past ``reconnect_budget_s`` :class:`PortLostError` is raised.
 
 The servo is parked on every exit path of :meth:`SerialRig.run` and on :meth:`close`
 (also from ``with``): exceptions, KeyboardInterrupt, normal ends. Where the port itself is
@@ -41,13 +35,14 @@ from serial.serialutil import SerialException
 
 from drivers import protocol as p
 from drivers.calibration import RigCalibration
-from drivers.errors import DeviceError, ProtocolError, ReaderFailedError, RigError, StallError
+from drivers.errors import ProtocolError, ReaderFailedError, RigError, StallError
 from drivers.limits import SafetyLimits
 from drivers.recording import PRESSURE_CHANNELS, Recording
 from drivers.rig_link import Capture, RigLink, RigReader
 from drivers.rig_port import check_identity, open_port, reopen
 from drivers.rig_recording import build_recording, end_reasons, longest_gap
 from drivers.rig_settings import RigSettings, SerialLike, TareResult, check_trial_index
+from drivers.rig_wave import device_error, raise_if_cut, wave_start
 from drivers.waveform import Waveform
 
 log = logging.getLogger(__name__)
@@ -150,6 +145,7 @@ class SerialRig:
             self.calibration = self.calibration.with_adc_bits(ident.adc_bits)
         check_identity(ident, self.channels, self.calibration, self.settings)
         self.identity = ident
+        self._link.data_size = p.data_size(ident.protocol_version)
         return ident
 
     def status(self) -> p.DeviceStatus:
@@ -195,19 +191,25 @@ class SerialRig:
         trial_index: int = 0,
         *,
         abort_check: Callable[[], None] | None = None,
+        sync_every: int = 0,
     ) -> Recording:
         """Play ``waveform`` and record it. The servo is parked however this returns.
 
         ``abort_check`` is called on every pass of the wait for data (at least twice per
         heartbeat interval) and stops the wave by raising: the caller's own abort flag is
         honoured mid-wave even where the exception its signal handler raised was lost.
+        ``sync_every`` N > 0 lights the device's sync output at samples 0, N, 2N, ...
+        (protocol v2; the recording's ``sample_flags`` show where). A wave cut by the
+        emergency stop or a servo stall raises EmergencyStopError / ServoStallError, the
+        recording (invalid, its reasons saying so) in the error's ``recording``.
         """
         check_trial_index(trial_index)
         self.check_waveform(waveform)  # before anything goes on the wire
         if self._closed:
             raise RigError("run() on a closed rig")
+        start, version = wave_start(waveform, trial_index, sync_every, self.identity)
         try:
-            recording = self._run(waveform, trial_index, abort_check)
+            recording = self._run(waveform, start, version, abort_check)
         except BaseException:
             self._park_quietly()
             raise
@@ -239,16 +241,12 @@ class SerialRig:
     # ---- the trial --------------------------------------------------------------------
 
     def _run(
-        self, waveform: Waveform, trial_index: int, abort_check: Callable[[], None] | None
+        self,
+        waveform: Waveform,
+        start: p.WaveStart,
+        version: int,
+        abort_check: Callable[[], None] | None,
     ) -> Recording:
-        start = p.WaveStart(
-            waveform.frequency_hz,
-            waveform.amplitude_rad,
-            waveform.offset_rad,
-            waveform.warmup_cycles,
-            waveform.measured_cycles,
-            int(trial_index),
-        )
         parser = self._link.parser
         crc0, resync0, reconnect0 = parser.crc_errors, parser.resyncs, self.reconnects
         capture = Capture(start.tag)
@@ -256,7 +254,7 @@ class SerialRig:
             self._link.capture = capture
             self._link.device_errors.clear()
         try:
-            ack = self._command(p.Msg.START_WAVE, p.pack_wave_start(start))
+            ack = self._command(p.Msg.START_WAVE, p.pack_wave_start(start, version))
             if len(ack) != p.START_ACK_STRUCT.size:
                 raise ProtocolError(f"START_WAVE reply of {len(ack)} bytes")
             t0_us, n_expected = p.START_ACK_STRUCT.unpack(ack)
@@ -266,7 +264,7 @@ class SerialRig:
                 self._link.capture = None
         errors = list(self._link.device_errors)
         reasons += end_reasons(capture.done, errors, stalls, self.settings.stall_timeout_s)
-        return self._build(
+        recording = self._build(
             waveform,
             capture,
             t0_us,
@@ -277,6 +275,8 @@ class SerialRig:
             resyncs=parser.resyncs - resync0,
             reconnects=self.reconnects - reconnect0,
         )
+        raise_if_cut(capture.done, errors, recording)
+        return recording
 
     def _watch(
         self, capture: Capture, n_expected: int, abort_check: Callable[[], None] | None
@@ -305,8 +305,7 @@ class SerialRig:
                 return ["the port vanished mid-trial and came back: wave aborted"], stalls
             fatal = [e for e in errors if e[0] not in (p.ErrorCode.OVERRUN,)]
             if fatal and capture.done is None:
-                code, text = fatal[0]
-                raise DeviceError(code, p.error_name(code), text)
+                raise device_error(*fatal[0])
             now = time.monotonic()
             if now >= next_beat:
                 self._send(p.Msg.HEARTBEAT)
@@ -406,7 +405,7 @@ class SerialRig:
                     code, text = p.unpack_error(data)
                 except ValueError as exc:
                     raise ProtocolError(f"malformed NAK to {msg.name}: {exc}") from exc
-                raise DeviceError(code, p.error_name(code), f"{msg.name} refused: {text}")
+                raise device_error(code, f"{msg.name} refused: {text}")
             return data
         self._check_reader()
         raise StallError(

@@ -61,6 +61,7 @@ class RigLink(threaded.Protocol):
         self.capture: Capture | None = None
         self.frames_lost = 0  # device sequence gaps over the session (any frame type)
         self.protocol_errors = 0  # CRC-valid frames of unknown type or bad size
+        self.data_size = p.DATA_STRUCT.size  # the DATA payload the device sends (IDENTIFY)
         self.reader_cpu_s = 0.0
         self._last_device_seq: int | None = None
         self._cpu0 = 0.0
@@ -124,10 +125,12 @@ class RigLink(threaded.Protocol):
 
     def _on_data(self, f: p.Frame, now: float) -> None:
         cap = self.capture
-        if len(f.payload) != p.DATA_DTYPE.itemsize:
+        if len(f.payload) != self.data_size:
             self.protocol_errors += 1
         elif cap is not None and cap.done is None:
             cap.data += f.payload
+            if self.data_size == p.DATA_V1_STRUCT.size:  # a version-1 sample, as a v2 one
+                cap.data += p.DATA_V1_PADDING
             cap.received += 1
             cap.last_data_wall = now
 

@@ -79,7 +79,7 @@ def check_identity(
     settings: RigSettings,
 ) -> None:
     """Refuse a device whose protocol version or layout this rig cannot read."""
-    if ident.protocol_version != p.PROTOCOL_VERSION:
+    if ident.protocol_version not in p.SUPPORTED_VERSIONS:
         raise VersionMismatchError(ident.protocol_version, p.PROTOCOL_VERSION)
     if len(ident.channels) != len(channels):
         raise ProtocolError(

@@ -137,7 +137,12 @@ def build_recording(
         reasons=tuple(reasons),
         **counts,
     )
+    flags, position = arr["flags"], arr["position"]
     return Recording(
+        sample_flags=flags.astype(np.uint8) if flags.any() else None,
+        position_counts=(
+            position.astype(np.int32) if (position != p.POSITION_NOT_AVAILABLE).any() else None
+        ),
         t_s=t_s.astype(np.float64),
         commanded_angle_rad=commanded,
         measured_angle_rad=measured,

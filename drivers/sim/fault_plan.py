@@ -30,13 +30,24 @@ class FaultPlan:
     stall_for_s: float = 1.0  # wall seconds of silence; the samples in it are lost
     disconnect_after_s: float | None = None
     reconnect_after_s: float | None = None  # wall seconds until the port can be reopened
+    estop_after_s: float | None = None  # the e-stop input asserted (protocol v2)
+    estop_for_s: float = 1.0  # wall seconds it stays asserted
+    jam_after_s: float | None = None  # the servo jams where it is: the stall check fires
 
     def __post_init__(self) -> None:
         for name in ("garbage", "drop"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v < 1.0):
                 raise ValueError(f"FaultPlan.{name} must be in [0, 1), got {v!r}")
-        for name in ("stall_after_s", "stall_for_s", "disconnect_after_s", "reconnect_after_s"):
+        for name in (
+            "stall_after_s",
+            "stall_for_s",
+            "disconnect_after_s",
+            "reconnect_after_s",
+            "estop_after_s",
+            "estop_for_s",
+            "jam_after_s",
+        ):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and 0.0 <= v <= MAX_FAULT_S):
                 raise ValueError(f"FaultPlan.{name} must be in [0, {MAX_FAULT_S:g}] s, got {v!r}")

@@ -1,22 +1,19 @@
 """The rig's microcontroller, in Python: the wire protocol of docs/protocol.md on the twin.
 
 This is the device end of the link, as the firmware on the board would implement it: it
-parses host frames, runs the state machine (PARKED, IDLE, WAVE), streams DATA frames at the
-sample rate while a wave plays, parks the servo when the host falls silent (the watchdog),
-and injects the faults a simulated port is asked for. The plant is the twin: a wave's
-sensor signals come from ``twin.run_waveform`` and are converted to counts with the same
+parses host frames, runs the state machine (PARKED, IDLE, WAVE, FAULT), streams DATA frames
+at the sample rate while a wave plays, parks the servo when the host falls silent (the
+watchdog), on the emergency stop or a servo stall (drivers.sim.wave_events), and injects
+the faults a simulated port is asked for. The plant is the twin: a wave's sensor signals
+come from ``twin.run_waveform`` and are converted to counts with the same
 ``RigCalibration`` the host uses to convert them back.
 
 Clocks. ``realtime=False`` (the default) makes device time virtual while a wave plays:
-samples are produced as fast as the host reads them, stamped ``t0 + k / rate``. Anything
-the host lives through on its own clock is kept on the wall clock in both modes: the
-watchdog (the host's silence), a stall's silence and a disconnection's absence.
-
-Faults are placed on the *stream clock*, the device seconds of samples produced since the
-port was first opened, so a fault hits the same sample whatever the host did in between;
-garbage and drops are drawn per wave from ``(seed, tag, attempt)``. Only the sample stream
-(DATA frames) is corrupted or dropped; replies to commands are not, so a faulty session can
-still be configured (command retries are exercised with scripted byte streams instead).
+samples are produced as fast as the host reads them, stamped ``t0 + k / rate``; the
+watchdog, a stall's silence and a disconnection stay on the wall clock in both modes.
+Faults sit on the *stream clock* (device seconds of samples produced since the port was
+first opened); garbage and drops are drawn per wave from ``(seed, tag, attempt)``; only the
+DATA frames are corrupted or dropped, never the replies (docs/protocol.md, section 8).
 """
 
 from __future__ import annotations
@@ -32,14 +29,19 @@ from drivers.calibration import RigCalibration
 from drivers.recording import GroundTruth
 from drivers.sim.fault_plan import FaultPlan, fault_positions
 from drivers.sim.plant_types import Plant, PlantRun
-from drivers.waveform import Waveform
+from drivers.sim.wave_events import (
+    CAPABILITIES,
+    Cut,
+    cut_of,
+    sample_at,
+    sample_flags,
+    tare_means,
+    wave_of,
+)
 
-FIRMWARE_ID = "tentacle-sim-fw 1.0"
+FIRMWARE_ID = "tentacle-sim-fw 2.0"
 MAX_RATE_HZ = 2000
-# The firmware's own last line of defence, far outside any sane request; the host's
-# SafetyLimits are the real limits.
-HARD_MAX_EXCURSION_RAD = math.radians(90.0)
-HARD_MAX_FREQUENCY_HZ = 20.0
+_REFUSED_IN_FAULT = (p.Msg.TARE, p.Msg.SET_RATE, p.Msg.START_WAVE)  # the e-stop held
 CHUNK_SAMPLES = 256  # samples generated per refill in virtual time
 
 DATA_FRAME_SIZE = p.DATA_FRAME_DTYPE.itemsize  # the layout is drivers.protocol's
@@ -57,6 +59,7 @@ class _Wave:
         t0_us: int,
         rng: np.random.Generator,
         faults: FaultPlan,
+        events: tuple[int | None, int | None] = (None, None),
     ) -> None:
         self.start = start
         self.truth = run.truth
@@ -66,13 +69,17 @@ class _Wave:
         self.offsets_us = np.rint(np.arange(self.n) * (1e6 / rate_hz)).astype(np.int64)
         self.cmd = cal.servo.to_counts(run.commanded_angle_rad).astype(np.uint16)
         self.meas = cal.servo.to_counts(run.servo_angle_rad).astype(np.uint16)
+        # Where the e-stop (events[0]) or a stall after a jam (events[1]) ends it early.
+        self.cut: Cut | None = cut_of(self.cmd, self.meas, rate_hz, *events)
+        self.n_play = self.n if self.cut is None else self.cut.last + 1
+        self.flags = sample_flags(self.n, start.sync_every, self.cut)
         self.pressure = np.clip(np.asarray(run.pressure_counts), 0, 0xFFFF).astype(np.uint16)
         self.load = np.asarray(run.load_counts).astype(np.int32)
         self.next = 0  # next sample index to produce
         self.drop = rng.random(self.n) < faults.drop if faults.drop > 0 else None
         self.garbage_pos = fault_positions(rng, self.n * DATA_FRAME_SIZE, faults.garbage)
-        n_garbage = self.garbage_pos.shape[0]
-        self.garbage_xor = np.asarray(rng.integers(1, 256, size=n_garbage, dtype=np.uint8))
+        n_hit = self.garbage_pos.shape[0]
+        self.garbage_xor = np.asarray(rng.integers(1, 256, size=n_hit, dtype=np.uint8))
 
     def last_counts(self) -> int:
         return int(self.cmd[max(self.next - 1, 0)]) if self.n else 0
@@ -103,11 +110,12 @@ class SimFirmware:
         self.stream_s = 0.0  # the stream clock: device seconds of samples produced
         self.truths: dict[int, GroundTruth | None] = {}
         self.boots = 0
-        self._stall_done = False
-        self._disconnect_done = False
+        self._stall_done = self._disconnect_done = False
         self.gone_until: float | None = None  # wall time the port may reopen; inf = never
         self.disconnected = False
         self._attempts: dict[int, int] = {}
+        self._estop_done = self._jam_done = False  # each fires once per port
+        self.estop_until = 0.0  # wall time the e-stop input is released
         self.boot()
 
     # ---- lifecycle --------------------------------------------------------------------
@@ -118,21 +126,16 @@ class SimFirmware:
         self.state = p.DeviceState.PARKED
         self.servo_counts = int(self.cal.servo.center_counts)
         self.rate_hz = 1000
-        self.seq = 0
-        self.frames_sent = 0
-        self.host_rejected = 0
-        self.last_error = 0
+        self.seq = self.frames_sent = self.host_rejected = self.last_error = 0
         self.wave: _Wave | None = None
         self._parser = p.FrameParser()
         self._out = bytearray()
         self._scheduled: list[tuple[float, bytes]] = []
         self._hold_until = 0.0
         self._clock_base_us = 0
-        self._clock_ref = now
-        self._last_host = now
+        self._clock_ref = self._last_host = self._wave_wall0 = now
         self._last_cmd: tuple[int, int] | None = None
         self._last_reply = b""
-        self._wave_wall0 = now
         self.boots += 1
 
     def disconnect(self, now: float) -> None:
@@ -223,6 +226,8 @@ class SimFirmware:
                 self._scheduled = [item for item in self._scheduled if item[0] > now]
                 for _, payload_frame in due:
                     self._out += payload_frame
+        if self.state == p.DeviceState.FAULT and now >= self.estop_until:
+            self.state = p.DeviceState.PARKED  # the e-stop released: it clears by itself
         moving = self.state in (p.DeviceState.WAVE, p.DeviceState.TARING)
         if moving and now - self._last_host > p.WATCHDOG_S:
             self._end_wave(p.WaveEnd.WATCHDOG, now)
@@ -238,9 +243,9 @@ class SimFirmware:
         w = self.wave
         assert w is not None
         if self.realtime:
-            due = min(w.n, int((now - self._wave_wall0) * w.rate_hz) + 1)
+            due = min(w.n_play, int((now - self._wave_wall0) * w.rate_hz) + 1)
         else:
-            due = min(w.n, w.next + max(1, -(-want_bytes // DATA_FRAME_SIZE)))
+            due = min(w.n_play, w.next + max(1, -(-want_bytes // DATA_FRAME_SIZE)))
         f = self.faults
         while w.next < due and not self.disconnected and now >= self._hold_until:
             stop = due
@@ -266,7 +271,7 @@ class SimFirmware:
                 return
             if self._fault_due(f.stall_after_s, self._stall_done):
                 self._stall_done = True
-                lost = min(w.n - w.next, round(f.stall_for_s * w.rate_hz))
+                lost = min(w.n_play - w.next, round(f.stall_for_s * w.rate_hz))
                 # The samples of the stall are built and lost: the sequence moves on.
                 self.seq = (self.seq + lost) & 0xFFFF
                 w.next += lost
@@ -276,8 +281,26 @@ class SimFirmware:
                 self._last_host = max(self._last_host, self._hold_until)
                 return
             break  # no fault is due after all (rounding): produce on the next call
-        if w.next >= w.n and self.state == p.DeviceState.WAVE:
+        if w.next >= w.n_play and self.state == p.DeviceState.WAVE:
+            self._finish(w, now)
+
+    def _finish(self, w: _Wave, now: float) -> None:
+        """The wave's last sample is out: WAVE_DONE; after an e-stop or a stall, parked."""
+        cut = w.cut
+        if cut is None:
             self._end_wave(p.WaveEnd.COMPLETED, now)
+            return
+        self._end_wave(cut.reason, now)
+        if cut.reason == p.WaveEnd.ESTOP:
+            self._estop_done = True
+        else:
+            self._jam_done = True
+        self.last_error = cut.code
+        self._emit(p.Msg.ERROR, p.pack_error(cut.code, cut.text))
+        self._park(now)
+        if cut.reason == p.WaveEnd.ESTOP:
+            self.state = p.DeviceState.FAULT
+            self.estop_until = now + self.faults.estop_for_s
 
     def _fault_due(self, after_s: float | None, done: bool) -> bool:
         return after_s is not None and not done and self.stream_s + 1e-9 >= after_s
@@ -294,6 +317,8 @@ class SimFirmware:
         arr["meas"] = w.meas[k0:k1]
         arr["p"] = w.pressure[k0:k1]
         arr["load"] = w.load[k0:k1]
+        arr["flags"] = w.flags[k0:k1]
+        arr["position"] = p.POSITION_NOT_AVAILABLE  # the tank rig has no position channel
         raw = arr.tobytes()
         crc = p.crc16
         size = DATA_FRAME_SIZE
@@ -383,16 +408,7 @@ class SimFirmware:
 
     def _execute(self, frame: p.Frame, now: float) -> None:
         t, pl = frame.type, frame.payload
-        expected: dict[int, int] = {
-            p.Msg.IDENTIFY: 0,
-            p.Msg.TARE: p.TARE_STRUCT.size,
-            p.Msg.SET_RATE: p.RATE_STRUCT.size,
-            p.Msg.START_WAVE: p.START_WAVE_STRUCT.size,
-            p.Msg.STOP: 0,
-            p.Msg.PARK: 0,
-            p.Msg.STATUS: 0,
-            p.Msg.HEARTBEAT: 0,
-        }
+        expected = p.COMMAND_PAYLOAD_SIZE
         if t not in expected:
             self._nak(frame, p.ErrorCode.UNKNOWN_COMMAND, f"unknown command type 0x{t:02x}")
             return
@@ -400,9 +416,13 @@ class SimFirmware:
             self._nak(frame, p.ErrorCode.BAD_LENGTH, f"payload {len(pl)} != {expected[t]} bytes")
             return
         busy = self.state in (p.DeviceState.WAVE, p.DeviceState.TARING)
-        if t == p.Msg.IDENTIFY:
+        if self.state == p.DeviceState.FAULT and t in _REFUSED_IN_FAULT:
+            self._nak(frame, p.ErrorCode.ESTOP, "emergency stop asserted: release it first")
+        elif t == p.Msg.IDENTIFY:
             bits = self.cal.pressure.adc_bits
-            ident = p.Identity(p.PROTOCOL_VERSION, bits, MAX_RATE_HZ, self.channels, FIRMWARE_ID)
+            ident = p.Identity(
+                p.PROTOCOL_VERSION, bits, MAX_RATE_HZ, self.channels, FIRMWARE_ID, CAPABILITIES, 1
+            )
             self._ack(frame, p.pack_identity(ident))
         elif t in (p.Msg.STATUS, p.Msg.HEARTBEAT):
             self._ack(frame, p.pack_status(self.status(now)))
@@ -427,6 +447,8 @@ class SimFirmware:
             if self.wave is not None:
                 self._end_wave(p.WaveEnd.PARKED, now)
             self._park(now)
+            if now < self.estop_until:  # parked already; the input still holds it in FAULT
+                self.state = p.DeviceState.FAULT
             self._ack(frame)
 
     def _tare(self, frame: p.Frame, now: float, busy: bool) -> None:
@@ -437,27 +459,14 @@ class SimFirmware:
         if samples < 1:
             self._nak(frame, p.ErrorCode.BAD_ARGUMENT, "tare needs at least one sample")
             return
-        duration = samples / self.rate_hz
-        # The rest signal: a zero-amplitude wave of exactly ``samples`` samples, drawn as a
-        # trial index of its own (2**31 + tag) so its noise is not the trial's noise.
-        rest = Waveform(1.0 / duration, 0.0, 0.0, warmup_cycles=0, measured_cycles=1)
-        run = self.plant.run_waveform(rest, float(self.rate_hz), (1 << 31) + tag)
-        load = np.asarray(run.load_counts, dtype=np.float64)[:samples]
-        pressure = np.asarray(run.pressure_counts, dtype=np.float64)[:samples]
+        means = tare_means(self.plant, self.rate_hz, tag, samples)
         self._last_host = max(self._last_host, self.clock())
-        reply = p.encode_frame(
-            p.Msg.ACK,
-            self.seq,
-            p.pack_ack(
-                frame.type,
-                frame.seq,
-                p.TARE_ACK_STRUCT.pack(float(load.mean()), *pressure.mean(axis=0).tolist()),
-            ),
-        )
+        data = p.pack_ack(frame.type, frame.seq, p.TARE_ACK_STRUCT.pack(*means))
+        reply = p.encode_frame(p.Msg.ACK, self.seq, data)
         self.seq = (self.seq + 1) & 0xFFFF
         self.frames_sent += 1
         if self.realtime:
-            self._scheduled.append((now + duration, reply))
+            self._scheduled.append((now + samples / self.rate_hz, reply))
         else:
             self._out += reply
 
@@ -466,22 +475,10 @@ class SimFirmware:
         if busy:
             self._nak(frame, p.ErrorCode.BUSY, "a wave is already playing")
             return
-        values = (ws.frequency_hz, ws.amplitude_rad, ws.offset_rad)
-        if not all(math.isfinite(v) for v in values):
-            self._nak(frame, p.ErrorCode.BAD_ARGUMENT, "non-finite wave parameter")
+        waveform = wave_of(ws)
+        if isinstance(waveform, str):
+            self._nak(frame, p.ErrorCode.BAD_ARGUMENT, waveform)
             return
-        if not 0 < ws.frequency_hz <= HARD_MAX_FREQUENCY_HZ or ws.amplitude_rad < 0:
-            self._nak(frame, p.ErrorCode.BAD_ARGUMENT, "frequency or amplitude out of range")
-            return
-        if abs(ws.offset_rad) + ws.amplitude_rad > HARD_MAX_EXCURSION_RAD:
-            self._nak(frame, p.ErrorCode.BAD_ARGUMENT, "excursion beyond the end stops")
-            return
-        if ws.measured_cycles < 1:
-            self._nak(frame, p.ErrorCode.BAD_ARGUMENT, "measured_cycles must be >= 1")
-            return
-        waveform = Waveform(
-            ws.frequency_hz, ws.amplitude_rad, ws.offset_rad, ws.warmup_cycles, ws.measured_cycles
-        )
         attempt = self._attempts.get(ws.tag, 0)
         self._attempts[ws.tag] = attempt + 1
         run = self.plant.run_waveform(waveform, float(self.rate_hz), ws.tag)
@@ -489,7 +486,12 @@ class SimFirmware:
         now = self.clock()  # the physics took wall time; the host was not silent meanwhile
         self._last_host = now
         t0 = self.device_us(now)
-        self.wave = _Wave(ws, run, self.cal, self.rate_hz, t0, rng, self.faults)
+        f, rate = self.faults, self.rate_hz
+        events = (
+            sample_at(f.estop_after_s, self._estop_done, self.stream_s, rate),
+            sample_at(f.jam_after_s, self._jam_done, self.stream_s, rate),
+        )
+        self.wave = _Wave(ws, run, self.cal, rate, t0, rng, f, events)
         self.truths[ws.tag] = self.wave.truth
         self._wave_wall0 = now
         self.state = p.DeviceState.WAVE

@@ -52,6 +52,9 @@ _FLOAT_OPTIONS = {
     "stall_for": "stall_for_s",
     "disconnect_after": "disconnect_after_s",
     "reconnect_after": "reconnect_after_s",
+    "estop_after": "estop_after_s",
+    "estop_for": "estop_for_s",
+    "jam_after": "jam_after_s",
 }
 _FRACTIONS = ("garbage", "drop")  # fractions of the stream; the rest are seconds
 _POLL_S = 0.002  # how often a blocked read looks at the clock (realtime pacing, stall end)

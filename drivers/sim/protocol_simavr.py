@@ -36,7 +36,7 @@ from serial.serialutil import SerialException
 
 from drivers.recording import GroundTruth
 from drivers.sim.cosim import DEFAULT_ELF, LIBRARY, ROOT
-from drivers.waveform import Waveform
+from drivers.waveform import SHAPES, Waveform
 
 START_TIMEOUT_S = 120.0  # first start imports numpy/scipy/numba and loads the JIT cache
 REPLY_TIMEOUT_S = 30.0
@@ -207,6 +207,7 @@ class Serial(PosixSerial):
             from drivers.sim.twin import Twin
 
             self._twin = Twin.from_preset(self._preset, seed=self._seed)
-        f, a, offset, warmup, measured = wave.tolist()
-        waveform = Waveform(f, a, offset, int(warmup), int(measured))
+        f, a, offset, warmup, measured, shape, rise = wave.tolist()
+        rise = rise if SHAPES[int(shape)] == "asymmetric" else 0.5
+        waveform = Waveform(f, a, offset, int(warmup), int(measured), SHAPES[int(shape)], rise)
         return self._twin.ground_truth(t, servo, phi, thrust, waveform)

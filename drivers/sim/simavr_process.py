@@ -136,6 +136,7 @@ class History:
             thrust=np.asarray(self.thrust)[sel],
             wave=np.array(
                 [s.frequency_hz, s.amplitude_rad, s.offset_rad, s.warmup_cycles, s.measured_cycles]
+                + [s.shape, s.rise_fraction]
             ),
         )
         return buf.getvalue()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Callable
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -42,20 +43,61 @@ def test_worked_example_heartbeat_frame() -> None:
     assert frame.hex() == "a55a0008341243d6"
 
 
-def test_worked_example_data_frame() -> None:
-    # docs/protocol.md, worked example 2: a DATA frame, fields packed by hand.
-    payload = (
+def _v1_sample_by_hand() -> bytes:
+    return (
         (1_000_000).to_bytes(4, "little")
         + (2048).to_bytes(2, "little")
         + (2050).to_bytes(2, "little")
         + b"".join(v.to_bytes(2, "little") for v in (3345, 3346, 3347))
         + (-12345).to_bytes(4, "little", signed=True)
     )
-    assert payload == p.DATA_STRUCT.pack(1_000_000, 2048, 2050, 3345, 3346, 3347, -12345)
+
+
+def test_worked_example_data_frame() -> None:
+    # docs/protocol.md, worked example 5 (version 2): the v1 fields, then flags 0x01 (the
+    # sync output lit) and position INT32_MIN (no position channel), packed by hand.
+    payload = _v1_sample_by_hand() + bytes([0x01]) + bytes([0, 0, 0, 0x80])
+    assert payload == p.DATA_STRUCT.pack(
+        1_000_000, 2048, 2050, 3345, 3346, 3347, -12345, 1, p.POSITION_NOT_AVAILABLE
+    )
     frame = p.encode_frame(p.Msg.DATA, 7, payload)
     assert frame == frame_by_hand(0x82, 7, payload)
-    assert len(frame) == 26
+    assert len(frame) == 31
+    assert frame.hex() == "a55a1782070040420f0000080208110d120d130dc7cfffff0100000080adfe"
+    row = np.frombuffer(payload, dtype=p.DATA_DTYPE)[0]
+    assert (row["flags"], row["position"], row["load"]) == (1, -(2**31), -12345)
+
+
+def test_version_1_data_frame_and_its_padding() -> None:
+    # The version-1 DATA frame (18 bytes), as a v1 board sends it, and the host's padding
+    # that reads it as a v2 sample with no flag and no position.
+    payload = _v1_sample_by_hand()
+    assert payload == p.DATA_V1_STRUCT.pack(1_000_000, 2048, 2050, 3345, 3346, 3347, -12345)
+    frame = p.encode_frame(p.Msg.DATA, 7, payload)
     assert frame.hex() == "a55a1282070040420f0000080208110d120d130dc7cfffffa775"
+    padded = p.DATA_STRUCT.unpack(payload + p.DATA_V1_PADDING)
+    assert padded[-2:] == (0, -(2**31))
+    assert (p.data_size(1), p.data_size(2)) == (18, 23)
+
+
+def test_identify_v2_tail_by_hand() -> None:
+    # version 2, 10 bits, 2000 Hz, 3 channels, id "fw", then capabilities 0x0f and 1 servo
+    raw = bytes([2, 10, 0xD0, 0x07, 3]) + b"\x02p1\x02p2\x02p3" + b"\x02fw" + bytes([0x0F, 1])
+    ident = p.unpack_identity(raw)
+    assert (ident.protocol_version, ident.firmware, ident.capabilities, ident.servos) == (
+        2,
+        "fw",
+        0x0F,
+        1,
+    )
+    assert p.pack_identity(ident) == raw
+    assert ident.capabilities & p.Capability.STALL_DETECTION
+    assert not ident.capabilities & p.Capability.POSITION
+    # A version-1 reply ends with the id: no capabilities, one servo.
+    v1 = p.unpack_identity(raw[:-2].replace(b"\x02", b"\x01", 1))
+    assert (v1.protocol_version, v1.capabilities, v1.servos) == (1, 0, 1)
+    with pytest.raises(ValueError, match="capabilities"):
+        p.unpack_identity(raw[:-2])  # a version-2 reply cut before its tail
 
 
 def test_parser_reads_a_clean_stream_in_order() -> None:
@@ -177,10 +219,24 @@ def test_payload_round_trips() -> None:
 
 
 def test_start_wave_layout_by_hand() -> None:
-    raw = p.pack_wave_start(p.WaveStart(2.0, 0.25, -0.125, 2, 10, 42))
-    assert raw == struct.pack("<f", 2.0) + struct.pack("<f", 0.25) + struct.pack(
-        "<f", -0.125
-    ) + bytes([2, 0, 10, 0, 42, 0, 0, 0])
+    # docs/protocol.md, worked example 3: the v1 fields, then shape 2 (asymmetric triangle),
+    # rise fraction 0.25 and a sync every 100 samples.
+    wave = p.WaveStart(2.0, 0.25, 0.125, 2, 10, 42, p.Shape.ASYMMETRIC, 0.25, 100)
+    v1_part = (
+        struct.pack("<f", 2.0)
+        + struct.pack("<f", 0.25)
+        + struct.pack("<f", 0.125)
+        + bytes([2, 0, 10, 0, 42, 0, 0, 0])
+    )
+    raw = p.pack_wave_start(wave)
+    assert raw == v1_part + bytes([2]) + bytes.fromhex("0000803e") + bytes([100, 0])
+    assert len(raw) == 27 and p.unpack_wave_start(raw) == wave
+    frame = p.encode_frame(p.Msg.START_WAVE, 5, raw)
+    assert frame == frame_by_hand(0x04, 5, raw)
+    assert frame.hex() == "a55a1b04050000000040" "0000803e0000003e02000a002a000000020000803e640093d9"
+    # A version-1 board gets the 20 bytes it knows (shape, rise and sync left out).
+    assert p.pack_wave_start(wave, version=1) == v1_part
+    assert p.unpack_wave_start(v1_part, version=1) == p.WaveStart(2.0, 0.25, 0.125, 2, 10, 42)
 
 
 @pytest.mark.parametrize(
@@ -190,6 +246,7 @@ def test_start_wave_layout_by_hand() -> None:
         (p.unpack_identity, b"\x01\x0c\xd0\x07\x01\x05ab"),  # channel name cut short
         (p.unpack_status, b"\x00" * 5),
         (p.unpack_wave_start, b"\x00" * 19),
+        (p.unpack_wave_start, b"\x00" * 20),  # a v1 payload is not a v2 one
         (p.unpack_wave_done, b"\x00" * 3),
         (p.unpack_ack, b"\x01"),
         (p.unpack_error, b""),

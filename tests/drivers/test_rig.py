@@ -106,8 +106,8 @@ def test_handshake_sends_identify_then_set_rate_bytes() -> None:
 
 
 def test_wrong_protocol_version_is_refused_and_port_closed() -> None:
-    port = ScriptedPort([ack(0x01, 0, 0, identity(version=2))])
-    with pytest.raises(VersionMismatchError, match="version 2"):
+    port = ScriptedPort([ack(0x01, 0, 0, identity(version=3))])
+    with pytest.raises(VersionMismatchError, match="version 3"):
         SerialRig(port, settings=FAST)
     assert not port.is_open
 
@@ -153,7 +153,7 @@ def test_lost_reply_is_recovered_by_a_retry() -> None:
 def _wave_script(t0: int, samples: list[tuple[int, ...]], corrupt: set[int]) -> bytes:
     out = b""
     for k, s in enumerate(samples):
-        frame = bytearray(p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_STRUCT.pack(*s)))
+        frame = bytearray(p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_V1_STRUCT.pack(*s)))
         if k in corrupt:
             frame[9] ^= 0xFF
         out += bytes(frame) + (b"\x00\x11" if k == 1 else b"")  # and some line noise
@@ -325,7 +325,7 @@ def test_no_command_ever_leaves_the_safety_limits(
         )
 
     for frame in starts:
-        ws = p.unpack_wave_start(frame.payload)  # the float32 values as the device reads them
+        ws = p.unpack_wave_start(frame.payload, version=1)  # as the v1 device reads them
         assert within(ws.frequency_hz, ws.amplitude_rad, ws.offset_rad)
     if refused:  # and a refusal is never spurious: the request, or its float32 image, was out
         f32 = [float(np.float32(v)) for v in (f, a, off)]
@@ -339,7 +339,7 @@ def _status(state: p.DeviceState) -> bytes:
 def test_lost_wave_done_is_resolved_by_asking_the_device() -> None:
     t0 = 5000
     samples = b"".join(
-        p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_STRUCT.pack(t0 + 1000 * k, 2048, 2048, 1, 1, 1, 0))
+        p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_V1_STRUCT.pack(t0 + 1000 * k, 2048, 2048, 1, 1, 1, 0))
         for k in range(3)
     )  # and then WAVE_DONE never comes
     port = ScriptedPort(
@@ -363,7 +363,7 @@ def test_lost_wave_done_is_resolved_by_asking_the_device() -> None:
 def test_device_error_mid_wave_raises_and_parks() -> None:
     t0 = 0
     fault = p.encode_frame(p.Msg.ERROR, 4, p.pack_error(17, "servo overload"))
-    data = p.encode_frame(p.Msg.DATA, 3, p.DATA_STRUCT.pack(t0, 2048, 2048, 1, 1, 1, 0))
+    data = p.encode_frame(p.Msg.DATA, 3, p.DATA_V1_STRUCT.pack(t0, 2048, 2048, 1, 1, 1, 0))
     start = ack(0x04, 2, 2, struct.pack("<II", t0, 1000))
     port = ScriptedPort([*handshake(), start + data + fault, ack(0x06, 3, 5), ack(0x06, 4, 6)])
     with SerialRig(port, settings=FAST) as rig, pytest.raises(DeviceError, match="SERVO") as info:

@@ -56,9 +56,11 @@ def test_identify_answers_with_version_and_layout(twin: Twin) -> None:
     cmd, seq, data = ack_of(reply)
     assert (cmd, seq) == (0x01, 0x0102)
     ident = p.unpack_identity(data)
-    assert ident.protocol_version == 1
+    assert ident.protocol_version == 2
     assert ident.adc_bits == twin.calibration.pressure.adc_bits
     assert ident.channels == ("p1", "p2", "p3")
+    # shapes, sync output, e-stop input, stall detection; no position channel; one servo
+    assert (ident.capabilities, ident.servos) == (0x0F, 1)
 
 
 @pytest.mark.parametrize(
