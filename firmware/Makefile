@@ -11,7 +11,7 @@ CC = avr-gcc
 OBJCOPY = avr-objcopy
 SIZE = avr-size
 BUILD = build
-SRC = src/main.c src/frame.c src/hal_$(BOARD).c
+SRC = src/main.c src/frame.c src/wave.c src/hal_$(BOARD).c
 CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -flto -std=gnu11 -Wall -Wextra -Werror \
          -ffunction-sections -fdata-sections -g
 LDFLAGS = -mmcu=$(MCU) -Os -flto -Wl,--gc-sections -lm

@@ -91,6 +91,15 @@ class Harness:
         lib.tsim_triggers.restype = ctypes.c_uint32
         lib.tsim_snoop.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t]
         lib.tsim_snoop.restype = ctypes.c_size_t
+        lib.tsim_set_estop.argtypes = [ctypes.c_int]
+        lib.tsim_sync_rises.argtypes = [ctypes.POINTER(ctypes.c_uint64), ctypes.c_uint32]
+        lib.tsim_sync_rises.restype = ctypes.c_uint32
+        lib.tsim_pulses.argtypes = [
+            ctypes.POINTER(ctypes.c_uint64),
+            ctypes.POINTER(ctypes.c_double),
+            ctypes.c_uint32,
+        ]
+        lib.tsim_pulses.restype = ctypes.c_uint32
         rc = lib.tsim_init(str(elf).encode())
         if rc != 0:
             raise RuntimeError(f"the harness could not start {elf} (code {rc})")
@@ -143,3 +152,20 @@ class Harness:
         """Wire bytes since the last call: 0 host -> device, 1 device -> host."""
         n = self._lib.tsim_snoop(direction, self._snoop, len(self._snoop))
         return self._snoop.raw[:n]
+
+    def set_estop(self, closed: bool) -> None:
+        """Close (assert) or open the emergency-stop switch on D2."""
+        self._lib.tsim_set_estop(1 if closed else 0)
+
+    def sync_rises(self, max_n: int = 8192) -> list[int]:
+        """Cycles at which the sync LED (D7) went on, oldest first."""
+        buf = (ctypes.c_uint64 * max_n)()
+        n = self._lib.tsim_sync_rises(buf, max_n)
+        return list(buf[:n])
+
+    def pulses(self, max_n: int = 8192) -> list[tuple[int, float]]:
+        """The servo pulses on D9: (rising edge in cycles, width in us), oldest first."""
+        rises = (ctypes.c_uint64 * max_n)()
+        widths = (ctypes.c_double * max_n)()
+        n = self._lib.tsim_pulses(rises, widths, max_n)
+        return list(zip(rises[:n], widths[:n], strict=True))

@@ -7,8 +7,12 @@ POSIX backend: the bytes the driver reads are the machine code's. pyserial finds
 module through ``serial.protocol_handler_packages``, as it finds ``sim://``.
 
 Query options: ``seed`` (twin seed, default 0), ``elf`` (the firmware, default
-``firmware/build/tentacle-rig.elf``; build it with ``make firmware harness``) and
-``wiper=0`` (a servo without the potentiometer modification: the wiper input reads 0 V).
+``firmware/build/tentacle-rig.elf``; build it with ``make firmware harness``),
+``wiper=0`` (a servo without the potentiometer modification: the wiper input reads 0 V),
+and protocol v2's scripted inputs, in device seconds from the first wave's sample 0:
+``estop_after`` (the e-stop switch closes; at least 0.05 s, the wire is read every 20 ms),
+``estop_for`` (and opens again so long after, default 1) and ``jam_after`` (the servo jams
+where it is, for good).
 
 Beyond pyserial's API the port offers ``tentacle_truth(tag)`` (the twin's ground truth of
 the wave started with that tag, from the motion the plant actually played), ``probe()``
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import select
 import subprocess
@@ -42,12 +47,22 @@ START_TIMEOUT_S = 120.0  # first start imports numpy/scipy/numba and loads the J
 REPLY_TIMEOUT_S = 30.0
 
 
+_EVENT_OPTIONS = ("estop_after", "estop_for", "jam_after")
+
+
 def parse_simavr_url(url: str) -> tuple[str, int, Path, bool]:
     """(preset, seed, elf, wiper) from a ``simavr://`` URL; ValueError names a bad option."""
+    preset, seed, elf, wiper, _ = parse_simavr_options(url)
+    return preset, seed, elf, wiper
+
+
+def parse_simavr_options(url: str) -> tuple[str, int, Path, bool, dict[str, float]]:
+    """:func:`parse_simavr_url` and the scripted inputs (``estop_after`` ...; seconds)."""
     from drivers.sim.protocol_sim import seed_option, twin_url_parts
 
     preset, options = twin_url_parts(url, "simavr")
     seed, elf, wiper = 0, DEFAULT_ELF, True
+    events: dict[str, float] = {}
     for key, values in options.items():
         value = values[-1]
         try:
@@ -61,17 +76,32 @@ def parse_simavr_url(url: str) -> tuple[str, int, Path, bool]:
                 if value not in ("0", "1"):
                     raise ValueError("must be 0 or 1")
                 wiper = value == "1"
+            elif key in _EVENT_OPTIONS:
+                events[key] = _seconds(value)
             else:
-                raise ValueError("unknown option (known: seed, elf, wiper)")
+                known = ", ".join(("seed", "elf", "wiper", *_EVENT_OPTIONS))
+                raise ValueError(f"unknown option (known: {known})")
         except ValueError as exc:
             raise ValueError(f"simavr URL option {key}={value!r}: {exc}") from None
-    return preset, seed, elf, wiper
+    return preset, seed, elf, wiper, events
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError("must be a number of seconds") from None
+    if not (math.isfinite(value) and 0.0 <= value <= 1e6):
+        raise ValueError("must be in [0, 1e6] seconds")
+    return value
 
 
 class _Process:
     """The co-simulation process and its control pipe (stdin requests, stdout replies)."""
 
-    def __init__(self, preset: str, seed: int, elf: Path, wiper: bool) -> None:
+    def __init__(
+        self, preset: str, seed: int, elf: Path, wiper: bool, events: dict[str, float]
+    ) -> None:
         for path, make in ((elf, "make firmware"), (LIBRARY, "make harness")):
             if not path.is_file():
                 raise SerialException(f"simavr: {path} is missing (run `{make}`)")
@@ -80,6 +110,8 @@ class _Process:
         cmd = [sys.executable, "-m", "drivers.sim.simavr_process"]
         cmd += ["--preset", preset, "--seed", str(seed), "--elf", str(elf)]
         cmd += [] if wiper else ["--no-wiper"]
+        for key, value in events.items():
+            cmd += [f"--{key.replace('_', '-')}", repr(value)]
         self.proc = subprocess.Popen(
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, bufsize=0
         )
@@ -165,10 +197,10 @@ class Serial(PosixSerial):
         if self._sim is None:
             self._url = str(self._port)
             try:
-                self._preset, self._seed, elf, wiper = parse_simavr_url(self._url)
+                self._preset, self._seed, elf, wiper, events = parse_simavr_options(self._url)
             except ValueError as exc:
                 raise SerialException(str(exc)) from None
-            self._sim = _Process(self._preset, self._seed, elf, wiper)
+            self._sim = _Process(self._preset, self._seed, elf, wiper, events)
             weakref.finalize(self, _stop, self._sim.proc)
         elif self._sim.proc.poll() is not None:
             raise SerialException("simavr: the co-simulation process has ended")

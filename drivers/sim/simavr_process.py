@@ -135,16 +135,41 @@ class History:
             phi=np.stack([self.phi[i] for i in sel]) if sel.size else np.zeros((0, 0)),
             thrust=np.asarray(self.thrust)[sel],
             wave=np.array(
-                [s.frequency_hz, s.amplitude_rad, s.offset_rad, s.warmup_cycles, s.measured_cycles]
-                + [s.shape, s.rise_fraction]
+                [
+                    *(s.frequency_hz, s.amplitude_rad, s.offset_rad),
+                    *(s.warmup_cycles, s.measured_cycles, s.shape, s.rise_fraction),
+                ]
             ),
         )
         return buf.getvalue()
 
 
+@dataclass(frozen=True)
+class Events:
+    """Scripted inputs, device seconds from the first wave's sample 0 (None: never)."""
+
+    estop_after: float | None = None  # the e-stop switch closes
+    estop_for: float = 1.0  # and opens again
+    jam_after: float | None = None  # the servo jams where it is
+
+    def due(self, first_t0: int | None, now_us: int) -> tuple[bool, bool]:
+        """(the e-stop switch closed, the servo jammed) at device time ``now_us``."""
+        if first_t0 is None:
+            return False, False
+        since = ((now_us - first_t0) & 0xFFFFFFFF) / 1e6
+        e = self.estop_after
+        estop = e is not None and e <= since < e + self.estop_for
+        return estop, self.jam_after is not None and since >= self.jam_after
+
+
 class CoSimulation:
-    def __init__(self, preset: str, seed: int, elf: str, wiper: bool = True) -> None:
+    def __init__(
+        self, preset: str, seed: int, elf: str, wiper: bool = True, events: Events | None = None
+    ) -> None:
         self.wiper = wiper  # False: no potentiometer wired, the pull-down holds A0 at 0 V
+        self.events = events or Events()
+        self.first_t0: int | None = None  # sample 0 of the first wave (device us)
+        self.jam_rad: float | None = None  # where the servo jammed
         self.harness = Harness(elf)
         self.twin = Twin.from_preset(preset, seed=seed)
         SteppedPlant(self.twin).step(0.0)  # compile the kernels before the clock starts
@@ -156,13 +181,24 @@ class CoSimulation:
         self.ticks = 0
 
     def goal_rad(self) -> float:
+        if self.jam_rad is not None:  # a jammed servo: its goal is where it stuck
+            return self.jam_rad
         width = self.harness.pulse_us
         return 0.0 if width <= 0 else (width - SERVO_CENTER_US) / SERVO_US_PER_RAD
+
+    def _scripted_inputs(self, t_us: int) -> None:
+        if self.first_t0 is None and self.watch.current is not None:
+            self.first_t0 = self.watch.current.t0_us
+        estop, jam = self.events.due(self.first_t0, t_us)
+        self.harness.set_estop(estop)
+        if jam and self.jam_rad is None:
+            self.jam_rad = float(self.plant.theta)
 
     def tick(self) -> bool:
         """One millisecond of device time; False when the host is not reading (nothing ran)."""
         h = self.harness
         t_us = h.device_us
+        self._scripted_inputs(t_us)
         theta, phi = self.plant.theta, self.plant.phi
         pins, thrust = self.plant.step(self.goal_rad())
         volts = adc_volts(np.concatenate(([pins.pot_v], pins.pressure_v)))
@@ -210,6 +246,8 @@ class CoSimulation:
             "isr_cycles": [int(c) for c in s.isr_cycles],
             "hx_conversions": int(s.hx_conversions),
             "triggers": self.harness.triggers(),
+            "sync_rises": self.harness.sync_rises(),
+            "pulses": self.harness.pulses(),
             "wall_lag_s": self.wall_lag_s,
             "f_cpu": F_CPU,
         }
@@ -268,9 +306,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--elf", default=str(DEFAULT_ELF))
     ap.add_argument("--no-wiper", action="store_true", help="no potentiometer on A0")
+    ap.add_argument("--estop-after", type=float, help="e-stop closes (s after the 1st wave)")
+    ap.add_argument("--estop-for", type=float, default=1.0, help="and opens after (s)")
+    ap.add_argument("--jam-after", type=float, help="the servo jams (s after the 1st wave)")
     args = ap.parse_args(argv)
+    events = Events(args.estop_after, args.estop_for, args.jam_after)
     try:
-        sim = CoSimulation(args.preset, args.seed, args.elf, wiper=not args.no_wiper)
+        sim = CoSimulation(args.preset, args.seed, args.elf, not args.no_wiper, events)
     except (OSError, RuntimeError, ValueError) as exc:
         print(f"ERROR {exc}", flush=True)
         return 2

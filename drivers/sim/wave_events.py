@@ -46,8 +46,8 @@ def wave_of(ws: p.WaveStart) -> Waveform | str:
         return "measured_cycles must be >= 1"
     if ws.shape >= len(SHAPES):
         return f"unknown wave shape {ws.shape}"
-    if not 0.0 < ws.rise_fraction < 1.0:
-        return "rise fraction not in (0, 1)"
+    if not 0.0 < ws.rise_fraction < 1.0 or not 1.0 <= ws.rise_fraction * 65536 + 0.5 < 65536:
+        return "rise fraction not in (0, 1)"  # nor one the firmware's 1/65536 steps can hold
     rise = ws.rise_fraction if ws.shape == p.Shape.ASYMMETRIC else 0.5
     return Waveform(
         ws.frequency_hz,

@@ -11,7 +11,10 @@
  *   - HX711: conversions at 80 Hz (the mean of the load since the last one), shifted out
  *     on DOUT (PD4) on the rising edges of PD_SCK (PD5), as the datasheet's timing says;
  *   - measurements in cycles: each interrupt's duration, the sampling instants (the start
- *     of channel 0's conversion), the cycles the CPU slept.
+ *     of channel 0's conversion), the cycles the CPU slept;
+ *   - protocol v2's pins: the e-stop switch on PD2 (D2; open, i.e. high, unless the plant
+ *     closes it), the sync LED on PD7 (D7; its rising edges logged in cycles), and every
+ *     servo pulse (its rising edge and width) logged for the shape measurement.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -64,6 +67,13 @@ static uint64_t pulse_rise;
 static double pulse_us;
 static uint64_t triggers[TRIGGER_LOG];
 static uint32_t trigger_count;
+#define EDGE_LOG 8192
+static uint64_t sync_rises[EDGE_LOG];
+static uint32_t sync_count;
+static uint64_t pulse_rises[EDGE_LOG];
+static double pulse_widths[EDGE_LOG];
+static uint32_t pulse_count;
+static avr_irq_t *estop_pin;
 /* snooped traffic for the plant (which waves were played, and when) */
 static uint8_t snoop[2][BUF];
 static size_t snoop_len[2];
@@ -109,7 +119,15 @@ static void on_servo_pin(avr_irq_t *irq, uint32_t value, void *param) {
     } else if (pulse_rise) {
         pulse_us = (double)(avr->cycle - pulse_rise) * 1e6 / F_CPU;
         stats.pulses++;
+        pulse_rises[pulse_count % EDGE_LOG] = pulse_rise;
+        pulse_widths[pulse_count % EDGE_LOG] = pulse_us;
+        pulse_count++;
     }
+}
+
+static void on_sync_pin(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq; (void)param;
+    if (value) sync_rises[sync_count++ % EDGE_LOG] = avr->cycle;
 }
 
 static void on_adc_trigger(avr_irq_t *irq, uint32_t value, void *param) {
@@ -190,6 +208,8 @@ static void reset_state(void) {
     to_host_len = from_host_len = from_host_pos = 0;
     snoop_len[0] = snoop_len[1] = 0;
     trigger_count = 0;
+    sync_count = 0;
+    pulse_count = 0;
     pulse_rise = 0;
     pulse_us = 0;
     last_kick = 0;
@@ -258,6 +278,9 @@ int tsim_init(const char *elf_path) {
     avr_raise_irq(hx_dout, 1);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 5), on_hx_sck, NULL);
     avr_cycle_timer_register(avr, F_CPU / 80, hx_timer, NULL);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 7), on_sync_pin, NULL);
+    estop_pin = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);
+    avr_raise_irq(estop_pin, 1); /* the switch open: the pull-up holds D2 high */
 
     for (int i = 0; i < avr->interrupts.vector_count; i++) {
         avr_int_vector_t *vec = avr->interrupts.vector[i];
@@ -289,6 +312,29 @@ uint32_t tsim_triggers(uint64_t *out, uint32_t max) {
     uint32_t n = trigger_count < TRIGGER_LOG ? trigger_count : TRIGGER_LOG;
     if (n > max) n = max;
     for (uint32_t i = 0; i < n; i++) out[i] = triggers[(trigger_count - n + i) % TRIGGER_LOG];
+    return n;
+}
+
+/* The e-stop switch: 1 closed (D2 pulled to ground: asserted), 0 open. */
+void tsim_set_estop(int closed) { avr_raise_irq(estop_pin, closed ? 0 : 1); }
+
+/* Rising edges of the sync LED (cycles), oldest first; returns how many were copied. */
+uint32_t tsim_sync_rises(uint64_t *out, uint32_t max) {
+    uint32_t n = sync_count < EDGE_LOG ? sync_count : EDGE_LOG;
+    if (n > max) n = max;
+    for (uint32_t i = 0; i < n; i++) out[i] = sync_rises[(sync_count - n + i) % EDGE_LOG];
+    return n;
+}
+
+/* Servo pulses: rising edge (cycles) and width (us), oldest first; how many were copied. */
+uint32_t tsim_pulses(uint64_t *rises, double *widths, uint32_t max) {
+    uint32_t n = pulse_count < EDGE_LOG ? pulse_count : EDGE_LOG;
+    if (n > max) n = max;
+    for (uint32_t i = 0; i < n; i++) {
+        uint32_t j = (pulse_count - n + i) % EDGE_LOG;
+        rises[i] = pulse_rises[j];
+        widths[i] = pulse_widths[j];
+    }
     return n;
 }
 

@@ -2,8 +2,13 @@
 #ifndef TENTACLE_CONFIG_H
 #define TENTACLE_CONFIG_H
 
-#define FIRMWARE_ID "tentacle-avr 1.0 m328p; load cell HX711 80 Hz, held"
-#define PROTOCOL_VERSION 1
+#define FIRMWARE_ID "tentacle-avr 2.0 m328p; load cell HX711 80 Hz, held"
+#define PROTOCOL_VERSION 2
+/* IDENTIFY capabilities: wave shapes, sync output, e-stop input, stall detection (no
+ * position channel yet: DATA position is INT32_MIN); one servo output. */
+#define CAPABILITIES 0x0F
+#define SERVOS 1
+#define POSITION_NOT_AVAILABLE ((int32_t)0x80000000UL)
 #define ADC_BITS 10
 #define MAX_RATE_HZ 2000   /* four 104 us conversions per sample fit 500 us */
 #define BOOT_RATE_HZ 1000
@@ -31,8 +36,9 @@
 #define POT_VALID_MAX 1003
 #define MEAS_NOT_AVAILABLE 0xFFFF
 
-/* A servo fault: the measured angle more than this far from the goal for this long. */
-#define SERVO_FAULT_COUNTS 512          /* 45 degrees */
-#define SERVO_FAULT_SAMPLES_MS 500
+/* A servo stall (ERROR STALL): while a wave plays, the measured angle more than this far
+ * from the commanded one on every sample for this long (docs/protocol.md, "Stall"). */
+#define STALL_COUNTS 171 /* 15.0 degrees */
+#define STALL_MS 250
 
 #endif

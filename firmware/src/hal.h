@@ -43,6 +43,10 @@ void hal_uart_skip(uint8_t n);             /* drop n of them (n <= hal_uart_pend
 /* Load cell amplifier (HX711): true and the 24-bit reading when a conversion was ready. */
 bool hal_load_poll(int32_t *counts);
 
+/* Protocol v2's pins: the camera sync output (an LED) and the emergency-stop input. */
+void hal_sync_set(bool lit);
+bool hal_estop_asserted(void);             /* the input pulled low (its switch closed) */
+
 void hal_idle(void);                       /* sleep until the next interrupt */
 void hal_kick_watchdog(void);
 

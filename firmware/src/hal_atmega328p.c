@@ -263,6 +263,14 @@ void hal_idle(void) {
 
 void hal_kick_watchdog(void) { wdt_reset(); }
 
+/* ---- protocol v2 pins: sync LED on D7 (PD7), e-stop switch on D2 (PD2, pull-up) -------- */
+void hal_sync_set(bool lit) {
+    if (lit) PORTD |= _BV(PD7);
+    else PORTD &= (uint8_t)~_BV(PD7);
+}
+
+bool hal_estop_asserted(void) { return !(PIND & _BV(PD2)); }
+
 void hal_init(void) {
     MCUSR = 0;
     wdt_disable();
@@ -275,6 +283,11 @@ void hal_init(void) {
     DDRD |= _BV(HX_SCK);
     PORTD &= (uint8_t)~_BV(HX_SCK);
     DDRD &= (uint8_t)~_BV(HX_DOUT);
+    /* sync LED: an output, dark; e-stop: an input with its pull-up (open switch: high) */
+    DDRD |= _BV(PD7);
+    PORTD &= (uint8_t)~_BV(PD7);
+    DDRD &= (uint8_t)~_BV(PD2);
+    PORTD |= _BV(PD2);
     /* ADC: AVcc reference, 125 kHz (16 MHz / 128), interrupt per conversion */
     DIDR0 = 0x0F;
     ADMUX = ADMUX_BASE;

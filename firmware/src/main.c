@@ -1,4 +1,4 @@
-/* The rig's firmware: docs/protocol.md version 1 on the HAL (hal.h).
+/* The rig's firmware: docs/protocol.md version 2 on the HAL (hal.h).
  *
  * Interrupts do the timing (the sampling clock, the ADC chain, the servo pulses, the
  * serial rings); this main loop does the rest, one sample or one received byte at a
@@ -12,13 +12,15 @@
 #include "config.h"
 #include "frame.h"
 #include "hal.h"
+#include "wave.h"
 
 enum { IDENTIFY = 0x01, TARE, SET_RATE, START_WAVE, STOP, PARK, STATUS, HEARTBEAT };
 enum { ACK = 0x80, NAK, DATA, WAVE_DONE, ERROR };
 enum { PARKED = 0, IDLE, TARING, WAVE, FAULT };
 enum { UNKNOWN_COMMAND = 1, BAD_LENGTH, BAD_ARGUMENT, BUSY, NOT_RUNNING,
-       E_WATCHDOG = 16, SERVO_FAULT, SENSOR_FAULT, OVERRUN, INTERNAL = 21 };
-enum { COMPLETED = 0, STOPPED, PARKED_END, WATCHDOG_END, FAULT_END };
+       E_WATCHDOG = 16, SERVO_FAULT, SENSOR_FAULT, OVERRUN, INTERNAL = 21, E_ESTOP, E_STALL };
+enum { COMPLETED = 0, STOPPED, PARKED_END, WATCHDOG_END, FAULT_END, ESTOP_END, STALL_END };
+enum { FLAG_SYNC = 0x01, FLAG_ESTOP = 0x02 }; /* DATA flags */
 
 #define COUNTS_CENTER 2048
 #define Q4_PER_RAD 10430.378350470453f /* 4096 * 16 / (2 pi) */
@@ -32,14 +34,16 @@ static uint8_t host_heard; /* a valid frame came in this pass: the watchdog is f
 static int32_t servo_q4;     /* the servo's goal, 1/16 counts from neutral */
 static int32_t load_counts;  /* the HX711's latest reading, held between conversions */
 static uint8_t overrun_pending;
+static uint8_t estop_on; /* the e-stop input as last read (once per sample) */
 
 /* The longest frame the device sends: IDENTIFY's ACK (head, fixed fields, the id). */
-#define OUT_MAX (FRAME_OVERHEAD + 3 + 15 + sizeof FIRMWARE_ID - 1)
+#define OUT_MAX (FRAME_OVERHEAD + 3 + 15 + sizeof FIRMWARE_ID - 1 + 2)
 /* A command runs when at most two DATA frames wait in the transmit ring: its reply then
  * always fits with what the next samples add (DATA, WAVE_DONE, an ERROR), so neither the
  * reply nor the sample stream waits for the other, and the interrupts sending a reply
  * never take so much of the CPU that received bytes pile up behind them. */
-#define DATA_FRAME (FRAME_OVERHEAD + 18)
+#define DATA_LEN 23
+#define DATA_FRAME (FRAME_OVERHEAD + DATA_LEN)
 #define TAIL_ROOM (FRAME_OVERHEAD + 13 + FRAME_OVERHEAD + 2 + 64) /* WAVE_DONE, an ERROR */
 #define COMMAND_ROOM (HAL_UART_TX_RING - 1 - 2 * DATA_FRAME)
 _Static_assert(COMMAND_ROOM >= OUT_MAX + DATA_FRAME + TAIL_ROOM, "transmit ring too small");
@@ -73,7 +77,9 @@ static uint32_t unanswered;
 static struct {
     uint32_t tag, n, k, t0, phase, inc;
     int32_t amp_q4, off_q4;
-    uint16_t fault_ms;
+    uint16_t stall_n;               /* samples in a row with the servo far from its goal */
+    uint16_t sync_every, sync_left; /* the sync output: lit when sync_left is 0 */
+    wave_shape_t shape;
 } wave;
 
 static struct {
@@ -149,6 +155,7 @@ static void put_u32(uint8_t *p, uint32_t v) { memcpy(p, &v, 4); } /* AVR is litt
 
 static void end_wave(uint8_t reason, uint32_t t_end) {
     uint8_t *p = out + 6;
+    hal_sync_set(0);
     put_u32(p, wave.tag);
     put_u32(p + 4, wave.k);
     put_u32(p + 8, t_end);
@@ -161,7 +168,7 @@ static void park(void) {
     if (state == WAVE) end_wave(PARKED_END, hal_micros());
     servo_q4 = 0;
     hal_servo_set(0);
-    state = PARKED;
+    state = estop_on ? FAULT : PARKED; /* parked, but held in FAULT while the e-stop is */
 }
 
 static uint16_t counts_of(int32_t q4) { return (uint16_t)(COUNTS_CENTER + ((q4 + 8) >> 4)); }
@@ -178,22 +185,26 @@ static uint16_t measured_counts(uint16_t pot) {
 
 /* ---- the wave ------------------------------------------------------------------------------ */
 
-/* tri(phase): 0 at 0, +1 at 1/4, 0 at 1/2, -1 at 3/4; Q14 from the phase's top 16 bits. */
-static int16_t tri_q14(uint32_t phase) {
-    uint16_t ph = (uint16_t)(phase >> 16);
-    if (ph < 0x4000) return (int16_t)ph;
-    if (ph < 0xC000) return (int16_t)(0x8000 - (int32_t)ph);
-    return (int16_t)((int32_t)ph - 0x10000);
+/* The wave ends early (the e-stop, a stall): WAVE_DONE, the servo parked, the ERROR. */
+static void cut_wave(uint8_t reason, uint32_t t_end, uint8_t code, PGM_P text) {
+    end_wave(reason, t_end);
+    park();
+    error_P(code, text);
 }
 
 static void wave_sample(const hal_sample_t *s) {
     if ((int32_t)(s->t_us - wave.t0) < 0) return; /* converted before the wave began */
-    /* |A| <= 90 deg = 2^14 in 1/16 counts and |tri| <= 2^14: the product fits 32 bits */
-    int32_t q4 = wave.off_q4 + ((wave.amp_q4 * tri_q14(wave.phase) + 8192) >> 14);
+    /* |A| <= 90 deg = 2^14 in 1/16 counts and |unit| <= 2^14: the product fits 32 bits */
+    int32_t q4 = wave.off_q4 + ((wave.amp_q4 * wave_unit_q14(&wave.shape, wave.phase) + 8192) >> 14);
     uint16_t cmd = counts_of(q4);
     uint16_t meas = measured_counts(s->adc[0]);
-    servo_q4 = q4;
-    hal_servo_set(q4);
+    uint8_t lit = wave.sync_every && wave.sync_left == 0;
+    if (wave.sync_every) wave.sync_left = lit ? wave.sync_every - 1 : wave.sync_left - 1;
+    hal_sync_set(lit);
+    if (!estop_on) {
+        servo_q4 = q4;
+        hal_servo_set(q4);
+    }
     uint8_t *p = out + 6;
     put_u32(p, s->t_us);
     put_u16(p + 4, cmd);
@@ -202,7 +213,9 @@ static void wave_sample(const hal_sample_t *s) {
     put_u16(p + 10, s->adc[2]);
     put_u16(p + 12, s->adc[3]);
     put_u32(p + 14, (uint32_t)load_counts);
-    uint16_t n = frame_encode(out, DATA, dev_seq++, 18);
+    p[18] = (lit ? FLAG_SYNC : 0) | (estop_on ? FLAG_ESTOP : 0);
+    put_u32(p + 19, (uint32_t)POSITION_NOT_AVAILABLE);
+    uint16_t n = frame_encode(out, DATA, dev_seq++, DATA_LEN);
     frames_sent++;
     if (hal_uart_room() >= n + TAIL_ROOM) {
         hal_uart_write(out, n);
@@ -211,18 +224,13 @@ static void wave_sample(const hal_sample_t *s) {
     }
     wave.k++;
     wave.phase += wave.inc;
+    if (estop_on) return cut_wave(ESTOP_END, s->t_us, E_ESTOP, PSTR("emergency stop: servo parked"));
     int16_t err = (int16_t)(meas - cmd);
-    if (meas != MEAS_NOT_AVAILABLE && (err > SERVO_FAULT_COUNTS || err < -SERVO_FAULT_COUNTS)) {
-        if (++wave.fault_ms >= (uint32_t)SERVO_FAULT_SAMPLES_MS * rate_hz / 1000) {
-            end_wave(FAULT_END, s->t_us);
-            hal_servo_set(0);
-            servo_q4 = 0;
-            state = FAULT;
-            error_P(SERVO_FAULT, PSTR("servo far from its goal: stalled or unpowered"));
-            return;
-        }
+    if (meas != MEAS_NOT_AVAILABLE && (err > STALL_COUNTS || err < -STALL_COUNTS)) {
+        if (++wave.stall_n >= (uint32_t)STALL_MS * rate_hz / 1000)
+            return cut_wave(STALL_END, s->t_us, E_STALL, PSTR("servo stalled: parked"));
     } else {
-        wave.fault_ms = 0;
+        wave.stall_n = 0;
     }
     if (wave.k >= wave.n) {
         end_wave(COMPLETED, s->t_us);
@@ -238,13 +246,17 @@ static uint32_t get_u32(const uint8_t *p) { uint32_t v; memcpy(&v, p, 4); return
 static void start_wave(uint16_t seq, const uint8_t *pl) {
     float f = get_f32(pl), a = get_f32(pl + 4), off = get_f32(pl + 8);
     uint16_t warmup = get_u16(pl + 12), measured = get_u16(pl + 14);
-    if (!isfinite(f) || !isfinite(a) || !isfinite(off))
+    float rise = get_f32(pl + 21);
+    if (!isfinite(f) || !isfinite(a) || !isfinite(off) || !isfinite(rise))
         return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("non-finite wave parameter"));
     if (!(f > 0 && f <= MAX_FREQUENCY_HZ) || a < 0)
         return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("frequency or amplitude out of range"));
     if (fabsf(off) + a > MAX_EXCURSION_RAD)
         return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("excursion beyond the end stops"));
     if (measured < 1) return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("measured_cycles must be >= 1"));
+    if (pl[20] >= SHAPE_COUNT) return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("unknown wave shape"));
+    if (!(rise > 0 && rise < 1) || !wave_shape_init(&wave.shape, pl[20], rise))
+        return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("rise fraction not in (0, 1)"));
     float n = roundf(((float)warmup + (float)measured) / f * (float)rate_hz);
     if (!(n < 4.0e9f)) return nak_P(START_WAVE, seq, BAD_ARGUMENT, PSTR("wave too long"));
     wave.tag = get_u32(pl + 16);
@@ -254,7 +266,9 @@ static void start_wave(uint16_t seq, const uint8_t *pl) {
     wave.inc = (uint32_t)lroundf(f / (float)rate_hz * 4294967296.0f);
     wave.amp_q4 = lroundf(a * Q4_PER_RAD);
     wave.off_q4 = lroundf(off * Q4_PER_RAD);
-    wave.fault_ms = 0;
+    wave.stall_n = 0;
+    wave.sync_every = get_u16(pl + 25);
+    wave.sync_left = 0;
     /* Sample 0 is the next sampling tick: later than anything already converted. */
     uint32_t t0 = hal_next_sample_us();
     wave.t0 = t0;
@@ -291,7 +305,7 @@ static void start_tare(uint16_t seq, const uint8_t *pl) {
 
 /* ---- commands --------------------------------------------------------------------------- */
 
-static const uint8_t payload_size[9] = {0xFF, 0, 6, 2, 20, 0, 0, 0, 0};
+static const uint8_t payload_size[9] = {0xFF, 0, 6, 2, 27, 0, 0, 0, 0};
 
 static void status_block(uint8_t *p) {
     p[0] = state;
@@ -316,7 +330,9 @@ static void identify(uint16_t seq) {
     memcpy_P(p + 5, names, 9);
     p[14] = n;
     memcpy_P(p + 15, id, n);
-    store_reply(IDENTIFY, seq, emit(ACK, 3 + 15 + n));
+    p[15 + n] = CAPABILITIES;
+    p[16 + n] = SERVOS;
+    store_reply(IDENTIFY, seq, emit(ACK, 3 + 15 + n + 2));
 }
 
 static void execute(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) {
@@ -324,8 +340,8 @@ static void execute(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) 
         return nak_P(type, seq, UNKNOWN_COMMAND, PSTR("unknown command type"));
     if (len != payload_size[type]) return nak_P(type, seq, BAD_LENGTH, PSTR("payload size wrong"));
     uint8_t busy = state == WAVE || state == TARING;
-    if (state == FAULT && type != PARK && type != STATUS && type != IDENTIFY)
-        return nak_P(type, seq, BUSY, PSTR("in FAULT: only PARK, STATUS, IDENTIFY"));
+    if (state == FAULT && (type == TARE || type == SET_RATE || type == START_WAVE))
+        return nak_P(type, seq, E_ESTOP, PSTR("emergency stop asserted: release it first"));
     uint8_t block[20];
     switch (type) {
     case IDENTIFY: identify(seq); break;
@@ -412,6 +428,21 @@ static void dispatch_held(void) {
 
 /* ---- the loop ------------------------------------------------------------------------------ */
 
+/* The e-stop input, read once a sample. Asserted outside a wave: parked, FAULT, reported
+ * (a wave reports it itself, ending at this sample). Released: FAULT clears by itself. */
+static void estop_input(void) {
+    uint8_t on = hal_estop_asserted();
+    if (on && !estop_on && state != WAVE) {
+        estop_on = 1;
+        if (state == TARING) nak_P(TARE, tare.cmd_seq, E_ESTOP, PSTR("tare cut short by the e-stop"));
+        park();
+        error_P(E_ESTOP, PSTR("emergency stop: servo parked"));
+    } else if (!on && estop_on && state == FAULT) {
+        state = PARKED;
+    }
+    estop_on = on;
+}
+
 int main(void) {
     hal_init();
     hal_servo_set(0);
@@ -436,6 +467,7 @@ int main(void) {
         while (hal_sample_get(&s)) { /* the samples first: the link's bytes can be shed */
             int32_t load;
             if (hal_load_poll(&load)) load_counts = load;
+            estop_input();
             if (state == WAVE) wave_sample(&s);
             else if (state == TARING) tare_sample(&s);
             shed_backlog(); /* between two samples too: a flood must not fill the ring */

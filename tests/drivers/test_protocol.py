@@ -233,7 +233,7 @@ def test_start_wave_layout_by_hand() -> None:
     assert len(raw) == 27 and p.unpack_wave_start(raw) == wave
     frame = p.encode_frame(p.Msg.START_WAVE, 5, raw)
     assert frame == frame_by_hand(0x04, 5, raw)
-    assert frame.hex() == "a55a1b04050000000040" "0000803e0000003e02000a002a000000020000803e640093d9"
+    assert frame.hex() == "a55a1b040500000000400000803e0000003e02000a002a000000020000803e640093d9"
     # A version-1 board gets the 20 bytes it knows (shape, rise and sync left out).
     assert p.pack_wave_start(wave, version=1) == v1_part
     assert p.unpack_wave_start(v1_part, version=1) == p.WaveStart(2.0, 0.25, 0.125, 2, 10, 42)

@@ -339,7 +339,9 @@ def _status(state: p.DeviceState) -> bytes:
 def test_lost_wave_done_is_resolved_by_asking_the_device() -> None:
     t0 = 5000
     samples = b"".join(
-        p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_V1_STRUCT.pack(t0 + 1000 * k, 2048, 2048, 1, 1, 1, 0))
+        p.encode_frame(
+            p.Msg.DATA, 3 + k, p.DATA_V1_STRUCT.pack(t0 + 1000 * k, 2048, 2048, 1, 1, 1, 0)
+        )
         for k in range(3)
     )  # and then WAVE_DONE never comes
     port = ScriptedPort(

@@ -16,8 +16,7 @@ import itertools
 import math
 import struct
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -29,138 +28,35 @@ from drivers.calibration import PressureCalibration, RigCalibration
 from drivers.errors import ProtocolError
 from drivers.rig import RigSettings, SerialRig
 from drivers.sim.twin import Twin
-from drivers.waveform import Waveform, triangle
+from drivers.waveform import SHAPES, Waveform, triangle
 from tests.testing.cosim import require_simavr
+from tests.testing.wire import (
+    DEVICES,
+    WAIT_S,
+    Device,
+    Wire,
+    close_device,
+    counts_of,
+    data_rows,
+    fresh_wire,
+    open_device,
+    play,
+    start,
+)
 
 SEED = 1
-DEVICES = {
-    "sim": "sim://dragonskin?seed=1&realtime=1",
-    "simavr": "simavr://dragonskin?seed=1",
-}
-WAIT_S = 60.0  # wall-clock patience: a starved co-simulation runs slower than real time
-ADC_BITS = {"sim": 12, "simavr": 10}
-
-
-@dataclass
-class Device:
-    kind: str
-    port: serial.SerialBase
-    adc_bits: int
-
-
-class Wire:
-    """The host's side of the link, frame by frame (no driver in between)."""
-
-    def __init__(self, port: serial.SerialBase) -> None:
-        self.port = port
-        self.parser = p.FrameParser()
-        self.pending: list[p.Frame] = []
-        self.seq = 1000
-        self.device_seqs: list[int] = []
-
-    def send(self, msg: int, payload: bytes = b"", seq: int | None = None) -> int:
-        if seq is None:
-            seq = self.seq
-            self.seq = (self.seq + 1) & 0xFFFF
-        self.port.write(p.encode_frame(msg, seq, payload))
-        return seq
-
-    def read_until(self, done: Callable[[p.Frame], bool], timeout: float = WAIT_S) -> list[p.Frame]:
-        """Frames up to and including the first for which ``done`` is true."""
-        out: list[p.Frame] = []
-        deadline = time.monotonic() + timeout
-        while True:
-            while self.pending:
-                f = self.pending.pop(0)
-                out.append(f)
-                if done(f):
-                    return out
-            if time.monotonic() > deadline:
-                raise AssertionError(f"no awaited frame within {timeout} s; got {out[-5:]}")
-            for f in self.parser.feed(self.port.read(self.port.in_waiting or 1)):
-                self.device_seqs.append(f.seq)
-                self.pending.append(f)
-
-    def quiet(self, seconds: float) -> list[p.Frame]:
-        """Whatever arrives within ``seconds`` of wall time."""
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            for f in self.parser.feed(self.port.read(self.port.in_waiting or 1)):
-                self.device_seqs.append(f.seq)
-                self.pending.append(f)
-        got, self.pending = self.pending, []
-        return got
-
-    def command(
-        self, msg: int, payload: bytes = b"", seq: int | None = None
-    ) -> tuple[p.Frame, list[p.Frame]]:
-        """(the reply to this command, every frame before it)."""
-        seq = self.send(msg, payload, seq)
-        frames = self.read_until(
-            lambda f: f.type in (p.Msg.ACK, p.Msg.NAK) and p.unpack_ack(f.payload)[:2] == (msg, seq)
-        )
-        return frames[-1], frames[:-1]
-
-    def ack(self, msg: int, payload: bytes = b"", seq: int | None = None) -> bytes:
-        reply, _ = self.command(msg, payload, seq)
-        assert reply.type == p.Msg.ACK, (msg, p.unpack_error(p.unpack_ack(reply.payload)[2]))
-        return p.unpack_ack(reply.payload)[2]
-
-    def nak_code(self, msg: int, payload: bytes = b"") -> int:
-        reply, _ = self.command(msg, payload)
-        assert reply.type == p.Msg.NAK, reply
-        return p.unpack_error(p.unpack_ack(reply.payload)[2])[0]
-
-    def status(self) -> p.DeviceStatus:
-        return p.unpack_status(self.ack(p.Msg.STATUS))
 
 
 @pytest.fixture(scope="module", params=sorted(DEVICES))
 def device(request: pytest.FixtureRequest) -> Iterator[Device]:
-    kind = request.param
-    if kind == "simavr":
-        require_simavr()
-    port = serial.serial_for_url(DEVICES[kind], baudrate=1_000_000, timeout=0.02)
-    yield Device(kind, port, ADC_BITS[kind])
-    port.close()
-    if hasattr(port, "shutdown"):
-        port.shutdown()
+    dev = open_device(request.param)
+    yield dev
+    close_device(dev)
 
 
 @pytest.fixture
 def wire(device: Device) -> Wire:
-    if not device.port.is_open:
-        device.port.open()  # a SerialRig test closed it; the board kept running
-    w = Wire(device.port)
-    w.ack(p.Msg.PARK)
-    w.ack(p.Msg.SET_RATE, p.RATE_STRUCT.pack(1000))
-    w.quiet(0.05)
-    return w
-
-
-def start(wire: Wire, wave: p.WaveStart) -> tuple[int, int]:
-    """START_WAVE; (t0_us, samples) from its ACK."""
-    t0, n = p.START_ACK_STRUCT.unpack(wire.ack(p.Msg.START_WAVE, p.pack_wave_start(wave)))
-    return t0, n
-
-
-def play(wire: Wire, wave: p.WaveStart) -> tuple[int, int, list[p.Frame], p.WaveDone]:
-    """A whole wave, heartbeats every 0.2 s of wall time: (t0, n, DATA frames, WAVE_DONE)."""
-    t0, n = start(wire, wave)
-    frames: list[p.Frame] = []
-    while True:
-        got = wire.quiet(0.2)
-        frames += got
-        if any(f.type == p.Msg.WAVE_DONE for f in got):
-            break
-        wire.send(p.Msg.HEARTBEAT)
-    data = [f for f in frames if f.type == p.Msg.DATA]
-    (done,) = [p.unpack_wave_done(f.payload) for f in frames if f.type == p.Msg.WAVE_DONE]
-    return t0, n, data, done
-
-
-def counts_of(rad: np.ndarray) -> np.ndarray:
-    return 2048 + np.rint(rad * 4096 / (2 * math.pi))
+    return fresh_wire(device)
 
 
 # ---------------------------------------------------------------------------- identify
@@ -168,8 +64,10 @@ def counts_of(rad: np.ndarray) -> np.ndarray:
 
 def test_identify_names_version_layout_and_bits(device: Device, wire: Wire) -> None:
     ident = p.unpack_identity(wire.ack(p.Msg.IDENTIFY))
-    assert ident.protocol_version == 1
+    assert ident.protocol_version == 2
     assert ident.channels == ("p1", "p2", "p3")
+    # shapes, sync output, e-stop input, stall detection; no position channel; one servo
+    assert (ident.capabilities, ident.servos) == (0x0F, 1)
     assert ident.adc_bits == device.adc_bits
     assert ident.max_rate_hz >= 1000
     assert ident.firmware
@@ -194,6 +92,12 @@ def test_identify_names_version_layout_and_bits(device: Device, wire: Wire) -> N
         (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(math.nan, 0.1, 0, 0, 1, 0)), 3),
         (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(1.0, 0.1, 0, 0, 0, 0)), 3),
         (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(50.0, 0.1, 0, 0, 1, 0)), 3),
+        # version 2: an unknown shape, a rise fraction outside (0, 1), a v1-sized payload
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(1.0, 0.1, 0, 0, 1, 0, 3)), 3),
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(1.0, 0.1, 0, 0, 1, 0, 2, 0.0)), 3),
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(1.0, 0.1, 0, 0, 1, 0, 2, 1.0)), 3),
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(1.0, 0.1, 0, 0, 1, 0, 1, math.nan)), 3),
+        (p.Msg.START_WAVE, p.pack_wave_start(p.WaveStart(1.0, 0.1, 0, 0, 1, 0), 1), 2),
     ],
 )
 def test_bad_commands_are_refused_with_the_documented_code(
@@ -208,7 +112,7 @@ SIZES = {
     p.Msg.IDENTIFY: 0,
     p.Msg.TARE: 6,
     p.Msg.SET_RATE: 2,
-    p.Msg.START_WAVE: 20,
+    p.Msg.START_WAVE: 27,
     p.Msg.STOP: 0,
     p.Msg.PARK: 0,
     p.Msg.STATUS: 0,
@@ -270,7 +174,7 @@ def test_corrupt_host_frames_are_dropped_and_counted(wire: Wire) -> None:
     wire.port.write(b"\x00\x13\xa5" + bytes(long))  # noise, a stray sync byte, then the lie
     t = time.monotonic()
     ident = p.unpack_identity(wire.ack(p.Msg.IDENTIFY))
-    assert ident.protocol_version == 1 and time.monotonic() - t < WAIT_S
+    assert ident.protocol_version == 2 and time.monotonic() - t < WAIT_S
     assert wire.status().host_frames_rejected == before + 2
 
 
@@ -328,6 +232,39 @@ def test_a_wave_streams_the_triangle_on_the_sample_grid(wire: Wire, rate: int) -
     # of 4 A f / rate short of it).
     step = 4 * 0.25 * 4.0 / rate * 4096 / (2 * math.pi)
     assert abs(status.servo_counts - counts_of(np.array(0.125))) <= step + 1
+
+
+@pytest.mark.parametrize(
+    "shape,rise", [(p.Shape.SINE, 0.5), (p.Shape.ASYMMETRIC, 0.25), (p.Shape.ASYMMETRIC, 0.75)]
+)
+def test_each_shape_streams_the_hosts_waveform(wire: Wire, shape: p.Shape, rise: float) -> None:
+    # drivers.waveform's function of the shape is the reference (float32-exact parameters).
+    wave = p.WaveStart(4.0, 0.25, 0.125, 0, 2, 22, shape, rise)
+    _t0, n, data, done = play(wire, wave)
+    assert n == 500 and (done.samples, done.reason) == (n, p.WaveEnd.COMPLETED)
+    rows = data_rows(data)
+    assert rows.shape[0] == n
+    k = np.arange(n)
+    reference = Waveform(4.0, 0.25, 0.125, 0, 2, SHAPES[shape], rise).angle(k / 1000)
+    assert np.max(np.abs(rows[:, 1] - counts_of(reference))) <= 1  # +-1 count (0.088 deg)
+    # No flags without a sync asked for; no position channel on the tank rig.
+    assert not rows[:, 7].any() and (rows[:, 8] == p.POSITION_NOT_AVAILABLE).all()
+
+
+def test_the_sync_output_is_lit_at_the_stated_samples(device: Device, wire: Wire) -> None:
+    probe = getattr(device.port, "probe", None)
+    rises_before = len(probe()["sync_rises"]) if probe else 0
+    wave = p.WaveStart(2.0, 0.1, 0.0, 0, 1, 23, sync_every=120)  # 500 samples
+    _t0, n, data, _done = play(wire, wave)
+    flags = data_rows(data)[:, 7]
+    assert len(flags) == n
+    np.testing.assert_array_equal(np.flatnonzero(flags & p.SampleFlag.SYNC), range(0, n, 120))
+    assert not (flags & p.SampleFlag.ESTOP).any()
+    if probe:  # the compiled firmware: the LED on D7 itself, as the harness saw its edges
+        rises = np.array(probe()["sync_rises"][rises_before:], dtype=np.int64)
+        assert len(rises) == len(range(0, n, 120))  # once per lit sample, not more
+        # 120 samples apart at 1 kHz (16 MHz cycles), within the main loop's latency
+        np.testing.assert_allclose(np.diff(rises) / 16e6, 0.120, atol=100e-6)
 
 
 @pytest.mark.parametrize("how", ["stop", "park"])
