@@ -74,6 +74,7 @@ static uint64_t pulse_rises[EDGE_LOG];
 static double pulse_widths[EDGE_LOG];
 static uint32_t pulse_count;
 static avr_irq_t *estop_pin;
+void tsim_set_estop(int closed);
 /* snooped traffic for the plant (which waves were played, and when) */
 static uint8_t snoop[2][BUF];
 static size_t snoop_len[2];
@@ -280,7 +281,7 @@ int tsim_init(const char *elf_path) {
     avr_cycle_timer_register(avr, F_CPU / 80, hx_timer, NULL);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 7), on_sync_pin, NULL);
     estop_pin = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);
-    avr_raise_irq(estop_pin, 1); /* the switch open: the pull-up holds D2 high */
+    tsim_set_estop(0); /* the switch open: the pull-up holds D2 high */
 
     for (int i = 0; i < avr->interrupts.vector_count; i++) {
         avr_int_vector_t *vec = avr->interrupts.vector[i];
@@ -316,7 +317,13 @@ uint32_t tsim_triggers(uint64_t *out, uint32_t max) {
 }
 
 /* The e-stop switch: 1 closed (D2 pulled to ground: asserted), 0 open. */
-void tsim_set_estop(int closed) { avr_raise_irq(estop_pin, closed ? 0 : 1); }
+void tsim_set_estop(int closed) {
+    /* the pin's level whatever the firmware writes to PORTD (simavr re-applies the pull-up
+     * on every PORTD write unless the pin's external level is set) */
+    avr_ioport_external_t ext = {.name = 'D', .mask = 1 << 2, .value = closed ? 0 : 1 << 2};
+    avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('D'), &ext);
+    avr_raise_irq(estop_pin, closed ? 0 : 1);
+}
 
 /* Rising edges of the sync LED (cycles), oldest first; returns how many were copied. */
 uint32_t tsim_sync_rises(uint64_t *out, uint32_t max) {
