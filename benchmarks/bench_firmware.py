@@ -2,11 +2,13 @@
 
 ``python -m benchmarks.bench_firmware [seconds]`` boots the ELF under libsimavr with the
 twin's plant (drivers.sim.simavr_process, unpaced: cycles do not depend on the wall clock),
-plays a wave at 1 and 2 kHz with every channel and heartbeats from the host, and reports:
+plays a wave at 1 and 1.5 kHz (its max_rate_hz) with every channel and heartbeats from the
+host, and reports:
 each interrupt's worst and mean duration, the sampling instants' deviation from the ideal
 grid (the start of channel 0's conversion, against t0 + k / rate), the share of the CPU
 not asleep, and the UART's use of its 1 000 000 baud. Then it floods the UART with STATUS
-frames back to back for 2 s during a wave at 1 and 2 kHz (docs/firmware.md, "Under a flood")
+frames back to back for 2 s during a wave at 1 and 1.5 kHz (docs/firmware.md, "Under a
+flood")
 and reports the frames answered, counted unanswered and lost, the samples that arrived, and
 the longest pass of the main loop (the most cycles between two watchdog kicks).
 """
@@ -126,7 +128,7 @@ def flood(rate_hz: int, seconds: float = 2.0) -> dict[str, float]:
 def main() -> None:
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 2.0
     ensure_built()
-    results = {rate: stream(rate, seconds) for rate in (1000, 2000)}
+    results = {rate: stream(rate, seconds) for rate in (1000, 1500)}
     rows = []
     for rate, r in results.items():
         rows.append([
@@ -149,7 +151,7 @@ def main() -> None:
         isr_rows,
     )
 
-    floods = {rate: flood(rate) for rate in (1000, 2000)}
+    floods = {rate: flood(rate) for rate in (1000, 1500)}
     print_table(
         "2 s of STATUS frames back to back during a wave (shares of the frames sent)",
         ["rate Hz", "frames/s", "answered", "counted", "lost", "samples", "longest pass ms",

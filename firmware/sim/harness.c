@@ -317,7 +317,9 @@ uint32_t tsim_triggers(uint64_t *out, uint32_t max) {
 }
 
 /* The e-stop switch: 1 closed (D2 pulled to ground: asserted), 0 open. */
+static int estop_closed;
 void tsim_set_estop(int closed) {
+    estop_closed = closed;
     /* the pin's level whatever the firmware writes to PORTD (simavr re-applies the pull-up
      * on every PORTD write unless the pin's external level is set) */
     avr_ioport_external_t ext = {.name = 'D', .mask = 1 << 2, .value = closed ? 0 : 1 << 2};
@@ -384,6 +386,7 @@ static void pty_io(void) {
  * and a WDR the main loop's kick, so the longest gap between kicks is the watchdog's margin. */
 static void watch_cpu(void) {
     if (avr->pc == 0) { /* a reset ends a gap too: a watchdog reset is the longest */
+        tsim_set_estop(estop_closed); /* a reset clears PIND: the switch is still there */
         uint64_t gap = avr->cycle - last_kick;
         if (stats.boots++ && gap > stats.max_kick_gap) stats.max_kick_gap = (uint32_t)gap;
         last_kick = avr->cycle;

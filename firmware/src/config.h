@@ -10,7 +10,10 @@
 #define SERVOS 1
 #define POSITION_NOT_AVAILABLE ((int32_t)0x80000000UL)
 #define ADC_BITS 10
-#define MAX_RATE_HZ 2000   /* four 104 us conversions per sample fit 500 us */
+/* Four 104 us conversions per sample would fit 2 kHz, but with v2's 31-byte DATA frames a
+ * flood of host bytes at 2 kHz starves the main loop until the chip watchdog resets it
+ * (docs/firmware.md, "Under a flood"): 1500 Hz keeps a margin. */
+#define MAX_RATE_HZ 1500
 #define BOOT_RATE_HZ 1000
 #define WATCHDOG_US 1000000UL
 /* 1 000 000 baud is 16 MHz / (8 * 2) exactly (U2X): no baud-rate error at all. */

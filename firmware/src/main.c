@@ -350,7 +350,7 @@ static void execute(uint8_t type, uint16_t seq, const uint8_t *pl, uint8_t len) 
     case SET_RATE: {
         uint16_t r = get_u16(pl);
         if (busy) return nak_P(type, seq, BUSY, PSTR("cannot change the rate during a wave"));
-        if (r < 1 || r > MAX_RATE_HZ) return nak_P(type, seq, BAD_ARGUMENT, PSTR("rate not in 1..2000"));
+        if (r < 1 || r > MAX_RATE_HZ) return nak_P(type, seq, BAD_ARGUMENT, PSTR("rate not in 1..max_rate_hz"));
         rate_hz = r;
         hal_sampling_start(r);
         ack(type, seq, 0, 0);

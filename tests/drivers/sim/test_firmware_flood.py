@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import pytest
 import serial
 
@@ -40,6 +41,7 @@ class FloodHost:
         self.parser = p.FrameParser()
         self.frames: list[p.Frame] = []
         self.written = 0
+        self.after_reply = 0
 
     def write(self, data: bytes) -> None:
         self.port.write(data)
@@ -59,9 +61,10 @@ class FloodHost:
         self.write(p.encode_frame(msg, seq, payload))
         for _ in range(2000):
             self.tick()
-            for f in self.frames[mark:]:
+            for i, f in enumerate(self.frames[mark:], mark):
                 if f.type in (p.Msg.ACK, p.Msg.NAK) and p.unpack_ack(f.payload)[:2] == (msg, seq):
                     assert f.type == p.Msg.ACK, p.unpack_error(p.unpack_ack(f.payload)[2])
+                    self.after_reply = i + 1  # the frames after it (a wave's first sample)
                     return p.unpack_ack(f.payload)[2]
         raise AssertionError(f"no reply to {msg:#x} seq {seq} within 2 s of device time")
 
@@ -108,7 +111,7 @@ def test_commands_written_back_to_back_are_all_answered() -> None:
     assert replies == [(m, s) for m, s, _pl in burst]
 
 
-@pytest.mark.parametrize("rate", [1000, 2000])
+@pytest.mark.parametrize("rate", [1000, 1500])  # 1500 Hz: the firmware's max_rate_hz
 def test_a_flood_of_status_frames_keeps_the_device_up_sampling_and_accounting(rate: int) -> None:
     host = FloodHost()
     try:
@@ -116,7 +119,7 @@ def test_a_flood_of_status_frames_keeps_the_device_up_sampling_and_accounting(ra
         before = p.unpack_status(host.command(p.Msg.STATUS, b"", 2))
         wave = p.pack_wave_start(p.WaveStart(1.0, 0.2, 0.0, 0, 3, 77))  # 3 s: past the flood
         t0, n = p.START_ACK_STRUCT.unpack(host.command(p.Msg.START_WAVE, wave, 3))
-        mark = len(host.frames)
+        mark = host.after_reply
         cycles0 = host.sim.harness.cycles
         sent = host.flood(status_frame, FLOOD_MS)
         flood_s = (host.sim.harness.cycles - cycles0) / F_CPU
@@ -142,21 +145,23 @@ def test_a_flood_of_status_frames_keeps_the_device_up_sampling_and_accounting(ra
 
     # The sample stream kept its rate: every sample, on the grid, the wave completed.
     data = [p.DATA_STRUCT.unpack(f.payload) for f in frames if f.type == p.Msg.DATA]
-    period_us = 1_000_000 // rate
-    assert [row[0] for row in data] == [(t0 + k * period_us) & 0xFFFFFFFF for k in range(n)]
+    # 1500 Hz is 666.67 us: the device's stamps are whole microseconds, exact on average
+    stamps = np.array([row[0] for row in data], dtype=np.int64)
+    grid = t0 + np.arange(n) * 1e6 / rate
+    assert stamps.shape == (n,) and np.max(np.abs(stamps - grid)) <= 1.0
     (done,) = [p.unpack_wave_done(f.payload) for f in frames if f.type == p.Msg.WAVE_DONE]
     assert (done.samples, done.reason) == (n, p.WaveEnd.COMPLETED)
     assert not [f for f in frames if f.type in (p.Msg.ERROR, p.Msg.NAK)]
 
     # Every STATUS frame was answered or counted unanswered (docs/protocol.md, "Flow"), and
-    # some answered (a reply is four times a frame's bytes; at 2 kHz the samples come first).
+    # some answered (a reply is four times a frame's bytes; at 1.5 kHz the samples come first).
     answered = {s for t, s, _d in acks if t == p.Msg.STATUS and s >= FIRST_SEQ}
     counted = after.host_frames_rejected - before.host_frames_rejected
     assert len(answered) + counted == sent
     assert len(answered) > 0.001 * sent
 
     # The main loop kicked the watchdog (250 ms) at least every quarter of its period (at
-    # 2 kHz the samples keep it busy for passes of some 30 ms: docs/firmware.md).
+    # 1.5 kHz the samples keep it busy for passes of some 7 ms: docs/firmware.md).
     assert stats.max_kick_gap / F_CPU < 0.25 / 4
 
 
@@ -168,7 +173,7 @@ def test_a_flood_of_sync_pairs_neither_reboots_nor_costs_a_sample() -> None:
     try:
         wave = p.pack_wave_start(p.WaveStart(1.0, 0.2, 0.0, 0, 2, 78))  # 2 s at 1 kHz
         t0, _n = p.START_ACK_STRUCT.unpack(host.command(p.Msg.START_WAVE, wave, 1))
-        mark = len(host.frames)
+        mark = host.after_reply
         host.flood(lambda _i: b"\xa5\x5a" * 8, 1500)
         host.drain(100)
         status = p.unpack_status(host.command(p.Msg.STATUS, b"", 2))
