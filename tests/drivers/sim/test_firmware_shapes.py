@@ -1,0 +1,78 @@
+"""What the compiled firmware plays, measured on its servo pin: each wave shape's pulses
+against drivers.waveform's function of that shape (the host's reference).
+
+The co-simulation (``simavr://``) logs every servo pulse on D9, its rising edge in CPU
+cycles and its width; a width is an angle (1500 us at neutral, 1000 us per 90 degrees,
+docs/firmware.md). Each pulse carries the goal the main loop set for the latest sample it
+had served: sample k's (its instant t_k at or before the pulse) or, within the ADC chain's
+0.42 ms after t_k, sample k - 1's. The error is the smaller of the two, the largest over the
+wave: docs/protocol.md states it, SHAPE_ERROR_DEG below.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from drivers import protocol as p
+from drivers.waveform import SHAPES, Waveform
+from tests.testing.wire import Device, close_device, data_rows, fresh_wire, open_device, play
+
+SHAPE_ERROR_DEG = 0.05  # docs/protocol.md, "The wave"; docs/firmware.md, "Wave shapes"
+CYCLES_PER_US = 16
+
+
+@pytest.fixture(scope="module")
+def avr() -> Iterator[Device]:
+    dev = open_device("simavr")
+    yield dev
+    close_device(dev)
+
+
+def pulse_error_deg(device: Device, wave: p.WaveStart) -> tuple[float, int]:
+    """(the largest error of the pulses over the wave, degrees; how many pulses)."""
+    wire = fresh_wire(device)
+    before = len(device.port.probe()["pulses"])
+    t0, n, data, _done = play(wire, wave)
+    probe = device.port.probe()
+    rows = data_rows(data)
+    assert rows.shape[0] == n
+    # The device clock from the cycle count: the sampling instants (channel 0's conversion
+    # starts) sit on t_k, so their offset modulo the period is the clock's.
+    triggers = np.array(probe["triggers"], dtype=np.float64) / CYCLES_PER_US
+    delta = float(np.median(np.mod(triggers - t0, 1000.0)))
+    pulses = np.array(probe["pulses"][before - len(probe["pulses"]) :], dtype=np.float64)
+    t_p = pulses[:, 0] / CYCLES_PER_US - delta - t0  # us after sample 0
+    angle = np.radians((pulses[:, 1] - 1500.0) / 1000.0 * 90.0)
+    shape = SHAPES[wave.shape]
+    rise = wave.rise_fraction if shape == "asymmetric" else 0.5
+    ref = Waveform(wave.frequency_hz, wave.amplitude_rad, wave.offset_rad, 0, 1, shape, rise)
+    k = np.floor(t_p / 1000.0).astype(np.int64)
+    inside = (k >= 1) & (k < n)  # pulses of the wave, each with a sample before it
+    k, angle = k[inside], angle[inside]
+    err = np.minimum(
+        np.abs(angle - ref.angle(k / 1000.0)), np.abs(angle - ref.angle((k - 1) / 1000.0))
+    )
+    return math.degrees(float(err.max())), int(inside.sum())
+
+
+@pytest.mark.parametrize(
+    "shape,rise",
+    [
+        (p.Shape.TRIANGLE, 0.5),
+        (p.Shape.SINE, 0.5),
+        (p.Shape.ASYMMETRIC, 0.25),
+        (p.Shape.ASYMMETRIC, 0.75),
+    ],
+)
+def test_the_firmware_plays_each_shape_within_the_stated_error(
+    avr: Device, shape: p.Shape, rise: float
+) -> None:
+    wave = p.WaveStart(2.0, 0.5, 0.125, 0, 2, 70 + shape, shape, rise)  # 1 s, 1000 samples
+    error_deg, pulses = pulse_error_deg(avr, wave)
+    print(f"{SHAPES[shape]} r={rise}: largest pulse error {error_deg:.4f} deg over {pulses}")
+    assert pulses > 300  # a pulse every 3 ms over the wave's 1 s
+    assert error_deg <= SHAPE_ERROR_DEG
