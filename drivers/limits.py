@@ -1,9 +1,11 @@
 """Safety limits of the rig: what the driver refuses to send, whatever the caller asks.
 
-A triangular wave of amplitude ``A`` and frequency ``f`` sweeps at ``4*A*f`` rad/s; the
-servo, the clamp and the silicone each bound amplitude, frequency, speed and the total
-excursion ``|offset| + A``. The check runs on the values exactly as they go on the wire
-(float32), so rounding can never push a request past a limit.
+A triangular wave of amplitude ``A`` and frequency ``f`` sweeps at ``4*A*f`` rad/s, a sine
+peaks at ``2*pi*A*f``, an asymmetric triangle of rise fraction r at ``2*A*f/min(r, 1-r)``
+(drivers.waveform.speed_factor); the servo, the clamp and the silicone each bound
+amplitude, frequency, speed and the total excursion ``|offset| + A``. The check runs on the
+values exactly as they go on the wire (float32), so rounding can never push a request past
+a limit.
 
 The speed the guard checks, :func:`peak_speed_rad_s`, is the one the optimiser keeps its
 proposals within (:func:`speed_within_limit`, used by ``orchestrator.optimiser.space``):
@@ -19,7 +21,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from drivers.errors import SafetyLimitError
-from drivers.waveform import Waveform
+from drivers.waveform import Waveform, speed_factor
+
+_SPEED_NAMES = {"triangle": "4*A*f", "sine": "2*pi*A*f", "asymmetric": "2*A*f/min(r,1-r)"}
 
 
 def wire_image(value: ArrayLike) -> NDArray[np.float64]:
@@ -39,22 +43,51 @@ def pull_within(value: float, limit: float, scale: float = 1.0) -> float:
     return x
 
 
-def peak_speed_rad_s(frequency_hz: ArrayLike, amplitude_rad: ArrayLike) -> NDArray[np.float64]:
-    """Peak angular speed ``4*A*f`` of a triangle, as the rig is asked for it and as the wire
-    carries it (float32 frequency and amplitude), whichever is faster: the speed the guard
-    checks. Rounding each factor to float32 can add ~1e-7 of the speed, enough to lift a
-    setting on the limit over it (4.5 Hz x 33.33 deg at 600 deg/s: 600.00002 deg/s)."""
+# The firmware holds the rise fraction in steps of 1/65536 (docs/firmware.md): it may play
+# one up to half a step nearer 0 or 1 than asked, and a little faster.
+RISE_FRACTION_STEP = 1.0 / 65536
+
+
+def shape_speed_factor(shape: str = "triangle", rise_fraction: float = 0.5) -> float:
+    """Peak speed over ``A * f`` of what a device plays for ``shape``: 4 (triangle), 2 pi
+    (sine), 2 / min(r, 1 - r) (asymmetric) with r as the wire carries it (float32) and as
+    the firmware rounds it (half a RISE_FRACTION_STEP nearer the edge), whichever is
+    faster."""
+    if shape != "asymmetric":
+        return speed_factor(shape)
+    r32 = float(wire_image(rise_fraction))
+    edge = min(rise_fraction, 1.0 - rise_fraction, r32, 1.0 - r32) - RISE_FRACTION_STEP / 2
+    return 2.0 / max(edge, RISE_FRACTION_STEP / 2)
+
+
+def peak_speed_rad_s(
+    frequency_hz: ArrayLike,
+    amplitude_rad: ArrayLike,
+    shape: str = "triangle",
+    rise_fraction: float = 0.5,
+) -> NDArray[np.float64]:
+    """Peak angular speed of the wave (``4*A*f`` for the triangle; shape_speed_factor), as
+    the rig is asked for it and as the wire carries it (float32 frequency and amplitude),
+    whichever is faster: the speed the guard checks. Rounding each factor to float32 can add
+    ~1e-7 of the speed, enough to lift a setting on the limit over it (4.5 Hz x 33.33 deg at
+    600 deg/s: 600.00002 deg/s)."""
     f = np.asarray(frequency_hz, dtype=np.float64)
     a = np.asarray(amplitude_rad, dtype=np.float64)
-    return np.maximum(4.0 * a * f, 4.0 * wire_image(a) * wire_image(f))
+    k = shape_speed_factor(shape, rise_fraction)
+    return np.maximum(k * a * f, k * wire_image(a) * wire_image(f))
 
 
 def speed_within_limit(
-    frequency_hz: ArrayLike, amplitude_deg: ArrayLike, max_speed_deg_s: float
+    frequency_hz: ArrayLike,
+    amplitude_deg: ArrayLike,
+    max_speed_deg_s: float,
+    shape: str = "triangle",
+    rise_fraction: float = 0.5,
 ) -> NDArray[np.bool_]:
     """Whether the guard of :meth:`SafetyLimits.from_degrees` (``max_speed_deg_s``) lets
     settings in the user's units (Hz, deg) through on speed; the optimiser's speed test."""
-    speed = peak_speed_rad_s(frequency_hz, np.radians(np.asarray(amplitude_deg, np.float64)))
+    amplitude_rad = np.radians(np.asarray(amplitude_deg, np.float64))
+    speed = peak_speed_rad_s(frequency_hz, amplitude_rad, shape, rise_fraction)
     return np.asarray(speed <= math.radians(max_speed_deg_s))
 
 
@@ -115,7 +148,9 @@ class SafetyLimits:
         Checked on the float32 values the wire carries and on the float64 request, so
         neither the caller's value nor its rounded image can exceed a limit.
         """
-        speed = float(peak_speed_rad_s(waveform.frequency_hz, waveform.amplitude_rad))
+        w = waveform
+        speed = float(peak_speed_rad_s(w.frequency_hz, w.amplitude_rad, w.shape, w.rise_fraction))
+
         for f_hz, a_rad, off_rad in (
             (waveform.frequency_hz, waveform.amplitude_rad, waveform.offset_rad),
             tuple(
@@ -123,10 +158,16 @@ class SafetyLimits:
                 for v in (waveform.frequency_hz, waveform.amplitude_rad, waveform.offset_rad)
             ),
         ):
-            self._check_values(f_hz, a_rad, off_rad, waveform.cycles, speed)
+            self._check_values(f_hz, a_rad, off_rad, waveform.cycles, speed, _SPEED_NAMES[w.shape])
 
     def _check_values(
-        self, f_hz: float, a_rad: float, off_rad: float, cycles: int, speed_rad_s: float
+        self,
+        f_hz: float,
+        a_rad: float,
+        off_rad: float,
+        cycles: int,
+        speed_rad_s: float,
+        speed_name: str = "4*A*f",
     ) -> None:
         deg = math.degrees
         if a_rad > self.max_amplitude_rad:
@@ -135,7 +176,10 @@ class SafetyLimits:
             raise SafetyLimitError("max_frequency", f_hz, self.max_frequency_hz, "Hz")
         if speed_rad_s > self.max_speed_rad_s:
             raise SafetyLimitError(
-                "max_speed (4*A*f)", deg(speed_rad_s), deg(self.max_speed_rad_s), "deg/s"
+                f"max_speed ({speed_name})",
+                deg(speed_rad_s),
+                deg(self.max_speed_rad_s),
+                "deg/s",
             )
         if off_rad > self.max_offset_rad:
             raise SafetyLimitError("max_offset", deg(off_rad), deg(self.max_offset_rad), "deg")
