@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import struct
-import threading
 
 import numpy as np
 import pytest
@@ -29,69 +28,9 @@ from drivers.errors import (
 from drivers.limits import SafetyLimits
 from drivers.rig import RigSettings, SerialRig
 from drivers.waveform import Waveform
+from tests.testing.scripted_port import ScriptedPort, ack, handshake, identity
 
 FAST = RigSettings(command_timeout_s=0.05, command_retries=3, stall_timeout_s=0.2)
-
-
-class ScriptedPort:
-    """A pyserial-like port: the i-th write releases ``script[i]`` for reading."""
-
-    def __init__(self, script: list[bytes]) -> None:
-        self.script = list(script)
-        self.written: list[bytes] = []
-        self.timeout: float | None = None
-        self.is_open = True
-        self.port = "scripted"
-        self._buf = bytearray()
-        self._cv = threading.Condition()
-
-    def write(self, data: bytes) -> int:
-        with self._cv:
-            self.written.append(bytes(data))
-            heartbeat = data[3] == p.Msg.HEARTBEAT  # keep-alives are not part of the script
-            if self.script and not heartbeat:
-                self._buf += self.script.pop(0)
-            self._cv.notify_all()
-        return len(data)
-
-    @property
-    def in_waiting(self) -> int:
-        return len(self._buf)
-
-    def read(self, size: int = 1) -> bytes:
-        with self._cv:
-            if not self._buf:
-                self._cv.wait(self.timeout)
-            out = bytes(self._buf[:size])
-            del self._buf[:size]
-            return out
-
-    def cancel_read(self) -> None:
-        with self._cv:
-            self._cv.notify_all()
-
-    def open(self) -> None:
-        self.is_open = True
-
-    def close(self) -> None:
-        self.is_open = False
-
-    def commands(self) -> list[p.Frame]:
-        return p.FrameParser().feed(b"".join(self.written))
-
-
-def ack(cmd: int, cmd_seq: int, dev_seq: int, data: bytes = b"") -> bytes:
-    payload = bytes([cmd, cmd_seq & 0xFF, cmd_seq >> 8]) + data
-    return p.encode_frame(p.Msg.ACK, dev_seq, payload)
-
-
-def identity(version: int = 1, bits: int = 12) -> bytes:
-    # version, adc bits, max rate 2000 (le), 3 channels, names, firmware id
-    return bytes([version, bits]) + (2000).to_bytes(2, "little") + b"\x03\x02p1\x02p2\x02p3\x04fw-t"
-
-
-def handshake(bits: int = 12) -> list[bytes]:
-    return [ack(0x01, 0, 0, identity(bits=bits)), ack(0x03, 1, 1)]
 
 
 def test_handshake_sends_identify_then_set_rate_bytes() -> None:

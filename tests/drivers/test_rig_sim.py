@@ -15,7 +15,7 @@ import pytest
 import serial
 
 from drivers import protocol as p
-from drivers.errors import PortLostError, StallError
+from drivers.errors import EmergencyStopError, PortLostError, ServoStallError, StallError
 from drivers.rig import RigSettings, SerialRig
 from drivers.sim.firmware import SimFirmware
 from drivers.sim.protocol_sim import parse_sim_url
@@ -292,3 +292,37 @@ def test_another_sample_rate_is_set_on_the_device(twin: Twin) -> None:
     assert rec.sample_rate_hz == 500.0
     np.testing.assert_allclose(rec.t_s, np.arange(250) / 500.0, atol=1e-9)
     np.testing.assert_array_equal(rec.pressure_counts, ref.pressure_counts)
+
+
+# ---------------------------------------------------------------------------- protocol v2
+
+
+def test_an_estop_cuts_the_trial_and_refuses_the_next_until_released(twin: Twin) -> None:
+    # The e-stop asserted 0.5 s into the stream (stream clock), held 2 wall seconds.
+    with open_rig(twin, "estop_after=0.5&estop_for=2") as rig:
+        with pytest.raises(EmergencyStopError) as cut:
+            rig.run(WAVE, trial_index=TRIAL)
+        rec = cut.value.recording
+        assert rec is not None and rec.quality.frames_received == 501  # samples 0..500
+        assert rec.sample_flags is not None and rec.sample_flags[-1] == p.SampleFlag.ESTOP
+        assert not rec.quality.valid
+        assert any("ESTOP" in r for r in rec.quality.reasons)
+        assert_samples_are_the_twins(rec, twin.run_waveform(WAVE, RATE, TRIAL), twin)
+        with pytest.raises(EmergencyStopError, match="START_WAVE refused"):
+            rig.run(WAVE, trial_index=TRIAL)
+        deadline = time.monotonic() + 10
+        while rig.status().state != p.DeviceState.PARKED:  # released: it clears by itself
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        assert rig.run(WAVE, trial_index=TRIAL).quality.valid
+
+
+def test_a_jammed_servo_raises_a_stall_error(twin: Twin) -> None:
+    wave = Waveform(0.5, 0.6, 0.0, warmup_cycles=0, measured_cycles=2)
+    with open_rig(twin, "jam_after=0.3") as rig, pytest.raises(ServoStallError) as cut:
+        rig.run(wave, trial_index=TRIAL)
+    rec = cut.value.recording
+    assert rec is not None and not rec.quality.valid
+    counts = np.rint((rec.measured_angle_rad - rec.commanded_angle_rad) * 4096 / (2 * np.pi))
+    far = np.abs(counts) > 171  # 15.0 deg: docs/protocol.md, "Stall"
+    assert far[-250:].all() and not far[-251]  # the 250th far sample in a row (1 kHz)
