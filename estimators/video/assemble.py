@@ -9,7 +9,7 @@ return an ``estimators.dataset.ShapeDataset``.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -18,6 +18,12 @@ from numpy.typing import NDArray
 
 from estimators.dataset import MATERIALS, ShapeDataset
 from estimators.video.calibration import CameraCalibration
+from estimators.video.led_sync import (
+    device_flash_times,
+    flash_frames,
+    led_brightness,
+    offset_from_flashes,
+)
 from estimators.video.pipeline import (
     Extraction,
     LabelOptions,
@@ -124,6 +130,16 @@ def build_dataset(
     )
 
 
+def _led_watched(
+    frames: Iterable[NDArray[np.uint8]], calibration: CameraCalibration, out: list[float]
+) -> Iterator[NDArray[np.uint8]]:
+    """The frames, passed on as they come, the LED spot's brightness noted in ``out``."""
+    assert calibration.sync_led_px is not None
+    for frame in frames:
+        out.append(led_brightness(frame, calibration.sync_led_px, calibration.sync_led_radius_px))
+        yield frame
+
+
 def label_recording(
     frames: Iterable[NDArray[np.uint8]],
     calibration: CameraCalibration,
@@ -142,11 +158,23 @@ def label_recording(
             f"base_angle_source must be 'recording' or 'video', got {base_angle_source!r}"
         )
     opt = options or LabelOptions()
-    ext = extract(frames, calibration, opt)
+    by_led = sync_event is None and calibration.sync_led_px is not None
+    if by_led and recording.sync_on is None:
+        raise ValueError(
+            "the calibration names sync_led_px but the recording has no sync flags "
+            "(record it with tentacle rig record, sync_every > 0)"
+        )
+    led: list[float] = []
+    ext = extract(_led_watched(frames, calibration, led) if by_led else frames, calibration, opt)
     video_angle = sync_angles(ext, calibration.length_m, opt.sync_frames)
     t_cam = ext.frame_index / float(fps)
     if sync_event is not None:
         sync = offset_from_event(sync_event[0], fps, sync_event[1])
+    elif by_led:
+        assert recording.sync_on is not None
+        sync = offset_from_flashes(
+            flash_frames(led), fps, device_flash_times(recording.t_s, recording.sync_on)
+        )
     else:
         sync = offset_from_angles(
             t_cam, video_angle, recording.t_s, recording.measured_angle_rad, max_offset_s

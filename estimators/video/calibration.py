@@ -58,6 +58,8 @@ class _CalibrationFile(BaseModel):
     background: str | None = None
     threshold: int | None = Field(default=None, ge=0, le=255)
     polarity: Literal["dark", "light"] = "dark"
+    sync_led_px: tuple[float, float] | None = None  # the rig's sync LED in the picture
+    sync_led_radius_px: float = Field(default=6.0, gt=0, le=200)
 
     @model_validator(mode="after")
     def _one_scale_one_direction(self) -> _CalibrationFile:
@@ -88,6 +90,10 @@ class CameraCalibration:
     background: NDArray[np.uint8] | None = None  # grayscale image of the empty tank
     threshold: int | None = None  # None: Otsu
     polarity: Literal["dark", "light"] = "dark"
+    # Where the firmware's sync LED is seen (pixels): the flashes put the frames on the
+    # device clock (estimators/video/led_sync.py).
+    sync_led_px: tuple[float, float] | None = None
+    sync_led_radius_px: float = 6.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.m_per_px) and self.m_per_px > 0):
@@ -172,6 +178,8 @@ def calibration_from_dict(data: Any, base_dir: Path | None = None) -> CameraCali
         background=background,
         threshold=spec.threshold,
         polarity=spec.polarity,
+        sync_led_px=spec.sync_led_px,
+        sync_led_radius_px=spec.sync_led_radius_px,
     )
 
 

@@ -45,6 +45,7 @@ class SensorRecording:
     length_m: float | None = None
     material: str | None = None
     metadata: dict[str, Any] = field(default_factory=dict)
+    sync_on: NDArray[np.bool_] | None = None  # (n,) the rig's sync LED lit at the sample
 
     def __post_init__(self) -> None:
         n = self.t_s.shape[0] if self.t_s.ndim == 1 else -1
@@ -66,10 +67,13 @@ class SensorRecording:
             raise ValueError("t_s must be strictly increasing")
         if not self.sample_rate_hz > 0:
             raise ValueError(f"sample_rate_hz must be > 0, got {self.sample_rate_hz!r}")
+        if self.sync_on is not None and self.sync_on.shape != (n,):
+            raise ValueError(f"sync_on has shape {self.sync_on.shape}, expected ({n},)")
 
 
 def save_sensor_recording(recording: RecordingLike, path: str | Path, **metadata: Any) -> Path:
-    """Write the sensor part of a recording (a drivers Recording or alike) as REC."""
+    """Write the sensor part of a recording (a drivers Recording or alike) as REC; with
+    the protocol's ``sample_flags`` (bit 0: the sync LED lit), also ``sync_on``."""
     path = Path(path)
     meta = {
         "format": FORMAT_NAME,
@@ -78,15 +82,18 @@ def save_sensor_recording(recording: RecordingLike, path: str | Path, **metadata
         "length_m": float(recording.length_m),
         **metadata,
     }
+    arrays: dict[str, Any] = {
+        "t_s": np.asarray(recording.t_s, dtype=np.float64),
+        "pressure_kpa": np.asarray(recording.pressure_kpa, dtype=np.float64),
+        "measured_angle_rad": np.asarray(recording.measured_angle_rad, dtype=np.float64),
+        "metadata_json": np.array(json.dumps(meta, sort_keys=True)),
+    }
+    flags = getattr(recording, "sample_flags", None)
+    if flags is not None:
+        arrays["sync_on"] = (np.asarray(flags) & 1).astype(bool)
     tmp = path.with_name(path.name + ".partial")
     with open(tmp, "wb") as fh:
-        np.savez_compressed(
-            fh,
-            t_s=np.asarray(recording.t_s, dtype=np.float64),
-            pressure_kpa=np.asarray(recording.pressure_kpa, dtype=np.float64),
-            measured_angle_rad=np.asarray(recording.measured_angle_rad, dtype=np.float64),
-            metadata_json=np.array(json.dumps(meta, sort_keys=True)),
-        )
+        np.savez_compressed(fh, **arrays)
     tmp.replace(path)
     return path
 
@@ -126,6 +133,7 @@ def load_sensor_recording(path: str | Path) -> SensorRecording:
             length_m=float(meta["length_m"]) if "length_m" in meta else None,
             material=meta.get("material"),
             metadata=meta,
+            sync_on=data["sync_on"].astype(bool) if "sync_on" in data else None,
         )
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None

@@ -131,18 +131,10 @@ def open_rig(config: CampaignConfig) -> SerialRig:
     The constructor opens the port and does the handshake (identify, version, rate); the
     load cell's scale then comes from ``rig.calibration_file`` when the file has this rig's.
     """
-    from drivers.limits import SafetyLimits
     from drivers.rig import RigSettings, SerialRig
     from orchestrator import calibration_file
 
-    lim = config.rig.limits
-    limits = SafetyLimits.from_degrees(
-        max_amplitude_deg=lim.max_amplitude_deg,
-        max_frequency_hz=lim.max_frequency_hz,
-        max_speed_deg_s=lim.max_speed_deg_s,
-        min_offset_deg=lim.min_offset_deg,
-        max_offset_deg=lim.max_offset_deg,
-    )
+    limits = config.rig.limits.to_safety_limits()
     t = config.rig.timeouts
     settings = RigSettings(
         sample_rate_hz=round(config.rig.sample_rate_hz),

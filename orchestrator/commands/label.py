@@ -90,6 +90,13 @@ def label(
     opt = LabelOptions(segmentation=SegmentationOptions(downscale=downscale))
     if preview is not None:
         summary = _preview(source, cal, rate, opt, preview, overlay, video)
+    elif recording is not None and recording.is_dir():
+        assert out is not None
+        summary = _label_session(
+            source, cal, rate, opt, session=recording, out=out, video=video, material=material
+        )
+        _report_session(summary, json_out)
+        return
     else:
         assert recording is not None and out is not None
         summary = _label_recording(
@@ -187,6 +194,60 @@ def _label_recording(
         _write_full_overlay(source, cal, run.labels, overlay, rate)
         summary["overlay"] = str(overlay)
     return summary
+
+
+def _label_session(
+    source: Any,
+    cal: Any,
+    rate: float,
+    opt: Any,
+    *,
+    session: Path,
+    out: Path,
+    video: Path,
+    material: str,
+) -> dict[str, Any]:
+    """Every wave of a ``tentacle rig record`` session from one video, by the sync LED."""
+    if cal.sync_led_px is None:
+        raise UserInputError(
+            f"--recording {session}: a session is labelled by its sync LED; give sync_led_px "
+            "(and sync_led_radius_px) in the calibration"
+        )
+    try:
+        document = json.loads((session / "session.json").read_text(encoding="utf-8"))
+        waves = [w["file"] for w in document["waves"]]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise UserInputError(f"--recording {session}: not a session folder ({exc})") from None
+    out.mkdir(parents=True, exist_ok=True)
+    summaries = []
+    for file in waves:
+        summary = _label_recording(
+            source, cal, rate, opt,
+            recording=session / file,
+            out=out / file,
+            overlay=None,
+            provenance={"video": str(video), "session": str(session), "wave": file},
+            sync_event=None,
+            max_offset_s=None,
+            base_angle="recording",
+            material=material,
+        )  # fmt: skip
+        summaries.append({"wave": file, **summary})
+    return {"session": str(session), "out": str(out), "waves": summaries}
+
+
+def _report_session(summary: dict[str, Any], json_out: bool) -> None:
+    from orchestrator.console.terminal import stderr_console
+
+    if json_out:
+        print(json.dumps(summary))
+        return
+    err = stderr_console()
+    for wave in summary["waves"]:
+        err.print(
+            f"{wave['wave']}: {wave['labels_in_recording']} labels, clock offset "
+            f"{wave['sync']['offset_s']:.4f} s ({wave['sync']['method']}) -> {wave['dataset']}"
+        )
 
 
 def _preview(

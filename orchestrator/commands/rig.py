@@ -212,3 +212,47 @@ def ports(
     ]
     rows = [[s.device, s.usb_name or "(no serial number)", s.description] for s in seen]
     print_table(table_console(), "serial ports", columns, rows)
+
+
+@app.command()
+def record(
+    plan: Annotated[Path, typer.Argument(help="the session's plan (YAML: waves or random)")],
+    out: Annotated[Path, typer.Option("--out", help="the session folder to write")],
+    port: Annotated[
+        str, typer.Option("--port", help="the rig: /dev/ttyACM0, usb:SERIAL, sim://dragonskin")
+    ],
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="write into a non-empty folder")
+    ] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
+) -> None:
+    """Record a training session: the plan's waves with the sync LED flashing, for labelling.
+
+    Example:
+
+      tentacle rig record session-plan.yaml --port usb:A10K7QX2 --out session-1/
+
+    Then film it (the LED in view) and: tentacle label take.mp4 --calibration camera.yaml
+    --recording session-1/ --out labels-1/ ; tentacle estimator train labels-1/*.npz ...
+    """
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    from orchestrator.commands.rig_record import record_session
+
+    console = stderr_console()
+    columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=True) as progress:
+        task = progress.add_task("opening the rig")
+
+        def announce(text: str) -> None:
+            progress.update(task, description=text)
+            if not console.is_terminal:
+                say(text)
+
+        document = record_session(port, plan, out, announce, overwrite=overwrite)
+    if json_out:
+        typer.echo(json.dumps(document))
+        return
+    waves = document["waves"]
+    bad = [w["index"] for w in waves if not w["valid"]]
+    say(f"recorded {len(waves)} waves into {out}" + (f"; invalid: {bad}" if bad else ""))

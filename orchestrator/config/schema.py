@@ -102,6 +102,18 @@ class LimitsConfig(ConfigModel):
     min_offset_deg: float = Field(default=-45.0, ge=-90, le=90)
     max_offset_deg: float = Field(default=45.0, ge=-90, le=90)
 
+    def to_safety_limits(self) -> Any:
+        """The driver's :class:`~drivers.limits.SafetyLimits` of these (SI inside)."""
+        from drivers.limits import SafetyLimits
+
+        return SafetyLimits.from_degrees(
+            max_amplitude_deg=self.max_amplitude_deg,
+            max_frequency_hz=self.max_frequency_hz,
+            max_speed_deg_s=self.max_speed_deg_s,
+            min_offset_deg=self.min_offset_deg,
+            max_offset_deg=self.max_offset_deg,
+        )
+
 
 class TimeoutsConfig(ConfigModel):
     connect_s: float = Field(default=5.0, gt=0, le=600)
