@@ -60,7 +60,13 @@ def test_the_docs_hold_campaign_files_to_check() -> None:
 def test_yaml_block_passes_its_loader(where: str, body: str, tmp_path: Path) -> None:
     data = yaml.safe_load(body)
     assert isinstance(data, dict), f"{where}: not a YAML mapping"
-    if "name" in data:
+    if "waves" in data or "random" in data:  # a `tentacle rig record` plan
+        from orchestrator.config.record_plan import load_plan
+
+        path = tmp_path / "plan.yaml"
+        path.write_text(body, encoding="utf-8")
+        assert load_plan(path).name == data["name"]
+    elif "name" in data:
         from orchestrator.config import load_campaign
 
         path = tmp_path / "campaign.yaml"
