@@ -41,8 +41,8 @@ from orchestrator.trial_state import CampaignStatus
 # A child of the campaign logger: alert troubles land in the campaign's log file.
 log = logging.getLogger("tentacle.campaign.alerts")
 
-Event = Literal["completed", "failed", "stalled", "stop_at", "approval"]
-EVENTS: tuple[Event, ...] = ("completed", "failed", "stalled", "stop_at", "approval")
+Event = Literal["completed", "failed", "stalled", "stop_at", "approval", "estop"]
+EVENTS: tuple[Event, ...] = ("completed", "failed", "stalled", "stop_at", "approval", "estop")
 
 
 class _Model(BaseModel):
@@ -307,12 +307,13 @@ class StallWatch:
                 alerted = True
 
 
-def notify_approval(config: AlertsConfig | None, campaign: str, message: str) -> None:
-    """A proposal waits for ``tentacle approve`` (``optimiser.approve``): queue the alert if
-    the campaign file asks for it (delivered off the campaign's path, like the others)."""
-    if config is None or "approval" not in config.events:
+def notify(config: AlertsConfig | None, event: Event, campaign: str, message: str) -> None:
+    """Something a person must act on (a proposal waiting for ``tentacle approve``, the
+    emergency stop pressed): queue the alert if the campaign file asks for the event
+    (delivered off the campaign's path, like the others)."""
+    if config is None or event not in config.events:
         return
-    OUTBOX.post(config, Alert("approval", campaign, message))
+    OUTBOX.post(config, Alert(event, campaign, message))
 
 
 def start_stall_watch(

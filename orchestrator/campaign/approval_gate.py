@@ -79,7 +79,7 @@ class ApprovalGate:
             f"trial {chosen.index} waits for approval: {text} (tentacle approve {name}, "
             f"or --reject REASON)"
         )
-        alerts.notify_approval(loop.config.alerts, name, f"trial {chosen.index}: {text}")
+        alerts.notify(loop.config.alerts, "approval", name, f"trial {chosen.index}: {text}")
         end = self._clock() + self.timeout_s
         while True:
             got = researcher.approval(store, asked.id)

@@ -1,13 +1,16 @@
 """The rig's life during one run: connect and announce it, reconnect after a loss, park it.
 
 A rig lost mid-trial is not the setting's fault: the attempt is kept ``interrupted`` and
-re-run; the run reconnects once per loss, or stops resumably (docs/campaigns.md). The servo
-is parked on every exit path, and what is true about it after an abort is said in words.
+re-run; the run reconnects once per loss, or stops resumably (docs/campaigns.md). An
+emergency stop is waited out: the run alerts, then polls the device until the switch is
+released (``rig.timeouts.estop_wait_s``), and goes on. The servo is parked on every exit
+path, and what is true about it after an abort is said in words.
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -19,6 +22,7 @@ from orchestrator.errors import RunFailed
 from orchestrator.protocols import Rig
 
 log = logging.getLogger("tentacle.campaign")
+ESTOP_POLL_S = 0.25  # how often a held emergency stop is looked at
 
 
 @dataclass
@@ -31,6 +35,7 @@ class RigLoss:
 
     pending: str | None = None  # a loss not yet recovered from
     came_back: bool = False  # the port came back within the trial (nothing to reconnect)
+    held: bool = False  # the loss is the emergency stop: wait for its release
     in_a_row: int = 0
 
     def note(self, verdict: Verdict) -> None:
@@ -41,6 +46,7 @@ class RigLoss:
             self.in_a_row = 0
             return
         self.pending = verdict.reason
+        self.held = verdict.held
 
 
 class RigSession:
@@ -95,6 +101,10 @@ class RigSession:
         loss = self.loss
         reason, loss.pending = loss.pending, None
         came_back, loss.came_back = loss.came_back, False
+        if loss.held:  # the operator's stop, not a failing rig: not a loss in a row
+            loss.held = False
+            self._wait_for_release(reason or "emergency stop")
+            return
         loss.in_a_row += 1
         limit = self.config.failure_budget.max_consecutive
         again = self._resume_hint()
@@ -116,6 +126,35 @@ class RigSession:
             raise RunFailed(f"{reason}; it did not come back ({exc}); {again}") from None
         self.progress.rig_status = f"{self.config.rig.port}: reconnected"
         self._event(f"rig reconnected after: {reason}", logging.WARNING)
+
+    def _wait_for_release(self, reason: str) -> None:
+        """The e-stop is pressed: alert, then poll the device (its state leaves FAULT when
+        the switch is released) for at most ``rig.timeouts.estop_wait_s``."""
+        from drivers.errors import RigError
+        from drivers.protocol import DeviceState
+        from orchestrator import alerts
+
+        wait_s = self.config.rig.timeouts.estop_wait_s
+        self.progress.rig_status = "emergency stop: waiting for its release"
+        self._event(f"{reason}; waiting up to {wait_s:g} s for its release", logging.WARNING)
+        alerts.notify(self.config.alerts, "estop", self.config.name, reason)
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                state = self.ensure().status().state
+            except RigError as exc:
+                raise RunFailed(f"{reason}; the rig stopped answering ({exc}); "
+                                f"{self._resume_hint()}") from None  # fmt: skip
+            if state is not DeviceState.FAULT:
+                break
+            if time.monotonic() >= deadline:
+                raise RunFailed(
+                    f"{reason}; still held after {wait_s:g} s (rig.timeouts.estop_wait_s): "
+                    f"release it; {self._resume_hint()}"
+                )
+            time.sleep(ESTOP_POLL_S)
+        self.progress.rig_status = f"{self.config.rig.port}: emergency stop released"
+        self._event("emergency stop released: going on", logging.WARNING)
 
     def park_now(self) -> bool:
         """Park the servo and log where the device says it is (the evidence it parked)."""

@@ -18,7 +18,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from drivers.errors import PortLostError, RigError, SafetyLimitError, StallError
+from drivers.errors import (
+    EmergencyStopError,
+    PortLostError,
+    RigError,
+    SafetyLimitError,
+    StallError,
+)
 from orchestrator.campaign.plan import StepTimes, TrialPlan, execute
 from orchestrator.errors import RunFailed
 from orchestrator.metric_registry import metric
@@ -70,6 +76,7 @@ class ExceptionRule:
     reason: str
     rig_lost: bool = False
     when: Callable[[BaseException], bool] | None = None
+    held: bool = False  # the rig is held by its operator (the e-stop): wait for the release
 
 
 TRIAL_EXCEPTIONS: tuple[ExceptionRule, ...] = (
@@ -77,6 +84,10 @@ TRIAL_EXCEPTIONS: tuple[ExceptionRule, ...] = (
         SafetyLimitError, TrialStatus.ABANDONED, "refused by the rig's safety limits: {exc}"
     ),
     ExceptionRule(PortLostError, TrialStatus.INTERRUPTED, "rig lost: {name}: {exc}", True),
+    # Somebody pressed the emergency stop: not the setting's fault; the run waits for it.
+    ExceptionRule(
+        EmergencyStopError, TrialStatus.INTERRUPTED, "emergency stop: {exc}", True, held=True
+    ),
     ExceptionRule(
         StallError, TrialStatus.INTERRUPTED, "rig lost: {name}: {exc}", True, _lost_stall
     ),
@@ -94,6 +105,7 @@ class Verdict:
     reason: str | None
     rig_lost: bool = False
     came_back: bool = False  # lost mid-trial, but the port came back (nothing to reconnect)
+    held: bool = False  # the emergency stop: wait for its release before the next trial
 
 
 def classify(exc: BaseException) -> Verdict:
@@ -105,7 +117,7 @@ def classify(exc: BaseException) -> Verdict:
     for rule in TRIAL_EXCEPTIONS:
         if isinstance(exc, rule.exc_type) and (rule.when is None or rule.when(exc)):
             reason = rule.reason.format(name=type(exc).__name__, exc=exc)
-            return Verdict(rule.status, reason, rig_lost=rule.rig_lost)
+            return Verdict(rule.status, reason, rig_lost=rule.rig_lost, held=rule.held)
     raise exc
 
 

@@ -125,6 +125,9 @@ class TimeoutsConfig(ConfigModel):
     )  # allowed beyond the wave's own duration
     reconnect_attempts: int = Field(default=5, ge=0, le=1000)
     reconnect_backoff_s: float = Field(default=1.0, ge=0, le=600)
+    # How long a run waits for a pressed emergency stop to be released before it stops
+    # (resumably); the servo is parked all the while.
+    estop_wait_s: float = Field(default=1800.0, ge=0, le=86_400)
 
 
 class RecordingRuleConfig(ConfigModel):

@@ -155,3 +155,25 @@ def test_the_service_command_starts_then_resumes_after_a_kill(tmp_path: Path) ->
     # And once finished, a restart has nothing to do but say so (exit 2: no restart loop).
     done = subprocess.run(command, cwd=tmp_path, env=env(), capture_output=True, text=True)
     assert done.returncode in (0, 2), done.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_an_emergency_stop_is_waited_out_and_the_campaign_loses_nothing(tmp_path: Path) -> None:
+    """The e-stop pressed 1.5 s into the streaming, held 2 s (the simulated firmware's
+    input): the trial it cut is kept interrupted, the run waits for the release, and the
+    campaign ends identical to one nobody stopped, the failure budget untouched."""
+    (tmp_path / "ref").mkdir()
+    assert run_quietly(write_campaign(tmp_path / "ref", trials=5)) == 0
+    path = write_campaign(
+        tmp_path,
+        trials=5,
+        query="&estop_after=1.5&estop_for=2",
+        failure_budget={"max_consecutive": 2, "max_total": 1, "retries": 0},
+    )
+    assert run_quietly(path) == 0
+    db = tmp_path / "r.db"
+    cut = rows(db, "status = 'interrupted'")
+    assert len(cut) == 1 and "emergency stop" in str(cut[0]["reason"]), cut
+    same_campaign(db, tmp_path / "ref" / "r.db")
+    log = (tmp_path / "r.log").read_text()
+    assert "emergency stop released" in log
