@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from botorch.models import SingleTaskGP
     from numpy.typing import NDArray
 
+    from orchestrator.optimiser.predictive import CachedPosterior
     from orchestrator.optimiser.space import SearchSpace, Setting
 
 # Where the acquisition is pushed at a pending setting: far below any log-EI or UCB value a
@@ -96,6 +97,7 @@ def excluding(
     pending: Sequence[Setting],
     observed_model: SingleTaskGP | None = None,
     rig_code: float | None = None,
+    posterior: type[CachedPosterior] | None = None,
 ) -> AcquisitionFunction:
     """``acqf`` unchanged without pending trials, else wrapped in :class:`ExcludingPending`.
 
@@ -104,29 +106,36 @@ def excluding(
     letting it raise the bar made the parallel campaign explore more than it gains
     (benchmarks/bench_multi_rig.py: 1.50x the sequential trials with, 1.33x without).
     ``rig_code``: for the rig model, the rig the proposal is for (the incumbent's rig).
+    ``posterior``: the cached posterior's class for the incumbent (the twin prior's
+    ``PriorPosterior``, whose incumbent ignores the twin's points); None: ``CachedPosterior``.
     """
     if not pending:
         return acqf
     from orchestrator.optimiser.design import SAME_SETTING_RTOL
 
     if observed_model is not None:
-        _observed_incumbent(acqf, observed_model, rig_code)
+        _observed_incumbent(acqf, observed_model, rig_code, posterior)
     x = torch.as_tensor(unit(space, pending))
     return ExcludingPending(acqf, x, SAME_SETTING_RTOL)
 
 
 def _observed_incumbent(
-    acqf: AcquisitionFunction, observed_model: SingleTaskGP, rig_code: float | None
+    acqf: AcquisitionFunction,
+    observed_model: SingleTaskGP,
+    rig_code: float | None,
+    posterior: type[CachedPosterior] | None = None,
 ) -> None:
     from orchestrator.optimiser.acquisitions._incumbent import incumbent
     from orchestrator.optimiser.predictive import CachedPosterior
+
+    cls = CachedPosterior if posterior is None else posterior
 
     best: Tensor | None = None
     for part in (acqf, getattr(acqf, "log_ei", None)):  # LogEI, or EI per second's LogEI
         current = getattr(part, "best_f", None)
         if part is not None and isinstance(current, Tensor):
             if best is None:
-                best = incumbent(CachedPosterior(observed_model, rig_code=rig_code))
+                best = incumbent(cls(observed_model, rig_code=rig_code))
             part.best_f = best.to(current)
 
 

@@ -52,6 +52,7 @@ if TYPE_CHECKING:
     from botorch.models import SingleTaskGP
 
     from orchestrator.optimiser.rigs_model import RigCodes
+    from orchestrator.optimiser.task_prior import TaskPrior
 
 # bayesopt's expected-improvement-plus retries at most five times.
 MAX_OVEREXPLOIT_RETRIES = 5
@@ -100,6 +101,8 @@ class Proposer:
     and each proposal is for the rig ``propose`` is given (orchestrator/optimiser/
     rigs_model.py). False: one model for all rigs, ``Observation.rig`` and the rig keywords
     of ``propose`` ignored, proposals exactly as without them.
+    ``prior`` (``optimiser.prior``): a twin's landscape as a second task of the model, with
+    a correlation guard (task_prior.py); None: exactly as without it.
     """
 
     def __init__(
@@ -116,6 +119,7 @@ class Proposer:
         num_restarts: int = 4,
         fit_subset: int = gp.FIT_SUBSET,
         rig_input: bool = False,
+        prior: TaskPrior | None = None,
     ) -> None:
         if acquisition not in ACQUISITIONS:
             raise ValueError(f"acquisition must be one of {ACQUISITIONS}, got {acquisition!r}")
@@ -138,6 +142,7 @@ class Proposer:
         self.num_restarts = int(num_restarts)
         self.fit_subset = int(fit_subset)
         self.rig_input = bool(rig_input)
+        self.prior = prior  # never with rig_input (the campaign file's checks refuse it)
         # The model phase's acquisition (None for random and grid, which need no model).
         self.model_acquisition: ModelAcquisition | None = (
             None if acquisition in PLAN_ACQUISITIONS else load(acquisition)(self.ucb_beta)
@@ -309,6 +314,9 @@ class Proposer:
         warm = warm_start or {}
         observed, model, fit_s, hp = self._objective(completed, warm, pending, rigs)
         code = None if rigs is None else rigs.rig_code  # the model seen at the target rig
+        posterior: Any = CachedPosterior
+        if self.prior is not None:  # the multi-task GP is seen at the rig's task
+            code, posterior = self.prior.posterior(hp, code)
         duration_model = None
         if chosen.fits_duration:
             timed = [(o, o.duration_s) for o in completed if o.duration_s is not None]
@@ -321,10 +329,10 @@ class Proposer:
 
         raw_seed = derive_seed(self.seed, n, 3)
         # The search evaluates the posterior hundreds of times: do the training solves once.
-        fitted = CachedPosterior(model, rig_code=code)
+        fitted = posterior(model, rig_code=code)
         duration = CachedPosterior(duration_model) if duration_model is not None else None
         acqf = chosen.build(fitted, duration)
-        acqf = believer.excluding(acqf, self.space, pending, observed, code)
+        acqf = believer.excluding(acqf, self.space, pending, observed, code, posterior)
         x, value = self._maximise(acqf, abandoned, raw_seed)
         retries = 0
         first_posterior = self._posterior(fitted, x)
@@ -339,9 +347,9 @@ class Proposer:
                 factor = len(completed) * 10.0**retries
                 retries += 1
                 # The same fit with its signal variance scaled (noise, mean, data unchanged).
-                current = CachedPosterior(model, signal_variance_factor=factor, rig_code=code)
+                current = posterior(model, signal_variance_factor=factor, rig_code=code)
                 acqf = chosen.build(current, duration)
-                acqf = believer.excluding(acqf, self.space, pending, observed, code)
+                acqf = believer.excluding(acqf, self.space, pending, observed, code, posterior)
                 x, value = self._maximise(acqf, abandoned, raw_seed)
                 std = self._posterior(current, x)[1]
             hp["overexploit_factor"] = len(completed) * 10.0 ** (retries - 1) if retries else 1.0
@@ -373,6 +381,8 @@ class Proposer:
 
         x_unit, y = self._xy(completed)
         x_pending = believer.unit(self.space, pending)
+        if self.prior is not None:  # the twin's landscape as a second task, or the plain GP
+            return self.prior.fit(x_unit, y, x_pending, warm, self.fit_subset, self.maximize)
         build: Callable[[NDArray[np.float64], NDArray[np.float64]], SingleTaskGP] = gp.build_gp
         if rigs is not None:
             from orchestrator.optimiser.rigs_model import build_rig_gp
