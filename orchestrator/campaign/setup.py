@@ -87,6 +87,12 @@ def check_search_space(config: CampaignConfig, where: str) -> None:
         path = ("search_space", "abandoned") if config.search_space.abandoned else ("search_space",)
         line = line_of(config, path)
         raise UserInputError(f"{where}{line}: {'.'.join(path)}: {exc}") from None
+    from orchestrator.campaign.twin_prior import prior_file_problem
+
+    problem = prior_file_problem(config)  # the twin of optimiser.prior, read (not run)
+    if problem is not None:
+        line = line_of(config, ("optimiser", "prior", "twin"))
+        raise UserInputError(f"{where}{line}: optimiser.prior.twin: {problem}")
 
 
 def check_single_rig(config: CampaignConfig, where: str) -> None:
@@ -103,6 +109,7 @@ def check_single_rig(config: CampaignConfig, where: str) -> None:
 
 def build_proposer(config: CampaignConfig) -> Proposer:
     """The optimiser for this campaign (imports torch/BoTorch)."""
+    from orchestrator.campaign.twin_prior import build_prior
     from orchestrator.optimiser import Proposer, Setting
 
     space = build_search_space(config)
@@ -122,6 +129,7 @@ def build_proposer(config: CampaignConfig) -> Proposer:
         ucb_beta=opt.ucb_beta,
         # Rigs that differ: the rig is a categorical input of the model (docs/multi-rig.md).
         rig_input=config.rigs.differ,
+        prior=build_prior(config, space),  # None without optimiser.prior
     )
 
 

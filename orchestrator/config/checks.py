@@ -28,6 +28,7 @@ def cross_checks(config: CampaignConfig) -> list[Problem]:
         *_tentacle(config),
         *_grid(config),
         *_budget(config),
+        *_prior(config),
     ]
 
 
@@ -177,4 +178,20 @@ def _budget(config: CampaignConfig) -> list[Problem]:
     b = config.budget
     if b.max_trials is None and b.max_hours is None and b.stop_at is None:
         return [(("budget",), "give at least one of max_trials, max_hours, stop_at")]
+    return []
+
+
+def _prior(config: CampaignConfig) -> list[Problem]:
+    """A twin prior needs a model acquisition and one model for all rigs."""
+    if config.optimiser.prior is None:
+        return []
+    if config.optimiser.acquisition in ("random", "grid"):
+        return [
+            (
+                ("optimiser", "prior"),
+                f"a twin prior needs a model acquisition, not {config.optimiser.acquisition!r}",
+            )
+        ]
+    if config.rigs.differ:
+        return [(("optimiser", "prior"), "a twin prior cannot be combined with rigs.differ")]
     return []

@@ -302,6 +302,32 @@ else:
     AcquisitionName = Literal[ACQUISITIONS]
 
 
+class PriorConfig(ConfigModel):
+    """``optimiser.prior``: a twin's landscape as a second task of the GP (docs/campaign-file.md,
+    orchestrator/optimiser/task_prior.py)."""
+
+    # A preset file (``tentacle twin fit``'s .yaml, relative to the campaign file) or a
+    # shipped preset name.
+    twin: PlainName = Field(min_length=1, max_length=1000)
+    # How many settings of the space the twin is evaluated at (once per campaign).
+    points: int = Field(default=24, ge=4, le=256)
+    # Below this fitted rig-twin correlation the proposal uses the plain GP.
+    min_correlation: float = Field(default=0.5, ge=0, le=1)
+
+    @field_validator("twin")
+    @classmethod
+    def _preset(cls, value: str) -> str:
+        from drivers.sim.preset_file import is_preset_file
+        from drivers.sim.presets import PRESETS
+
+        if not is_preset_file(value) and value not in PRESETS:
+            raise ValueError(
+                f"expected a twin preset file (.yaml, from `tentacle twin fit`) or one of "
+                f"{sorted(PRESETS)}, got {value!r}"
+            )
+        return value
+
+
 class OptimiserConfig(ConfigModel):
     acquisition: AcquisitionName = "ei_plus"
     exploration_ratio: float = Field(default=0.8, ge=0, le=10)
@@ -315,6 +341,9 @@ class OptimiserConfig(ConfigModel):
     # is operated, not what a trial means: out of the dump, so out of the config hash.
     approve: bool = Field(default=False, exclude=True)
     approve_timeout_s: float = Field(default=3600.0, gt=0, le=7 * 86400, exclude=True)
+    # A twin's landscape as a prior; left out of the dump when absent, so a file without it
+    # keeps its config hash.
+    prior: PriorConfig | None = Field(default=None, exclude_if=lambda v: v is None)
 
     def grid_points(self) -> list[tuple[float, float]]:
         """(frequency in the space's unit, amplitude_deg) for acquisition ``grid``, in order."""

@@ -56,6 +56,7 @@ class TaskPrior:
     x_unit: NDArray[np.float64]
     values: NDArray[np.float64]
     min_correlation: float = MIN_CORRELATION
+    digest: str = ""  # a fingerprint of the values, stored with each proposal
 
     def __post_init__(self) -> None:
         x = np.asarray(self.x_unit, dtype=np.float64)
@@ -147,6 +148,8 @@ def fit_objective(
     xs = np.vstack([with_tasks(x_unit, RIG_TASK), with_tasks(prior.x_unit, TWIN_TASK)])
     ys = np.concatenate([np.asarray(y, dtype=np.float64), twin_y])
     record: dict[str, Any] = {"twin": prior.name, "points": len(prior.values)}
+    if prior.digest:
+        record["digest"] = prior.digest
     fit_s = 0.0
     correlation: float | None = None
     try:
