@@ -16,9 +16,14 @@ multi-task fit fails, the proposal is the plain GP's. Why 0.5: conditioning the 
 a twin value at the same setting removes at most ``rho**2`` of its prior variance; below
 ``rho = 0.5`` that is under a quarter, so the twin's points carry little information about
 the rig while the shared mean and lengthscales still pull the rig's posterior towards the
-twin's shape: the plain GP is the safer model. The proposal's ``hyperparameters["prior"]``
-says which model was used (``"multitask"`` or ``"plain"``), the correlation (None when the
-fit failed), the twin's name and its number of design points.
+twin's shape: the plain GP is the safer model. A landscape without structure on the design
+(values shuffled, a twin that diverged) leaves the correlation unidentified, at the task
+prior's mode (0.75): so the guard also fits a plain GP to the twin's values alone, once, and
+refuses a twin whose fitted noise is over ``MAX_TWIN_NOISE_FRACTION`` of its variance (the
+twin is noise-free: a smooth landscape fits with almost none). The proposal's
+``hyperparameters["prior"]`` says which model was used (``"multitask"`` or ``"plain"``), the
+correlation (None when the fit failed), the twin's noise fraction, its name, its number of
+design points and the digest of its values.
 
 The EI incumbent is the best posterior mean at the *rig's* observed settings only
 (:class:`PriorPosterior`): a twin value is a prediction, not a measurement.
@@ -26,6 +31,7 @@ The EI incumbent is the best posterior mean at the *rig's* observed settings onl
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -42,6 +48,8 @@ if TYPE_CHECKING:
 
 # Below this inter-task correlation the proposal falls back to the plain GP (module doc).
 MIN_CORRELATION = 0.5
+# Above this fraction of the twin's variance fitted as noise, its landscape has no structure.
+MAX_TWIN_NOISE_FRACTION = 0.2
 RIG_TASK = 0.0
 TWIN_TASK = 1.0
 TASK_DIM = 2
@@ -70,6 +78,16 @@ class TaskPrior:
             raise ValueError("a twin prior's settings and values must be finite")
         if not 0.0 <= self.min_correlation <= 1.0:
             raise ValueError(f"min_correlation must be in [0, 1], got {self.min_correlation!r}")
+
+    @functools.cached_property
+    def noise_fraction(self) -> float:
+        """Noise / (noise + signal) of a plain GP on the twin's values alone (seeded)."""
+        with torch.random.fork_rng():
+            torch.manual_seed(0)
+            model, _ = gp.fit(self.x_unit, self.values)
+        noise = float(model.likelihood.noise.detach().reshape(-1)[0])
+        signal = float(model.covar_module.outputscale.detach())
+        return noise / (noise + signal)
 
     def fit(
         self,
@@ -162,7 +180,14 @@ def fit_objective(
         model = None
     if correlation is not None and not math.isfinite(correlation):
         correlation = None
-    if model is not None and correlation is not None and correlation >= prior.min_correlation:
+    record["noise_fraction"] = prior.noise_fraction
+    smooth = prior.noise_fraction <= MAX_TWIN_NOISE_FRACTION
+    if (
+        model is not None
+        and correlation is not None
+        and correlation >= prior.min_correlation
+        and smooth
+    ):
         record.update(model="multitask", correlation=correlation)
         hp: dict[str, Any] = {"objective": gp.hyperparameters(model), "prior": record}
         believed = believer.believe(model, with_tasks(x_pending_unit, RIG_TASK))
