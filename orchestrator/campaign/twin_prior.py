@@ -87,11 +87,14 @@ def design(config: CampaignConfig, space: SearchSpace) -> list[tuple[float, floa
     return out
 
 
-def twin_objective(config: CampaignConfig) -> Callable[[float, float], float]:
-    """The prior twin's noise-free objective at (Hz, deg), as the prior evaluates it."""
+def twin_objective(
+    config: CampaignConfig, preset: str | None = None
+) -> Callable[[float, float], float]:
+    """The prior twin's (or ``preset``'s) noise-free objective at (Hz, deg), as the prior
+    evaluates it."""
     from drivers.sim.twin import Twin
 
-    twin = Twin.from_preset(twin_path(config))
+    twin = Twin.from_preset(preset if preset is not None else twin_path(config))
     key = objective_key(config)
 
     def value(f_hz: float, a_deg: float) -> float:

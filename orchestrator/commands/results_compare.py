@@ -71,7 +71,13 @@ def compare(
     options = _plot_options(plot, fmt, dpi, width)
     runs = [_load(spec, db) for spec in campaigns]
     cmp.objective_of(runs)  # refuses mixed objectives before minutes of twin runs
-    doc = cmp.comparison(runs, tolerance, _reference_optimum(runs, optimum, twin))
+    reference = _reference_optimum(runs, optimum, twin)
+    if twin:  # the twin's prediction of each trial (the prior's twin, or the rig's)
+        from orchestrator.reports.twin_prediction import predictions
+
+        for r in runs:
+            r.predictions = predictions(r.config, r.trials)
+    doc = cmp.comparison(runs, tolerance, reference)
     if plot is not None and options is not None:
         from orchestrator.reports.compare_figure import plot_comparison
 
@@ -172,6 +178,7 @@ def _print(doc: dict[str, Any]) -> None:
         Column(f"trials to within {pct}", 0),
         Column(f"optimum {m.header}", 4),
         Column(f"final regret{' (' + m.display_unit + ')' if m.display_unit else ''}", 3),
+        Column("measured - twin (mean)", 4),
     ]
     rows = []
     for c in doc["campaigns"]:
@@ -191,6 +198,7 @@ def _print(doc: dict[str, Any]) -> None:
                 "-" if c["trials_to_within"] is None else str(c["trials_to_within"]),
                 num(m.to_display((c["optimum"] or {}).get("objective"))),
                 num(m.to_display(last), 3),
+                num(m.to_display(c["twin_mean_difference"]), 3),
             ]
         )
     title = f"{doc['objective']['direction']} {m.label}: within {pct} of {doc['reference']}"

@@ -48,6 +48,8 @@ class Compared:
     config: Any
     optimum: dict[str, float] | None = None
     series: dict[str, list[Any]] = field(default_factory=dict)
+    # The twin's prediction of each completed trial (reports/twin_prediction.py), by index.
+    predictions: dict[int, float] | None = None
 
 
 def parse_spec(spec: str, default_db: str) -> tuple[str, str]:
@@ -385,6 +387,7 @@ def _entry(
         "reference": reference,
         "trials_to_within": n_within,
         "optimum": r.optimum,
+        **_twin_summary(r),
         "trials": [
             {
                 "trials_run": n,
@@ -394,7 +397,29 @@ def _entry(
                 "best_index": bi,
                 "regret": None if regret is None else regret[k],
                 "true_best_regret": None if true_best is None else true_best[k],
+                **_twin_of(r, i, v),
             }
             for k, (n, i, v, b, bi) in enumerate(rows)
         ],
+    }
+
+
+def _twin_of(r: Compared, index: int, measured: float) -> dict[str, float | None]:
+    """A trial's twin prediction and the measurement minus it (None: no twin)."""
+    twin = None if r.predictions is None else r.predictions.get(index)
+    return {"twin": twin, "twin_difference": None if twin is None else measured - twin}
+
+
+def _twin_summary(r: Compared) -> dict[str, Any]:
+    """Which twin predicted the trials and the mean of measured minus predicted."""
+    from orchestrator.reports.twin_prediction import twin_source
+
+    diffs = [
+        v - r.predictions[i]
+        for i, v in zip(r.series["index"], r.series["objective"], strict=True)
+        if r.predictions is not None and i in r.predictions
+    ]
+    return {
+        "twin": twin_source(r.config) if r.predictions is not None else None,
+        "twin_mean_difference": sum(diffs) / len(diffs) if diffs else None,
     }
