@@ -73,9 +73,10 @@ def compare(
     cmp.objective_of(runs)  # refuses mixed objectives before minutes of twin runs
     reference = _reference_optimum(runs, optimum, twin)
     if twin:  # the twin's prediction of each trial (the prior's twin, or the rig's)
-        from orchestrator.reports.twin_prediction import predictions
+        from orchestrator.reports.twin_prediction import predictions, twin_source
 
         for r in runs:
+            r.twin = twin_source(r.config)
             r.predictions = predictions(r.config, r.trials)
     doc = cmp.comparison(runs, tolerance, reference)
     if plot is not None and options is not None:

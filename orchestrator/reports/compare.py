@@ -48,8 +48,10 @@ class Compared:
     config: Any
     optimum: dict[str, float] | None = None
     series: dict[str, list[Any]] = field(default_factory=dict)
-    # The twin's prediction of each completed trial (reports/twin_prediction.py), by index.
+    # The twin's prediction of each completed trial (reports/twin_prediction.py), by index,
+    # and which twin it is (a preset name or file).
     predictions: dict[int, float] | None = None
+    twin: str | None = None
 
 
 def parse_spec(spec: str, default_db: str) -> tuple[str, str]:
@@ -412,14 +414,12 @@ def _twin_of(r: Compared, index: int, measured: float) -> dict[str, float | None
 
 def _twin_summary(r: Compared) -> dict[str, Any]:
     """Which twin predicted the trials and the mean of measured minus predicted."""
-    from orchestrator.reports.twin_prediction import twin_source
-
     diffs = [
         v - r.predictions[i]
         for i, v in zip(r.series["index"], r.series["objective"], strict=True)
         if r.predictions is not None and i in r.predictions
     ]
     return {
-        "twin": twin_source(r.config) if r.predictions is not None else None,
+        "twin": r.twin if r.predictions is not None else None,
         "twin_mean_difference": sum(diffs) / len(diffs) if diffs else None,
     }
