@@ -116,7 +116,11 @@ def _best(
 ) -> ModelBest:
     from botorch.acquisition.analytic import PosteriorMean
 
-    fitted = CachedPosterior(model)
+    # With a twin prior the model may be the multi-task GP: seen at the rig's task.
+    code, posterior = (
+        (None, CachedPosterior) if proposer.prior is None else proposer.prior.posterior(hp, None)
+    )
+    fitted = posterior(model, rig_code=code)
     space = proposer.space
     n = len(completed)
     x_obs = np.array([[o.frequency_hz, o.amplitude_deg] for o in completed], dtype=np.float64)

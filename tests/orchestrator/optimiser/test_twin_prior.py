@@ -178,3 +178,19 @@ def test_a_good_prior_reaches_the_hidden_twins_best_within_the_bound() -> None:
         history.append(Observation(s.frequency_hz, s.amplitude_deg, value))
     assert value >= target
     assert n <= GOOD_PRIOR_BOUND
+
+
+def test_the_best_by_the_model_reads_the_rigs_task() -> None:
+    from orchestrator.optimiser.model_best import model_best
+
+    # The twin has the rig's shape at half its scale, 0.3 higher: correlated, not equal.
+    prior = prior_of(lambda f, a: 0.5 * bump(f, a) + 0.3, "scaled")
+    history = [Observation(f, a, bump(f, a)) for f, a in design(40)[24:40]]
+    best = model_best(Proposer(SPACE, seed=3, prior=prior), history)
+    assert best.hyperparameters["prior"]["model"] == "multitask"
+    # The posterior at the best measured setting is the rig's value there, not the twin's.
+    top = max(history, key=lambda o: o.value or 0.0)
+    assert best.measured.setting == top.setting
+    twin_there = 0.5 * bump(top.frequency_hz, top.amplitude_deg) + 0.3
+    assert abs(twin_there - bump(top.frequency_hz, top.amplitude_deg)) > 0.05
+    assert best.measured.posterior_mean == pytest.approx(top.value, abs=0.02)
