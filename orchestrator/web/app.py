@@ -31,6 +31,7 @@ from orchestrator.store.store import CampaignRecord
 from orchestrator.web import documents, figures
 from orchestrator.web.readonly import ReadOnlyDatabase
 from orchestrator.web.security import LOOPBACK_NAMES, AccessMiddleware
+from orchestrator.web.twin_series import TwinSeries
 
 HERE = Path(__file__).resolve().parent
 # The trial index and attempt columns are INTEGER: 32 bits on PostgreSQL.
@@ -88,6 +89,7 @@ class Dashboard:
     def __init__(self, db: ReadOnlyDatabase) -> None:
         self.db = db
         self.posteriors = figures.PosteriorCache()
+        self.twins = TwinSeries()  # the twin's prediction of each trial (twin_series.py)
         # (document, campaign id) -> (fingerprint, JSON bytes): a page polling a campaign
         # that has not changed is answered without reading or encoding its trials again.
         self._bodies: dict[tuple[str, int], tuple[Any, bytes]] = {}
@@ -172,6 +174,7 @@ class Dashboard:
         return {
             "objective": objective,
             "best_so_far": documents.best_so_far(trials, objective),
+            "twin": self.twins.get(record.id, trials, config, objective["scale"]),
             "fig5": None if config is None else figures.fig5_document(trials, config.f0_hz),
             "progress": documents.progress_json(record, trials, config, _now()),
             "status": record.status,

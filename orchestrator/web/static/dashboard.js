@@ -195,6 +195,12 @@ function drawBest(doc) {
     { x: b.index, y: b.objective, mode: many ? "lines" : "markers", name: "trial",
       marker: { color: "#999" }, line: { color: "#bbb", width: 0.5 } },
     { x: b.index, y: b.best, mode: "lines", name: "best so far", line: { shape: "hv", color: COLOURS[0] } },
+    // The twin's prediction of each trial (the prior's twin, or the rig's): a drifting rig
+    // or a wrong twin shows as measured points away from these.
+    ...(doc.twin ? [{ x: doc.twin.index, y: doc.twin.prediction, mode: markers(doc.twin.index.length, false),
+      name: "twin", customdata: doc.twin.difference,
+      hovertemplate: "twin %{y:.4g}, measured - twin %{customdata:.3g}<extra></extra>",
+      marker: { symbol: "x", color: COLOURS[1] } }] : []),
   ], {
     margin: { t: 30, r: 10 }, xaxis: { title: { text: "trial" } }, legend: LEGEND,
     yaxis: { title: { text: doc.objective.label } }, height: 300,

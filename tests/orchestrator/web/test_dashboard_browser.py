@@ -154,6 +154,33 @@ def severe_console(driver: Any) -> list[dict[str, Any]]:
     return [e for e in driver.get_log("browser") if e["level"] == "SEVERE"]
 
 
+def assert_twin_series_is_the_twins_own_twi(driver: Any, db: Path) -> None:
+    """The best-so-far plot's "twin" points: the rig's twin (the dry run is on
+    sim://dragonskin) at each drawn trial's stored setting, its noise-free TWI computed here
+    (250 Hz, 2 + 3 cycles, as docs/figures.md says the prediction is simulated)."""
+    import math
+
+    from drivers.sim.twin import Twin
+
+    script = (
+        "const t = document.getElementById('plot-best').data.find((d) => d.name === 'twin');"
+        "return t ? [t.x, t.y] : null;"
+    )
+    drawn = driver.execute_script(script)
+    assert drawn is not None and len(drawn[0]) >= 1
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
+    try:
+        query = 'SELECT frequency_hz, amplitude_deg FROM trials WHERE "index" = ? AND status = ?'
+        f_hz, a_deg = con.execute(query, (drawn[0][0], "completed")).fetchone()
+    finally:
+        con.close()
+    twin = Twin.from_preset("dragonskin")
+    want = twin.true_metrics(
+        f_hz, math.radians(a_deg), warmup_cycles=2, measured_cycles=3, sample_rate_hz=250
+    )["twi"]
+    assert drawn[1][0] == pytest.approx(want, rel=1e-9)
+
+
 def plotted(driver: Any, element_id: str) -> int:
     """How many traces plotly drew into the element (0 before it drew)."""
     script = (
@@ -189,6 +216,7 @@ def test_a_dry_run_campaign_watched_live(browser: Any, tmp_path: Path) -> None:
             wait_until(lambda: plotted(browser, "plot-fig5"), 60, "Fig. 5 drawn")
             assert_fig5_colours_are_the_stored_amplitudes(browser, db)
             wait_until(lambda: plotted(browser, "plot-best"), 60, "best-so-far drawn")
+            assert_twin_series_is_the_twins_own_twi(browser, db)
             # A new trial commits about every 10 s: the page shows it without a reload.
             later = wait_until(
                 lambda: trial_count(browser) > first and trial_count(browser), 120, "a new trial"
