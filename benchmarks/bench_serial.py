@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> None:
     if pty_s > 0 and sys.platform.startswith("linux"):
         rows.append(bench_pty(twin, plant, pty_s))
     print_table(
-        "Serial path, 1 kHz x 6 channels (26-byte frames); goal: 0 lost, host < 20 % of a core",
+        "Serial path, 1 kHz x 6 channels (31-byte frames); goal: 0 lost, host < 20 % of a core",
         [
             "transport",
             "device s",
