@@ -253,7 +253,7 @@ def test_each_shape_streams_the_hosts_waveform(wire: Wire, shape: p.Shape, rise:
 
 def test_the_sync_output_is_lit_at_the_stated_samples(device: Device, wire: Wire) -> None:
     probe = getattr(device.port, "probe", None)
-    rises_before = len(probe()["sync_rises"]) if probe else 0
+    c0 = probe()["cycles"] if probe else 0  # the edge log is a ring: this wave's only
     wave = p.WaveStart(2.0, 0.1, 0.0, 0, 1, 23, sync_every=120)  # 500 samples
     _t0, n, data, _done = play(wire, wave)
     flags = data_rows(data)[:, 7]
@@ -261,7 +261,7 @@ def test_the_sync_output_is_lit_at_the_stated_samples(device: Device, wire: Wire
     np.testing.assert_array_equal(np.flatnonzero(flags & p.SampleFlag.SYNC), range(0, n, 120))
     assert not (flags & p.SampleFlag.ESTOP).any()
     if probe:  # the compiled firmware: the LED on D7 itself, as the harness saw its edges
-        rises = np.array(probe()["sync_rises"][rises_before:], dtype=np.int64)
+        rises = np.array([c for c in probe()["sync_rises"] if c >= c0], dtype=np.int64)
         assert len(rises) == len(range(0, n, 120))  # once per lit sample, not more
         # 120 samples apart at 1 kHz (16 MHz cycles), within the main loop's latency
         np.testing.assert_allclose(np.diff(rises) / 16e6, 0.120, atol=100e-6)

@@ -35,7 +35,7 @@ def avr() -> Iterator[Device]:
 def pulse_error_deg(device: Device, wave: p.WaveStart) -> tuple[float, int]:
     """(the largest error of the pulses over the wave, degrees; how many pulses)."""
     wire = fresh_wire(device)
-    before = len(device.port.probe()["pulses"])
+    c0 = device.port.probe()["cycles"]  # the pulse log is a ring: keep this wave's only
     t0, n, data, _done = play(wire, wave)
     probe = device.port.probe()
     rows = data_rows(data)
@@ -44,7 +44,7 @@ def pulse_error_deg(device: Device, wave: p.WaveStart) -> tuple[float, int]:
     # starts) sit on t_k, so their offset modulo the period is the clock's.
     triggers = np.array(probe["triggers"], dtype=np.float64) / CYCLES_PER_US
     delta = float(np.median(np.mod(triggers - t0, 1000.0)))
-    pulses = np.array(probe["pulses"][before - len(probe["pulses"]) :], dtype=np.float64)
+    pulses = np.array([q for q in probe["pulses"] if q[0] >= c0], dtype=np.float64)
     t_p = pulses[:, 0] / CYCLES_PER_US - delta - t0  # us after sample 0
     angle = np.radians((pulses[:, 1] - 1500.0) / 1000.0 * 90.0)
     shape = SHAPES[wave.shape]
