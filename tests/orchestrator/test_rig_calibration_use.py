@@ -23,7 +23,7 @@ from tests.testing.campaign import write_campaign
 from tests.testing.cli import run
 from tests.testing.cosim import require_simavr
 
-SIM_IDENTITY = "tentacle-sim-fw 1.0 | protocol 1 | 12-bit ADC | 2000 Hz | p1,p2,p3"
+SIM_IDENTITY = "tentacle-sim-fw 2.0 | protocol 2 | 12-bit ADC | 2000 Hz | p1,p2,p3"
 CPN = Twin.from_preset("dragonskin").calibration.load.counts_per_newton
 
 
