@@ -5,8 +5,10 @@ libsimavr, fed by the twin).
 Each test speaks docs/protocol.md byte for byte through a pyserial port and checks the
 device's answers against the spec and against closed forms: replies echo the command's
 type and seq, refusals carry the documented codes, samples sit exactly on the ``k / rate``
-grid, the commanded angle is the triangle ``offset + A tri(f t)``, the watchdog ends a wave
-after 1 s of host silence measured on the device's own clock. The last tests drive the
+grid, the commanded angle is each shape's ``offset + A shape(f t)`` (drivers.waveform), the
+sync flags sit at samples 0, N, 2N, ... (and the LED's edges 120 ms apart on the compiled
+one), the watchdog ends a wave after 1 s of host silence measured on the device's own
+clock. The e-stop and the stall: test_conformance_faults.py. The last tests drive the
 unchanged host driver (``SerialRig``) end to end, including a 10-bit device.
 """
 
