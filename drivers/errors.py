@@ -28,7 +28,7 @@ class VersionMismatchError(ProtocolError):
     def __init__(self, device_version: int, host_version: int) -> None:
         super().__init__(
             f"device speaks protocol version {device_version}, this driver speaks "
-            f"{host_version}: update the firmware or the driver"
+            f"{host_version} (and 1): update the firmware or the driver"
         )
         self.device_version = device_version
         self.host_version = host_version

@@ -112,6 +112,9 @@ OPTIONS = [
     *(f"disconnect_after={v}" for v in ("0", "0.3", "1e6", "1e308", "-1", "inf")),
     *(f"disconnect_after=0.3&reconnect_after={v}" for v in ("0", "0.2", "1e6", "1e308")),
     *(f"realtime={v}" for v in ("0", "1", "2")),
+    *(f"estop_after={v}" for v in ("0", "0.3", "1e6", "1e308", "-1", "nan")),
+    *(f"estop_after=0.3&estop_for={v}" for v in ("0", "1e6", "1e308", "-1")),
+    *(f"jam_after={v}" for v in ("0", "0.3", "1e6", "1e308", "-1", "x")),
 ]
 
 
