@@ -8,6 +8,7 @@ the CRC-16/CCITT-FALSE definition computed bit by bit (tests/drivers/test_protoc
 
 from __future__ import annotations
 
+import math
 import re
 import subprocess
 from pathlib import Path
@@ -63,3 +64,11 @@ def test_the_crc_table_is_the_polynomials() -> None:
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ b]
     assert crc == crc_reference(data) == 0x29B1
+
+
+def test_the_sine_table_is_the_quarter_sine() -> None:
+    # firmware/src/sine_table.h: table[i] = round(16384 * sin(i / 256 * pi / 2)), i = 0..256
+    text = (FIRMWARE / "src" / "sine_table.h").read_text()
+    body = text[text.index("= {") :]
+    table = [int(v) for v in re.findall(r"-?\d+", body)]
+    assert table == [round(16384 * math.sin(i / 256 * math.pi / 2)) for i in range(257)]
