@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import struct
-import threading
 
 import numpy as np
 import pytest
@@ -29,69 +28,9 @@ from drivers.errors import (
 from drivers.limits import SafetyLimits
 from drivers.rig import RigSettings, SerialRig
 from drivers.waveform import Waveform
+from tests.testing.scripted_port import ScriptedPort, ack, handshake, identity
 
 FAST = RigSettings(command_timeout_s=0.05, command_retries=3, stall_timeout_s=0.2)
-
-
-class ScriptedPort:
-    """A pyserial-like port: the i-th write releases ``script[i]`` for reading."""
-
-    def __init__(self, script: list[bytes]) -> None:
-        self.script = list(script)
-        self.written: list[bytes] = []
-        self.timeout: float | None = None
-        self.is_open = True
-        self.port = "scripted"
-        self._buf = bytearray()
-        self._cv = threading.Condition()
-
-    def write(self, data: bytes) -> int:
-        with self._cv:
-            self.written.append(bytes(data))
-            heartbeat = data[3] == p.Msg.HEARTBEAT  # keep-alives are not part of the script
-            if self.script and not heartbeat:
-                self._buf += self.script.pop(0)
-            self._cv.notify_all()
-        return len(data)
-
-    @property
-    def in_waiting(self) -> int:
-        return len(self._buf)
-
-    def read(self, size: int = 1) -> bytes:
-        with self._cv:
-            if not self._buf:
-                self._cv.wait(self.timeout)
-            out = bytes(self._buf[:size])
-            del self._buf[:size]
-            return out
-
-    def cancel_read(self) -> None:
-        with self._cv:
-            self._cv.notify_all()
-
-    def open(self) -> None:
-        self.is_open = True
-
-    def close(self) -> None:
-        self.is_open = False
-
-    def commands(self) -> list[p.Frame]:
-        return p.FrameParser().feed(b"".join(self.written))
-
-
-def ack(cmd: int, cmd_seq: int, dev_seq: int, data: bytes = b"") -> bytes:
-    payload = bytes([cmd, cmd_seq & 0xFF, cmd_seq >> 8]) + data
-    return p.encode_frame(p.Msg.ACK, dev_seq, payload)
-
-
-def identity(version: int = 1, bits: int = 12) -> bytes:
-    # version, adc bits, max rate 2000 (le), 3 channels, names, firmware id
-    return bytes([version, bits]) + (2000).to_bytes(2, "little") + b"\x03\x02p1\x02p2\x02p3\x04fw-t"
-
-
-def handshake(bits: int = 12) -> list[bytes]:
-    return [ack(0x01, 0, 0, identity(bits=bits)), ack(0x03, 1, 1)]
 
 
 def test_handshake_sends_identify_then_set_rate_bytes() -> None:
@@ -106,8 +45,8 @@ def test_handshake_sends_identify_then_set_rate_bytes() -> None:
 
 
 def test_wrong_protocol_version_is_refused_and_port_closed() -> None:
-    port = ScriptedPort([ack(0x01, 0, 0, identity(version=2))])
-    with pytest.raises(VersionMismatchError, match="version 2"):
+    port = ScriptedPort([ack(0x01, 0, 0, identity(version=3))])
+    with pytest.raises(VersionMismatchError, match="version 3"):
         SerialRig(port, settings=FAST)
     assert not port.is_open
 
@@ -153,7 +92,7 @@ def test_lost_reply_is_recovered_by_a_retry() -> None:
 def _wave_script(t0: int, samples: list[tuple[int, ...]], corrupt: set[int]) -> bytes:
     out = b""
     for k, s in enumerate(samples):
-        frame = bytearray(p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_STRUCT.pack(*s)))
+        frame = bytearray(p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_V1_STRUCT.pack(*s)))
         if k in corrupt:
             frame[9] ^= 0xFF
         out += bytes(frame) + (b"\x00\x11" if k == 1 else b"")  # and some line noise
@@ -325,7 +264,7 @@ def test_no_command_ever_leaves_the_safety_limits(
         )
 
     for frame in starts:
-        ws = p.unpack_wave_start(frame.payload)  # the float32 values as the device reads them
+        ws = p.unpack_wave_start(frame.payload, version=1)  # as the v1 device reads them
         assert within(ws.frequency_hz, ws.amplitude_rad, ws.offset_rad)
     if refused:  # and a refusal is never spurious: the request, or its float32 image, was out
         f32 = [float(np.float32(v)) for v in (f, a, off)]
@@ -339,7 +278,9 @@ def _status(state: p.DeviceState) -> bytes:
 def test_lost_wave_done_is_resolved_by_asking_the_device() -> None:
     t0 = 5000
     samples = b"".join(
-        p.encode_frame(p.Msg.DATA, 3 + k, p.DATA_STRUCT.pack(t0 + 1000 * k, 2048, 2048, 1, 1, 1, 0))
+        p.encode_frame(
+            p.Msg.DATA, 3 + k, p.DATA_V1_STRUCT.pack(t0 + 1000 * k, 2048, 2048, 1, 1, 1, 0)
+        )
         for k in range(3)
     )  # and then WAVE_DONE never comes
     port = ScriptedPort(
@@ -363,7 +304,7 @@ def test_lost_wave_done_is_resolved_by_asking_the_device() -> None:
 def test_device_error_mid_wave_raises_and_parks() -> None:
     t0 = 0
     fault = p.encode_frame(p.Msg.ERROR, 4, p.pack_error(17, "servo overload"))
-    data = p.encode_frame(p.Msg.DATA, 3, p.DATA_STRUCT.pack(t0, 2048, 2048, 1, 1, 1, 0))
+    data = p.encode_frame(p.Msg.DATA, 3, p.DATA_V1_STRUCT.pack(t0, 2048, 2048, 1, 1, 1, 0))
     start = ack(0x04, 2, 2, struct.pack("<II", t0, 1000))
     port = ScriptedPort([*handshake(), start + data + fault, ack(0x06, 3, 5), ack(0x06, 4, 6)])
     with SerialRig(port, settings=FAST) as rig, pytest.raises(DeviceError, match="SERVO") as info:
