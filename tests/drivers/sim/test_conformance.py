@@ -5,8 +5,10 @@ libsimavr, fed by the twin).
 Each test speaks docs/protocol.md byte for byte through a pyserial port and checks the
 device's answers against the spec and against closed forms: replies echo the command's
 type and seq, refusals carry the documented codes, samples sit exactly on the ``k / rate``
-grid, the commanded angle is the triangle ``offset + A tri(f t)``, the watchdog ends a wave
-after 1 s of host silence measured on the device's own clock. The last tests drive the
+grid, the commanded angle is each shape's ``offset + A shape(f t)`` (drivers.waveform), the
+sync flags sit at samples 0, N, 2N, ... (and the LED's edges 120 ms apart on the compiled
+one), the watchdog ends a wave after 1 s of host silence measured on the device's own
+clock. The e-stop and the stall: test_conformance_faults.py. The last tests drive the
 unchanged host driver (``SerialRig``) end to end, including a 10-bit device.
 """
 
@@ -253,7 +255,7 @@ def test_each_shape_streams_the_hosts_waveform(wire: Wire, shape: p.Shape, rise:
 
 def test_the_sync_output_is_lit_at_the_stated_samples(device: Device, wire: Wire) -> None:
     probe = getattr(device.port, "probe", None)
-    rises_before = len(probe()["sync_rises"]) if probe else 0
+    c0 = probe()["cycles"] if probe else 0  # the edge log is a ring: this wave's only
     wave = p.WaveStart(2.0, 0.1, 0.0, 0, 1, 23, sync_every=120)  # 500 samples
     _t0, n, data, _done = play(wire, wave)
     flags = data_rows(data)[:, 7]
@@ -261,7 +263,7 @@ def test_the_sync_output_is_lit_at_the_stated_samples(device: Device, wire: Wire
     np.testing.assert_array_equal(np.flatnonzero(flags & p.SampleFlag.SYNC), range(0, n, 120))
     assert not (flags & p.SampleFlag.ESTOP).any()
     if probe:  # the compiled firmware: the LED on D7 itself, as the harness saw its edges
-        rises = np.array(probe()["sync_rises"][rises_before:], dtype=np.int64)
+        rises = np.array([c for c in probe()["sync_rises"] if c >= c0], dtype=np.int64)
         assert len(rises) == len(range(0, n, 120))  # once per lit sample, not more
         # 120 samples apart at 1 kHz (16 MHz cycles), within the main loop's latency
         np.testing.assert_allclose(np.diff(rises) / 16e6, 0.120, atol=100e-6)
