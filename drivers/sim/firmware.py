@@ -75,6 +75,9 @@ class _Wave:
         self.flags = sample_flags(self.n, start.sync_every, self.cut)
         self.pressure = np.clip(np.asarray(run.pressure_counts), 0, 0xFFFF).astype(np.uint16)
         self.load = np.asarray(run.load_counts).astype(np.int32)
+        # The position channel where the plant has one (the robot's body on its guide).
+        position = getattr(run, "position_counts", None)
+        self.position = None if position is None else np.asarray(position, dtype=np.int32)
         self.next = 0  # next sample index to produce
         self.drop = rng.random(self.n) < faults.drop if faults.drop > 0 else None
         self.garbage_pos = fault_positions(rng, self.n * DATA_FRAME_SIZE, faults.garbage)
@@ -318,7 +321,8 @@ class SimFirmware:
         arr["p"] = w.pressure[k0:k1]
         arr["load"] = w.load[k0:k1]
         arr["flags"] = w.flags[k0:k1]
-        arr["position"] = p.POSITION_NOT_AVAILABLE  # the tank rig has no position channel
+        # The tank has no position channel; the robot's body reports where it is.
+        arr["position"] = p.POSITION_NOT_AVAILABLE if w.position is None else w.position[k0:k1]
         raw = arr.tobytes()
         crc = p.crc16
         size = DATA_FRAME_SIZE
@@ -420,8 +424,17 @@ class SimFirmware:
             self._nak(frame, p.ErrorCode.ESTOP, "emergency stop asserted: release it first")
         elif t == p.Msg.IDENTIFY:
             bits = self.cal.pressure.adc_bits
+            # A plant with a position channel and several servos (the robot) says so.
+            capabilities = CAPABILITIES | getattr(self.plant, "capabilities", 0)
+            servos = int(getattr(self.plant, "servos", 1))
             ident = p.Identity(
-                p.PROTOCOL_VERSION, bits, MAX_RATE_HZ, self.channels, FIRMWARE_ID, CAPABILITIES, 1
+                p.PROTOCOL_VERSION,
+                bits,
+                MAX_RATE_HZ,
+                self.channels,
+                FIRMWARE_ID,
+                capabilities,
+                servos,
             )
             self._ack(frame, p.pack_identity(ident))
         elif t in (p.Msg.STATUS, p.Msg.HEARTBEAT):

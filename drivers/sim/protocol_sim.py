@@ -102,6 +102,16 @@ def seed_option(text: str) -> int:
     return seed
 
 
+ROBOT_CONFIGURATIONS = ("static", "free")  # drivers/sim/robot.py's (no physics imported)
+
+
+def robot_of_sim_url(url: str) -> str | None:
+    """``robot=static|free`` of a ``sim://`` URL: the three-tentacle robot on the preset's
+    tentacles (drivers/sim/robot.py) instead of the tank; None for the tank."""
+    values = twin_url_parts(url, "sim")[1].get("robot")
+    return values[-1] if values else None
+
+
 def parse_sim_url(url: str) -> tuple[str, FaultPlan, bool]:
     """(preset, faults, realtime) from a ``sim://`` URL; ValueError names a bad option.
 
@@ -122,10 +132,13 @@ def parse_sim_url(url: str) -> tuple[str, FaultPlan, bool]:
                 if value not in ("0", "1"):
                     raise ValueError("must be 0 or 1")
                 realtime = value == "1"
+            elif key == "robot":
+                if value not in ROBOT_CONFIGURATIONS:
+                    raise ValueError(f"must be one of {', '.join(ROBOT_CONFIGURATIONS)}")
             elif key in _FLOAT_OPTIONS:
                 kwargs[_FLOAT_OPTIONS[key]] = _number(key, value)
             else:
-                known = ["seed", "realtime", *_FLOAT_OPTIONS]
+                known = ["seed", "realtime", "robot", *_FLOAT_OPTIONS]
                 raise ValueError(
                     f"unknown option{_suggest(key, known)} (known: {', '.join(known)})"
                 )
@@ -188,6 +201,13 @@ class Serial(SerialBase):
         preset, faults, realtime = parse_sim_url(url)
         from drivers.sim.twin import Twin  # the physics loads only when a port opens
 
+        robot = robot_of_sim_url(url)
+        if robot is not None:
+            from drivers.sim.robot import RobotParams, RobotTwin
+            from drivers.sim.robot_plant import RobotPlant
+
+            twin = RobotTwin(RobotParams(material=preset), seed=faults.seed)
+            return SimFirmware(RobotPlant(twin, robot), faults=faults, realtime=realtime)
         return SimFirmware(
             Twin.from_preset(preset, seed=faults.seed), faults=faults, realtime=realtime
         )

@@ -116,11 +116,19 @@ class RobotTwin:
         cycles = max(1, math.ceil(duration_s * frequency_hz))
         wave = self.waveform(frequency_hz, amplitude_rad, cycles)
         n = max(2, round(duration_s * sample_rate_hz))
-        t = np.arange(n) / sample_rate_hz
-        cmd = wave.angle(t)
+        return self.play(wave.angle(np.arange(n) / sample_rate_hz), configuration, sample_rate_hz)
+
+    def play(
+        self, commanded_rad: NDArray[np.float64], configuration: str, sample_rate_hz: float
+    ) -> RobotRun:
+        """A commanded angle held per sample (the offset already in it, as the host sends)."""
+        if configuration not in CONFIGURATIONS:
+            raise ValueError(f"configuration {configuration!r}: choose from {CONFIGURATIONS}")
+        cmd = np.asarray(commanded_rad, dtype=np.float64)
+        t = np.arange(cmd.size) / sample_rate_hz
         if configuration == "static":
             servo, phi, _dphi, thrust = self.twin.simulate(cmd, sample_rate_hz)
-            zeros = np.zeros(n)
+            zeros = np.zeros(cmd.size)
             return RobotRun(t, cmd, servo, phi, thrust, zeros, zeros.copy(), configuration)
         return self._free(t, cmd, sample_rate_hz)
 
