@@ -4,9 +4,8 @@ This is the device end of the link, as the firmware on the board would implement
 parses host frames, runs the state machine (PARKED, IDLE, WAVE, FAULT), streams DATA frames
 at the sample rate while a wave plays, parks the servo when the host falls silent (the
 watchdog), on the emergency stop or a servo stall (drivers.sim.wave_events), and injects
-the faults a simulated port is asked for. The plant is the twin: a wave's sensor signals
-come from ``twin.run_waveform`` and are converted to counts with the same
-``RigCalibration`` the host uses to convert them back.
+the faults a simulated port is asked for. The plant is the twin (or the robot's): a wave's
+signals come from ``run_waveform``, converted with the host's own ``RigCalibration``.
 
 Clocks. ``realtime=False`` (the default) makes device time virtual while a wave plays:
 samples are produced as fast as the host reads them, stamped ``t0 + k / rate``; the
@@ -75,9 +74,7 @@ class _Wave:
         self.flags = sample_flags(self.n, start.sync_every, self.cut)
         self.pressure = np.clip(np.asarray(run.pressure_counts), 0, 0xFFFF).astype(np.uint16)
         self.load = np.asarray(run.load_counts).astype(np.int32)
-        # The position channel where the plant has one (the robot's body on its guide).
-        position = getattr(run, "position_counts", None)
-        self.position = None if position is None else np.asarray(position, dtype=np.int32)
+        self.position = getattr(run, "position_counts", None)  # the robot's body; None: a tank
         self.next = 0  # next sample index to produce
         self.drop = rng.random(self.n) < faults.drop if faults.drop > 0 else None
         self.garbage_pos = fault_positions(rng, self.n * DATA_FRAME_SIZE, faults.garbage)
@@ -321,7 +318,6 @@ class SimFirmware:
         arr["p"] = w.pressure[k0:k1]
         arr["load"] = w.load[k0:k1]
         arr["flags"] = w.flags[k0:k1]
-        # The tank has no position channel; the robot's body reports where it is.
         arr["position"] = p.POSITION_NOT_AVAILABLE if w.position is None else w.position[k0:k1]
         raw = arr.tobytes()
         crc = p.crc16
@@ -424,18 +420,9 @@ class SimFirmware:
             self._nak(frame, p.ErrorCode.ESTOP, "emergency stop asserted: release it first")
         elif t == p.Msg.IDENTIFY:
             bits = self.cal.pressure.adc_bits
-            # A plant with a position channel and several servos (the robot) says so.
-            capabilities = CAPABILITIES | getattr(self.plant, "capabilities", 0)
-            servos = int(getattr(self.plant, "servos", 1))
-            ident = p.Identity(
-                p.PROTOCOL_VERSION,
-                bits,
-                MAX_RATE_HZ,
-                self.channels,
-                FIRMWARE_ID,
-                capabilities,
-                servos,
-            )
+            extra = getattr(self.plant, "capabilities", 0)  # the robot: its position channel
+            ident = p.Identity(p.PROTOCOL_VERSION, bits, MAX_RATE_HZ, self.channels, FIRMWARE_ID,
+                               CAPABILITIES | extra, getattr(self.plant, "servos", 1))  # fmt: skip
             self._ack(frame, p.pack_identity(ident))
         elif t in (p.Msg.STATUS, p.Msg.HEARTBEAT):
             self._ack(frame, p.pack_status(self.status(now)))

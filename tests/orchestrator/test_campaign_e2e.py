@@ -361,7 +361,7 @@ def test_check_validates_and_talks_to_the_rig_without_moving_it(tmp_path: Path) 
     # 1 + 5 cycles at the lowest frequency, 0.3 * 3.2 Hz, and no waits.
     assert report["trial_seconds_at_lowest_setting"] == pytest.approx(6 / 0.96)
     rig = report["rig"]
-    assert "tentacle-sim-fw" in rig["identity"] and "protocol 1" in rig["identity"]
+    assert "tentacle-sim-fw" in rig["identity"] and "protocol 2" in rig["identity"]
     assert rig["samples"] == 500  # one second at rig.sample_rate_hz = 500
     assert rig["frames_dropped"] == 0 and rig["crc_errors"] == 0 and rig["valid"]
     # At rest the voids read about atmospheric pressure (101.3 kPa) plus a little water.
