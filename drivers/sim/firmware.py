@@ -4,9 +4,8 @@ This is the device end of the link, as the firmware on the board would implement
 parses host frames, runs the state machine (PARKED, IDLE, WAVE, FAULT), streams DATA frames
 at the sample rate while a wave plays, parks the servo when the host falls silent (the
 watchdog), on the emergency stop or a servo stall (drivers.sim.wave_events), and injects
-the faults a simulated port is asked for. The plant is the twin: a wave's sensor signals
-come from ``twin.run_waveform`` and are converted to counts with the same
-``RigCalibration`` the host uses to convert them back.
+the faults a simulated port is asked for. The plant is the twin (or the robot's): a wave's
+signals come from ``run_waveform``, converted with the host's own ``RigCalibration``.
 
 Clocks. ``realtime=False`` (the default) makes device time virtual while a wave plays:
 samples are produced as fast as the host reads them, stamped ``t0 + k / rate``; the
@@ -75,6 +74,7 @@ class _Wave:
         self.flags = sample_flags(self.n, start.sync_every, self.cut)
         self.pressure = np.clip(np.asarray(run.pressure_counts), 0, 0xFFFF).astype(np.uint16)
         self.load = np.asarray(run.load_counts).astype(np.int32)
+        self.position = getattr(run, "position_counts", None)  # the robot's body; None: a tank
         self.next = 0  # next sample index to produce
         self.drop = rng.random(self.n) < faults.drop if faults.drop > 0 else None
         self.garbage_pos = fault_positions(rng, self.n * DATA_FRAME_SIZE, faults.garbage)
@@ -318,7 +318,7 @@ class SimFirmware:
         arr["p"] = w.pressure[k0:k1]
         arr["load"] = w.load[k0:k1]
         arr["flags"] = w.flags[k0:k1]
-        arr["position"] = p.POSITION_NOT_AVAILABLE  # the tank rig has no position channel
+        arr["position"] = p.POSITION_NOT_AVAILABLE if w.position is None else w.position[k0:k1]
         raw = arr.tobytes()
         crc = p.crc16
         size = DATA_FRAME_SIZE
@@ -420,9 +420,9 @@ class SimFirmware:
             self._nak(frame, p.ErrorCode.ESTOP, "emergency stop asserted: release it first")
         elif t == p.Msg.IDENTIFY:
             bits = self.cal.pressure.adc_bits
-            ident = p.Identity(
-                p.PROTOCOL_VERSION, bits, MAX_RATE_HZ, self.channels, FIRMWARE_ID, CAPABILITIES, 1
-            )
+            extra = getattr(self.plant, "capabilities", 0)  # the robot: its position channel
+            ident = p.Identity(p.PROTOCOL_VERSION, bits, MAX_RATE_HZ, self.channels, FIRMWARE_ID,
+                               CAPABILITIES | extra, getattr(self.plant, "servos", 1))  # fmt: skip
             self._ack(frame, p.pack_identity(ident))
         elif t in (p.Msg.STATUS, p.Msg.HEARTBEAT):
             self._ack(frame, p.pack_status(self.status(now)))

@@ -102,6 +102,18 @@ class LimitsConfig(ConfigModel):
     min_offset_deg: float = Field(default=-45.0, ge=-90, le=90)
     max_offset_deg: float = Field(default=45.0, ge=-90, le=90)
 
+    def to_safety_limits(self) -> Any:
+        """The driver's :class:`~drivers.limits.SafetyLimits` of these (SI inside)."""
+        from drivers.limits import SafetyLimits
+
+        return SafetyLimits.from_degrees(
+            max_amplitude_deg=self.max_amplitude_deg,
+            max_frequency_hz=self.max_frequency_hz,
+            max_speed_deg_s=self.max_speed_deg_s,
+            min_offset_deg=self.min_offset_deg,
+            max_offset_deg=self.max_offset_deg,
+        )
+
 
 class TimeoutsConfig(ConfigModel):
     connect_s: float = Field(default=5.0, gt=0, le=600)
@@ -113,6 +125,9 @@ class TimeoutsConfig(ConfigModel):
     )  # allowed beyond the wave's own duration
     reconnect_attempts: int = Field(default=5, ge=0, le=1000)
     reconnect_backoff_s: float = Field(default=1.0, ge=0, le=600)
+    # How long a run waits for a pressed emergency stop to be released before it stops
+    # (resumably); the servo is parked all the while.
+    estop_wait_s: float = Field(default=1800.0, ge=0, le=86_400)
 
 
 class RecordingRuleConfig(ConfigModel):
@@ -124,7 +139,7 @@ class RecordingRuleConfig(ConfigModel):
 
 
 class RigConfig(ConfigModel):
-    port: PlainName = Field(min_length=1)  # `sim://dragonskin?seed=1`, `/dev/ttyACM0`, `COM3`
+    port: PlainName = Field(min_length=1)  # `sim://dragonskin?seed=1`, `/dev/ttyACM0`, `usb:SERIAL`
     baud: int = Field(default=1_000_000, gt=0)  # 16 MHz / 16 exactly: docs/firmware.md
     sample_rate_hz: float = Field(default=1000.0, gt=0, le=100_000)
     calibration: CalibrationConfig = CalibrationConfig()
@@ -147,6 +162,10 @@ class RigConfig(ConfigModel):
             from drivers.sim.protocol_simavr import parse_simavr_url
 
             parse_simavr_url(value)
+        elif value.startswith("usb:"):
+            from drivers.usb_port import usb_serial
+
+            usb_serial(value)
         return value
 
     @field_validator("sample_rate_hz")
