@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 from orchestrator.campaign.plan import TrialPlan, plan_trial
 from orchestrator.config import CampaignConfig
+from orchestrator.config.outcomes import OUTCOME_ACQUISITIONS
 from orchestrator.errors import UserInputError
 
 if TYPE_CHECKING:
@@ -111,6 +112,8 @@ def build_proposer(config: CampaignConfig) -> Proposer:
     if opt.acquisition == "grid":
         pull_f, pull_a = _pulls(config)
         grid = [Setting(pull_f(config.frequency_to_hz(f)), pull_a(a)) for f, a in opt.grid_points()]
+    if config.has_outcomes or opt.acquisition in OUTCOME_ACQUISITIONS:
+        return build_outcomes_proposer(config, space)
     return Proposer(
         space,
         acquisition=opt.acquisition,
@@ -121,6 +124,31 @@ def build_proposer(config: CampaignConfig) -> Proposer:
         grid=grid,
         ucb_beta=opt.ucb_beta,
         # Rigs that differ: the rig is a categorical input of the model (docs/multi-rig.md).
+        rig_input=config.rigs.differ,
+    )
+
+
+def build_outcomes_proposer(config: CampaignConfig, space: SearchSpace) -> Proposer:
+    """The outcome proposer of a campaign with ``objectives:`` or ``constraints:``."""
+    from orchestrator.config.outcomes import outcome_acquisition
+    from orchestrator.optimiser.outcome_proposer import OutcomeProposer, OutcomeSpec
+
+    opt = config.optimiser
+    objectives = config.objectives
+    spec = OutcomeSpec(
+        maximize=tuple(o.direction == "maximize" for o in objectives)
+        if objectives
+        else (config.objective.direction == "maximize",),
+        references=tuple(o.reference_si() for o in objectives) if objectives else (),
+        bounds=tuple(c.bounds_si() for c in config.constraints or []),
+    )
+    given = "acquisition" in opt.model_fields_set
+    return OutcomeProposer(
+        space,
+        spec,
+        outcome_acquisition(objectives, opt.acquisition, given),
+        initial_design=opt.initial_design,
+        seed=opt.seed,
         rig_input=config.rigs.differ,
     )
 

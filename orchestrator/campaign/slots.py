@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import datetime as dt
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from orchestrator.config import CampaignConfig
+from orchestrator.config.outcomes import constraint_columns, is_feasible, objective_columns
 from orchestrator.errors import RunFailed
 from orchestrator.metric_registry import metric
 from orchestrator.optimiser.types import Observation
@@ -48,6 +49,31 @@ def objective_value(config: CampaignConfig, trial: TrialRecord) -> float | None:
     """The trial's stored objective metric (its registry column), as the optimiser sees it."""
     value = getattr(trial, metric(config.objective.metric).column)
     return None if value is None else float(value)
+
+
+def outcome_values(
+    config: CampaignConfig, trial: TrialRecord, index: int
+) -> tuple[float, ...] | None:
+    """The objectives' then the constrained metrics' stored values (SI), for a campaign with
+    ``objectives:`` or ``constraints:``; None for any other (the one-objective proposer)."""
+    if not config.has_outcomes:
+        return None
+    objectives = objective_columns(config.objectives) or [metric(config.objective.metric).column]
+    values = []
+    for column in (*objectives, *constraint_columns(config.constraints)):
+        value = getattr(trial, column)
+        if value is None or not math.isfinite(value):
+            raise RunFailed(f"trial {index} is stored completed without a value of {column}")
+        values.append(float(value))
+    return tuple(values)
+
+
+def feasibility(config: CampaignConfig) -> Callable[[TrialRecord], bool] | None:
+    """The campaign's outcome constraints as a test of a trial (None without any)."""
+    if not config.constraints:
+        return None
+    constraints = config.constraints
+    return lambda t: is_feasible(constraints, t)
 
 
 def _avoided(last: TrialRecord) -> Observation:
@@ -103,6 +129,7 @@ def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SlotSta
                     TrialStatus.COMPLETED,
                     duration,
                     rig=last.worker,  # None on a single-rig run
+                    outcomes=outcome_values(config, last, index),
                 )
             )
             finished += 0 if last.imported else 1
@@ -132,6 +159,6 @@ def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SlotSta
         consecutive_failures=_consecutive_failures(trials),
         total_failures=counts.get(TrialStatus.FAILED, 0),
         counts=counts,
-        best=best_trial(ordered, config.objective.direction),
+        best=best_trial(ordered, config.objective.direction, feasibility(config)),
         wall_seconds=sum(t.wall_seconds or 0.0 for t in trials),
     )

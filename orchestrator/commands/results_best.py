@@ -50,12 +50,18 @@ def best(
       tentacle results best dry-run
       tentacle results best dry-run --model --json
     """
+    from orchestrator.config.outcomes import is_feasible
     from orchestrator.store.views import UNITS, best_trial, trial_json
 
     with campaign_in(name, db) as (store, record):
         trials = store.trials(record.id)
     metric, direction = objective_direction(record)
-    top = best_trial(trials, direction)
+    cfg = stored_config(record)
+    constraints = None if cfg is None else cfg.constraints
+    # With outcome constraints the best is the best feasible trial (docs/campaign-file.md).
+    top = best_trial(
+        trials, direction, (lambda t: is_feasible(constraints, t)) if constraints else None
+    )
     completed = sum(t.status == TrialStatus.COMPLETED for t in trials)
     by_model = _best_by_model(record, trials) if model else None
     if as_json:

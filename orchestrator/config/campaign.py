@@ -4,10 +4,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field, PrivateAttr, field_validator
+from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from estimators.shipped import checkpoint_path, default_for_material
 from orchestrator.alerts import AlertsConfig
+from orchestrator.config.outcomes import (
+    CONSTRAINTS_FIELD,
+    OBJECTIVES_FIELD,
+    ConstraintsList,
+    ObjectivesList,
+)
 from orchestrator.config.rigs import RigsConfig
 from orchestrator.config.schema import (
     BudgetConfig,
@@ -31,6 +37,10 @@ class CampaignConfig(ConfigModel):
     rig: RigConfig
     search_space: SearchSpaceConfig
     objective: ObjectiveConfig = ObjectiveConfig()
+    # Several objectives and outcome constraints (orchestrator/config/outcomes.py): absent,
+    # out of the dump and the hash, so a file without them means what it always meant.
+    objectives: ObjectivesList | None = OBJECTIVES_FIELD
+    constraints: ConstraintsList | None = CONSTRAINTS_FIELD
     twi: TwiConfig = TwiConfig()
     optimiser: OptimiserConfig = OptimiserConfig()
     protocol: ProtocolConfig = ProtocolConfig()
@@ -69,6 +79,23 @@ class CampaignConfig(ConfigModel):
         if memory is not None:
             raise ValueError(memory)
         return value
+
+    @model_validator(mode="after")
+    def _first_objective(self) -> CampaignConfig:
+        # With objectives: the first stands for the campaign's objective wherever one is
+        # read (the trial's objective column, best, the live panel); objective: itself is
+        # refused beside objectives: (outcome_checks reads model_fields_set, unchanged).
+        if self.objectives is not None and "objective" not in self.model_fields_set:
+            first = self.objectives[0]
+            object.__setattr__(
+                self, "objective", ObjectiveConfig(metric=first.metric, direction=first.direction)
+            )
+        return self
+
+    @property
+    def has_outcomes(self) -> bool:
+        """Several objectives or outcome constraints: the outcome proposer's campaign."""
+        return self.objectives is not None or self.constraints is not None
 
     @property
     def source(self) -> Path | None:

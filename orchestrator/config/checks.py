@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from estimators.shipped import default_for_material, shipped_names
 from orchestrator.config.campaign import CampaignConfig
+from orchestrator.config.outcomes import outcome_checks
 
 Problem = tuple[tuple[str | int, ...], str]
 
@@ -28,6 +29,13 @@ def cross_checks(config: CampaignConfig) -> list[Problem]:
         *_tentacle(config),
         *_grid(config),
         *_budget(config),
+        *outcome_checks(
+            config.objectives,
+            config.constraints,
+            "objective" in config.model_fields_set,
+            config.optimiser.acquisition,
+            "acquisition" in config.optimiser.model_fields_set,
+        ),
     ]
 
 

@@ -39,6 +39,10 @@ class Observation:
     # The rig (its worker's name) that measured it; read only by a proposer whose model
     # takes the rig as an input (``Proposer(rig_input=True)``, campaign ``rigs.differ``).
     rig: str | None = None
+    # Every modelled outcome (SI) of a campaign with several objectives or constraints: the
+    # objectives in the file's order, then each constrained metric; read only by the outcome
+    # proposer (orchestrator/optimiser/outcome_proposer.py). ``value`` is the first objective.
+    outcomes: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -54,6 +58,8 @@ class Observation:
                 f"Observation.value must be a finite number for a completed trial, "
                 f"got {self.value!r} (record the trial as failed instead)"
             )
+        if self.outcomes is not None and not all(math.isfinite(v) for v in self.outcomes):
+            raise ValueError(f"Observation.outcomes must be finite numbers, got {self.outcomes!r}")
         if self.duration_s is not None and not (
             math.isfinite(self.duration_s) and self.duration_s > 0
         ):

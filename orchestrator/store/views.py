@@ -9,7 +9,7 @@ every document. The same names are the CSV/parquet columns and the API's DataFra
 from __future__ import annotations
 
 import datetime as dt
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from orchestrator.metric_registry import METRICS, SETTINGS, units
@@ -133,13 +133,21 @@ def flat_trial_row(t: TrialRecord) -> dict[str, Any]:
     return row
 
 
-def best_trial(trials: list[TrialRecord], direction: str = "maximize") -> TrialRecord | None:
+def best_trial(
+    trials: list[TrialRecord],
+    direction: str = "maximize",
+    feasible: Callable[[TrialRecord], bool] | None = None,
+) -> TrialRecord | None:
     """The completed trial with the best objective (ties: the earliest), or None; an
-    excluded trial (``results exclude``) is never the best."""
+    excluded trial (``results exclude``) is never the best, nor one ``feasible`` refuses
+    (a campaign's outcome constraints)."""
     scored = [
         t
         for t in trials
-        if t.status == TrialStatus.COMPLETED and t.objective is not None and t.excluded is None
+        if t.status == TrialStatus.COMPLETED
+        and t.objective is not None
+        and t.excluded is None
+        and (feasible is None or feasible(t))
     ]
     if not scored:
         return None

@@ -10,7 +10,8 @@ model (a seeded draw, a list in order), so the proposer runs each as a phase of 
 
 Adding an acquisition: one new module ``<name>.py`` here with its class (see ``ucb.py``), and
 its name in ``MODEL_ACQUISITIONS``; tests/orchestrator/optimiser/test_acquisitions.py checks
-the table and the modules agree.
+the table and the modules agree. ``qlognehvi`` and ``qlognei`` model several outcomes
+(``_outcomes.OutcomeAcquisition``): only the outcome proposer builds them.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import importlib
 
 from orchestrator.optimiser.acquisitions._base import ModelAcquisition
 
-MODEL_ACQUISITIONS = ("ei_plus", "ei_per_second_plus", "log_ei", "ucb")
+MODEL_ACQUISITIONS = ("ei_plus", "ei_per_second_plus", "log_ei", "ucb", "qlognehvi", "qlognei")
 PLAN_ACQUISITIONS = ("random", "grid")
 ACQUISITIONS = MODEL_ACQUISITIONS + PLAN_ACQUISITIONS
 
