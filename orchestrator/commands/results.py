@@ -395,6 +395,12 @@ from orchestrator.commands.results_rigs import rigs  # noqa: E402  (its own modu
 
 app.command("rigs")(rigs)
 
+# ------------------------------------------------------------------------------ pareto
+
+from orchestrator.commands.results_pareto import pareto  # noqa: E402  (its own module)
+
+app.command("pareto")(pareto)
+
 # ------------------------------------------------------------------------------ audit
 
 from orchestrator.commands import results_audit  # noqa: E402  (its own module)

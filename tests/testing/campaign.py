@@ -180,3 +180,17 @@ def decision(r: dict[str, object]) -> dict[str, object]:
     d.pop("fit_seconds", None)
     d.pop("generation_seconds", None)
     return d
+
+
+# A two-objective campaign (TWI and thrust, both maximised) over f/f0 0.3..1.2 at 20 or 30
+# deg: the sections to give ``campaign_yaml``/``write_campaign`` (``objective:`` dropped, the
+# optimiser's acquisition left to the default for several objectives, qlognehvi).
+TWO_OBJECTIVES: dict[str, Any] = {
+    "objective": None,
+    "objectives": [{"metric": "twi"}, {"metric": "thrust"}],
+    "search_space": {
+        "frequency": {"min": 0.3, "max": 1.2, "unit": "ratio"},
+        "amplitude_deg": {"values": [20, 30]},
+    },
+    "optimiser": {"acquisition": None, "exploration_ratio": None, "initial_design": 5},
+}
