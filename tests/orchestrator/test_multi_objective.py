@@ -12,6 +12,7 @@ front's nadir less 10 % of its range), after 30 trials on one rig and on three w
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -51,7 +52,7 @@ def _check_against_truth(folder: Path, true_front: np.ndarray) -> None:
     assert ratio >= 0.85, ratio
     assert len(doc["hypervolume"]) == TRIALS  # one value after each trial, never falling
     hv = [h["hypervolume"] for h in doc["hypervolume"]]
-    assert all(b >= a for a, b in zip(hv, hv[1:], strict=False))
+    assert all(b >= a for a, b in itertools.pairwise(hv))
 
 
 def test_a_two_objective_campaign_finds_the_twins_true_front_on_one_rig(

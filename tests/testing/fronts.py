@@ -4,6 +4,7 @@ here with numpy alone (no BoTorch: the code under test uses BoTorch's)."""
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -48,7 +49,7 @@ def distance_to_front(
     out = []
     for p in points:
         best = float(np.min(np.linalg.norm(f - p, axis=1)))
-        for a, b in zip(f[:-1], f[1:], strict=True):
+        for a, b in itertools.pairwise(f):
             d = b - a
             t = float(np.clip(np.dot(p - a, d) / max(float(np.dot(d, d)), 1e-300), 0.0, 1.0))
             best = min(best, float(np.linalg.norm(a + t * d - p)))
