@@ -72,6 +72,13 @@ def best(
             "units": UNITS,
             "best": None if top is None else trial_json(top),
         }
+        if constraints:
+            doc["constraints"] = [c.text() for c in constraints]
+            doc["infeasible"] = [
+                t.index
+                for t in trials
+                if t.status == TrialStatus.COMPLETED and not is_feasible(constraints, t)
+            ]
         if model:
             from orchestrator.reports.best_by_model import UNITS as MODEL_UNITS
 

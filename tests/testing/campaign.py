@@ -194,3 +194,17 @@ TWO_OBJECTIVES: dict[str, Any] = {
     },
     "optimiser": {"acquisition": None, "exploration_ratio": None, "initial_design": 5},
 }
+
+
+# One objective (thrust, maximised) under an outcome constraint (tip deflection at most 20
+# deg) over f/f0 0.3..1.2 and 10..30 deg: thrust grows with both, and so does the deflection,
+# so the constraint decides the best (qlognei, the default with constraints).
+CONSTRAINED: dict[str, Any] = {
+    "objective": {"metric": "thrust", "direction": "maximize"},
+    "constraints": [{"metric": "tip_deflection", "max_deg": 20}],
+    "search_space": {
+        "frequency": {"min": 0.3, "max": 1.2, "unit": "ratio"},
+        "amplitude_deg": {"min": 10, "max": 30},
+    },
+    "optimiser": {"acquisition": None, "exploration_ratio": None, "initial_design": 5},
+}
