@@ -39,9 +39,7 @@ def test_the_best_feasible_trial_meets_its_constraint_on_the_twins_truth(tmp_pat
     setting = (top["frequency_hz"], math.degrees(top["amplitude_rad"]))
     ((thrust, deflection),) = twin_truth("dragonskin", [setting], ("thrust_mean", "tip_deflection"))
     assert math.degrees(deflection) <= BOUND_DEG + 0.5
-    sweep = [
-        (r * F0_HZ, a) for r in np.linspace(0.3, 1.2, 10) for a in np.linspace(10, 30, 6)
-    ]
+    sweep = [(r * F0_HZ, a) for r in np.linspace(0.3, 1.2, 10) for a in np.linspace(10, 30, 6)]
     truth = twin_truth("dragonskin", sweep, ("thrust_mean", "tip_deflection"))
     feasible = np.degrees(truth[:, 1]) <= BOUND_DEG
     optimum = float(truth[feasible, 0].max())
