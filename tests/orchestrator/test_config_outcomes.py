@@ -40,7 +40,7 @@ def test_an_angle_bound_without_its_unit_is_refused_at_its_line(tmp_path: Path) 
     refused(
         ["check", "c.yaml"],
         tmp_path,
-        f"c.yaml:{line_of(text, 'max: 30')}: constraints[0].max: tip_deflection is an angle: "
+        f"c.yaml:{line_of(text, 'tip_deflection, max: 30')}: constraints[0].max: tip_deflection is an angle: "
         "write max_deg (degrees)",
     )
 
