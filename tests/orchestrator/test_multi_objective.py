@@ -7,19 +7,30 @@ results pareto --json``) re-evaluated on the same noiseless twin at its settings
 objectives are normalised by the true front's ranges. Stated distances: every point of the
 found set within 0.08 of the true front (its generational distance, the mean, within 0.04),
 and the found set's true hypervolume at least 85 % of the true front's (reference point: the
-front's nadir less 10 % of its range), after 30 trials on one rig and on three workers.
+front's nadir less 10 % of its range), after 30 trials on one rig and on three workers. And resume stays exact: a two-objective
+campaign killed with SIGKILL after its first model proposals and resumed repeats, trial for
+trial, the one that never stopped.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.testing.campaign import TWO_OBJECTIVES, write_campaign
+from tests.testing.campaign import (
+    COMPARED,
+    TWO_OBJECTIVES,
+    decision,
+    final_attempts,
+    rows,
+    wait_for,
+    write_campaign,
+)
 from tests.testing.cli import finished, run_tentacle, tentacle
 from tests.testing.fronts import distance_to_front, hypervolume_2d, non_dominated, twin_truth
 
@@ -80,3 +91,27 @@ def test_three_workers_on_a_two_objective_campaign_find_the_true_front(
         rc, _, err = finished(p, timeout=300)
         assert rc == 0, err[-3000:]
     _check_against_truth(tmp_path, true_front)
+
+
+def test_a_two_objective_campaign_killed_and_resumed_repeats_the_uninterrupted_one(
+    tmp_path: Path,
+) -> None:
+    budget = 9  # five initial trials, then the model's
+    (tmp_path / "ref").mkdir()
+    (tmp_path / "cut").mkdir()
+    ref = write_campaign(tmp_path / "ref", trials=budget, cycles=3, **TWO_OBJECTIVES)
+    done = run_tentacle("run", str(ref), cwd=ref.parent)
+    assert done.returncode == 0, done.stderr[-3000:]
+    path = write_campaign(tmp_path / "cut", trials=budget, cycles=3, **TWO_OBJECTIVES)
+    db = path.parent / "r.db"
+    proc = tentacle("run", str(path), cwd=path.parent)
+    wait_for(lambda: len(rows(db, "status = 'completed'")) >= 6, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert len(rows(db, "status = 'completed'")) < budget  # it really was cut short
+    rc, _, err = finished(tentacle("resume", "e2e", "--db", f"sqlite:///{db}", cwd=path.parent))
+    assert rc == 0, err[-3000:]
+    got, want = final_attempts(db), final_attempts(ref.parent / "r.db")
+    assert [[r[k] for k in COMPARED] for r in got] == [[r[k] for k in COMPARED] for r in want]
+    assert [decision(r) for r in got] == [decision(r) for r in want]
+    assert [r["proposal_phase"] for r in got] == ["initial"] * 5 + ["model"] * 4
