@@ -34,11 +34,13 @@ def write_all(
     told which (the other trials' figures are still drawn).
     """
     from orchestrator.config import config_from_stored
+    from orchestrator.config.outcomes import is_feasible
     from orchestrator.errors import UserInputError
     from orchestrator.reports.best_by_model import best_or_none
     from orchestrator.reports.figure_style import FigureOptions
     from orchestrator.reports.figures import plot_fig5, plot_posterior, plot_trial
     from orchestrator.reports.modes import plot_modes
+    from orchestrator.reports.pareto_figure import plot_pareto
     from orchestrator.store.errors import DamagedRecording
     from orchestrator.store.views import best_trial
 
@@ -50,12 +52,15 @@ def write_all(
         if chosen is None:
             raise UserInputError(f"--trial: campaign {record.name!r} has no trial {trial_index}")
     else:
-        chosen = best_trial(trials, config.objective.direction)
+        limits = config.constraints
+        feasible = (lambda t: is_feasible(limits, t)) if limits else None
+        chosen = best_trial(trials, config.objective.direction, feasible)
     out.mkdir(parents=True, exist_ok=True)
     best = best_or_none(config, trials)
     written = [plot_fig5(trials, config.f0_hz, opts.path(out, "fig5"), opts, best, config)]
     modes = plot_modes(store, trials, config, opts.path(out, "fig5d"), opts, warn)
     post = plot_posterior(trials, config, opts.path(out, "posterior"), opts, best)
+    front = plot_pareto(trials, config, opts.path(out, "pareto"), opts)  # two objectives
     shown = None
     if chosen is not None:
         path = opts.path(out, f"trial-{chosen.index}")
@@ -63,4 +68,4 @@ def write_all(
             shown = plot_trial(store, chosen, path, config.length_m, opts)
         except DamagedRecording as exc:
             warn(f"{exc}; its trial figure is not drawn")
-    return [*written, *(p for p in (modes, post, shown) if p is not None)]
+    return [*written, *(p for p in (modes, post, front, shown) if p is not None)]

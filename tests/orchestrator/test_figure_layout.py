@@ -35,6 +35,7 @@ FIGURES = (
     "compare",
     "compare-no-twin",
     "twin-sweep",
+    "pareto",
 )
 
 
@@ -97,7 +98,25 @@ def build(name: str, db: Path, width_in: float) -> Any:
             return modes_figure(store, trials, config, options)
         if name == "posterior":
             return posterior_figure(trials, config, options)
+        if name == "pareto":
+            return pareto(trials, config, options)
         return trial_figure(store, trials[-1], config.length_m, options)
+
+
+def pareto(trials: list[Any], config: Any, options: FigureOptions) -> Any:
+    """The Pareto figure of the stored trials as two objectives (TWI, thrust), with a made-up
+    true front (a quarter circle through the trials' ranges)."""
+    import numpy as np
+
+    from orchestrator.config.outcomes import ObjectiveItem
+    from orchestrator.reports.pareto import pareto_report
+    from orchestrator.reports.pareto_figure import pareto_figure
+
+    two = [ObjectiveItem(metric="twi"), ObjectiveItem(metric="thrust")]
+    config = config.model_copy(update={"objectives": two})
+    angle = np.linspace(0, math.pi / 2, 20)
+    front = np.stack([0.2 + 0.7 * np.cos(angle), 0.01 + 0.1 * np.sin(angle)], -1)
+    return pareto_figure(trials, pareto_report(config, trials), options, front)
 
 
 def tick_labels(axis: Any) -> Iterator[Text]:

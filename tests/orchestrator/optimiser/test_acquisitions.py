@@ -205,5 +205,7 @@ def test_the_campaign_file_allows_the_registered_names_without_loading_torch() -
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True
     ).stdout.splitlines()
     # The names docs/campaign-file.md and docs/optimiser.md list, in the order they list them.
-    assert out[0] == repr(("ei_plus", "ei_per_second_plus", "log_ei", "ucb", "random", "grid"))
+    assert out[0] == repr(
+        ("ei_plus", "ei_per_second_plus", "log_ei", "ucb", "qlognehvi", "qlognei", "random", "grid")
+    )
     assert out[1] == "[]"
