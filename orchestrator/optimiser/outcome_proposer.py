@@ -75,10 +75,20 @@ class OutcomeSpec:
         for i, (lo, hi) in enumerate(self.bounds):
             col = self.n_objectives + i
             if math.isfinite(hi):
-                out.append(lambda z, c=col, h=hi: z[..., c] - h)
+                out.append(_above(col, hi))
             if math.isfinite(lo):
-                out.append(lambda z, c=col, lo_=lo: lo_ - z[..., c])
+                out.append(_below(col, lo))
         return out
+
+
+def _above(col: int, bound: float) -> Callable[[Tensor], Tensor]:
+    """Outcome ``col`` above ``bound`` is infeasible (positive)."""
+    return lambda z: z[..., col] - bound
+
+
+def _below(col: int, bound: float) -> Callable[[Tensor], Tensor]:
+    """Outcome ``col`` below ``bound`` is infeasible (positive)."""
+    return lambda z: bound - z[..., col]
 
 
 class OutcomeProposer(Proposer):
@@ -214,7 +224,8 @@ class OutcomeProposer(Proposer):
             dtype=gp.DTYPE,
         )
         with torch.no_grad():
-            post = model.models[0].posterior(xu)
+            first: Any = model.models[0]
+            post = first.posterior(xu)
         mean = float(post.mean.reshape(()))
         std = float(post.variance.clamp_min(0).sqrt().reshape(()))
         return (mean if self.spec.maximize[0] else -mean), std

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 # The twin's front: this many frequencies at each of up to four amplitudes of the space.
 FRONT_FREQUENCIES = 16
-FAST_WAVE = {"warmup_cycles": 1, "measured_cycles": 3, "sample_rate_hz": 200.0}
+FAST_WAVE: dict[str, Any] = {"warmup_cycles": 1, "measured_cycles": 3, "sample_rate_hz": 200.0}
 
 
 def twin_front(config: CampaignConfig, report: ParetoReport) -> np.ndarray | None:
@@ -48,9 +48,8 @@ def twin_front(config: CampaignConfig, report: ParetoReport) -> np.ndarray | Non
     twin = Twin.from_preset(preset)
     f_lo, f_hi = config.frequency_bounds_hz
     axis = config.search_space.amplitude_deg
-    amplitudes = (
-        sorted(axis.values)[-4:] if axis.values is not None else np.linspace(axis.min, axis.max, 4)
-    )
+    a_lo, a_hi = config.amplitude_bounds_deg
+    amplitudes = sorted(axis.values)[-4:] if axis.values is not None else np.linspace(a_lo, a_hi, 4)
     keys = [{"thrust": "thrust_mean"}.get(m.name, m.name) for m in report.metrics[:2]]
     max_speed = config.rig.limits.max_speed_deg_s
     rows = []

@@ -37,11 +37,11 @@ def test_an_angle_bound_without_its_unit_is_refused_at_its_line(tmp_path: Path) 
         **{**CONSTRAINED, "constraints": [{"metric": "tip_deflection", "max": 30}]}
     )
     (tmp_path / "c.yaml").write_text(text)
+    line = line_of(text, "tip_deflection, max: 30")
     refused(
         ["check", "c.yaml"],
         tmp_path,
-        f"c.yaml:{line_of(text, 'tip_deflection, max: 30')}: constraints[0].max: tip_deflection is an angle: "
-        "write max_deg (degrees)",
+        f"c.yaml:{line}: constraints[0].max: tip_deflection is an angle: write max_deg (degrees)",
     )
 
 

@@ -7,9 +7,9 @@ results pareto --json``) re-evaluated on the same noiseless twin at its settings
 objectives are normalised by the true front's ranges. Stated distances: every point of the
 found set within 0.08 of the true front (its generational distance, the mean, within 0.04),
 and the found set's true hypervolume at least 85 % of the true front's (reference point: the
-front's nadir less 10 % of its range), after 30 trials on one rig and on three workers. And resume stays exact: a two-objective
-campaign killed with SIGKILL after its first model proposals and resumed repeats, trial for
-trial, the one that never stopped.
+front's nadir less 10 % of its range), after 30 trials on one rig and on three workers.
+And resume stays exact: a two-objective campaign killed with SIGKILL after its first model
+proposals and resumed repeats, trial for trial, the one that never stopped.
 """
 
 from __future__ import annotations
