@@ -111,7 +111,9 @@ class OutcomeProposer(Proposer):
                 f"acquisition must be qlognehvi, qlognei or random, got {acquisition!r}"
             )
         kwargs.pop("maximize", None)
-        super().__init__(space, acquisition=acquisition, maximize=True, **kwargs)
+        # ``maximize`` is the first objective's (read by the best by the model, which models
+        # that objective alone); the model phase below signs each outcome itself.
+        super().__init__(space, acquisition=acquisition, maximize=spec.maximize[0], **kwargs)
         self.spec = spec
         chosen = self.model_acquisition
         if isinstance(chosen, OutcomeAcquisition) and not (
