@@ -22,6 +22,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from orchestrator.config.outcomes import is_feasible
 from orchestrator.errors import UserInputError
 from orchestrator.metric_registry import metric
 from orchestrator.store.store import FAULT_FIELDS, CampaignRecord, Store, TrialRecord
@@ -98,7 +99,9 @@ def progress_json(
     if record.status == CampaignStatus.RUNNING and total is not None and walls:
         eta = max(total - done, 0) * (sum(walls) / len(walls))
     objective = objective_display(config)
-    best = best_trial(list(trials), objective["direction"])
+    limits = config.constraints if config is not None else None
+    feasible = (lambda t: is_feasible(limits, t)) if limits else None  # the best feasible
+    best = best_trial(list(trials), objective["direction"], feasible)
     updated = max(filter(None, [record.updated_at, last_commit]))
     return {
         "finished_slots": done,
