@@ -77,6 +77,5 @@ def _print(name: str, report: Any, doc: dict[str, Any]) -> None:
     )
     console.print(
         f"{len(report.front)} on the front, {len(report.infeasible)} infeasible; "
-        f"hypervolume {num(final, 4)} (reference point: {ref})",
-        soft_wrap=True,
+        f"hypervolume {num(final, 4)} (reference point: {ref})"
     )

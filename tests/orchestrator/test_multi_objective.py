@@ -31,7 +31,7 @@ from tests.testing.campaign import (
     wait_for,
     write_campaign,
 )
-from tests.testing.cli import finished, run_tentacle, tentacle
+from tests.testing.cli import finished, on_terminal, run_tentacle, tentacle
 from tests.testing.fronts import distance_to_front, hypervolume_2d, non_dominated, twin_truth
 
 F0_HZ = 3.2  # the Dragon Skin twin's f0 (the campaign's frequency is a ratio of it)
@@ -73,6 +73,13 @@ def test_a_two_objective_campaign_finds_the_twins_true_front_on_one_rig(
     done = run_tentacle("run", str(path), cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     _check_against_truth(tmp_path, true_front)
+    # The table fits a narrow terminal (a real pty 40 columns wide).
+    code, shown = on_terminal(
+        40, "results", "pareto", "shared", "--db", f"sqlite:///{tmp_path}/r.db"
+    )
+    assert code == 0, shown
+    assert "Pareto set of shared" in shown and "hypervolume" in shown
+    assert max(len(line) for line in shown.splitlines()) <= 40
 
 
 def test_three_workers_on_a_two_objective_campaign_find_the_true_front(
