@@ -37,6 +37,12 @@ def pareto(name: NameArg, db: DbOption = DEFAULT_DB, as_json: JsonOption = False
         if config is None:
             raise UserInputError(f"campaign {name!r}: its stored campaign file no longer validates")
         trials = store.trials(record.id)
+    if not config.objectives:
+        raise UserInputError(
+            f"campaign {name!r} has one objective ({config.objective.metric}): a Pareto set "
+            "needs two or more (objectives: in the campaign file); `tentacle results best "
+            f"{name}` shows its best trial"
+        )
     report = pareto_report(config, trials)
     doc = pareto_json(name, report)
     if as_json:

@@ -122,3 +122,15 @@ def test_a_two_objective_campaign_killed_and_resumed_repeats_the_uninterrupted_o
     assert [[r[k] for k in COMPARED] for r in got] == [[r[k] for k in COMPARED] for r in want]
     assert [decision(r) for r in got] == [decision(r) for r in want]
     assert [r["proposal_phase"] for r in got] == ["initial"] * 5 + ["model"] * 4
+
+
+def test_results_pareto_of_a_one_objective_campaign_is_refused_naming_it(tmp_path: Path) -> None:
+    from orchestrator.store import Store
+    from tests.testing.campaign import campaign_yaml
+    from tests.testing.refusals import exit_out_err
+
+    with Store.open(f"sqlite:///{tmp_path}/r.db") as store:
+        store.create_campaign("one", campaign_yaml(name="one"), "a" * 64, "0.1.0")
+    rc, out, err = exit_out_err("results", "pareto", "one", "--db", "sqlite:///r.db", cwd=tmp_path)
+    assert rc == 2 and out == "" and "Traceback" not in err
+    assert "campaign 'one' has one objective (twi): a Pareto set needs two or more" in err
