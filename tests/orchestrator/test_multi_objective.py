@@ -66,6 +66,7 @@ def _check_against_truth(folder: Path, true_front: np.ndarray) -> None:
     assert all(b >= a for a, b in itertools.pairwise(hv))
 
 
+@pytest.mark.slow
 def test_a_two_objective_campaign_finds_the_twins_true_front_on_one_rig(
     tmp_path: Path, true_front: np.ndarray
 ) -> None:
@@ -82,6 +83,7 @@ def test_a_two_objective_campaign_finds_the_twins_true_front_on_one_rig(
     assert max(len(line) for line in shown.splitlines()) <= 40
 
 
+@pytest.mark.slow
 def test_three_workers_on_a_two_objective_campaign_find_the_true_front(
     tmp_path: Path, true_front: np.ndarray
 ) -> None:
@@ -100,6 +102,7 @@ def test_three_workers_on_a_two_objective_campaign_find_the_true_front(
     _check_against_truth(tmp_path, true_front)
 
 
+@pytest.mark.slow
 def test_a_two_objective_campaign_killed_and_resumed_repeats_the_uninterrupted_one(
     tmp_path: Path,
 ) -> None:

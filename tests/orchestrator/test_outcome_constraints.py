@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from tests.testing.campaign import CONSTRAINED, rows, write_campaign
 from tests.testing.cli import run_tentacle
@@ -26,6 +27,7 @@ F0_HZ = 3.2
 BOUND_DEG = 20.0
 
 
+@pytest.mark.slow
 def test_the_best_feasible_trial_meets_its_constraint_on_the_twins_truth(tmp_path: Path) -> None:
     path = write_campaign(tmp_path, trials=20, cycles=3, name="constrained", **CONSTRAINED)
     done = run_tentacle("run", str(path), cwd=tmp_path)
