@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from estimators.shipped import default_for_material, shipped_names
 from orchestrator.config.campaign import CampaignConfig
+from orchestrator.config.outcomes import outcome_checks
 
 Problem = tuple[tuple[str | int, ...], str]
 
@@ -29,6 +30,13 @@ def cross_checks(config: CampaignConfig) -> list[Problem]:
         *_grid(config),
         *_budget(config),
         *_prior(config),
+        *outcome_checks(
+            config.objectives,
+            config.constraints,
+            "objective" in config.model_fields_set,
+            config.optimiser.acquisition,
+            "acquisition" in config.optimiser.model_fields_set,
+        ),
     ]
 
 
@@ -194,4 +202,11 @@ def _prior(config: CampaignConfig) -> list[Problem]:
         ]
     if config.rigs.differ:
         return [(("optimiser", "prior"), "a twin prior cannot be combined with rigs.differ")]
+    if config.objectives or config.constraints:  # the outcome proposer has no second task
+        return [
+            (
+                ("optimiser", "prior"),
+                "a twin prior works with one objective, not with objectives: or constraints:",
+            )
+        ]
     return []

@@ -110,4 +110,13 @@ def test_bad_priors_exit_2_naming_the_field_and_write_nothing(
     )
     code, _out, err = run(capsys, "check", str(spec))
     assert code == 2 and "optimiser.prior" in err and "model acquisition" in err
+    spec = write_campaign(
+        tmp_path,
+        optimiser={"prior": {"twin": "dragonskin"}, "acquisition": None},
+        objective=None,
+        extra="objectives: [{metric: twi, direction: maximize}, "
+        "{metric: thrust, direction: maximize}]\n",
+    )
+    code, _out, err = run(capsys, "check", str(spec))
+    assert code == 2 and "optimiser.prior" in err and "one objective" in err, err
     assert not (tmp_path / "r.db").exists()
