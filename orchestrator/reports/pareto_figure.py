@@ -25,6 +25,7 @@ from orchestrator.reports.figure_style import (
     pyplot,
     save,
 )
+from orchestrator.trial_state import TrialStatus
 
 if TYPE_CHECKING:
     from orchestrator.config import CampaignConfig
@@ -84,7 +85,7 @@ def pareto_figure(
     """The trials in the plane of the first two objectives, the front, the twin's front."""
     plt = pyplot()
     mx, my = report.metrics[0], report.metrics[1]
-    done = [t for t in trials if t.status == "completed" and t.excluded is None]
+    done = [t for t in trials if t.status == TrialStatus.COMPLETED and t.excluded is None]
     bad = set(report.infeasible)
     ok = [t for t in done if t.index not in bad]
     fig, ax = plt.subplots(figsize=(options.width_in, options.width_in * 0.7), layout="constrained")

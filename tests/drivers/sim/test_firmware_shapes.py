@@ -33,10 +33,19 @@ def avr() -> Iterator[Device]:
 
 
 def pulse_error_deg(device: Device, wave: p.WaveStart) -> tuple[float, int]:
-    """(the largest error of the pulses over the wave, degrees; how many pulses)."""
-    wire = fresh_wire(device)
-    c0 = device.port.probe()["cycles"]  # the pulse log is a ring: keep this wave's only
-    t0, n, data, _done = play(wire, wave)
+    """(the largest error of the pulses over the wave, degrees; how many pulses).
+
+    A wave the device did not play to its end is no measurement of the shape: on a loaded
+    machine the test's heartbeats can fall more than the watchdog's second apart, the device
+    parks mid-wave (WAVE_DONE reason WATCHDOG), and the pulses around the park are the
+    park's. Such a wave is played once more; the second must complete."""
+    for attempt in (1, 2):
+        wire = fresh_wire(device)
+        c0 = device.port.probe()["cycles"]  # the pulse log is a ring: keep this wave's only
+        t0, n, data, done = play(wire, wave)
+        if done.reason == p.WaveEnd.COMPLETED:
+            break
+        assert attempt == 1, f"the wave ended {p.WaveEnd(done.reason).name} twice"
     probe = device.port.probe()
     rows = data_rows(data)
     assert rows.shape[0] == n
