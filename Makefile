@@ -56,10 +56,11 @@ flash: system-deps-flash firmware
 
 # The suite in 3 workers on 2 cores (pytest-xdist): many tests wait on a rig's real time,
 # so their waits overlap (a fresh clone, CI=true: 791 s with -n 3, 1014 s with -n 2).
-# TEST_WORKERS=0 runs it in one process. worksteal evens out the long end-to-end tests.
+# TEST_WORKERS=0 runs it in one process. worksteal evens out the long end-to-end tests;
+# the 25 slowest are printed so a CI log shows where the time goes.
 TEST_WORKERS ?= 3
 test: $(STAMP) system-deps firmware harness
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist worksteal --durations=25
 
 demo: $(STAMP)
 	$(PY) -m orchestrator demo
