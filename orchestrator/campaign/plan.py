@@ -93,7 +93,7 @@ class TrialPlan:
             elif isinstance(step, RunWaveform):
                 w = step.waveform
                 lines.append(
-                    f"run trial {step.trial_index}: triangle {w.frequency_hz:.4g} Hz, "
+                    f"run trial {step.trial_index}: {_shape_words(w)} {w.frequency_hz:.4g} Hz, "
                     f"{math.degrees(w.amplitude_rad):.4g} deg, offset "
                     f"{math.degrees(w.offset_rad):.4g} deg, {w.warmup_cycles}+"
                     f"{w.measured_cycles} cycles ({w.duration_s:.3g} s)"
@@ -105,12 +105,18 @@ class TrialPlan:
         return lines
 
 
+def _shape_words(w: Waveform) -> str:
+    return f"asymmetric (rise {w.rise_fraction:.3g})" if w.shape == "asymmetric" else w.shape
+
+
 def plan_trial(
     trial_index: int,
     frequency_hz: float,
     amplitude_rad: float,
     *,
     offset_rad: float = 0.0,
+    shape: str = "triangle",
+    rise_fraction: float = 0.5,
     warmup_cycles: int,
     measured_cycles: int,
     tare: bool = True,
@@ -129,6 +135,8 @@ def plan_trial(
         offset_rad=offset_rad,
         warmup_cycles=warmup_cycles,
         measured_cycles=measured_cycles,
+        shape=shape,
+        rise_fraction=rise_fraction,
     )
     acquire: list[Step] = []
     if tare:

@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from estimators.estimator import FrozenEstimator
     from orchestrator.optimiser import Proposer, SearchSpace
     from orchestrator.optimiser.space import Dimension
+    from orchestrator.optimiser.wave_proposer import WaveProposer
     from orchestrator.protocols import Estimator
     from orchestrator.store.store import Store
 
@@ -88,6 +89,10 @@ def check_search_space(config: CampaignConfig, where: str) -> None:
         path = ("search_space", "abandoned") if config.search_space.abandoned else ("search_space",)
         line = line_of(config, path)
         raise UserInputError(f"{where}{line}: {'.'.join(path)}: {exc}") from None
+    if config.search_space.searches_wave:
+        from orchestrator.campaign.wave_setup import check_wave_space
+
+        check_wave_space(config, where)
     from orchestrator.campaign.twin_prior import prior_file_problem
 
     problem = prior_file_problem(config)  # the twin of optimiser.prior, read (not run)
@@ -108,7 +113,7 @@ def check_single_rig(config: CampaignConfig, where: str) -> None:
         )
 
 
-def build_proposer(config: CampaignConfig) -> Proposer:
+def build_proposer(config: CampaignConfig) -> Proposer | WaveProposer:
     """The optimiser for this campaign (imports torch/BoTorch)."""
     from orchestrator.campaign.twin_prior import build_prior
     from orchestrator.optimiser import Proposer, Setting
@@ -121,6 +126,10 @@ def build_proposer(config: CampaignConfig) -> Proposer:
         grid = [Setting(pull_f(config.frequency_to_hz(f)), pull_a(a)) for f, a in opt.grid_points()]
     if config.has_outcomes or opt.acquisition in OUTCOME_ACQUISITIONS:
         return build_outcomes_proposer(config, space)
+    if config.search_space.searches_wave:  # offset, shape or rise fraction searched
+        from orchestrator.campaign.wave_setup import build_wave_proposer
+
+        return build_wave_proposer(config, space)
     return Proposer(
         space,
         acquisition=opt.acquisition,
@@ -312,15 +321,27 @@ def line_of(config: CampaignConfig, path: tuple[str, ...]) -> str:
 
 
 def plan_for(
-    config: CampaignConfig, index: int, frequency_hz: float, amplitude_deg: float
+    config: CampaignConfig,
+    index: int,
+    frequency_hz: float,
+    amplitude_deg: float,
+    *,
+    offset_deg: float | None = None,
+    shape: str | None = None,
+    rise_fraction: float | None = None,
 ) -> TrialPlan:
-    """The trial plan of one setting under the campaign's protocol (the one place it is made)."""
+    """The trial plan of one setting under the campaign's protocol (the one place it is made).
+
+    ``offset_deg``, ``shape``, ``rise_fraction``: a setting's own wave (``Setting.wave_fields``,
+    a search over the wave); each left None is the protocol's (its offset, the triangle)."""
     p = config.protocol
     return plan_trial(
         index,
         frequency_hz,
         math.radians(amplitude_deg),
-        offset_rad=math.radians(p.offset_deg),
+        offset_rad=math.radians(p.offset_deg if offset_deg is None else offset_deg),
+        shape=shape or "triangle",
+        rise_fraction=0.5 if rise_fraction is None else rise_fraction,
         warmup_cycles=p.warmup_cycles,
         measured_cycles=p.measured_cycles,
         tare=p.tare,

@@ -78,8 +78,22 @@ def feasibility(config: CampaignConfig) -> Callable[[TrialRecord], bool] | None:
 
 def _avoided(last: TrialRecord) -> Observation:
     return Observation(
-        last.frequency_hz, last.amplitude_deg, None, TrialStatus.ABANDONED, rig=last.worker
+        last.frequency_hz,
+        last.amplitude_deg,
+        None,
+        TrialStatus.ABANDONED,
+        rig=last.worker,
+        **wave_of(last),
     )
+
+
+def wave_of(trial: TrialRecord) -> dict[str, Any]:
+    """The wave's own fields of a trial a search over the wave proposed (its stored
+    proposal's setting): none for an (f, A) trial, whose observation is as before."""
+    setting = (trial.proposal or {}).get("setting")
+    if not isinstance(setting, dict):
+        return {}
+    return {k: setting[k] for k in ("offset_deg", "shape", "rise_fraction") if k in setting}
 
 
 def _consecutive_failures(trials: Sequence[TrialRecord]) -> int:
@@ -130,6 +144,7 @@ def slot_state(config: CampaignConfig, trials: Sequence[TrialRecord]) -> SlotSta
                     duration,
                     rig=last.worker,  # None on a single-rig run
                     outcomes=outcome_values(config, last, index),
+                    **wave_of(last),
                 )
             )
             finished += 0 if last.imported else 1

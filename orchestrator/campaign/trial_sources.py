@@ -177,7 +177,7 @@ class SingleRig:
             return Stop(CampaignStatus.COMPLETED, f"search exhausted: {exc}")
         proposal = Proposal.from_dict(details)
         s = proposal.setting
-        plan = plan_for(cfg, index, s.frequency_hz, s.amplitude_deg)
+        plan = plan_for(cfg, index, s.frequency_hz, s.amplitude_deg, **s.wave_fields())
         if loop.stop_at is not None:
             import datetime as dt
 
@@ -217,7 +217,7 @@ class SingleRig:
             s.amplitude_deg,
             s.frequency_hz / cfg.f0_hz,
             chosen.details if chosen.details is not None else chosen.proposal.to_dict(),
-            offset_deg=cfg.protocol.offset_deg,
+            offset_deg=cfg.protocol.offset_deg if s.offset_deg is None else s.offset_deg,
             status=TrialStatus.PROPOSED if cfg.optimiser.approve else TrialStatus.RUNNING,
         )
 
@@ -327,7 +327,7 @@ class Claimed:
             loop.event(f"settled trial id {trial_id} of a stale worker: interrupted")
         proposal = Proposal.from_dict(got.proposal)
         s = proposal.setting
-        plan = plan_for(loop.config, got.index, s.frequency_hz, s.amplitude_deg)
+        plan = plan_for(loop.config, got.index, s.frequency_hz, s.amplitude_deg, **s.wave_fields())
         return Chosen(
             got.index, proposal, time.perf_counter() - t0, plan, got.trial_id, got.settled
         )

@@ -179,6 +179,8 @@ class Chooser:
         cfg = self.config
         status = TrialStatus.PROPOSED if cfg.optimiser.approve else TrialStatus.RUNNING
         ratio, offset = f_hz / cfg.f0_hz, cfg.protocol.offset_deg
+        own = (proposal.get("setting") or {}).get("offset_deg")  # a search over the wave's
+        offset = offset if own is None else float(own)
         return NewTrial(index, f_hz, a_deg, ratio, offset, proposal, status)
 
 

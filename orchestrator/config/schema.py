@@ -13,6 +13,13 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from orchestrator.config.wave_fields import (
+    WAVE_FIELDS,
+    ConstraintText,
+    Pair,
+    ShapeList,
+    ShapeName,
+)
 from orchestrator.optimiser.acquisitions import ACQUISITIONS
 from orchestrator.plain_text import PlainName
 
@@ -272,6 +279,19 @@ class SearchSpaceConfig(ConfigModel):
     frequency: FrequencyAxis
     amplitude_deg: AmplitudeAxis
     abandoned: list[AbandonedRegion] = []
+    # The wave beyond (f, A) (orchestrator/config/wave_fields.py): a fixed value or a range
+    # each; absent, out of the dump and the hash, and the protocol's wave as before.
+    offset_deg: float | Pair | None = Field(default=None, exclude_if=lambda v: v is None)
+    shape: ShapeName | ShapeList | None = Field(default=None, exclude_if=lambda v: v is None)
+    rise_fraction: float | Pair | None = Field(default=None, exclude_if=lambda v: v is None)
+    linear_constraints: list[ConstraintText] | None = Field(
+        default=None, min_length=1, max_length=16, exclude_if=lambda v: v is None
+    )
+
+    @property
+    def searches_wave(self) -> bool:
+        """Whether the file names any of the wave's fields (the wave proposer's campaign)."""
+        return any(getattr(self, name) is not None for name in WAVE_FIELDS)
 
 
 # ---------------------------------------------------------------------------- objective etc.

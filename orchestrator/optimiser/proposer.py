@@ -264,7 +264,7 @@ class Proposer:
             if len(cells) == 0:
                 raise SearchExhausted("no feasible setting is left")
             idx = int(np.random.default_rng(seed).integers(len(cells)))
-            return Setting(*map(float, cells[idx]))
+            return Setting(float(cells[idx][0]), float(cells[idx][1]))
         rng = np.random.default_rng(seed)
         for i in range(1000):
             # Uniform over the feasible set by rejection; the warped map as a last resort.

@@ -77,10 +77,17 @@ Dimension = Range | Choice
 
 @dataclass(frozen=True)
 class Setting:
-    """One point to try: frequency in Hz and amplitude in degrees (the user's units)."""
+    """One point to try: frequency in Hz and amplitude in degrees (the user's units).
+
+    ``offset_deg``, ``shape`` and ``rise_fraction`` are set only by a search over the wave
+    (orchestrator/optimiser/wave_space.py); None is the protocol's wave, as before them.
+    """
 
     frequency_hz: float
     amplitude_deg: float
+    offset_deg: float | None = None
+    shape: str | None = None
+    rise_fraction: float | None = None
 
     def __post_init__(self) -> None:
         f = _finite("Setting.frequency_hz", self.frequency_hz)
@@ -91,6 +98,22 @@ class Setting:
             raise ValueError(f"Setting.amplitude_deg must be >= 0, got {a}")
         object.__setattr__(self, "frequency_hz", f)
         object.__setattr__(self, "amplitude_deg", a)
+        if self.offset_deg is not None:
+            object.__setattr__(self, "offset_deg", _finite("Setting.offset_deg", self.offset_deg))
+        if self.rise_fraction is not None:
+            r = _finite("Setting.rise_fraction", self.rise_fraction)
+            if not 0.0 < r < 1.0:
+                raise ValueError(f"Setting.rise_fraction must be in (0, 1), got {r}")
+            object.__setattr__(self, "rise_fraction", r)
+        if self.shape is not None and self.shape not in ("triangle", "sine", "asymmetric"):
+            raise ValueError(
+                f"Setting.shape must be triangle, sine or asymmetric, got {self.shape!r}"
+            )
+
+    def wave_fields(self) -> dict[str, Any]:
+        """The wave's own fields that are set (empty for an (f, A) setting)."""
+        names = ("offset_deg", "shape", "rise_fraction")
+        return {n: getattr(self, n) for n in names if getattr(self, n) is not None}
 
     @property
     def amplitude_rad(self) -> float:

@@ -43,6 +43,10 @@ class Observation:
     # objectives in the file's order, then each constrained metric; read only by the outcome
     # proposer (orchestrator/optimiser/outcome_proposer.py). ``value`` is the first objective.
     outcomes: tuple[float, ...] | None = None
+    # The wave's own parameters of a search over the wave (wave_space.py); None otherwise.
+    offset_deg: float | None = None
+    shape: str | None = None
+    rise_fraction: float | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -67,7 +71,9 @@ class Observation:
 
     @property
     def setting(self) -> Setting:
-        return Setting(self.frequency_hz, self.amplitude_deg)
+        return Setting(
+            self.frequency_hz, self.amplitude_deg, self.offset_deg, self.shape, self.rise_fraction
+        )
 
 
 @dataclass(frozen=True)
@@ -92,6 +98,7 @@ class Proposal:
         d["setting"] = {
             "frequency_hz": self.setting.frequency_hz,
             "amplitude_deg": self.setting.amplitude_deg,
+            **self.setting.wave_fields(),  # none for an (f, A) setting: its dict as before
         }
         return d
 
@@ -107,7 +114,8 @@ class Proposal:
             raise ValueError("a stored proposal needs 'phase' and 'acquisition'")
         known = {f.name for f in fields(cls)} - {"setting"}
         rest = {k: v for k, v in d.items() if k in known}
-        return cls(setting=Setting(s["frequency_hz"], s["amplitude_deg"]), **rest)
+        wave = {k: s[k] for k in ("offset_deg", "shape", "rise_fraction") if k in s}
+        return cls(setting=Setting(s["frequency_hz"], s["amplitude_deg"], **wave), **rest)
 
     def decision(self) -> dict[str, Any]:
         """The part that must be identical on resume (everything but the timings)."""

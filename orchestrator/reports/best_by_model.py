@@ -65,12 +65,16 @@ def best_by_model(config: CampaignConfig, trials: Sequence[TrialRecord]) -> dict
     """The best by the model and the best observed trial by posterior mean (SI, JSON-able);
     None below two completed trials. ValueError for a campaign whose rigs differ."""
     from orchestrator.campaign.setup import build_proposer
+    from orchestrator.optimiser import Proposer
     from orchestrator.optimiser.model_best import model_best
 
     observations, records = _history(config, trials)
     if sum(o.status == TrialStatus.COMPLETED for o in observations) < 2:
         return None
-    best = model_best(build_proposer(config), observations, _warm_start(trials))
+    proposer = build_proposer(config)
+    if not isinstance(proposer, Proposer):  # the search over the wave: (f, A) models only
+        raise ValueError("the best by the model is of (f, A) campaigns, not a search over the wave")
+    best = model_best(proposer, observations, _warm_start(trials))
     nearest = records[best.nearest_index]
 
     def at(point: Any, i: int) -> dict[str, Any]:
