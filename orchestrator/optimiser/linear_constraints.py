@@ -88,8 +88,8 @@ def parse(text: str, names: Iterable[str]) -> LinearConstraint:
                 )
             sign = -1.0 if tok == "-" else 1.0
             i += 1
-        elif toks[i][1] in ("+", "-"):
-            sign = -1.0 if toks[i][1] == "-" else 1.0
+        if i < len(toks) and toks[i][1] in ("+", "-"):  # a leading or unary sign: '+ -2*x'
+            sign *= -1.0 if toks[i][1] == "-" else 1.0
             i += 1
         i, name, coef = _term(text, toks, i, end, allowed)
         coeffs[name] = coeffs.get(name, 0.0) + sign * coef

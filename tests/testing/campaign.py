@@ -208,3 +208,19 @@ CONSTRAINED: dict[str, Any] = {
     },
     "optimiser": {"acquisition": None, "exploration_ratio": None, "initial_design": 5},
 }
+
+
+# A search over the wave's shape (triangle or sine) and frequency (f/f0 0.3..1.2) at 20 deg,
+# thrust maximised, under a speed limit of 300 deg/s that binds each shape at its own
+# frequency (the triangle's 4*A*f at 3.75 Hz, the sine's 2*pi*A*f at 2.39 Hz): the sections
+# to give ``campaign_yaml``/``write_campaign`` (the acquisition left to the wave's, log_ei).
+WAVE_SHAPES: dict[str, Any] = {
+    "objective": {"metric": "thrust", "direction": "maximize"},
+    "rig": {"limits": {"max_speed_deg_s": 300}},
+    "search_space": {
+        "frequency": {"min": 0.3, "max": 1.2, "unit": "ratio"},
+        "amplitude_deg": {"values": [20]},
+        "shape": ["triangle", "sine"],
+    },
+    "optimiser": {"acquisition": None, "exploration_ratio": None, "initial_design": 4},
+}

@@ -30,6 +30,31 @@ def twin_truth(
     return np.array(rows, dtype=np.float64)
 
 
+def wave_truth(
+    material: str, waves: Sequence[tuple[float, float, str, float]], key: str
+) -> NDArray[np.float64]:
+    """``(n,)``: the twin's noiseless ``key`` (a ``GroundTruth`` field: ``twi``,
+    ``thrust_mean_n``, ...) of each wave (Hz, deg, shape, rise fraction) played from rest,
+    ``FAST``'s cycles and rate."""
+    from drivers.sim.twin import Twin
+    from drivers.waveform import Waveform
+
+    twin = Twin.from_preset(material)
+    out = []
+    for f_hz, a_deg, shape, rise in waves:
+        wave = Waveform(
+            f_hz,
+            math.radians(a_deg),
+            warmup_cycles=int(FAST["warmup_cycles"]),
+            measured_cycles=int(FAST["measured_cycles"]),
+            shape=shape,
+            rise_fraction=rise,
+        )
+        truth = twin.run_waveform(wave, FAST["sample_rate_hz"]).truth
+        out.append(float(getattr(truth, key)))
+    return np.array(out, dtype=np.float64)
+
+
 def non_dominated(y: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Rows of ``y`` (maximised) that no other row dominates."""
     keep = np.ones(len(y), dtype=bool)
