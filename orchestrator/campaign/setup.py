@@ -84,7 +84,7 @@ def _pulled(dim: Dimension, pull: Callable[[float], float]) -> Dimension:
 def check_search_space(config: CampaignConfig, where: str) -> None:
     """Refuse a space the optimiser could not search (all of it abandoned): nothing run."""
     try:
-        build_search_space(config)
+        space = build_search_space(config)
     except ValueError as exc:
         path = ("search_space", "abandoned") if config.search_space.abandoned else ("search_space",)
         line = line_of(config, path)
@@ -92,7 +92,7 @@ def check_search_space(config: CampaignConfig, where: str) -> None:
     if config.search_space.searches_wave:
         from orchestrator.campaign.wave_setup import check_wave_space
 
-        check_wave_space(config, where)
+        check_wave_space(config, where, space, line_of)
     from orchestrator.campaign.twin_prior import prior_file_problem
 
     problem = prior_file_problem(config)  # the twin of optimiser.prior, read (not run)

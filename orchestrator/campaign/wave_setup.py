@@ -4,6 +4,7 @@ proposer (orchestrator/optimiser/wave_proposer.py)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from orchestrator.errors import UserInputError
@@ -18,14 +19,14 @@ if TYPE_CHECKING:
 FEASIBILITY_POINTS = 4096
 
 
-def build_wave_space(config: CampaignConfig, base: SearchSpace | None = None) -> WaveSpace:
-    """The campaign's wave space (no torch); ValueError naming what is wrong."""
-    from orchestrator.campaign.setup import build_search_space
+def build_wave_space(config: CampaignConfig, base: SearchSpace) -> WaveSpace:
+    """The campaign's wave space over its (f, A) space ``base`` (no torch); ValueError naming
+    what is wrong."""
     from orchestrator.config.wave_fields import wave_space
 
     ss = config.search_space
     return wave_space(
-        build_search_space(config) if base is None else base,
+        base,
         ss.offset_deg,
         ss.shape,
         ss.rise_fraction,
@@ -35,9 +36,11 @@ def build_wave_space(config: CampaignConfig, base: SearchSpace | None = None) ->
     )
 
 
-def check_wave_space(config: CampaignConfig, where: str) -> None:
-    """Refuse a wave space with no wave the rig would play (exit 2, nothing run)."""
-    from orchestrator.campaign.setup import line_of
+def check_wave_space(
+    config: CampaignConfig, where: str, base: SearchSpace, line_of: Callable[..., str]
+) -> None:
+    """Refuse a wave space with no wave the rig would play (exit 2, nothing run);
+    ``line_of(config, path)`` is ``:LINE`` of a field in the file."""
     from orchestrator.config.wave_fields import WAVE_FIELDS
     from orchestrator.optimiser.wave_space import feasible_candidates
 
@@ -47,7 +50,7 @@ def check_wave_space(config: CampaignConfig, where: str) -> None:
         name = "linear_constraints"
     line = line_of(config, ("search_space", name))
     try:
-        space = build_wave_space(config)
+        space = build_wave_space(config, base)
     except ValueError as exc:
         raise UserInputError(f"{where}{line}: search_space.{name}: {exc}") from None
     if len(feasible_candidates(space, 0, FEASIBILITY_POINTS)[0]) == 0:
