@@ -267,7 +267,10 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
         "port": config.rig.port,
         "simulated": config.rig.simulated,
         "objective": f"{config.objective.direction} {config.objective.metric}",
-        "acquisition": config.optimiser.acquisition,
+        # A search over the wave proposes with log_ei whatever the default says.
+        "acquisition": "log_ei"
+        if config.search_space.searches_wave
+        else config.optimiser.acquisition,
         "frequency_hz": [f_lo, f_hi],
         "amplitude_deg": [a_lo, a_hi],
         "estimator": str(config.estimator_checkpoint_path()),
