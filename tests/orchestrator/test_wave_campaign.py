@@ -56,3 +56,44 @@ def test_a_campaign_over_the_shape_finds_the_sweeps_best_shape(tmp_path: Path) -
         "dragonskin", [(float(best["frequency_hz"]), 20.0, best_shape, 0.5)], "thrust_mean_n"
     )
     assert truth >= 0.9 * sweep[best_shape], (truth, sweep)
+
+
+@pytest.mark.slow
+def test_a_wave_campaign_resumed_repeats_the_uninterrupted_one(tmp_path: Path) -> None:
+    """Truth: the same campaign run to 6 trials in one go, against 3 trials then
+    ``run --resume --extend`` to 6: every trial's wave, objective and proposal (less its
+    timings) are the same."""
+    whole = write_campaign(
+        tmp_path, trials=6, cycles=3, name="wave", db="a.db", file="a.yaml", **WAVE_SHAPES
+    )
+    assert run_tentacle("run", str(whole), cwd=tmp_path, timeout=900).returncode == 0
+    first = write_campaign(
+        tmp_path, trials=3, cycles=3, name="wave", db="b.db", file="b.yaml", **WAVE_SHAPES
+    )
+    assert run_tentacle("run", str(first), cwd=tmp_path, timeout=900).returncode == 0
+    later = write_campaign(
+        tmp_path, trials=6, cycles=3, name="wave", db="b.db", file="b.yaml", **WAVE_SHAPES
+    )
+    again = run_tentacle("run", str(later), "--resume", "--extend", cwd=tmp_path, timeout=900)
+    assert again.returncode == 0, again.stderr[-3000:]
+
+    def trials(db: str) -> list[tuple[object, ...]]:
+        out = []
+        for r in rows(tmp_path / db):
+            proposal = json.loads(str(r["proposal_json"]))
+            proposal.pop("fit_seconds")
+            proposal.pop("generation_seconds")
+            out.append(
+                (
+                    r["idx"],
+                    r["frequency_hz"],
+                    r["amplitude_deg"],
+                    r["offset_deg"],
+                    r["objective"],
+                    proposal,
+                )
+            )
+        return out
+
+    assert len(trials("a.db")) == 6
+    assert trials("b.db") == trials("a.db")
