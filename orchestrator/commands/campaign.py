@@ -12,9 +12,12 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+
+if TYPE_CHECKING:
+    from orchestrator.config import CampaignConfig
 
 FileArg = Annotated[Path, typer.Argument(help="campaign YAML file", show_default=False)]
 DbOpt = Annotated[
@@ -267,10 +270,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
         "port": config.rig.port,
         "simulated": config.rig.simulated,
         "objective": f"{config.objective.direction} {config.objective.metric}",
-        # A search over the wave proposes with log_ei whatever the default says.
-        "acquisition": "log_ei"
-        if config.search_space.searches_wave
-        else config.optimiser.acquisition,
+        "acquisition": _acquisition(config),
         "frequency_hz": [f_lo, f_hi],
         "amplitude_deg": [a_lo, a_hi],
         "estimator": str(config.estimator_checkpoint_path()),
@@ -411,3 +411,8 @@ def register(app: typer.Typer) -> None:
     app.command("run")(run)
     app.command("resume")(resume)
     app.command("check")(check)
+
+
+def _acquisition(config: CampaignConfig) -> str:
+    """The acquisition a campaign proposes with: a search over the wave's is log_ei."""
+    return "log_ei" if config.search_space.searches_wave else config.optimiser.acquisition
