@@ -51,7 +51,7 @@ app = typer.Typer(
 # Command groups live in orchestrator/commands/<name>.py, each exposing `app` (a sub-group)
 # or `register(app)` (top-level commands). Every one is part of the program: a missing or
 # broken module is a broken install, so its ImportError stops the CLI at start-up.
-_GROUPS = ("twin", "estimator", "results", "label", "rig", "service")
+_GROUPS = ("twin", "estimator", "results", "label", "rig", "service", "sim")
 _TOP_LEVEL = ("campaign", "demo", "serve", "researcher")
 
 

@@ -100,7 +100,13 @@ class _Process:
     """The co-simulation process and its control pipe (stdin requests, stdout replies)."""
 
     def __init__(
-        self, preset: str, seed: int, elf: Path, wiper: bool, events: dict[str, float]
+        self,
+        preset: str,
+        seed: int,
+        elf: Path,
+        wiper: bool,
+        events: dict[str, float],
+        truth_dir: Path | None = None,
     ) -> None:
         for path, make in ((elf, "make firmware"), (LIBRARY, "make harness")):
             if not path.is_file():
@@ -112,6 +118,7 @@ class _Process:
         cmd += [] if wiper else ["--no-wiper"]
         for key, value in events.items():
             cmd += [f"--{key.replace('_', '-')}", repr(value)]
+        cmd += [] if truth_dir is None else ["--truth-dir", str(truth_dir)]
         self.proc = subprocess.Popen(
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, bufsize=0
         )
@@ -160,10 +167,15 @@ class _Process:
                 return head, self._exactly(int(head.split()[1]))
             if head == "PROBE":
                 return head, self._line(REPLY_TIMEOUT_S).encode()
+            if head.startswith("HUNG "):
+                return head, b""
             raise SerialException(f"simavr: unexpected reply {head!r}")
 
     def stop(self) -> None:
         _stop(self.proc)
+
+
+CoSimProcess = _Process  # for drivers.sim.served_board, which serves the pty to others
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> None:
@@ -231,15 +243,26 @@ class Serial(PosixSerial):
         _, blob = self._sim.request(f"truth {int(tag)}")
         if not blob:
             return None
-        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-            t, servo, phi, thrust, wave = (z[k] for k in ("t_s", "servo", "phi", "thrust", "wave"))
-        if t.size < 4:
-            return None
         if self._twin is None:
             from drivers.sim.twin import Twin
 
             self._twin = Twin.from_preset(self._preset, seed=self._seed)
-        f, a, offset, warmup, measured, shape, rise = wave.tolist()
-        rise = rise if SHAPES[int(shape)] == "asymmetric" else 0.5
-        waveform = Waveform(f, a, offset, int(warmup), int(measured), SHAPES[int(shape)], rise)
-        return self._twin.ground_truth(t, servo, phi, thrust, waveform)
+        return truth_from_blob(self._twin, blob)
+
+
+def wave_of_blob(blob: bytes) -> Waveform:
+    """The wave a truth blob (``truth TAG``'s reply, or a ``--truth-dir`` file) was played for."""
+    with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+        f, a, offset, warmup, measured, shape, rise = z["wave"].tolist()
+    rise = rise if SHAPES[int(shape)] == "asymmetric" else 0.5
+    return Waveform(f, a, offset, int(warmup), int(measured), SHAPES[int(shape)], rise)
+
+
+def truth_from_blob(twin: Any, blob: bytes) -> GroundTruth | None:
+    """The ground truth of a truth blob, by ``twin`` (the co-simulation's own preset and
+    seed); None when the wave was too short to hold one."""
+    with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+        t, servo, phi, thrust = (z[k] for k in ("t_s", "servo", "phi", "thrust"))
+    if t.size < 4:
+        return None
+    return twin.ground_truth(t, servo, phi, thrust, wave_of_blob(blob))  # type: ignore[no-any-return]

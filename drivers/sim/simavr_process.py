@@ -19,7 +19,11 @@ wall-clock ones, generous for a device running a little slower than real time.
 
 Control on stdin, one line each, answered on stdout: ``truth TAG`` (``TRUTH n`` and n bytes
 of an .npz: the twin's motion over the wave, or n = 0), ``probe`` (``PROBE`` and a JSON line
-of the device's counters). End of stdin ends the process.
+of the device's counters), ``hang GRAMS`` (``HUNG n``: a known mass hung on the load cell,
+n counts added to its reading; ``hang 0`` takes it off). ``--truth-dir DIR`` also writes
+each finished wave's truth there (``NNNN-tagT.npz``, the blob ``truth`` answers), for a
+host that reaches the board through its pty alone (``tentacle sim serve``). End of stdin
+ends the process.
 """
 
 from __future__ import annotations
@@ -35,9 +39,11 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
+from scipy.constants import g as STANDARD_GRAVITY
 
 from drivers import protocol as p
 from drivers.sim.cosim import DEFAULT_ELF, F_CPU, Harness
@@ -164,8 +170,17 @@ class Events:
 
 class CoSimulation:
     def __init__(
-        self, preset: str, seed: int, elf: str, wiper: bool = True, events: Events | None = None
+        self,
+        preset: str,
+        seed: int,
+        elf: str,
+        wiper: bool = True,
+        events: Events | None = None,
+        truth_dir: Path | None = None,
     ) -> None:
+        self.truth_dir = truth_dir  # each finished wave's truth written there too
+        self.truths_written = 0
+        self.hung_counts = 0  # a known mass on the load cell (``hang GRAMS``)
         self.wiper = wiper  # False: no potentiometer wired, the pull-down holds A0 at 0 V
         self.events = events or Events()
         self.first_t0: int | None = None  # sample 0 of the first wave (device us)
@@ -205,7 +220,7 @@ class CoSimulation:
         millivolts = np.rint(np.clip(volts, 0.0, 5.0) * 1000).astype(int).tolist()
         if not self.wiper:
             millivolts[0] = 0
-        h.set_inputs(millivolts, pins.load_counts)
+        h.set_inputs(millivolts, pins.load_counts + self.hung_counts)
         while h.run_us(TICK_US) == 0:
             time.sleep(0.001)  # the host has not read what was sent: wait, lose nothing
             self.wall_lag_s += 0.001
@@ -225,12 +240,28 @@ class CoSimulation:
         while w.finished:
             span = w.finished.popleft()
             self.truths[span.start.tag] = self.history.cut(span)
+            self._write_truth(span.start.tag)
             while len(self.truths) > KEEP_WAVES:
                 self.truths.pop(next(iter(self.truths)))
         # Keep the motion of the wave playing, and a little before it.
         keep_from = w.current.t0_us - TICK_US if w.current else self.harness.device_us - 100_000
         if len(self.history.t_us) > 2000:
             self.history.trim_before(keep_from)
+
+    def _write_truth(self, tag: int) -> None:
+        if self.truth_dir is None:
+            return
+        path = self.truth_dir / f"{self.truths_written:04d}-tag{tag}.npz"
+        self.truths_written += 1
+        partial = path.with_name(path.name + ".partial")
+        partial.write_bytes(self.truths[tag])
+        partial.replace(path)  # a reader never sees half a file
+
+    def hang(self, grams: float) -> int:
+        """A mass of ``grams`` hung on the load cell (0: none); the counts it adds."""
+        newton = grams / 1000.0 * STANDARD_GRAVITY
+        self.hung_counts = round(newton * self.plant.cpn)
+        return self.hung_counts
 
     def probe(self) -> dict[str, object]:
         s = self.harness.stats()
@@ -259,6 +290,11 @@ def _answer(sim: CoSimulation, line: str, out: BinaryIO) -> None:
         sim.sync()  # the host saw WAVE_DONE: so has the wire
         blob = sim.truths.get(int(words[1]), b"")
         out.write(f"TRUTH {len(blob)}\n".encode() + blob)
+    elif words[:1] == ["hang"] and len(words) == 2:
+        try:
+            out.write(f"HUNG {sim.hang(float(words[1]))}\n".encode())
+        except (ValueError, OverflowError):
+            out.write(b"ERROR hang GRAMS: a number of grams\n")
     elif words[:1] == ["probe"]:
         out.write(b"PROBE\n" + json.dumps(sim.probe()).encode() + b"\n")
     else:
@@ -309,10 +345,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--estop-after", type=float, help="e-stop closes (s after the 1st wave)")
     ap.add_argument("--estop-for", type=float, default=1.0, help="and opens after (s)")
     ap.add_argument("--jam-after", type=float, help="the servo jams (s after the 1st wave)")
+    ap.add_argument("--truth-dir", type=Path, help="write each finished wave's truth here")
     args = ap.parse_args(argv)
     events = Events(args.estop_after, args.estop_for, args.jam_after)
     try:
-        sim = CoSimulation(args.preset, args.seed, args.elf, not args.no_wiper, events)
+        sim = CoSimulation(
+            args.preset, args.seed, args.elf, not args.no_wiper, events, args.truth_dir
+        )
     except (OSError, RuntimeError, ValueError) as exc:
         print(f"ERROR {exc}", flush=True)
         return 2
