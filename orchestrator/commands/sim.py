@@ -83,7 +83,7 @@ def serve(
 
     Example:
 
-      tentacle sim serve "simavr://dragonskin?seed=1" --link rig-tty --serial A10K7QX2 --by-id by-id/
+      tentacle sim serve "simavr://dragonskin?seed=1" --link tty-rig --serial A10K7QX2 --by-id ids
     """
     from serial.serialutil import SerialException
 
