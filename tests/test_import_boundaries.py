@@ -76,8 +76,9 @@ def _heavy_modules_after(argv: list[str], cwd: Path) -> tuple[int, list[str]]:
         ["enqueue", "lab", "--frequency", "2", "--amplitude-deg", "20", "--db", "results.db"],
         ["approve", "lab", "--db", "results.db"],
         ["rig", "calibrate", "sim://dragonskin?seed=1", "--step", "servo", "--yes", "--json"],
+        ["sim", "serve", "sim://dragonskin", "--link", "tty-rig"],
     ],
-    ids=["check", "results-list", "twin-help", "enqueue", "approve", "rig-calibrate"],
+    ids=["check", "results-list", "twin-help", "enqueue", "approve", "rig-calibrate", "sim-serve"],
 )
 def test_light_commands_do_not_import_torch(argv: list[str], tmp_path: Path) -> None:
     rc, heavy = _heavy_modules_after(argv, tmp_path)

@@ -28,6 +28,8 @@ COMMANDS = [
     ["twin", "sweep"],
     ["twin", "dataset"],
     ["label"],
+    ["sim"],
+    ["sim", "serve"],
 ]
 
 

@@ -16,21 +16,18 @@ import math
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pytest
 import yaml
 
 from drivers.sim.twin import Twin, TwinRun
 from drivers.waveform import Waveform
-from estimators.video.calibration import calibration_from_dict
-from estimators.video.render import RenderOptions, render_affine_frames
 from tests.testing.cli import run_tentacle
+from tests.testing.session_video import LED_PX, FilmedWave, film, flashes
 
 pytestmark = pytest.mark.slow
 FPS, RATE, SYNC_EVERY = 60.0, 500, 53  # a flash every 6.36 frames: every sub-frame phase
 GAPS_S = (0.41, 0.57, 0.33)  # camera time before each wave: rests the labeller is not told
-LED_PX, LED_RADIUS = (40.0, 40.0), 5.0
 CAMERA = {"root_px": [320, 60], "mm_per_px": 1.0, "fps": FPS}
 PLAN: dict[str, Any] = {
     "name": "pipeline",
@@ -56,49 +53,21 @@ def _truth(index: int, wave: dict[str, float]) -> TwinRun:
 
 
 def _film(session: Path, frames_dir: Path) -> list[float]:
-    """Render the session: each wave's truth on its stretch of the camera's timeline, the
-    LED lit for the share of each frame's exposure its flagged samples took. Returns each
-    wave's camera start (so the true offset of wave w is minus that)."""
+    """Render the session from each wave's truth; each wave's camera start (so the true
+    offset of wave w is minus that)."""
     document = json.loads((session / "session.json").read_text())
-    cal = calibration_from_dict(CAMERA)
-    opt = RenderOptions(width_px=640, height_px=360, noise_sigma=1.0)
-    starts, q_parts, angle_parts, flashes = [], [], [], []
-    cursor = 0.0
+    waves = []
     for w, entry in enumerate(document["waves"]):
         run = _truth(w, PLAN["waves"][w])
-        cursor += GAPS_S[w]
-        starts.append(cursor)
-        duration = run.t_s[-1] + 1.0 / RATE
-        t_cam = np.arange(math.ceil(cursor * FPS), math.floor((cursor + duration) * FPS)) / FPS
-        t_dev = t_cam - cursor
-        truth = run.truth
-        q_parts.append(
-            np.column_stack([np.interp(t_dev, truth.t_s, truth.q[:, j]) for j in (0, 1)])
-        )
-        angle_parts.append(np.interp(t_dev, run.t_s, run.servo_angle_rad))
         every = entry["sync_every"]  # the wave's own period (rig record varies it)
         assert every == SYNC_EVERY + w
-        flashes.append(cursor + run.t_s[::every])  # the device's flagged samples
-        assert entry["sync_flashes"] == len(run.t_s[::every])
-        cursor += duration
-    total = math.ceil((cursor + 0.3) * FPS)
-    q = np.zeros((total, 2))
-    angle = np.zeros(total)
-    for w, start in enumerate(starts):
-        first = math.ceil(start * FPS)
-        q[first : first + len(q_parts[w])] = q_parts[w]
-        angle[first : first + len(angle_parts[w])] = angle_parts[w]
-    frames = render_affine_frames(q, angle, cal, opt, seed=3)
-    lit = np.concatenate(flashes)
-    frames_dir.mkdir()
-    for k, frame in enumerate(frames):
-        # The share of frame k's exposure (centred on k/fps) that the LED was lit.
-        share = np.sum(np.abs(lit - k / FPS) <= 0.5 / FPS) * (1.0 / RATE) * FPS
-        level = int(30 + 225 * min(1.0, 4 * share))
-        cv2.circle(frame, (int(LED_PX[0]), int(LED_PX[1])), int(LED_RADIUS) + 2, (30, 30, 30), -1)
-        cv2.circle(frame, (int(LED_PX[0]), int(LED_PX[1])), int(LED_RADIUS), (level,) * 3, -1)
-        cv2.imwrite(str(frames_dir / f"f{k:05d}.png"), frame)
-    return starts
+        lit = flashes(run.t_s.size, every, RATE)  # the device's flagged samples
+        assert entry["sync_flashes"] == len(lit)
+        assert np.allclose(lit, run.t_s[::every])
+        truth = run.truth
+        duration = run.t_s[-1] + 1.0 / RATE
+        waves.append(FilmedWave(truth.t_s, truth.q, run.t_s, run.servo_angle_rad, lit, duration))
+    return film(waves, list(GAPS_S), CAMERA, frames_dir, RATE)
 
 
 def test_record_label_train_evaluate_each_one_command(tmp_path: Path) -> None:

@@ -20,34 +20,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-import scipy.linalg
 import yaml
 
-from drivers.sim import plant
 from drivers.sim.twin import Twin
 from tests.testing.cli import run, run_json
 from tests.testing.cosim import require_simavr
+from tests.testing.rig_truth import F0_RATIO, first_mode_in_water_hz, plant_pot_counts
 
 TWIN = Twin.from_preset("dragonskin")
-
-
-def first_mode_in_water_hz() -> float:
-    chain = TWIN.chain
-    w2 = scipy.linalg.eigh(
-        chain.linear_stiffness_matrix(),
-        chain.linear_mass_matrix(),
-        eigvals_only=True,
-        subset_by_index=[0, 0],
-    )[0]
-    return math.sqrt(w2) / (2.0 * math.pi)
-
-
-def plant_pot_counts() -> tuple[float, float]:
-    """ADC counts of the plant's wiper at -90 and +90 deg (5 V reference, 10 bits)."""
-    full = (1 << 10) - 1
-    low = plant.POT_V_AT_MINUS90
-    high = low + math.pi * plant.POT_V_PER_RAD
-    return low / 5.0 * full, high / 5.0 * full
 
 
 def check_recovered(steps: dict[str, Any], *, gain_tol: float) -> None:
@@ -58,8 +38,8 @@ def check_recovered(steps: dict[str, Any], *, gain_tol: float) -> None:
     servo = steps["servo"]
     assert servo["gain"] == pytest.approx(1.0, abs=gain_tol)
     assert abs(servo["offset_deg"]) < 0.2
-    ratio = steps["f0"]["f0_hz"] / first_mode_in_water_hz()
-    assert 0.95 <= ratio <= 1.15, ratio
+    ratio = steps["f0"]["f0_hz"] / first_mode_in_water_hz(TWIN)
+    assert F0_RATIO[0] <= ratio <= F0_RATIO[1], ratio
 
 
 def test_calibrate_on_the_twin_recovers_its_calibration(
