@@ -8,6 +8,7 @@ first is played, so a plan never stops half-way on a wave it should not have hel
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -30,12 +31,14 @@ class PlanWave(ConfigModel):
 
 
 class RandomWaves(ConfigModel):
-    """``count`` waves, frequency and amplitude uniform in their ranges (seeded)."""
+    """``count`` waves, frequency and amplitude uniform in their ranges (seeded); each
+    ``cycles`` long, or more cycles where that would last less than ``min_seconds``."""
 
     count: int = Field(ge=1, le=10_000)
     frequency_hz: list[float] = Field(min_length=2, max_length=2)  # [LOW, HIGH]
     amplitude_deg: list[float] = Field(min_length=2, max_length=2)
     cycles: int = Field(default=8, ge=1, le=100_000)
+    min_seconds: float = Field(default=0.0, ge=0, le=3600)
     seed: int = Field(default=0, ge=0, le=2**32 - 1)
 
     @model_validator(mode="after")
@@ -81,7 +84,8 @@ class RecordPlan(ConfigModel):
             for _ in range(r.count):
                 f = round(float(rng.uniform(r.frequency_hz[0], r.frequency_hz[1])), 4)
                 a = round(float(rng.uniform(r.amplitude_deg[0], r.amplitude_deg[1])), 3)
-                drawn.append(PlanWave(frequency_hz=f, amplitude_deg=a, cycles=r.cycles))
+                cycles = max(r.cycles, math.ceil(r.min_seconds * f - 1e-9))
+                drawn.append(PlanWave(frequency_hz=f, amplitude_deg=a, cycles=cycles))
         return [*self.waves, *drawn]
 
 

@@ -48,6 +48,7 @@ import re
 import shlex
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -78,7 +79,12 @@ CHOICES: dict[str, dict[str, Any]] = {  # the reader's choices, made small
 DRIFT_SECONDS = 20
 NOT_RUN = ("systemctl", "loginctl", "journalctl")
 WRAPPERS = ("tmux", "nohup")
-CAMERA = {"root_px": [320, 60], "mm_per_px": 1.0, "fps": 60.0, "sync_led_px": [40.0, 40.0]}
+CAMERA: dict[str, Any] = {
+    "root_px": [320, 60],
+    "mm_per_px": 1.0,
+    "fps": 60.0,
+    "sync_led_px": [40.0, 40.0],
+}
 MASS_G = 200.0
 HELD_BACK_SEED = 2
 
@@ -93,13 +99,16 @@ class Lab:
         self.ran: list[list[str]] = []  # the doc's tentacle lines, as written
         self.truths: dict[str, list[bytes]] = {}  # session folder -> its waves' truths
         self.measured: dict[str, Any] = {}
+        self.seconds: list[tuple[str, float]] = []  # each command's wall time, for the log
 
     @property
     def link(self) -> str:
         return str(self.work / "ttyACM0")
 
     def tentacle(self, words: list[str], **kw: Any) -> subprocess.CompletedProcess[str]:
+        t0 = time.monotonic()
         done = run_tentacle(*words, cwd=self.work, **kw)
+        self.seconds.append((shlex.join(words)[:60], round(time.monotonic() - t0, 1)))
         assert done.returncode == 0, f"tentacle {shlex.join(words)}:\n{done.stderr[-3000:]}"
         return done
 
@@ -231,7 +240,9 @@ def _film_session(lab: Lab, session: Path, video: Path) -> None:
             FilmedWave(truth.t_s, truth.q, truth.t_s, truth.base_angle_rad, lit, duration)
         )
     gaps = [0.4 + 0.13 * (k % 3) for k in range(len(filmed))]  # rests the labeller is not told
+    t0 = time.monotonic()
     starts = film(filmed, gaps, CAMERA, video, 1000.0)
+    lab.seconds.append((f"film {video.name}", round(time.monotonic() - t0, 1)))
     lab.measured.setdefault("starts", {})[session.name] = starts
     (lab.work / "camera.yaml").write_text(yaml.safe_dump(CAMERA), encoding="utf-8")
 
@@ -400,6 +411,7 @@ def test_every_command_of_the_quickstart_runs_on_the_compiled_firmware(
         if lab.board is not None:
             code, seconds = lab.board.stop()
             print("measured:", json.dumps(lab.measured))
+            print("seconds:", json.dumps(lab.seconds))
             assert code == 0 and seconds < 10, (code, seconds)
             assert not any(link.is_symlink() for link in lab.board.links)
     # Complete: every tentacle line of the doc ran, in its order, as written.

@@ -83,7 +83,7 @@ def _write(frames: Any, lit: Array, out: Path, fps: float, rate_hz: float) -> No
     video = None
     if out.suffix == ".mp4":
         height, width = frames[0].shape[:2]
-        video = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+        video = cv2.VideoWriter(str(out), cv2.VideoWriter.fourcc(*"mp4v"), fps, (width, height))
         assert video.isOpened(), f"OpenCV cannot write {out}"
     else:
         out.mkdir()
