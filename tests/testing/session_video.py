@@ -49,9 +49,10 @@ def film(
     out: Path,
     rate_hz: float,
     seed: int = 3,
+    size: tuple[int, int] = (640, 360),
 ) -> list[float]:
-    """Render the session to ``out`` (a folder of PNG frames, or an ``.mp4`` file); each
-    wave's camera start, in seconds."""
+    """Render the session to ``out`` (a folder of PNG frames, or an ``.mp4`` file), frames
+    ``size`` pixels (width, height); each wave's camera start, in seconds."""
     fps = float(camera["fps"])
     starts, q_parts, angle_parts, lit_parts = [], [], [], []
     cursor = 0.0
@@ -73,7 +74,7 @@ def film(
         first = math.ceil(start * fps)
         q[first : first + len(q_parts[w])] = q_parts[w]
         angle[first : first + len(angle_parts[w])] = angle_parts[w]
-    opt = RenderOptions(width_px=640, height_px=360, noise_sigma=1.0)
+    opt = RenderOptions(width_px=size[0], height_px=size[1], noise_sigma=1.0)
     frames = render_affine_frames(q, angle, calibration_from_dict(camera), opt, seed=seed)
     _write(frames, np.concatenate(lit_parts), out, fps, rate_hz)
     return starts
