@@ -75,14 +75,15 @@ def test_the_served_board_survives_reopening_and_ends_on_sigterm(
     try:
         assert board.served["port"] == f"usb:{SERIAL}"
         with SerialRig(f"usb:{SERIAL}", length_m=0.22) as rig:
+            empty = rig.tare(trial_index=0).load_offset_counts
             _rest(rig, 1.0, 0)
             rig.reconnect()  # the driver's close and reopen of the same port
             _rest(rig, 1.5, 1)
-            empty = rig.tare(trial_index=2).load_offset_counts
             assert board.request("hang 200").startswith("HUNG ")
-            loaded = rig.tare(trial_index=3).load_offset_counts
+            loaded = rig.tare(trial_index=2).load_offset_counts
             assert board.request("hang 0") == "HUNG 0"
         with SerialRig(str(tmp_path / "tty-rig"), length_m=0.22) as rig:  # another opener
+            rig.tare(trial_index=3)
             _rest(rig, 1.0, 4)
         cpn = Twin.from_preset("dragonskin", seed=1).calibration.load.counts_per_newton
         assert (loaded - empty) / (0.2 * g) == pytest.approx(cpn, rel=0.025)
