@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -28,6 +29,8 @@ from drivers.waveform import Waveform
 from tests.testing.cli import run
 from tests.testing.cosim import require_simavr
 from tests.testing.quickstart import ServedBoard
+
+TRUTH_WAIT_S = 30.0  # wall time: the co-simulation may be starved on a loaded machine
 
 SERIAL = "A10K7QX2"
 RATE = 1000
@@ -87,7 +90,8 @@ def test_the_served_board_survives_reopening_and_ends_on_sigterm(
             _rest(rig, 1.0, 4)
         cpn = Twin.from_preset("dragonskin", seed=1).calibration.load.counts_per_newton
         assert (loaded - empty) / (0.2 * g) == pytest.approx(cpn, rel=0.025)
-        truths = sorted((tmp_path / "truth").glob("*.npz"))
+        # the board writes a wave's truth after the wave's end reached the host: wait
+        truths = _files_when(tmp_path / "truth", 3)
         periods = [1 / wave_of_blob(t.read_bytes()).frequency_hz for t in truths]
         assert [round(p, 3) for p in periods] == [1.0, 1.5, 1.0]
         assert math.isclose(periods[1], 1.5, rel_tol=1e-4)
@@ -95,3 +99,11 @@ def test_the_served_board_survives_reopening_and_ends_on_sigterm(
         code, seconds = board.stop()
     assert code == 0 and seconds < 10
     assert not (tmp_path / "tty-rig").exists() and not os.listdir(tmp_path / "by-id")
+
+
+def _files_when(folder: Path, count: int) -> list[Path]:
+    """The ``*.npz`` files in ``folder`` once there are ``count`` of them (bounded wait)."""
+    deadline = time.monotonic() + TRUTH_WAIT_S
+    while len(found := sorted(folder.glob("*.npz"))) < count and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return found
