@@ -30,6 +30,7 @@ class Metric:
         display_unit: the unit people read it in.
         display_scale: multiply the SI value by this for ``display_unit``.
         objective: True when a campaign may optimise it.
+        truth: True when the twin's truth of it has a ``truth_<column>`` column.
     """
 
     name: str
@@ -41,6 +42,7 @@ class Metric:
     display_unit: str
     display_scale: float
     objective: bool = True
+    truth: bool = True
 
     def to_display(self, value: float | None) -> float | None:
         """The SI value in the display unit (None stays None)."""
@@ -91,13 +93,26 @@ THRUST_STD = Metric(
     objective=False,
 )
 
-METRICS: tuple[Metric, ...] = (TWI, TIP_DEFLECTION, THRUST, THRUST_STD)
+# The free robot's speed along its guide (robot: configuration free; estimators/swim.py).
+SWIM_SPEED = Metric(
+    "swim_speed",
+    "swim_speed_m_s",
+    "swim_speed_m_s",
+    "swim_speed_m_s",
+    "swim speed",
+    "m/s",
+    "cm/s",
+    100.0,
+    truth=False,
+)
+
+METRICS: tuple[Metric, ...] = (TWI, TIP_DEFLECTION, THRUST, THRUST_STD, SWIM_SPEED)
 OBJECTIVE_METRICS: tuple[Metric, ...] = tuple(m for m in METRICS if m.objective)
 _BY_NAME = {m.name: m for m in METRICS}
 
 
 def metric(name: str) -> Metric:
-    """The metric of a campaign-file name (``twi``, ``tip_deflection``, ``thrust``).
+    """The metric of a campaign-file name (``twi``, ``tip_deflection``, ``thrust``, ...).
 
     Raises:
         KeyError: naming the metric and the known ones.

@@ -48,7 +48,7 @@ def build_search_space(config: CampaignConfig) -> SearchSpace:
         ss.frequency.model_dump(exclude_none=True),
         ss.amplitude_deg.model_dump(exclude_none=True),
         f0_hz=config.f0_hz,
-        max_speed_deg_s=config.rig.limits.max_speed_deg_s,
+        max_speed_deg_s=config.max_speed_deg_s,
         abandoned=abandoned,
     )
     pull_f, pull_a = _pulls(config)
@@ -170,7 +170,7 @@ def open_rig(config: CampaignConfig) -> SerialRig:
     from drivers.rig import RigSettings, SerialRig
     from orchestrator import calibration_file
 
-    limits = config.rig.limits.to_safety_limits()
+    limits = config.safety_limits()
     t = config.rig.timeouts
     settings = RigSettings(
         sample_rate_hz=round(config.rig.sample_rate_hz),
@@ -212,7 +212,6 @@ def connect_rig(config: CampaignConfig, where: str) -> SerialRig:
     try:
         rig = open_rig(config)
         warn_calibration(config, rig.identity)
-        return rig
     except CalibrationMismatchError as exc:
         line = line_of(config, ("rig", "calibration"))
         raise UserInputError(f"{where}{line}: rig.calibration: {exc}") from None
@@ -222,6 +221,22 @@ def connect_rig(config: CampaignConfig, where: str) -> SerialRig:
             f"{where}{line}: rig.port: cannot open the rig at {config.rig.port!r}: {exc} "
             "(check the cable and the port name; `tentacle check FILE --rig` tests it)"
         ) from None
+    try:
+        check_robot_identity(config, rig.identity, where)
+    except UserInputError:
+        rig.close()
+        raise
+    return rig
+
+
+def check_robot_identity(config: CampaignConfig, identity: object, where: str) -> None:
+    """Refuse (exit 2) a rig whose IDENTIFY disagrees with the file's robot: section."""
+    from orchestrator.config.robot_checks import identity_problem
+
+    problem = identity_problem(config, identity)
+    if problem is not None:
+        line = line_of(config, ("robot",) if config.robot is not None else ("rig", "port"))
+        raise UserInputError(f"{where}{line}: {problem}")
 
 
 def warn_calibration(config: CampaignConfig, identity: object) -> None:
@@ -320,7 +335,7 @@ def plan_for(
         index,
         frequency_hz,
         math.radians(amplitude_deg),
-        offset_rad=math.radians(p.offset_deg),
+        offset_rad=math.radians(config.offset_deg_for(amplitude_deg)),
         warmup_cycles=p.warmup_cycles,
         measured_cycles=p.measured_cycles,
         tare=p.tare,

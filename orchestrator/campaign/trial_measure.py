@@ -26,6 +26,7 @@ from drivers.errors import (
     StallError,
 )
 from orchestrator.campaign.plan import StepTimes, TrialPlan, execute
+from orchestrator.campaign.robot_scores import with_swim_speed
 from orchestrator.errors import RunFailed
 from orchestrator.metric_registry import metric
 from orchestrator.trial_state import TrialStatus
@@ -211,6 +212,7 @@ def _judge(config: CampaignConfig, estimator: Estimator, got: _Partial) -> Verdi
         return Verdict(TrialStatus.FAILED, "estimator: pressures out of its training range")
     t0 = time.perf_counter()
     got.scores = refusing("metrics", score, recording, shape, config.twi)
+    got.scores = refusing("swim_speed", with_swim_speed, config, recording, got.scores)
     got.objective = objective = objective_of(config, got.scores)
     got.score_s = time.perf_counter() - t0
     if objective is None or not math.isfinite(objective):

@@ -217,7 +217,7 @@ class SingleRig:
             s.amplitude_deg,
             s.frequency_hz / cfg.f0_hz,
             chosen.details if chosen.details is not None else chosen.proposal.to_dict(),
-            offset_deg=cfg.protocol.offset_deg,
+            offset_deg=cfg.offset_deg_for(s.amplitude_deg),
             status=TrialStatus.PROPOSED if cfg.optimiser.approve else TrialStatus.RUNNING,
         )
 

@@ -178,7 +178,7 @@ class Chooser:
     def _new(self, index: int, f_hz: float, a_deg: float, proposal: dict[str, Any]) -> NewTrial:
         cfg = self.config
         status = TrialStatus.PROPOSED if cfg.optimiser.approve else TrialStatus.RUNNING
-        ratio, offset = f_hz / cfg.f0_hz, cfg.protocol.offset_deg
+        ratio, offset = f_hz / cfg.f0_hz, cfg.offset_deg_for(a_deg)
         return NewTrial(index, f_hz, a_deg, ratio, offset, proposal, status)
 
 

@@ -313,9 +313,7 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
     from orchestrator.config.space_coverage import describe
 
-    out.print(
-        "  " + describe(report["speed_limit_removes_fraction"], config.rig.limits.max_speed_deg_s)
-    )
+    out.print("  " + describe(report["speed_limit_removes_fraction"], config.max_speed_deg_s))
     for warning in report["warnings"]:
         out.print(styled("  warning", "yellow", f": {warning}"))
     if report["port_present"] is False:
@@ -370,7 +368,7 @@ def _check_rig(config: Any) -> dict[str, Any]:
     from drivers.errors import CalibrationMismatchError, RigError
     from drivers.waveform import Waveform
     from orchestrator.campaign.runner import open_rig
-    from orchestrator.campaign.setup import warn_calibration
+    from orchestrator.campaign.setup import check_robot_identity, warn_calibration
     from orchestrator.errors import RigCheckFailed, UserInputError
 
     try:
@@ -378,6 +376,7 @@ def _check_rig(config: Any) -> dict[str, Any]:
         try:
             ident = rig.identify()
             warn_calibration(config, ident)
+            check_robot_identity(config, ident, str(config.source or config.name))
             rig.tare(trial_index=0)
             rec = rig.run(
                 Waveform(1.0, 0.0, 0.0, warmup_cycles=0, measured_cycles=1), trial_index=0

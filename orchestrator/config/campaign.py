@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from pydantic import Field, PrivateAttr, field_validator, model_validator
 
@@ -15,6 +16,7 @@ from orchestrator.config.outcomes import (
     ObjectivesList,
 )
 from orchestrator.config.rigs import RigsConfig
+from orchestrator.config.robot import RobotConfig
 from orchestrator.config.schema import (
     BudgetConfig,
     ConfigModel,
@@ -49,6 +51,9 @@ class CampaignConfig(ConfigModel):
     failure_budget: FailureBudgetConfig = FailureBudgetConfig()
     # How several rigs on this campaign differ, per worker (orchestrator/config/rigs.py).
     rigs: RigsConfig = RigsConfig()
+    # The three-tentacle robot instead of the tank (orchestrator/config/robot.py); absent,
+    # out of the dump and the hash, so a file without it means what it always meant.
+    robot: RobotConfig | None = Field(default=None, exclude_if=lambda v: v is None)
     database: PlainName = "sqlite:///results.db"
     # How long a run waits for the database when it stops answering (a server restart, an
     # SQLite lock held past the busy timeout) before it stops, resumable (exit 75). Not in
@@ -130,6 +135,28 @@ class CampaignConfig(ConfigModel):
         )
         return min(v for v in vals if v is not None), max(v for v in vals if v is not None)
 
+    @property
+    def max_speed_deg_s(self) -> float:
+        """The servo speed limit ``4 * A * f``: the rig's, or the robot's servos' if lower."""
+        limit = self.rig.limits.max_speed_deg_s
+        return limit if self.robot is None else min(limit, self.robot.servo_max_speed_deg_s)
+
+    def offset_deg_for(self, amplitude_deg: float) -> float:
+        """The wave's offset at an amplitude: the protocol's, or the robot controller's."""
+        if self.robot is None:
+            return self.protocol.offset_deg
+        return self.robot.offset_deg(amplitude_deg)
+
+    def safety_limits(self) -> Any:
+        """The driver's ``SafetyLimits``: rig.limits, with the robot servos' speed limit."""
+        import math
+        from dataclasses import replace
+
+        limits = self.rig.limits.to_safety_limits()
+        if self.robot is None:
+            return limits
+        return replace(limits, max_speed_rad_s=math.radians(self.max_speed_deg_s))
+
     def speed_limit_removes(self) -> float:
         """Fraction of the search space above the servo speed limit (see space_coverage)."""
         from orchestrator.config.space_coverage import Axis, speed_limit_removed_fraction
@@ -139,7 +166,7 @@ class CampaignConfig(ConfigModel):
         return speed_limit_removed_fraction(
             Axis.of(*self.frequency_bounds_hz, f_values),
             Axis.of(*self.amplitude_bounds_deg, aa.values),
-            self.rig.limits.max_speed_deg_s,
+            self.max_speed_deg_s,
         )
 
     def is_abandoned(self, frequency_hz: float, amplitude_deg: float) -> bool:

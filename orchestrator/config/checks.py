@@ -9,6 +9,7 @@ from __future__ import annotations
 from estimators.shipped import default_for_material, shipped_names
 from orchestrator.config.campaign import CampaignConfig
 from orchestrator.config.outcomes import outcome_checks
+from orchestrator.config.robot_checks import robot_checks
 
 Problem = tuple[tuple[str | int, ...], str]
 
@@ -30,6 +31,7 @@ def cross_checks(config: CampaignConfig) -> list[Problem]:
         *_grid(config),
         *_budget(config),
         *_prior(config),
+        *robot_checks(config),
         *outcome_checks(
             config.objectives,
             config.constraints,

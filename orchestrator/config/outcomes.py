@@ -18,8 +18,8 @@ from pydantic import Field
 from orchestrator.config.schema import ConfigModel
 from orchestrator.metric_registry import Metric, metric
 
-MetricName = Literal["twi", "tip_deflection", "thrust"]
-ConstraintMetricName = Literal["twi", "tip_deflection", "thrust", "thrust_std"]
+MetricName = Literal["twi", "tip_deflection", "thrust", "swim_speed"]
+ConstraintMetricName = Literal["twi", "tip_deflection", "thrust", "thrust_std", "swim_speed"]
 # Optimiser names that take several outcomes (the rest model one objective alone).
 OUTCOME_ACQUISITIONS = ("qlognehvi", "qlognei")
 Problem = tuple[tuple[str | int, ...], str]

@@ -278,7 +278,8 @@ class SearchSpaceConfig(ConfigModel):
 
 
 class ObjectiveConfig(ConfigModel):
-    metric: Literal["twi", "tip_deflection", "thrust"] = "twi"
+    # swim_speed: the free robot's (the robot: section, orchestrator/config/robot.py).
+    metric: Literal["twi", "tip_deflection", "thrust", "swim_speed"] = "twi"
     direction: Literal["maximize", "minimize"] = "maximize"
 
 

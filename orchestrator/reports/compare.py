@@ -166,7 +166,10 @@ def trials_to_within(
 
 
 def twin_preset(config: Any) -> str | None:
-    """The twin preset behind a campaign's rig port, or None for hardware."""
+    """The twin preset behind a campaign's rig port, or None for hardware (and for the
+    robot: the tank twin's optimum is not the robot's)."""
+    if getattr(config, "robot", None) is not None:
+        return None
     port = str(config.rig.port)
     try:
         if port.startswith("sim://"):

@@ -21,6 +21,7 @@ from orchestrator.metric_registry import (
     METRICS,
     OFFSET,
     RATIO,
+    SWIM_SPEED,
     THRUST,
     TIP_DEFLECTION,
     TWI,
@@ -62,6 +63,7 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
     """``results show``: one row per attempt, the objective's columns kept first."""
     objective = objective_metric(config)
     with_truth = any(t.has_truth for t in trials)
+    metrics = _shown_metrics(trials)
     columns = [
         Column("#", 0),
         Column("try", 3),
@@ -70,7 +72,7 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
         Column(RATIO.header, 2),
         Column(AMPLITUDE.header, 0),
     ]
-    for m in _SHOWN_METRICS:
+    for m in metrics:
         columns.append(Column(m.header, 0 if m is objective else 1))
     if with_truth:
         for m in _SHOWN_METRICS:
@@ -89,7 +91,7 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
             num(t.ratio, 3),
             num(t.amplitude_deg, 3),
         ]
-        row += [shown(m, getattr(t, m.column)) for m in _SHOWN_METRICS]
+        row += [shown(m, getattr(t, m.column)) for m in metrics]
         if with_truth:
             row += [shown(m, getattr(t, f"truth_{m.column}")) for m in _SHOWN_METRICS]
         row += [t.proposal_phase or "-", num(t.proposal_seconds, 2), num(t.duration_seconds, 3)]
@@ -98,6 +100,12 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
         rows.append(row)
     styles = [None if t.excluded is None else "strike" for t in trials]
     print_table(console, trials_title(record, trials, config), columns, rows, styles=styles)
+
+
+def _shown_metrics(trials: Sequence[Any]) -> tuple[Metric, ...]:
+    """The measured metrics' columns: the swimming speed too where a trial has one."""
+    swims = any(getattr(t, SWIM_SPEED.column, None) is not None for t in trials)
+    return (*_SHOWN_METRICS, SWIM_SPEED) if swims else _SHOWN_METRICS
 
 
 def marks_text(t: Any) -> str:
@@ -121,8 +129,16 @@ def best_line(name: str, top: Any, config: Any, completed: int) -> str:
         f"f = {num(top.frequency_hz)} Hz (f/f0 = {num(top.ratio, 3)}), "
         f"A = {num(top.amplitude_deg, 3)} deg; TWI {shown(TWI, top.twi, 3)}, "
         f"tip deflection {shown(TIP_DEFLECTION, top.tip_deflection_rad)} deg, "
-        f"thrust {shown(THRUST, top.thrust_mean_n, 3)} N (of {completed} completed trials)"
+        f"thrust {shown(THRUST, top.thrust_mean_n, 3)} N{_swim_text(top)} "
+        f"(of {completed} completed trials)"
     )
+
+
+def _swim_text(top: Any) -> str:
+    speed = getattr(top, SWIM_SPEED.column, None)
+    if speed is None:
+        return ""
+    return f", swim speed {shown(SWIM_SPEED, speed)} {SWIM_SPEED.display_unit}"
 
 
 def _display_of(json_name: str, objective: Metric | None) -> tuple[str, float] | None:

@@ -91,6 +91,11 @@ class Trial(Base):
     tip_deflection_rad: Mapped[float | None] = mapped_column(Float)
     thrust_mean_n: Mapped[float | None] = mapped_column(Float)
     thrust_std_n: Mapped[float | None] = mapped_column(Float)
+    # The free robot's speed from the position channel (revision 0006; deferred, so a
+    # database of an older revision is still read: reads undefer it from 0006 on).
+    swim_speed_m_s: Mapped[float | None] = mapped_column(
+        Float, deferred=True, deferred_group="swim"
+    )
     scores_json: Mapped[str | None] = mapped_column(Text)
     # The twin's true metrics (null on hardware).
     truth_twi: Mapped[float | None] = mapped_column(Float)

@@ -9,7 +9,7 @@ from typing import Any
 
 from numpy.typing import NDArray
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, undefer_group
 
 from orchestrator.faults import FAULT_FIELDS
 from orchestrator.store import schema
@@ -22,12 +22,18 @@ from orchestrator.store.sessions import StoreBase
 
 
 def campaign_trials(
-    s: Session, campaign_id: int, *, workers: bool = True, audit: bool = True
+    s: Session,
+    campaign_id: int,
+    *,
+    workers: bool = True,
+    audit: bool = True,
+    swim: bool = True,
 ) -> list[TrialRecord]:
     """All trials of a campaign (index, attempt order), each with the worker of its lease
     (``workers=False`` for a database older than the trial_leases table: worker None) and
     its exclusion and notes from the audit log (``audit=False`` before that table: none).
-    An exclusion applies to a slot: every attempt of the index carries it."""
+    An exclusion applies to a slot: every attempt of the index carries it. ``swim=False``
+    before the swimming speed's column: it reads None."""
     found = marks(entries(s, campaign_id)) if audit else {}
     none = TrialMarks()
 
@@ -35,15 +41,18 @@ def campaign_trials(
         m = found.get(row.index, none)
         return _trial_record(row, worker, m.excluded, m.notes)
 
+    options = [undefer_group("swim")] if swim else []
     if not workers:
         rows = s.scalars(
             select(Trial)
+            .options(*options)
             .where(Trial.campaign_id == campaign_id)
             .order_by(Trial.index, Trial.attempt)
         )
         return [record(r, None) for r in rows]
     stmt = (
         select(Trial, TrialLease.worker)
+        .options(*options)
         .outerjoin(TrialLease, TrialLease.trial_id == Trial.id)
         .where(Trial.campaign_id == campaign_id)
         .order_by(Trial.index, Trial.attempt)
@@ -59,11 +68,18 @@ class TrialReads(StoreBase):
         with self.reading() as s:
             workers = schema.reached(self.revision, schema.WORKERS_REVISION)
             audit = schema.reached(self.revision, schema.AUDIT_REVISION)
-            return campaign_trials(s, campaign_id, workers=workers, audit=audit)
+            swim = schema.reached(self.revision, schema.SWIM_REVISION)
+            return campaign_trials(s, campaign_id, workers=workers, audit=audit, swim=swim)
+
+    def _swim(self) -> list[Any]:
+        """Load the swimming speed's deferred column where the schema has it."""
+        return (
+            [undefer_group("swim")] if schema.reached(self.revision, schema.SWIM_REVISION) else []
+        )
 
     def trial(self, trial_id: int) -> TrialRecord | None:
         with self.reading() as s:
-            row = s.get(Trial, trial_id)
+            row = s.get(Trial, trial_id, options=self._swim())
             return None if row is None else self._marked(s, row)
 
     def trial_by_index(
@@ -71,7 +87,11 @@ class TrialReads(StoreBase):
     ) -> TrialRecord | None:
         """The trial at ``index`` (its last attempt unless ``attempt`` is given)."""
         with self.reading() as s:
-            stmt = select(Trial).where(Trial.campaign_id == campaign_id, Trial.index == index)
+            stmt = (
+                select(Trial)
+                .options(*self._swim())
+                .where(Trial.campaign_id == campaign_id, Trial.index == index)
+            )
             if attempt is not None:
                 stmt = stmt.where(Trial.attempt == attempt)
             row = s.scalars(stmt.order_by(Trial.attempt.desc())).first()

@@ -83,6 +83,8 @@ class TrialRecord:
     quality_reasons: list[str] | None
     # The worker (rig) that ran it, from its lease (trial_leases); None for a single-rig run.
     worker: str | None = None
+    # The free robot's swimming speed (None for the tank, and before revision 0006).
+    swim_speed_m_s: float | None = None
     # From the audit log (store/audit.py): the reason while the trial is excluded from the
     # model and `best` (its data kept), and its notes, oldest first.
     excluded: str | None = None
@@ -118,6 +120,7 @@ class RescoreRecord:
     thrust_std_n: float | None
     scores: dict[str, Any] | None
     created_at: dt.datetime
+    swim_speed_m_s: float | None = None  # the trial's own, never rescored (no column)
 
 
 def utcnow() -> dt.datetime:
@@ -156,11 +159,19 @@ def _trial_record(
         proposal=_loads(row.proposal_json),
         recording_meta=_loads(row.recording_json),
         quality_reasons=_loads(row.quality_reasons),
+        swim_speed_m_s=_loaded(row, "swim_speed_m_s"),
     )
 
 
+def _loaded(row: Any, name: str) -> Any:
+    """A deferred column's value, or None where the read left it out (an older schema)."""
+    from sqlalchemy import inspect
+
+    return None if name in inspect(row).unloaded else getattr(row, name)
+
+
 def _rescore_record(row: Rescore) -> RescoreRecord:
-    return _copied(RescoreRecord, row, scores=_loads(row.scores_json))
+    return _copied(RescoreRecord, row, scores=_loads(row.scores_json), swim_speed_m_s=None)
 
 
 def _float(value: Any) -> float | None:

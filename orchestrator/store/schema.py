@@ -26,12 +26,14 @@ KNOWN_REVISIONS: tuple[str, ...] = (
     "0003_trial_leases_multi_worker",
     "0004_audit_log",
     "0005_researcher_queue_approvals",
+    "0006_trial_swim_speed",
 )
 HEAD_REVISION = KNOWN_REVISIONS[-1]
 LEASE_REVISION = "0002_campaign_lease"  # campaign_leases and campaign_provenance from here on
 WORKERS_REVISION = "0003_trial_leases_multi_worker"  # campaign_workers and trial_leases
 AUDIT_REVISION = "0004_audit_log"  # audit_log: exclusions, notes, imports
 RESEARCHER_REVISION = "0005_researcher_queue_approvals"  # queued_settings, trial_approvals
+SWIM_REVISION = "0006_trial_swim_speed"  # trials.swim_speed_m_s
 
 
 def reached(revision: str | None, target: str) -> bool:

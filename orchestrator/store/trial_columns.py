@@ -67,7 +67,7 @@ def add_truth(cols: TrialColumns, truth: Any) -> None:
     """The simulator's ground truth: its arrays, and ``truth_<metric column>`` values."""
     arrays, _meta = split_arrays(truth, "truth")
     cols.blobs.update(arrays)
-    for m in OBJECTIVE_METRICS:
+    for m in (m for m in OBJECTIVE_METRICS if m.truth):
         cols.values[f"truth_{m.column}"] = _float(_attr(truth, m.score_attribute))
 
 

@@ -245,7 +245,9 @@ class TrialStore(StoreBase):
             arrays, _meta = split_arrays(shape, f"{prefix}.shape")
             blobs.update(arrays)
         encoded = encode_blobs(blobs)
-        cols = score_columns(scores)
+        # A rescore keeps the estimator's metrics; the robot's swimming speed, from the
+        # position channel, is the trial's own (no rescores column).
+        cols = {k: v for k, v in score_columns(scores).items() if hasattr(Rescore, k)}
         with self.writing() as s:
             self._trial_row(s, trial_id)
             old = s.scalar(

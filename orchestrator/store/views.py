@@ -17,7 +17,7 @@ from orchestrator.store.store import FAULT_FIELDS, CampaignRecord, RescoreRecord
 from orchestrator.trial_state import TrialStatus
 
 # The three metrics the twin's truth holds (no spread: the truth is noise-free).
-TRUTH_METRICS = tuple(m for m in METRICS if m.name != "thrust_std")
+TRUTH_METRICS = tuple(m for m in METRICS if m.name != "thrust_std" and m.truth)
 
 UNITS: dict[str, str] = {
     **units(),

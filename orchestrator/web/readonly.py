@@ -147,17 +147,20 @@ class ReadOnlyDatabase:
             if cached is not None and cached[0] == key:
                 return cached[1]
         table = Trial.__table__
+        # The swimming speed's column only from its revision on (an older file lacks it).
+        swim = schema.reached(self.revision, schema.SWIM_REVISION)
+        columns = [c for c in table.c if swim or c.name != "swim_speed_m_s"]
         if schema.reached(self.revision, schema.WORKERS_REVISION):
             leases = TrialLease.__table__
             stmt = (
-                select(table, leases.c.worker)  # the worker that ran it (as Store.trials)
+                select(*columns, leases.c.worker)  # the worker that ran it (as Store.trials)
                 .outerjoin(leases, leases.c.trial_id == table.c.id)
                 .where(table.c.campaign_id == campaign_id)
                 .order_by(table.c["index"], table.c.attempt)
             )
         else:  # no trial_leases table yet: every trial was a single rig's
             stmt = (
-                select(table, null().label("worker"))
+                select(*columns, null().label("worker"))
                 .where(table.c.campaign_id == campaign_id)
                 .order_by(table.c["index"], table.c.attempt)
             )
@@ -193,7 +196,7 @@ def _record(row: Any, m: TrialMarks) -> TrialRecord:
     for name in _TRIAL_FIELDS:
         column = _JSON_COLUMNS.get(name)
         if column is None:
-            values[name] = row[name]
+            values[name] = row.get(name)  # swim_speed_m_s: None before its revision
         else:
             text = row[column]
             values[name] = None if text is None else json.loads(text)
