@@ -111,11 +111,12 @@ def _trial(
     f_hz = _number(rec, FREQUENCY_COLUMN, where)
     a_deg = _number(rec, AMPLITUDE.json_name, where) / AMPLITUDE.column_to_si
     offset_rad = _optional(rec, OFFSET.json_name, where)
-    offset_deg = cfg.protocol.offset_deg if offset_rad is None else offset_rad / OFFSET.column_to_si
-    if not math.isclose(offset_deg, cfg.protocol.offset_deg, rel_tol=1e-9, abs_tol=1e-9):
+    runs_at = cfg.offset_deg_for(a_deg)  # the protocol's, or the robot controller's A/2
+    offset_deg = runs_at if offset_rad is None else offset_rad / OFFSET.column_to_si
+    if not math.isclose(offset_deg, runs_at, rel_tol=1e-9, abs_tol=1e-9):
         raise AuditRefused(
             f"{where(OFFSET.json_name)}: offset {offset_deg:g} deg, but the campaign runs at "
-            f"{cfg.protocol.offset_deg:g} deg"
+            f"{runs_at:g} deg"
         )
     _check_space(space, f_hz, a_deg, where)
     value = _number(rec, objective, where)
@@ -131,7 +132,7 @@ def _trial(
         frequency_hz=f_hz,
         amplitude_deg=a_deg,
         ratio=f_hz / cfg.f0_hz,
-        offset_deg=cfg.protocol.offset_deg,
+        offset_deg=runs_at,
         scores=scores,
         duration_seconds=duration,
         started_at=_instant(rec.get("started_at")),
