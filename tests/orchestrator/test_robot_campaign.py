@@ -98,3 +98,35 @@ def test_the_free_swim_campaign_finds_the_fastest_setting_in_20_trials(
     top = max(done, key=lambda r: float(r["objective"]))
     found = true_speed(robot, float(top["frequency_hz"]), float(top["amplitude_deg"]))
     assert found >= 0.98 * v_best, (top, (f_best, a_best, v_best), found)
+
+
+@pytest.mark.parametrize(
+    ("robot", "servos", "capabilities", "says"),
+    [
+        (None, 1, 0, None),  # the tank on the tank's board
+        (None, 3, 0x10, "drives 3 servos (a robot), but the file has no robot: section"),
+        ({"configuration": "free"}, 3, 0x10, None),
+        ({"configuration": "free"}, 1, 0x10, "robot.tentacles is 3, but the rig drives 1"),
+        ({"configuration": "free"}, 3, 0, "has no position channel"),
+        ({"configuration": "static"}, 3, 0, None),  # on the rod nothing is read from it
+    ],
+)
+def test_a_rig_whose_identify_disagrees_with_the_robot_section_is_named(
+    tmp_path: Path,
+    robot: dict[str, object] | None,
+    servos: int,
+    capabilities: int,
+    says: str | None,
+) -> None:
+    """What a real rig's IDENTIFY reply says (servos, the position capability 0x10 of
+    docs/protocol.md) against the file: what ``check --rig`` and ``run`` refuse."""
+    from drivers.protocol import Identity
+    from orchestrator.config import load_campaign
+    from orchestrator.config.robot_checks import identity_problem
+
+    port = "/dev/ttyACM0"
+    path = write_campaign(tmp_path, rig={"port": port}, **({"robot": robot} if robot else {}))
+    config = load_campaign(path, check_files=False)
+    ident = Identity(2, 12, 1500, ("p1", "p2", "p3"), "tentacle-fw 2.0", capabilities, servos)
+    problem = identity_problem(config, ident)
+    assert problem is None if says is None else says in (problem or ""), problem
