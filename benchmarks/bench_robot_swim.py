@@ -6,7 +6,7 @@ The landscape is the robot twin's own steady swimming speed (``drivers.sim.robot
 Dragon Skin tentacles, the controller offset A/2, free on its strings: the body's mean speed
 over the last 4 s of an 8 s swim, noise-free), over the shipped campaign's space
 (campaigns/robot-free-swim.yaml: 1 to 7 Hz, 10 to 30 deg, the robot servos' 4 A f <= 600
-deg/s). The best is the largest speed of a dense sweep of that space (0.2 Hz by 1 deg,
+deg/s). The best is the largest speed of a dense sweep of that space (0.25 Hz by 1.25 deg,
 the settings the speed limit lets play); a run reaches the target at the first trial whose
 speed is >= 0.98 of it (``budget + 1``, shown ``>budget``, when it never does). Each arm is
 the project's ``Proposer`` (ei_plus, exploration ratio 0.8, 4 initial settings, as the
@@ -70,8 +70,8 @@ def best_speed(speeds: Speeds) -> tuple[float, float, float]:
     else:
         grid = [
             (float(f), float(a))
-            for f in np.arange(1.0, 7.0001, 0.2)
-            for a in np.arange(10.0, 30.0001, 1.0)
+            for f in np.arange(1.0, 7.0001, 0.25)
+            for a in np.arange(10.0, 30.0001, 1.25)
             if 4.0 * a * f <= MAX_SPEED_DEG_S + 1e-9
         ]
         f_hz, a_deg = np.array(grid).T
