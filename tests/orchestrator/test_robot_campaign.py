@@ -87,16 +87,19 @@ def test_the_free_swim_campaign_finds_the_fastest_setting_in_20_trials(
     done = [r for r in rows(db) if r["status"] == "completed"]
     assert len(done) == 20
     robot = RobotTwin(seed=1)
-    # Each trial's measured speed (the position channel's slope) is the body's own speed.
-    for r in done[:6]:
+    # Each trial's measured speed (the position channel's slope) is the body's own speed
+    # (measured: within 0.29 % at every trial of optimiser seeds 0, 1 and 2).
+    for r in done:
         truth = true_speed(robot, float(r["frequency_hz"]), float(r["amplitude_deg"]))
-        assert float(r["swim_speed_m_s"]) == pytest.approx(truth, rel=0.02), r
+        assert float(r["swim_speed_m_s"]) == pytest.approx(truth, rel=0.01), r
         assert float(r["offset_deg"]) == pytest.approx(float(r["amplitude_deg"]) / 2)
     # The truth: a dense sweep of the twin over the campaign's box under its 600 deg/s.
     sweep = dense_sweep(robot, np.arange(1.0, 7.01, 0.25), np.arange(10.0, 30.01, 2.5), 600.0)
     f_best, a_best, v_best = max(sweep, key=lambda p: p[2])
     top = max(done, key=lambda r: float(r["objective"]))
     found = true_speed(robot, float(top["frequency_hz"]), float(top["amplitude_deg"]))
+    # Measured: 99.3 % of the sweep's best (optimiser seed 0, this file), 98.8 % and 98.9 %
+    # (seeds 1 and 2).
     assert found >= 0.98 * v_best, (top, (f_best, a_best, v_best), found)
 
 
