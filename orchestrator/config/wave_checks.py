@@ -109,4 +109,6 @@ def _combinations(config: CampaignConfig) -> list[Problem]:
         out.append((("budget", "max_concurrent"), said + "runs one trial at a time"))
     if config.search_space.abandoned:
         out.append((("search_space", "abandoned"), said + "takes no abandoned regions"))
+    if config.robot is not None:  # the robot's offset is the controller's, its limit its own
+        out.append((("robot",), said + "is for the tank rig, not the robot"))
     return out
