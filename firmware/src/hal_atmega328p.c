@@ -107,7 +107,7 @@ uint32_t hal_micros(void) {
 static volatile uint16_t pulse_next = US_TO_TICKS(SERVO_CENTER_US);
 static uint16_t pulse_now = US_TO_TICKS(SERVO_CENTER_US);
 
-static inline void servo_edge(void) {
+ISR(TIMER1_COMPA_vect) {
     if (TCCR1A & _BV(COM1A0)) { /* the pin just went high: clear it after the pulse */
         pulse_now = pulse_next;
         TCCR1A = _BV(COM1A1);
@@ -115,22 +115,6 @@ static inline void servo_edge(void) {
     } else { /* the pulse ended: set the pin at the next frame */
         TCCR1A = _BV(COM1A1) | _BV(COM1A0);
         OCR1A += US_TO_TICKS(SERVO_FRAME_US) - pulse_now;
-    }
-}
-
-ISR(TIMER1_COMPA_vect) { servo_edge(); }
-
-/* Called, interrupts off, before every write of OCR1B: a servo edge that matched meanwhile
- * (its interrupt waiting behind this code) is served first, by letting its interrupt run.
- * On silicon an OCR write leaves the pin alone; simavr re-times every comparator on one
- * and drives OC1A as its mode says, so with an edge passed and its mode not yet turned it
- * made a spurious 2-4 us pulse (test_firmware_shapes.py saw one wave in about twelve).
- * The pending interrupt runs after the one instruction that follows sei. */
-static inline void follow_pending_servo_edge(void) {
-    if (TIFR1 & _BV(OCF1A)) {
-        sei();
-        __asm__ __volatile__("nop");
-        cli();
     }
 }
 
@@ -188,7 +172,6 @@ ISR(TIMER1_COMPB_vect) {
         wait_ticks = p;
     }
     uint16_t step = wait_ticks > 0xF000 ? 0xF000 : (uint16_t)wait_ticks;
-    follow_pending_servo_edge();
     OCR1B += step;
     wait_ticks -= step;
 }
@@ -213,9 +196,6 @@ ISR(ADC_vect) {
 
 void hal_sampling_start(uint16_t rate_hz) {
     ATOMIC_BLOCK(ATOMIC_FORCEON) {
-        /* first, before any state a pending sampling interrupt would read changes: the
-         * window to the OCR1B write below is then a few cycles (an edge in it: 0.1 %) */
-        follow_pending_servo_edge();
         rate = rate_hz;
         period_ticks = TICKS_PER_S / rate_hz;
         rem_ticks = (uint16_t)(TICKS_PER_S % rate_hz);

@@ -6,7 +6,8 @@ cycles and its width; a width is an angle (1500 us at neutral, 1000 us per 90 de
 docs/firmware.md). Each pulse carries the goal the main loop set for the latest sample it
 had served: sample k's (its instant t_k at or before the pulse) or, within the ADC chain's
 0.42 ms after t_k, sample k - 1's. The error is the smaller of the two, the largest over the
-wave: docs/protocol.md states it, SHAPE_ERROR_DEG below.
+wave: docs/protocol.md states it, SHAPE_ERROR_DEG below. In the last interval the device
+may already hold the wave's end (its value at sample n).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from tests.testing.wire import Device, close_device, data_rows, fresh_wire, open
 
 SHAPE_ERROR_DEG = 0.05  # docs/protocol.md, "The wave"; docs/firmware.md, "Wave shapes"
 CYCLES_PER_US = 16
+SERVO_MIN_US, SERVO_MAX_US = 500, 2500  # firmware/src/config.h: the pulse's clamp
 
 
 @pytest.fixture(scope="module")
@@ -38,20 +40,30 @@ def pulse_error_deg(device: Device, wave: p.WaveStart) -> tuple[float, int]:
     A wave the device did not play to its end is no measurement of the shape: on a loaded
     machine the test's heartbeats can fall more than the watchdog's second apart, the device
     parks mid-wave (WAVE_DONE reason WATCHDOG), and the pulses around the park are the
-    park's. Such a wave is played once more; the second must complete."""
-    for attempt in (1, 2):
+    park's. Nor is a wave with a pulse outside the firmware's clamp (SERVO_MIN_US..MAX_US),
+    which its arithmetic cannot make: simavr re-times every comparator on an OCR write and
+    drives OC1A by the comparator's current mode, so when the sampling interrupt's OCR1B
+    write falls between a servo edge and its interrupt, a 2-4 us pulse appears (about one
+    wave in twelve, measured; on silicon an OCR write leaves the pin alone). Such a wave is
+    played again, at most twice more; the last must be clean, and its error is held to the
+    bound."""
+    for attempt in (1, 2, 3):
         wire = fresh_wire(device)
         c0 = device.port.probe()["cycles"]  # the pulse log is a ring: keep this wave's only
         t0, n, data, done = play(wire, wave)
-        if done.reason == p.WaveEnd.COMPLETED:
+        probe = device.port.probe()
+        widths = [q[1] for q in probe["pulses"] if q[0] >= c0]
+        clamped = all(SERVO_MIN_US - 1 <= w <= SERVO_MAX_US + 1 for w in widths)
+        if done.reason == p.WaveEnd.COMPLETED and clamped:
             break
-        assert attempt == 1, f"the wave ended {p.WaveEnd(done.reason).name} twice"
-    probe = device.port.probe()
+        assert attempt < 3, f"the wave ended {p.WaveEnd(done.reason).name}, widths {clamped=}"
     rows = data_rows(data)
     assert rows.shape[0] == n
     # The device clock from the cycle count: the sampling instants (channel 0's conversion
     # starts) sit on t_k, so their offset modulo the period is the clock's.
-    triggers = np.array(probe["triggers"], dtype=np.float64) / CYCLES_PER_US
+    # (this wave's only: the ring also holds earlier waves', each on its own phase)
+    triggers = np.array([c for c in probe["triggers"] if c >= c0], dtype=np.float64)
+    triggers /= CYCLES_PER_US
     delta = float(np.median(np.mod(triggers - t0, 1000.0)))
     pulses = np.array([q for q in probe["pulses"] if q[0] >= c0], dtype=np.float64)
     t_p = pulses[:, 0] / CYCLES_PER_US - delta - t0  # us after sample 0
@@ -65,6 +77,10 @@ def pulse_error_deg(device: Device, wave: p.WaveStart) -> tuple[float, int]:
     err = np.minimum(
         np.abs(angle - ref.angle(k / 1000.0)), np.abs(angle - ref.angle((k - 1) / 1000.0))
     )
+    # After the last sample is served the device holds the wave's end, its value at n: a
+    # pulse in the last interval may carry that (seen: 0.457 deg = one sample's step).
+    last = k == n - 1
+    err[last] = np.minimum(err[last], np.abs(angle[last] - ref.angle(n / 1000.0)))
     return math.degrees(float(err.max())), int(inside.sum())
 
 
