@@ -3,10 +3,18 @@
 from __future__ import annotations
 
 from botorch.acquisition import AcquisitionFunction
+from botorch.acquisition.multi_objective import logei
 from botorch.acquisition.multi_objective.logei import qLogNoisyExpectedHypervolumeImprovement
 from botorch.acquisition.multi_objective.objective import IdentityMCMultiOutputObjective
 
 from orchestrator.optimiser.acquisitions._outcomes import OutcomeAcquisition, OutcomeProblem
+
+# BoTorch 0.18 JIT-compiles a fused C++ kernel (gcc, ninja) the first time a qLogNEHVI is built,
+# under a torch FileBaton lock it then waits on with no deadline: a process killed while
+# compiling (a campaign stopped mid-trial) leaves the lock, and every later campaign on the
+# machine hangs at its first proposal. It would also make the proposal depend on whether this
+# machine has a compiler. The pure-PyTorch path computes the same value: never try the load.
+logei._load_attempted = True
 
 
 class QLogNEHVI(OutcomeAcquisition):

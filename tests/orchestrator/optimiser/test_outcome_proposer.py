@@ -1,6 +1,6 @@
 """The outcome proposer on closed-form outcomes: pending settings are not proposed again,
 a proposal repeats exactly from the same inputs, and a constraint keeps the proposal where
-the closed form says it is feasible.
+the closed form says it is feasible; and a proposal never waits on BoTorch's C++ kernel build.
 
 Independent truths: the outcomes are written here as closed forms of the setting (two
 objectives that conflict along the frequency; an objective growing with both axes under a
@@ -8,6 +8,11 @@ bound on their sum), so what is feasible or distinct is read off the formulas.
 """
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 from orchestrator.optimiser import Observation, SearchSpace, Setting
 from orchestrator.optimiser.design import same_setting
@@ -61,3 +66,25 @@ def test_a_constrained_proposal_lies_where_the_closed_form_is_feasible() -> None
     assert proposed.phase == "model"
     total = sum(_u(proposed.setting))
     assert 0.8 <= total <= 1.05, total  # at the bound, not past it (unconstrained: 2)
+
+
+def test_a_stale_torch_extension_lock_does_not_stall_a_two_objective_proposal(
+    tmp_path: Path,
+) -> None:
+    # A process killed while BoTorch JIT-compiled its fused qLogNEHVI kernel leaves torch's
+    # build lock behind; torch then waits on it forever. With that lock in place, a model
+    # proposal must still come back (it uses BoTorch's pure-PyTorch path).
+    (tmp_path / "logei_fused_ext").mkdir()
+    (tmp_path / "logei_fused_ext" / "lock").touch()
+    script = (
+        "from tests.orchestrator.optimiser.test_outcome_proposer import (\n"
+        "    SPACE, OutcomeProposer, OutcomeSpec, _history, _two)\n"
+        "prop = OutcomeProposer(SPACE, OutcomeSpec((True, True)), 'qlognehvi', initial_design=4)\n"
+        "print(prop.propose(_history(_two, 5, prop)).phase)\n"
+    )
+    env = {**os.environ, "TORCH_EXTENSIONS_DIR": str(tmp_path)}
+    done = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["model"]
