@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from botorch.exceptions.errors import CandidateGenerationError
 from numpy.typing import NDArray
 
 from drivers.waveform import SHAPES
@@ -36,6 +37,8 @@ SPEED_MARGIN = 1.0 - 1e-6
 # the mixed kernel costs ~20 ms a step on a loaded 2-core machine.
 FIT_MAXITER = 100
 SEARCH_MAXITER = 30
+# How far the initial design reads its Sobol sequence: 4096 points, then longer draws.
+DESIGN_POINTS = (4096, 16384, 65536)
 
 
 class WaveProposer:
@@ -103,12 +106,18 @@ class WaveProposer:
     def _initial(
         self, done: Sequence[tuple[list[float], int]], abandoned: Sequence[Any]
     ) -> tuple[NDArray[np.float64], int]:
-        x, codes = feasible_candidates(self.space, derive_seed(self.seed, 0, 0), 4096, abandoned)
         tried = [(self.space.to_unit(p), c) for p, c in done]
-        for xi, ci in zip(x, codes, strict=True):
-            u = self.space.to_unit(xi)
-            if not any(c == ci and np.allclose(u, t, atol=1e-9) for t, c in tried):
-                return xi, int(ci)
+        # One Sobol sequence, read further only when its feasible points so far are all tried
+        # (a feasible set of a few parts in a thousand): a longer draw keeps the same prefix,
+        # so every design that fits in the first 4096 points is what it always was.
+        for count in DESIGN_POINTS:
+            x, codes = feasible_candidates(
+                self.space, derive_seed(self.seed, 0, 0), count, abandoned
+            )
+            for xi, ci in zip(x, codes, strict=True):
+                u = self.space.to_unit(xi)
+                if not any(c == ci and np.allclose(u, t, atol=1e-9) for t, c in tried):
+                    return xi, int(ci)
         raise SearchExhausted("no feasible wave left in the initial design")
 
     # ------------------------------------------------------------------ model phase
@@ -191,7 +200,7 @@ class WaveProposer:
                     ic_generator=initial,
                     options={"maxiter": SEARCH_MAXITER},
                 )
-        except (RuntimeError, ValueError):
+        except (RuntimeError, ValueError, CandidateGenerationError):
             return None  # a failed local search keeps the raw candidate
         u = z.detach().reshape(-1).numpy()
         x = self.space.bounds[0] + u[:4] * (self.space.bounds[1] - self.space.bounds[0])

@@ -144,7 +144,11 @@ class WaveSpace:
         tol = TOLERANCE * np.maximum(1.0, np.abs(hi))
         ok = np.all((x >= lo - tol) & (x <= hi + tol), axis=-1)
         ok &= np.isin(codes, self.shape_codes)
-        ok &= satisfied_all(self._a, self._b, x, TOLERANCE)
+        # A linear constraint reads the rise fraction a wave has: the triangle and the sine
+        # rise for half their period, whatever neutral value the model keeps them at.
+        played = x.copy()
+        played[codes != SHAPES.index("asymmetric"), 3] = 0.5
+        ok &= satisfied_all(self._a, self._b, played, TOLERANCE)
         ok &= self.base.feasible(x[:, :2], abandoned)  # sets, abandoned (its speed is implied)
         return ok & self.speed_ok(x, codes)
 

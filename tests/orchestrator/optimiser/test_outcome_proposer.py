@@ -82,7 +82,8 @@ def test_a_stale_torch_extension_lock_does_not_stall_a_two_objective_proposal(
         "prop = OutcomeProposer(SPACE, OutcomeSpec((True, True)), 'qlognehvi', initial_design=4)\n"
         "print(prop.propose(_history(_two, 5, prop)).phase)\n"
     )
-    env = {**os.environ, "TORCH_EXTENSIONS_DIR": str(tmp_path)}
+    repo = Path(__file__).resolve().parents[3]
+    env = {**os.environ, "TORCH_EXTENSIONS_DIR": str(tmp_path), "PYTHONPATH": str(repo)}
     done = subprocess.run(
         [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120
     )
