@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.signal import hilbert
 
 from estimators.fields import metric_field
 from estimators.shape import as_finite, check_length, lateral_displacement, tip_range
@@ -94,6 +93,10 @@ def _first_mode(
     if scale == 0.0 or scale <= 1e-12 * float(np.max(np.abs(field))):
         raise ValueError("displacement does not vary in time: no wave to decompose")
     # Scale to order one first so the covariance neither under- nor overflows.
+    # scipy.signal costs 1.4 s to import: only a scored trial needs it, not every command
+    # whose import graph reaches the metrics (check, results list).
+    from scipy.signal import hilbert
+
     z = hilbert(centred / scale, axis=0)  # analytic signal along time
     cov = (z.T @ z.conj()) / z.shape[0]  # Hermitian; z(t) ~ c(t) * v  =>  cov ~ v v^H
     eigvals, eigvecs = np.linalg.eigh(cov)

@@ -12,7 +12,6 @@ from fractions import Fraction
 import numpy as np
 from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline
-from scipy.signal import resample_poly
 
 # Timestamps whose median step differs from 1/sample_rate_hz by more than this are refused:
 # the declared rate and the device clock disagree, so neither can be trusted.
@@ -99,6 +98,8 @@ def resample_to_rate(
     up, down = rate_ratio(sample_rate_hz, target_hz)
     if up == down:
         return grid, uniform
+    from scipy.signal import resample_poly  # 0.5-1.4 s to import: only a resampling needs it
+
     out = resample_poly(uniform, up, down, axis=0, padtype="line")
     t_out = grid[0] + np.arange(out.shape[0]) / target_hz
     keep = t_out <= grid[-1] + 1e-12  # resample_poly may emit one sample past the data

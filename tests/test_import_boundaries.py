@@ -11,7 +11,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-HEAVY = ("torch", "botorch", "gpytorch", "cv2", "matplotlib")
+HEAVY = ("torch", "botorch", "gpytorch", "cv2", "matplotlib", "scipy.signal")
+# scipy.signal (1.4 s) is the simulated rig's (its sensors' filters): a command that runs
+# sim:// may load it, one that only reads a file or a database may not.
+SIMULATES = ("rig-calibrate", "sim-serve")
 PACKAGES = ("orchestrator", "drivers", "estimators")
 
 
@@ -80,10 +83,14 @@ def _heavy_modules_after(argv: list[str], cwd: Path) -> tuple[int, list[str]]:
     ],
     ids=["check", "results-list", "twin-help", "enqueue", "approve", "rig-calibrate", "sim-serve"],
 )
-def test_light_commands_do_not_import_torch(argv: list[str], tmp_path: Path) -> None:
+def test_light_commands_do_not_import_torch(
+    argv: list[str], tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
     rc, heavy = _heavy_modules_after(argv, tmp_path)
     # results list on a missing database is a user error (2); the others succeed.
     assert rc in (0, 2)
+    if request.node.callspec.id in SIMULATES:
+        heavy = [m for m in heavy if m != "scipy.signal"]
     assert heavy == []
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from estimators.swim import MIN_STEADY_CYCLES, steady_start_cycle
 from orchestrator.config.campaign import CampaignConfig
 
 Problem = tuple[tuple[str | int, ...], str]
@@ -127,6 +126,9 @@ def _swim_speed(config: CampaignConfig) -> list[Problem]:
                 f"{what} (robot: {{configuration: free}} on a rig that streams its position)",
             )
         ]
+    # estimators.swim brings scipy.signal (1.4 s): only a swim_speed campaign pays for it.
+    from estimators.swim import MIN_STEADY_CYCLES, steady_start_cycle
+
     p, f_hi = config.protocol, config.frequency_bounds_hz[1]
     first = steady_start_cycle(f_hi, p.warmup_cycles, robot.accelerate_s)
     steady = p.warmup_cycles + p.measured_cycles - first
