@@ -35,6 +35,10 @@ if TYPE_CHECKING:
     from orchestrator.optimiser.rigs_model import RigCodes
 
 MC_SAMPLES = 128
+# Raw candidates before L-BFGS-B (the (f, A) proposer's 512): a Monte-Carlo acquisition
+# costs about 6 ms a candidate at 25 trials (128 samples over the front's cells), so 128
+# candidates, each as dense over the box as a 12 x 12 grid, and four restarts from the best.
+OUTCOME_RAW_SAMPLES = 128
 
 
 @dataclass(frozen=True)
@@ -101,6 +105,11 @@ class OutcomeProposer(Proposer):
         **kwargs: the :class:`Proposer` options (``rig_input`` is refused).
     """
 
+    # A Monte-Carlo acquisition's tensors grow with candidates x samples x front cells: in
+    # chunks of 32 they stay in cache (one proposal at 25 trials: 2.0 CPU s against 3.0 in
+    # chunks of 2048, the same point; a candidate's value agrees to 1e-10 whatever its chunk).
+    evaluate_chunk = 32
+
     def __init__(
         self, space: SearchSpace, spec: OutcomeSpec, acquisition: str, **kwargs: Any
     ) -> None:
@@ -111,6 +120,7 @@ class OutcomeProposer(Proposer):
                 f"acquisition must be qlognehvi, qlognei or random, got {acquisition!r}"
             )
         kwargs.pop("maximize", None)
+        kwargs.setdefault("raw_samples", OUTCOME_RAW_SAMPLES)
         # ``maximize`` is the first objective's (read by the best by the model, which models
         # that objective alone); the model phase below signs each outcome itself.
         super().__init__(space, acquisition=acquisition, maximize=spec.maximize[0], **kwargs)

@@ -402,11 +402,14 @@ class Proposer:
             mean, var = model.mean_and_variance(xu)
         return float(mean.reshape(())), float(var.sqrt().reshape(()))
 
+    # Candidates per acquisition call: an analytic acquisition is cheapest in big batches.
+    evaluate_chunk = 2048
+
     def _evaluate(self, acqf: Any, x: NDArray[np.float64]) -> NDArray[np.float64]:
         xu = torch.as_tensor(self.space.to_unit(x), dtype=gp.DTYPE).unsqueeze(-2)
         out = []
         with torch.no_grad():
-            for chunk in torch.split(xu, 2048):
+            for chunk in torch.split(xu, self.evaluate_chunk):
                 out.append(acqf(chunk))
         return torch.cat(out).numpy()
 

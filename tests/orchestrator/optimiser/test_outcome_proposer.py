@@ -76,11 +76,19 @@ def test_a_stale_torch_extension_lock_does_not_stall_a_two_objective_proposal(
     # proposal must still come back (it uses BoTorch's pure-PyTorch path).
     (tmp_path / "logei_fused_ext").mkdir()
     (tmp_path / "logei_fused_ext" / "lock").touch()
-    script = (
-        "from tests.orchestrator.optimiser.test_outcome_proposer import (\n"
-        "    SPACE, OutcomeProposer, OutcomeSpec, _history, _two)\n"
-        "prop = OutcomeProposer(SPACE, OutcomeSpec((True, True)), 'qlognehvi', initial_design=4)\n"
-        "print(prop.propose(_history(_two, 5, prop)).phase)\n"
+    script = (  # two objectives that conflict along the frequency, as _two above
+        "from orchestrator.optimiser import Observation, SearchSpace\n"
+        "from orchestrator.optimiser.outcome_proposer import OutcomeProposer, OutcomeSpec\n"
+        "space = SearchSpace.from_config({'min': 1.0, 'max': 4.0}, {'min': 10, 'max': 30})\n"
+        "prop = OutcomeProposer(space, OutcomeSpec((True, True)), 'qlognehvi', initial_design=4)\n"
+        "history = []\n"
+        "for _ in range(6):\n"
+        "    s = prop.propose(history)\n"
+        "    u = (s.setting.frequency_hz - 1.0) / 3.0\n"
+        "    y = (-((u - 0.2) ** 2), -((u - 0.8) ** 2))\n"
+        "    f, a = s.setting.frequency_hz, s.setting.amplitude_deg\n"
+        "    history.append(Observation(f, a, y[0], outcomes=y))\n"
+        "print(s.phase)\n"
     )
     repo = Path(__file__).resolve().parents[3]
     env = {**os.environ, "TORCH_EXTENSIONS_DIR": str(tmp_path), "PYTHONPATH": str(repo)}
