@@ -16,19 +16,28 @@ CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -flto -std=gnu11 -Wall -Wextra -Werro
          -ffunction-sections -fdata-sections -g
 LDFLAGS = -mmcu=$(MCU) -Os -flto -Wl,--gc-sections -lm
 
-.PHONY: all flash clean size
-all: $(BUILD)/tentacle-rig.hex size
+.PHONY: all flash flash-robot clean size size-robot robot
+all: $(BUILD)/tentacle-rig.hex size robot
+# The robot build (docs/firmware.md, "The robot build"): three servo outputs and the
+# position channel; `make flash-robot` writes it.
+robot: $(BUILD)/tentacle-robot.hex size-robot
 
 $(BUILD)/tentacle-rig.elf: $(SRC) src/*.h Makefile
 	@mkdir -p $(BUILD)
 	$(CC) $(CFLAGS) -o $@ $(SRC) $(LDFLAGS)
 
-$(BUILD)/tentacle-rig.hex: $(BUILD)/tentacle-rig.elf
+$(BUILD)/tentacle-robot.elf: $(SRC) src/*.h Makefile
+	@mkdir -p $(BUILD)
+	$(CC) $(CFLAGS) -DTENTACLE_ROBOT -o $@ $(SRC) $(LDFLAGS)
+
+$(BUILD)/%.hex: $(BUILD)/%.elf
 	$(OBJCOPY) -O ihex -R .eeprom $< $@
 
 # Flash and RAM use; the build fails when data + bss leave less than a quarter of the SRAM
 # for the stack (interrupts nest on it).
 size: $(BUILD)/tentacle-rig.elf
+size-robot: $(BUILD)/tentacle-robot.elf
+size size-robot:
 	$(SIZE) --format=avr --mcu=$(MCU) $<
 	@ram=$$($(SIZE) -A $< | awk '$$1==".data"||$$1==".bss"||$$1==".noinit"{s+=$$2} END{print s+0}'); \
 	limit=$$(( $(SRAM_BYTES) * 3 / 4 )); \
@@ -36,6 +45,9 @@ size: $(BUILD)/tentacle-rig.elf
 	if [ $$ram -gt $$limit ]; then echo "error: static RAM $$ram > $$limit bytes" >&2; rm -f $<; exit 1; fi
 
 flash: $(BUILD)/tentacle-rig.hex
+	avrdude -p $(MCU) -c $(PROGRAMMER) -P $(PORT) -b $(FLASH_BAUD) -D -U flash:w:$<:i
+
+flash-robot: $(BUILD)/tentacle-robot.hex
 	avrdude -p $(MCU) -c $(PROGRAMMER) -P $(PORT) -b $(FLASH_BAUD) -D -U flash:w:$<:i
 
 clean:

@@ -2,12 +2,25 @@
 #ifndef TENTACLE_CONFIG_H
 #define TENTACLE_CONFIG_H
 
-#define FIRMWARE_ID "tentacle-avr 2.0 m328p; load cell HX711 80 Hz, held"
 #define PROTOCOL_VERSION 2
+#ifdef TENTACLE_ROBOT
+/* The robot build (build/tentacle-robot.elf, docs/firmware.md "The robot build"): three
+ * servo outputs playing the same wave (D9 in hardware, D10 and D11 in software from the
+ * same compare match) and the position channel from a draw-wire sensor on A4. */
+#define FIRMWARE_ID "tentacle-avr 2.0 m328p robot; 3 servos, position A4"
+#define CAPABILITIES 0x1F /* the tank's four and bit 4: the position channel */
+#define SERVOS 3
+/* The draw-wire potentiometer across AVcc: 0 V at its zero, AVcc at its full stroke. */
+#ifndef POSITION_FULL_SCALE_MM
+#define POSITION_FULL_SCALE_MM 2000
+#endif
+#else
+#define FIRMWARE_ID "tentacle-avr 2.0 m328p; load cell HX711 80 Hz, held"
 /* IDENTIFY capabilities: wave shapes, sync output, e-stop input, stall detection (no
- * position channel yet: DATA position is INT32_MIN); one servo output. */
+ * position channel: DATA position is INT32_MIN); one servo output. */
 #define CAPABILITIES 0x0F
 #define SERVOS 1
+#endif
 #define POSITION_NOT_AVAILABLE ((int32_t)0x80000000UL)
 #define ADC_BITS 10
 /* Four 104 us conversions per sample would fit 2 kHz, but with v2's 31-byte DATA frames a

@@ -11,7 +11,11 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#ifdef TENTACLE_ROBOT
+#define HAL_ADC_CHANNELS 5 /* the tank's four, 4: the robot's position sensor (A4) */
+#else
 #define HAL_ADC_CHANNELS 4 /* 0: servo potentiometer, 1..3: pressure sensors p1..p3 */
+#endif
 
 /* One tick of the sampling clock: its time and the channels converted at it. */
 typedef struct {

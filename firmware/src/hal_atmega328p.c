@@ -107,12 +107,26 @@ uint32_t hal_micros(void) {
 static volatile uint16_t pulse_next = US_TO_TICKS(SERVO_CENTER_US);
 static uint16_t pulse_now = US_TO_TICKS(SERVO_CENTER_US);
 
+/* The robot build's second and third servos: D10 (PB2) and D11 (PB3), raised and lowered
+ * here, a few microseconds after OC1A's own edges (docs/firmware.md, "The robot build"). */
+#ifdef TENTACLE_ROBOT
+#define ROBOT_SERVO_PINS (_BV(PB2) | _BV(PB3))
+#define ROBOT_SERVOS_UP() (PORTB |= ROBOT_SERVO_PINS)
+#define ROBOT_SERVOS_DOWN() (PORTB &= (uint8_t)~ROBOT_SERVO_PINS)
+#else
+#define ROBOT_SERVO_PINS 0
+#define ROBOT_SERVOS_UP()
+#define ROBOT_SERVOS_DOWN()
+#endif
+
 ISR(TIMER1_COMPA_vect) {
     if (TCCR1A & _BV(COM1A0)) { /* the pin just went high: clear it after the pulse */
+        ROBOT_SERVOS_UP();
         pulse_now = pulse_next;
         TCCR1A = _BV(COM1A1);
         OCR1A += pulse_now;
     } else { /* the pulse ended: set the pin at the next frame */
+        ROBOT_SERVOS_DOWN();
         TCCR1A = _BV(COM1A1) | _BV(COM1A0);
         OCR1A += US_TO_TICKS(SERVO_FRAME_US) - pulse_now;
     }
@@ -289,11 +303,11 @@ void hal_init(void) {
     DDRD &= (uint8_t)~_BV(PD2);
     PORTD |= _BV(PD2);
     /* ADC: AVcc reference, 125 kHz (16 MHz / 128), interrupt per conversion */
-    DIDR0 = 0x0F;
+    DIDR0 = (uint8_t)((1U << HAL_ADC_CHANNELS) - 1); /* the analogue inputs' digital buffers off */
     ADMUX = ADMUX_BASE;
     ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
     /* Timer1: free-running at 2 MHz; servo edges on OC1A (D9) */
-    DDRB |= _BV(PB1);
+    DDRB |= _BV(PB1) | ROBOT_SERVO_PINS;
     TCCR1A = _BV(COM1A1) | _BV(COM1A0); /* the first match sets the pin: a frame starts */
     TCCR1B = _BV(CS11);
     OCR1A = TCNT1 + 1000;

@@ -80,6 +80,9 @@ static struct {
     uint16_t stall_n;               /* samples in a row with the servo far from its goal */
     uint16_t sync_every, sync_left; /* the sync output: lit when sync_left is 0 */
     wave_shape_t shape;
+#ifdef TENTACLE_ROBOT
+    int32_t pos0; /* the position sensor at sample 0, in 1/1024 of POSITION_FULL_SCALE_MM */
+#endif
 } wave;
 
 static struct {
@@ -185,6 +188,22 @@ static uint16_t measured_counts(uint16_t pot) {
 
 /* ---- the wave ------------------------------------------------------------------------------ */
 
+#ifdef TENTACLE_ROBOT
+/* DATA position: the body's distance from where it was at the wave's sample 0, in 0.1 mm
+ * (docs/protocol.md), from the draw-wire sensor on A4: POSITION_FULL_SCALE_MM per 1024
+ * counts, rounded to the nearest 0.1 mm (a 2 m sensor: 19.53 counts of 0.1 mm per count). */
+static int32_t position_of(const hal_sample_t *s) {
+    int32_t raw = (int32_t)s->adc[4] * (POSITION_FULL_SCALE_MM * 10L);
+    if (wave.k == 0) wave.pos0 = raw;
+    return (raw - wave.pos0 + 512) >> 10;
+}
+#else
+static int32_t position_of(const hal_sample_t *s) {
+    (void)s;
+    return POSITION_NOT_AVAILABLE;
+}
+#endif
+
 /* The wave ends early (the e-stop, a stall): WAVE_DONE, the servo parked, the ERROR. */
 static void cut_wave(uint8_t reason, uint32_t t_end, uint8_t code, PGM_P text) {
     end_wave(reason, t_end);
@@ -214,7 +233,7 @@ static void wave_sample(const hal_sample_t *s) {
     put_u16(p + 12, s->adc[3]);
     put_u32(p + 14, (uint32_t)load_counts);
     p[18] = (lit ? FLAG_SYNC : 0) | (estop_on ? FLAG_ESTOP : 0);
-    put_u32(p + 19, (uint32_t)POSITION_NOT_AVAILABLE);
+    put_u32(p + 19, (uint32_t)position_of(s));
     uint16_t n = frame_encode(out, DATA, dev_seq++, DATA_LEN);
     frames_sent++;
     if (hal_uart_room() >= n + TAIL_ROOM) {
