@@ -16,6 +16,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 BUILD = ROOT / "firmware" / "build"
 DEFAULT_ELF = BUILD / "tentacle-rig.elf"
+ROBOT_ELF = BUILD / "tentacle-robot.elf"  # three servos and the position channel (A4)
+POSITION_CHANNEL = 4  # the robot build's draw-wire sensor: ADC4 (A4)
 LIBRARY = BUILD / "libtentacle-simavr.so"
 F_CPU = 16_000_000
 N_VECTORS = 27
@@ -100,6 +102,15 @@ class Harness:
             ctypes.c_uint32,
         ]
         lib.tsim_pulses.restype = ctypes.c_uint32
+        lib.tsim_servo_us.argtypes = [ctypes.c_int]
+        lib.tsim_servo_us.restype = ctypes.c_double
+        lib.tsim_servo_pulses.argtypes = [
+            ctypes.c_int,
+            ctypes.POINTER(ctypes.c_uint64),
+            ctypes.POINTER(ctypes.c_double),
+            ctypes.c_uint32,
+        ]
+        lib.tsim_servo_pulses.restype = ctypes.c_uint32
         rc = lib.tsim_init(str(elf).encode())
         if rc != 0:
             raise RuntimeError(f"the harness could not start {elf} (code {rc})")
@@ -151,7 +162,7 @@ class Harness:
     def snoop(self, direction: int) -> bytes:
         """Wire bytes since the last call: 0 host -> device, 1 device -> host."""
         n = self._lib.tsim_snoop(direction, self._snoop, len(self._snoop))
-        return self._snoop.raw[:n]
+        return ctypes.string_at(self._snoop, n) if n else b""
 
     def set_estop(self, closed: bool) -> None:
         """Close (assert) or open the emergency-stop switch on D2."""
@@ -168,4 +179,15 @@ class Harness:
         rises = (ctypes.c_uint64 * max_n)()
         widths = (ctypes.c_double * max_n)()
         n = self._lib.tsim_pulses(rises, widths, max_n)
+        return list(zip(rises[:n], widths[:n], strict=True))
+
+    def servo_us(self, servo: int) -> float:
+        """The width of servo ``servo``'s last pulse (0: D9, 1: D10, 2: D11; 0 before any)."""
+        return float(self._lib.tsim_servo_us(servo))
+
+    def servo_pulses(self, servo: int, max_n: int = 8192) -> list[tuple[int, float]]:
+        """Servo ``servo``'s pulses (0: D9, 1: D10, 2: D11): (rising edge, width in us)."""
+        rises = (ctypes.c_uint64 * max_n)()
+        widths = (ctypes.c_double * max_n)()
+        n = self._lib.tsim_servo_pulses(servo, rises, widths, max_n)
         return list(zip(rises[:n], widths[:n], strict=True))

@@ -7,7 +7,9 @@ POSIX backend: the bytes the driver reads are the machine code's. pyserial finds
 module through ``serial.protocol_handler_packages``, as it finds ``sim://``.
 
 Query options: ``seed`` (twin seed, default 0), ``elf`` (the firmware, default
-``firmware/build/tentacle-rig.elf``; build it with ``make firmware harness``),
+``firmware/build/tentacle-rig.elf``; build it with ``make firmware harness``), ``robot``
+(``static`` or ``free``: the firmware's robot build, ``tentacle-robot.elf`` by default, on
+the three-tentacle robot's plant, drivers.sim.robot_cosim),
 ``wiper=0`` (a servo without the potentiometer modification: the wiper input reads 0 V),
 and protocol v2's scripted inputs, in device seconds from the first wave's sample 0:
 ``estop_after`` (the e-stop switch closes; at least 0.05 s, the wire is read every 20 ms),
@@ -40,8 +42,10 @@ from serial.serialposix import Serial as PosixSerial
 from serial.serialutil import SerialException
 
 from drivers.recording import GroundTruth
-from drivers.sim.cosim import DEFAULT_ELF, LIBRARY, ROOT
+from drivers.sim.cosim import DEFAULT_ELF, LIBRARY, ROBOT_ELF, ROOT
 from drivers.waveform import SHAPES, Waveform
+
+ROBOT_CONFIGURATIONS = ("static", "free")  # drivers/sim/robot.py's (no physics imported)
 
 START_TIMEOUT_S = 120.0  # first start imports numpy/scipy/numba and loads the JIT cache
 REPLY_TIMEOUT_S = 30.0
@@ -61,7 +65,7 @@ def parse_simavr_options(url: str) -> tuple[str, int, Path, bool, dict[str, floa
     from drivers.sim.protocol_sim import seed_option, twin_url_parts
 
     preset, options = twin_url_parts(url, "simavr")
-    seed, elf, wiper = 0, DEFAULT_ELF, True
+    seed, elf, wiper = 0, ROBOT_ELF if robot_of_simavr_url(url) else DEFAULT_ELF, True
     events: dict[str, float] = {}
     for key, values in options.items():
         value = values[-1]
@@ -78,12 +82,25 @@ def parse_simavr_options(url: str) -> tuple[str, int, Path, bool, dict[str, floa
                 wiper = value == "1"
             elif key in _EVENT_OPTIONS:
                 events[key] = _seconds(value)
+            elif key == "robot":
+                if value not in ROBOT_CONFIGURATIONS:
+                    raise ValueError(f"must be one of {', '.join(ROBOT_CONFIGURATIONS)}")
             else:
-                known = ", ".join(("seed", "elf", "wiper", *_EVENT_OPTIONS))
+                known = ", ".join(("seed", "elf", "wiper", "robot", *_EVENT_OPTIONS))
                 raise ValueError(f"unknown option (known: {known})")
         except ValueError as exc:
             raise ValueError(f"simavr URL option {key}={value!r}: {exc}") from None
     return preset, seed, elf, wiper, events
+
+
+def robot_of_simavr_url(url: str) -> str | None:
+    """``robot=static|free`` of a ``simavr://`` URL: the firmware's robot build
+    (``firmware/build/tentacle-robot.elf`` unless ``elf=`` says otherwise) on the robot's
+    plant (drivers.sim.robot_cosim); None for the tank."""
+    from drivers.sim.protocol_sim import twin_url_parts
+
+    values = twin_url_parts(url, "simavr")[1].get("robot")
+    return values[-1] if values else None
 
 
 def _seconds(text: str) -> float:
@@ -107,6 +124,7 @@ class _Process:
         wiper: bool,
         events: dict[str, float],
         truth_dir: Path | None = None,
+        robot: str | None = None,
     ) -> None:
         for path, make in ((elf, "make firmware"), (LIBRARY, "make harness")):
             if not path.is_file():
@@ -119,6 +137,7 @@ class _Process:
         for key, value in events.items():
             cmd += [f"--{key.replace('_', '-')}", repr(value)]
         cmd += [] if truth_dir is None else ["--truth-dir", str(truth_dir)]
+        cmd += [] if robot is None else ["--robot", robot]
         self.proc = subprocess.Popen(
             cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, bufsize=0
         )
@@ -167,7 +186,7 @@ class _Process:
                 return head, self._exactly(int(head.split()[1]))
             if head == "PROBE":
                 return head, self._line(REPLY_TIMEOUT_S).encode()
-            if head.startswith("HUNG "):
+            if head.startswith(("HUNG ", "PLACED ")):
                 return head, b""
             raise SerialException(f"simavr: unexpected reply {head!r}")
 
@@ -201,6 +220,7 @@ class Serial(PosixSerial):
         self._preset = ""
         self._seed = 0
         self._twin: Any = None
+        self._robot: str | None = None
         super().__init__(*args, **kwargs)
 
     def open(self) -> None:
@@ -212,7 +232,9 @@ class Serial(PosixSerial):
                 self._preset, self._seed, elf, wiper, events = parse_simavr_options(self._url)
             except ValueError as exc:
                 raise SerialException(str(exc)) from None
-            self._sim = _Process(self._preset, self._seed, elf, wiper, events)
+            robot = robot_of_simavr_url(self._url)
+            self._sim = _Process(self._preset, self._seed, elf, wiper, events, None, robot)
+            self._robot = robot
             weakref.finalize(self, _stop, self._sim.proc)
         elif self._sim.proc.poll() is not None:
             raise SerialException("simavr: the co-simulation process has ended")
@@ -236,6 +258,13 @@ class Serial(PosixSerial):
         _, data = self._sim.request("probe")
         return dict(json.loads(data))
 
+    def place_robot(self, metres: float) -> None:
+        """The robot's body moved to ``metres`` from where the wave began, at rest (the
+        robot build only): a known position for its position channel."""
+        if self._sim is None:
+            raise SerialException("simavr: not started")
+        self._sim.request(f"place {float(metres)!r}")
+
     def tentacle_truth(self, tag: int) -> GroundTruth | None:
         """The twin's ground truth of the wave started with ``tag`` (None if there was none)."""
         if self._sim is None:
@@ -244,9 +273,13 @@ class Serial(PosixSerial):
         if not blob:
             return None
         if self._twin is None:
+            from drivers.sim.robot import RobotParams, RobotTwin
             from drivers.sim.twin import Twin
 
-            self._twin = Twin.from_preset(self._preset, seed=self._seed)
+            if self._robot is None:
+                self._twin = Twin.from_preset(self._preset, seed=self._seed)
+            else:  # the sensorised tentacle on the robot's servo
+                self._twin = RobotTwin(RobotParams(material=self._preset), self._seed).twin
         return truth_from_blob(self._twin, blob)
 
 

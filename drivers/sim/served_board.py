@@ -29,7 +29,7 @@ from types import FrameType
 
 from serial.serialutil import SerialException
 
-from drivers.sim.protocol_simavr import CoSimProcess, parse_simavr_options
+from drivers.sim.protocol_simavr import CoSimProcess, parse_simavr_options, robot_of_simavr_url
 
 BY_ID_NAME = "usb-Tentacle_Rig_{serial}-if00"
 POLL_S = 0.2
@@ -110,7 +110,7 @@ def serve(
         check_link_place(path)
     stop = _Stop()
     previous = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGINT)}
-    process = CoSimProcess(preset, seed, elf, wiper, events, truth_dir)
+    process = CoSimProcess(preset, seed, elf, wiper, events, truth_dir, robot_of_simavr_url(url))
     made: list[Path] = []
     try:
         for path in links:

@@ -20,7 +20,10 @@ wall-clock ones, generous for a device running a little slower than real time.
 Control on stdin, one line each, answered on stdout: ``truth TAG`` (``TRUTH n`` and n bytes
 of an .npz: the twin's motion over the wave, or n = 0), ``probe`` (``PROBE`` and a JSON line
 of the device's counters), ``hang GRAMS`` (``HUNG n``: a known mass hung on the load cell,
-n counts added to its reading; ``hang 0`` takes it off). ``--truth-dir DIR`` also writes
+n counts added to its reading; ``hang 0`` takes it off), ``place METRES`` (``PLACED``: the
+robot's body moved there from where the wave began, at rest). ``--robot free|static`` runs
+the robot build's plant instead (drivers.sim.robot_cosim: three tentacles, each on its own
+servo pin, D9, D10, D11, and the body's position on A4). ``--truth-dir DIR`` also writes
 each finished wave's truth there (``NNNN-tagT.npz``, the blob ``truth`` answers), for a
 host that reaches the board through its pty alone (``tentacle sim serve``). End of stdin
 ends the process.
@@ -46,8 +49,10 @@ import numpy as np
 from scipy.constants import g as STANDARD_GRAVITY
 
 from drivers import protocol as p
-from drivers.sim.cosim import DEFAULT_ELF, F_CPU, Harness
-from drivers.sim.plant import TICK_S, SteppedPlant, adc_volts
+from drivers.sim.cosim import DEFAULT_ELF, F_CPU, POSITION_CHANNEL, Harness
+from drivers.sim.plant import TICK_S, PinValues, SteppedPlant, adc_volts
+from drivers.sim.robot import RobotParams, RobotTwin
+from drivers.sim.robot_cosim import SteppedRobot, goals_of_widths, position_millivolts
 from drivers.sim.twin import Twin
 
 TICK_US = round(TICK_S * 1e6)
@@ -177,6 +182,7 @@ class CoSimulation:
         wiper: bool = True,
         events: Events | None = None,
         truth_dir: Path | None = None,
+        robot: str | None = None,
     ) -> None:
         self.truth_dir = truth_dir  # each finished wave's truth written there too
         self.truths_written = 0
@@ -186,9 +192,18 @@ class CoSimulation:
         self.first_t0: int | None = None  # sample 0 of the first wave (device us)
         self.jam_rad: float | None = None  # where the servo jammed
         self.harness = Harness(elf)
-        self.twin = Twin.from_preset(preset, seed=seed)
-        SteppedPlant(self.twin).step(0.0)  # compile the kernels before the clock starts
-        self.plant = SteppedPlant(self.twin)
+        self.robot: SteppedRobot | None = None  # the robot build's plant (robot_cosim.py)
+        self.robot_t0: int | None = None  # sample 0 of the wave the robot's body swims
+        if robot is None:
+            self.twin = Twin.from_preset(preset, seed=seed)
+            SteppedPlant(self.twin).step(0.0)  # compile the kernels before the clock starts
+            self.plant = SteppedPlant(self.twin)
+        else:
+            robot_twin = RobotTwin(RobotParams(material=preset), seed=seed)
+            self.twin = robot_twin.twin
+            SteppedRobot(robot_twin, robot).step([0.0] * 3)  # the kernels compiled first
+            self.robot = SteppedRobot(robot_twin, robot)
+            self.plant = self.robot.sensed
         self.watch = WireWatcher()
         self.history = History()
         self.truths: dict[int, bytes] = {}
@@ -215,7 +230,10 @@ class CoSimulation:
         t_us = h.device_us
         self._scripted_inputs(t_us)
         theta, phi = self.plant.theta, self.plant.phi
-        pins, thrust = self.plant.step(self.goal_rad())
+        if self.robot is None:
+            pins, thrust = self.plant.step(self.goal_rad())
+        else:
+            pins, thrust = self._robot_step()
         volts = adc_volts(np.concatenate(([pins.pot_v], pins.pressure_v)))
         millivolts = np.rint(np.clip(volts, 0.0, 5.0) * 1000).astype(int).tolist()
         if not self.wiper:
@@ -226,9 +244,21 @@ class CoSimulation:
             self.wall_lag_s += 0.001
         self.history.add(t_us, theta, phi, thrust)
         self.ticks += 1
-        if self.ticks % SNOOP_TICKS == 0:
-            self.sync()
+        if self.robot is not None or self.ticks % SNOOP_TICKS == 0:
+            self.sync()  # the robot's every tick: its body starts afresh with each wave
         return True
+
+    def _robot_step(self) -> tuple[PinValues, float]:
+        """The robot's tick: each servo's goal from its own pin, the position sensor set."""
+        assert self.robot is not None
+        span = self.watch.current
+        if span is not None and span.t0_us != self.robot_t0:
+            self.robot_t0 = span.t0_us
+            self.robot.restart_body()
+        widths = [self.harness.servo_us(i) for i in range(1, self.robot.servos)]
+        step = self.robot.step([self.goal_rad(), *goals_of_widths(widths)])
+        self.harness.set_analog_mv(POSITION_CHANNEL, position_millivolts(step.position_v))
+        return step.pins, step.thrust_n
 
     def sync(self) -> None:
         """Read the wire's bytes so far: waves started and ended, their truths cut."""
@@ -279,9 +309,24 @@ class CoSimulation:
             "triggers": self.harness.triggers(),
             "sync_rises": self.harness.sync_rises(),
             "pulses": self.harness.pulses(),
+            # the robot build's D10 and D11, as "pulses" is D9's
+            "servo_pulses": [self.harness.servo_pulses(i) for i in (1, 2)] if self.robot else [],
             "wall_lag_s": self.wall_lag_s,
             "f_cpu": F_CPU,
         }
+
+
+def _place(sim: CoSimulation, text: str) -> str:
+    """``place METRES``: the robot's body moved to so far from where the wave began, at rest
+    (on the rod it stays there): a known position for the position channel."""
+    try:
+        metres = float(text)
+    except ValueError:
+        return "ERROR place METRES: a number of metres\n"
+    if sim.robot is None or not math.isfinite(metres):
+        return "ERROR place: no robot, or not a finite distance\n"
+    sim.robot.x, sim.robot.u, sim.robot.ticks = metres, 0.0, 0
+    return f"PLACED {metres!r}\n"
 
 
 def _answer(sim: CoSimulation, line: str, out: BinaryIO) -> None:
@@ -295,6 +340,8 @@ def _answer(sim: CoSimulation, line: str, out: BinaryIO) -> None:
             out.write(f"HUNG {sim.hang(float(words[1]))}\n".encode())
         except (ValueError, OverflowError):
             out.write(b"ERROR hang GRAMS: a number of grams\n")
+    elif words[:1] == ["place"] and len(words) == 2:
+        out.write(_place(sim, words[1]).encode())
     elif words[:1] == ["probe"]:
         out.write(b"PROBE\n" + json.dumps(sim.probe()).encode() + b"\n")
     else:
@@ -346,11 +393,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--estop-for", type=float, default=1.0, help="and opens after (s)")
     ap.add_argument("--jam-after", type=float, help="the servo jams (s after the 1st wave)")
     ap.add_argument("--truth-dir", type=Path, help="write each finished wave's truth here")
+    ap.add_argument("--robot", choices=("static", "free"), help="the robot build's plant")
     args = ap.parse_args(argv)
     events = Events(args.estop_after, args.estop_for, args.jam_after)
     try:
         sim = CoSimulation(
-            args.preset, args.seed, args.elf, not args.no_wiper, events, args.truth_dir
+            args.preset, args.seed, args.elf, not args.no_wiper, events, args.truth_dir, args.robot
         )
     except (OSError, RuntimeError, ValueError) as exc:
         print(f"ERROR {exc}", flush=True)

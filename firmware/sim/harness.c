@@ -14,7 +14,9 @@
  *     of channel 0's conversion), the cycles the CPU slept;
  *   - protocol v2's pins: the e-stop switch on PD2 (D2; open, i.e. high, unless the plant
  *     closes it), the sync LED on PD7 (D7; its rising edges logged in cycles), and every
- *     servo pulse (its rising edge and width) logged for the shape measurement.
+ *     servo pulse (its rising edge and width) logged for the shape measurement;
+ *   - the robot build's other two servos on PB2 (D10) and PB3 (D11), timed and logged as
+ *     D9's; its position sensor is ADC4 (A4), set like any analogue input.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -126,6 +128,28 @@ static void on_servo_pin(avr_irq_t *irq, uint32_t value, void *param) {
     }
 }
 
+/* The robot build's other two servos, D10 (PB2) and D11 (PB3): each pulse's rising edge
+ * (cycles) and width (us), as D9's. */
+#define EXTRA_SERVOS 2
+static uint64_t extra_rise[EXTRA_SERVOS];
+static double extra_us[EXTRA_SERVOS];
+static uint64_t extra_rises[EXTRA_SERVOS][EDGE_LOG];
+static double extra_widths[EXTRA_SERVOS][EDGE_LOG];
+static uint32_t extra_count[EXTRA_SERVOS];
+
+static void on_extra_servo_pin(avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    unsigned i = (unsigned)(uintptr_t)param;
+    if (value) {
+        extra_rise[i] = avr->cycle;
+    } else if (extra_rise[i]) {
+        extra_us[i] = (double)(avr->cycle - extra_rise[i]) * 1e6 / F_CPU;
+        extra_rises[i][extra_count[i] % EDGE_LOG] = extra_rise[i];
+        extra_widths[i][extra_count[i] % EDGE_LOG] = extra_us[i];
+        extra_count[i]++;
+    }
+}
+
 static void on_sync_pin(avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq; (void)param;
     if (value) sync_rises[sync_count++ % EDGE_LOG] = avr->cycle;
@@ -213,6 +237,9 @@ static void reset_state(void) {
     pulse_count = 0;
     pulse_rise = 0;
     pulse_us = 0;
+    memset(extra_rise, 0, sizeof extra_rise);
+    memset(extra_us, 0, sizeof extra_us);
+    memset(extra_count, 0, sizeof extra_count);
     last_kick = 0;
     load_sum = 0;
     load_n = 0;
@@ -274,6 +301,9 @@ int tsim_init(const char *elf_path) {
     avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
 
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 1), on_servo_pin, NULL);
+    for (uintptr_t i = 0; i < EXTRA_SERVOS; i++)
+        avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 2 + i),
+                                on_extra_servo_pin, (void *)i);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER), on_adc_trigger, NULL);
     hx_dout = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 4);
     avr_raise_irq(hx_dout, 1);
@@ -343,6 +373,27 @@ uint32_t tsim_pulses(uint64_t *rises, double *widths, uint32_t max) {
         uint32_t j = (pulse_count - n + i) % EDGE_LOG;
         rises[i] = pulse_rises[j];
         widths[i] = pulse_widths[j];
+    }
+    return n;
+}
+
+/* Servo `servo` (0: D9, 1: D10, 2: D11): the width of its last pulse (us, 0 before any). */
+double tsim_servo_us(int servo) {
+    if (servo == 0) return pulse_us;
+    return servo > 0 && servo <= EXTRA_SERVOS ? extra_us[servo - 1] : 0.0;
+}
+
+/* Servo `servo`'s pulses (1: D10, 2: D11; 0: D9's, as tsim_pulses), oldest first. */
+uint32_t tsim_servo_pulses(int servo, uint64_t *rises, double *widths, uint32_t max) {
+    if (servo == 0) return tsim_pulses(rises, widths, max);
+    if (servo < 0 || servo > EXTRA_SERVOS) return 0;
+    unsigned s = (unsigned)servo - 1;
+    uint32_t n = extra_count[s] < EDGE_LOG ? extra_count[s] : EDGE_LOG;
+    if (n > max) n = max;
+    for (uint32_t i = 0; i < n; i++) {
+        uint32_t j = (extra_count[s] - n + i) % EDGE_LOG;
+        rises[i] = extra_rises[s][j];
+        widths[i] = extra_widths[s][j];
     }
     return n;
 }

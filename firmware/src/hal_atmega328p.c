@@ -108,15 +108,29 @@ static volatile uint16_t pulse_next = US_TO_TICKS(SERVO_CENTER_US);
 static uint16_t pulse_now = US_TO_TICKS(SERVO_CENTER_US);
 
 /* The robot build's second and third servos: D10 (PB2) and D11 (PB3), raised and lowered
- * here, a few microseconds after OC1A's own edges (docs/firmware.md, "The robot build"). */
+ * here, a few microseconds after OC1A's own edges (docs/firmware.md, "The robot build").
+ * PORTB's bit 1 follows OC1A's level: the compare unit owns the pin (the bit does nothing
+ * on the chip), but a simulator that drives the pin from PORTB on every write sees D9
+ * unchanged. */
 #ifdef TENTACLE_ROBOT
 #define ROBOT_SERVO_PINS (_BV(PB2) | _BV(PB3))
-#define ROBOT_SERVOS_UP() (PORTB |= ROBOT_SERVO_PINS)
-#define ROBOT_SERVOS_DOWN() (PORTB &= (uint8_t)~ROBOT_SERVO_PINS)
+#define ROBOT_SERVOS_UP() (PORTB |= ROBOT_SERVO_PINS | _BV(PB1))
+#define ROBOT_SERVOS_DOWN() (PORTB &= (uint8_t)~(ROBOT_SERVO_PINS | _BV(PB1)))
+/* An OC1A edge while another interrupt runs: D10 and D11 follow it there (the sampling
+ * interrupt's wait, up to 16 us, would otherwise widen their pulse by as much); the compare
+ * interrupt, when it runs, finds them already where they belong. */
+#define ROBOT_SERVOS_FOLLOW()                                                    \
+    do {                                                                         \
+        if (TIFR1 & _BV(OCF1A)) {                                                \
+            if (TCCR1A & _BV(COM1A0)) ROBOT_SERVOS_UP();                         \
+            else ROBOT_SERVOS_DOWN();                                            \
+        }                                                                        \
+    } while (0)
 #else
 #define ROBOT_SERVO_PINS 0
 #define ROBOT_SERVOS_UP()
 #define ROBOT_SERVOS_DOWN()
+#define ROBOT_SERVOS_FOLLOW()
 #endif
 
 ISR(TIMER1_COMPA_vect) {
@@ -163,7 +177,7 @@ static uint8_t half_tick;
 ISR(TIMER1_COMPB_vect) {
     if (wait_ticks == 0) { /* LEAD_TICKS before a sampling instant */
         uint16_t at = OCR1B + LEAD_TICKS;
-        while ((int16_t)(TCNT1 - at) < 0) {}
+        while ((int16_t)(TCNT1 - at) < 0) ROBOT_SERVOS_FOLLOW();
         if (adc_busy) {
             lost++; /* the last chain has not finished: this tick is skipped */
         } else {
