@@ -5,6 +5,8 @@ F_CPU ?= 16000000UL
 BOARD ?= atmega328p
 SRAM_BYTES ?= 2048
 PORT ?= /dev/ttyACM0
+# The robot build's draw-wire position sensor: its full stroke (mm) at AVcc.
+POSITION_FULL_SCALE_MM ?= 2000
 PROGRAMMER ?= arduino
 FLASH_BAUD ?= 115200
 CC = avr-gcc
@@ -28,7 +30,7 @@ $(BUILD)/tentacle-rig.elf: $(SRC) src/*.h Makefile
 
 $(BUILD)/tentacle-robot.elf: $(SRC) src/*.h Makefile
 	@mkdir -p $(BUILD)
-	$(CC) $(CFLAGS) -DTENTACLE_ROBOT -o $@ $(SRC) $(LDFLAGS)
+	$(CC) $(CFLAGS) -DTENTACLE_ROBOT -DPOSITION_FULL_SCALE_MM=$(POSITION_FULL_SCALE_MM) -o $@ $(SRC) $(LDFLAGS)
 
 $(BUILD)/%.hex: $(BUILD)/%.elf
 	$(OBJCOPY) -O ihex -R .eeprom $< $@

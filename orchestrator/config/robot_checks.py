@@ -2,7 +2,8 @@
 
 A robot campaign must agree with its port: a ``sim://`` port is the robot exactly when its
 URL says ``robot=static|free`` (and then the same configuration, with the simulated robot's
-three tentacles); the compiled firmware under ``simavr://`` drives the tank's one servo. A
+three tentacles); so is a ``simavr://`` port, whose ``robot=`` runs the firmware's robot
+build (three servos, the position channel) and without it the tank's firmware (one servo). A
 real rig says what it is in IDENTIFY: as many servos as ``robot.tentacles`` and, to swim
 free, the position channel (checked by ``tentacle check --rig`` and by ``run`` when it opens
 the rig). ``swim_speed`` is asked only of a free robot, whose rig streams its position.
@@ -24,21 +25,33 @@ def robot_checks(config: CampaignConfig) -> list[Problem]:
     return [*_port(config), *_offset(config), *_swim_speed(config)]
 
 
+def _robot_of_port(port: str) -> tuple[bool, str | None]:
+    """(the port is a simulation, the robot configuration its URL says: None for the tank)."""
+    if port.startswith("simavr://"):
+        from drivers.sim.protocol_simavr import robot_of_simavr_url
+
+        return True, robot_of_simavr_url(port)
+    if port.startswith("sim://"):
+        from drivers.sim.protocol_sim import robot_of_sim_url
+
+        return True, robot_of_sim_url(port)
+    return False, None
+
+
 def _port(config: CampaignConfig) -> list[Problem]:
     robot, port = config.robot, config.rig.port
-    if port.startswith("simavr://") and robot is not None:
+    simulated, on_port = _robot_of_port(port)
+    if not simulated:
+        return []
+    if port.startswith("simavr://") and robot is not None and on_port is None:
         return [
             (
-                ("robot",),
-                f"rig.port {port} is the compiled firmware, which drives the tank's one "
-                "servo and has no position channel: the robot runs on sim://PRESET?robot=...",
+                ("robot", "configuration"),
+                f"robot.configuration is {robot.configuration}, but rig.port {port} is the "
+                "tank's firmware (one servo, no position channel): add "
+                f"robot={robot.configuration} to the URL for the firmware's robot build",
             )
         ]
-    if not port.startswith("sim://"):
-        return []
-    from drivers.sim.protocol_sim import robot_of_sim_url
-
-    on_port = robot_of_sim_url(port)
     if robot is None:
         if on_port is None:
             return []

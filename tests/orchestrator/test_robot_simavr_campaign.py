@@ -1,0 +1,136 @@
+"""The robot on the compiled firmware: a free-swim campaign on ``simavr://dragonskin?robot=free``
+(the firmware's robot build under libsimavr, the robot's plant stepped against its three
+servo pins and fed back on its position input) finds the fastest setting in 20 trials; a
+robot file whose simavr port disagrees is refused, naming the field.
+
+Independent truths: the robot twin (``drivers.sim.robot.RobotTwin``) played directly, as the
+board starts a trial, from the servo parked at neutral (tests/testing/robot_truth.py
+``parked_speed``: no firmware, no rig, no campaign code), swept over the campaign's box; the
+database read with Python's ``sqlite3``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from drivers.sim.robot import RobotTwin
+from tests.testing.campaign import rows, write_campaign
+from tests.testing.cli import run
+from tests.testing.cosim import require_simavr
+from tests.testing.robot_truth import parked_best, parked_speed
+
+PORT = "simavr://dragonskin?seed=1&robot=free"
+ROBOT = {"configuration": "free", "offset_fraction": 0.5, "servo_max_speed_deg_s": 600}
+BOX = (3.0, 7.0, 10.0, 30.0)  # f in Hz, A in deg: the twin's best (4.1 Hz, 30 deg) inside
+# Short waves: no warm-up and 9 cycles (1.3 s at 7 Hz, the estimator's 1 s at least), the
+# slope taken from 1 s on (the body is at its speed then: 0.2 % from its steady speed at
+# 3 Hz, 20 deg from the park), no settle and no rest (the body's plant restarts it at rest
+# with each wave, as a lab puts the robot back).
+FREE_SWIM: dict[str, Any] = {
+    "rig": {
+        "port": PORT,
+        "sample_rate_hz": 1000,
+        "limits": {"max_amplitude_deg": 35, "max_frequency_hz": 8, "max_speed_deg_s": 720},
+    },
+    "robot": {**ROBOT, "accelerate_s": 1.0},
+    "search_space": {
+        "frequency": {"min": BOX[0], "max": BOX[1], "unit": "hz"},
+        "amplitude_deg": {"min": BOX[2], "max": BOX[3]},
+    },
+    "objective": {"metric": "swim_speed", "direction": "maximize"},
+    "optimiser": {
+        "acquisition": "ei_plus",
+        "exploration_ratio": 0.8,
+        "initial_design": 4,
+        "seed": 0,
+    },
+    "protocol": {
+        "tare": True,
+        "settle_s": 0,
+        "warmup_cycles": 0,
+        "measured_cycles": 9,
+        "rest_s": 0,
+    },
+    "estimator": {"checkpoint": "dragonskin-affine"},
+    "budget": {"max_trials": 20},
+    "failure_budget": {"max_consecutive": 3, "max_total": 5, "retries": 1},
+}
+# Each trial's measured speed (the firmware's position channel, 1.95 mm a count, its slope)
+# against the parked twin's: measured -4.8 % .. +0.3 % (optimiser seeds 0 and 1). Low: the
+# short window reads the slowest settings low (the body still accelerating at 10 deg: -1.7 %),
+# and the tentacles remember how the last trial left them (their friction; no settle): -4.8 %
+# at 3.87 Hz, 30 deg, -3.1 % at 6.15 Hz, 24.4 deg on the servo's speed limit.
+TRIAL_LOW, TRIAL_HIGH = -0.06, 0.01
+# The found setting against the swept best: the optimiser's 2 % in 20 trials (as on the twin,
+# tests/orchestrator/test_robot_campaign.py) and 1 % for the measurement near the best: its
+# clean trials there read -0.7 % .. +0.3 % of the truth, so one can pass another by 1 %; a
+# low outlier hides a setting, it does not promote one. Measured: 98.7 % (seed 0), 99.3 %.
+FOUND_FRACTION = 1 - 0.02 - 0.01
+
+
+@pytest.mark.parametrize(
+    ("port", "robot", "says"),
+    [
+        # The tank's firmware with a robot: section.
+        ("simavr://dragonskin?seed=1", ROBOT, "is the tank's firmware"),
+        # The robot build without the section, in the other configuration, with 4 tentacles.
+        (PORT, None, "has no robot: section"),
+        ("simavr://dragonskin?seed=1&robot=static", ROBOT, "says robot=static"),
+        (PORT, {**ROBOT, "tentacles": 4}, "the simulated robot has 3"),
+    ],
+)
+def test_a_simavr_robot_file_that_disagrees_is_refused_naming_what(
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    port: str,
+    robot: dict[str, object] | None,
+    says: str,
+) -> None:
+    sections: dict[str, Any] = {**FREE_SWIM, "rig": {**FREE_SWIM["rig"], "port": port}}
+    sections["robot"] = robot
+    if robot is None:
+        sections["objective"] = {"metric": "twi", "direction": "maximize"}
+    path = write_campaign(tmp_path, **sections)
+    code, out, err = run(capsys, "check", str(path))
+    assert code == 2, out
+    text = " ".join(err.split())
+    assert says in text and "Traceback" not in err
+    assert ("robot.configuration" in text) or ("rig.port" in text) or ("robot.tentacles" in text)
+
+
+def test_the_free_swim_file_on_the_firmware_passes_check(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    code, out, err = run(capsys, "check", str(write_campaign(tmp_path, **FREE_SWIM)), "--json")
+    assert code == 0, err
+    assert json.loads(out)["port"] == PORT
+
+
+@pytest.mark.slow
+def test_the_free_swim_campaign_on_the_firmware_finds_the_fastest_setting_in_20_trials(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    require_simavr()
+    path = write_campaign(tmp_path, **FREE_SWIM)
+    db = tmp_path / "robot.db"
+    code, _out, err = run(capsys, "run", str(path), "--db", f"sqlite:///{db}")
+    assert code == 0, err
+    done = [r for r in rows(db) if r["status"] == "completed"]
+    assert len(done) == 20
+    robot = RobotTwin(seed=1)
+    errors = []
+    for r in done:
+        truth = parked_speed(robot, float(r["frequency_hz"]), float(r["amplitude_deg"]))
+        errors.append(float(r["swim_speed_m_s"]) / truth - 1)
+        assert float(r["offset_deg"]) == pytest.approx(float(r["amplitude_deg"]) / 2)
+    print(f"trial speed against the parked twin: {min(errors):+.2%} .. {max(errors):+.2%}")
+    assert min(errors) >= TRIAL_LOW and max(errors) <= TRIAL_HIGH
+    f_best, a_best, v_best = parked_best(robot, BOX, 600.0)
+    top = max(done, key=lambda r: float(r["objective"]))
+    found = parked_speed(robot, float(top["frequency_hz"]), float(top["amplitude_deg"]))
+    print(f"found {found / v_best:.2%} of the best ({f_best:g} Hz, {a_best:g} deg, {v_best:.4f})")
+    assert found >= FOUND_FRACTION * v_best, (top, (f_best, a_best, v_best), found)
