@@ -10,9 +10,14 @@ all three meeting the body's stream, and the body on its guide stepped every
 does. On the rod (``static``) the body stays put and the load cell reads the three
 tentacles' axial force.
 
-Each wave starts with the body at rest at ``START_M`` along the guide (the lab puts the
-robot back between trials, as the twin starts every swim from rest): the co-simulation calls
-:meth:`SteppedRobot.restart_body` when the wire shows the wave's START_WAVE acknowledged.
+The lab puts the robot back at ``START_M`` along its guide, at rest, when the host parks it
+(:meth:`SteppedRobot.restart_body`, on a PARK on the wire: the end of every trial); each
+wave then starts with the body at rest where it is and the tentacles at rest, straight on
+their servos (parked at neutral), as the twin starts every swim (:meth:`start_swim`, when the
+wire shows the wave's START_WAVE acknowledged, a millisecond or two into the wave).
+The twin's tentacles remember how they started (their joints' friction): left as the last
+trial left them, the same setting swims up to 5 % slower or faster from trial to trial;
+``sim://`` starts each swim afresh, and so does this plant.
 """
 
 from __future__ import annotations
@@ -94,6 +99,7 @@ class SteppedRobot:
         p = robot.params
         self.inertia = p.body_mass_kg + p.body_added_mass_kg
         self.half_rho_cda = 0.5 * p.fluid_density_kg_m3 * p.resistance_cda_m2
+        self.ticks = 0
         self.restart_body()
 
     @property
@@ -101,9 +107,23 @@ class SteppedRobot:
         return 1 + len(self.others)
 
     def restart_body(self) -> None:
-        """The body at rest where each wave starts (``START_M`` along the guide)."""
-        self.u = self.x = 0.0
-        self.thrust_sum = 0.0
+        """The body put back at rest at ``START_M`` along the guide (the host parked it)."""
+        self.x = self.u = 0.0
+        self._body_at_rest()
+
+    def start_swim(self) -> None:
+        """A wave starts: the body at rest where it is, each tentacle at rest, straight on its
+        servo (parked at neutral): a trial of ``RobotTwin`` starts so. The body keeps its
+        place, so the position input does not jump under a wave whose sample 0 it read."""
+        tentacles: list[SteppedPlant | BareTentacle] = [self.sensed, *self.others]
+        for t in tentacles:
+            t.phi = np.full_like(t.phi, t.theta)
+            t.dphi = np.zeros_like(t.dphi)
+        self.x += self.u * self.ticks * TICK_S  # where the body is within its 5 ms step
+        self._body_at_rest()
+
+    def _body_at_rest(self) -> None:
+        self.u = self.thrust_sum = 0.0
         self.ticks = 0
         self._set_stream(0.0)
 

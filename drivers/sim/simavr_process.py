@@ -84,6 +84,7 @@ class WireWatcher:
         self.rate_hz = 1000
         self.current: WaveSpan | None = None
         self.finished: deque[WaveSpan] = deque()
+        self.parks = 0  # PARK commands the host sent (the robot is put back: robot_cosim)
 
     def feed(self, host: bytes, device: bytes) -> None:
         for f in self.host.feed(host):
@@ -91,6 +92,8 @@ class WireWatcher:
                 self.starts[f.seq] = p.unpack_wave_start(f.payload)
             elif f.type == p.Msg.SET_RATE and len(f.payload) == p.RATE_STRUCT.size:
                 self.rates[f.seq] = p.RATE_STRUCT.unpack(f.payload)[0]
+            elif f.type == p.Msg.PARK:
+                self.parks += 1
         if not device:
             return
         for f in self.device.feed(device):
@@ -194,6 +197,7 @@ class CoSimulation:
         self.harness = Harness(elf)
         self.robot: SteppedRobot | None = None  # the robot build's plant (robot_cosim.py)
         self.robot_t0: int | None = None  # sample 0 of the wave the robot's body swims
+        self.robot_parks = 0  # the PARKs the robot was put back for
         if robot is None:
             self.twin = Twin.from_preset(preset, seed=seed)
             SteppedPlant(self.twin).step(0.0)  # compile the kernels before the clock starts
@@ -251,10 +255,13 @@ class CoSimulation:
     def _robot_step(self) -> tuple[PinValues, float]:
         """The robot's tick: each servo's goal from its own pin, the position sensor set."""
         assert self.robot is not None
+        if self.watch.parks != self.robot_parks:
+            self.robot_parks = self.watch.parks
+            self.robot.restart_body()
         span = self.watch.current
         if span is not None and span.t0_us != self.robot_t0:
             self.robot_t0 = span.t0_us
-            self.robot.restart_body()
+            self.robot.start_swim()
         widths = [self.harness.servo_us(i) for i in range(1, self.robot.servos)]
         step = self.robot.step([self.goal_rad(), *goals_of_widths(widths)])
         self.harness.set_analog_mv(POSITION_CHANNEL, position_millivolts(step.position_v))

@@ -24,12 +24,12 @@ from tests.testing.wire import Device, close_device, data_rows, fresh_wire, open
 
 SHAPE_ERROR_DEG = 0.05  # D9, as the tank's firmware (docs/firmware.md, "Wave shapes")
 # D10 and D11 rise and fall in software, in the compare interrupt or inside the sampling
-# interrupt's wait, each edge as late as the interrupt's entry (25 cycles, the same for both)
-# plus at most one other interrupt, the longest the ADC's (174 cycles, docs/firmware.md),
-# and the one instruction the main loop runs between two (up to 5 cycles): a width is off
-# by at most 179 cycles, 11.2 us = 1.0 deg (docs/firmware.md, "The robot build"; measured
-# 10.75 us).
-EDGE_LATENCY_US = (174 + 5) / CYCLES_PER_US
+# interrupt's wait: each edge as late as the interrupt's entry (25 cycles) plus at most one
+# other interrupt running (the ADC's, 174 cycles, or the sampling interrupt's tail after its
+# wait) and the one instruction the main loop runs between two: 256 cycles, 16 us = 1.44 deg
+# bound a width's error (docs/firmware.md, section 10; measured 11.6 us at 1 kHz, 13.3 us
+# at 1500 Hz).
+EDGE_LATENCY_US = 256 / CYCLES_PER_US
 SOFT_ERROR_DEG = SHAPE_ERROR_DEG + EDGE_LATENCY_US * 90 / 1000
 SERVO_MIN_US, SERVO_MAX_US = 500, 2500  # firmware/src/config.h: the pulse's clamp
 # The position: 2 m of wire over the ADC's 1024 counts (config.h POSITION_FULL_SCALE_MM), a
