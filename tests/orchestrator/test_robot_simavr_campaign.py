@@ -25,18 +25,18 @@ from tests.testing.robot_truth import parked_best, parked_speed
 
 PORT = "simavr://dragonskin?seed=1&robot=free"
 ROBOT = {"configuration": "free", "offset_fraction": 0.5, "servo_max_speed_deg_s": 600}
-BOX = (3.0, 7.0, 10.0, 30.0)  # f in Hz, A in deg: the twin's best (4.1 Hz, 30 deg) inside
+BOX = (3.0, 7.0, 10.0, 30.0)  # f in Hz, A in deg: the parked twin's best (3.9 Hz, 30 deg) inside
 # Short waves: no warm-up and 9 cycles (1.3 s at 7 Hz, the estimator's 1 s at least), the
-# slope taken from 1 s on (the body is at its speed then: 0.2 % from its steady speed at
-# 3 Hz, 20 deg from the park), no settle and no rest (the body's plant restarts it at rest
-# with each wave, as a lab puts the robot back).
+# slope taken from 0.5 s on (from the park the fast settings are at their speed by then; the
+# slowest, 10 deg, read up to 2 % low), no settle and no rest (the plant puts the body back at
+# each PARK and starts each wave at rest, as a lab and the twin do).
 FREE_SWIM: dict[str, Any] = {
     "rig": {
         "port": PORT,
         "sample_rate_hz": 1000,
         "limits": {"max_amplitude_deg": 35, "max_frequency_hz": 8, "max_speed_deg_s": 720},
     },
-    "robot": {**ROBOT, "accelerate_s": 1.0},
+    "robot": {**ROBOT, "accelerate_s": 0.5},
     "search_space": {
         "frequency": {"min": BOX[0], "max": BOX[1], "unit": "hz"},
         "amplitude_deg": {"min": BOX[2], "max": BOX[3]},
@@ -59,16 +59,15 @@ FREE_SWIM: dict[str, Any] = {
     "budget": {"max_trials": 20},
     "failure_budget": {"max_consecutive": 3, "max_total": 5, "retries": 1},
 }
-# Each trial's measured speed (the firmware's position channel, 1.95 mm a count, its slope)
-# against the parked twin's: measured -4.8 % .. +0.3 % (optimiser seeds 0 and 1). Low: the
-# short window reads the slowest settings low (the body still accelerating at 10 deg: -1.7 %),
-# and the tentacles remember how the last trial left them (their friction; no settle): -4.8 %
-# at 3.87 Hz, 30 deg, -3.1 % at 6.15 Hz, 24.4 deg on the servo's speed limit.
-TRIAL_LOW, TRIAL_HIGH = -0.06, 0.01
+# Each trial's measured speed (the firmware's position channel, its slope) against the parked
+# twin's: measured -2.3 % .. +0.3 % (optimiser seeds 0 and 1). Low: the slowest settings still
+# accelerating at 0.5 s, and the position's 1.95 mm counts over a short window (7 Hz, 10 deg:
+# 0.7 s, 15 counts); the servo getting a new goal only every 3 ms frame (about -0.5 %).
+TRIAL_LOW, TRIAL_HIGH = -0.04, 0.01
 # The found setting against the swept best: the optimiser's 2 % in 20 trials (as on the twin,
-# tests/orchestrator/test_robot_campaign.py) and 1 % for the measurement near the best: its
-# clean trials there read -0.7 % .. +0.3 % of the truth, so one can pass another by 1 %; a
-# low outlier hides a setting, it does not promote one. Measured: 98.7 % (seed 0), 99.3 %.
+# tests/orchestrator/test_robot_campaign.py) and 1 % for the measurement near the best (its
+# trials there read -0.5 % .. +0.3 % of the truth: one can pass another by about 1 %).
+# Measured: 98.4 % and 99.4 % (seed 0), 99.0 % (seed 1); the test 90 s at load 3 (2 cores).
 FOUND_FRACTION = 1 - 0.02 - 0.01
 
 
