@@ -107,12 +107,40 @@ uint32_t hal_micros(void) {
 static volatile uint16_t pulse_next = US_TO_TICKS(SERVO_CENTER_US);
 static uint16_t pulse_now = US_TO_TICKS(SERVO_CENTER_US);
 
+/* The robot build's second and third servos: D10 (PB2) and D11 (PB3), raised and lowered
+ * here, a few microseconds after OC1A's own edges (docs/firmware.md, "The robot build").
+ * PORTB's bit 1 follows OC1A's level: the compare unit owns the pin (the bit does nothing
+ * on the chip), but a simulator that drives the pin from PORTB on every write sees D9
+ * unchanged. */
+#ifdef TENTACLE_ROBOT
+#define ROBOT_SERVO_PINS (_BV(PB2) | _BV(PB3))
+#define ROBOT_SERVOS_UP() (PORTB |= ROBOT_SERVO_PINS | _BV(PB1))
+#define ROBOT_SERVOS_DOWN() (PORTB &= (uint8_t)~(ROBOT_SERVO_PINS | _BV(PB1)))
+/* An OC1A edge while another interrupt runs: D10 and D11 follow it there (the sampling
+ * interrupt's wait, up to 16 us, would otherwise widen their pulse by as much); the compare
+ * interrupt, when it runs, finds them already where they belong. */
+#define ROBOT_SERVOS_FOLLOW()                                                    \
+    do {                                                                         \
+        if (TIFR1 & _BV(OCF1A)) {                                                \
+            if (TCCR1A & _BV(COM1A0)) ROBOT_SERVOS_UP();                         \
+            else ROBOT_SERVOS_DOWN();                                            \
+        }                                                                        \
+    } while (0)
+#else
+#define ROBOT_SERVO_PINS 0
+#define ROBOT_SERVOS_UP()
+#define ROBOT_SERVOS_DOWN()
+#define ROBOT_SERVOS_FOLLOW()
+#endif
+
 ISR(TIMER1_COMPA_vect) {
     if (TCCR1A & _BV(COM1A0)) { /* the pin just went high: clear it after the pulse */
+        ROBOT_SERVOS_UP();
         pulse_now = pulse_next;
         TCCR1A = _BV(COM1A1);
         OCR1A += pulse_now;
     } else { /* the pulse ended: set the pin at the next frame */
+        ROBOT_SERVOS_DOWN();
         TCCR1A = _BV(COM1A1) | _BV(COM1A0);
         OCR1A += US_TO_TICKS(SERVO_FRAME_US) - pulse_now;
     }
@@ -149,7 +177,7 @@ static uint8_t half_tick;
 ISR(TIMER1_COMPB_vect) {
     if (wait_ticks == 0) { /* LEAD_TICKS before a sampling instant */
         uint16_t at = OCR1B + LEAD_TICKS;
-        while ((int16_t)(TCNT1 - at) < 0) {}
+        while ((int16_t)(TCNT1 - at) < 0) ROBOT_SERVOS_FOLLOW();
         if (adc_busy) {
             lost++; /* the last chain has not finished: this tick is skipped */
         } else {
@@ -289,11 +317,11 @@ void hal_init(void) {
     DDRD &= (uint8_t)~_BV(PD2);
     PORTD |= _BV(PD2);
     /* ADC: AVcc reference, 125 kHz (16 MHz / 128), interrupt per conversion */
-    DIDR0 = 0x0F;
+    DIDR0 = (uint8_t)((1U << HAL_ADC_CHANNELS) - 1); /* the analogue inputs' digital buffers off */
     ADMUX = ADMUX_BASE;
     ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
     /* Timer1: free-running at 2 MHz; servo edges on OC1A (D9) */
-    DDRB |= _BV(PB1);
+    DDRB |= _BV(PB1) | ROBOT_SERVO_PINS;
     TCCR1A = _BV(COM1A1) | _BV(COM1A0); /* the first match sets the pin: a frame starts */
     TCCR1B = _BV(CS11);
     OCR1A = TCNT1 + 1000;
