@@ -189,7 +189,7 @@ def _log_start(store: Store, config: CampaignConfig, url: str, resume: bool) -> 
     log.info(
         "%s: %s",
         config.name,
-        describe(config.speed_limit_removes(), config.max_speed_deg_s),
+        describe(config.speed_limit_removes(), config.max_speed_deg_s, config.max_speed_field),
     )
 
 

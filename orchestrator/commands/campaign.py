@@ -316,7 +316,8 @@ def _check(file: Path, rig: bool, as_json: bool) -> None:
     out.print("  a trial (lowest setting): " + "; ".join(example.describe()))
     from orchestrator.config.space_coverage import describe
 
-    out.print("  " + describe(report["speed_limit_removes_fraction"], config.max_speed_deg_s))
+    removed = report["speed_limit_removes_fraction"]
+    out.print("  " + describe(removed, config.max_speed_deg_s, config.max_speed_field))
     for warning in report["warnings"]:
         out.print(styled("  warning", "yellow", f": {warning}"))
     if report["port_present"] is False:

@@ -141,6 +141,15 @@ class CampaignConfig(ConfigModel):
         limit = self.rig.limits.max_speed_deg_s
         return limit if self.robot is None else min(limit, self.robot.servo_max_speed_deg_s)
 
+    @property
+    def max_speed_field(self) -> str:
+        """The field that sets ``max_speed_deg_s``: the robot servos' when the ``robot:``
+        section's limit is the lower (or equal) one, else the rig's."""
+        robot = self.robot
+        if robot is not None and robot.servo_max_speed_deg_s <= self.rig.limits.max_speed_deg_s:
+            return "robot.servo_max_speed_deg_s"
+        return "rig.limits.max_speed_deg_s"
+
     def offset_deg_for(self, amplitude_deg: float) -> float:
         """The wave's offset at an amplitude: the protocol's, or the robot controller's."""
         if self.robot is None:

@@ -6,6 +6,7 @@ reader meets the fields, so the messages come out in that order.
 
 from __future__ import annotations
 
+from drivers.limits import speed_within_limit
 from estimators.shipped import default_for_material, shipped_names
 from orchestrator.config.campaign import CampaignConfig
 from orchestrator.config.outcomes import outcome_checks
@@ -67,21 +68,23 @@ def _space_within_limits(config: CampaignConfig) -> list[Problem]:
                 f"{limits.max_amplitude_deg:g} deg",
             )
         )
-    # The slowest, smallest corner must be playable, or nothing in the space is.
-    if 4.0 * a_lo * f_lo > limits.max_speed_deg_s:
+    # The slowest, smallest corner must be playable, or nothing in the space is (under the
+    # robot servos' limit when that is the lower one).
+    max_speed, field = config.max_speed_deg_s, config.max_speed_field
+    if 4.0 * a_lo * f_lo > max_speed:
         errors.append(
             (
                 ("search_space",),
                 f"even the slowest setting ({f_lo:g} Hz, {a_lo:g} deg) needs "
-                f"{4 * a_lo * f_lo:g} deg/s, above rig.limits.max_speed_deg_s",
+                f"{4 * a_lo * f_lo:g} deg/s, above {field}",
             )
         )
     elif config.speed_limit_removes() >= 1.0 - 1e-12:
         # Only the corner itself is on the limit: a space of zero area.
         errors.append(
             (
-                ("rig", "limits", "max_speed_deg_s"),
-                f"{limits.max_speed_deg_s:g} deg/s leaves none of the search space: only "
+                tuple(field.split(".")),
+                f"{max_speed:g} deg/s leaves none of the search space: only "
                 f"the slowest corner ({f_lo:g} Hz, {a_lo:g} deg) is at the limit",
             )
         )
@@ -181,9 +184,25 @@ def _grid(config: CampaignConfig) -> list[Problem]:
             )
             errors.append((where, f"setting ({f_hz:g} Hz, {a:g} deg) is outside rig.limits"))
             break
+        if not bool(speed_within_limit(f_hz, a, config.max_speed_deg_s)):
+            where = ("optimiser", "grid", i) if opt.grid is not None else ("optimiser", "sweep")
+            errors.append((where, _over_speed(config, f_hz, a)))
+            break
     if opt.sweep is not None and opt.sweep.frequency_stop < opt.sweep.frequency_start:
         errors.append((("optimiser", "sweep", "frequency_stop"), "expected stop >= start"))
     return errors
+
+
+def _over_speed(config: CampaignConfig, f_hz: float, a_deg: float) -> str:
+    """Why the rig's guard refuses a listed setting on speed."""
+    speed, limit = 4.0 * a_deg * f_hz, config.max_speed_deg_s
+    on_limit = (
+        " (on the limit: the wire's float32 rounding lifts it over)" if speed <= limit else ""
+    )
+    return (
+        f"setting ({f_hz:g} Hz, {a_deg:g} deg) needs 4*A*f = {speed:g} deg/s, above "
+        f"{config.max_speed_field} = {limit:g} deg/s{on_limit}: the rig's guard refuses it"
+    )
 
 
 def _budget(config: CampaignConfig) -> list[Problem]:

@@ -75,9 +75,12 @@ def speed_limit_removed_fraction(
     return min(max(_box_area_removed(f, a, c), 0.0), 1.0)
 
 
-def describe(fraction: float, max_speed_deg_s: float) -> str:
-    """The sentence ``check`` prints and the run logs."""
+def describe(
+    fraction: float, max_speed_deg_s: float, field: str = "rig.limits.max_speed_deg_s"
+) -> str:
+    """The sentence ``check`` prints and the run logs; ``field`` names the limit's source
+    (``CampaignConfig.max_speed_field``: the robot's servos' or the rig's)."""
     return (
-        f"the speed limit 4*A*f <= {max_speed_deg_s:g} deg/s (rig.limits.max_speed_deg_s) "
+        f"the speed limit 4*A*f <= {max_speed_deg_s:g} deg/s ({field}) "
         f"removes {100 * fraction:.1f}% of the search space"
     )

@@ -1,7 +1,8 @@
 """All the figures of a campaign written into a folder (``tentacle results plot``).
 
 The data comes from ``orchestrator.reports.write``, the drawing from
-``orchestrator.reports.figures`` and ``orchestrator.reports.modes``; this module only
+``orchestrator.reports.figures``, ``orchestrator.reports.modes`` (and, for a robot
+campaign, ``orchestrator.reports.robot_figures``: Fig. 6 or 7); this module only
 chooses the trial to show and writes each figure, leaving out (with a warning) a trial
 whose stored recording is damaged.
 """
@@ -41,6 +42,7 @@ def write_all(
     from orchestrator.reports.figures import plot_fig5, plot_posterior, plot_trial
     from orchestrator.reports.modes import plot_modes
     from orchestrator.reports.pareto_figure import plot_pareto
+    from orchestrator.reports.robot_figures import plot_robot
     from orchestrator.store.errors import DamagedRecording
     from orchestrator.store.views import best_trial
 
@@ -61,6 +63,7 @@ def write_all(
     modes = plot_modes(store, trials, config, opts.path(out, "fig5d"), opts, warn)
     post = plot_posterior(trials, config, opts.path(out, "posterior"), opts, best)
     front = plot_pareto(trials, config, opts.path(out, "pareto"), opts)  # two objectives
+    robot = plot_robot(trials, config, out, opts)  # Fig. 6 or 7 of a robot campaign
     shown = None
     if chosen is not None:
         path = opts.path(out, f"trial-{chosen.index}")
@@ -68,4 +71,4 @@ def write_all(
             shown = plot_trial(store, chosen, path, config.length_m, opts)
         except DamagedRecording as exc:
             warn(f"{exc}; its trial figure is not drawn")
-    return [*written, *(p for p in (modes, post, front, shown) if p is not None)]
+    return [*written, *(p for p in (modes, post, front, robot, shown) if p is not None)]

@@ -36,6 +36,8 @@ FIGURES = (
     "compare-no-twin",
     "twin-sweep",
     "pareto",
+    "fig6",
+    "fig7",
 )
 
 
@@ -89,6 +91,11 @@ def build(name: str, db: Path, width_in: float) -> Any:
     if name == "twin-sweep":
         return sweep_figure(twin_rows(), "dragonskin", 3.2, options, "TWI (root-frame angle)")
     with Store.open(f"sqlite:///{db}", create=False) as store:
+        if name in ("fig6", "fig7"):
+            from orchestrator.reports.robot_figures import robot_figure
+
+            robot = {"fig6": "robot-static", "fig7": "robot-free"}[name]
+            return robot_figure(*campaign(store, robot)[1:], options)
         if name.startswith("compare"):
             return compare_figure(store, db, options, twin=name == "compare")
         _record, trials, config = campaign(store, "sweep" if name == "fig5-sweep" else "irregular")

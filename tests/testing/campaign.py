@@ -5,7 +5,8 @@ overrides per top-level key: a dict is merged into that section (a ``None`` in i
 key of the section), ``None`` drops the key, any other value replaces it. ``bare=True``
 starts instead from only what every campaign file must have (``BARE``: a name, the
 tentacle, the rig's port and the search space), for a test about a file's defaults.
-Tests whose point is a particular YAML text write that text.
+``shipped_yaml`` does the same to a shipped campaign file. Tests whose point is a particular
+YAML text write that text.
 """
 
 from __future__ import annotations
@@ -74,7 +75,11 @@ COMPARED = (
 def campaign_yaml(*, bare: bool = False, **sections: Any) -> str:
     """The default (or ``bare``) campaign with ``sections`` overridden (see the module's
     docstring)."""
-    base = BARE if bare else DEFAULT
+    return _merged(BARE if bare else DEFAULT, sections)
+
+
+def _merged(base: dict[str, Any], sections: dict[str, Any]) -> str:
+    """``base`` with ``sections`` overridden (the module's docstring says how), as YAML."""
     spec: dict[str, Any] = {}
     for key in dict.fromkeys([*base, *sections]):
         value = sections.get(key, base.get(key))
@@ -83,6 +88,12 @@ def campaign_yaml(*, bare: bool = False, **sections: Any) -> str:
         if value is not None:
             spec[key] = value
     return yaml.dump(spec, Dumper=_Plain, sort_keys=False, default_flow_style=None, width=10_000)
+
+
+def shipped_yaml(path: Path, **sections: Any) -> str:
+    """A shipped campaign file (``campaigns/...``) with ``sections`` overridden as
+    ``campaign_yaml`` overrides its base (a shortened or reshaped copy for a test)."""
+    return _merged(yaml.safe_load(path.read_text(encoding="utf-8")), sections)
 
 
 class _Plain(yaml.SafeDumper):

@@ -21,6 +21,7 @@ from orchestrator.store import Store
 from tests.testing import campaign
 
 F0 = 3.2
+CAMPAIGNS = Path(__file__).resolve().parents[2] / "campaigns"
 CONTINUOUS: dict[str, Any] = {
     "frequency": {"min": 0.5, "max": 5.0},
     "amplitude_deg": {"min": 10, "max": 30},
@@ -136,14 +137,62 @@ def sweep_settings() -> list[tuple[float, float, float, float]]:
     return [(f, 20.0, tip_of(f, 20.0), tip_of(f, 20.0)) for f in np.arange(1.0, 7.01, 1.0)]
 
 
+def robot_yaml(name: str, configuration: str) -> str:
+    """The stored file of a robot figure campaign: the shipped static sweep or free swim."""
+    shipped = {"static": "robot-static-sweep.yaml", "free": "robot-free-swim.yaml"}
+    return campaign.shipped_yaml(CAMPAIGNS / shipped[configuration], name=name)
+
+
+def add_robot_campaign(store: Store, name: str, configuration: str) -> None:
+    """A robot campaign of completed trials: the paper's sweeps, 1 to 7 Hz at 20 deg (and,
+    free, 30 deg to 4 Hz), made-up tips (the sensor 3 % over the truth) and speeds."""
+    c = store.create_campaign(name, robot_yaml(name, configuration), "b" * 64, "0.1.0")
+    settings = [(f, 20.0) for f in range(1, 8)]
+    if configuration == "free":
+        settings += [(f, 30.0) for f in range(1, 5)]
+    for i, (f, a) in enumerate(settings):
+        tid = store.begin_trial(c.id, i, f, a, f / F0, {"phase": "grid"})
+        true_tip = tip_of(f, a)
+        rec = recording(f, a, i, truth(true_tip, 0.5, 0.01))
+        speed = 0.0025 * a * f / (1.0 + 0.1 * f)  # m/s: grows with both, levels off
+        scores = {"twi": 0.5, "tip_deflection_rad": 1.03 * true_tip, "thrust_mean_n": 0.01}
+        if configuration == "free":
+            scores["swim_speed_m_s"] = speed
+        store.finish_trial(
+            tid,
+            "completed",
+            recording=rec,
+            shape=Shape(rec, travel=0.5),
+            scores=scores,
+            objective=speed if configuration == "free" else 1.03 * true_tip,
+            estimator_hash="e" * 64,
+        )
+
+
 def figure_store(path: Path) -> Path:
-    """An SQLite store holding ``irregular``, ``sweep`` and two campaigns to compare."""
+    """An SQLite store holding ``irregular``, ``sweep``, two campaigns to compare and the
+    robot's ``robot-static`` and ``robot-free``."""
     with Store.open(f"sqlite:///{path}") as store:
         add_campaign(store, "irregular", irregular_settings())
         add_campaign(store, "sweep", sweep_settings())
         add_campaign(store, "cmp-a", irregular_settings()[:6])
         add_campaign(store, "cmp-b", irregular_settings()[3:], campaign_yaml("cmp-b", seed=2))
+        add_robot_campaign(store, "robot-static", "static")
+        add_robot_campaign(store, "robot-free", "free")
     return path
+
+
+def drawn(fig: Any, gid: str) -> list[list[tuple[float, float]]]:
+    """The (x, y) points of each artist of ``fig`` whose gid is ``gid`` (lines and points),
+    as matplotlib holds them: what the figure draws."""
+    out = []
+    for ax in fig.axes:
+        for artist in [*ax.lines, *ax.collections]:
+            if artist.get_gid() != gid:
+                continue
+            xy = artist.get_xydata() if hasattr(artist, "get_xydata") else artist.get_offsets()
+            out.append([(float(x), float(y)) for x, y in np.asarray(xy)])
+    return out
 
 
 def compared_runs(db: Path, *names: str) -> list[Any]:
