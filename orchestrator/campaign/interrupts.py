@@ -5,7 +5,11 @@ DelayedKeyboardInterrupt).
   is stored, and the campaign stops cleanly before the next proposal.
 - A second SIGINT aborts the trial at once: :class:`TrialAborted` is raised in the main thread
   wherever it is (inside the rig's read loop, typically); the runner then parks the servo and
-  marks the trial ``interrupted``.
+  marks the trial ``interrupted``. Only where the main thread is inside an installed library
+  (numba, torch, ...: ``_library_below``) is nothing raised there: a library's Python code
+  may be running under its own C code, which an exception it never raises can crash (it did:
+  SIGSEGV inside numba); the abort flag is set, and ``check_abort``, which the rig and the
+  trial's plan poll, raises it once the library has returned.
 - Inside :meth:`InterruptGuard.critical` (a database commit) the abort is deferred until the
   block ends, so a commit is never cut in half.
 
@@ -22,15 +26,53 @@ ignores Ctrl-C once a campaign has ended, while the program closes its files and
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import sys
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from types import FrameType, TracebackType
 from typing import Any
 
 log = logging.getLogger("tentacle.campaign")
+
+
+# This project's own packages: the interrupted frame is ours when it lies in one of them.
+_OURS = tuple(
+    str(root / name) + os.sep
+    for root in dict.fromkeys(
+        (Path(__file__).absolute().parents[2], Path(__file__).resolve().parents[2])
+    )
+    for name in ("orchestrator", "drivers", "estimators")
+)
+_INSTALLED = (f"{os.sep}site-packages{os.sep}", f"{os.sep}dist-packages{os.sep}")
+
+
+def _library_below(frame: FrameType | None, entered: FrameType | None = None) -> str | None:
+    """The installed package (``numba``) the main thread was interrupted in, or None.
+
+    Walks from the interrupted frame out to the innermost frame of this project's own code
+    (or to ``entered``, the frame that entered the guard: what called it, a CLI framework or
+    a test runner, is not looked at): a frame of an installed package on the way means a
+    library was running, and its Python
+    code may have been called from its C code, which need not expect an exception the code
+    never raises. numba's compiled kernels do that (they call ``numba.core.serialize.
+    _numba_unpickle`` through ``_helperlib.c`` on a first call): an abort raised there killed
+    ``tentacle run`` with SIGSEGV (3 in 55 second Ctrl-Cs during the sim rig's tare). The
+    standard library's frames (``threading``'s waits, imports) are passed over.
+    """
+    f = frame
+    while f is not None and f is not entered:
+        name = f.f_code.co_filename
+        if name.startswith(_OURS):
+            return None
+        if any(part in name for part in _INSTALLED):
+            tail = name.split("-packages" + os.sep, 1)[1]
+            return tail.split(os.sep, 1)[0].removesuffix(".py")
+        f = f.f_back
+    return None
 
 
 class TrialAborted(BaseException):
@@ -57,6 +99,7 @@ class InterruptGuard:
         self._abort_pending = False
         self._closing = False
         self._previous_unraisable: Callable[[Any], Any] | None = None
+        self._entered: FrameType | None = None  # the frame of the ``with`` that installed it
         self.installed = False
 
     # -- state the runner reads ------------------------------------------------------------
@@ -111,6 +154,11 @@ class InterruptGuard:
             if self._critical_depth:
                 self._abort_pending = True  # raised when the commit is done
                 return
+            library = _library_below(frame, self._entered)
+            if library is not None:
+                # check_abort raises it at the rig's next poll, once the library has returned.
+                log.warning("second SIGINT: aborting the trial once %s has returned", library)
+                return
             log.warning("second SIGINT: aborting the trial now")
             raise TrialAborted("aborted by a second Ctrl-C")
         self.request_stop(signum)
@@ -124,6 +172,7 @@ class InterruptGuard:
             _campaign_ran = True
             self._previous_unraisable = sys.unraisablehook
             sys.unraisablehook = self._unraisable
+            self._entered = sys._getframe(1)
         return self
 
     def _unraisable(self, info: Any) -> None:
@@ -144,6 +193,7 @@ class InterruptGuard:
         for sig, previous in self._previous.items():
             signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
         self._previous.clear()
+        self._entered = None
         if self._previous_unraisable is not None:
             sys.unraisablehook = self._previous_unraisable
             self._previous_unraisable = None

@@ -35,6 +35,26 @@ def test_second_sigint_aborts_at_once() -> None:
         assert guard.abort_requested
 
 
+def test_a_second_sigint_inside_a_library_is_raised_at_the_next_poll(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """The handler runs while numpy's own Python code (``apply_along_axis``, installed in
+    site-packages) is on the stack above the guard: it raises nothing there (a library's
+    Python code may run under its C code: numba's kernels crashed with SIGSEGV on a raise in
+    their unpickle callback); ``check_abort``, which the rig and the plan poll, raises it."""
+    import logging
+
+    import numpy as np
+
+    with caplog.at_level(logging.WARNING, "tentacle.campaign"), InterruptGuard() as guard:
+        _deliver(signal.SIGINT)
+        np.apply_along_axis(lambda row: _deliver(signal.SIGINT), 0, np.zeros((1, 1)))
+        assert guard.abort_requested  # noted, not raised inside numpy
+        assert "aborting the trial once numpy has returned" in caplog.text
+        with pytest.raises(TrialAborted):
+            guard.check_abort()
+
+
 def test_sigterm_acts_as_the_first_stage_only() -> None:
     with InterruptGuard() as guard:
         _deliver(signal.SIGTERM)

@@ -43,8 +43,12 @@ def run_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, Any]:
 
 
 def env(columns: str = WIDE) -> dict[str, str]:
-    """This environment, with the worktree's code first and the terminal ``columns`` wide."""
-    return dict(os.environ, PYTHONPATH=str(REPO), COLUMNS=columns)
+    """This environment, with the worktree's code first and the terminal ``columns`` wide.
+
+    ``PYTHONFAULTHANDLER``: a subprocess that dies of a fatal signal (SIGSEGV, SIGABRT, ...)
+    prints every thread's Python stack to its stderr first, which the test's failure shows
+    (a rare SIGSEGV of ``tentacle run`` on a second Ctrl-C left nothing else to go on)."""
+    return dict(os.environ, PYTHONPATH=str(REPO), COLUMNS=columns, PYTHONFAULTHANDLER="1")
 
 
 def command(*args: str) -> list[str]:
