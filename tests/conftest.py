@@ -10,6 +10,12 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
+# One torch/OpenMP thread per process, this one and every `tentacle` it starts: the suite runs
+# 3 workers on 2 cores, a GP of tens of points gains nothing from a second thread, and
+# oversubscribed threads spin (a 30-trial campaign: 54 CPU s against 66 with two threads).
+# Set before anything imports torch; a thread count the caller set is kept.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 from hypothesis import settings
 
 settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
