@@ -35,10 +35,9 @@ if TYPE_CHECKING:
     from orchestrator.optimiser.rigs_model import RigCodes
 
 MC_SAMPLES = 128
-# Raw candidates before L-BFGS-B (the (f, A) proposer's 512): a Monte-Carlo acquisition
-# costs about 6 ms a candidate at 25 trials (128 samples over the front's cells), so 128
-# candidates, each as dense over the box as a 12 x 12 grid, and four restarts from the best.
-OUTCOME_RAW_SAMPLES = 128
+# The (f, A) proposer's 512 raw candidates are kept: 128 (a third of the CPU) covered less of
+# the true front in bench_peers (hypervolume at 10/20/30 trials 0.659/0.896/0.965 against
+# 0.688/0.919/0.969, Dragon Skin TWI + thrust, 10 seeds).
 
 
 @dataclass(frozen=True)
@@ -120,7 +119,6 @@ class OutcomeProposer(Proposer):
                 f"acquisition must be qlognehvi, qlognei or random, got {acquisition!r}"
             )
         kwargs.pop("maximize", None)
-        kwargs.setdefault("raw_samples", OUTCOME_RAW_SAMPLES)
         # ``maximize`` is the first objective's (read by the best by the model, which models
         # that objective alone); the model phase below signs each outcome itself.
         super().__init__(space, acquisition=acquisition, maximize=spec.maximize[0], **kwargs)
