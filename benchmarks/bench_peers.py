@@ -388,9 +388,7 @@ def main(argv: list[str] | None = None) -> None:
     if "batch" in parts:
         single_table(names, args.methods or SINGLE_METHODS, args.seeds, args.budget, 3)
     if "multi" in parts:
-        multi_table(
-            ("dragonskin", "ecoflex"), args.methods or MULTI_METHODS, args.seeds, args.budget
-        )
+        multi_table(args.materials, args.methods or MULTI_METHODS, args.seeds, args.budget)
 
 
 if __name__ == "__main__":
