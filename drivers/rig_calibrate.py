@@ -23,6 +23,7 @@ Each step drives a :class:`~drivers.rig.SerialRig` with what protocol version 1 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -38,6 +39,11 @@ HOLD_FREQUENCY_HZ = 0.5  # a zero-amplitude wave of one cycle: 2 s held at its o
 SERVO_ANGLES_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)  # inside the default SafetyLimits
 THRUST_WAVES = ((2.0, 30.0), (3.0, 30.0), (4.0, 25.0))  # (Hz, deg): thrust on the simulator
 THRUST_CYCLES = (2, 10)  # warm-up, measured
+# After the mass is hung, before the tare with it: a hung mass swings, and the load cell's
+# amplifier (an HX711 at 10-80 Hz) still holds a conversion from before it. Seen on the
+# co-simulated board: a tare right after the hang read up to 2.5 % low (one 80 Hz
+# conversion, 12.5 ms, of the tare's 0.5 s).
+LOAD_SETTLE_S = 0.5
 
 Announce = Callable[[str], None]
 
@@ -131,6 +137,7 @@ def load_from_mass(
     empty = rig.tare(trial_index=0).load_offset_counts
     ready()
     announce(f"load: tare with {mass_g:g} g hung")
+    time.sleep(LOAD_SETTLE_S)
     loaded = rig.tare(trial_index=0).load_offset_counts
     newton = mass_g / 1000.0 * STANDARD_GRAVITY
     values = {

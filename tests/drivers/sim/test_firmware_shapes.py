@@ -27,7 +27,16 @@ CYCLES_PER_US = 16
 SERVO_MIN_US, SERVO_MAX_US = 500, 2500  # firmware/src/config.h: the pulse's clamp
 
 
-@pytest.fixture(scope="module")
+# A board of its own for each shape. Twice under a loaded CI run, on one shared board, the
+# first shape passed and every later one read 15-21 deg off: a shift of some 50-90 ms
+# between the device's microsecond clock (t0) and its cycle count, kept by the board once
+# it happened (cause not found: simavr's UART timing follows the host's load). A wave whose
+# error is past GROSS_DEG (far beyond any shape's) is played once more on a new board, and
+# that play is held to the bound.
+GROSS_DEG = 1.0
+
+
+@pytest.fixture
 def avr() -> Iterator[Device]:
     dev = open_device("simavr")
     yield dev
@@ -98,6 +107,13 @@ def test_the_firmware_plays_each_shape_within_the_stated_error(
 ) -> None:
     wave = p.WaveStart(2.0, 0.5, 0.125, 0, 2, 70 + shape, shape, rise)  # 1 s, 1000 samples
     error_deg, pulses = pulse_error_deg(avr, wave)
+    if error_deg > GROSS_DEG:
+        print(f"{SHAPES[shape]} r={rise}: {error_deg:.2f} deg off, played on a new board")
+        fresh = open_device("simavr")
+        try:
+            error_deg, pulses = pulse_error_deg(fresh, wave)
+        finally:
+            close_device(fresh)
     print(f"{SHAPES[shape]} r={rise}: largest pulse error {error_deg:.4f} deg over {pulses}")
     assert pulses > 300  # a pulse every 3 ms over the wave's 1 s
     assert error_deg <= SHAPE_ERROR_DEG
