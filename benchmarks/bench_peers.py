@@ -36,21 +36,34 @@ imports in CI, where they are not installed: ``pip install .[bench]``).
 from __future__ import annotations
 
 import argparse
+import functools
+import json
 import math
+import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from benchmarks._table import print_table
+from benchmarks._workers import run_in_workers, serve
 from benchmarks.bench_optimiser import OUTPUT, branin, paper_space
-from orchestrator.optimiser import Observation, Proposer, SearchSpace, Setting
+from benchmarks.peer_methods import (
+    PROJECT_METHODS,
+    Landscape,
+    RunOutcome,
+    run_multi,
+    run_single,
+)
+from orchestrator.optimiser import SearchSpace
 from orchestrator.optimiser.space import from_box
 
-Landscape = Callable[[float, float], float]
 METRICS = ("twi", "tip_deflection", "thrust_mean")
-SINGLE_METHODS = ("ei_plus", "random", "optuna_tpe", "optuna_gp", "ax")
+SINGLE_METHODS = (*PROJECT_METHODS, "optuna_tpe", "optuna_gp", "ax")
 MULTI_METHODS = ("qlognehvi", "random", "optuna_tpe", "optuna_nsga2", "optuna_gp")
 CHECKPOINTS = (10, 20, 30)
 
@@ -100,144 +113,92 @@ def dense(space: SearchSpace, fn: Landscape, n: int = 121) -> NDArray[np.float64
     return np.array([fn(float(f), float(a)) for f, a in x])
 
 
-# ----------------------------------------------------------------------------- methods
+# ----------------------------------------------------------------------------- the runs
+
+# One run: (part, problem, method, seed). part: "single" (one rig), "batch" (three rigs) or
+# "multi" (two objectives); problem: a landscape name, or a material for "multi".
+RunKey = tuple[str, str, str, int]
+BATCH = {"single": 1, "batch": 3}
 
 
-def _project(space: SearchSpace, acquisition: str, seed: int) -> Proposer:
-    return Proposer(space, acquisition=acquisition, seed=seed)
+@functools.cache
+def _problem(part: str, problem: str) -> tuple[SearchSpace, list[Landscape]]:
+    space = paper_space()
+    if part == "multi":
+        return space, [twin_metric(problem, "twi"), twin_metric(problem, "thrust_mean")]
+    return space, [landscapes(space)[problem]]
 
 
-def run_project(
-    space: SearchSpace, fn: Landscape, acquisition: str, seed: int, budget: int, batch: int
-) -> tuple[list[float], float]:
-    """The project's proposer (``batch`` pending-aware proposals per round)."""
-    prop = _project(space, acquisition, seed)
-    history: list[Observation] = []
-    values: list[float] = []
-    warm = None
-    spent = 0.0
-    while len(values) < budget:
-        pending: list[Setting] = []
-        for _ in range(min(batch, budget - len(values))):
-            t0 = time.perf_counter()
-            p = prop.propose(history, warm, pending)
-            spent += time.perf_counter() - t0
-            warm = p.hyperparameters or warm
-            pending.append(p.setting)
-        for s in pending:
-            v = fn(s.frequency_hz, s.amplitude_deg)
-            history.append(Observation(s.frequency_hz, s.amplitude_deg, v))
-            values.append(v)
-    return values, spent / budget
+def execute(key: RunKey, budget: int) -> RunOutcome:
+    """One run, in whichever process it lands."""
+    part, problem, method, seed = key
+    space, fns = _problem(part, problem)
+    if part == "multi":
+        return run_multi(space, fns, method, seed, budget)
+    return run_single(space, fns[0], method, seed, budget, BATCH[part])
 
 
-def _optuna_sampler(name: str, seed: int, batch: int, n_objectives: int = 1):  # type: ignore[no-untyped-def]
-    import optuna
+def _single_threaded() -> None:
+    # Every method runs on one core, as the project's proposer does by design: with --jobs 2
+    # on a 2-core machine, two runs never fight over each other's torch threads.
+    import torch
 
-    if name == "optuna_tpe":
-        return optuna.samplers.TPESampler(seed=seed, constant_liar=batch > 1)
-    if name == "optuna_gp":
-        return optuna.samplers.GPSampler(seed=seed)
-    if name == "optuna_nsga2":
-        return optuna.samplers.NSGAIISampler(seed=seed, population_size=10)
-    return optuna.samplers.RandomSampler(seed=seed)
+    torch.set_num_threads(1)
 
 
-def run_optuna(
-    space: SearchSpace,
-    fns: Sequence[Landscape],
-    name: str,
-    seed: int,
-    budget: int,
-    batch: int = 1,
-) -> tuple[list[list[float]], float]:
-    """Optuna ask/tell over the unit square (``batch`` asks before the tells)."""
-    import optuna
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(
-        directions=["maximize"] * len(fns), sampler=_optuna_sampler(name, seed, batch, len(fns))
-    )
-    values: list[list[float]] = []
-    spent = 0.0
-    while len(values) < budget:
-        asked = []
-        for _ in range(min(batch, budget - len(values))):
-            t0 = time.perf_counter()
-            trial = study.ask()
-            u = [trial.suggest_float("u0", 0.0, 1.0), trial.suggest_float("u1", 0.0, 1.0)]
-            spent += time.perf_counter() - t0
-            asked.append((trial, u))
-        for trial, u in asked:
-            f, a = from_box(space, np.array([u]))[0]
-            v = [fn(float(f), float(a)) for fn in fns]
-            study.tell(trial, v if len(v) > 1 else v[0])
-            values.append(v)
-    return values, spent / budget
+def _worker_run(task: dict[str, Any]) -> dict[str, Any]:
+    part, problem, method, seed = task["key"]
+    return asdict(execute((part, problem, method, int(seed)), int(task["budget"])))
 
 
-def run_ax(
-    space: SearchSpace, fn: Landscape, seed: int, budget: int, batch: int = 1
-) -> tuple[list[float], float]:
-    """Ax's Client (default generation strategy) over the unit square, batches of ``batch``."""
-    import logging
+def _record_id(key: RunKey, budget: int) -> str:
+    from benchmarks.bench_optimiser import _twin_key
 
-    from ax import Client, RangeParameterConfig
-
-    logging.getLogger("ax").setLevel(logging.ERROR)
-    client = Client(random_seed=seed)
-    client.configure_experiment(
-        parameters=[
-            RangeParameterConfig(name=n, parameter_type="float", bounds=(0.0, 1.0))
-            for n in ("u0", "u1")
-        ]
-    )
-    client.configure_optimization(objective="y")
-    values: list[float] = []
-    spent = 0.0
-    while len(values) < budget:
-        t0 = time.perf_counter()
-        trials = client.get_next_trials(max_trials=min(batch, budget - len(values)))
-        spent += time.perf_counter() - t0
-        for index, params in trials.items():
-            f, a = from_box(space, np.array([[params["u0"], params["u1"]]]))[0]
-            v = fn(float(f), float(a))
-            client.complete_trial(index, raw_data={"y": v})
-            values.append(v)
-    return values, spent / budget
+    return json.dumps([*key, budget, _twin_key()])
 
 
-def run_single(
-    space: SearchSpace, fn: Landscape, method: str, seed: int, budget: int, batch: int
-) -> tuple[list[float], float]:
-    if method in ("ei_plus", "random"):
-        return run_project(space, fn, method, seed, budget, batch)
-    if method == "ax":
-        return run_ax(space, fn, seed, budget, batch)
-    vals, spent = run_optuna(space, [fn], method, seed, budget, batch)
-    return [v[0] for v in vals], spent
+def run_all(
+    keys: Sequence[RunKey], budget: int, jobs: int, record: Path | None
+) -> dict[RunKey, RunOutcome]:
+    """Every run, ``jobs`` processes at a time; with ``record``, each finished run is
+    appended to it as a JSON line and a run already there (same key, budget and twin) is not
+    run again, so an interrupted benchmark goes on where it stopped."""
+    done: dict[RunKey, RunOutcome] = {}
+    ids = {_record_id(k, budget): k for k in keys}
+    if record is not None and record.exists():
+        for line in record.read_text().splitlines():
+            entry = json.loads(line)
+            if entry["id"] in ids:
+                done[ids[entry["id"]]] = RunOutcome(**entry["outcome"])
+    todo = [k for k in keys if k not in done]
+    # The long runs first (two objectives, Ax), so the last minutes are not one long run.
+    todo.sort(key=lambda k: (k[0] != "multi", k[2] != "ax"))
+    print(f"{len(done)} runs recorded, {len(todo)} to run, {jobs} at a time", file=sys.stderr)
+    t0 = time.perf_counter()
 
+    def finished(key: RunKey, outcome: RunOutcome) -> None:
+        done[key] = outcome
+        if record is not None:
+            record.parent.mkdir(parents=True, exist_ok=True)
+            with record.open("a") as fh:
+                line = {"id": _record_id(key, budget), "outcome": asdict(outcome)}
+                fh.write(json.dumps(line) + "\n")
+        n = len(done) - (len(keys) - len(todo))
+        took = time.perf_counter() - t0
+        print(f"[{n}/{len(todo)}] {' '.join(map(str, key))}: {took:.0f} s", file=sys.stderr)
 
-def run_multi(
-    space: SearchSpace, fns: Sequence[Landscape], method: str, seed: int, budget: int
-) -> list[list[float]]:
-    """Two objectives: the project's ``qlognehvi`` or random, or an Optuna sampler."""
-    if method not in ("qlognehvi", "random"):
-        return run_optuna(space, fns, method, seed, budget)[0]
-    from orchestrator.optimiser.outcome_proposer import OutcomeProposer, OutcomeSpec
-
-    prop = OutcomeProposer(space, OutcomeSpec((True,) * len(fns)), method, seed=seed)
-    history: list[Observation] = []
-    values: list[list[float]] = []
-    warm = None
-    while len(values) < budget:
-        p = prop.propose(history, warm)
-        warm = p.hyperparameters or warm
-        s = p.setting
-        v = [fn(s.frequency_hz, s.amplitude_deg) for fn in fns]
-        history.append(Observation(s.frequency_hz, s.amplitude_deg, v[0], outcomes=tuple(v)))
-        values.append(v)
-    return values
+    if jobs <= 1:
+        _single_threaded()
+        for key in todo:
+            finished(key, execute(key, budget))
+    else:
+        run_in_workers(
+            [{"key": list(k), "budget": budget} for k in todo],
+            jobs,
+            "benchmarks.bench_peers",
+            lambda task, result: finished(tuple(task["key"]), RunOutcome(**result)),  # type: ignore[arg-type]
+        )
+    return done
 
 
 # ----------------------------------------------------------------------------- measures
@@ -289,28 +250,41 @@ def _shown_trials(x: float, budget: int) -> str:
     return f">{budget}" if x > budget else f"{x:g}"
 
 
+LATE = (20, 30)  # trials 21..30: where the issue saw the plus rule's late trials wander
+
+
 def single_table(
-    names: Sequence[str], methods: Sequence[str], seeds: int, budget: int, batch: int
+    part: str,
+    names: Sequence[str],
+    methods: Sequence[str],
+    seeds: int,
+    budget: int,
+    results: dict[RunKey, RunOutcome],
 ) -> None:
     space = paper_space()
     lands = landscapes(space)
     rows = []
     for name in names:
-        fn = lands[name]
-        grid = dense(space, fn)
-        best, span = float(grid.max()), float(np.ptp(grid))
+        grid = dense(space, lands[name])
+        best, lo, span = float(grid.max()), float(grid.min()), float(np.ptp(grid))
         for method in methods:
-            to2, to5, spent = [], [], []
+            to2, to5, spent, late = [], [], [], []
             reg: dict[int, list[float]] = {n: [] for n in CHECKPOINTS}
+            model = retried = 0
             for seed in range(seeds):
-                vals, sec = run_single(space, fn, method, seed, budget, batch)
+                run = results[(part, name, method, seed)]
+                vals = run.values
                 best_run = max(best, max(vals))  # the spline may peak between grid points
                 to2.append(trials_to(vals, best_run, span, 0.02))
                 to5.append(trials_to(vals, best_run, span, 0.05))
                 for n in CHECKPOINTS:
                     if n <= budget:
                         reg[n].append(regret(vals, best_run, span, n))
-                spent.append(sec)
+                if budget >= LATE[1]:
+                    late.append(float(np.mean(vals[LATE[0] : LATE[1]]) - lo) / (best_run - lo))
+                spent.append(run.seconds)
+                model += run.model_proposals
+                retried += run.retried
             rows.append(
                 [
                     name,
@@ -318,11 +292,12 @@ def single_table(
                     _shown_trials(_median(to2), budget),
                     _shown_trials(_median(to5), budget),
                     *(f"{_median(reg[n]):.4f}" if reg[n] else "-" for n in CHECKPOINTS),
+                    f"{_median(late):.2f}" if late else "-",
+                    f"{100 * retried / model:.0f}" if model else "-",
                     f"{_median(spent):.3f}",
                 ]
             )
-            print(rows[-1], flush=True)
-    rigs = "one rig" if batch == 1 else f"{batch} rigs (batches of {batch})"
+    rigs = "one rig" if part == "single" else f"three rigs (batches of {BATCH[part]})"
     print_table(
         f"Single objective, {rigs}: median over {seeds} seeds, budget {budget}",
         [
@@ -331,17 +306,25 @@ def single_table(
             "to 2 %",
             "to 5 %",
             *(f"regret@{n}" for n in CHECKPOINTS),
+            "late 21-30",
+            "retry %",
             "s/proposal",
         ],
         rows,
     )
 
 
-def multi_table(materials: Sequence[str], methods: Sequence[str], seeds: int, budget: int) -> None:
+def multi_table(
+    materials: Sequence[str],
+    methods: Sequence[str],
+    seeds: int,
+    budget: int,
+    results: dict[RunKey, RunOutcome],
+) -> None:
     space = paper_space()
     rows = []
     for material in materials:
-        fns = [twin_metric(material, "twi"), twin_metric(material, "thrust_mean")]
+        fns = _problem("multi", material)[1]
         y = np.stack([dense(space, fn, 61) for fn in fns], -1)
         front = pareto_2d(y)
         lo, span = front.min(axis=0), np.ptp(front, axis=0)
@@ -349,22 +332,25 @@ def multi_table(materials: Sequence[str], methods: Sequence[str], seeds: int, bu
         true_hv = hypervolume((front - lo) / span, ref)
         for method in methods:
             ratios: dict[int, list[float]] = {n: [] for n in CHECKPOINTS}
+            spent = []
             for seed in range(seeds):
-                vals = (np.array(run_multi(space, fns, method, seed, budget)) - lo) / span
+                run = results[("multi", material, method, seed)]
+                vals = (np.array(run.values) - lo) / span
                 for n in CHECKPOINTS:
                     if n <= budget:
                         ratios[n].append(hypervolume(vals[:n], ref) / true_hv)
+                spent.append(run.seconds)
             rows.append(
                 [
                     f"{material}:twi+thrust",
                     method,
                     *(f"{_median(ratios[n]):.3f}" if ratios[n] else "-" for n in CHECKPOINTS),
+                    f"{_median(spent):.3f}",
                 ]
             )
-            print(rows[-1], flush=True)
     print_table(
         f"Two objectives: hypervolume / true front's, median over {seeds} seeds",
-        ["problem", "method", *(f"HV@{n}" for n in CHECKPOINTS)],
+        ["problem", "method", *(f"HV@{n}" for n in CHECKPOINTS), "s/proposal"],
         rows,
     )
 
@@ -377,18 +363,37 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--landscapes", nargs="+", default=None)
     ap.add_argument("--methods", nargs="+", default=None)
     ap.add_argument("--materials", nargs="+", default=["dragonskin", "ecoflex"])
+    ap.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
+    ap.add_argument("--record", type=Path, default=None, help="JSON lines of finished runs")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.worker:  # one of run_all's processes (benchmarks/_workers.py)
+        _single_threaded()
+        serve(_worker_run)
+        return
     names = args.landscapes or [
         *(f"{m}:{k}" for m in ("dragonskin", "ecoflex") for k in METRICS),
         "branin",
     ]
     parts = args.only or ["single", "batch", "multi"]
-    if "single" in parts:
-        single_table(names, args.methods or SINGLE_METHODS, args.seeds, args.budget, 1)
-    if "batch" in parts:
-        single_table(names, args.methods or SINGLE_METHODS, args.seeds, args.budget, 3)
-    if "multi" in parts:
-        multi_table(args.materials, args.methods or MULTI_METHODS, args.seeds, args.budget)
+    single_methods = [m for m in args.methods or SINGLE_METHODS if m in SINGLE_METHODS]
+    multi_methods = [m for m in args.methods or MULTI_METHODS if m in MULTI_METHODS]
+    unknown = set(args.methods or ()) - {*SINGLE_METHODS, *MULTI_METHODS}
+    if unknown:
+        ap.error(
+            f"--methods: unknown {sorted(unknown)}; single {SINGLE_METHODS}, multi {MULTI_METHODS}"
+        )
+    keys: list[RunKey] = []
+    for part in parts:
+        problems = args.materials if part == "multi" else names
+        methods = multi_methods if part == "multi" else single_methods
+        keys += [(part, p, m, s) for p in problems for m in methods for s in range(args.seeds)]
+    results = run_all(keys, args.budget, args.jobs, args.record)
+    for part in parts:
+        if part == "multi":
+            multi_table(args.materials, multi_methods, args.seeds, args.budget, results)
+        else:
+            single_table(part, names, single_methods, args.seeds, args.budget, results)
 
 
 if __name__ == "__main__":
