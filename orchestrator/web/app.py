@@ -189,6 +189,16 @@ class Dashboard:
         trials = self.db.trials(record.id)
         return _json(self.posteriors.get(record.id, trials, config))
 
+    def api_pareto(self, request: Request) -> Response:
+        """The Pareto view (several objectives; one: the objective alone)."""
+        record = self._campaign(request)
+        config = documents.stored_config(record)
+        if config is None:
+            raise HTTPException(404, f"campaign {record.name!r}: its stored file does not parse")
+        return self._cached(
+            "pareto", record, lambda: figures.pareto_document(config, self.db.trials(record.id))
+        )
+
     def api_traces(self, request: Request) -> Response:
         record = self._campaign(request)
         trial = self._trial(request, record)
@@ -203,11 +213,13 @@ class Dashboard:
     def campaign_page(self, request: Request) -> Response:
         record = self._campaign(request)
         config = documents.stored_config(record)
+        objectives = len(config.objectives or ()) if config is not None else 0
         return _page(
             "campaign.html",
             campaign=record,
             objective=documents.objective_display(config),
-            boot=json.dumps({"campaign": record.name}),
+            several_objectives=objectives > 1,
+            boot=json.dumps({"campaign": record.name, "objectives": objectives}),
         )
 
     def trial_page(self, request: Request) -> Response:
@@ -248,6 +260,7 @@ class Dashboard:
             Route(f"{api}/state", self.api_campaign_state),
             Route(f"{api}/figures", self.api_figures),
             Route(f"{api}/posterior", self.api_posterior),
+            Route(f"{api}/pareto", self.api_pareto),
             Route("/static/{name}", self.static),
         ]
 

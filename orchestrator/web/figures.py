@@ -163,3 +163,45 @@ def traces_document(store: Store, trial: TrialRecord, length_m: float) -> dict[s
             doc["shape"]["truth_q"] = blobs["truth.q"][tk].T
     doc["cycle"] = reports.cycle_centerlines(blobs, trial.frequency_hz, length_m)
     return jsonable(doc)
+
+
+def pareto_document(config: Any, trials: Sequence[TrialRecord]) -> dict[str, Any]:
+    """The Pareto view of a campaign with several objectives, in display units: every
+    completed trial's objective values (``on_front``, ``feasible``), the reference point and
+    the hypervolume after each trial (in the display units' product, the maximisation sense
+    of ``tentacle results pareto``). ``objectives`` alone (one entry) for a campaign of one
+    objective: the page then draws nothing. Imports torch (BoTorch's hypervolume)."""
+    from orchestrator.reports.pareto import objectives_of, pareto_report
+
+    metrics, maximize = objectives_of(config)
+    doc: dict[str, Any] = {
+        "objectives": [
+            {"metric": m.name, "label": m.header, "direction": "maximize" if up else "minimize"}
+            for m, up in zip(metrics, maximize, strict=True)
+        ]
+    }
+    if len(metrics) < 2:
+        return doc
+    report = pareto_report(config, trials)
+    on_front = {t.id for t in report.front}
+    infeasible = set(report.infeasible)
+    done = [
+        t
+        for t in sorted(trials, key=lambda t: (t.index, t.attempt))
+        if t.status == TrialStatus.COMPLETED and t.excluded is None
+    ]
+    doc["trials"] = {
+        "index": [t.index for t in done],
+        "values": [[m.to_display(getattr(t, m.column)) for t in done] for m in metrics],
+        "on_front": [t.id in on_front for t in done],
+        "feasible": [t.index not in infeasible for t in done],
+    }
+    doc["reference_point"] = [
+        m.display_scale * v for m, v in zip(metrics, report.reference_point, strict=True)
+    ]
+    scale = float(np.prod([m.display_scale for m in metrics]))
+    doc["hypervolume"] = {
+        "index": [i for i, _ in report.hypervolume],
+        "value": [hv * scale for _, hv in report.hypervolume],
+    }
+    return jsonable(doc)

@@ -110,3 +110,22 @@ def write_campaign(
         optimiser={"initial_design": 2},
         failure_budget=None,
     )
+
+
+# The two-objective campaign of the Pareto view's tests: tip deflection at most this (the
+# 30 deg trials near f0 miss it, so some trials are infeasible and some are not).
+PAIR_MAX_TIP_DEG = 24.0
+
+
+def two_objective_db(folder: Path, trials: int = 8) -> Path:
+    """``folder/r.db``: campaign ``pair``, TWI and thrust maximised under a tip-deflection
+    constraint, ``trials`` trials on the twin (five of them the initial design)."""
+    from tests.testing.cli import run_tentacle
+
+    constraint = f"constraints:\n  - {{metric: tip_deflection, max_deg: {PAIR_MAX_TIP_DEG}}}\n"
+    path = campaign.write_campaign(
+        folder, trials=trials, cycles=3, name="pair", extra=constraint, **campaign.TWO_OBJECTIVES
+    )
+    done = run_tentacle("run", str(path), cwd=folder)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return folder / "r.db"

@@ -308,6 +308,44 @@ async function drawPosterior() {
   }, PLOT_CONFIG);
 }
 
+// Several objectives: every completed trial in the space of the first two objectives (the
+// front filled, the rest hollow, a missed constraint a cross), the front as a staircase, and
+// the hypervolume after each trial beside it (docs/dashboard.md).
+async function drawPareto() {
+  const doc = await getJSON(`/api/campaigns/${enc(boot.campaign)}/pareto`);
+  if (!doc.trials || doc.trials.index.length === 0) {
+    setText("pareto-note", "no completed trial yet");
+    return;
+  }
+  const t = doc.trials, [ox, oy] = doc.objectives;
+  const pick = (keep) => t.index.map((k, i) => i).filter(keep);
+  const points = (rows, name, marker) => ({
+    x: rows.map((i) => t.values[0][i]), y: rows.map((i) => t.values[1][i]),
+    text: rows.map((i) => `trial ${t.index[i]}`), mode: "markers", name, marker, xaxis: "x", yaxis: "y",
+  });
+  const front = pick((i) => t.on_front[i]).sort((a, b) => t.values[0][a] - t.values[0][b]);
+  const others = pick((i) => !t.on_front[i] && t.feasible[i]);
+  const infeasible = pick((i) => !t.feasible[i]);
+  setText("pareto-note", `${front.length} of ${t.index.length} completed trials on the front` +
+    (doc.objectives.length > 2 ? ` (of ${doc.objectives.length} objectives, the first two drawn)` : ""));
+  Plotly.react("plot-pareto", [
+    points(others, "dominated", { symbol: "circle-open", color: "#999", size: 8 }),
+    points(infeasible, "misses a constraint", { symbol: "x", color: "#CC79A7", size: 8 }),
+    { ...points(front, "Pareto front", { color: COLOURS[0], size: 10 }), mode: "lines+markers",
+      // The edge of the dominated region: from each front point (sorted by the first
+      // objective) straight across to the next one's level on the side it dominates.
+      line: { shape: ox.direction === "maximize" ? "vh" : "hv", color: COLOURS[0] } },
+    { x: doc.hypervolume.index, y: doc.hypervolume.value, mode: markers(doc.hypervolume.index.length, true),
+      name: "hypervolume", line: { shape: "hv", color: COLOURS[1] }, xaxis: "x2", yaxis: "y2" },
+  ], {
+    grid: { rows: 1, columns: 2, pattern: "independent", xgap: 0.15 }, height: 380, margin: { t: 30 },
+    legend: LEGEND,
+    xaxis: { title: { text: `${ox.label} (${ox.direction})` } },
+    yaxis: { title: { text: `${oy.label} (${oy.direction})` } },
+    xaxis2: { title: { text: "trial" } }, yaxis2: { title: { text: "hypervolume" } },
+  }, PLOT_CONFIG);
+}
+
 async function renderCampaign() {
   const base = `/api/campaigns/${enc(boot.campaign)}`;
   const t0 = performance.now();
@@ -333,6 +371,12 @@ async function renderCampaign() {
   if (!figs.fig5) {
     setText("posterior-note", "the stored campaign file does not parse: no search space to draw");
     return;
+  }
+  if (boot.objectives > 1) {
+    drawPareto().catch((err) => {
+      dashboard.errors.push(String(err));
+      setText("pareto-note", `Pareto front unavailable: ${err.message}`);
+    });
   }
   // The GP refit can take a while: drawn when ready, without holding up the rest.
   drawPosterior().catch((err) => {

@@ -24,11 +24,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from orchestrator.store import Store
 from tests.testing.cli import REPO, tentacle
-from tests.testing.dashboard import serving
+from tests.testing.dashboard import serving, two_objective_db
+from tests.testing.fronts import non_dominated
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 CHROMEDRIVER = shutil.which("chromedriver")
@@ -265,3 +267,41 @@ def test_a_dry_run_campaign_watched_live(browser: Any, tmp_path: Path) -> None:
     finally:
         run.terminate()
         run.wait(timeout=120)
+
+
+def test_a_two_objective_campaign_shows_its_front(browser: Any, tmp_path: Path) -> None:
+    """The Pareto panel: the filled "Pareto front" points are the trials that no other
+    feasible trial dominates (found here from the database), the hypervolume drawn after
+    every completed trial, no JavaScript error."""
+    db = two_objective_db(tmp_path)
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=30)
+    try:
+        stored = con.execute(
+            'SELECT "index", twi, thrust_mean_n, tip_deflection_rad FROM trials '
+            "WHERE status = 'completed' ORDER BY \"index\""
+        ).fetchall()
+    finally:
+        con.close()
+    import math
+
+    from tests.testing.dashboard import PAIR_MAX_TIP_DEG
+
+    feasible = [r for r in stored if math.degrees(r[3]) <= PAIR_MAX_TIP_DEG]
+    y = np.array([[r[1], r[2]] for r in feasible])
+    want = sorted(r[0] for r, on in zip(feasible, non_dominated(y), strict=True) if on)
+    with serving(db) as srv:
+        browser.get(srv.base + "/campaigns/pair")
+        wait_until(lambda: plotted(browser, "plot-pareto"), 120, "the Pareto panel drawn")
+        drawn = browser.execute_script(
+            "const d = document.getElementById('plot-pareto').data;"
+            "const f = d.find((t) => t.name === 'Pareto front');"
+            "const h = d.find((t) => t.name === 'hypervolume');"
+            "return [f.text, h.x];"
+        )
+        assert sorted(int(t.split()[1]) for t in drawn[0]) == want
+        assert drawn[1] == [r[0] for r in stored]
+        note = browser.find_element("id", "pareto-note").text
+        assert note.startswith(f"{len(want)} of {len(stored)} completed trials on the front")
+        section = browser.find_element("id", "pareto-section")
+        section.screenshot(str(screenshots(tmp_path) / "dashboard-pareto.png"))
+        assert severe_console(browser) == []
