@@ -1,7 +1,14 @@
 """The project's optimiser against its peers (random search, Optuna, Ax) on the same problems.
 
 ``python -m benchmarks.bench_peers [--seeds 10] [--budget 30] [--landscapes NAME ...]
-[--only single|batch|multi] [--methods NAME ...]``
+[--only single|batch|multi] [--methods NAME ...] [--materials NAME ...] [--jobs N]
+[--record FILE] [--markdown]``
+
+``--jobs N`` runs N runs at a time, each in a worker process of its own on one core
+(benchmarks/_workers.py: tasks and results as JSON lines); ``--record FILE`` appends each
+finished run to FILE and reuses the runs already there, so a run that was stopped goes on
+where it stopped and the tables can be printed again without rerunning (``--markdown``:
+as docs/optimiser.md has them).
 
 Landscapes (maximised): the twin's noise-free TWI, tip deflection and thrust over the paper's
 space (f/f0 0.1..1.5, A 5..30 deg, servo speed <= 480 deg/s) for both presets, Dragon Skin
@@ -16,7 +23,12 @@ Single objective (``single``: one rig; ``batch``: three rigs, three pending poin
 batch): for each method, the median over seeds of the trials until one comes within 2 % and
 5 % of the landscape's best (``budget + 1``, shown ``>budget``, when never), the median
 simple regret (best minus best found, relative to the landscape's range) after 10, 20 and 30
-trials, and the median seconds per proposal. Methods: ``ei_plus`` (the project's default),
+trials, the late trials' quality (the mean of trials 21-30 normalised by the landscape's
+range, 1 = its best, median over seeds: a method refining near the optimum scores near 1, one
+still exploring far lower), the share of the project's model proposals that needed the
+plus rule's retry, and the median seconds per proposal (a campaign's: warm-started from the
+previous proposal). Methods: ``ei_plus`` (the project's default, the paper's setting),
+``log_ei`` (plain EI without the plus rule: the setting whose late trials refine),
 ``random`` (the project's seeded random phase), Optuna's TPE and GPSampler (optuna 5.1) and
 Ax (ax-platform 1.3.1, its default generation strategy). In a batch, the project proposes
 three pending-aware points (each proposal sees the other two pending), Ax asks for a batch of
@@ -41,7 +53,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -260,6 +272,7 @@ def single_table(
     seeds: int,
     budget: int,
     results: dict[RunKey, RunOutcome],
+    show: Callable[[str, Sequence[str], Sequence[Sequence[object]]], None] = print_table,
 ) -> None:
     space = paper_space()
     lands = landscapes(space)
@@ -298,7 +311,7 @@ def single_table(
                 ]
             )
     rigs = "one rig" if part == "single" else f"three rigs (batches of {BATCH[part]})"
-    print_table(
+    show(
         f"Single objective, {rigs}: median over {seeds} seeds, budget {budget}",
         [
             "landscape",
@@ -320,6 +333,7 @@ def multi_table(
     seeds: int,
     budget: int,
     results: dict[RunKey, RunOutcome],
+    show: Callable[[str, Sequence[str], Sequence[Sequence[object]]], None] = print_table,
 ) -> None:
     space = paper_space()
     rows = []
@@ -348,11 +362,21 @@ def multi_table(
                     f"{_median(spent):.3f}",
                 ]
             )
-    print_table(
+    show(
         f"Two objectives: hypervolume / true front's, median over {seeds} seeds",
         ["problem", "method", *(f"HV@{n}" for n in CHECKPOINTS), "s/proposal"],
         rows,
     )
+
+
+def print_markdown(title: str, columns: Sequence[str], rows: Sequence[Sequence[object]]) -> None:
+    """A table as Markdown (docs/optimiser.md's tables are this output)."""
+    print(f"{title}:\n")
+    print("| " + " | ".join(columns) + " |")
+    print("|" + "---|" * len(columns))
+    for row in rows:
+        print("| " + " | ".join(map(str, row)) + " |")
+    print()
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -365,6 +389,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--materials", nargs="+", default=["dragonskin", "ecoflex"])
     ap.add_argument("--jobs", type=int, default=1, help="runs at a time (processes)")
     ap.add_argument("--record", type=Path, default=None, help="JSON lines of finished runs")
+    ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:  # one of run_all's processes (benchmarks/_workers.py)
@@ -389,11 +414,12 @@ def main(argv: list[str] | None = None) -> None:
         methods = multi_methods if part == "multi" else single_methods
         keys += [(part, p, m, s) for p in problems for m in methods for s in range(args.seeds)]
     results = run_all(keys, args.budget, args.jobs, args.record)
+    show = print_markdown if args.markdown else print_table
     for part in parts:
         if part == "multi":
-            multi_table(args.materials, multi_methods, args.seeds, args.budget, results)
+            multi_table(args.materials, multi_methods, args.seeds, args.budget, results, show)
         else:
-            single_table(part, names, single_methods, args.seeds, args.budget, results)
+            single_table(part, names, single_methods, args.seeds, args.budget, results, show)
 
 
 if __name__ == "__main__":

@@ -72,6 +72,13 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
         Column(RATIO.header, 2),
         Column(AMPLITUDE.header, 0),
     ]
+    # A campaign whose trials played more than one wave (a search over the shape) says which.
+    waves = len({wave_text(t) for t in trials if t.wave_shape is not None}) > 1
+    if waves:
+        columns.append(Column("wave", 0, "left"))
+    offsets = len({t.offset_deg for t in trials}) > 1  # a search over the offset
+    if offsets:
+        columns.append(Column(OFFSET.header, 0))
     for m in metrics:
         columns.append(Column(m.header, 0 if m is objective else 1))
     if with_truth:
@@ -91,6 +98,10 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
             num(t.ratio, 3),
             num(t.amplitude_deg, 3),
         ]
+        if waves:
+            row.append(wave_text(t))
+        if offsets:
+            row.append(num(t.offset_deg, 3))
         row += [shown(m, getattr(t, m.column)) for m in metrics]
         if with_truth:
             row += [shown(m, getattr(t, f"truth_{m.column}")) for m in _SHOWN_METRICS]
@@ -100,6 +111,14 @@ def print_trials(console: Any, record: Any, trials: Sequence[Any], config: Any) 
         rows.append(row)
     styles = [None if t.excluded is None else "strike" for t in trials]
     print_table(console, trials_title(record, trials, config), columns, rows, styles=styles)
+
+
+def wave_text(t: Any) -> str:
+    """The played wave in a cell: ``sine``, ``asymmetric 0.3`` (its rise fraction), "-"
+    for a trial that played none."""
+    if t.wave_shape is None:
+        return "-"
+    return f"{t.wave_shape} {t.rise_fraction:.3g}" if t.rise_fraction is not None else t.wave_shape
 
 
 def _shown_metrics(trials: Sequence[Any]) -> tuple[Metric, ...]:

@@ -96,6 +96,22 @@ class TrialRecord:
         return self.proposal_phase == IMPORTED_PHASE
 
     @property
+    def wave_shape(self) -> str | None:
+        """The shape of the wave the rig played (its recording's waveform); None before a
+        recording (a failed or imported trial)."""
+        wave = (self.recording_meta or {}).get("waveform") or {}
+        shape = wave.get("shape")
+        return str(shape) if shape is not None else None
+
+    @property
+    def rise_fraction(self) -> float | None:
+        """The played asymmetric wave's rising share of the period (None for the symmetric
+        shapes, where it means nothing, and before a recording)."""
+        wave = (self.recording_meta or {}).get("waveform") or {}
+        rise = wave.get("rise_fraction")
+        return float(rise) if self.wave_shape == "asymmetric" and rise is not None else None
+
+    @property
     def proposal_seconds(self) -> float | None:
         """Time the optimiser spent on this proposal: model fit plus acquisition search."""
         if self.fit_seconds is None and self.generation_seconds is None:

@@ -25,6 +25,8 @@ UNITS: dict[str, str] = {
     "posterior_mean": "the objective metric's unit",
     "posterior_std": "the objective metric's unit",
     "servo_tracking_error_rad": "rad",
+    "wave_shape": "triangle, sine or asymmetric (the wave played)",
+    "rise_fraction": "1 (the asymmetric wave's rising share of the period)",
     "duration_seconds": "s (device clock)",
     "wall_seconds": "s (host clock)",
     "proposal_seconds": "s (host clock)",
@@ -75,6 +77,8 @@ def trial_json(t: TrialRecord) -> dict[str, Any]:
         "status": t.status,
         "reason": t.reason,
         **{s.json_name: s.si(getattr(t, s.column)) for s in SETTINGS},
+        "wave_shape": t.wave_shape,  # what the rig played (its recording's waveform)
+        "rise_fraction": t.rise_fraction,  # the asymmetric wave's alone
         "objective": t.objective,
         **{m.json_name: getattr(t, m.column) for m in METRICS},
         "truth": truth_json(t),

@@ -45,6 +45,16 @@ def test_a_campaign_over_the_shape_finds_the_sweeps_best_shape(tmp_path: Path) -
         assert speed <= SPEED_DEG_S * (1 + 1e-9)
     best = max(trials, key=lambda r: float(r["objective"]))
     best_shape = json.loads(str(best["proposal_json"]))["setting"]["shape"]
+    # Each trial's document says the wave the optimiser proposed and the rig played.
+    shown = run_tentacle("results", "show", "wave", "--db", str(tmp_path / "r.db"), "--json")
+    docs = {t["index"]: t for t in json.loads(shown.stdout)["trials"]}
+    for r in trials:
+        setting = json.loads(str(r["proposal_json"]))["setting"]
+        assert docs[r["idx"]]["wave_shape"] == setting["shape"]
+        assert docs[r["idx"]]["rise_fraction"] is None  # neither shape has one
+    if len({docs[r["idx"]]["wave_shape"] for r in trials}) > 1:
+        table = run_tentacle("results", "show", "wave", "--db", str(tmp_path / "r.db")).stdout
+        assert "wave" in table and "sine" in table and "triangle" in table
 
     sweep: dict[str, float] = {}
     for shape, k in FACTOR.items():

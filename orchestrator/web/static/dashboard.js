@@ -156,6 +156,9 @@ function renderTrialRows() {
     cell(row, fmt(t.frequency_hz));
     cell(row, fmt(t.ratio, 3));
     cell(row, t.amplitude_rad === null ? "–" : fmt(t.amplitude_rad * DEG, 3));
+    cell(row, t.offset_rad === null ? "–" : fmt(t.offset_rad * DEG, 3));
+    // The wave the rig played (its recording's), with an asymmetric wave's rise fraction.
+    cell(row, !t.wave_shape ? "–" : t.rise_fraction === null ? t.wave_shape : `${t.wave_shape} ${fmt(t.rise_fraction, 3)}`);
     cell(row, t.objective === null ? "–" : fmt(t.objective * table.objectiveScale));
     cell(row, fmt(t.twi, 3));
     cell(row, t.tip_deflection_rad === null ? "–" : fmt(t.tip_deflection_rad * DEG, 3));
