@@ -35,7 +35,7 @@ three pending-aware points (each proposal sees the other two pending), Ax asks f
 three and Optuna asks three times before telling (TPE with ``constant_liar``).
 
 Two objectives (``multi``): TWI and thrust of each preset; the hypervolume of the trials
-found so far as a fraction of the true front's (the front of a dense 60 x 30 grid of the
+found so far as a fraction of the true front's (the front of a dense 61 x 61 map of the
 interpolated landscapes, both objectives normalised by the front's ranges, reference point
 -0.1 in each) after 10, 20 and 30 trials, median over seeds: the project's ``qlognehvi``,
 Optuna's TPE, NSGA-II and GPSampler, and random.
