@@ -25,6 +25,7 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
+from orchestrator.campaign.slots import wave_of
 from orchestrator.errors import RunFailed
 from orchestrator.store.claims import NewTrial, NoTrial
 from orchestrator.trial_state import OPEN_STATUSES, TrialStatus
@@ -140,7 +141,8 @@ class Chooser:
                 details["computed_from"] = self._computed_from(state, trials)
                 f, a = checked.frequency_hz, checked.amplitude_deg
                 return self._new(state.next_index, f, a, details)
-        pending = [Setting(t.frequency_hz, t.amplitude_deg) for t in state.running]
+        # A search over the wave hands on each running trial's whole wave (none otherwise).
+        pending = [Setting(t.frequency_hz, t.amplitude_deg, **wave_of(t)) for t in state.running]
         try:
             proposal = self.proposer.propose(
                 slots.observations,
@@ -168,6 +170,7 @@ class Chooser:
                     "frequency_hz": t.frequency_hz,
                     "amplitude_deg": t.amplitude_deg,
                     "worker": t.worker,
+                    **wave_of(t),
                 }
                 for t in state.running
             ],

@@ -105,8 +105,6 @@ def _combinations(config: CampaignConfig) -> list[Problem]:
         out.append((("optimiser", "prior"), said + "takes no twin prior"))
     if config.rigs.differ:
         out.append((("rigs", "differ"), said + "has no rig input"))
-    if config.budget.max_concurrent > 1:
-        out.append((("budget", "max_concurrent"), said + "runs one trial at a time"))
     if config.search_space.abandoned:
         out.append((("search_space", "abandoned"), said + "takes no abandoned regions"))
     if config.robot is not None:  # the robot's offset is the controller's, its limit its own

@@ -74,13 +74,19 @@ class WaveProposer:
         pending: Sequence[Any] = (),
         **_rigs: Any,
     ) -> Proposal:
-        """The next wave; ``warm_start`` and ``pending`` are not used (one rig, cold fits)."""
+        """The next wave. ``pending``: the waves other rigs run now (``Setting`` with their
+        offset, shape and rise fraction): never proposed again while they run, and in the
+        model phase each is believed at the model's mean (the kriging believer), so a
+        proposal goes where the running ones will not tell. ``warm_start`` is not used (the
+        mixed kernel is fitted cold)."""
         t0 = time.perf_counter()
         completed = [o for o in history if o.status == TrialStatus.COMPLETED]
         abandoned = [o.setting for o in history if o.status == TrialStatus.ABANDONED]
         n = len(completed)
         base: dict[str, Any] = {"acquisition": self.acquisition, "n_observations": n}
         done = [self.space.point(o.setting, self.protocol_offset_deg) for o in history]
+        running = [self.space.point(s, self.protocol_offset_deg) for s in pending]
+        done += running
         if n < max(2, self.initial_design):
             x, code = self._initial(done, abandoned)
             return Proposal(
@@ -91,7 +97,7 @@ class WaveProposer:
                 **base,
             )
         with _deterministic(derive_seed(self.seed, n, 2)):
-            x, code, value, fit_s = self._model_point(completed, abandoned, n)
+            x, code, value, fit_s = self._model_point(completed, abandoned, n, running)
         return Proposal(
             setting=self.space.setting(x, code),
             phase="model",
@@ -122,7 +128,11 @@ class WaveProposer:
 
     # ------------------------------------------------------------------ model phase
     def _model_point(
-        self, completed: Sequence[Observation], abandoned: Sequence[Any], n: int
+        self,
+        completed: Sequence[Observation],
+        abandoned: Sequence[Any],
+        n: int,
+        running: Sequence[tuple[list[float], int]] = (),
     ) -> tuple[NDArray[np.float64], int, float, float]:
         from botorch.acquisition import LogExpectedImprovement
         from botorch.fit import fit_gpytorch_mll
@@ -144,7 +154,18 @@ class WaveProposer:
                 optimizer_kwargs={"options": {"maxiter": FIT_MAXITER}},
             )
         fit_s = time.perf_counter() - t_fit
-        acqf = LogExpectedImprovement(model, best_f=train_y.max())
+        best_f = train_y.max()
+        believer: Any = model
+        if running:
+            # The kriging believer: each running wave as if it had measured the model's mean
+            # there (the fitted hyperparameters kept), so EI near it is spent.
+            run_x = torch.as_tensor(
+                [[*self.space.to_unit(p), float(c)] for p, c in running], dtype=DTYPE
+            )
+            with torch.no_grad():
+                believed = model.posterior(run_x).mean
+                believer = model.condition_on_observations(run_x, believed)
+        acqf = LogExpectedImprovement(believer, best_f=best_f)
         raw_x, raw_codes = feasible_candidates(
             self.space, derive_seed(self.seed, n, 3), self.raw_samples, abandoned
         )

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -107,3 +108,79 @@ def test_a_wave_campaign_resumed_repeats_the_uninterrupted_one(tmp_path: Path) -
 
     assert len(trials("a.db")) == 6
     assert trials("b.db") == trials("a.db")
+
+
+def _observation(r: dict[str, Any]) -> Any:
+    """The optimiser's view of a stored trial, built here from its raw row: the wave is the
+    one its proposal chose."""
+    from orchestrator.optimiser import Observation
+
+    wave = {
+        k: v
+        for k, v in json.loads(str(r["proposal_json"]))["setting"].items()
+        if k in ("offset_deg", "shape", "rise_fraction")
+    }
+    value = float(r["objective"]) if r["status"] == "completed" else None
+    return Observation(
+        float(r["frequency_hz"]), float(r["amplitude_deg"]), value, r["status"], **wave
+    )
+
+
+@pytest.mark.slow
+def test_three_workers_share_a_wave_campaign(tmp_path: Path) -> None:
+    """Three ``tentacle run --worker`` processes on one wave campaign, on real-time simulated
+    rigs (a trial outlasts a proposal, so proposals are made while other waves run). Truth:
+    each shape's speed limit in closed form, every wave played as proposed and none while
+    the same wave ran elsewhere, and the proposer run again here on what each model
+    proposal says it saw (the observations, built from the raw rows, and the waves then
+    running): a pure function, it must give the same wave."""
+    from orchestrator.campaign.setup import build_proposer
+    from orchestrator.config import load_campaign
+    from orchestrator.optimiser import Setting
+    from tests.testing.cli import finished, tentacle
+
+    budget = 9
+    path = write_campaign(
+        tmp_path,
+        trials=budget,
+        cycles=3,
+        name="wave",
+        query="&realtime=1",
+        **{**WAVE_SHAPES, "budget": {"max_trials": budget, "max_concurrent": 3}},
+    )
+    db = f"sqlite:///{tmp_path}/r.db"
+    procs = [tentacle("run", str(path), "--worker", n, "--db", db, cwd=tmp_path) for n in "abc"]
+    for p in procs:
+        rc, _, err = finished(p, timeout=900)
+        assert rc == 0, err[-3000:]
+    every = rows(tmp_path / "r.db")
+    trials = [r for r in every if r["status"] == "completed"]
+    assert len(trials) == budget
+    for r in trials:
+        details = json.loads(str(r["proposal_json"]))
+        setting = details["setting"]
+        assert json.loads(str(r["recording_json"]))["waveform"]["shape"] == setting["shape"]
+        speed = FACTOR[setting["shape"]] * float(r["amplitude_deg"]) * float(r["frequency_hz"])
+        assert speed <= SPEED_DEG_S * (1 + 1e-9)
+        running = {(p["frequency_hz"], p.get("shape")) for p in details["computed_from"]["pending"]}
+        assert (float(r["frequency_hz"]), setting["shape"]) not in running
+    proposer = build_proposer(load_campaign(path))
+    by_id = {r["id"]: r for r in every}
+    saw_running = 0
+    for r in trials:
+        details = json.loads(str(r["proposal_json"]))
+        if details["phase"] != "model":
+            continue
+        seen = details["computed_from"]
+        pending = [
+            Setting(p["frequency_hz"], p["amplitude_deg"], p.get("offset_deg"), p.get("shape"))
+            for p in seen["pending"]
+        ]
+        saw_running += any(p.get("shape") for p in seen["pending"])
+        history = [_observation(by_id[i]) for i in seen["observed_trial_ids"]]
+        again = proposer.propose(history, seen["warm_start"], pending, rig=seen["rig"])
+        assert (again.setting.frequency_hz, again.setting.shape) == (
+            pytest.approx(float(r["frequency_hz"]), rel=1e-12),
+            details["setting"]["shape"],
+        )
+    assert saw_running >= 1  # a model proposal was made while other waves ran
