@@ -4,7 +4,8 @@ The recorded proposals below were produced by the code before the registry (the
 ``if name == ...`` switch in orchestrator/optimiser/acquisition.py, commit 0a29996): the
 histories of this file run through ``Proposer(..., seed=7)`` (``seed=0`` for the clustered
 one) on that commit, ``Proposal.decision()`` printed with ``json.dumps``, and copied here.
-JSON prints a float's shortest round-trip repr, so equal numbers are equal bits.
+JSON prints a float's shortest round-trip repr; they are compared to one part in a million
+(another machine's BLAS moves the last digits: ``SAME`` below).
 """
 
 from __future__ import annotations
@@ -160,6 +161,21 @@ def recorded(proposer: Proposer, history: list[Observation], pending: list[Setti
     )
 
 
+# The recorded numbers are one machine's: another CPU's BLAS sums in another order, which
+# moves an L-BFGS-B end point by about 1e-8 relative (seen: 5e-8 on the setting of a plus
+# rule retry, 3e-8 on a posterior std). A different decision moves them by 1e-3 or more.
+SAME = 1e-6
+
+
+def assert_same_decision(got: Recorded, want: Recorded) -> None:
+    """The same setting and values to ``SAME`` (relative), the same number of retries."""
+    assert got[5] == want[5]
+    for g, w in zip(got[:5], want[:5], strict=True):
+        assert (g is None) == (w is None), (got, want)
+        if g is not None and w is not None:
+            assert g == pytest.approx(w, rel=SAME, abs=1e-12), (got, want)
+
+
 @pytest.mark.parametrize(("name", "n_pending"), list(SPREAD))
 def test_each_acquisition_proposes_what_the_switch_before_the_registry_did(
     name: str, n_pending: int
@@ -169,7 +185,7 @@ def test_each_acquisition_proposes_what_the_switch_before_the_registry_did(
     )
     pending = [Setting(2.0, 20.0)][:n_pending]
     got = recorded(Proposer(space, acquisition=name, seed=7), spread_history(), pending)
-    assert got == SPREAD[name, n_pending]
+    assert_same_decision(got, SPREAD[name, n_pending])
 
 
 @pytest.mark.parametrize("name", list(CLUSTERED))
@@ -178,7 +194,7 @@ def test_the_overexploitation_retries_are_unchanged_by_the_registry(name: str) -
         frequency={"min": 1.0, "max": 5.0}, amplitude={"min": 5, "max": 30}
     )
     got = recorded(Proposer(space, acquisition=name, seed=0), clustered_history(), [])
-    assert got == CLUSTERED[name]
+    assert_same_decision(got, CLUSTERED[name])
 
 
 def test_the_registry_names_each_acquisition_module_and_its_one_class() -> None:
