@@ -262,6 +262,8 @@ def _shown_trials(x: float, budget: int) -> str:
     return f">{budget}" if x > budget else f"{x:g}"
 
 
+# A table's printer: (title, columns, rows); print_table (rich) or print_markdown.
+ShowTable = Callable[[str, Sequence[str], Sequence[Sequence[object]]], None]
 LATE = (20, 30)  # trials 21..30: where the issue saw the plus rule's late trials wander
 
 
@@ -272,7 +274,7 @@ def single_table(
     seeds: int,
     budget: int,
     results: dict[RunKey, RunOutcome],
-    show: Callable[[str, Sequence[str], Sequence[Sequence[object]]], None] = print_table,
+    show: ShowTable = print_table,
 ) -> None:
     space = paper_space()
     lands = landscapes(space)
@@ -333,7 +335,7 @@ def multi_table(
     seeds: int,
     budget: int,
     results: dict[RunKey, RunOutcome],
-    show: Callable[[str, Sequence[str], Sequence[Sequence[object]]], None] = print_table,
+    show: ShowTable = print_table,
 ) -> None:
     space = paper_space()
     rows = []

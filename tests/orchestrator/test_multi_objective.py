@@ -28,6 +28,7 @@ from tests.testing.campaign import (
     decision,
     final_attempts,
     rows,
+    run_workers,
     wait_for,
     write_campaign,
 )
@@ -94,11 +95,7 @@ def test_three_workers_on_a_two_objective_campaign_find_the_true_front(
         name="shared",
         **{**TWO_OBJECTIVES, "budget": {"max_trials": TRIALS, "max_concurrent": 3}},
     )
-    db = f"sqlite:///{tmp_path}/r.db"
-    procs = [tentacle("run", str(path), "--worker", n, "--db", db, cwd=tmp_path) for n in "abc"]
-    for p in procs:
-        rc, _, err = finished(p, timeout=300)
-        assert rc == 0, err[-3000:]
+    run_workers(path, tmp_path, timeout=300)
     _check_against_truth(tmp_path, true_front)
 
 

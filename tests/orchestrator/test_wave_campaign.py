@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests.testing.campaign import WAVE_SHAPES, rows, write_campaign
+from tests.testing.campaign import WAVE_SHAPES, rows, run_workers, write_campaign
 from tests.testing.cli import run_tentacle
 from tests.testing.fronts import wave_truth
 
@@ -137,7 +137,6 @@ def test_three_workers_share_a_wave_campaign(tmp_path: Path) -> None:
     from orchestrator.campaign.setup import build_proposer
     from orchestrator.config import load_campaign
     from orchestrator.optimiser import Setting
-    from tests.testing.cli import finished, tentacle
 
     budget = 9
     path = write_campaign(
@@ -148,11 +147,7 @@ def test_three_workers_share_a_wave_campaign(tmp_path: Path) -> None:
         query="&realtime=1",
         **{**WAVE_SHAPES, "budget": {"max_trials": budget, "max_concurrent": 3}},
     )
-    db = f"sqlite:///{tmp_path}/r.db"
-    procs = [tentacle("run", str(path), "--worker", n, "--db", db, cwd=tmp_path) for n in "abc"]
-    for p in procs:
-        rc, _, err = finished(p, timeout=900)
-        assert rc == 0, err[-3000:]
+    run_workers(path, tmp_path)
     every = rows(tmp_path / "r.db")
     trials = [r for r in every if r["status"] == "completed"]
     assert len(trials) == budget

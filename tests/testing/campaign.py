@@ -235,3 +235,15 @@ WAVE_SHAPES: dict[str, Any] = {
     },
     "optimiser": {"acquisition": None, "exploration_ratio": None, "initial_design": 4},
 }
+
+
+def run_workers(path: Path, folder: Path, names: str = "abc", timeout: float = 900) -> None:
+    """One ``tentacle run PATH --worker NAME`` process per letter of ``names`` on
+    ``sqlite:///folder/r.db``, all at once; each must finish with status 0."""
+    from tests.testing.cli import finished, tentacle
+
+    db = f"sqlite:///{folder}/r.db"
+    procs = [tentacle("run", str(path), "--worker", n, "--db", db, cwd=folder) for n in names]
+    for p in procs:
+        rc, _, err = finished(p, timeout=timeout)
+        assert rc == 0, err[-3000:]
