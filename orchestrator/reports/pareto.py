@@ -34,6 +34,8 @@ class ParetoReport:
         front: the trials on the front (feasible, completed, not excluded), by index.
         infeasible: indices of completed trials that miss a constraint.
         hypervolume: ``(index, hypervolume)`` after each completed trial, in index order.
+        completed: every completed trial that is not excluded, in index order (the ones the
+            front and the hypervolume are taken over, feasible or not).
     """
 
     metrics: tuple[Metric, ...]
@@ -42,6 +44,7 @@ class ParetoReport:
     front: list[TrialRecord] = field(default_factory=list)
     infeasible: list[int] = field(default_factory=list)
     hypervolume: list[tuple[int, float]] = field(default_factory=list)
+    completed: list[TrialRecord] = field(default_factory=list)
 
 
 def objectives_of(config: CampaignConfig) -> tuple[tuple[Metric, ...], tuple[bool, ...]]:
@@ -89,6 +92,7 @@ def pareto_report(config: CampaignConfig, trials: Sequence[TrialRecord]) -> Pare
         front,
         infeasible,
         history,
+        done,
     )
 
 

@@ -185,11 +185,7 @@ def pareto_document(config: Any, trials: Sequence[TrialRecord]) -> dict[str, Any
     report = pareto_report(config, trials)
     on_front = {t.id for t in report.front}
     infeasible = set(report.infeasible)
-    done = [
-        t
-        for t in sorted(trials, key=lambda t: (t.index, t.attempt))
-        if t.status == TrialStatus.COMPLETED and t.excluded is None
-    ]
+    done = report.completed
     doc["trials"] = {
         "index": [t.index for t in done],
         "values": [[m.to_display(getattr(t, m.column)) for t in done] for m in metrics],
